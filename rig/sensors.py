@@ -1,0 +1,48 @@
+"""Sensor quantisation as an ADC or encoder does it: round to nearest, saturate.
+
+The HIL plant publishes its states as int16 raw values in the firmware's Q15
+formats. ``quantise`` is the one place this happens, for Python floats and
+(``quantise_array``) numpy arrays, with bit-identical results: both round half
+away from zero with the same float operations, then clip to int16. A value
+that clips is a saturation; the plant counts them and flags the frame.
+"""
+
+__all__ = ["quantise", "quantise_array"]
+
+import math
+
+import numpy as np
+
+from firmware_model.q15 import INT16_MAX, INT16_MIN
+
+
+def quantise(x: float, lsb: float) -> tuple[int, bool]:
+    """Quantise an SI value to an int16 raw value.
+
+    Parameters
+    ----------
+    x : float
+        Value in SI units.
+    lsb : float
+        The signal's LSB (a power of two, so ``x / lsb`` is exact).
+
+    Returns
+    -------
+    (raw, saturated)
+        ``raw`` in [-32768, 32767]; ``saturated`` when x lay beyond the rails.
+    """
+    v = x / lsb
+    r = math.copysign(math.floor(abs(v) + 0.5), v)
+    if r > INT16_MAX:
+        return INT16_MAX, True
+    if r < INT16_MIN:
+        return INT16_MIN, True
+    return int(r), False
+
+
+def quantise_array(x: np.ndarray, lsb: float) -> tuple[np.ndarray, np.ndarray]:
+    """``quantise`` on an array: int64 raw values and a saturation mask."""
+    v = x / lsb
+    r = np.copysign(np.floor(np.abs(v) + 0.5), v)
+    sat = (r > INT16_MAX) | (r < INT16_MIN)
+    return np.clip(r, INT16_MIN, INT16_MAX).astype(np.int64), sat

@@ -1,0 +1,250 @@
+"""Load the wire contract ``dbc/tlfm.dbc`` and check a DBC against the codec.
+
+`rig.codec` hard-codes the frame layouts and `firmware_model.formats` the Q15
+scales; the DBC repeats both for tools (cantools, bus monitors). `check_dbc`
+is run on a user-supplied ``--dbc`` at rig start-up so that a DBC that
+disagrees with the firmware fails loudly instead of mis-scaling a log. The
+firmware itself never parses the DBC.
+"""
+
+__all__ = [
+    "DBC_PATH",
+    "EXPECTED_MESSAGES",
+    "DbcError",
+    "MessageSpec",
+    "SignalSpec",
+    "check_dbc",
+    "load_dbc",
+]
+
+import os
+import re
+from pathlib import Path
+from typing import NamedTuple
+
+import cantools
+from cantools.database.can import Database, Message, Signal
+
+from firmware_model.formats import Q15_MAX, Q15_MIN, SIGNALS, SignalFormat
+from rig.codec import CONTROL_ID, DLC, SENSOR1_ID, SENSOR2_ID, STATUS_ID, TORQUE_ID
+from rig.e2e import DATA_ID_LISTS
+
+# rig/ sits beside dbc/ in the source tree (editable install or checkout).
+DBC_PATH: Path = Path(__file__).resolve().parent.parent / "dbc" / "tlfm.dbc"
+
+
+class DbcError(ValueError):
+    """A DBC file is missing, unparsable or disagrees with the codec and formats."""
+
+
+class SignalSpec(NamedTuple):
+    """Expected layout of one signal (Intel byte order, offset 0)."""
+
+    name: str
+    start: int  # start bit, DBC little-endian numbering
+    length: int  # bits
+    signed: bool
+    scale: float  # DBC factor: FS / 32768 for Q15 signals, 1 for integers
+    minimum: float  # physical value of the lowest raw value
+    maximum: float  # physical value of the highest raw value
+    source: str  # where the expectation comes from, for error messages
+
+
+class MessageSpec(NamedTuple):
+    """Expected frame: ID, DLC and signals."""
+
+    frame_id: int
+    length: int
+    signals: tuple[SignalSpec, ...]
+
+
+def _q15(name: str, start: int, fmt: SignalFormat) -> SignalSpec:
+    # Raw range -32768..32767 maps to -FS..FS - LSB.
+    source = f"firmware_model.formats {fmt.name}: FS {fmt.full_scale:g} {fmt.unit} / 32768"
+    return SignalSpec(name, start, 16, True, fmt.lsb, Q15_MIN * fmt.lsb, Q15_MAX * fmt.lsb, source)
+
+
+def _uint(name: str, start: int, length: int, maximum: int | None = None) -> SignalSpec:
+    top = (1 << length) - 1 if maximum is None else maximum
+    return SignalSpec(name, start, length, False, 1, 0, top, "rig.codec layout")
+
+
+def _e2e_header(prefix: str) -> tuple[SignalSpec, ...]:
+    return (_uint(f"{prefix}_CRC", 0, 8), _uint(f"{prefix}_Counter", 8, 4))
+
+
+def _sensor(prefix: str) -> tuple[SignalSpec, ...]:
+    return (
+        *_e2e_header(prefix),
+        _uint(f"{prefix}_Sat", 12, 1),
+        _q15(f"{prefix}_Theta", 16, SIGNALS["theta"]),
+        _q15(f"{prefix}_ThetaDot", 32, SIGNALS["theta_dot"]),
+        _q15(f"{prefix}_Phi", 48, SIGNALS["phi"]),
+    )
+
+
+EXPECTED_MESSAGES: dict[str, MessageSpec] = {
+    "TorqueCmd": MessageSpec(
+        TORQUE_ID,
+        DLC,
+        (
+            *_e2e_header("TorqueCmd"),
+            _uint("TorqueCmd_Sat1", 12, 1),
+            _uint("TorqueCmd_Sat2", 13, 1),
+            _uint("TorqueCmd_Fault", 14, 1),
+            _q15("TorqueCmd_U1", 16, SIGNALS["torque"]),
+            _q15("TorqueCmd_U2", 32, SIGNALS["torque"]),
+            _uint("TorqueCmd_Tick", 48, 16),
+        ),
+    ),
+    "SensorLink1": MessageSpec(SENSOR1_ID, DLC, _sensor("SensorLink1")),
+    "SensorLink2": MessageSpec(SENSOR2_ID, DLC, _sensor("SensorLink2")),
+    "FwStatus": MessageSpec(
+        STATUS_ID,
+        DLC,
+        (
+            _uint("FwStatus_State", 0, 4, maximum=2),
+            _uint("FwStatus_FaultCode", 4, 4, maximum=5),
+            _uint("FwStatus_RxOk", 8, 16),
+            _uint("FwStatus_RxRejected", 24, 16),
+            _uint("FwStatus_Ticks", 40, 16),
+            _uint("FwStatus_SatCount", 56, 8),
+        ),
+    ),
+    "RigControl": MessageSpec(
+        CONTROL_ID,
+        DLC,
+        (
+            _uint("RigControl_Command", 0, 8, maximum=3),
+            _uint("RigControl_Mode", 8, 8, maximum=1),
+            _uint("RigControl_Seq", 16, 16),
+        ),
+    ),
+}
+
+
+def _one_line(text: str, limit: int = 160) -> str:
+    """Collapse a parser message (which may quote binary garbage) to one short line."""
+    flat = re.sub(r"[^\x20-\x7e]+", " ", text).strip()
+    return flat if len(flat) <= limit else flat[: limit - 3] + "..."
+
+
+def load_dbc(path: str | os.PathLike[str] = DBC_PATH) -> Database:
+    """Parse a DBC file.
+
+    Parameters
+    ----------
+    path : str or path-like, optional
+        DBC file; default the bundled ``dbc/tlfm.dbc``.
+
+    Returns
+    -------
+    cantools.database.can.Database
+
+    Raises
+    ------
+    DbcError
+        If the file is missing, unreadable or not a valid DBC (one-line message).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DbcError(f"DBC file not found: {path} (pass an existing .dbc, e.g. {DBC_PATH})")
+    if not path.is_file():
+        raise DbcError(f"DBC path is not a file: {path} (pass a .dbc file, e.g. {DBC_PATH})")
+    try:
+        db = cantools.database.load_file(path, database_format="dbc")
+    except Exception as exc:  # cantools raises its own, Unicode and OS errors alike
+        raise DbcError(f"cannot parse DBC {path}: {_one_line(str(exc))}") from exc
+    if not isinstance(db, Database):  # load_file may return other database kinds
+        raise DbcError(f"{path} is not a CAN database")
+    return db
+
+
+def _check_signal(msg: Message, sig: Signal, spec: SignalSpec) -> None:
+    where = f"signal {msg.name}.{spec.name}"
+    kind = "signed" if spec.signed else "unsigned"
+    if (sig.start, sig.length, sig.byte_order) != (spec.start, spec.length, "little_endian"):
+        raise DbcError(
+            f"{where} is {sig.start}|{sig.length}@{sig.byte_order}, expected "
+            f"{spec.start}|{spec.length}@1 (little-endian) per {spec.source}; fix its layout"
+        )
+    if sig.is_signed != spec.signed or sig.is_float:
+        raise DbcError(f"{where} must be a {kind} integer per {spec.source}; fix its @1+/@1- sign")
+    if sig.scale != spec.scale or sig.offset != 0:
+        raise DbcError(
+            f"{where} has factor,offset ({sig.scale!r},{sig.offset!r}), expected "
+            f"({spec.scale!r},0) per {spec.source}; fix the factor"
+        )
+    # Min/max are written in decimal, so allow half an LSB of rounding.
+    tol = spec.scale / 2
+    limits = (("min", sig.minimum, spec.minimum), ("max", sig.maximum, spec.maximum))
+    for label, got, want in limits:
+        if got is None or abs(got - want) > tol:
+            raise DbcError(
+                f"{where} has {label} {got!r}, expected {want!r} (raw range of a {spec.length}-bit "
+                f"{kind} field per {spec.source}); fix [min|max]"
+            )
+
+
+def _check_data_ids(msg: Message) -> None:
+    """If the DBC carries an E2EDataIDList, it must be the one rig.e2e uses."""
+    attr = msg.dbc.attributes.get("E2EDataIDList") if msg.dbc is not None else None
+    if attr is None or not str(attr.value).strip():
+        return
+    want = DATA_ID_LISTS[msg.frame_id]
+    try:
+        got = tuple(int(item, 0) for item in str(attr.value).split(","))
+    except ValueError:
+        got = None
+    if got != want:
+        expected = ",".join(f"0x{d:02X}" for d in want)
+        shown = _one_line(str(attr.value), 60)
+        raise DbcError(
+            f"message {msg.name} has E2EDataIDList {shown!r}, rig.e2e uses {expected!r}; "
+            "fix the attribute"
+        )
+
+
+def check_dbc(db: Database) -> None:
+    """Check that ``db`` describes exactly the frames `rig.codec` sends and receives.
+
+    Every message of `EXPECTED_MESSAGES` must be present with its ID, classic
+    11-bit frame, DLC 8, and every signal with its start bit, length, Intel
+    byte order, signedness, factor (exactly ``FS / 32768`` for Q15 signals, as
+    in `firmware_model.formats`), offset 0 and min/max (the physical values of
+    the raw range ends, within half an LSB). Extra messages or signals are
+    allowed; an ``E2EDataIDList`` attribute, if present, must match `rig.e2e`.
+
+    Raises
+    ------
+    DbcError
+        On the first disagreement, with a one-line message naming it and the fix.
+    """
+    for name, spec in EXPECTED_MESSAGES.items():
+        try:
+            msg = db.get_message_by_name(name)
+        except KeyError:
+            raise DbcError(
+                f"message {name} (0x{spec.frame_id:03X}) is missing; add it as in {DBC_PATH.name}"
+            ) from None
+        if msg.frame_id != spec.frame_id or msg.is_extended_frame:
+            raise DbcError(
+                f"message {name} has ID 0x{msg.frame_id:X}"
+                f"{' (extended)' if msg.is_extended_frame else ''}, expected standard "
+                f"0x{spec.frame_id:03X} (rig.codec); fix its BO_ ID"
+            )
+        if msg.length != spec.length or msg.is_fd:
+            raise DbcError(
+                f"message {name} has DLC {msg.length}{' (CAN FD)' if msg.is_fd else ''}, "
+                f"expected classic CAN DLC {spec.length}; fix its BO_ length"
+            )
+        for sig_spec in spec.signals:
+            try:
+                sig = msg.get_signal_by_name(sig_spec.name)
+            except KeyError:
+                raise DbcError(
+                    f"signal {name}.{sig_spec.name} is missing; add it as in {DBC_PATH.name}"
+                ) from None
+            _check_signal(msg, sig, sig_spec)
+        if spec.frame_id in DATA_ID_LISTS:
+            _check_data_ids(msg)

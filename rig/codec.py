@@ -129,9 +129,8 @@ def _raise_range(fields: tuple[tuple[str, object, int, int], ...], cause: Except
     raise ValueError(f"cannot pack frame: {cause}")
 
 
-def _check_counter(counter: int) -> None:
-    if not 0 <= counter <= _COUNTER_MAX:
-        raise ValueError(f"counter must be in 0..{_COUNTER_MAX}, got {counter}")
+def _raise_counter(counter: int) -> NoReturn:
+    raise ValueError(f"counter must be in 0..{_COUNTER_MAX}, got {counter}")
 
 
 def _raise_length(what: str, data: bytes | bytearray | memoryview) -> NoReturn:
@@ -166,7 +165,8 @@ def encode_sensor(link: int, counter: int, th: int, thd: int, ph: int, sat: bool
     ids = _SENSOR_DATA_IDS.get(link)
     if ids is None:
         raise ValueError(f"link must be 1 or 2, got {link!r}")
-    _check_counter(counter)
+    if not 0 <= counter <= _COUNTER_MAX:  # inline: no extra call on the happy path
+        _raise_counter(counter)
     b1 = counter | (_SENSOR_SAT if sat else 0)
     try:
         frame = _SENSOR.pack(0, b1, th, thd, ph)
@@ -225,7 +225,8 @@ def encode_torque(
     ValueError
         If ``counter``, ``u1`` or ``u2`` is outside its range.
     """
-    _check_counter(counter)
+    if not 0 <= counter <= _COUNTER_MAX:  # inline: no extra call on the happy path
+        _raise_counter(counter)
     b1 = (
         counter
         | (_TORQUE_SAT1 if sat1 else 0)

@@ -164,8 +164,9 @@ def _check_signal(msg: Message, sig: Signal, spec: SignalSpec) -> None:
     where = f"signal {msg.name}.{spec.name}"
     kind = "signed" if spec.signed else "unsigned"
     if (sig.start, sig.length, sig.byte_order) != (spec.start, spec.length, "little_endian"):
+        order = 1 if sig.byte_order == "little_endian" else 0  # DBC @1 Intel, @0 Motorola
         raise DbcError(
-            f"{where} is {sig.start}|{sig.length}@{sig.byte_order}, expected "
+            f"{where} is {sig.start}|{sig.length}@{order}, expected "
             f"{spec.start}|{spec.length}@1 (little-endian) per {spec.source}; fix its layout"
         )
     if sig.is_signed != spec.signed or sig.is_float:
@@ -173,7 +174,7 @@ def _check_signal(msg: Message, sig: Signal, spec: SignalSpec) -> None:
     if sig.scale != spec.scale or sig.offset != 0:
         raise DbcError(
             f"{where} has factor,offset ({sig.scale!r},{sig.offset!r}), expected "
-            f"({spec.scale!r},0) per {spec.source}; fix the factor"
+            f"({spec.scale!r},0) per {spec.source}; set it to ({spec.scale!r},0)"
         )
     # Min/max are written in decimal, so allow half an LSB of rounding.
     tol = spec.scale / 2

@@ -64,9 +64,10 @@ from firmware_model.q15 import INT16_MAX, clip, round_to_int, sign
 ACC_SHIFT_MAX = 14
 # Smallest gain exponent: a right shift of 30 is the most a 2.30 product can take in C.
 ACC_SHIFT_MIN = -15
-# The surface gain zeta * TH_FS / THD_FS may use +-14: s_zeta stays below 2**44.
+# The surface gain zeta TH_FS/THD_FS: 2**14 keeps s_zeta below 2**44; below 2**-15 the
+# surface term would vanish under the 2**-15 LSB of s_acc for every int16 angle.
 ZETA_SHIFT_MAX = 14
-ZETA_SHIFT_MIN = -30
+ZETA_SHIFT_MIN = -15
 # Boundary-layer gain THD_FS / (phi * 32768): right shift 15 - shift must be in 0..62.
 BL_SHIFT_MAX = 15
 BL_SHIFT_MIN = -47
@@ -91,7 +92,7 @@ class SmcLinkQ15:
     ph_rshift: Any  # uint8_t, 1..30
     zeta_fract: Any  # q15_t, zeta TH_FS/THD_FS / 2**(zeta_lshift - zeta_rshift)
     zeta_lshift: Any  # uint8_t, 0..14
-    zeta_rshift: Any  # uint8_t, 0..30 (one of the two shifts is 0)
+    zeta_rshift: Any  # uint8_t, 0..15 (one of the two shifts is 0)
     k_sw: Any  # q15_t, U raw: switching gain K
     u_lim: Any  # q15_t, U raw: actuator limit, 1..32767
     bl_fract: Any  # q15_t, THD_FS/(phi 32768) / 2**(15 - bl_rshift); 0 when off

@@ -80,16 +80,17 @@ def link_coeffs(b_eq: Any, k_stiff: Any, j_eq: Any, j_link: Any) -> LinkCoeffs:
     )
 
 
-def _accel(c: LinkCoeffs, thd: Any, ph: Any, u: Any) -> tuple[Any, Any]:
-    thdd = -c.b_je * thd + c.k_je * ph + c.inv_je * u  # eq. 1
-    phdd = c.b_je * thd - c.k_sum * ph - c.inv_je * u  # eq. 2
+def _accel(c: LinkCoeffs, thd: Any, ph: Any, iu: Any) -> tuple[Any, Any]:
+    bt = c.b_je * thd  # (b/Je) th'
+    thdd = c.k_je * ph - bt + iu  # eq. 1
+    phdd = bt - c.k_sum * ph - iu  # eq. 2
     return thdd, phdd
 
 
 def rk4_link(
     c: LinkCoeffs, th: Any, thd: Any, ph: Any, phd: Any, u: Any, dt: float
 ) -> tuple[Any, Any, Any, Any]:
-    """One RK4 step of one link with ``u`` held over the step.
+    """One classical RK4 step of one link with ``u`` held over the step.
 
     Parameters
     ----------
@@ -107,26 +108,27 @@ def rk4_link(
     tuple
         The state after the step, same order and types.
     """
-    # th and its stage values never enter the accelerations: only thd's stages advance th.
+    # th never enters the accelerations, so only the stages of th', ph, ph' are formed.
     h2 = 0.5 * dt
-    a1, b1 = _accel(c, thd, ph, u)
+    iu = c.inv_je * u  # u/Je, the same in all four stages (zero-order hold)
+    a1, b1 = _accel(c, thd, ph, iu)
     thd_2 = thd + h2 * a1
     ph_2 = ph + h2 * phd
     phd_2 = phd + h2 * b1
-    a2, b2 = _accel(c, thd_2, ph_2, u)
+    a2, b2 = _accel(c, thd_2, ph_2, iu)
     thd_3 = thd + h2 * a2
     ph_3 = ph + h2 * phd_2
     phd_3 = phd + h2 * b2
-    a3, b3 = _accel(c, thd_3, ph_3, u)
+    a3, b3 = _accel(c, thd_3, ph_3, iu)
     thd_4 = thd + dt * a3
     ph_4 = ph + dt * phd_3
     phd_4 = phd + dt * b3
-    a4, b4 = _accel(c, thd_4, ph_4, u)
+    a4, b4 = _accel(c, thd_4, ph_4, iu)
     h6 = dt / 6.0
-    th_n = th + h6 * (thd + 2.0 * thd_2 + 2.0 * thd_3 + thd_4)
-    thd_n = thd + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    ph_n = ph + h6 * (phd + 2.0 * phd_2 + 2.0 * phd_3 + phd_4)
-    phd_n = phd + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+    th_n = th + h6 * (thd + 2.0 * (thd_2 + thd_3) + thd_4)
+    thd_n = thd + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+    ph_n = ph + h6 * (phd + 2.0 * (phd_2 + phd_3) + phd_4)
+    phd_n = phd + h6 * (b1 + 2.0 * (b2 + b3) + b4)
     return th_n, thd_n, ph_n, phd_n
 
 
@@ -158,8 +160,8 @@ def dynamics(t: float, x: np.ndarray, u: np.ndarray, params: PlantParams) -> np.
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     c1, c2 = _coeffs(params)
-    a1, b1 = _accel(c1, x[1], x[2], u[0])
-    a2, b2 = _accel(c2, x[5], x[6], u[1])
+    a1, b1 = _accel(c1, x[1], x[2], c1.inv_je * u[0])
+    a2, b2 = _accel(c2, x[5], x[6], c2.inv_je * u[1])
     return np.stack([x[1], a1, x[3], b1, x[5], a2, x[7], b2])
 
 

@@ -7,7 +7,7 @@ away from zero with the same float operations, then clip to int16. A value
 that clips is a saturation; the plant counts them and flags the frame.
 """
 
-__all__ = ["quantise", "quantise_array"]
+__all__ = ["quantise", "quantise_array", "saturated_array"]
 
 import math
 
@@ -31,18 +31,22 @@ def quantise(x: float, lsb: float) -> tuple[int, bool]:
     (raw, saturated)
         ``raw`` in [-32768, 32767]; ``saturated`` when x lay beyond the rails.
     """
-    v = x / lsb
-    r = math.copysign(math.floor(abs(v) + 0.5), v)
+    r = int(x / lsb + math.copysign(0.5, x))  # int() truncates toward zero: half away
     if r > INT16_MAX:
         return INT16_MAX, True
     if r < INT16_MIN:
         return INT16_MIN, True
-    return int(r), False
+    return r, False
 
 
-def quantise_array(x: np.ndarray, lsb: float) -> tuple[np.ndarray, np.ndarray]:
-    """``quantise`` on an array: int64 raw values and a saturation mask."""
-    v = x / lsb
-    r = np.copysign(np.floor(np.abs(v) + 0.5), v)
-    sat = (r > INT16_MAX) | (r < INT16_MIN)
-    return np.clip(r, INT16_MIN, INT16_MAX).astype(np.int64), sat
+def quantise_array(x: np.ndarray, lsb: float) -> np.ndarray:
+    """``quantise`` on an array: int64 raw values, bit-identical element by element."""
+    r = x / lsb + np.copysign(0.5, x)
+    # astype truncates toward zero like int(); clipping first keeps the cast in range.
+    return np.clip(r, INT16_MIN, INT16_MAX).astype(np.int64)
+
+
+def saturated_array(x: np.ndarray, lsb: float) -> np.ndarray:
+    """Mask of the elements ``quantise`` would clip."""
+    r = x / lsb + np.copysign(0.5, x)
+    return (r >= INT16_MAX + 1) | (r <= INT16_MIN - 1)

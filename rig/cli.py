@@ -1,0 +1,101 @@
+"""Pieces the command-line entry points share: one-line errors, output paths, parameters."""
+
+__all__ = [
+    "CliError",
+    "Parser",
+    "add_param_args",
+    "check_output",
+    "positive_float",
+    "run_main",
+    "smc_params_from_args",
+    "write_json",
+]
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn
+
+from firmware_model.params import SmcParamError, SmcParams
+from firmware_model.smc_q15 import smc_init_q15
+
+
+class CliError(Exception):
+    """Bad input: the message names the problem and the fix; exit code 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: no usage block, a pointer to --help instead."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a number > 0")
+    return v
+
+
+def add_param_args(p: argparse.ArgumentParser) -> None:
+    """Controller parameter overrides (defaults: the paper's)."""
+    d = SmcParams()
+    g = p.add_argument_group("controller parameters (defaults: the paper's)")
+    g.add_argument("--zeta", type=float, default=d.zeta, help="surface slope, 1/s (0.1)")
+    g.add_argument("--k-sw", type=float, default=d.k_sw, help="switching gain K, N m (0.01)")
+    g.add_argument("--u-max", type=float, default=d.u_max, help="actuator limit, N m (0.5)")
+    g.add_argument(
+        "--phi", type=float, default=None, help="boundary-layer width, rad/s (off: sgn(S))"
+    )
+
+
+def smc_params_from_args(args: argparse.Namespace) -> SmcParams:
+    """Build and validate SmcParams; a bad set is a CliError naming the fix."""
+    p = SmcParams(zeta=args.zeta, k_sw=args.k_sw, u_max=args.u_max, phi=args.phi)
+    try:
+        smc_init_q15(p)
+    except SmcParamError as e:
+        raise CliError(f"controller parameters: {e}") from None
+    return p
+
+
+def check_output(path: Path | None, force: bool, what: str) -> None:
+    """Refuse an output path that exists (without --force) or cannot be written."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise CliError(f"{what} {path}: is a directory; give a file name")
+    if path.exists() and not force:
+        raise CliError(f"{what} {path}: already exists; choose another name or pass --force")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise CliError(f"{what} {path}: folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise CliError(f"{what} {path}: not writable; choose a writable location")
+
+
+def write_json(path: Path, obj: object) -> None:
+    """Write JSON atomically: a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def run_main(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None) -> int:
+    """Run ``main``; a CliError becomes one line on stderr and exit 2, never a traceback."""
+    try:
+        return main(argv)
+    except CliError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `... | head`: the reader left, nothing to report
+        return 0

@@ -1,0 +1,132 @@
+"""``python -m rig.simulate``: the offline closed loop, no bus.
+
+``--controller f64`` is the paper's set-up (float law on exact states);
+``--controller q15`` is the firmware step on sensors quantised exactly as the
+CAN rig quantises them, so a lock-step CAN run reproduces its trace bit for
+bit. ``--batch N`` runs N Monte Carlo instances vectorised; ``--ranges``
+prints the range instrumentation of the Q15 step.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rig.batch import run_batch_q15, sample_instances
+from rig.cli import (
+    CliError,
+    Parser,
+    add_param_args,
+    check_output,
+    positive_float,
+    run_main,
+    smc_params_from_args,
+    write_json,
+)
+from rig.closed_loop import metrics, run_f64, run_q15, write_trace_csv
+from rig.ranges import format_ranges, law_ranges
+
+PROG = "python -m rig.simulate"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--controller", choices=("q15", "f64"), default="q15")
+    p.add_argument("--duration", type=positive_float, default=15.0, help="seconds (15)")
+    p.add_argument("--trace", type=Path, help="write a per-tick CSV trace")
+    p.add_argument("--metrics", type=Path, help="write metrics JSON")
+    p.add_argument("--batch", type=int, default=0, metavar="N", help="run N instances (q15)")
+    p.add_argument(
+        "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
+    )
+    p.add_argument("--seed", type=int, default=1, help="batch random seed (1)")
+    p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    add_param_args(p)
+    return p
+
+
+def _batch(args: argparse.Namespace) -> int:
+    if args.controller != "q15":
+        raise CliError("--batch runs the q15 controller; drop --controller f64")
+    if args.trace is not None:
+        raise CliError("--trace writes one run; drop it with --batch")
+    if not 0 <= args.spread < 100:
+        raise CliError(f"--spread {args.spread}: must be in [0, 100)")
+    smc = smc_params_from_args(args)
+    smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
+    smcs = [smc] * len(smcs)
+    r = run_batch_q15(args.duration, smcs, plants, x0s)
+    summary: dict[str, object] = {
+        "instances": args.batch,
+        "spread_pct": args.spread,
+        "seed": args.seed,
+        "duration_s": args.duration,
+    }
+    for key in (
+        "theta1_mean",
+        "theta2_mean",
+        "u1_mean",
+        "u2_mean",
+        "phi1_mean",
+        "phi2_mean",
+        "phi_abs_max",
+        "output_saturations",
+    ):
+        v = np.asarray(getattr(r, key), dtype=float)
+        summary[key] = {
+            "mean": float(v.mean()),
+            "std": float(v.std()),
+            "min": float(v.min()),
+            "max": float(v.max()),
+        }
+    thd_final = np.abs(r.x_final[:, [1, 5]]).max(axis=1)
+    summary["theta_dot_final_abs_max"] = float(thd_final.max())
+    if args.metrics:
+        write_json(args.metrics, summary)
+    if not args.quiet:
+        print(
+            f"{args.batch} instances, +-{args.spread:g} % plant spread, seed {args.seed}, "
+            f"{args.duration:g} s"
+        )
+        print(f"{'metric':<20} {'mean':>12} {'std':>12} {'min':>12} {'max':>12}")
+        for key, v in summary.items():
+            if isinstance(v, dict):
+                print(
+                    f"{key:<20} {v['mean']:>12.4e} {v['std']:>12.4e} {v['min']:>12.4e} "
+                    f"{v['max']:>12.4e}"
+                )
+        print(f"largest |theta_dot| at the end: {summary['theta_dot_final_abs_max']:.3e} rad/s")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    check_output(args.trace, args.force, "--trace")
+    check_output(args.metrics, args.force, "--metrics")
+    if args.batch < 0:
+        raise CliError(f"--batch {args.batch}: must be >= 1")
+    if args.batch:
+        return _batch(args)
+    smc = smc_params_from_args(args)
+    run = run_q15 if args.controller == "q15" else run_f64
+    trace = run(args.duration, smc)
+    m = metrics(trace)
+    if args.trace:
+        write_trace_csv(trace, args.trace)
+    if args.metrics:
+        write_json(args.metrics, m)
+    if args.ranges:
+        if trace.raw is None:
+            raise CliError("--ranges instruments the q15 step; drop --controller f64")
+        print(format_ranges(law_ranges(trace, smc)))
+    if not args.quiet:
+        for k, v in m.items():
+            print(f"{k:<22} {v:.6e}" if isinstance(v, float) else f"{k:<22} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(PROG, main, None))

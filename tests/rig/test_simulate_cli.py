@@ -1,0 +1,85 @@
+"""``python -m rig.simulate`` as a user runs it: outputs, trace format, ranges, errors."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from rig.closed_loop import RAW_COLUMNS, TRACE_COLUMNS, run_q15
+from rig.simulate import main
+
+METRIC_KEYS = {"theta1_mean", "theta2_mean", "u1_mean", "u2_mean", "phi1_mean", "phi2_mean"}
+
+
+def test_q15_trace_and_metrics(tmp_path):
+    trace, met = tmp_path / "t.csv", tmp_path / "m.json"
+    assert main(["--duration", "0.5", "--trace", str(trace), "--metrics", str(met), "--quiet"]) == 0
+    rows = list(csv.reader(trace.open()))
+    assert tuple(rows[0]) == TRACE_COLUMNS + RAW_COLUMNS
+    assert len(rows) == 1 + 500
+    assert rows[1][0] == "0" and float(rows[1][1]) == pytest.approx(1e-3)
+    ref = run_q15(0.5)
+    # Every value reads back to the exact double the loop computed.
+    assert [float(v) for v in rows[-1][2:10]] == ref.x[-1].tolist()
+    assert [int(v) for v in rows[-1][12:]] == ref.raw[-1].tolist()
+    m = json.loads(met.read_text())
+    assert m.keys() >= METRIC_KEYS and m["ticks"] == 500 and "theta1_final" in m
+
+
+def test_f64_trace_has_no_raw_columns(tmp_path):
+    trace = tmp_path / "f.csv"
+    assert main(["--controller", "f64", "--duration", "0.1", "--trace", str(trace), "--quiet"]) == 0
+    assert tuple(trace.read_text().splitlines()[0].split(",")) == TRACE_COLUMNS
+
+
+def test_ranges_table(capsys):
+    assert main(["--duration", "0.3", "--ranges", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    for name in ("s_acc", "t_thd", "acc", "headroom", "q31_t", "q63_t"):
+        assert name in out
+
+
+def test_batch_summary(tmp_path, capsys):
+    met = tmp_path / "b.json"
+    assert main(["--batch", "8", "--duration", "0.2", "--metrics", str(met)]) == 0
+    m = json.loads(met.read_text())
+    assert m["instances"] == 8 and set(m["theta1_mean"]) == {"mean", "std", "min", "max"}
+    assert "8 instances" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--duration", "0"], "must be a number > 0"),
+        (["--duration", "-1"], "must be a number > 0"),
+        (["--controller", "q31"], "invalid choice"),
+        (["--u-max", "3"], "exceeds the torque full scale"),
+        (["--zeta", "0"], "zeta"),
+        (["--batch", "4", "--controller", "f64"], "--batch runs the q15"),
+        (["--trace", "/nonexistent-dir/t.csv"], "does not exist"),
+        (["--controller", "f64", "--ranges"], "drop --controller f64"),
+    ],
+)
+def test_bad_input_one_line_exit_2(args, words):
+    r = subprocess.run(
+        [sys.executable, "-m", "rig.simulate", *args], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 2, r.stderr
+    assert words in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_existing_output_kept_without_force(tmp_path):
+    met = tmp_path / "m.json"
+    met.write_text("keep me")
+    r = subprocess.run(
+        [sys.executable, "-m", "rig.simulate", "--duration", "0.1", "--metrics", str(met)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "already exists" in r.stderr and met.read_text() == "keep me"
+    assert main(["--duration", "0.1", "--metrics", str(met), "--force", "--quiet"]) == 0
+    assert json.loads(met.read_text())["ticks"] == 100

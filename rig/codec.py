@@ -47,6 +47,7 @@ import struct
 from enum import IntEnum
 from typing import NoReturn
 
+from firmware_model.formats import Q15_MAX, Q15_MIN
 from rig.e2e import DATA_ID_LISTS, SENSOR1_DATA_IDS, SENSOR2_DATA_IDS, TORQUE_DATA_IDS, profile2_crc
 
 TORQUE_ID = 0x100  # FW -> PLANT, 1 ms; below the sensors so it wins arbitration
@@ -107,7 +108,7 @@ _CONTROL = struct.Struct("<BBH4x")  # command, mode, seq, 4 reserved zero bytes
 
 _SENSOR_DATA_IDS = {1: SENSOR1_DATA_IDS, 2: SENSOR2_DATA_IDS}
 
-_INT16 = (-32768, 32767)
+_INT16 = (Q15_MIN, Q15_MAX)
 _UINT16 = (0, 65535)
 
 

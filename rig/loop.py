@@ -1,0 +1,424 @@
+"""The one module that owns the clock and the bus.
+
+Every loop here composes the same steps: receive -> decode/check (the node)
+-> step (the node) -> encode (the node) -> send. Nodes never see a bus or a
+clock; this module never computes physics or control.
+
+Lock-step (deterministic): the plant publishes tick n, the firmware answers
+it, the plant integrates with that answer. In one process the loop drives
+both nodes in turn; across processes the plant waits for the torque frame
+whose Tick field is n.
+
+Real-time: each node runs its own 1 kHz schedule on absolute deadlines
+(``due += period``, sleep until ``due``, as python-can's cyclic tasks do),
+records how late it woke, counts deadline misses and overruns, and never
+stretches dt: a late tick still integrates exactly 1 ms and the schedule
+catches up. The firmware runs half a period after the plant, so with no
+misses every torque answers the sensor frames of the same tick.
+"""
+
+__all__ = [
+    "DEADLINE_MISS_NS",
+    "PERIOD_NS",
+    "VIRTUAL_CHANNEL",
+    "BusOpenError",
+    "Port",
+    "Recorder",
+    "Schedule",
+    "lockstep_both",
+    "lockstep_firmware",
+    "lockstep_plant",
+    "open_bus",
+    "realtime_firmware",
+    "realtime_plant",
+]
+
+import contextlib
+import ctypes
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+import numpy as np
+
+from rig import codec
+from rig.nodes import FirmwareNode, PlantNode
+
+PERIOD_NS = 1_000_000  # the 1 kHz tick
+DEADLINE_MISS_NS = 500_000  # a tick that starts more than half a period late is a miss
+FW_PHASE_NS = PERIOD_NS // 2  # firmware deadlines sit between the plant's
+_PR_SET_TIMERSLACK = 29
+
+
+def _tight_timer_slack() -> None:
+    # Linux lets a sleep overshoot by the thread's timer slack (50 us by default); 1 ns
+    # makes time.sleep wake within ~20-40 us here, well inside the 150 us p99 target.
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+
+
+class Port:
+    """One node's side of a python-can bus: frames in and out, counted and logged.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        Any python-can bus (virtual, socketcan, pcan, ...).
+    logger : can.Listener or None
+        Receives every frame sent and received through this port.
+    """
+
+    def __init__(self, bus: can.BusABC, logger: can.Listener | None = None) -> None:
+        self.bus = bus
+        self.logger = logger
+        self.frames_tx = 0
+        self.frames_rx = 0
+        self.bits = 0  # worst-case stuffed bits of every frame through this port
+
+    def send(self, can_id: int, data: bytes) -> None:
+        msg = can.Message(
+            arbitration_id=can_id,
+            data=data,
+            is_extended_id=False,
+            check=False,
+            timestamp=time.time(),
+        )
+        self.bus.send(msg)
+        self.frames_tx += 1
+        self.bits += 55 + 10 * len(data)
+        if self.logger is not None:
+            self.logger.on_message_received(msg)
+
+    def recv(self, timeout: float) -> can.Message | None:
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return None
+        self.frames_rx += 1
+        self.bits += (80 if msg.is_extended_id else 55) + 10 * len(msg.data)
+        if self.logger is not None:
+            self.logger.on_message_received(msg)
+        return msg
+
+
+class Schedule:
+    """Absolute 1 kHz deadlines on ``perf_counter_ns``.
+
+    ``wait`` sleeps until the next deadline and returns how late it woke; the
+    deadline then advances by exactly one period, whatever the lateness.
+
+    Parameters
+    ----------
+    start_ns : int
+        First deadline, ``perf_counter_ns`` time.
+    catch_up : bool
+        After an overrun (a deadline already a full period past), True runs
+        the missed ticks back to back, as the plant must to keep simulated
+        time equal to wall time; False skips them, as a timer interrupt does:
+        the firmware then runs once, late, and resumes on the grid.
+    """
+
+    def __init__(self, start_ns: int, catch_up: bool, period_ns: int = PERIOD_NS) -> None:
+        _tight_timer_slack()
+        self.due = start_ns
+        self.period = period_ns
+        self.catch_up = catch_up
+        self.lateness: list[int] = []
+        self.overruns = 0  # deadlines that had passed a full period before the tick began
+        self.skipped = 0  # deadlines dropped (catch_up=False)
+
+    def wait(self, stop: threading.Event) -> int:
+        now = time.perf_counter_ns()
+        if now > self.due + self.period:
+            self.overruns += 1
+            if not self.catch_up:
+                missed = (now - self.due) // self.period
+                self.skipped += missed
+                self.due += missed * self.period
+        while now < self.due and not stop.is_set():
+            time.sleep(min(self.due - now, 50_000_000) / 1e9)
+            now = time.perf_counter_ns()
+        late = now - self.due
+        self.lateness.append(late)
+        self.due += self.period
+        return late
+
+    def stats(self) -> dict[str, float | int]:
+        lat = np.asarray(self.lateness, dtype=float) / 1000.0
+        if lat.size == 0:
+            lat = np.zeros(1)
+        return {
+            "lateness_us_p50": float(np.percentile(lat, 50)),
+            "lateness_us_p99": float(np.percentile(lat, 99)),
+            "lateness_us_max": float(lat.max()),
+            "deadline_misses": int((lat > DEADLINE_MISS_NS / 1000.0).sum()),
+            "overruns": self.overruns,
+            "skipped_ticks": self.skipped,
+        }
+
+
+class Recorder:
+    """Per-tick trace rows of the plant, in rig.closed_loop.Trace's layout."""
+
+    def __init__(self) -> None:
+        self.x: list[tuple[float, ...]] = []
+        self.raw: list[tuple[int, ...]] = []
+        self.latency_s: list[float] = []
+        self.sent_s: dict[int, float] = {}  # time.time() each tick's sensor frames went out
+
+    def row(self, plant: PlantNode, x: tuple[float, ...], sensed: tuple[int, ...]) -> None:
+        self.x.append(x)
+        self.raw.append((*sensed, *plant.applied))
+
+
+def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
+    r = plant.on_frame(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.data)
+    if r == 0:
+        sent = rec.sent_s.pop(plant.cmd_tick, None)
+        if sent is not None:
+            # The bus's receive timestamp (the kernel's, on SocketCAN): when the answer
+            # arrived, not when the plant's next deadline got round to reading it.
+            rec.latency_s.append(msg.timestamp - sent)
+    return r
+
+
+def _feed_fw(fw: FirmwareNode, msg: can.Message) -> int:
+    return fw.on_frame(
+        msg.arbitration_id,
+        msg.is_extended_id,
+        msg.is_remote_frame,
+        msg.is_error_frame,
+        bytes(msg.data),
+    )
+
+
+def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
+    frames = plant.sensor_frames()
+    rec.sent_s[plant.tick & 0xFFFF] = time.time()
+    for can_id, data in frames:
+        port.send(can_id, data)
+    return plant.sensed
+
+
+def lockstep_both(
+    plant: PlantNode,
+    fw: FirmwareNode,
+    pport: Port,
+    fport: Port,
+    n_ticks: int,
+    stop: threading.Event,
+    rec: Recorder,
+    progress: Callable[[int], None] | None = None,
+) -> int:
+    """Both nodes in this process, driven in turn: bit-identical to rig.simulate.
+
+    Returns the number of ticks run (fewer than n_ticks if stopped).
+    """
+    for n in range(n_ticks):
+        if stop.is_set():
+            return n
+        sensed = _publish(plant, pport, rec)
+        while (msg := fport.recv(0)) is not None:
+            _feed_fw(fw, msg)
+        for can_id, data in fw.tick():
+            fport.send(can_id, data)
+        while (msg := pport.recv(0)) is not None:
+            _feed_plant(plant, msg, rec)
+        rec.row(plant, plant.step(), sensed)
+        if progress is not None and n % 100 == 0:
+            progress(n)
+    return n_ticks
+
+
+def lockstep_plant(
+    plant: PlantNode,
+    port: Port,
+    n_ticks: int,
+    stop: threading.Event,
+    rec: Recorder,
+    answer_timeout: float,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[int, int]:
+    """The plant alone, against a firmware elsewhere: publish, wait for the answer, step.
+
+    Returns (ticks run, ticks whose answer did not come within answer_timeout s).
+    """
+    missing = 0
+    for n in range(n_ticks):
+        if stop.is_set():
+            return n, missing
+        sensed = _publish(plant, port, rec)
+        want = n & 0xFFFF
+        deadline = time.monotonic() + answer_timeout
+        answered = False
+        while not answered and not stop.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                missing += 1
+                break
+            msg = port.recv(min(left, 0.05))
+            if msg is not None and _feed_plant(plant, msg, rec) == 0:
+                answered = plant.cmd_tick == want
+        rec.row(plant, plant.step(), sensed)
+        if progress is not None and n % 100 == 0:
+            progress(n)
+    return n_ticks, missing
+
+
+def lockstep_firmware(
+    fw: FirmwareNode, port: Port, stop: threading.Event, idle_timeout: float
+) -> str:
+    """The firmware alone, event-driven: it ticks once both links have a fresh sample.
+
+    Runs until a RigControl STOP, ``stop``, or ``idle_timeout`` s without a frame.
+    Returns why it ended: "stop", "interrupted" or "idle".
+    """
+    last = time.monotonic()
+    while not stop.is_set():
+        msg = port.recv(0.05)
+        if msg is None:
+            if time.monotonic() - last > idle_timeout:
+                return "idle"
+            continue
+        last = time.monotonic()
+        if _is_stop(msg):
+            return "stop"
+        _feed_fw(fw, msg)
+        if fw.both_fresh():
+            for can_id, data in fw.tick():
+                port.send(can_id, data)
+    return "interrupted"
+
+
+def _is_stop(msg: can.Message) -> bool:
+    return (
+        msg.arbitration_id == codec.CONTROL_ID
+        and not msg.is_extended_id
+        and len(msg.data) == codec.DLC
+        and msg.data[0] == codec.RigCommand.STOP
+    )
+
+
+def realtime_plant(
+    plant: PlantNode,
+    port: Port,
+    n_ticks: int,
+    stop: threading.Event,
+    rec: Recorder,
+    sched: Schedule,
+    cpu_ns: list[int],
+    progress: Callable[[int], None] | None = None,
+) -> int:
+    """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
+    tick with the latest valid torque and publishes the new state's sensors."""
+    sensed = _publish(plant, port, rec)
+    for n in range(n_ticks):
+        sched.wait(stop)
+        if stop.is_set():
+            return n
+        c0 = time.thread_time_ns()
+        while (msg := port.recv(0)) is not None:
+            _feed_plant(plant, msg, rec)
+        rec.row(plant, plant.step(), sensed)
+        if n + 1 < n_ticks:
+            sensed = _publish(plant, port, rec)
+        cpu_ns.append(time.thread_time_ns() - c0)
+        if progress is not None and n % 100 == 0:
+            progress(n)
+    return n_ticks
+
+
+def realtime_firmware(
+    fw: FirmwareNode,
+    port: Port,
+    n_ticks: int | None,
+    stop: threading.Event,
+    sched: Schedule,
+    cpu_ns: list[int],
+) -> str:
+    """The firmware on its own 1 kHz schedule: drain the bus, tick, send the torque.
+
+    Runs n_ticks ticks (None: until a RigControl STOP or ``stop``).
+    """
+    n = 0
+    while n_ticks is None or n < n_ticks:
+        sched.wait(stop)
+        if stop.is_set():
+            return "interrupted"
+        c0 = time.thread_time_ns()
+        while (msg := port.recv(0)) is not None:
+            if _is_stop(msg):
+                return "stop"
+            _feed_fw(fw, msg)
+        for can_id, data in fw.tick():
+            port.send(can_id, data)
+        cpu_ns.append(time.thread_time_ns() - c0)
+        n += 1
+    return "done"
+
+
+class BusOpenError(Exception):
+    """The bus could not be opened; the message names the problem and the fix."""
+
+
+VIRTUAL_CHANNEL = "tlfm"
+
+
+def _socketcan_precheck(channel: str) -> None:
+    sysfs = f"/sys/class/net/{channel}"
+    try:
+        flags = int(Path(f"{sysfs}/flags").read_text(), 16)
+    except FileNotFoundError:
+        raise BusOpenError(
+            f"{channel}: no such CAN interface; create it with tools/vcan-up {channel}"
+        ) from None
+    except (OSError, ValueError):
+        return  # no sysfs to ask: let the socket say what is wrong
+    if not flags & 0x1:  # IFF_UP
+        raise BusOpenError(
+            f"{channel}: interface is down; bring it up with "
+            f"`ip link set up {channel}` (or tools/vcan-up {channel})"
+        )
+
+
+def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
+    """Open a python-can bus, turning every failure into one clear BusOpenError line."""
+    if interface not in can.interfaces.VALID_INTERFACES:
+        known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+        raise BusOpenError(f"unknown interface {interface!r}; python-can knows: {known}")
+    if interface == "virtual":
+        channel = channel or VIRTUAL_CHANNEL
+    elif not channel:
+        raise BusOpenError(
+            f"interface {interface} needs a channel: give -c/--channel (e.g. can0, PCAN_USBBUS1)"
+        )
+    kwargs: dict[str, object] = {"receive_own_messages": False}
+    if bitrate is not None and interface not in ("virtual", "socketcan"):
+        kwargs["bitrate"] = bitrate  # socketcan takes its bitrate from `ip link`
+    if interface == "socketcan":
+        _socketcan_precheck(str(channel))
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except OSError as e:
+        if e.errno == 97:  # EAFNOSUPPORT
+            raise BusOpenError(
+                "this kernel has no SocketCAN (AF_CAN not supported); use --interface virtual, "
+                "or run in a guest kernel: tools/vcan-vm -- python -m rig.run --iface vcan0"
+            ) from None
+        if e.errno == 19:  # ENODEV
+            raise BusOpenError(
+                f"{channel}: no such CAN interface; create it with tools/vcan-up {channel}"
+            ) from None
+        if e.errno in (1, 13):  # EPERM, EACCES
+            raise BusOpenError(
+                f"{channel}: permission denied opening the CAN socket; run as root or grant "
+                "CAP_NET_RAW"
+            ) from None
+        raise BusOpenError(f"{interface} {channel}: {e.strerror or e}") from None
+    except can.CanInterfaceNotImplementedError as e:
+        raise BusOpenError(
+            f"interface {interface}: {e} (is its driver/library installed?)"
+        ) from None
+    except (can.CanError, ValueError, TypeError) as e:
+        raise BusOpenError(f"interface {interface} channel {channel}: {e}") from None

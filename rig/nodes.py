@@ -1,0 +1,173 @@
+"""The two ECUs of the rig as bus-free, clock-free objects.
+
+``PlantNode`` is the HIL simulator: it publishes quantised sensor frames,
+checks the torque frames it receives, and integrates the plant with the
+latest valid torque (zero after ``watchdog_ticks`` ticks without one: the
+driver disables itself). ``FirmwareNode`` feeds received frames to the
+firmware model's ``fw_rx``, runs ``fw_tick`` and encodes the torque frame.
+
+Neither touches a bus or a clock: ``rig.loop`` owns both, and moves frames
+(``(can_id, data)`` pairs) between nodes and the bus.
+"""
+
+__all__ = ["FirmwareNode", "PlantNode", "PlantRxReason"]
+
+from enum import IntEnum
+
+from firmware_model.smc_q15 import SmcQ15
+from firmware_model.supervisor import (
+    N_REASONS,
+    REASON_NAMES,
+    RX_OK,
+    FwConfig,
+    fw_init,
+    fw_rx,
+    fw_status,
+    fw_tick,
+)
+from rig import codec
+from rig.plant_sim import PlantSim
+
+STATUS_EVERY = 100  # ticks: FwStatus goes out at 10 Hz (its GenMsgCycleTime)
+
+
+class PlantRxReason(IntEnum):
+    """Why the plant ignored or rejected a received frame."""
+
+    OK = 0
+    NOT_FOR_PLANT = 1  # not a torque frame (sensors, status, other traffic): ignored
+    WRONG_LENGTH = 2
+    BAD_CRC = 3
+    STALE = 4
+
+
+class PlantNode:
+    """HIL plant: sensor publisher, torque receiver, integrator.
+
+    Parameters
+    ----------
+    sim : PlantSim
+        The plant and its quantiser.
+    watchdog_ticks : int
+        Ticks without a valid torque frame after which the torque is zero.
+    """
+
+    def __init__(self, sim: PlantSim, watchdog_ticks: int = 3) -> None:
+        self.sim = sim
+        self.watchdog_ticks = watchdog_ticks
+        self.u1 = 0  # latest valid torque command, raw
+        self.u2 = 0
+        self.cmd_tick = -1  # Tick field of the latest valid torque frame
+        self.cmd_fault = 0
+        self.cmd_counter = -1
+        self.fresh = False
+        self.age = 0  # ticks since the latest valid torque frame
+        self.rx = [0] * len(PlantRxReason)
+        self.lost_frames = 0
+        self.driver_off_ticks = 0  # ticks integrated with zero torque by the watchdog
+        self.sensor_sat_frames = 0
+        self.sensed: tuple[int, ...] = (0,) * 6  # raw sensor values of the current tick
+        self.applied = (0, 0)  # raw torque held over the latest step
+
+    @property
+    def tick(self) -> int:
+        return self.sim.tick
+
+    def sensor_frames(self) -> tuple[tuple[int, bytes], tuple[int, bytes]]:
+        """The two sensor frames of the current tick (counter = tick mod 16)."""
+        th1, thd1, ph1, th2, thd2, ph2, sat1, sat2 = self.sim.sense()
+        self.sensed = (th1, thd1, ph1, th2, thd2, ph2)
+        c = self.sim.tick & 0x0F
+        self.sensor_sat_frames += sat1 + sat2
+        return (
+            (codec.SENSOR1_ID, codec.encode_sensor(1, c, th1, thd1, ph1, sat1)),
+            (codec.SENSOR2_ID, codec.encode_sensor(2, c, th2, thd2, ph2, sat2)),
+        )
+
+    def on_frame(self, can_id: int, is_extended: bool, is_remote: bool, data: bytes) -> int:
+        """Check a received frame; keep it if it is a valid torque command."""
+        if can_id != codec.TORQUE_ID or is_extended or is_remote:
+            self.rx[PlantRxReason.NOT_FOR_PLANT] += 1
+            return PlantRxReason.NOT_FOR_PLANT
+        if len(data) != codec.DLC:
+            self.rx[PlantRxReason.WRONG_LENGTH] += 1
+            return PlantRxReason.WRONG_LENGTH
+        if not codec.check_e2e(codec.TORQUE_ID, data):
+            self.rx[PlantRxReason.BAD_CRC] += 1
+            return PlantRxReason.BAD_CRC
+        counter, u1, u2, _s1, _s2, fault, tick = codec.decode_torque(data)
+        if counter == self.cmd_counter:
+            self.rx[PlantRxReason.STALE] += 1
+            return PlantRxReason.STALE
+        if self.cmd_counter >= 0:
+            self.lost_frames += ((counter - self.cmd_counter) & 0x0F) - 1
+        self.cmd_counter = counter
+        self.u1, self.u2, self.cmd_tick, self.cmd_fault = u1, u2, tick, fault
+        self.fresh = True
+        self.rx[PlantRxReason.OK] += 1
+        return PlantRxReason.OK
+
+    def step(self) -> tuple[float, ...]:
+        """Integrate one tick with the latest valid torque (or zero, by the watchdog)."""
+        self.age = 0 if self.fresh else self.age + 1
+        self.fresh = False
+        if self.age >= self.watchdog_ticks:
+            self.driver_off_ticks += 1
+            self.applied = (0, 0)
+        else:
+            self.applied = (self.u1, self.u2)
+        return self.sim.apply_raw(*self.applied)
+
+    @property
+    def e2e_errors(self) -> int:
+        return self.rx[PlantRxReason.BAD_CRC] + self.rx[PlantRxReason.STALE]
+
+
+class FirmwareNode:
+    """The firmware model behind a CAN interface.
+
+    Parameters
+    ----------
+    smc : SmcQ15
+        Controller instance (from ``smc_init_q15``).
+    cfg : FwConfig
+        Supervisor parameters.
+    """
+
+    def __init__(self, smc: SmcQ15, cfg: FwConfig | None = None) -> None:
+        self.fw = fw_init(cfg or FwConfig(), smc)
+        self.last = (0, 0, 0, 0, 0)
+
+    def on_frame(
+        self, can_id: int, is_extended: bool, is_remote: bool, is_error: bool, data: bytes
+    ) -> int:
+        """Pass a received frame to the firmware's checks (``fw_rx``)."""
+        if can_id == codec.TORQUE_ID or can_id == codec.STATUS_ID:
+            return RX_OK  # our own transmissions echoed by the bus: not input
+        return fw_rx(self.fw, can_id, is_extended, is_remote, is_error, data)
+
+    def both_fresh(self) -> bool:
+        """Both links delivered a good sample since the last tick (lock-step trigger)."""
+        return bool(self.fw.link1.fresh and self.fw.link2.fresh)
+
+    def tick(self) -> list[tuple[int, bytes]]:
+        """Run ``fw_tick`` and return the frames to send: torque, and status every 100 ticks."""
+        fw = self.fw
+        u1, u2, sat1, sat2, fault = fw_tick(fw)
+        self.last = (u1, u2, sat1, sat2, fault)
+        frames = [
+            (
+                codec.TORQUE_ID,
+                codec.encode_torque(
+                    fw.tx_counter, u1, u2, bool(sat1), bool(sat2), bool(fault), fw.seq
+                ),
+            )
+        ]
+        fw.tx_counter = (fw.tx_counter + 1) & 0x0F
+        if fw.ticks % STATUS_EVERY == 0:
+            frames.append((codec.STATUS_ID, codec.encode_status(*fw_status(fw))))
+        return frames
+
+    def rejects(self) -> dict[str, int]:
+        """Rejected frames by reason."""
+        return {REASON_NAMES[i]: self.fw.rejects[i] for i in range(1, N_REASONS)}

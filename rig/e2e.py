@@ -35,42 +35,18 @@ __all__ = [
     "profile2_crc",
 ]
 
-CRC8H2F_POLY = 0x2F  # x^8 + x^5 + x^3 + x^2 + x + 1, AUTOSAR Crc_CalculateCRC8H2F
-CRC8H2F_INIT = 0xFF
-CRC8H2F_XOR_OUT = 0xFF
-
-
-def _make_table(poly: int) -> bytes:
-    """256-entry MSB-first CRC8 table: ``table[i]`` is ``i`` pushed through 8 shifts."""
-    table = bytearray(256)
-    for i in range(256):
-        crc = i
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table[i] = crc
-    return bytes(table)
-
-
-# A bytes object: indexing yields an int and the whole table is one 256-byte block.
-CRC8H2F_TABLE: bytes = _make_table(CRC8H2F_POLY)
-
-
-def _data_id_list(frame_id: int) -> tuple[int, ...]:
-    """Profile 2 DataIDList of ``frame_id``; see the module docstring for the why."""
-    salt = sum(int(digit, 16) for digit in f"{frame_id:x}") & 0xF
-    return tuple(0x11 * counter ^ salt for counter in range(16))
-
-
-# Frame IDs repeated from rig.codec (which imports this module); a test keeps them equal.
-TORQUE_DATA_IDS: tuple[int, ...] = _data_id_list(0x100)  # TorqueCmd: 0x01, 0x10, 0x23, ...
-SENSOR1_DATA_IDS: tuple[int, ...] = _data_id_list(0x110)  # SensorLink1: 0x02, 0x13, 0x20, ...
-SENSOR2_DATA_IDS: tuple[int, ...] = _data_id_list(0x111)  # SensorLink2: 0x03, 0x12, 0x21, ...
-
-DATA_ID_LISTS: dict[int, tuple[int, ...]] = {
-    0x100: TORQUE_DATA_IDS,
-    0x110: SENSOR1_DATA_IDS,
-    0x111: SENSOR2_DATA_IDS,
-}
+# The firmware owns the wire protection (firmware_model.e2e_p2 is ported to C); the rig
+# uses the very same table and DataIDLists.
+from firmware_model.e2e_p2 import (
+    CRC8H2F_INIT,
+    CRC8H2F_POLY,
+    CRC8H2F_TABLE,
+    CRC8H2F_XOR_OUT,
+    DATA_ID_LISTS,
+    SENSOR1_DATA_IDS,
+    SENSOR2_DATA_IDS,
+    TORQUE_DATA_IDS,
+)
 
 
 def crc8_h2f(

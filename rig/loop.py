@@ -68,11 +68,16 @@ class Port:
         Any python-can bus (virtual, socketcan, pcan, ...).
     logger : can.Listener or None
         Receives every frame sent and received through this port.
+    channel : str or None
+        Channel name written into the log for the frames this port sends.
     """
 
-    def __init__(self, bus: can.BusABC, logger: can.Listener | None = None) -> None:
+    def __init__(
+        self, bus: can.BusABC, logger: can.Listener | None = None, channel: str | None = None
+    ) -> None:
         self.bus = bus
         self.logger = logger
+        self.channel = channel
         self.frames_tx = 0
         self.frames_rx = 0
         self.bits = 0  # worst-case stuffed bits of every frame through this port
@@ -84,6 +89,8 @@ class Port:
             is_extended_id=False,
             check=False,
             timestamp=time.time(),
+            channel=self.channel,
+            is_rx=False,
         )
         self.bus.send(msg)
         self.frames_tx += 1

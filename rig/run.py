@@ -43,6 +43,7 @@ from rig.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 from rig.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
+    VIRTUAL_CHANNEL,
     BusOpenError,
     Port,
     Recorder,
@@ -296,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
         fw = FirmwareNode(smc_init_q15(smc_params), cfg)
         logger = _open_logger(args.log)
         b = bus()
-        port = Port(b, logger)
+        port = Port(b, logger, channel or VIRTUAL_CHANNEL)
         try:
             m = _run_firmware_role(args, port, fw, stopper)
         finally:
@@ -317,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     child_metrics = None
     pbus = bus()
     logger = _open_logger(args.log)
-    pport = Port(pbus, logger)
+    pport = Port(pbus, logger, channel or VIRTUAL_CHANNEL)
     fbus = None
     fport = None
     cpu_plant: list[int] = []
@@ -331,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.role == "both" and not cross_process:
             fw_node = FirmwareNode(smc_init_q15(smc_params), cfg)
             fbus = bus()
-            fport = Port(fbus)
+            fport = Port(fbus, None, channel or VIRTUAL_CHANNEL)
         elif args.role == "both":
             mfile = tempfile.mkstemp(prefix="tlfm-fw-", suffix=".json")[1]
             child_metrics = Path(mfile)

@@ -1,0 +1,167 @@
+"""Firmware supervisor: frame checks, watchdog, state machine, recovery policies, fuzzing."""
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from firmware_model import supervisor as sv
+from firmware_model.params import PAPER_PARAMS
+from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
+from rig import codec
+
+
+def make_fw(**cfg) -> sv.Firmware:
+    return sv.fw_init(sv.FwConfig(**cfg), smc_init_q15(PAPER_PARAMS))
+
+
+def feed(fw, link, counter, th=100, thd=200, ph=3) -> int:
+    data = codec.encode_sensor(link, counter, th, thd, ph)
+    return sv.fw_rx(fw, codec.SENSOR_ID[link], False, False, False, data)
+
+
+def good_tick(fw, counter, values=(100, 200, 3)):
+    assert feed(fw, 1, counter & 15, *values) == sv.RX_OK
+    assert feed(fw, 2, counter & 15, *values) == sv.RX_OK
+    return sv.fw_tick(fw)
+
+
+def test_all_zero_start_is_init_with_zero_torque():
+    fw = make_fw()
+    assert sv.fw_tick(fw) == (0, 0, 0, 0, 0)
+    assert fw.state == sv.FW_INIT and fw.fault_code == sv.FAULT_NONE
+
+
+def test_run_steps_the_controller_on_the_received_samples():
+    fw = make_fw()
+    u1, u2, s1, s2, fault = good_tick(fw, 0, (500, -800, 12))
+    assert fw.state == sv.FW_RUN and fault == 0
+    ref = smc_step_q15(smc_init_q15(PAPER_PARAMS), 500, -800, 12, 500, -800, 12)
+    assert (u1, u2, s1, s2) == ref[:4]
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason"),
+    [
+        (lambda d: (0x7FF, False, False, False, d), sv.REJ_ID),
+        (lambda d: (0x110, True, False, False, d), sv.REJ_ID),
+        (lambda d: (0x110, False, True, False, d), sv.REJ_ID),
+        (lambda d: (0x110, False, False, True, d), sv.REJ_ID),
+        (lambda d: (0x110, False, False, False, d[:7]), sv.REJ_LEN),
+        (lambda d: (0x110, False, False, False, bytes([d[0] ^ 1]) + d[1:]), sv.REJ_CRC),
+        (lambda d: (0x111, False, False, False, d), sv.REJ_CRC),  # link 1's frame as link 2's
+    ],
+)
+def test_rejects_keep_the_last_good_sample(mutate, reason):
+    fw = make_fw()
+    good_tick(fw, 0, (100, 200, 3))
+    bad = codec.encode_sensor(1, 1, 9999, 9999, 9999)
+    assert sv.fw_rx(fw, *mutate(bad)) == reason
+    assert (fw.link1.th, fw.link1.thd, fw.link1.ph) == (100, 200, 3)
+    assert fw.rejects[reason] == 1 and fw.rx_rejected == 1
+
+
+def test_stale_counter_and_jump():
+    fw = make_fw()
+    good_tick(fw, 0)
+    assert feed(fw, 1, 0) == sv.REJ_STALE
+    assert feed(fw, 1, 4) == sv.RX_OK  # counters 1, 2, 3 lost
+    assert fw.lost_frames == 3 and fw.seq == 4
+
+
+@pytest.mark.parametrize("value", [(-32768, 0, 0), (0, 32767, 0), (0, 0, -32768)])
+def test_out_of_range_rejected_counter_taken(value):
+    fw = make_fw()
+    good_tick(fw, 0)
+    assert feed(fw, 1, 1, *value) == sv.REJ_RANGE
+    assert fw.link1.counter == 1 and fw.link1.th == 100
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_watchdog_trips_within_n_ticks(n):
+    fw = make_fw(watchdog_ticks=n)
+    good_tick(fw, 0)
+    for k in range(1, n):
+        assert feed(fw, 2, k) == sv.RX_OK  # link 2 alive, link 1 silent
+        assert sv.fw_tick(fw)[4] == 0 and fw.state == sv.FW_RUN
+    feed(fw, 2, n)
+    assert sv.fw_tick(fw) == (0, 0, 0, 0, 1)
+    assert fw.state == sv.FW_FAULT and fw.fault_code == sv.FAULT_SENSOR_TIMEOUT
+    assert fw.trips == 1 and fw.trip_tick == n + 1
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "code"),
+    [
+        (lambda d: bytes([d[0] ^ 0x80]) + d[1:], sv.FAULT_E2E_CRC),
+        (lambda d: d[:5], sv.FAULT_BAD_FRAME),
+    ],
+)
+def test_fault_code_names_the_last_rejection(corrupt, code):
+    fw = make_fw()
+    good_tick(fw, 0)
+    for k in range(1, 4):
+        sv.fw_rx(fw, 0x110, False, False, False, corrupt(codec.encode_sensor(1, k, 1, 1, 1)))
+        feed(fw, 2, k)
+        sv.fw_tick(fw)
+    assert fw.state == sv.FW_FAULT and fw.fault_code == code
+
+
+def test_latched_fault_needs_reset():
+    fw = make_fw(latch=True)
+    good_tick(fw, 0)
+    for _ in range(3):
+        sv.fw_tick(fw)
+    assert fw.state == sv.FW_FAULT
+    for k in range(1, 50):
+        assert good_tick(fw, k)[4] == 1
+    sv.fw_rx(fw, codec.CONTROL_ID, False, False, False, codec.encode_control(3, 1, 0))
+    assert sv.fw_tick(fw) == (0, 0, 0, 0, 0) and fw.state == sv.FW_INIT
+    assert good_tick(fw, 50)[4] == 0 and fw.state == sv.FW_RUN
+
+
+@pytest.mark.parametrize("m", [1, 10])
+def test_unlatched_fault_clears_after_m_good_ticks(m):
+    fw = make_fw(latch=False, clear_ticks=m)
+    good_tick(fw, 0)
+    for _ in range(3):
+        sv.fw_tick(fw)
+    assert fw.state == sv.FW_FAULT
+    for k in range(1, m):
+        assert good_tick(fw, k)[4] == 1
+    out = good_tick(fw, m)
+    assert fw.state == sv.FW_RUN and fw.fault_code == sv.FAULT_NONE and out[4] == 0
+    assert out[:2] != (0, 0)
+
+
+def test_config_limits():
+    with pytest.raises(ValueError, match="watchdog_ticks"):
+        make_fw(watchdog_ticks=0)
+    with pytest.raises(ValueError, match="clear_ticks"):
+        make_fw(clear_ticks=0)
+
+
+FRAMES = st.tuples(
+    st.one_of(
+        st.integers(0, 0x7FF), st.sampled_from([0x010, 0x110, 0x111]), st.integers(0, 2**29 - 1)
+    ),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.binary(min_size=0, max_size=8),
+)
+
+
+@given(st.lists(st.one_of(FRAMES, st.just("tick")), max_size=60), st.booleans())
+def test_fuzz_frames_never_break_the_firmware(events, latch):
+    """Arbitrary frames and ticks: no exception, torque within the limit, a valid state."""
+    fw = make_fw(latch=latch)
+    lim = fw.smc.link1.u_lim
+    for ev in events:
+        if ev == "tick":
+            u1, u2, *_ = sv.fw_tick(fw)
+            assert -lim <= u1 <= lim and -lim <= u2 <= lim
+        else:
+            can_id, ext, rtr, err, data = ev
+            assert sv.fw_rx(fw, can_id, ext, rtr, err, data) in range(sv.N_REASONS)
+        assert fw.state in (sv.FW_INIT, sv.FW_RUN, sv.FW_FAULT)
+        assert sum(fw.rejects) == fw.rx_rejected

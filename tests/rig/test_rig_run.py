@@ -1,0 +1,168 @@
+"""``python -m rig.run`` on python-can's virtual bus: determinism, real time, logs, errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+
+from rig import codec
+from rig.run import main as run_main
+from rig.simulate import main as sim_main
+
+REPO = Path(__file__).resolve().parents[2]
+DBC = REPO / "dbc" / "tlfm.dbc"
+REQUIRED = {
+    "ticks", "frames_tx", "frames_rx", "e2e_errors", "lost_frames", "deadline_misses",
+    "lateness_us_p50", "lateness_us_p99", "lateness_us_max", "latency_us_p50",
+    "latency_us_p99", "bus_load_percent", "theta1_final", "theta2_final", "phi_abs_max",
+}  # fmt: skip
+
+
+def rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rig.run", *args], capture_output=True, text=True,
+        timeout=timeout, cwd=REPO,
+    )  # fmt: skip
+
+
+@pytest.mark.slow
+def test_lockstep_trace_bit_identical_to_simulate(tmp_path):
+    """15 s over the bus, byte for byte the trace of rig.simulate --controller q15."""
+    a, b = tmp_path / "rig.csv", tmp_path / "sim.csv"
+    m = tmp_path / "m.json"
+    assert run_main(["--mode", "lockstep", "--trace", str(a), "--metrics", str(m), "--quiet"]) == 0
+    assert sim_main(["--controller", "q15", "--trace", str(b), "--quiet"]) == 0
+    assert a.read_bytes() == b.read_bytes()
+    met = json.loads(m.read_text())
+    assert met["ticks"] == 15000 and met["e2e_errors"] == 0 and met["lost_frames"] == 0
+    # 3 frames a tick plus FwStatus at 10 Hz; every frame sent was received once.
+    assert met["frames_tx"] == met["frames_rx"] == 3 * 15000 + 150
+    assert met["bus_load_percent"] == pytest.approx(40.635, abs=0.01)
+
+
+def test_realtime_run_settles_and_reports(tmp_path):
+    m = tmp_path / "m.json"
+    assert run_main(["--duration", "2", "--metrics", str(m), "--quiet"]) == 0
+    met = json.loads(m.read_text())
+    assert met.keys() >= REQUIRED
+    assert met["ticks"] == 2000 and met["mode"] == "realtime"
+    assert 1.8 < met["wall_s"] < 4.0
+    assert met["latency_us_p50"] > 0
+    if met["firmware"]["watchdog_trips"] == 0:
+        # On the sliding surface by 2 s, as offline (0.0423 rad), up to the one-tick
+        # jitter of which torque a late tick used.
+        assert abs(met["theta1_final"] - 0.0423) < 0.002
+    else:
+        # A stall of the shared machine long enough to trip the 3-tick watchdog: the
+        # metrics must say so, and the latched safe state must have zeroed the torque.
+        assert met["deadline_misses"] > 0 and met["firmware"]["state"] == "FAULT"
+
+
+@pytest.mark.parametrize("ext", [".log", ".asc", ".blf", ".csv"])
+def test_log_readable_by_python_can(tmp_path, ext):
+    log, m = tmp_path / f"run{ext}", tmp_path / "m.json"
+    assert run_main(["--mode", "lockstep", "--duration", "0.2", "--log", str(log),
+                     "--metrics", str(m), "--quiet"]) == 0  # fmt: skip
+    msgs = list(can.LogReader(str(log)))
+    met = json.loads(m.read_text())
+    # The plant's port logs what it sends (sensors) and receives (torque, status).
+    assert len(msgs) == 3 * 200 + 2
+    ids = {msg.arbitration_id for msg in msgs}
+    assert ids == {codec.SENSOR1_ID, codec.SENSOR2_ID, codec.TORQUE_ID, codec.STATUS_ID}
+    assert met["frames_tx"] == met["frames_rx"]
+    for msg in msgs:
+        if msg.arbitration_id != codec.STATUS_ID:
+            assert codec.check_e2e(msg.arbitration_id, bytes(msg.data))
+
+
+@pytest.mark.parametrize("ext", [".log", ".asc"])
+def test_log_replays_intact_with_can_player(tmp_path, ext):
+    log = tmp_path / f"run{ext}"
+    assert run_main(["--mode", "lockstep", "--duration", "0.05", "--log", str(log), "--quiet"]) == 0
+    want = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log))]
+    # python -m can.player itself runs: the same replay onto a bus in another process.
+    r = subprocess.run([sys.executable, "-m", "can.player", "-i", "virtual", "-c", "replay",
+                        "--ignore-timestamps", str(log)], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    # And in-process, what can.player does (LogReader + send) arrives intact.
+    with can.Bus(interface="virtual", channel="replay-t") as tx, \
+            can.Bus(interface="virtual", channel="replay-t") as rx:  # fmt: skip
+        for msg in can.LogReader(str(log)):
+            tx.send(msg)
+        got = []
+        while (m := rx.recv(0)) is not None:
+            got.append((m.arbitration_id, bytes(m.data)))
+    assert got == want
+
+
+def test_candump_format_log_decodes_with_cantools(tmp_path):
+    """python-can's .log is candump -L format; cantools decode reads it against our DBC."""
+    log = tmp_path / "run.log"
+    assert run_main(["--mode", "lockstep", "--duration", "0.02", "--log", str(log), "--quiet"]) == 0
+    lines = log.read_text().splitlines()
+    assert lines[0].startswith("(") and "#" in lines[0]  # (ts) channel ID#DATA
+    r = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", str(DBC)],
+        input=log.read_text(), capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count(" ::") == len(lines)  # one decoded message per frame
+    assert "error" not in r.stdout.lower()
+    assert r.stdout.count("SensorLink1(") == r.stdout.count("TorqueCmd(") == 20
+    assert "SensorLink1_ThetaDot" in r.stdout and "TorqueCmd_U1" in r.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["-i", "nosuchbus"], "unknown interface 'nosuchbus'"),
+        (["-i", "pcan"], "needs a channel"),
+        (["--iface", "vcan0"], "vcan0"),
+        (["--duration", "0"], "must be a number > 0"),
+        (["--duration", "-2"], "must be a number > 0"),
+        (["--mode", "fast"], "invalid choice"),
+        (["--role", "gateway"], "invalid choice"),
+        (["--dbc", "/nonexistent.dbc"], "--dbc"),
+        (["--u-max", "5"], "exceeds the torque full scale"),
+        (["--k-sw", "0"], "k_sw"),
+        (["--log", "/nonexistent-dir/x.log"], "does not exist"),
+        (["--log", "x.pcap"], "unknown log format"),
+        (["--watchdog", "0"], "--watchdog"),
+        (["--bitrate", "0"], "--bitrate"),
+    ],
+)
+def test_bad_input_one_line_exit_2(args, words):
+    r = rig(*args, "--duration", "0.1") if "--duration" not in args else rig(*args)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert words in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_no_socketcan_message_names_the_alternatives():
+    if Path("/sys/class/net/vcan0").exists():
+        pytest.skip("this kernel has vcan0")
+    r = rig("--iface", "vcan0", "--duration", "0.1")
+    assert r.returncode == 2
+    assert "tools/vcan-up" in r.stderr or "tools/vcan-vm" in r.stderr
+
+
+def test_dbc_that_disagrees_is_refused(tmp_path):
+    bad = tmp_path / "bad.dbc"
+    bad.write_text(DBC.read_text().replace("(0.0001220703125,0)", "(0.0001,0)", 1))
+    r = rig("--dbc", str(bad), "--duration", "0.1")
+    assert r.returncode == 2 and "factor" in r.stderr.lower() and "Traceback" not in r.stderr
+    gone = tmp_path / "gone.dbc"
+    gone.write_text("\n".join(ln for ln in DBC.read_text().splitlines() if "TorqueCmd" not in ln))
+    r = rig("--dbc", str(gone), "--duration", "0.1")
+    assert r.returncode == 2 and "TorqueCmd" in r.stderr
+
+
+def test_existing_outputs_are_never_overwritten(tmp_path):
+    log = tmp_path / "x.log"
+    log.write_text("precious")
+    r = rig("--log", str(log), "--duration", "0.1")
+    assert r.returncode == 2 and "already exists" in r.stderr and log.read_text() == "precious"

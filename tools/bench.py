@@ -1,0 +1,223 @@
+"""Benchmarks: print numbers, never pass or fail.
+
+``python tools/bench.py`` measures, side by side in one run on this machine:
+
+* one scalar Q15 step (both links), one f64 step, one plant RK4 step;
+* a 15 s closed loop (Q15 and f64) against a plain-Python float loop of the
+  same system written inline (the yardstick);
+* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s;
+* the CAN rig on python-can's virtual bus: a 15 s lock-step run (x real
+  time), a real-time run (lateness, deadline misses, CPU per tick) next to
+  python-can's own thread-based 1 ms cyclic task, and the codec per frame
+  against plain cantools.
+
+``--quick`` shortens the long rows; ``--json FILE`` also writes the numbers.
+"""
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import can
+import numpy as np
+
+from firmware_model.params import PAPER_PARAMS
+from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
+from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
+from rig.batch import run_batch_q15, sample_instances
+from rig.closed_loop import run_f64, run_q15
+from rig.codec_bench import codec_bench
+from rig.plant_sim import PlantSim
+
+
+def per_call_us(fn: Callable[[], object], number: int, repeat: int = 5) -> float:
+    """Best of ``repeat`` runs of ``number`` calls, in microseconds per call."""
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        for _ in range(number):
+            fn()
+        best = min(best, time.perf_counter() - t)
+    return best / number * 1e6
+
+
+def best_s(fn: Callable[[], object], repeat: int = 3) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def plain_float_loop(n: int = 15000) -> float:
+    """The same system as a bare Python float loop: the law, RK4, no structure at all."""
+    b, k, zeta, ks, dt = 1.99, 6.4 * math.pi, 0.1, 0.01, 1e-3
+    links = [[0.0, 0.1, 0.0, 0.0, 0.099, 0.00195], [0.0, 0.1, 0.0, 0.0, 0.092, 0.00933]]
+    acc = 0.0
+    for _ in range(n):
+        for s in links:
+            th, thd, ph, phd, je, jl = s
+            sv = thd + zeta * th
+            u = b * thd - k * ph - je * zeta * thd - ks * ((sv > 0) - (sv < 0))
+
+            def f(thd: float, ph: float, je: float = je, jl: float = jl, u: float = u):
+                return -b / je * thd + k / je * ph + u / je, (
+                    b / je * thd - k * (1 / je + 1 / jl) * ph - u / je
+                )
+
+            a1, c1 = f(thd, ph)
+            a2, c2 = f(thd + dt / 2 * a1, ph + dt / 2 * phd)
+            a3, c3 = f(thd + dt / 2 * a2, ph + dt / 2 * (phd + dt / 2 * c1))
+            a4, c4 = f(thd + dt * a3, ph + dt * (phd + dt / 2 * c2))
+            s[0] = th + dt / 6 * (
+                thd + 2 * (thd + dt / 2 * a1) + 2 * (thd + dt / 2 * a2) + thd + dt * a3
+            )
+            s[1] = thd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+            s[2] = ph + dt / 6 * (
+                phd + 2 * (phd + dt / 2 * c1) + 2 * (phd + dt / 2 * c2) + phd + dt * c3
+            )
+            s[3] = phd + dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4)
+        acc += links[0][0]
+    return acc
+
+
+def cyclic_task_lateness(seconds: float) -> dict[str, float]:
+    """python-can's own 1 ms cyclic task on the virtual bus, lateness per frame."""
+    with (
+        can.Bus(interface="virtual", channel="bench-cyclic") as tx,
+        can.Bus(interface="virtual", channel="bench-cyclic") as rx,
+    ):
+        msg = can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False)
+        task = tx.send_periodic(msg, 0.001)
+        stamps = []
+        end = time.time() + seconds
+        while time.time() < end:
+            m = rx.recv(0.1)
+            if m is not None:
+                stamps.append(m.timestamp)
+        task.stop()
+    t = np.asarray(stamps[10:])
+    k = np.arange(t.size)
+    late = t - k * 1e-3
+    late = (late - late.min()) * 1e6  # relative to the earliest-aligned grid
+    return {
+        "p50": float(np.percentile(late, 50)),
+        "p99": float(np.percentile(late, 99)),
+        "max": float(late.max()),
+        "frames": int(t.size),
+    }
+
+
+def rig_row(args: list[str]) -> dict:
+    from rig.run import main
+
+    out = Path("/tmp") / f"tlfm-bench-{time.time_ns()}.json"
+    main([*args, "--metrics", str(out), "--quiet"])
+    m = json.loads(out.read_text())
+    out.unlink()
+    return m
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python tools/bench.py", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="shorter batch and real-time rows")
+    p.add_argument("--json", type=Path, help="also write the numbers to this file")
+    p.add_argument("--skip-rig", action="store_true", help="only the model rows")
+    a = p.parse_args(argv)
+    res: dict[str, object] = {}
+
+    s = smc_init_q15(PAPER_PARAMS)
+    res["q15_step_us"] = per_call_us(lambda: smc_step_q15(s, 120, 819, 5, 110, 800, -7), 50_000)
+    f = smc_init_f64(PAPER_PARAMS)
+    res["f64_step_us"] = per_call_us(
+        lambda: smc_step_f64(f, 0.01, 0.1, 1e-5, 0.01, 0.1, 0.0), 50_000
+    )
+    plant = PlantSim()
+    res["plant_rk4_step_us"] = per_call_us(lambda: plant.apply_si(0.01, -0.01), 20_000)
+    res["loop_q15_15s_s"] = best_s(lambda: run_q15(15.0))
+    res["loop_f64_15s_s"] = best_s(lambda: run_f64(15.0))
+    res["loop_plain_float_15s_s"] = best_s(plain_float_loop)
+    print(f"{'row':<44} {'value':>12}  unit")
+    print(f"{'scalar Q15 step, both links':<44} {res['q15_step_us']:>12.2f}  us")
+    print(f"{'f64 step, both links':<44} {res['f64_step_us']:>12.2f}  us")
+    print(f"{'plant RK4 step, both links':<44} {res['plant_rk4_step_us']:>12.2f}  us")
+    print(f"{'15 s closed loop, Q15 (rig.simulate)':<44} {res['loop_q15_15s_s']:>12.3f}  s")
+    print(f"{'15 s closed loop, f64':<44} {res['loop_f64_15s_s']:>12.3f}  s")
+    plain = res["loop_plain_float_15s_s"]
+    print(f"{'15 s plain-Python float loop (yardstick)':<44} {plain:>12.3f}  s")
+    ratio = res["loop_q15_15s_s"] / res["loop_plain_float_15s_s"]
+    print(f"{'  Q15 loop / plain float loop':<44} {ratio:>12.2f}  x")
+
+    n_inst, ticks = 10_000, (3000 if a.quick else 15_000)
+    smcs, plants, x0s = sample_instances(n_inst, 2.0, seed=1)
+    t0 = time.perf_counter()
+    run_batch_q15(1e-3, smcs, plants, x0s)  # set-up cost alone (init of 10,000 instances)
+    setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run_batch_q15(ticks * 1e-3, smcs, plants, x0s)
+    el = time.perf_counter() - t0 - setup
+    res["batch_instance_ticks_per_s"] = n_inst * ticks / el
+    res["batch_setup_s"] = setup
+    rate = res["batch_instance_ticks_per_s"] / 1e6
+    print(f"{f'batch, N={n_inst}, {ticks} ticks':<44} {rate:>12.2f}  M instance-ticks/s")
+    print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
+
+    if not a.skip_rig:
+        c = codec_bench()
+        res["codec"] = c
+        for frame in ("sensor", "torque"):
+            ours, theirs = c[frame]["ours_us"], c[frame]["cantools_us"]
+            print(
+                f"{f'codec, {frame} frame, ours / cantools':<44} {ours:>6.2f} / {theirs:5.2f}  us"
+            )
+        ls = rig_row(["--mode", "lockstep", "--duration", "15"])
+        res["rig_lockstep"] = {k: ls[k] for k in ("wall_s", "realtime_factor")}
+        print(f"{'rig lock-step 15 s, virtual bus':<44} {ls['wall_s']:>12.3f}  s wall")
+        print(f"{'  x real time':<44} {ls['realtime_factor']:>12.1f}  x")
+        dur = "5" if a.quick else "15"
+        rt = rig_row(["--mode", "realtime", "--duration", dur])
+        keys = (
+            "lateness_us_p50",
+            "lateness_us_p99",
+            "lateness_us_max",
+            "deadline_misses",
+            "ticks",
+            "cpu_us_per_tick_plant",
+            "cpu_us_per_tick_firmware",
+            "latency_us_p50",
+            "latency_us_p99",
+        )
+        res["rig_realtime"] = {k: rt[k] for k in keys}
+        miss_pct = 100.0 * rt["deadline_misses"] / (2 * rt["ticks"])
+        print(
+            f"{f'rig real-time {dur} s: lateness p50/p99/max':<44} "
+            f"{rt['lateness_us_p50']:.0f} / {rt['lateness_us_p99']:.0f} / "
+            f"{rt['lateness_us_max']:.0f}  us"
+        )
+        print(f"{'  deadline misses (> 500 us), both nodes':<44} {miss_pct:>12.3f}  % of ticks")
+        cpu = rt["cpu_us_per_tick_plant"] + rt["cpu_us_per_tick_firmware"]
+        print(f"{'  CPU per tick, plant + firmware':<44} {cpu:>12.1f}  us")
+        print(
+            f"{'  latency sensor -> torque p50/p99':<44} "
+            f"{rt['latency_us_p50']:.0f} / {rt['latency_us_p99']:.0f}  us"
+        )
+        cy = cyclic_task_lateness(5.0 if a.quick else 15.0)
+        res["python_can_cyclic_task"] = cy
+        print(
+            f"{'python-can cyclic task: lateness p50/p99/max':<44} "
+            f"{cy['p50']:.0f} / {cy['p99']:.0f} / {cy['max']:.0f}  us"
+        )
+    if a.json:
+        a.json.write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

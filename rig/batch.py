@@ -12,6 +12,8 @@ to a scalar ``rig.closed_loop.run_q15`` with the same parameters (tested).
 __all__ = ["BatchResult", "NumpyOps", "run_batch_q15", "sample_instances"]
 
 import ctypes
+import itertools
+import multiprocessing
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -117,11 +119,19 @@ def run_batch_q15(
     x0s: list[tuple[float, ...]],
     dt: float = DT,
     record: bool = False,
+    workers: int = 1,
 ) -> BatchResult:
-    """Run N = len(smcs) Q15 closed loops in lock-step on arrays of shape (2, N)."""
+    """Run N = len(smcs) Q15 closed loops in lock-step on arrays of shape (2, N).
+
+    ``workers`` > 1 splits the instances over that many processes (each
+    instance is independent, so the results are the same bit for bit); the
+    arithmetic is memory-bound, so a second core nearly doubles the rate.
+    """
     n_inst = len(smcs)
     if not (len(plants) == len(x0s) == n_inst):
         raise ValueError("smcs, plants and x0s must have the same length")
+    if workers > 1 and n_inst >= 2 * workers:
+        return _run_parallel(duration, smcs, plants, x0s, dt, record, workers)
     _keep_freed_memory_in_heap()
     c, boundary = _stack_links(smcs)
     arr = np.array
@@ -166,3 +176,33 @@ def run_batch_q15(
         output_saturations=sats,
         x_history=hist,
     )
+
+
+def _run_chunk(job: tuple) -> BatchResult:
+    return run_batch_q15(*job)
+
+
+def _run_parallel(
+    duration: float,
+    smcs: list[SmcParams],
+    plants: list[PlantParams],
+    x0s: list[tuple[float, ...]],
+    dt: float,
+    record: bool,
+    workers: int,
+) -> BatchResult:
+    bounds = np.linspace(0, len(smcs), workers + 1).astype(int)
+    jobs = [
+        (duration, smcs[a:b], plants[a:b], x0s[a:b], dt, record)
+        for a, b in itertools.pairwise(bounds)
+    ]
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        parts = pool.map(_run_chunk, jobs)
+    merged = {}
+    for f in fields(BatchResult):
+        vals = [getattr(r, f.name) for r in parts]
+        if vals[0] is None:
+            merged[f.name] = None
+        else:
+            merged[f.name] = np.concatenate(vals, axis=-1 if f.name == "x_history" else 0)
+    return BatchResult(**merged)

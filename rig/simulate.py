@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
     )
     p.add_argument("--seed", type=int, default=1, help="batch random seed (1)")
+    p.add_argument("--workers", type=int, default=1, help="batch processes (1)")
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -58,7 +59,7 @@ def _batch(args: argparse.Namespace) -> int:
     smc = smc_params_from_args(args)
     smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
     smcs = [smc] * len(smcs)
-    r = run_batch_q15(args.duration, smcs, plants, x0s)
+    r = run_batch_q15(args.duration, smcs, plants, x0s, workers=max(1, args.workers))
     summary: dict[str, object] = {
         "instances": args.batch,
         "spread_pct": args.spread,

@@ -160,13 +160,15 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     run_batch_q15(1e-3, smcs, plants, x0s)  # set-up cost alone (init of 10,000 instances)
     setup = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    run_batch_q15(ticks * 1e-3, smcs, plants, x0s)
-    el = time.perf_counter() - t0 - setup
-    res["batch_instance_ticks_per_s"] = n_inst * ticks / el
     res["batch_setup_s"] = setup
-    rate = res["batch_instance_ticks_per_s"] / 1e6
-    print(f"{f'batch, N={n_inst}, {ticks} ticks':<44} {rate:>12.2f}  M instance-ticks/s")
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        run_batch_q15(ticks * 1e-3, smcs, plants, x0s, workers=workers)
+        el = time.perf_counter() - t0 - setup
+        res[f"batch_instance_ticks_per_s_{workers}w"] = n_inst * ticks / el
+        rate = n_inst * ticks / el / 1e6
+        label = f"batch, N={n_inst}, {ticks} ticks, {workers} process{'es' * (workers > 1)}"
+        print(f"{label:<44} {rate:>12.2f}  M instance-ticks/s")
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
 
     if not a.skip_rig:

@@ -1,0 +1,253 @@
+/**
+ * @file fw.c
+ * @brief Firmware supervisor (C twin of firmware_model/supervisor.py).
+ *
+ * One statement per Python line, in the same order and with the same names;
+ * the Python's "& U32" / "& U16" wraps are the C types' own unsigned wraps.
+ */
+#include "fw.h"
+
+#include <stddef.h>
+
+#include "e2e_p2.h"
+
+#define U16 0xFFFFu
+
+/* Fault code reported when the watchdog trips after frames of this reason. */
+static const uint8_t FAULT_OF_REJECT[N_REASONS] = {
+    FAULT_SENSOR_TIMEOUT, /* RX_OK: nothing was rejected, frames simply stopped */
+    FAULT_BAD_FRAME,      /* REJ_ID */
+    FAULT_BAD_FRAME,      /* REJ_LEN */
+    FAULT_E2E_CRC,        /* REJ_CRC */
+    FAULT_E2E_SEQUENCE,   /* REJ_STALE */
+    FAULT_SENSOR_RANGE,   /* REJ_RANGE */
+};
+
+int fw_config_check(const fw_config_t *cfg)
+{
+    if (cfg->watchdog_ticks < 1u) { /* 1..255: the upper bound is the type's */
+        return -1;
+    }
+    if (cfg->clear_ticks < 1u) { /* 1..65535: the upper bound is the type's */
+        return -1;
+    }
+    return 0;
+}
+
+static void link_reset(fw_link_t *lk)
+{
+    lk->counter = -1;
+    lk->th = 0;
+    lk->thd = 0;
+    lk->ph = 0;
+    lk->valid = 0u;
+    lk->fresh = 0u;
+    lk->age = 0u;
+    lk->last_reject = RX_OK;
+}
+
+int fw_init(fw_t *fw, const fw_config_t *cfg, const smc_q15_t *smc)
+{
+    uint32_t i;
+
+    if (fw_config_check(cfg) != 0) {
+        return -1;
+    }
+    fw->cfg = *cfg;
+    fw->smc = *smc;
+    fw->state = FW_INIT;
+    fw->fault_code = FAULT_NONE;
+    link_reset(&fw->link1);
+    link_reset(&fw->link2);
+    fw->seq = 0u;
+    fw->tx_counter = 0u;
+    fw->good_ticks = 0u;
+    fw->reset_request = 0u;
+    fw->ticks = 0u;
+    fw->rx_ok = 0u;
+    fw->rx_rejected = 0u;
+    for (i = 0u; i < N_REASONS; i++) {
+        fw->rejects[i] = 0u;
+    }
+    fw->lost_frames = 0u;
+    fw->trips = 0u;
+    fw->trip_tick = 0u;
+    return 0;
+}
+
+void fw_reset(fw_t *fw)
+{
+    fw->state = FW_INIT;
+    fw->fault_code = FAULT_NONE;
+    link_reset(&fw->link1);
+    link_reset(&fw->link2);
+    fw->seq = 0u;
+    fw->good_ticks = 0u;
+    fw->reset_request = 0u;
+    fw->ticks = 0u;
+    smc_reset_q15(&fw->smc);
+}
+
+static uint8_t reject(fw_t *fw, fw_link_t *lk, uint8_t reason)
+{
+    fw->rejects[reason] = fw->rejects[reason] + 1u; /* uint32_t, wraps */
+    fw->rx_rejected = fw->rx_rejected + 1u;         /* uint32_t, wraps */
+    if (lk != NULL) {
+        lk->last_reject = reason;
+    }
+    return reason;
+}
+
+/* Little-endian int16 from two bytes, sign-extended explicitly (no implementation-defined
+ * conversion of a uint16_t above 32767 to int16_t). */
+static q15_t s16(uint8_t lo, uint8_t hi)
+{
+    const uint16_t v = (uint16_t)(lo | (hi << 8)); /* uint16_t */
+    return (q15_t)((v ^ 0x8000) - 0x8000);         /* int16_t */
+}
+
+uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool is_error,
+              const uint8_t *data, uint8_t len)
+{
+    fw_link_t *lk;
+    const uint8_t *ids;
+    uint8_t counter;
+    uint8_t delta;
+    q15_t th;
+    q15_t thd;
+    q15_t ph;
+
+    if (is_extended || is_remote || is_error) {
+        return reject(fw, NULL, REJ_ID);
+    }
+    if (can_id == CONTROL_ID) {
+        if (len != FRAME_LEN) {
+            return reject(fw, NULL, REJ_LEN);
+        }
+        if (data[0] == CMD_RESET) {
+            fw->reset_request = 1u;
+        }
+        return RX_OK;
+    }
+    if (can_id == SENSOR1_ID) {
+        lk = &fw->link1;
+        ids = SENSOR1_DATA_IDS;
+    } else if (can_id == SENSOR2_ID) {
+        lk = &fw->link2;
+        ids = SENSOR2_DATA_IDS;
+    } else {
+        return reject(fw, NULL, REJ_ID);
+    }
+    if (len != FRAME_LEN) {
+        return reject(fw, lk, REJ_LEN);
+    }
+    if (e2e_p2_crc(data, ids) != data[0]) {
+        return reject(fw, lk, REJ_CRC);
+    }
+    counter = (uint8_t)(data[1] & 0x0Fu);
+    if (counter == lk->counter) {
+        return reject(fw, lk, REJ_STALE);
+    }
+    delta = 1u;
+    if (lk->counter >= 0) {
+        delta = (uint8_t)((counter - (uint32_t)lk->counter) & 0x0Fu); /* 1 in sequence, k > 1 after k - 1 losses */
+        fw->lost_frames = fw->lost_frames + delta - 1u;               /* uint32_t, wraps */
+    }
+    if (lk == &fw->link1) {
+        fw->seq = (lk->counter >= 0) ? (uint16_t)(fw->seq + delta) : counter; /* uint16_t, wraps */
+    }
+    lk->counter = (int8_t)counter;
+    th = s16(data[2], data[3]);
+    thd = s16(data[4], data[5]);
+    ph = s16(data[6], data[7]);
+    if (th == INT16_MIN_Q15 || th == INT16_MAX_Q15 || thd == INT16_MIN_Q15 || thd == INT16_MAX_Q15) {
+        return reject(fw, lk, REJ_RANGE);
+    }
+    if (ph == INT16_MIN_Q15 || ph == INT16_MAX_Q15) {
+        return reject(fw, lk, REJ_RANGE);
+    }
+    lk->th = th;
+    lk->thd = thd;
+    lk->ph = ph;
+    lk->valid = 1u;
+    lk->fresh = 1u;
+    lk->last_reject = RX_OK;
+    fw->rx_ok = fw->rx_ok + 1u; /* uint32_t, wraps */
+    return RX_OK;
+}
+
+static void age(fw_link_t *lk)
+{
+    if (lk->fresh) {
+        lk->age = 0u;
+    } else if (lk->age < U16) {
+        lk->age = (uint16_t)(lk->age + 1u);
+    }
+}
+
+void fw_tick(fw_t *fw, fw_out_t *out)
+{
+    uint8_t both_fresh;
+    uint8_t n;
+    const fw_link_t *starving;
+    const fw_link_t *l1;
+    const fw_link_t *l2;
+    smc_out_q15_t r;
+
+    if (fw->reset_request) {
+        fw_reset(fw);
+    }
+    fw->ticks = fw->ticks + 1u; /* uint32_t, wraps */
+    age(&fw->link1);
+    age(&fw->link2);
+    both_fresh = (uint8_t)(fw->link1.fresh & fw->link2.fresh);
+    fw->link1.fresh = 0u;
+    fw->link2.fresh = 0u;
+    n = fw->cfg.watchdog_ticks;
+    if (fw->state == FW_INIT && fw->link1.valid && fw->link2.valid) {
+        fw->state = FW_RUN;
+    }
+    if (fw->state == FW_RUN && (fw->link1.age >= n || fw->link2.age >= n)) {
+        starving = (fw->link1.age >= n) ? &fw->link1 : &fw->link2;
+        fw->state = FW_FAULT;
+        fw->fault_code = FAULT_OF_REJECT[starving->last_reject];
+        fw->trips = fw->trips + 1u; /* uint32_t, wraps */
+        fw->trip_tick = fw->ticks;
+        fw->good_ticks = 0u;
+    } else if (fw->state == FW_FAULT && !fw->cfg.latch) {
+        fw->good_ticks = both_fresh ? (uint16_t)(fw->good_ticks + 1u) : 0u; /* < clear_ticks <= 65535 */
+        if (fw->good_ticks >= fw->cfg.clear_ticks) {
+            fw->state = FW_RUN;
+            fw->fault_code = FAULT_NONE;
+            fw->good_ticks = 0u;
+        }
+    }
+    if (fw->state != FW_RUN) {
+        out->u1 = 0;
+        out->u2 = 0;
+        out->sat1 = 0u;
+        out->sat2 = 0u;
+        out->fault = (fw->state == FW_FAULT) ? 1u : 0u;
+        return;
+    }
+    l1 = &fw->link1;
+    l2 = &fw->link2;
+    smc_step_q15(&fw->smc, l1->th, l1->thd, l1->ph, l2->th, l2->thd, l2->ph, &r);
+    out->u1 = r.u1;
+    out->u2 = r.u2;
+    out->sat1 = r.sat1;
+    out->sat2 = r.sat2;
+    out->fault = 0u;
+}
+
+void fw_status(const fw_t *fw, fw_status_t *st)
+{
+    const uint8_t sat = (fw->smc.sat_count < 0xFFu) ? (uint8_t)fw->smc.sat_count : 0xFFu;
+
+    st->state = fw->state;
+    st->fault_code = fw->fault_code;
+    st->rx_ok = (uint16_t)(fw->rx_ok & U16);
+    st->rx_rejected = (uint16_t)(fw->rx_rejected & U16);
+    st->ticks = (uint16_t)(fw->ticks & U16);
+    st->sat_count = sat;
+}

@@ -1,0 +1,63 @@
+/**
+ * @file fw_node.h
+ * @brief The firmware behind a CAN interface: C twin of rig/nodes.py FirmwareNode.
+ *
+ * Bus-free and clock-free: frames in (fw_node_on_frame), frames out
+ * (fw_node_tick). The torque and status frames are packed by the code that
+ * cantools generated from dbc/tlfm.dbc (generated/tlfm.c, raw integer
+ * fields, no floats) and protected with the E2E profile 2 CRC of e2e_p2.c.
+ * Whoever owns the bus and the clock (sil_node.c on Linux, the ISRs on a
+ * target) moves the frames.
+ */
+#ifndef FW_NODE_H
+#define FW_NODE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "fw.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define TORQUE_ID 0x100u   /**< TorqueCmd, FW -> PLANT, every tick */
+#define STATUS_ID 0x300u   /**< FwStatus, FW -> RIG, every STATUS_EVERY ticks */
+#define STATUS_EVERY 100u  /**< ticks: FwStatus goes out at 10 Hz (its GenMsgCycleTime) */
+#define FW_NODE_MAX_FRAMES 2u
+
+/** One classic CAN frame to send (11-bit ID, data frame). */
+typedef struct {
+    uint32_t id;
+    uint8_t len;
+    uint8_t data[8];
+} fw_frame_t;
+
+/**
+ * @brief Pass a received frame to fw_rx, ignoring our own transmissions echoed by the bus.
+ * @return RX_OK or the REJ_* reason
+ */
+uint8_t fw_node_on_frame(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote,
+                         bool is_error, const uint8_t *data, uint8_t len);
+
+/**
+ * @brief Both links delivered a good sample since the last tick (the lock-step trigger).
+ */
+bool fw_node_both_fresh(const fw_t *fw);
+
+/**
+ * @brief Run fw_tick and build the frames to send: torque, and status every STATUS_EVERY ticks.
+ * @param[out] out     what fw_tick returned
+ * @param[out] frames  FW_NODE_MAX_FRAMES slots
+ * @return number of frames written (1 or 2)
+ *
+ * The torque frame's counter is fw->tx_counter (then advanced, wrapping 15 to
+ * 0) and its Tick field fw->seq, as in FirmwareNode.tick.
+ */
+uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRAMES]);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* FW_NODE_H */

@@ -1,0 +1,66 @@
+# C twin of firmware_model/: build, bit-exact vector test, shared library for ctypes, SIL node.
+#
+#   make -C firmware_model/c            all: runners, library, sil_node
+#   make -C firmware_model/c test       build plain and -fsanitize=undefined,address, run every vector
+#   make -C firmware_model/c lib        build/libtlfm_fw.so (tests/firmware_model/test_c_twin.py)
+#   make -C firmware_model/c sil        build/sil_node (Linux SocketCAN)
+#   make -C firmware_model/c generated  regenerate generated/ from dbc/tlfm.dbc with cantools
+#   make -C firmware_model/c clean
+#
+# Outputs go to build/ (git-ignored). BUILD=dir puts them elsewhere.
+
+ifeq ($(origin CC),default)
+CC := gcc
+endif
+BUILD ?= build
+CANTOOLS ?= cantools
+
+STD := -std=c99
+WARN := -Wall -Wextra -Wconversion -Wsign-conversion -Werror
+CFLAGS ?= -O2 -g
+SANFLAGS := -O1 -g -fsanitize=undefined,address -fno-sanitize-recover=all -fno-omit-frame-pointer
+ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS)
+
+# The firmware proper (what is ported) and the DBC codec cantools generated.
+FW_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c generated/tlfm.c
+FW_HDR := q15.h smc_q15.h e2e_p2.h fw.h fw_node.h generated/tlfm.h smc_gains_paper.h
+VECTORS := $(sort $(wildcard vectors/*.txt))
+
+.PHONY: all lib test sil generated clean
+
+all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san $(BUILD)/libtlfm_fw.so $(BUILD)/sil_node
+
+lib: $(BUILD)/libtlfm_fw.so
+
+sil: $(BUILD)/sil_node
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/vector_runner: test/vector_runner.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -o $@ test/vector_runner.c $(FW_SRC)
+
+$(BUILD)/vector_runner_san: test/vector_runner.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(CC) $(STD) $(WARN) $(SANFLAGS) -o $@ test/vector_runner.c $(FW_SRC)
+
+$(BUILD)/libtlfm_fw.so: test/abi.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ test/abi.c $(FW_SRC)
+
+$(BUILD)/sil_node: sil_node.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -o $@ sil_node.c $(FW_SRC)
+
+test: $(BUILD)/vector_runner $(BUILD)/vector_runner_san
+	@echo "== vectors, plain build ($(CFLAGS))"
+	$(BUILD)/vector_runner $(VECTORS)
+	@echo "== vectors, -fsanitize=undefined,address"
+	UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ASAN_OPTIONS=detect_leaks=1 \
+		$(BUILD)/vector_runner_san $(VECTORS)
+
+# The committed generated/ must be byte-identical to this (date line aside, see
+# tests/firmware_model/test_c_generated.py).
+generated:
+	$(CANTOOLS) generate_c_source ../../dbc/tlfm.dbc --database-name tlfm \
+		--no-floating-point-numbers --node FW -o generated
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,421 @@
+/**
+ * @file vector_runner.c
+ * @brief Replays the golden vectors (vectors/NAME.txt) against the C twin; every output must be equal.
+ *
+ * Usage: vector_runner FILE...
+ *
+ * The format is documented in tools/export_vectors.py: a header line
+ * "TLFMVEC <version> <name> <records>", '#' comments, and one record per
+ * line, a tag and whitespace-separated decimal integers. No parser library:
+ * fgets, strtok and strtoll. Prints the records checked per file and tag and
+ * the first mismatches; exits 1 on any mismatch or malformed line, 2 on a
+ * usage or I/O error.
+ */
+#include <errno.h>
+#include <inttypes.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "../fw.h"
+#include "../fw_node.h"
+#include "../q15.h"
+#include "../smc_gains_paper.h"
+#include "../smc_q15.h"
+
+#define FORMAT_VERSION 1L
+#define MAX_TOKENS 64
+#define MAX_LINE 2048
+#define MAX_REPORTED 10
+#define N_TAGS 9
+
+static const char TAGS[N_TAGS] = {'P', 'G', 'H', 'L', 'S', 'E', 'W', 'R', 'T'};
+
+typedef struct {
+    const char *path;
+    long line;
+    long records;
+    long by_tag[N_TAGS];
+    long mismatches;
+    long errors;
+    smc_q15_t smc;
+    bool have_smc;
+    fw_t fw;
+    bool have_fw;
+} run_t;
+
+static long g_reported;
+
+static int tag_index(char tag)
+{
+    int i;
+    for (i = 0; i < N_TAGS; i++) {
+        if (TAGS[i] == tag) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+static void fail(run_t *r, const char *what, long long expected, long long got)
+{
+    r->mismatches++;
+    if (g_reported < MAX_REPORTED) {
+        fprintf(stderr, "%s:%ld: %s: expected %lld, got %lld\n", r->path, r->line, what, expected,
+                got);
+    }
+    g_reported++;
+}
+
+static void error(run_t *r, const char *what)
+{
+    r->errors++;
+    fprintf(stderr, "%s:%ld: malformed record: %s\n", r->path, r->line, what);
+}
+
+#define CHECK(r, what, expected, got) \
+    do { \
+        if ((long long)(expected) != (long long)(got)) { \
+            fail((r), (what), (long long)(expected), (long long)(got)); \
+        } \
+    } while (0)
+
+/* Parse tokens[0..n) as decimal integers into v; false on any non-number. */
+static bool parse_ints(char **tok, int n, long long *v)
+{
+    int i;
+    for (i = 0; i < n; i++) {
+        char *end;
+        errno = 0;
+        v[i] = strtoll(tok[i], &end, 10);
+        if (errno != 0 || end == tok[i] || *end != '\0') {
+            return false;
+        }
+    }
+    return true;
+}
+
+static void read_link(const long long *v, smc_link_q15_t *c)
+{
+    c->thd_fract = (q15_t)v[0];
+    c->thd_rshift = (uint8_t)v[1];
+    c->ph_fract = (q15_t)v[2];
+    c->ph_rshift = (uint8_t)v[3];
+    c->zeta_fract = (q15_t)v[4];
+    c->zeta_lshift = (uint8_t)v[5];
+    c->zeta_rshift = (uint8_t)v[6];
+    c->k_sw = (q15_t)v[7];
+    c->u_lim = (q15_t)v[8];
+    c->bl_fract = (q15_t)v[9];
+    c->bl_rshift = (uint8_t)v[10];
+}
+
+static bool link_equal(const smc_link_q15_t *a, const smc_link_q15_t *b)
+{
+    return a->thd_fract == b->thd_fract && a->thd_rshift == b->thd_rshift &&
+           a->ph_fract == b->ph_fract && a->ph_rshift == b->ph_rshift &&
+           a->zeta_fract == b->zeta_fract && a->zeta_lshift == b->zeta_lshift &&
+           a->zeta_rshift == b->zeta_rshift && a->k_sw == b->k_sw && a->u_lim == b->u_lim &&
+           a->bl_fract == b->bl_fract && a->bl_rshift == b->bl_rshift;
+}
+
+static void rec_prim(run_t *r, char **tok, int n)
+{
+    long long v[4];
+    const char *op = tok[0];
+    long long got;
+    int nargs;
+
+    if (n < 3 || n > 5 || !parse_ints(tok + 1, n - 1, v)) {
+        error(r, "P op args... expected");
+        return;
+    }
+    nargs = n - 2;
+    if (strcmp(op, "ssat") == 0 && nargs == 2) {
+        got = ssat((q31_t)v[0], (uint32_t)v[1]);
+    } else if (strcmp(op, "clip") == 0 && nargs == 3) {
+        got = clip((q31_t)v[0], (q31_t)v[1], (q31_t)v[2]);
+    } else if (strcmp(op, "clip_q63") == 0 && nargs == 3) {
+        got = clip_q63((q63_t)v[0], (q63_t)v[1], (q63_t)v[2]);
+    } else if (strcmp(op, "add_q15") == 0 && nargs == 2) {
+        got = add_q15((q15_t)v[0], (q15_t)v[1]);
+    } else if (strcmp(op, "sub_q15") == 0 && nargs == 2) {
+        got = sub_q15((q15_t)v[0], (q15_t)v[1]);
+    } else if (strcmp(op, "mult_q15") == 0 && nargs == 2) {
+        got = mult_q15((q15_t)v[0], (q15_t)v[1]);
+    } else if (strcmp(op, "scale_q15") == 0 && nargs == 3) {
+        got = scale_q15((q15_t)v[0], (q15_t)v[1], (int32_t)v[2]);
+    } else if (strcmp(op, "shift_q15") == 0 && nargs == 2) {
+        got = shift_q15((q15_t)v[0], (int32_t)v[1]);
+    } else if (strcmp(op, "negate_q15") == 0 && nargs == 1) {
+        got = negate_q15((q15_t)v[0]);
+    } else if (strcmp(op, "abs_q15") == 0 && nargs == 1) {
+        got = abs_q15((q15_t)v[0]);
+    } else if (strcmp(op, "sign") == 0 && nargs == 1) {
+        got = sign((q63_t)v[0]);
+    } else {
+        error(r, "unknown primitive or wrong argument count");
+        return;
+    }
+    CHECK(r, op, v[nargs], got);
+}
+
+static void rec_gains(run_t *r, char **tok, int n)
+{
+    long long v[25];
+    if (n != 25 || !parse_ints(tok, n, v)) {
+        error(r, "G boundary ticks sat_count link1[11] link2[11]");
+        return;
+    }
+    r->smc.boundary = v[0] != 0;
+    r->smc.ticks = (uint32_t)v[1];
+    r->smc.sat_count = (uint16_t)v[2];
+    read_link(v + 3, &r->smc.link1);
+    read_link(v + 14, &r->smc.link2);
+    r->have_smc = true;
+}
+
+static void rec_header_gains(run_t *r)
+{
+    static const smc_q15_t paper = SMC_GAINS_PAPER;
+    if (!r->have_smc) {
+        error(r, "H before G");
+        return;
+    }
+    CHECK(r, "SMC_GAINS_PAPER.link1", 1, link_equal(&paper.link1, &r->smc.link1));
+    CHECK(r, "SMC_GAINS_PAPER.link2", 1, link_equal(&paper.link2, &r->smc.link2));
+    CHECK(r, "SMC_GAINS_PAPER.boundary", r->smc.boundary, paper.boundary);
+}
+
+static void rec_law(run_t *r, char **tok, int n)
+{
+    long long v[13];
+    smc_law_out_q15_t o;
+    if (n != 13 || !parse_ints(tok, n, v) || !r->have_smc || (v[0] != 1 && v[0] != 2)) {
+        error(r, "L link th thd ph u sgn_s s_zeta s_acc sw k_term t_thd t_ph acc (after G)");
+        return;
+    }
+    smc_law_q15(v[0] == 1 ? &r->smc.link1 : &r->smc.link2, r->smc.boundary, (q15_t)v[1],
+                (q15_t)v[2], (q15_t)v[3], &o);
+    CHECK(r, "law u", v[4], o.u);
+    CHECK(r, "law sgn_s", v[5], o.sgn_s);
+    CHECK(r, "law s_zeta", v[6], o.s_zeta);
+    CHECK(r, "law s_acc", v[7], o.s_acc);
+    CHECK(r, "law sw", v[8], o.sw);
+    CHECK(r, "law k_term", v[9], o.k_term);
+    CHECK(r, "law t_thd", v[10], o.t_thd);
+    CHECK(r, "law t_ph", v[11], o.t_ph);
+    CHECK(r, "law acc", v[12], o.acc);
+}
+
+static void rec_step(run_t *r, char **tok, int n)
+{
+    long long v[12];
+    smc_out_q15_t o;
+    if (n != 12 || !parse_ints(tok, n, v) || !r->have_smc) {
+        error(r, "S th1 thd1 ph1 th2 thd2 ph2 u1 u2 sat1 sat2 sgn1 sgn2 (after G)");
+        return;
+    }
+    smc_step_q15(&r->smc, (q15_t)v[0], (q15_t)v[1], (q15_t)v[2], (q15_t)v[3], (q15_t)v[4],
+                 (q15_t)v[5], &o);
+    CHECK(r, "step u1", v[6], o.u1);
+    CHECK(r, "step u2", v[7], o.u2);
+    CHECK(r, "step sat1", v[8], o.sat1);
+    CHECK(r, "step sat2", v[9], o.sat2);
+    CHECK(r, "step sgn1", v[10], o.sgn1);
+    CHECK(r, "step sgn2", v[11], o.sgn2);
+}
+
+static void rec_state(run_t *r, char **tok, int n)
+{
+    long long v[2];
+    if (n != 2 || !parse_ints(tok, n, v) || !r->have_smc) {
+        error(r, "E ticks sat_count (after G)");
+        return;
+    }
+    CHECK(r, "smc ticks", v[0], r->smc.ticks);
+    CHECK(r, "smc sat_count", v[1], r->smc.sat_count);
+}
+
+static void rec_firmware(run_t *r, char **tok, int n)
+{
+    long long v[3];
+    fw_config_t cfg;
+    if (n != 3 || !parse_ints(tok, n, v) || !r->have_smc) {
+        error(r, "W watchdog_ticks latch clear_ticks (after G)");
+        return;
+    }
+    cfg.watchdog_ticks = (uint8_t)v[0];
+    cfg.latch = v[1] != 0;
+    cfg.clear_ticks = (uint16_t)v[2];
+    CHECK(r, "fw_init", 0, fw_init(&r->fw, &cfg, &r->smc));
+    r->have_fw = true;
+}
+
+static void rec_rx(run_t *r, char **tok, int n)
+{
+    long long v[16];
+    uint8_t data[8];
+    long long len;
+    int i;
+    if (n < 6 || n > 14 || !parse_ints(tok, n, v) || !r->have_fw) {
+        error(r, "R can_id is_extended is_remote is_error len data[len] result (after W)");
+        return;
+    }
+    len = v[4];
+    if (len < 0 || len > 8 || n != 6 + len) {
+        error(r, "R: len does not match the data bytes");
+        return;
+    }
+    for (i = 0; i < len; i++) {
+        data[i] = (uint8_t)v[5 + i];
+    }
+    CHECK(r, "fw_rx result", v[5 + len],
+          fw_rx(&r->fw, (uint32_t)v[0], v[1] != 0, v[2] != 0, v[3] != 0, data, (uint8_t)len));
+}
+
+static void rec_tick(run_t *r, char **tok, int n)
+{
+    long long v[MAX_TOKENS];
+    fw_out_t o;
+    fw_status_t st;
+    fw_frame_t frames[FW_NODE_MAX_FRAMES];
+    uint32_t nframes;
+    uint32_t k;
+    int i;
+    if (n < 17 || !parse_ints(tok, n, v) || !r->have_fw || v[16] < 1 ||
+        v[16] > (long long)FW_NODE_MAX_FRAMES || n != 17 + 10 * v[16]) {
+        error(r, "T outputs[5] status[6] internal[5] nframes (id len data[8])* (after W)");
+        return;
+    }
+    nframes = fw_node_tick(&r->fw, &o, frames);
+    fw_status(&r->fw, &st);
+    CHECK(r, "tick u1", v[0], o.u1);
+    CHECK(r, "tick u2", v[1], o.u2);
+    CHECK(r, "tick sat1", v[2], o.sat1);
+    CHECK(r, "tick sat2", v[3], o.sat2);
+    CHECK(r, "tick fault", v[4], o.fault);
+    CHECK(r, "status state", v[5], st.state);
+    CHECK(r, "status fault_code", v[6], st.fault_code);
+    CHECK(r, "status rx_ok", v[7], st.rx_ok);
+    CHECK(r, "status rx_rejected", v[8], st.rx_rejected);
+    CHECK(r, "status ticks", v[9], st.ticks);
+    CHECK(r, "status sat_count", v[10], st.sat_count);
+    CHECK(r, "fw seq", v[11], r->fw.seq);
+    CHECK(r, "fw lost_frames", v[12], r->fw.lost_frames);
+    CHECK(r, "fw trips", v[13], r->fw.trips);
+    CHECK(r, "fw trip_tick", v[14], r->fw.trip_tick);
+    CHECK(r, "fw tx_counter", v[15], r->fw.tx_counter);
+    CHECK(r, "frames", v[16], nframes);
+    for (k = 0u; k < nframes && (long long)k < v[16]; k++) {
+        const long long *f = v + 17 + 10 * k;
+        CHECK(r, "frame id", f[0], frames[k].id);
+        CHECK(r, "frame len", f[1], frames[k].len);
+        for (i = 0; i < 8; i++) {
+            CHECK(r, "frame byte", f[2 + i], frames[k].data[i]);
+        }
+    }
+}
+
+static int run_file(const char *path, long *total_records, long *total_bad)
+{
+    char buf[MAX_LINE];
+    char *tok[MAX_TOKENS];
+    run_t r;
+    FILE *f;
+    char name[64];
+    long version = 0;
+    long declared = -1;
+    int i;
+
+    memset(&r, 0, sizeof r);
+    r.path = path;
+    f = fopen(path, "r");
+    if (f == NULL) {
+        fprintf(stderr, "%s: %s\n", path, strerror(errno));
+        return 2;
+    }
+    if (fgets(buf, sizeof buf, f) == NULL ||
+        sscanf(buf, "TLFMVEC %ld %63s %ld", &version, name, &declared) != 3 ||
+        version != FORMAT_VERSION) {
+        fprintf(stderr, "%s:1: not a TLFMVEC %ld file\n", path, FORMAT_VERSION);
+        fclose(f);
+        return 2;
+    }
+    r.line = 1;
+    while (fgets(buf, sizeof buf, f) != NULL) {
+        int n = 0;
+        int t;
+        char *p;
+        r.line++;
+        if (strchr(buf, '\n') == NULL && !feof(f)) {
+            error(&r, "line too long");
+            break;
+        }
+        if (buf[0] == '#' || buf[0] == '\n') {
+            continue;
+        }
+        for (p = strtok(buf, " \t\r\n"); p != NULL && n < MAX_TOKENS; p = strtok(NULL, " \t\r\n")) {
+            tok[n++] = p;
+        }
+        if (n == 0) {
+            continue;
+        }
+        t = tag_index(tok[0][0]);
+        if (t < 0 || tok[0][1] != '\0') {
+            error(&r, "unknown tag");
+            continue;
+        }
+        r.records++;
+        r.by_tag[t]++;
+        switch (tok[0][0]) {
+        case 'P': rec_prim(&r, tok + 1, n - 1); break;
+        case 'G': rec_gains(&r, tok + 1, n - 1); break;
+        case 'H': rec_header_gains(&r); break;
+        case 'L': rec_law(&r, tok + 1, n - 1); break;
+        case 'S': rec_step(&r, tok + 1, n - 1); break;
+        case 'E': rec_state(&r, tok + 1, n - 1); break;
+        case 'W': rec_firmware(&r, tok + 1, n - 1); break;
+        case 'R': rec_rx(&r, tok + 1, n - 1); break;
+        default: rec_tick(&r, tok + 1, n - 1); break;
+        }
+    }
+    fclose(f);
+    if (r.records != declared) {
+        fprintf(stderr, "%s: header declares %ld records, file has %ld\n", path, declared,
+                r.records);
+        r.errors++;
+    }
+    printf("%-28s %6ld records:", name, r.records);
+    for (i = 0; i < N_TAGS; i++) {
+        if (r.by_tag[i] != 0) {
+            printf(" %c %ld", TAGS[i], r.by_tag[i]);
+        }
+    }
+    printf("; %ld mismatches%s\n", r.mismatches, r.errors ? ", MALFORMED" : "");
+    *total_records += r.records;
+    *total_bad += r.mismatches + r.errors;
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    long total = 0;
+    long bad = 0;
+    int i;
+
+    if (argc < 2) {
+        fprintf(stderr, "usage: %s VECTOR_FILE...\n", argv[0]);
+        return 2;
+    }
+    for (i = 1; i < argc; i++) {
+        if (run_file(argv[i], &total, &bad) != 0) {
+            return 2;
+        }
+    }
+    printf("total: %ld records in %d files, %ld mismatches: %s\n", total, argc - 1, bad,
+           bad == 0 ? "PASS (bit-exact)" : "FAIL");
+    return bad == 0 ? 0 : 1;
+}

@@ -458,7 +458,7 @@ def edge_smc() -> VectorFile:
         s = smc_init_q15(SmcParams(phi=phi))
         vf.comment(f"phi = {phi!r} rad/s: bl_fract {s.link1.bl_fract} >> {s.link1.bl_rshift}")
         vf.gains(s)
-        for target, th, thd in _find_sw(s.link1, sw_targets):
+        for _target, th, thd in _find_sw(s.link1, sw_targets):
             for ph in (0, 100, -100):
                 vf.law(1, th, thd, ph)
             vf.step(th, thd, 0, th, thd, 0)

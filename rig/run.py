@@ -100,6 +100,7 @@ class Stopper:
     def __init__(self) -> None:
         self.event = threading.Event()
         self.signum = 0
+        self.at = 0.0  # perf_counter() when the signal came
 
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -107,7 +108,12 @@ class Stopper:
 
     def _handler(self, signum: int, _frame: object) -> None:
         self.signum = signum
+        self.at = time.perf_counter()
         self.event.set()
+
+    def stop_ms(self) -> float | None:
+        """Milliseconds from the signal to now (the loops have returned), if one came."""
+        return (time.perf_counter() - self.at) * 1000.0 if self.signum else None
 
     @property
     def exit_code(self) -> int:
@@ -300,6 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         port = Port(b, logger, channel or VIRTUAL_CHANNEL)
         try:
             m = _run_firmware_role(args, port, fw, stopper)
+            m["stop_latency_ms"] = stopper.stop_ms()
         finally:
             b.shutdown()
             if logger is not None:
@@ -376,6 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     except can.CanError as e:
         error = f"bus error during the run: {e}"
     finally:
+        stop_ms = stopper.stop_ms()
         status.stop()
         with contextlib.suppress(can.CanError):
             if args.role == "plant" or child is not None:
@@ -415,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
             _merge_child(m, cm)
         child_metrics.unlink(missing_ok=True)
     m["interrupted"] = bool(stopper.signum)
+    m["stop_latency_ms"] = stop_ms
     if error:
         m["error"] = error
     trace = _trace(rec)
@@ -495,6 +504,7 @@ def _plant_metrics(
         "e2e_errors": plant.e2e_errors,
         "lost_frames": plant.lost_frames + missing,
         "unanswered_ticks": missing,
+        "logged_frames": pport.frames_tx + pport.frames_rx if pport.logger is not None else 0,
         "driver_off_ticks": plant.driver_off_ticks,
         "sensor_saturated_frames": plant.sensor_sat_frames,
         "deadline_misses": 0,

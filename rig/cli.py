@@ -69,7 +69,11 @@ def smc_params_from_args(args: argparse.Namespace) -> SmcParams:
 
 
 def check_output(path: Path | None, force: bool, what: str) -> None:
-    """Refuse an output path that exists (without --force) or cannot be written."""
+    """Refuse an output path that exists (without --force) or cannot be written.
+
+    Writability is tried, not guessed: root passes every permission check, yet
+    cannot create files in /proc or on a read-only mount.
+    """
     if path is None:
         return
     if path.is_dir():
@@ -79,8 +83,18 @@ def check_output(path: Path | None, force: bool, what: str) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise CliError(f"{what} {path}: folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise CliError(f"{what} {path}: not writable; choose a writable location")
+    try:
+        if path.exists():
+            with open(path, "ab"):
+                pass
+        else:
+            with open(path, "xb"):
+                pass
+            path.unlink()
+    except OSError as e:
+        raise CliError(
+            f"{what} {path}: cannot be written ({e.strerror or e}); choose a writable location"
+        ) from None
 
 
 def write_json(path: Path, obj: object) -> None:

@@ -130,6 +130,8 @@ def test_candump_format_log_decodes_with_cantools(tmp_path):
         (["--u-max", "5"], "exceeds the torque full scale"),
         (["--k-sw", "0"], "k_sw"),
         (["--log", "/nonexistent-dir/x.log"], "does not exist"),
+        (["--metrics", "/proc/tlfm-m.json"], "cannot be written"),
+        (["--trace", "/"], "is a directory"),
         (["--log", "x.pcap"], "unknown log format"),
         (["--watchdog", "0"], "--watchdog"),
         (["--bitrate", "0"], "--bitrate"),

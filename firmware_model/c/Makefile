@@ -2,7 +2,7 @@
 #
 #   make -C firmware_model/c            all: runners, library, sil_node
 #   make -C firmware_model/c test       build plain and -fsanitize=undefined,address, run every vector
-#   make -C firmware_model/c lib        build/libtlfm_fw.so (tests/firmware_model/test_c_twin.py)
+#   make -C firmware_model/c lib        build/libtlfm_fw.so and its UBSan twin (for ctypes)
 #   make -C firmware_model/c sil        build/sil_node (Linux SocketCAN)
 #   make -C firmware_model/c generated  regenerate generated/ from dbc/tlfm.dbc with cantools
 #   make -C firmware_model/c clean
@@ -28,9 +28,9 @@ VECTORS := $(sort $(wildcard vectors/*.txt))
 
 .PHONY: all lib test sil generated clean
 
-all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san $(BUILD)/libtlfm_fw.so $(BUILD)/sil_node
+all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
 
-lib: $(BUILD)/libtlfm_fw.so
+lib: $(BUILD)/libtlfm_fw.so $(BUILD)/libtlfm_fw_ubsan.so
 
 sil: $(BUILD)/sil_node
 
@@ -45,6 +45,11 @@ $(BUILD)/vector_runner_san: test/vector_runner.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 
 $(BUILD)/libtlfm_fw.so: test/abi.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ test/abi.c $(FW_SRC)
+
+# The same under UBSan, reporting on stderr and going on (ctypes tests read the report).
+$(BUILD)/libtlfm_fw_ubsan.so: test/abi.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(CC) $(STD) $(WARN) -O1 -g -fsanitize=undefined -fno-omit-frame-pointer -fPIC -shared \
+		-o $@ test/abi.c $(FW_SRC)
 
 $(BUILD)/sil_node: sil_node.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -o $@ sil_node.c $(FW_SRC)

@@ -1,0 +1,722 @@
+"""The C twin (firmware_model/c) against the Python firmware model, through ctypes.
+
+Builds ``libtlfm_fw_ubsan.so`` (the C twin under -fsanitize=undefined) into a
+temporary directory with ``make -C firmware_model/c lib``, then compares, on
+hypothesis-generated inputs, every output and intermediate of
+
+* the Q15 primitives (``q15.h`` vs ``firmware_model.q15``),
+* ``smc_law_q15`` and ``smc_step_q15`` (coefficients from ``smc_init_q15``
+  over random parameters, and arbitrary coefficients in the documented ranges),
+* ``fw_rx`` / ``fw_tick`` / ``fw_status`` and the node's frames
+  (``fw_node.c`` vs ``rig.nodes.FirmwareNode``) over random frame sequences,
+
+and requires two 15 s closed loops driven by the C code to reproduce
+``run_q15(15.0)`` exactly. Any UBSan report on stderr fails the test. The
+example counts come from the hypothesis profile (tests/conftest.py): 200 by
+default, 10,000 with ``HYPOTHESIS_PROFILE=ci``.
+"""
+
+import copy
+import ctypes
+import shutil
+import subprocess
+from ctypes import (
+    POINTER,
+    Structure,
+    byref,
+    c_bool,
+    c_int8,
+    c_int16,
+    c_int32,
+    c_int64,
+    c_uint8,
+    c_uint16,
+    c_uint32,
+)
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from firmware_model import e2e_p2, q15, supervisor
+from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
+from firmware_model.smc_q15 import (
+    LAW_INTERMEDIATES,
+    SmcLinkQ15,
+    SmcQ15,
+    smc_init_q15,
+    smc_law_q15,
+    smc_step_q15,
+)
+from firmware_model.supervisor import FwConfig, fw_status
+from rig import codec
+from rig.closed_loop import Trace, run_q15, write_trace_csv
+from rig.nodes import FirmwareNode, PlantNode
+from rig.plant_sim import PlantSim
+
+REPO = Path(__file__).resolve().parents[2]
+C_DIR = REPO / "firmware_model" / "c"
+PAPER_S = 15.0
+
+INT16 = st.integers(-32768, 32767)
+INT32 = st.integers(-(2**31), 2**31 - 1)
+INT64 = st.integers(-(2**63), 2**63 - 1)
+
+# Supported parameter ranges, as tests/firmware_model/test_smc_q15.py draws them, plus phi.
+PARAMS = st.builds(
+    SmcParams,
+    zeta=st.floats(0.01, 50.0),
+    k_sw=st.floats(1e-3, 0.25),
+    b_eq=st.floats(0.0, 10.0),
+    k_stiff=st.floats(0.0, 200.0),
+    j_eq=st.tuples(st.floats(0.005, 1.0), st.floats(0.005, 1.0)),
+    u_max=st.floats(0.3, 0.99),
+    phi=st.none() | st.floats(1e-3, 1.0),
+)
+
+
+# -- ctypes mirrors of the C structs (sizes and offsets checked against test/abi.c) --------
+
+
+class SmcLinkC(Structure):
+    _fields_ = [
+        ("thd_fract", c_int16),
+        ("thd_rshift", c_uint8),
+        ("ph_fract", c_int16),
+        ("ph_rshift", c_uint8),
+        ("zeta_fract", c_int16),
+        ("zeta_lshift", c_uint8),
+        ("zeta_rshift", c_uint8),
+        ("k_sw", c_int16),
+        ("u_lim", c_int16),
+        ("bl_fract", c_int16),
+        ("bl_rshift", c_uint8),
+    ]
+
+
+class SmcC(Structure):
+    _fields_ = [
+        ("link1", SmcLinkC),
+        ("link2", SmcLinkC),
+        ("boundary", c_bool),
+        ("ticks", c_uint32),
+        ("sat_count", c_uint16),
+    ]
+
+
+class LawOutC(Structure):
+    _fields_ = [
+        ("u", c_int16),
+        ("sgn_s", c_int32),
+        ("s_zeta", c_int64),
+        ("s_acc", c_int64),
+        ("sw", c_int32),
+        ("k_term", c_int32),
+        ("t_thd", c_int32),
+        ("t_ph", c_int32),
+        ("acc", c_int32),
+    ]
+
+
+class StepOutC(Structure):
+    _fields_ = [
+        ("u1", c_int16),
+        ("u2", c_int16),
+        ("sat1", c_uint8),
+        ("sat2", c_uint8),
+        ("sgn1", c_int8),
+        ("sgn2", c_int8),
+    ]
+
+
+class FwConfigC(Structure):
+    _fields_ = [("watchdog_ticks", c_uint8), ("latch", c_bool), ("clear_ticks", c_uint16)]
+
+
+class FwLinkC(Structure):
+    _fields_ = [
+        ("counter", c_int8),
+        ("th", c_int16),
+        ("thd", c_int16),
+        ("ph", c_int16),
+        ("valid", c_uint8),
+        ("fresh", c_uint8),
+        ("age", c_uint16),
+        ("last_reject", c_uint8),
+    ]
+
+
+class FwC(Structure):
+    _fields_ = [
+        ("cfg", FwConfigC),
+        ("smc", SmcC),
+        ("state", c_uint8),
+        ("fault_code", c_uint8),
+        ("link1", FwLinkC),
+        ("link2", FwLinkC),
+        ("seq", c_uint16),
+        ("tx_counter", c_uint8),
+        ("good_ticks", c_uint16),
+        ("reset_request", c_uint8),
+        ("ticks", c_uint32),
+        ("rx_ok", c_uint32),
+        ("rx_rejected", c_uint32),
+        ("rejects", c_uint32 * supervisor.N_REASONS),
+        ("lost_frames", c_uint32),
+        ("trips", c_uint32),
+        ("trip_tick", c_uint32),
+    ]
+
+
+class FwOutC(Structure):
+    _fields_ = [
+        ("u1", c_int16),
+        ("u2", c_int16),
+        ("sat1", c_uint8),
+        ("sat2", c_uint8),
+        ("fault", c_uint8),
+    ]
+
+
+class FwStatusC(Structure):
+    _fields_ = [
+        ("state", c_uint8),
+        ("fault_code", c_uint8),
+        ("rx_ok", c_uint16),
+        ("rx_rejected", c_uint16),
+        ("ticks", c_uint16),
+        ("sat_count", c_uint8),
+    ]
+
+
+class FwFrameC(Structure):
+    _fields_ = [("id", c_uint32), ("len", c_uint8), ("data", c_uint8 * 8)]
+
+
+ABI_STRUCTS = {
+    "smc_link_q15_t": SmcLinkC,
+    "smc_q15_t": SmcC,
+    "smc_law_out_q15_t": LawOutC,
+    "smc_out_q15_t": StepOutC,
+    "fw_config_t": FwConfigC,
+    "fw_link_t": FwLinkC,
+    "fw_t": FwC,
+    "fw_out_t": FwOutC,
+    "fw_status_t": FwStatusC,
+    "fw_frame_t": FwFrameC,
+}
+ABI_OFFSETS = {
+    ("smc_q15_t", "ticks"): SmcC.ticks,
+    ("smc_q15_t", "sat_count"): SmcC.sat_count,
+    ("smc_law_out_q15_t", "acc"): LawOutC.acc,
+    ("fw_t", "smc"): FwC.smc,
+    ("fw_t", "link1"): FwC.link1,
+    ("fw_t", "link2"): FwC.link2,
+    ("fw_t", "ticks"): FwC.ticks,
+    ("fw_t", "rejects"): FwC.rejects,
+    ("fw_t", "trip_tick"): FwC.trip_tick,
+}
+LINK_FIELDS = tuple(f.name for f in fields(SmcLinkQ15))
+
+
+# -- building and loading ----------------------------------------------------------------
+
+
+def _build(target: str, out: Path) -> None:
+    if shutil.which("gcc") is None or shutil.which("make") is None:
+        pytest.skip("gcc or make not found: the C twin cannot be built here")
+    r = subprocess.run(
+        ["make", "-C", str(C_DIR), target, f"BUILD={out}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert r.returncode == 0, f"make {target} failed:\n{r.stdout}\n{r.stderr}"
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    out = tmp_path_factory.mktemp("c_twin")
+    _build("lib", out)
+    so = ctypes.CDLL(str(out / "libtlfm_fw_ubsan.so"))
+    i16, i32, i64, u8, u32 = c_int16, c_int32, c_int64, c_uint8, c_uint32
+    sigs = {
+        "ssat": (i32, [i32, u32]),
+        "clip": (i32, [i32, i32, i32]),
+        "clip_q63": (i64, [i64, i64, i64]),
+        "add_q15": (i16, [i16, i16]),
+        "sub_q15": (i16, [i16, i16]),
+        "mult_q15": (i16, [i16, i16]),
+        "scale_q15": (i16, [i16, i16, i32]),
+        "shift_q15": (i16, [i16, i32]),
+        "negate_q15": (i16, [i16]),
+        "abs_q15": (i16, [i16]),
+        "sign": (i32, [i64]),
+        "e2e_p2_crc": (u8, [POINTER(u8), POINTER(u8)]),
+        "smc_reset_q15": (None, [POINTER(SmcC)]),
+        "smc_law_q15": (None, [POINTER(SmcLinkC), c_bool, i16, i16, i16, POINTER(LawOutC)]),
+        "smc_step_q15": (None, [POINTER(SmcC), *([i16] * 6), POINTER(StepOutC)]),
+        "fw_init": (c_int32, [POINTER(FwC), POINTER(FwConfigC), POINTER(SmcC)]),
+        "fw_reset": (None, [POINTER(FwC)]),
+        "fw_rx": (u8, [POINTER(FwC), u32, c_bool, c_bool, c_bool, POINTER(u8), u8]),
+        "fw_tick": (None, [POINTER(FwC), POINTER(FwOutC)]),
+        "fw_status": (None, [POINTER(FwC), POINTER(FwStatusC)]),
+        "fw_node_on_frame": (u8, [POINTER(FwC), u32, c_bool, c_bool, c_bool, POINTER(u8), u8]),
+        "fw_node_both_fresh": (c_bool, [POINTER(FwC)]),
+        "fw_node_tick": (u32, [POINTER(FwC), POINTER(FwOutC), POINTER(FwFrameC)]),
+    }
+    for name, (restype, argtypes) in sigs.items():
+        fn = getattr(so, name)
+        fn.restype = restype
+        fn.argtypes = argtypes
+    return so
+
+
+@pytest.fixture
+def no_ub(capfd):
+    """Fails the test if the UBSan runtime reported anything on stderr (fd 2)."""
+    yield
+    err = capfd.readouterr().err
+    assert "runtime error" not in err, err
+
+
+# -- conversions ---------------------------------------------------------------------------
+
+
+def link_c(c: SmcLinkQ15) -> SmcLinkC:
+    return SmcLinkC(*(int(getattr(c, f)) for f in LINK_FIELDS))
+
+
+def smc_c(s: SmcQ15) -> SmcC:
+    return SmcC(link_c(s.link1), link_c(s.link2), bool(s.boundary), s.ticks, s.sat_count)
+
+
+def law_c(lib, c: SmcLinkQ15, boundary: bool, th: int, thd: int, ph: int) -> tuple[int, ...]:
+    out = LawOutC()
+    cc = link_c(c)
+    lib.smc_law_q15(byref(cc), boundary, th, thd, ph, byref(out))
+    return tuple(getattr(out, name) for name in LAW_INTERMEDIATES)
+
+
+def u8_array(data: bytes):
+    return (c_uint8 * max(len(data), 1)).from_buffer_copy(data.ljust(1, b"\0"))
+
+
+def fw_state_py(fw: supervisor.Firmware) -> dict:
+    def link(lk: supervisor.FwLink) -> tuple:
+        return (lk.counter, lk.th, lk.thd, lk.ph, lk.valid, lk.fresh, lk.age, lk.last_reject)
+
+    return {
+        "state": fw.state,
+        "fault_code": fw.fault_code,
+        "link1": link(fw.link1),
+        "link2": link(fw.link2),
+        "seq": fw.seq,
+        "tx_counter": fw.tx_counter,
+        "good_ticks": fw.good_ticks,
+        "reset_request": fw.reset_request,
+        "ticks": fw.ticks,
+        "rx_ok": fw.rx_ok,
+        "rx_rejected": fw.rx_rejected,
+        "rejects": tuple(fw.rejects),
+        "lost_frames": fw.lost_frames,
+        "trips": fw.trips,
+        "trip_tick": fw.trip_tick,
+        "smc": (fw.smc.ticks, fw.smc.sat_count),
+    }
+
+
+def fw_state_c(fw: FwC) -> dict:
+    def link(lk: FwLinkC) -> tuple:
+        return (lk.counter, lk.th, lk.thd, lk.ph, lk.valid, lk.fresh, lk.age, lk.last_reject)
+
+    return {
+        "state": fw.state,
+        "fault_code": fw.fault_code,
+        "link1": link(fw.link1),
+        "link2": link(fw.link2),
+        "seq": fw.seq,
+        "tx_counter": fw.tx_counter,
+        "good_ticks": fw.good_ticks,
+        "reset_request": fw.reset_request,
+        "ticks": fw.ticks,
+        "rx_ok": fw.rx_ok,
+        "rx_rejected": fw.rx_rejected,
+        "rejects": tuple(fw.rejects),
+        "lost_frames": fw.lost_frames,
+        "trips": fw.trips,
+        "trip_tick": fw.trip_tick,
+        "smc": (fw.smc.ticks, fw.smc.sat_count),
+    }
+
+
+class CNode:
+    """The C firmware node (fw.c + fw_node.c) with FirmwareNode's interface."""
+
+    def __init__(self, lib, smc: SmcQ15, cfg: FwConfig) -> None:
+        self.lib = lib
+        self.fw = FwC()
+        self.cfg = FwConfigC(cfg.watchdog_ticks, cfg.latch, cfg.clear_ticks)
+        s = smc_c(smc)
+        assert lib.fw_init(byref(self.fw), byref(self.cfg), byref(s)) == 0
+        self.last = (0, 0, 0, 0, 0)
+
+    def on_frame(self, can_id, is_extended, is_remote, is_error, data: bytes) -> int:
+        return self.lib.fw_node_on_frame(
+            byref(self.fw), can_id, is_extended, is_remote, is_error, u8_array(data), len(data)
+        )
+
+    def rx(self, can_id, is_extended, is_remote, is_error, data: bytes) -> int:
+        return self.lib.fw_rx(
+            byref(self.fw), can_id, is_extended, is_remote, is_error, u8_array(data), len(data)
+        )
+
+    def both_fresh(self) -> bool:
+        return bool(self.lib.fw_node_both_fresh(byref(self.fw)))
+
+    def tick(self) -> list[tuple[int, bytes]]:
+        out = FwOutC()
+        frames = (FwFrameC * 2)()
+        n = self.lib.fw_node_tick(byref(self.fw), byref(out), frames)
+        self.last = (out.u1, out.u2, out.sat1, out.sat2, out.fault)
+        return [(f.id, bytes(f.data[: f.len])) for f in frames[:n]]
+
+    def status(self) -> tuple[int, ...]:
+        st = FwStatusC()
+        self.lib.fw_status(byref(self.fw), byref(st))
+        return (st.state, st.fault_code, st.rx_ok, st.rx_rejected, st.ticks, st.sat_count)
+
+
+# -- ABI and constants -------------------------------------------------------------------
+
+
+def test_struct_layouts_match_the_c_compiler(lib):
+    for name, struct in ABI_STRUCTS.items():
+        assert c_uint32.in_dll(lib, f"abi_sizeof_{name}").value == ctypes.sizeof(struct), name
+    for (name, field), desc in ABI_OFFSETS.items():
+        assert c_uint32.in_dll(lib, f"abi_offsetof_{name}_{field}").value == desc.offset, field
+    assert ctypes.sizeof(SmcC) <= 64  # the budget: controller state in at most 64 B
+
+
+def test_crc_table_and_data_id_lists_are_pythons(lib):
+    assert bytes((c_uint8 * 256).in_dll(lib, "CRC8H2F_TABLE")) == e2e_p2.CRC8H2F_TABLE
+    for name in ("TORQUE_DATA_IDS", "SENSOR1_DATA_IDS", "SENSOR2_DATA_IDS"):
+        assert tuple((c_uint8 * 16).in_dll(lib, name)) == getattr(e2e_p2, name), name
+
+
+@given(st.binary(min_size=8, max_size=8), st.sampled_from(sorted(e2e_p2.DATA_ID_LISTS)))
+def test_e2e_crc(lib, data, frame_id):
+    ids = e2e_p2.DATA_ID_LISTS[frame_id]
+    got = lib.e2e_p2_crc(u8_array(data), (c_uint8 * 16)(*ids))
+    assert got == e2e_p2.e2e_p2_crc(data, ids)
+
+
+# -- primitives ----------------------------------------------------------------------------
+
+
+def test_primitives(lib, no_ub):
+    @given(INT16, INT16, INT32, st.integers(1, 32), INT64, st.data())
+    def check(a, b, x32, bits, x64, data):
+        assert lib.add_q15(a, b) == q15.add_q15(a, b)
+        assert lib.sub_q15(a, b) == q15.sub_q15(a, b)
+        assert lib.mult_q15(a, b) == q15.mult_q15(a, b)
+        assert lib.negate_q15(a) == q15.negate_q15(a)
+        assert lib.abs_q15(a) == q15.abs_q15(a)
+        shift = data.draw(st.integers(-14, 15), "scale shift")
+        assert lib.scale_q15(a, b, shift) == q15.scale_q15(a, b, shift)
+        shift = data.draw(st.integers(-31, 16), "shift")
+        assert lib.shift_q15(a, shift) == q15.shift_q15(a, shift)
+        assert lib.ssat(x32, bits) == q15.ssat(x32, bits)
+        lo, hi = sorted(data.draw(st.tuples(INT32, INT32), "clip bounds"))
+        assert lib.clip(x32, lo, hi) == q15.clip(x32, lo, hi)
+        lo, hi = sorted(data.draw(st.tuples(INT64, INT64), "clip_q63 bounds"))
+        assert lib.clip_q63(x64, lo, hi) == q15.clip(x64, lo, hi)
+        assert lib.sign(x64) == q15.sign(x64)
+
+    check()
+
+
+# -- the law and the step ------------------------------------------------------------------
+
+
+def _arbitrary_link(draw) -> SmcLinkQ15:
+    """Any coefficient set in the ranges smc_q15.h documents (wider than the init's)."""
+    zl, zr = draw(
+        st.one_of(
+            st.tuples(st.integers(0, 14), st.just(0)), st.tuples(st.just(0), st.integers(0, 15))
+        )
+    )
+    return SmcLinkQ15(
+        thd_fract=draw(INT16),
+        thd_rshift=draw(st.integers(1, 30)),
+        ph_fract=draw(INT16),
+        ph_rshift=draw(st.integers(1, 30)),
+        zeta_fract=draw(INT16),
+        zeta_lshift=zl,
+        zeta_rshift=zr,
+        k_sw=draw(st.integers(1, 32767)),
+        u_lim=draw(st.integers(1, 32767)),
+        bl_fract=draw(INT16),
+        bl_rshift=draw(st.integers(0, 62)),
+    )
+
+
+def _init_or_reject(p: SmcParams) -> SmcQ15:
+    try:
+        return smc_init_q15(p)
+    except SmcParamError:
+        assume(False)
+        raise
+
+
+def test_law_on_init_coefficients(lib, no_ub):
+    @given(PARAMS, st.sampled_from([1, 2]), st.booleans(), INT16, INT16, INT16)
+    def check(p, link, boundary, th, thd, ph):
+        s = _init_or_reject(p)
+        c = s.link1 if link == 1 else s.link2
+        boundary = boundary and s.boundary  # bl_fract = 0 without phi: sgn(S) only
+        assert law_c(lib, c, boundary, th, thd, ph) == smc_law_q15(c, boundary, th, thd, ph)
+
+    check()
+
+
+def test_law_on_any_coefficients_in_range(lib, no_ub):
+    @given(st.data(), st.booleans(), INT16, INT16, INT16)
+    def check(data, boundary, th, thd, ph):
+        c = data.draw(st.composite(lambda draw: _arbitrary_link(draw))(), "link")
+        assert law_c(lib, c, boundary, th, thd, ph) == smc_law_q15(c, boundary, th, thd, ph)
+
+    check()
+
+
+def test_step_sequences(lib, no_ub):
+    inputs = st.tuples(INT16, INT16, INT16, INT16, INT16, INT16)
+
+    @given(
+        PARAMS,
+        st.integers(0, 2**32 - 1),
+        st.integers(0, 0xFFFF),
+        st.lists(inputs, min_size=1, max_size=8),
+    )
+    def check(p, ticks, sat_count, seq):
+        s = _init_or_reject(p)
+        s.ticks = ticks
+        s.sat_count = sat_count
+        sc = smc_c(s)
+        out = StepOutC()
+        for x in seq:
+            expected = smc_step_q15(s, *x)
+            lib.smc_step_q15(byref(sc), *x, byref(out))
+            got = (out.u1, out.u2, out.sat1, out.sat2, out.sgn1, out.sgn2)
+            assert got == expected
+            assert (sc.ticks, sc.sat_count) == (s.ticks, s.sat_count)
+        lib.smc_reset_q15(byref(sc))
+        assert (sc.ticks, sc.sat_count) == (0, 0)
+
+    check()
+
+
+# -- the supervisor and the node -----------------------------------------------------------
+
+COUNTER = st.integers(0, 15)
+SENSOR_VALUE = st.one_of(
+    st.integers(-2000, 2000), st.sampled_from([-32768, -32767, 32766, 32767]), INT16
+)
+
+
+@st.composite
+def sensor_event(draw):
+    link = draw(st.sampled_from([1, 2]))
+    frame = codec.encode_sensor(
+        link, draw(COUNTER), draw(SENSOR_VALUE), draw(SENSOR_VALUE), draw(SENSOR_VALUE)
+    )
+    can_id = codec.SENSOR_ID[link]
+    flags = [False, False, False]
+    damage = draw(st.sampled_from(["none"] * 6 + ["flip", "short", "flag", "id"]))
+    if damage == "flip":
+        b = bytearray(frame)
+        b[draw(st.integers(0, 7))] ^= 1 << draw(st.integers(0, 7))
+        frame = bytes(b)
+    elif damage == "short":
+        frame = frame[: draw(st.integers(0, 7))]
+    elif damage == "flag":
+        flags[draw(st.integers(0, 2))] = True
+    elif damage == "id":
+        can_id = codec.SENSOR_ID[3 - link]
+    return ("frame", can_id, *flags, frame)
+
+
+@st.composite
+def control_event(draw):
+    data = codec.encode_control(
+        draw(st.sampled_from(list(codec.RigCommand))), 1, draw(st.integers(0, 65535))
+    )
+    if draw(st.booleans()) and draw(st.booleans()):
+        data = data[: draw(st.integers(0, 7))]
+    return ("frame", codec.CONTROL_ID, False, False, False, data)
+
+
+RAW_EVENT = st.tuples(
+    st.just("frame"),
+    st.one_of(st.integers(0, 0x7FF), st.sampled_from([0x100, 0x110, 0x111, 0x300, 0x010])),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.binary(max_size=8),
+)
+EVENT = st.one_of(sensor_event(), sensor_event(), control_event(), RAW_EVENT, st.just(("tick",)))
+FW_CONFIG = st.builds(
+    FwConfig,
+    watchdog_ticks=st.one_of(st.integers(1, 5), st.integers(1, 255)),
+    latch=st.booleans(),
+    clear_ticks=st.one_of(st.integers(1, 5), st.integers(1, 65535)),
+)
+
+
+@st.composite
+def good_pairs(draw):
+    """Runs of in-sequence good frames on both links, so RUN and the step are reached."""
+    start = draw(COUNTER)
+    events = []
+    for k in range(draw(st.integers(0, 6))):
+        for link in (1, 2):
+            frame = codec.encode_sensor(link, (start + k) & 0x0F, *draw(st.tuples(*[INT16] * 3)))
+            events.append(("frame", codec.SENSOR_ID[link], False, False, False, frame))
+        events.append(("tick",))
+    return events
+
+
+def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
+    @given(
+        st.one_of(st.just(PAPER_PARAMS), PARAMS),
+        FW_CONFIG,
+        st.lists(st.one_of(EVENT.map(lambda e: [e]), good_pairs()), max_size=12),
+        st.booleans(),
+    )
+    def check(p, cfg, chunks, through_node):
+        s = _init_or_reject(p)
+        py = FirmwareNode(copy.deepcopy(s), copy.copy(cfg))
+        cn = CNode(lib, s, cfg)
+        for ev in (e for chunk in chunks for e in chunk):
+            if ev[0] == "tick":
+                assert cn.tick() == py.tick()
+                assert cn.last == py.last
+                assert cn.status() == fw_status(py.fw)
+            elif through_node:
+                assert cn.on_frame(*ev[1:]) == py.on_frame(*ev[1:])
+                assert cn.both_fresh() == py.both_fresh()
+            else:
+                assert cn.rx(*ev[1:]) == supervisor.fw_rx(py.fw, *ev[1:])
+            assert fw_state_c(cn.fw) == fw_state_py(py.fw)
+        lib.fw_reset(byref(cn.fw))
+        supervisor.fw_reset(py.fw)
+        assert fw_state_c(cn.fw) == fw_state_py(py.fw)
+
+    check()
+
+
+def test_fw_init_refuses_what_fwconfig_check_refuses(lib):
+    s = smc_c(smc_init_q15(PAPER_PARAMS))
+    fw = FwC()
+    for watchdog, clear, ok in ((0, 10, False), (3, 0, False), (1, 1, True), (255, 65535, True)):
+        cfg = FwConfigC(watchdog, True, clear)
+        assert (lib.fw_init(byref(fw), byref(cfg), byref(s)) == 0) is ok
+
+
+# -- closed loops: the C code in the 15 s paper run ---------------------------------------
+
+
+def _c_step_loop(lib, duration: float) -> Trace:
+    """rig.closed_loop.run_q15 with the C smc_step_q15 in place of the Python one."""
+    sc = smc_c(smc_init_q15(SmcParams()))
+    out = StepOutC()
+    plant = PlantSim()
+    n = round(duration / plant.dt)
+    xs, raws, sats = [], [], []
+    for _ in range(n):
+        th1, thd1, ph1, th2, thd2, ph2, _s1, _s2 = plant.sense()
+        lib.smc_step_q15(byref(sc), th1, thd1, ph1, th2, thd2, ph2, byref(out))
+        xs.append(plant.apply_raw(out.u1, out.u2))
+        raws.append((th1, thd1, ph1, th2, thd2, ph2, out.u1, out.u2))
+        sats.append((out.sat1, out.sat2))
+    raw = np.array(raws, dtype=np.int64).reshape(n, 8)
+    return Trace(
+        controller="q15",
+        dt=plant.dt,
+        x=np.array(xs, dtype=float).reshape(n, 8),
+        u=raw[:, 6:8] * 2.0**-15,
+        raw=raw,
+        sat=np.array(sats, dtype=np.int64).reshape(n, 2),
+        sensor_sat=plant.sat_count,
+    )
+
+
+def _c_node_loop(lib, duration: float) -> tuple[Trace, CNode]:
+    """rig.loop.lockstep_both without a bus: the Python plant node and the C firmware node."""
+    plant = PlantNode(PlantSim())
+    fw = CNode(lib, smc_init_q15(SmcParams()), FwConfig())
+    n = round(duration / plant.sim.dt)
+    xs, raws = [], []
+    for _ in range(n):
+        frames = plant.sensor_frames()
+        sensed = plant.sensed
+        for can_id, data in frames:
+            fw.on_frame(can_id, False, False, False, data)
+        assert fw.both_fresh()
+        for can_id, data in fw.tick():
+            plant.on_frame(can_id, False, False, data)
+        xs.append(plant.step())
+        raws.append((*sensed, *plant.applied))
+    raw = np.array(raws, dtype=np.int64).reshape(n, 8)
+    trace = Trace(
+        controller="q15",
+        dt=plant.sim.dt,
+        x=np.array(xs, dtype=float).reshape(n, 8),
+        u=raw[:, 6:8] * 2.0**-15,
+        raw=raw,
+    )
+    return trace, fw
+
+
+@pytest.fixture(scope="module")
+def paper_trace():
+    return run_q15(PAPER_S)
+
+
+def _csv(trace: Trace, path: Path) -> bytes:
+    write_trace_csv(trace, path)
+    return path.read_bytes()
+
+
+def test_c_step_in_the_closed_loop_reproduces_run_q15(lib, paper_trace, tmp_path, no_ub):
+    trace = _c_step_loop(lib, PAPER_S)
+    assert np.array_equal(trace.raw, paper_trace.raw)
+    assert np.array_equal(trace.sat, paper_trace.sat)
+    assert np.array_equal(trace.x, paper_trace.x)  # exact: the same torques, the same RK4
+    assert _csv(trace, tmp_path / "c.csv") == _csv(paper_trace, tmp_path / "py.csv")
+
+
+def test_c_firmware_node_over_frames_reproduces_run_q15(lib, paper_trace, tmp_path, no_ub):
+    trace, fw = _c_node_loop(lib, PAPER_S)
+    assert np.array_equal(trace.raw, paper_trace.raw)
+    assert np.array_equal(trace.x, paper_trace.x)
+    assert fw.fw.state == supervisor.FW_RUN and fw.fw.trips == 0
+    assert fw.fw.rx_ok == 2 * paper_trace.ticks and fw.fw.rx_rejected == 0
+    # rig.simulate --trace writes this CSV (state, torque, raw columns): the same bytes.
+    assert _csv(trace, tmp_path / "c.csv") == _csv(paper_trace, tmp_path / "py.csv")
+
+
+def test_ubsan_build_is_what_was_loaded(lib):
+    """The library under test really is instrumented (else no_ub would prove nothing)."""
+    out = Path(lib._name).parent
+    assert (out / "libtlfm_fw_ubsan.so").exists()
+    r = subprocess.run(
+        ["nm", "-D", str(out / "libtlfm_fw_ubsan.so")], capture_output=True, text=True
+    )
+    if r.returncode != 0:
+        pytest.skip("nm not available")
+    assert "__ubsan_handle" in r.stdout

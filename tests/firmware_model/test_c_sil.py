@@ -1,0 +1,120 @@
+"""Software in the loop over SocketCAN: the C firmware (sil_node) against the Python plant.
+
+``firmware_model/c/sil_node`` runs the C twin behind a raw CAN socket on
+vcan0; ``python -m rig.run --role plant --mode lockstep`` drives the plant
+against it for 15 s. The plant's trace must be byte-identical to the offline
+``python -m rig.simulate --controller q15`` trace: the C firmware, the
+generated codec and the E2E CRC on a real kernel bus change nothing.
+
+Runs only where vcan0 exists (the socketcan marker), e.g. in the guest::
+
+    tools/vcan-vm -- python3 -m pytest -q -m socketcan tests/firmware_model/test_c_sil.py
+"""
+
+import json
+import select
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.socketcan
+
+REPO = Path(__file__).resolve().parents[2]
+C_DIR = REPO / "firmware_model" / "c"
+IFACE = "vcan0"
+DURATION_S = "15"
+TICKS = 15_000
+
+
+@pytest.fixture(scope="module")
+def sil_node(tmp_path_factory):
+    if not Path(f"/sys/class/net/{IFACE}").exists():
+        pytest.skip(f"no {IFACE} here: run in the guest, tools/vcan-vm -- pytest -m socketcan")
+    if shutil.which("gcc") is None or shutil.which("make") is None:
+        pytest.skip("gcc or make not found: sil_node cannot be built here")
+    build = tmp_path_factory.mktemp("sil")
+    r = subprocess.run(
+        ["make", "-C", str(C_DIR), "sil", f"BUILD={build}"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    return build / "sil_node"
+
+
+def _start(sil: Path) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [str(sil), IFACE], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None
+    ready, _, _ = select.select([proc.stdout], [], [], 60)
+    line = proc.stdout.readline() if ready else ""
+    if line.strip() != "ready":
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"sil_node did not come up: {line!r} {out!r} {err!r}")
+    return proc
+
+
+def test_sil_lockstep_trace_is_byte_identical_to_simulate(sil_node, tmp_path):
+    trace = tmp_path / "sil.csv"
+    metrics = tmp_path / "sil.json"
+    reference = tmp_path / "simulate.csv"
+    proc = _start(sil_node)
+    t0 = time.monotonic()
+    try:
+        plant = subprocess.run(
+            [sys.executable, "-m", "rig.run", "--iface", IFACE, "--role", "plant",
+             "--mode", "lockstep", "--duration", DURATION_S, "--trace", str(trace),
+             "--metrics", str(metrics), "--quiet"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=1800,
+            check=False,
+        )  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    wall = time.monotonic() - t0
+    assert plant.returncode == 0, plant.stdout + plant.stderr
+    assert proc.returncode == 0, out + err
+    assert "ended stop" in out, out  # the plant's RigControl STOP ended it
+    assert f"ticks {TICKS}," in out, out
+    m = json.loads(metrics.read_text())
+    assert m["ticks"] == TICKS and m["unanswered_ticks"] == 0, m
+    assert m["e2e_errors"] == 0 and m["driver_off_ticks"] == 0, m
+    sim = subprocess.run(
+        [sys.executable, "-m", "rig.simulate", "--controller", "q15", "--duration", DURATION_S,
+         "--trace", str(reference), "--quiet"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )  # fmt: skip
+    assert sim.returncode == 0, sim.stderr
+    assert trace.read_bytes() == reference.read_bytes()
+    print(f"SIL lock-step {TICKS} ticks in {wall:.1f} s wall; sil_node: {out.strip()}")
+
+
+def test_sil_node_exits_after_idle(sil_node):
+    """No plant at all: the start wait ends it (exit 1, 'no plant'); --idle is honoured."""
+    t0 = time.monotonic()
+    r = subprocess.run(
+        [str(sil_node), IFACE, "--start-timeout", "1", "--idle", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert r.returncode == 1 and "ended no plant" in r.stdout, r.stdout + r.stderr
+    assert time.monotonic() - t0 < 30

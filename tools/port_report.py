@@ -1,0 +1,368 @@
+"""Cross-compile the C twin for Cortex-M4 and print its flash, RAM and stack figures.
+
+Usage::
+
+    python tools/port_report.py [--build DIR] [--check] [--json FILE]
+
+Compiles ``firmware_model/c`` with ``arm-none-eabi-gcc -mcpu=cortex-m4
+-mthumb -O2 -ffunction-sections -fdata-sections -fstack-usage
+-fcallgraph-info=su`` (and the project's -std=c99 warning set with -Werror)
+into a temporary directory (or ``--build DIR``), then reports
+
+* ``.text``/``.data``/``.bss`` (``arm-none-eabi-size``) of the controller
+  (smc_q15.o + q15.o), the supervisor (fw.o + e2e_p2.o), the node glue
+  (fw_node.o) and the cantools-generated codec (tlfm.o), and of a linked
+  image of the whole firmware with ``--gc-sections`` (what a target carries);
+* the flash of the step itself: the functions ``smc_step_q15`` reaches in the
+  call graph, against the 1 KiB budget;
+* ``sizeof(smc_q15_t)`` (the controller's RAM, budget 64 B) and ``sizeof(fw_t)``,
+  read from the cross-compiled ``test/abi.c`` (byte arrays whose symbol size
+  is the struct size);
+* the worst-case stack of each entry point: the largest sum of static frame
+  sizes (``.su``) along a call-graph path (``.ci``), library calls counted 0
+  and named.
+
+``--check`` exits 1 when a budget is exceeded (it never judges timing). If
+arm-none-eabi-gcc is missing, says how to install it and exits 2.
+"""
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+PROG = "tools/port_report.py"
+REPO = Path(__file__).resolve().parent.parent
+C_DIR = REPO / "firmware_model" / "c"
+CC = "arm-none-eabi-gcc"
+SIZE = "arm-none-eabi-size"
+NM = "arm-none-eabi-nm"
+TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-ffunction-sections", "-fdata-sections")
+ANALYSIS_FLAGS = ("-fstack-usage", "-fcallgraph-info=su")
+WARN_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Werror")
+SOURCES = (
+    "q15.c",
+    "smc_q15.c",
+    "e2e_p2.c",
+    "fw.c",
+    "fw_node.c",
+    "generated/tlfm.c",
+    "test/abi.c",
+)
+GROUPS = (
+    ("controller", ("smc_q15.o", "q15.o")),
+    ("supervisor", ("fw.o", "e2e_p2.o")),
+    ("node glue", ("fw_node.o",)),
+    ("codec (generated)", ("tlfm.o",)),
+)
+STEP_ROOT = "smc_step_q15"
+STACK_ROOTS = ("smc_step_q15", "fw_tick", "fw_node_tick", "fw_rx", "fw_node_on_frame")
+FIRMWARE_ROOTS = ("fw_init", "fw_reset", "fw_node_on_frame", "fw_node_tick", "fw_node_both_fresh")
+STEP_FLASH_BUDGET = 1024  # bytes
+SMC_RAM_BUDGET = 64  # bytes
+
+# A translation unit that calls every firmware entry point, so --gc-sections keeps exactly
+# what a target image carries (and drops, e.g., cantools' unused *_is_in_phys_range).
+ENTRY_C = """\
+#include "fw_node.h"
+#include "smc_gains_paper.h"
+
+static fw_t fw;
+static const smc_q15_t gains = SMC_GAINS_PAPER;
+volatile uint8_t port_rx_data[8];
+volatile uint32_t port_sink;
+
+void port_entry(void);
+void port_entry(void)
+{
+    const fw_config_t cfg = {3u, true, 10u};
+    uint8_t data[8];
+    fw_out_t out;
+    fw_frame_t frames[FW_NODE_MAX_FRAMES];
+    uint32_t i;
+
+    (void)fw_init(&fw, &cfg, &gains);
+    for (i = 0u; i < 8u; i++) {
+        data[i] = port_rx_data[i];
+    }
+    port_sink = fw_node_on_frame(&fw, port_sink, false, false, false, data, 8u);
+    if (fw_node_both_fresh(&fw)) {
+        port_sink = fw_node_tick(&fw, &out, frames) + (uint32_t)out.u1 + frames[0].data[0];
+    }
+    if (port_sink == 0u) {
+        fw_reset(&fw);
+    }
+}
+"""
+
+
+class ReportError(Exception):
+    """A build or tool step failed; the message says which and why."""
+
+
+@dataclass
+class CallGraph:
+    frame: dict[str, int] = field(default_factory=dict)  # static frame size, bytes
+    qualifier: dict[str, str] = field(default_factory=dict)  # static / dynamic / bounded
+    calls: dict[str, set[str]] = field(default_factory=dict)
+
+    def reach(self, root: str) -> set[str]:
+        seen: set[str] = set()
+        todo = [root]
+        while todo:
+            fn = todo.pop()
+            if fn in seen:
+                continue
+            seen.add(fn)
+            todo += sorted(self.calls.get(fn, ()))
+        return seen
+
+    def worst_stack(self, fn: str, path: tuple[str, ...] = ()) -> tuple[int, tuple[str, ...]]:
+        """Largest sum of frames from ``fn`` down; undefined (library) callees count 0."""
+        if fn in path:
+            raise ReportError(f"recursion through {fn}: no static stack bound")
+        own = self.frame.get(fn, 0)
+        best: tuple[int, tuple[str, ...]] = (own, (fn,))
+        for callee in sorted(self.calls.get(fn, ())):
+            depth, chain = self.worst_stack(callee, (*path, fn))
+            if own + depth > best[0]:
+                best = (own + depth, (fn, *chain))
+        return best
+
+
+def _run(cmd: list[str], cwd: Path | None = None) -> str:
+    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    if r.returncode != 0:
+        raise ReportError(f"{' '.join(cmd)} failed:\n{r.stdout}{r.stderr}")
+    return r.stdout
+
+
+def compile_all(build: Path) -> list[Path]:
+    objs = []
+    for src in SOURCES:
+        obj = build / (Path(src).stem + ".o")
+        _run(
+            [
+                CC,
+                *WARN_FLAGS,
+                *TARGET_FLAGS,
+                *ANALYSIS_FLAGS,
+                "-c",
+                str(C_DIR / src),
+                "-o",
+                str(obj),
+            ],
+            cwd=build,
+        )
+        objs.append(obj)
+    return objs
+
+
+def link_image(build: Path, objs: list[Path]) -> Path:
+    entry = build / "port_entry.c"
+    entry.write_text(ENTRY_C, encoding="ascii")
+    entry_o = build / "port_entry.o"
+    _run([CC, *WARN_FLAGS, *TARGET_FLAGS, f"-I{C_DIR}", "-c", str(entry), "-o", str(entry_o)])
+    elf = build / "firmware.elf"
+    fw_objs = [o for o in objs if o.name != "abi.o"]
+    _run(
+        [CC, *TARGET_FLAGS, "-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections",
+         "-Wl,--entry=port_entry", "-o", str(elf), str(entry_o), *map(str, fw_objs)]
+    )  # fmt: skip
+    return elf
+
+
+def sizes(paths: list[Path]) -> dict[str, tuple[int, int, int]]:
+    out = _run([SIZE, "-B", *map(str, paths)])
+    result = {}
+    for line in out.splitlines()[1:]:
+        text, data, bss, _dec, _hex, name = line.split()
+        result[Path(name).name] = (int(text), int(data), int(bss))
+    return result
+
+
+def symbol_sizes(paths: list[Path]) -> dict[str, int]:
+    out = _run([NM, "--print-size", "--defined-only", *map(str, paths)])
+    result: dict[str, int] = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 4:
+            result[parts[3]] = int(parts[1], 16)
+    return result
+
+
+def undefined(paths: list[Path]) -> set[str]:
+    out = _run([NM, "--undefined-only", *map(str, paths)])
+    return {line.split()[-1] for line in out.splitlines() if line.strip().startswith("U ")}
+
+
+def call_graph(build: Path) -> CallGraph:
+    g = CallGraph()
+    node = re.compile(r'node: \{ title: "(\w+)" label: "[^"]*\\n(\d+) bytes \((\w+)\)"')
+    edge = re.compile(r'edge: \{ sourcename: "(\w+)" targetname: "(\w+)"')
+    for ci in sorted(build.glob("*.ci")):
+        text = ci.read_text()
+        for name, size, qual in node.findall(text):
+            g.frame[name] = int(size)
+            g.qualifier[name] = qual
+        for src, dst in edge.findall(text):
+            g.calls.setdefault(src, set()).add(dst)
+    return g
+
+
+def report(build: Path) -> dict:
+    objs = compile_all(build)
+    elf = link_image(build, objs)
+    per_obj = sizes(objs)
+    image = sizes([elf])["firmware.elf"]
+    syms = symbol_sizes(objs)
+    g = call_graph(build)
+    entry_syms = set(symbol_sizes([build / "port_entry.o"]))
+    from_libs = sorted(set(symbol_sizes([elf])) - set(syms) - entry_syms)
+    from_libs = [f for f in from_libs if not f.startswith(("_", "$")) or f.startswith("__aeabi")]
+    libcalls = sorted(undefined([o for o in objs if o.name != "abi.o"]) - set(syms))
+    step_fns = sorted(g.reach(STEP_ROOT) & set(syms))
+    step_flash = sum(syms[f] for f in step_fns)
+    step_libcalls = sorted(g.reach(STEP_ROOT) - set(syms))
+    firmware_fns: set[str] = set()
+    for root in FIRMWARE_ROOTS:
+        firmware_fns |= g.reach(root)
+    codec_fns = sorted(f for f in firmware_fns if f.startswith("tlfm_") and f in syms)
+    stacks = {}
+    for root in STACK_ROOTS:
+        depth, chain = g.worst_stack(root)
+        dynamic = sorted(f for f in g.reach(root) if g.qualifier.get(f, "static") != "static")
+        stacks[root] = {"bytes": depth, "path": list(chain), "not_static": dynamic}
+    version = _run([CC, "--version"]).splitlines()[0]
+    return {
+        "compiler": version,
+        "flags": " ".join((*TARGET_FLAGS, *ANALYSIS_FLAGS)),
+        "objects": {
+            k: dict(zip(("text", "data", "bss"), v, strict=True)) for k, v in per_obj.items()
+        },
+        "groups": {
+            name: dict(
+                zip(
+                    ("text", "data", "bss"),
+                    [sum(per_obj[o][i] for o in members) for i in range(3)],
+                    strict=True,
+                ),
+                objects=list(members),
+            )
+            for name, members in GROUPS
+        },
+        "codec_used": {f: syms[f] for f in codec_fns},
+        "image": dict(zip(("text", "data", "bss"), image, strict=True), from_libraries=from_libs),
+        "step": {"functions": {f: syms[f] for f in step_fns}, "flash": step_flash,
+                 "budget": STEP_FLASH_BUDGET, "libcalls": step_libcalls},
+        "sizeof": {
+            "smc_q15_t": syms["abi_bytes_smc_q15_t"],
+            "smc_link_q15_t": syms["abi_bytes_smc_link_q15_t"],
+            "fw_t": syms["abi_bytes_fw_t"],
+            "smc_budget": SMC_RAM_BUDGET,
+        },
+        "stack": stacks,
+        "libcalls": libcalls,
+    }  # fmt: skip
+
+
+def format_report(r: dict) -> str:
+    ok = {True: "OK", False: "OVER BUDGET"}
+    lines = [
+        f"Cortex-M4 port report ({r['compiler']})",
+        f"flags: {r['flags']}",
+        "",
+        f"{'group':<20} {'objects':<22} {'.text':>7} {'.data':>6} {'.bss':>6}",
+    ]
+    for name, g in r["groups"].items():
+        objs = " ".join(g["objects"])
+        lines.append(f"{name:<20} {objs:<22} {g['text']:>7} {g['data']:>6} {g['bss']:>6}")
+    img = r["image"]
+    lines.append(
+        f"{'linked firmware':<20} {'--gc-sections image':<22} "
+        f"{img['text']:>7} {img['data']:>6} {img['bss']:>6}"
+    )
+    lines.append("  (.text includes .rodata: the CRC table, DataIDLists, fault table; the image")
+    lines.append("   also holds the report's 52 B gains and its entry function port_entry)")
+    lines.append(f"  linked from libraries: {', '.join(img['from_libraries']) or 'nothing'}")
+    used = ", ".join(f"{f} {n}" for f, n in r["codec_used"].items())
+    lines += ["", f"codec functions the firmware calls: {used} B"]
+    st = r["step"]
+    fns = " + ".join(f"{f} {n}" for f, n in st["functions"].items())
+    lines += [
+        "",
+        f"step flash: {fns} = {st['flash']} B (budget {st['budget']} B): "
+        f"{ok[st['flash'] <= st['budget']]}",
+        f"step library calls: {', '.join(st['libcalls']) or 'none'}",
+    ]
+    sz = r["sizeof"]
+    lines += [
+        f"step state: sizeof(smc_q15_t) = {sz['smc_q15_t']} B "
+        f"(2 x smc_link_q15_t {sz['smc_link_q15_t']} B + run state; budget {sz['smc_budget']} B): "
+        f"{ok[sz['smc_q15_t'] <= sz['smc_budget']]}",
+        f"firmware state: sizeof(fw_t) = {sz['fw_t']} B",
+        "",
+        "worst-case stack (static frames from .su along the .ci call graph):",
+    ]
+    for root, s in r["stack"].items():
+        note = f"; not static: {', '.join(s['not_static'])}" if s["not_static"] else ""
+        lines.append(f"  {root:<18} {s['bytes']:>4} B  {' -> '.join(s['path'])}{note}")
+    lines.append(
+        f"library calls (all objects): {', '.join(r['libcalls']) or 'none'}"
+        + ("  [soft-float: only cantools' unused *_is_in_phys_range]"
+           if any(c.startswith("__aeabi_d") for c in r["libcalls"]) else "")
+    )  # fmt: skip
+    return "\n".join(lines)
+
+
+def within_budget(r: dict) -> bool:
+    return (
+        r["step"]["flash"] <= r["step"]["budget"]
+        and r["sizeof"]["smc_q15_t"] <= r["sizeof"]["smc_budget"]
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--build", type=Path, help="keep the objects here (default: a temp dir)")
+    p.add_argument("--check", action="store_true", help="exit 1 if a budget is exceeded")
+    p.add_argument("--json", type=Path, help="also write the figures as JSON")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    missing = [t for t in (CC, SIZE, NM) if shutil.which(t) is None]
+    if missing:
+        print(
+            f"{PROG}: {', '.join(missing)} not found: install the Arm GNU toolchain, e.g. "
+            "`apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi` (Debian/Ubuntu) "
+            "or Arm's arm-gnu-toolchain release, and put it on PATH",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        if args.build is not None:
+            args.build.mkdir(parents=True, exist_ok=True)
+            r = report(args.build.resolve())
+        else:
+            with tempfile.TemporaryDirectory(prefix="tlfm-port-") as tmp:
+                r = report(Path(tmp))
+    except ReportError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    print(format_report(r))
+    if args.json is not None:
+        args.json.write_text(json.dumps(r, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    if args.check and not within_budget(r):
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -4,6 +4,8 @@
 #   make -C firmware_model/c test       build plain and -fsanitize=undefined,address, run every vector
 #   make -C firmware_model/c lib        build/libtlfm_fw.so and its UBSan twin (for ctypes)
 #   make -C firmware_model/c sil        build/sil_node (Linux SocketCAN)
+#   make -C firmware_model/c test-cm4   the vectors on an emulated Cortex-M4 (arm-none-eabi-gcc -O2,
+#                                       QEMU mps2-an386, semihosting)
 #   make -C firmware_model/c generated  regenerate generated/ from dbc/tlfm.dbc with cantools
 #   make -C firmware_model/c clean
 #
@@ -26,7 +28,17 @@ FW_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c generated/tlfm.c
 FW_HDR := q15.h smc_q15.h e2e_p2.h fw.h fw_node.h generated/tlfm.h smc_gains_paper.h
 VECTORS := $(sort $(wildcard vectors/*.txt))
 
-.PHONY: all lib test sil generated clean
+# Cortex-M4: the port's compiler and flags, run under QEMU with semihosting.
+ARM_CC ?= arm-none-eabi-gcc
+QEMU_ARM ?= qemu-system-arm
+ARM_FLAGS := -mcpu=cortex-m4 -mthumb -O2 -ffunction-sections -fdata-sections
+QEMU_ARGS := -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none
+comma := ,
+empty :=
+space := $(empty) $(empty)
+SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
+
+.PHONY: all lib test test-cm4 sil generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
 
@@ -60,6 +72,16 @@ test: $(BUILD)/vector_runner $(BUILD)/vector_runner_san
 	@echo "== vectors, -fsanitize=undefined,address"
 	UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ASAN_OPTIONS=detect_leaks=1 \
 		$(BUILD)/vector_runner_san $(VECTORS)
+
+$(BUILD)/vector_runner_cm4.elf: test/vector_runner.c test/cm4_vectors.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) --specs=rdimon.specs -Wl,--gc-sections \
+		-Wl,-u,vector_table -Wl,--section-start=.vectors=0x0 \
+		-o $@ test/cm4_vectors.c test/vector_runner.c $(FW_SRC)
+
+test-cm4: $(BUILD)/vector_runner_cm4.elf
+	@echo "== vectors on Cortex-M4 ($(ARM_CC) $(ARM_FLAGS); $(QEMU_ARM) mps2-an386)"
+	$(QEMU_ARM) $(QEMU_ARGS) -kernel $< \
+		-semihosting-config enable=on,target=native,$(SEMIHOST_ARGS)
 
 # The committed generated/ must be byte-identical to this (date line aside, see
 # tests/firmware_model/test_c_generated.py).

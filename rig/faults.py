@@ -78,6 +78,9 @@ STD_ID_MAX = 0x7FF
 BABBLE_DLC = 8
 
 
+_E2E_IDS = frozenset((codec.TORQUE_ID, codec.SENSOR1_ID, codec.SENSOR2_ID))
+
+
 class FaultSpecError(ValueError):
     """A fault spec that cannot be used; the message is one line naming the bad item."""
 
@@ -410,6 +413,9 @@ class FaultyBus(can.BusABC):
         self.clock = clock
         self.stream = stream
         self.injected: dict[str, int] = dict.fromkeys(FAULT_KINDS, 0)
+        # The same, for the E2E-protected 1 kHz frames only: the receivers can catch these;
+        # FwStatus and RigControl carry no CRC or counter.
+        self.injected_e2e: dict[str, int] = dict.fromkeys(FAULT_KINDS, 0)
         self.corrupted: list[tuple[int, bytes, bytes]] = []
         self.frames_offered = 0
         self._rng = random.Random(_stream_seed(spec.seed, stream, "send"))
@@ -474,8 +480,10 @@ class FaultyBus(can.BusABC):
             return
         spec = self.spec
         rng = self._rng
+        e2e = msg.arbitration_id in _E2E_IDS and not msg.is_extended_id
         if spec.drop and rng.random() < spec.drop:
             self.injected["drop"] += 1
+            self.injected_e2e["drop"] += e2e
             return
         data: bytes | bytearray = msg.data
         if spec.corrupt and rng.random() < spec.corrupt and len(data):
@@ -484,10 +492,12 @@ class FaultyBus(can.BusABC):
             bad[bit >> 3] ^= 1 << (bit & 7)
             self.corrupted.append((msg.arbitration_id, bytes(data), bytes(bad)))
             self.injected["corrupt"] += 1
+            self.injected_e2e["corrupt"] += e2e
             data = bad
         self._reorder_stage(_copy(msg, data), now, timeout)
         if spec.duplicate and rng.random() < spec.duplicate:
             self.injected["duplicate"] += 1
+            self.injected_e2e["duplicate"] += e2e
             self._reorder_stage(_copy(msg, data), now, timeout)
 
     def _reorder_stage(self, msg: can.Message, now: float, timeout: float | None) -> None:
@@ -589,7 +599,9 @@ def fault_report(
     -------
     dict
         ``{"spec": text, "in_flight": frames still held at the end,
-        kind: {"injected": int, "detected": int or None}, ...}``.
+        kind: {"injected": int, "injected_e2e": int, "detected": int or None}, ...}``;
+        ``injected_e2e`` counts the drops, corruptions and duplicates that hit an
+        E2E-protected frame, the ones a receiver can detect.
     """
     report: dict[str, Any] = {
         "spec": format_fault_spec(spec),
@@ -598,6 +610,7 @@ def fault_report(
     for kind in FAULT_KINDS:
         report[kind] = {
             "injected": sum(b.injected[kind] for b in buses),
+            "injected_e2e": sum(b.injected_e2e[kind] for b in buses),
             "detected": detected.get(kind),
         }
     return report

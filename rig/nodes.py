@@ -137,6 +137,7 @@ class FirmwareNode:
     def __init__(self, smc: SmcQ15, cfg: FwConfig | None = None) -> None:
         self.fw = fw_init(cfg or FwConfig(), smc)
         self.last = (0, 0, 0, 0, 0)
+        self.transitions: list[tuple[int, int]] = []  # (fw tick, new state), for reports
 
     def on_frame(
         self, can_id: int, is_extended: bool, is_remote: bool, is_error: bool, data: bytes
@@ -153,8 +154,11 @@ class FirmwareNode:
     def tick(self) -> list[tuple[int, bytes]]:
         """Run ``fw_tick`` and return the frames to send: torque, and status every 100 ticks."""
         fw = self.fw
+        before = fw.state
         u1, u2, sat1, sat2, fault = fw_tick(fw)
         self.last = (u1, u2, sat1, sat2, fault)
+        if fw.state != before:
+            self.transitions.append((fw.ticks, fw.state))
         frames = [
             (
                 codec.TORQUE_ID,

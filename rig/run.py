@@ -25,7 +25,7 @@ import numpy as np
 
 from firmware_model.formats import U_LSB_NM
 from firmware_model.smc_q15 import smc_init_q15
-from firmware_model.supervisor import FwConfig
+from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
 from rig import codec
 from rig.busload import bus_load
 from rig.cli import (
@@ -40,6 +40,13 @@ from rig.cli import (
 )
 from rig.closed_loop import Trace, metrics, write_trace_csv
 from rig.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
+from rig.faults import (
+    FaultSpecError,
+    FaultyBus,
+    detected_from_counters,
+    fault_report,
+    parse_fault_spec,
+)
 from rig.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
@@ -80,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--role", choices=("both", "plant", "firmware"), default="both")
     run.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks (3)")
     run.add_argument(
+        "--fault",
+        metavar="SPEC",
+        help="inject bus faults, e.g. drop=0.05,corrupt=0.01,delay=2ms,outage=5.0s+0.2s,seed=7",
+    )
+    run.add_argument(
         "--no-latch", action="store_true", help="a fault clears after good frames (default: latch)"
     )
     out = p.add_argument_group("output")
@@ -90,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--force", action="store_true", help="overwrite existing output files")
     out.add_argument("--quiet", action="store_true", help="no status line and no summary")
     p.add_argument("--ready-fd", type=int, help=argparse.SUPPRESS)  # child: report readiness
+    p.add_argument("--fault-stream", type=int, default=0, help=argparse.SUPPRESS)
     add_param_args(p)
     return p
 
@@ -214,6 +227,8 @@ def _child_cmd(
         cmd += ["--phi", repr(args.phi)]
     if args.no_latch:
         cmd.append("--no-latch")
+    if args.fault is not None:
+        cmd += ["--fault", args.fault, "--fault-stream", "1"]
     return cmd
 
 
@@ -288,21 +303,47 @@ def main(argv: list[str] | None = None) -> int:
     smc_params = smc_params_from_args(args)
     cfg = FwConfig(watchdog_ticks=args.watchdog, latch=not args.no_latch)
     interface, channel = _resolve_bus(args)
+    faults = None
+    if args.fault is not None:
+        try:
+            faults = parse_fault_spec(args.fault)
+        except FaultSpecError as e:
+            raise CliError(f"--fault: {e}") from None
+        if args.mode == "lockstep" and interface != "virtual":
+            raise CliError(
+                "--fault in lock-step needs both nodes in one process (the virtual bus); "
+                "across processes use --mode realtime"
+            )
     stopper = Stopper()
     stopper.install()
     n_ticks = round(args.duration / DT)
     cross_process = interface != "virtual"
 
-    def bus() -> can.BusABC:
+    plant = PlantNode(PlantSim(), cfg.watchdog_ticks)
+    faulty: list[FaultyBus] = []
+    t_origin = time.monotonic()
+
+    def clock() -> float:
+        # Lock-step: simulated time, so held frames land whole ticks later, reproducibly.
+        if args.mode == "lockstep":
+            return plant.tick * DT
+        return time.monotonic() - t_origin
+
+    def bus(stream: int = 0) -> can.BusABC:
         try:
-            return open_bus(interface, channel, args.bitrate)
+            b = open_bus(interface, channel, args.bitrate)
         except BusOpenError as e:
             raise CliError(str(e)) from None
+        if faults is None:
+            return b
+        fb = FaultyBus(b, faults, clock, stream)
+        faulty.append(fb)
+        return fb
 
     if args.role == "firmware":
         fw = FirmwareNode(smc_init_q15(smc_params), cfg)
         logger = _open_logger(args.log)
-        b = bus()
+        b = bus(args.fault_stream)
         port = Port(b, logger, channel or VIRTUAL_CHANNEL)
         try:
             m = _run_firmware_role(args, port, fw, stopper)
@@ -312,13 +353,14 @@ def main(argv: list[str] | None = None) -> int:
             if logger is not None:
                 logger.stop()
         m["interrupted"] = bool(stopper.signum)
+        if faults is not None:
+            m["faults"] = fault_report(faults, faulty, {})
         if args.metrics:
             write_json(args.metrics, m)
         if not args.quiet:
             _print_summary(m)
         return stopper.exit_code or (0 if m["ended"] != "no plant" else 1)
 
-    plant = PlantNode(PlantSim(), cfg.watchdog_ticks)
     rec = Recorder()
     fw_node: FirmwareNode | None = None
     child: subprocess.Popen[bytes] | None = None
@@ -338,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.role == "both" and not cross_process:
             fw_node = FirmwareNode(smc_init_q15(smc_params), cfg)
-            fbus = bus()
+            fbus = bus(1)
             fport = Port(fbus, None, channel or VIRTUAL_CHANNEL)
         elif args.role == "both":
             mfile = tempfile.mkstemp(prefix="tlfm-fw-", suffix=".json")[1]
@@ -422,6 +464,18 @@ def main(argv: list[str] | None = None) -> int:
             m["firmware_process"] = cm
             _merge_child(m, cm)
         child_metrics.unlink(missing_ok=True)
+    if faults is not None:
+        plant_counters = {"rx": m["plant_rx"], "lost_frames": plant.lost_frames}
+        detected = detected_from_counters(faults, m.get("firmware"), plant_counters)
+        m["faults"] = fault_report(faults, faulty, detected)
+        if fw_node is not None and args.mode == "lockstep":
+            m["faults"]["outage_windows"] = _outage_windows(faults.outages, fw_node, cfg)
+        child_faults = (m.get("firmware_process") or {}).get("faults")
+        if child_faults:
+            for kind, v in child_faults.items():
+                if isinstance(v, dict) and kind in m["faults"]:
+                    m["faults"][kind]["injected"] += v["injected"]
+                    m["faults"][kind]["injected_e2e"] += v["injected_e2e"]
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms
     if error:
@@ -441,6 +495,33 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 1
     return stopper.exit_code
+
+
+def _outage_windows(
+    outages: tuple[tuple[float, float], ...], fw: FirmwareNode, cfg: FwConfig
+) -> list[dict[str, Any]]:
+    """Per outage (lock-step, one process): when the watchdog tripped and when RUN came back.
+
+    Firmware tick k answers plant tick k - 1, and the outage swallows the frames of
+    plant ticks [start, end); reaction_ticks counts the ticks from the first one without
+    frames to the trip, both included, so a prompt watchdog shows exactly N.
+    """
+    out = []
+    for start_s, length_s in outages:
+        first = round(start_s / DT)
+        end = round((start_s + length_s) / DT)
+        trip = next((t - 1 for t, st in fw.transitions if st == FW_FAULT and t - 1 >= first), None)
+        back = None
+        if trip is not None:
+            back = next((t - 1 for t, st in fw.transitions if st == FW_RUN and t - 1 > trip), None)
+        out.append({
+            "start_tick": first,
+            "ticks": end - first,
+            "tripped": trip is not None and trip < end + cfg.watchdog_ticks,
+            "reaction_ticks": None if trip is None else trip - first + 1,
+            "recovered_after_end_ticks": None if back is None else back - end + 1,
+        })  # fmt: skip
+    return out
 
 
 def _trace(rec: Recorder) -> Trace:

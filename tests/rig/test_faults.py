@@ -625,7 +625,11 @@ def test_lockstep_corrupt_attribution():
     det = detected_from_counters(spec, *_counters(plant, fw))
     assert det["corrupt"] == protected
     report = fault_report(spec, buses, det)
-    assert report["corrupt"] == {"injected": len(corrupted), "detected": protected}
+    assert report["corrupt"] == {
+        "injected": len(corrupted),
+        "injected_e2e": protected,
+        "detected": protected,
+    }
 
 
 def test_lockstep_duplicates_are_stale_rejects():
@@ -652,7 +656,7 @@ def test_fault_report_layout(rig):
     assert set(report) == {"spec", "in_flight", *FAULT_KINDS}
     assert report["drop"]["injected"] == tx.injected["drop"] > 0
     assert report["babble"]["injected"] == tx.injected["babble"] == 99
-    assert report["delay"] == {"injected": 0, "detected": None}
+    assert report["delay"] == {"injected": 0, "injected_e2e": 0, "detected": None}
 
 
 FW = {

@@ -28,6 +28,7 @@ C_DIR = REPO / "firmware_model" / "c"
 IFACE = "vcan0"
 DURATION_S = "15"
 TICKS = 15_000
+START_TIMEOUT_S = "600"
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +50,13 @@ def sil_node(tmp_path_factory):
 
 
 def _start(sil: Path) -> subprocess.Popen:
+    # The plant is a Python process that loads numpy, python-can and the DBC before it sends
+    # START: under emulation (tools/vcan-vm, QEMU/TCG) that can exceed sil_node's default 30 s.
     proc = subprocess.Popen(
-        [str(sil), IFACE], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [str(sil), IFACE, "--start-timeout", START_TIMEOUT_S],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     assert proc.stdout is not None
     ready, _, _ = select.select([proc.stdout], [], [], 60)

@@ -18,6 +18,7 @@ default, 10,000 with ``HYPOTHESIS_PROFILE=ci``.
 
 import copy
 import ctypes
+import functools
 import shutil
 import subprocess
 from ctypes import (
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from firmware_model import e2e_p2, q15, supervisor
@@ -276,6 +277,24 @@ def lib(tmp_path_factory):
     return so
 
 
+def counting(fn):
+    """Count the examples an inner @given test passes (proves the profile's count ran)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        fn(*args, **kwargs)
+        wrapper.passed += 1
+
+    wrapper.passed = 0
+    return wrapper
+
+
+def ran_enough(check) -> None:
+    n = check.hypothesis.inner_test.passed
+    print(f"{check.hypothesis.inner_test.__qualname__}: {n} passing examples")
+    assert n >= settings().max_examples, n
+
+
 @pytest.fixture
 def no_ub(capfd):
     """Fails the test if the UBSan runtime reported anything on stderr (fd 2)."""
@@ -420,6 +439,7 @@ def test_e2e_crc(lib, data, frame_id):
 
 def test_primitives(lib, no_ub):
     @given(INT16, INT16, INT32, st.integers(1, 32), INT64, st.data())
+    @counting
     def check(a, b, x32, bits, x64, data):
         assert lib.add_q15(a, b) == q15.add_q15(a, b)
         assert lib.sub_q15(a, b) == q15.sub_q15(a, b)
@@ -438,6 +458,7 @@ def test_primitives(lib, no_ub):
         assert lib.sign(x64) == q15.sign(x64)
 
     check()
+    ran_enough(check)
 
 
 # -- the law and the step ------------------------------------------------------------------
@@ -475,6 +496,7 @@ def _init_or_reject(p: SmcParams) -> SmcQ15:
 
 def test_law_on_init_coefficients(lib, no_ub):
     @given(PARAMS, st.sampled_from([1, 2]), st.booleans(), INT16, INT16, INT16)
+    @counting
     def check(p, link, boundary, th, thd, ph):
         s = _init_or_reject(p)
         c = s.link1 if link == 1 else s.link2
@@ -482,15 +504,18 @@ def test_law_on_init_coefficients(lib, no_ub):
         assert law_c(lib, c, boundary, th, thd, ph) == smc_law_q15(c, boundary, th, thd, ph)
 
     check()
+    ran_enough(check)
 
 
 def test_law_on_any_coefficients_in_range(lib, no_ub):
     @given(st.data(), st.booleans(), INT16, INT16, INT16)
+    @counting
     def check(data, boundary, th, thd, ph):
         c = data.draw(st.composite(lambda draw: _arbitrary_link(draw))(), "link")
         assert law_c(lib, c, boundary, th, thd, ph) == smc_law_q15(c, boundary, th, thd, ph)
 
     check()
+    ran_enough(check)
 
 
 def test_step_sequences(lib, no_ub):
@@ -502,6 +527,7 @@ def test_step_sequences(lib, no_ub):
         st.integers(0, 0xFFFF),
         st.lists(inputs, min_size=1, max_size=8),
     )
+    @counting
     def check(p, ticks, sat_count, seq):
         s = _init_or_reject(p)
         s.ticks = ticks
@@ -518,6 +544,7 @@ def test_step_sequences(lib, no_ub):
         assert (sc.ticks, sc.sat_count) == (0, 0)
 
     check()
+    ran_enough(check)
 
 
 # -- the supervisor and the node -----------------------------------------------------------
@@ -597,6 +624,7 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
         st.lists(st.one_of(EVENT.map(lambda e: [e]), good_pairs()), max_size=12),
         st.booleans(),
     )
+    @counting
     def check(p, cfg, chunks, through_node):
         s = _init_or_reject(p)
         py = FirmwareNode(copy.deepcopy(s), copy.copy(cfg))
@@ -617,6 +645,7 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
         assert fw_state_c(cn.fw) == fw_state_py(py.fw)
 
     check()
+    ran_enough(check)
 
 
 def test_fw_init_refuses_what_fwconfig_check_refuses(lib):

@@ -29,6 +29,7 @@ __all__ = [
     "lockstep_firmware",
     "lockstep_plant",
     "open_bus",
+    "realtime_both",
     "realtime_firmware",
     "realtime_plant",
 ]
@@ -307,6 +308,27 @@ def _is_stop(msg: can.Message) -> bool:
     )
 
 
+def _plant_deadline(
+    plant: PlantNode, port: Port, rec: Recorder, sensed: tuple[int, ...], publish: bool
+) -> tuple[int, ...]:
+    """One plant deadline: drain the bus, integrate one tick, publish the new sensors."""
+    while (msg := port.recv(0)) is not None:
+        _feed_plant(plant, msg, rec)
+    rec.row(plant, plant.step(), sensed)
+    return _publish(plant, port, rec) if publish else sensed
+
+
+def _firmware_deadline(fw: FirmwareNode, port: Port) -> bool:
+    """One firmware deadline: drain the bus, tick, send. False on a RigControl STOP."""
+    while (msg := port.recv(0)) is not None:
+        if _is_stop(msg):
+            return False
+        _feed_fw(fw, msg)
+    for can_id, data in fw.tick():
+        port.send(can_id, data)
+    return True
+
+
 def realtime_plant(
     plant: PlantNode,
     port: Port,
@@ -315,7 +337,6 @@ def realtime_plant(
     rec: Recorder,
     sched: Schedule,
     cpu_ns: list[int],
-    progress: Callable[[int], None] | None = None,
 ) -> int:
     """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
     tick with the latest valid torque and publishes the new state's sensors."""
@@ -325,14 +346,8 @@ def realtime_plant(
         if stop.is_set():
             return n
         c0 = time.thread_time_ns()
-        while (msg := port.recv(0)) is not None:
-            _feed_plant(plant, msg, rec)
-        rec.row(plant, plant.step(), sensed)
-        if n + 1 < n_ticks:
-            sensed = _publish(plant, port, rec)
+        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
         cpu_ns.append(time.thread_time_ns() - c0)
-        if progress is not None and n % 100 == 0:
-            progress(n)
     return n_ticks
 
 
@@ -354,15 +369,52 @@ def realtime_firmware(
         if stop.is_set():
             return "interrupted"
         c0 = time.thread_time_ns()
-        while (msg := port.recv(0)) is not None:
-            if _is_stop(msg):
-                return "stop"
-            _feed_fw(fw, msg)
-        for can_id, data in fw.tick():
-            port.send(can_id, data)
+        if not _firmware_deadline(fw, port):
+            return "stop"
         cpu_ns.append(time.thread_time_ns() - c0)
         n += 1
     return "done"
+
+
+def realtime_both(
+    plant: PlantNode,
+    fw: FirmwareNode,
+    pport: Port,
+    fport: Port,
+    n_ticks: int,
+    stop: threading.Event,
+    rec: Recorder,
+    psched: Schedule,
+    fsched: Schedule,
+    cpu_plant: list[int],
+    cpu_fw: list[int],
+) -> int:
+    """Both nodes in this process, each on its own schedule, served by one thread.
+
+    The thread sleeps until the earlier of the two next deadlines and runs that
+    node's tick: two threads would add GIL hand-overs and cold caches to every
+    tick for nothing, since the in-process bus delivers synchronously anyway.
+    """
+    sensed = _publish(plant, pport, rec)
+    n_p = n_f = 0
+    while n_p < n_ticks:
+        if n_f < n_ticks and fsched.due <= psched.due:
+            fsched.wait(stop)
+            if stop.is_set():
+                return n_p
+            c0 = time.thread_time_ns()
+            _firmware_deadline(fw, fport)
+            cpu_fw.append(time.thread_time_ns() - c0)
+            n_f += 1
+        else:
+            psched.wait(stop)
+            if stop.is_set():
+                return n_p
+            c0 = time.thread_time_ns()
+            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
+            cpu_plant.append(time.thread_time_ns() - c0)
+            n_p += 1
+    return n_ticks
 
 
 class BusOpenError(Exception):

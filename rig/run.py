@@ -59,6 +59,7 @@ from rig.loop import (
     lockstep_firmware,
     lockstep_plant,
     open_bus,
+    realtime_both,
     realtime_firmware,
     realtime_plant,
 )
@@ -407,21 +408,23 @@ def main(argv: list[str] | None = None) -> int:
         else:
             start = time.perf_counter_ns() + 2 * PERIOD_NS
             psched = Schedule(start + PERIOD_NS, catch_up=True)
-            fthread = None
             if fw_node is not None and fport is not None:
                 fsched = Schedule(start + FW_PHASE_NS, catch_up=False)
-                fthread = threading.Thread(
-                    target=realtime_firmware,
-                    args=(fw_node, fport, n_ticks, stopper.event, fsched, cpu_fw),
-                    name="firmware",
-                    daemon=True,
+                realtime_both(
+                    plant,
+                    fw_node,
+                    pport,
+                    fport,
+                    n_ticks,
+                    stopper.event,
+                    rec,
+                    psched,
+                    fsched,
+                    cpu_plant,
+                    cpu_fw,
                 )
-                fthread.start()
-            while time.perf_counter_ns() < start:
-                time.sleep(0.0002)
-            realtime_plant(plant, pport, n_ticks, stopper.event, rec, psched, cpu_plant)
-            if fthread is not None:
-                fthread.join(1.0)
+            else:
+                realtime_plant(plant, pport, n_ticks, stopper.event, rec, psched, cpu_plant)
     except can.CanError as e:
         error = f"bus error during the run: {e}"
     finally:
@@ -514,13 +517,15 @@ def _outage_windows(
         back = None
         if trip is not None:
             back = next((t - 1 for t, st in fw.transitions if st == FW_RUN and t - 1 > trip), None)
-        out.append({
-            "start_tick": first,
-            "ticks": end - first,
-            "tripped": trip is not None and trip < end + cfg.watchdog_ticks,
-            "reaction_ticks": None if trip is None else trip - first + 1,
-            "recovered_after_end_ticks": None if back is None else back - end + 1,
-        })  # fmt: skip
+        out.append(
+            {
+                "start_tick": first,
+                "ticks": end - first,
+                "tripped": trip is not None and trip < end + cfg.watchdog_ticks,
+                "reaction_ticks": None if trip is None else trip - first + 1,
+                "recovered_after_end_ticks": None if back is None else back - end + 1,
+            }
+        )
     return out
 
 

@@ -409,7 +409,9 @@ def main(argv: list[str] | None = None) -> int:
             start = time.perf_counter_ns() + 2 * PERIOD_NS
             psched = Schedule(start + PERIOD_NS, catch_up=True)
             if fw_node is not None and fport is not None:
-                fsched = Schedule(start + FW_PHASE_NS, catch_up=False)
+                # One thread serves both nodes: a stall freezes both, so both catch up, in
+                # deadline order, and each late plant tick still gets its torque.
+                fsched = Schedule(start + FW_PHASE_NS, catch_up=True)
                 realtime_both(
                     plant,
                     fw_node,

@@ -27,15 +27,25 @@ Frame checks, in order (the first that fails is the reason counted):
    consume;
 2. ``REJ_LEN``: DLC other than 8;
 3. ``REJ_CRC``: E2E profile 2 CRC mismatch;
-4. ``REJ_STALE``: the alive counter repeats the last accepted one;
+4. ``REJ_STALE``: the alive counter repeats the last accepted one, or lies
+   more than MAX_DELTA_COUNTER (7) ahead of it, which is a late or reordered
+   older frame (the expected counter does not move). After the watchdog has
+   run out on a link, any new counter is taken, to resynchronise;
 5. ``REJ_RANGE``: a raw value sits on an int16 rail, where the plant's
    quantiser clips: the sensor is out of range, the value is not a
    measurement. The frame's counter is still taken (it is authentic and in
    sequence), its values are not.
 
-A counter that jumps by k > 1 is accepted and counts k - 1 lost frames. The
-fault code says why the watchdog tripped: the reason of the last rejected
+A counter that jumps by 1 < k <= 7 is accepted and counts k - 1 lost frames.
+The fault code says why the watchdog tripped: the reason of the last rejected
 frame of that link since its last good one, or SENSOR_TIMEOUT if none came.
+
+RigControl frames carry no E2E protection, so a command is taken only from a
+well-formed frame: 8 bytes, command 0..3, mode 0..1, reserved bytes 4..7 zero
+(a random frame passes with probability below 2**-35). RESET acts at once:
+back to INIT, samples and fault cleared; the alive counters and the 16-bit
+sequence carry on, so the plant's tick numbering survives a reset, and the
+receive statistics are kept as diagnostics.
 """
 
 __all__ = [
@@ -49,6 +59,7 @@ __all__ = [
     "FW_FAULT",
     "FW_INIT",
     "FW_RUN",
+    "MAX_DELTA_COUNTER",
     "REASON_NAMES",
     "REJ_CRC",
     "REJ_ID",
@@ -59,6 +70,7 @@ __all__ = [
     "Firmware",
     "FwConfig",
     "FwLink",
+    "control_valid",
     "fw_init",
     "fw_reset",
     "fw_rx",
@@ -110,6 +122,9 @@ _FAULT_OF_REJECT = (
 )
 
 CMD_RESET = 3  # RigControl_Command value
+CMD_MAX = 3  # RigControl_Command: NOP, START, STOP, RESET
+MODE_MAX = 1  # RigControl_Mode: REALTIME, LOCKSTEP
+MAX_DELTA_COUNTER = 7  # largest accepted alive-counter step (E2E profile 2 MaxDeltaCounter)
 
 U16 = 0xFFFF
 U32 = 0xFFFFFFFF
@@ -169,7 +184,6 @@ class Firmware:
     seq: int = 0  # uint16_t: link 1's alive counter extended to 16 bits (the plant's tick)
     tx_counter: int = 0  # uint8_t: alive counter of the next torque frame, 0..15
     good_ticks: int = 0  # uint16_t: consecutive ticks with both links fresh, in FAULT
-    reset_request: int = 0  # uint8_t: set by a RESET command, served at the next tick
     ticks: int = 0  # uint32_t: ticks since reset (wraps)
     rx_ok: int = 0  # uint32_t: good sensor frames
     rx_rejected: int = 0  # uint32_t: rejected frames of any reason
@@ -185,8 +199,7 @@ def fw_init(cfg: FwConfig, smc: SmcQ15) -> Firmware:
     return Firmware(cfg=cfg, smc=smc)
 
 
-def _link_reset(lk: FwLink) -> None:
-    lk.counter = -1
+def _link_clear(lk: FwLink) -> None:
     lk.th = 0
     lk.thd = 0
     lk.ph = 0
@@ -197,14 +210,16 @@ def _link_reset(lk: FwLink) -> None:
 
 
 def fw_reset(fw: Firmware) -> None:
-    """Back to INIT with cleared samples, fault and run counters (as after power-up)."""
+    """Back to INIT with samples, fault, tick count and controller state cleared.
+
+    The alive counters and ``seq`` carry on (the plant's numbering does not
+    restart), and the receive statistics are kept as diagnostics.
+    """
     fw.state = FW_INIT
     fw.fault_code = FAULT_NONE
-    _link_reset(fw.link1)
-    _link_reset(fw.link2)
-    fw.seq = 0
+    _link_clear(fw.link1)
+    _link_clear(fw.link2)
     fw.good_ticks = 0
-    fw.reset_request = 0
     fw.ticks = 0
     smc_reset_q15(fw.smc)
 
@@ -247,8 +262,10 @@ def fw_rx(
     if can_id == CONTROL_ID:
         if len(data) != FRAME_LEN:
             return _reject(fw, None, REJ_LEN)
+        if not control_valid(data):
+            return _reject(fw, None, REJ_RANGE)
         if data[0] == CMD_RESET:
-            fw.reset_request = 1
+            fw_reset(fw)
         return RX_OK
     if can_id == SENSOR1_ID:
         lk = fw.link1
@@ -263,11 +280,13 @@ def fw_rx(
     if e2e_p2_crc(data, ids) != data[0]:
         return _reject(fw, lk, REJ_CRC)
     counter = data[1] & 0x0F
-    if counter == lk.counter:
-        return _reject(fw, lk, REJ_STALE)
     delta = 1
     if lk.counter >= 0:
         delta = (counter - lk.counter) & 0x0F  # 1 in sequence, k > 1 after k - 1 losses
+        if delta == 0:
+            return _reject(fw, lk, REJ_STALE)
+        if delta > MAX_DELTA_COUNTER and lk.age < fw.cfg.watchdog_ticks:
+            return _reject(fw, lk, REJ_STALE)  # an older frame, late or reordered
         fw.lost_frames = (fw.lost_frames + delta - 1) & U32
     if lk is fw.link1:
         fw.seq = (fw.seq + delta) & U16 if lk.counter >= 0 else counter
@@ -289,6 +308,15 @@ def fw_rx(
     return RX_OK
 
 
+def control_valid(data: bytes) -> int:
+    """1 if an 8-byte RigControl payload is well formed (command, mode, zero reserved bytes)."""
+    if data[0] > CMD_MAX or data[1] > MODE_MAX:
+        return 0
+    if data[4] | data[5] | data[6] | data[7]:
+        return 0
+    return 1
+
+
 def _age(lk: FwLink) -> None:
     if lk.fresh:
         lk.age = 0
@@ -305,8 +333,6 @@ def fw_tick(fw: Firmware) -> tuple[int, int, int, int, int]:
         Torques (int16, Q15 of U_FS_NM; 0 unless RUN), saturation flags, and 1
         when in the safe state.
     """
-    if fw.reset_request:
-        fw_reset(fw)
     fw.ticks = (fw.ticks + 1) & U32
     _age(fw.link1)
     _age(fw.link2)

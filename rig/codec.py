@@ -278,7 +278,7 @@ def encode_status(
     rx_ok, rx_rejected, ticks : int
         Wrapping counters, 0..65535; the caller wraps them (``& 0xFFFF``).
     sat_count : int
-        Wrapping saturation counter, 0..255.
+        Saturation counter, 0..255 (the firmware saturates it at 255).
 
     Raises
     ------

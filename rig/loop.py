@@ -44,6 +44,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from firmware_model.supervisor import control_valid
 from rig import codec
 from rig.nodes import FirmwareNode, PlantNode
 
@@ -300,10 +301,12 @@ def lockstep_firmware(
 
 
 def _is_stop(msg: can.Message) -> bool:
+    # The firmware's own rule for taking a command from an unprotected RigControl frame.
     return (
         msg.arbitration_id == codec.CONTROL_ID
         and not msg.is_extended_id
         and len(msg.data) == codec.DLC
+        and bool(control_valid(msg.data))
         and msg.data[0] == codec.RigCommand.STOP
     )
 

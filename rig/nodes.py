@@ -16,6 +16,7 @@ from enum import IntEnum
 
 from firmware_model.smc_q15 import SmcQ15
 from firmware_model.supervisor import (
+    MAX_DELTA_COUNTER,
     N_REASONS,
     REASON_NAMES,
     RX_OK,
@@ -96,11 +97,14 @@ class PlantNode:
             self.rx[PlantRxReason.BAD_CRC] += 1
             return PlantRxReason.BAD_CRC
         counter, u1, u2, _s1, _s2, fault, tick = codec.decode_torque(data)
-        if counter == self.cmd_counter:
-            self.rx[PlantRxReason.STALE] += 1
-            return PlantRxReason.STALE
         if self.cmd_counter >= 0:
-            self.lost_frames += ((counter - self.cmd_counter) & 0x0F) - 1
+            # The firmware's sequence window: a repeat, or an older (late, reordered) frame.
+            delta = (counter - self.cmd_counter) & 0x0F
+            late = delta > MAX_DELTA_COUNTER and self.age < self.watchdog_ticks
+            if delta == 0 or late:
+                self.rx[PlantRxReason.STALE] += 1
+                return PlantRxReason.STALE
+            self.lost_frames += delta - 1
         self.cmd_counter = counter
         self.u1, self.u2, self.cmd_tick, self.cmd_fault = u1, u2, tick, fault
         self.fresh = True

@@ -34,9 +34,8 @@ int fw_config_check(const fw_config_t *cfg)
     return 0;
 }
 
-static void link_reset(fw_link_t *lk)
+static void link_clear(fw_link_t *lk)
 {
-    lk->counter = -1;
     lk->th = 0;
     lk->thd = 0;
     lk->ph = 0;
@@ -57,12 +56,13 @@ int fw_init(fw_t *fw, const fw_config_t *cfg, const smc_q15_t *smc)
     fw->smc = *smc;
     fw->state = FW_INIT;
     fw->fault_code = FAULT_NONE;
-    link_reset(&fw->link1);
-    link_reset(&fw->link2);
+    link_clear(&fw->link1);
+    link_clear(&fw->link2);
+    fw->link1.counter = -1;
+    fw->link2.counter = -1;
     fw->seq = 0u;
     fw->tx_counter = 0u;
     fw->good_ticks = 0u;
-    fw->reset_request = 0u;
     fw->ticks = 0u;
     fw->rx_ok = 0u;
     fw->rx_rejected = 0u;
@@ -75,17 +75,27 @@ int fw_init(fw_t *fw, const fw_config_t *cfg, const smc_q15_t *smc)
     return 0;
 }
 
+/* Counters and seq carry on: the plant's tick numbering survives a reset. */
 void fw_reset(fw_t *fw)
 {
     fw->state = FW_INIT;
     fw->fault_code = FAULT_NONE;
-    link_reset(&fw->link1);
-    link_reset(&fw->link2);
-    fw->seq = 0u;
+    link_clear(&fw->link1);
+    link_clear(&fw->link2);
     fw->good_ticks = 0u;
-    fw->reset_request = 0u;
     fw->ticks = 0u;
     smc_reset_q15(&fw->smc);
+}
+
+uint8_t control_valid(const uint8_t *data)
+{
+    if (data[0] > CMD_MAX || data[1] > MODE_MAX) {
+        return 0u;
+    }
+    if ((data[4] | data[5] | data[6] | data[7]) != 0u) {
+        return 0u;
+    }
+    return 1u;
 }
 
 static uint8_t reject(fw_t *fw, fw_link_t *lk, uint8_t reason)
@@ -124,8 +134,11 @@ uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool 
         if (len != FRAME_LEN) {
             return reject(fw, NULL, REJ_LEN);
         }
+        if (!control_valid(data)) {
+            return reject(fw, NULL, REJ_RANGE);
+        }
         if (data[0] == CMD_RESET) {
-            fw->reset_request = 1u;
+            fw_reset(fw);
         }
         return RX_OK;
     }
@@ -145,13 +158,16 @@ uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool 
         return reject(fw, lk, REJ_CRC);
     }
     counter = (uint8_t)(data[1] & 0x0Fu);
-    if (counter == lk->counter) {
-        return reject(fw, lk, REJ_STALE);
-    }
     delta = 1u;
     if (lk->counter >= 0) {
         delta = (uint8_t)((counter - (uint32_t)lk->counter) & 0x0Fu); /* 1 in sequence, k > 1 after k - 1 losses */
-        fw->lost_frames = fw->lost_frames + delta - 1u;               /* uint32_t, wraps */
+        if (delta == 0u) {
+            return reject(fw, lk, REJ_STALE);
+        }
+        if (delta > MAX_DELTA_COUNTER && lk->age < fw->cfg.watchdog_ticks) {
+            return reject(fw, lk, REJ_STALE); /* an older frame, late or reordered */
+        }
+        fw->lost_frames = fw->lost_frames + delta - 1u; /* uint32_t, wraps */
     }
     if (lk == &fw->link1) {
         fw->seq = (lk->counter >= 0) ? (uint16_t)(fw->seq + delta) : counter; /* uint16_t, wraps */
@@ -194,9 +210,6 @@ void fw_tick(fw_t *fw, fw_out_t *out)
     const fw_link_t *l2;
     smc_out_q15_t r;
 
-    if (fw->reset_request) {
-        fw_reset(fw);
-    }
     fw->ticks = fw->ticks + 1u; /* uint32_t, wraps */
     age(&fw->link1);
     age(&fw->link2);

@@ -27,9 +27,14 @@
  * Frame checks, in order (the first that fails is the reason counted):
  * REJ_ID (extended, remote or error frame, or an ID not consumed), REJ_LEN
  * (DLC other than 8), REJ_CRC (E2E profile 2), REJ_STALE (the alive counter
- * repeats the last accepted one), REJ_RANGE (a raw value on an int16 rail:
- * the counter is still taken, the values are not). A counter that jumps by
- * k > 1 is accepted and counts k - 1 lost frames. The fault code says why
+ * repeats the last accepted one, or lies more than MAX_DELTA_COUNTER ahead of
+ * it: a late or reordered older frame; after the watchdog ran out on the link
+ * any counter is taken, to resynchronise), REJ_RANGE (a raw value on an int16
+ * rail: the counter is still taken, the values are not). A counter that jumps
+ * by 1 < k <= 7 is accepted and counts k - 1 lost frames. RigControl has no
+ * E2E: a command is taken only from 8 bytes with command 0..3, mode 0..1 and
+ * reserved bytes 4..7 zero (else REJ_RANGE); RESET acts at once in fw_rx and
+ * keeps the alive counters, seq and the receive statistics. The fault code says why
  * the watchdog tripped: the reason of the last rejected frame of that link
  * since its last good one, or SENSOR_TIMEOUT if none came.
  *
@@ -78,7 +83,10 @@ extern "C" {
 #define REJ_RANGE 5u
 #define N_REASONS 6u
 
-#define CMD_RESET 3u /* RigControl_Command value */
+#define CMD_RESET 3u         /* RigControl_Command value */
+#define CMD_MAX 3u           /* RigControl_Command: NOP, START, STOP, RESET */
+#define MODE_MAX 1u          /* RigControl_Mode: REALTIME, LOCKSTEP */
+#define MAX_DELTA_COUNTER 7u /* largest accepted alive-counter step */
 
 /** Supervisor parameters (Python: FwConfig). */
 typedef struct {
@@ -110,7 +118,6 @@ typedef struct {
     uint16_t seq;                  /**< link 1's alive counter extended to 16 bits */
     uint8_t tx_counter;            /**< alive counter of the next torque frame, 0..15 */
     uint16_t good_ticks;           /**< consecutive ticks with both links fresh, in FAULT */
-    uint8_t reset_request;         /**< set by a RESET command, served at the next tick */
     uint32_t ticks;                /**< ticks since reset (wraps) */
     uint32_t rx_ok;                /**< good sensor frames */
     uint32_t rx_rejected;          /**< rejected frames of any reason */
@@ -155,6 +162,9 @@ int fw_init(fw_t *fw, const fw_config_t *cfg, const smc_q15_t *smc);
  * @brief Back to INIT with cleared samples, fault and run counters.
  */
 void fw_reset(fw_t *fw);
+
+/** 1 if an 8-byte RigControl payload is well formed (Python: control_valid). */
+uint8_t control_valid(const uint8_t *data);
 
 /**
  * @brief Check one received frame; store it if it is a good sensor sample.

@@ -182,6 +182,9 @@ static bool is_control(const rx_frame_t *f, uint8_t command)
     if (f->id != TLFM_RIG_CONTROL_FRAME_ID || f->is_extended || f->len != TLFM_RIG_CONTROL_LENGTH) {
         return false;
     }
+    if (!control_valid(f->data)) { /* the firmware's rule for unprotected commands */
+        return false;
+    }
     if (tlfm_rig_control_unpack(&m, f->data, f->len) != 0) {
         return false;
     }

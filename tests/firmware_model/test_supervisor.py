@@ -165,3 +165,51 @@ def test_fuzz_frames_never_break_the_firmware(events, latch):
             assert sv.fw_rx(fw, can_id, ext, rtr, err, data) in range(sv.N_REASONS)
         assert fw.state in (sv.FW_INIT, sv.FW_RUN, sv.FW_FAULT)
         assert sum(fw.rejects) == fw.rx_rejected
+
+
+def test_older_frame_is_rejected_and_does_not_replace_the_newer():
+    fw = make_fw()
+    good_tick(fw, 5, (100, 200, 3))
+    assert feed(fw, 1, 6, 111, 222, 4) == sv.RX_OK
+    assert feed(fw, 1, 5, 999, 999, 9) == sv.REJ_STALE  # reordered: one step back
+    assert feed(fw, 1, 6 + sv.MAX_DELTA_COUNTER + 1, 1, 1, 1) == sv.REJ_STALE  # 8 ahead
+    assert (fw.link1.th, fw.link1.counter, fw.lost_frames) == (111, 6, 0)
+    assert feed(fw, 1, 6 + sv.MAX_DELTA_COUNTER, 1, 1, 1) == sv.RX_OK  # 7 ahead: 6 lost
+    assert fw.lost_frames == sv.MAX_DELTA_COUNTER - 1
+
+
+def test_counter_resynchronises_after_the_watchdog_ran_out():
+    fw = make_fw(latch=False, clear_ticks=1)
+    good_tick(fw, 0)
+    for _ in range(3):
+        sv.fw_tick(fw)
+    assert fw.state == sv.FW_FAULT
+    assert good_tick(fw, 12)[4] == 0  # 12 steps ahead: taken, the old counter is stale
+    assert fw.state == sv.FW_RUN
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        (bytes([3, 1, 0, 0, 0, 0, 0, 1]), sv.REJ_RANGE),  # reserved byte set
+        (bytes([4, 0, 0, 0, 0, 0, 0, 0]), sv.REJ_RANGE),  # no such command
+        (bytes([3, 2, 0, 0, 0, 0, 0, 0]), sv.REJ_RANGE),  # no such mode
+        (bytes([3, 1, 0, 0]), sv.REJ_LEN),
+    ],
+)
+def test_malformed_control_frames_are_not_obeyed(payload, reason):
+    fw = make_fw()
+    good_tick(fw, 0)
+    assert sv.fw_rx(fw, codec.CONTROL_ID, False, False, False, payload) == reason
+    assert fw.state == sv.FW_RUN
+
+
+def test_reset_keeps_the_sequence_of_the_plant_ticks():
+    fw = make_fw()
+    for k in range(20):
+        good_tick(fw, k)
+    assert fw.seq == 19
+    sv.fw_rx(fw, codec.CONTROL_ID, False, False, False, codec.encode_control(3, 1, 0))
+    assert fw.state == sv.FW_INIT and fw.ticks == 0
+    out = good_tick(fw, 20)  # the frames after the RESET count, in the same tick
+    assert fw.seq == 20 and fw.state == sv.FW_RUN and out[:2] != (0, 0)

@@ -161,6 +161,11 @@ def test_dbc_that_disagrees_is_refused(tmp_path):
     gone.write_text("\n".join(ln for ln in DBC.read_text().splitlines() if "TorqueCmd" not in ln))
     r = rig("--dbc", str(gone), "--duration", "0.1")
     assert r.returncode == 2 and "TorqueCmd" in r.stderr
+    garbage = tmp_path / "garbage.dbc"
+    garbage.write_text("BO_ this is not a DBC\n")
+    r = rig("--dbc", str(garbage), "--duration", "0.1")
+    assert r.returncode == 2 and "--dbc" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
 
 
 def test_existing_outputs_are_never_overwritten(tmp_path):

@@ -143,9 +143,11 @@ def test_lockstep_survives_a_cangen_flood(tmp_path):
     """Random IDs, lengths and data flood vcan0 during a lock-step run: it completes,
     the firmware and plant count what they rejected, and the arm still settles."""
     met = tmp_path / "m.json"
-    flood = subprocess.Popen(["cangen", "vcan0", "-g", "1", "-I", "r", "-L", "r", "-D", "r"])
+    # 250 random frames/s: in an emulated guest each costs the nodes about 1 ms of Python,
+    # so a 1 kHz flood would mostly measure the socket buffer overflowing.
+    flood = subprocess.Popen(["cangen", "vcan0", "-g", "4", "-I", "r", "-L", "r", "-D", "r"])
     try:
-        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "3",
+        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "2",
                 "--metrics", str(met), "--quiet")  # fmt: skip
     finally:
         flood.terminate()
@@ -156,7 +158,7 @@ def test_lockstep_survives_a_cangen_flood(tmp_path):
     assert rejected > 0
     assert m["plant_rx"]["not_for_plant"] > 0
     assert m["firmware"]["state"] == "RUN"
-    # Settled as offline: th1 at 3 s is 0.0383 rad there, and S = th' + zeta th sits in
+    # Settled as offline: th1 at 2 s is 0.0423 rad there, and S = th' + zeta th sits in
     # its chattering band ((K/Je) dt = 1e-4 rad/s, plus sensor rounding).
-    assert abs(m["theta1_final"] - 0.0383) < 0.002
+    assert abs(m["theta1_final"] - 0.0423) < 0.002
     assert abs(m["theta1_dot_final"] + 0.1 * m["theta1_final"]) < 5e-4

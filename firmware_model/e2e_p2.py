@@ -7,11 +7,12 @@ over bytes 1..7 followed by one data ID byte taken from the message's
 
 DataIDList: ``id = 0x11 * counter ^ salt`` with ``salt`` the sum of the frame
 ID's hex digits mod 16 (TorqueCmd 0x100 -> 1, SensorLink1 0x110 -> 2,
-SensorLink2 0x111 -> 3): the 16 entries of a list are distinct, lists of
-different messages are disjoint, and flipping counter bit k changes the data
-ID by ``0x11 << k``, which CRC8H2F never cancels over an 8-byte frame, so
-every single-bit error is detected (``rig.e2e`` documents the argument; the
-tests check it exhaustively).
+SensorLink2 0x111 -> 3), so the high nibble is the counter and the low one
+``counter ^ salt``: the 16 entries of a list are distinct, lists of different
+messages are disjoint (a frame never passes as another message's), and
+flipping counter bit k changes the data ID by ``0x11 << k``, which CRC8H2F
+never cancels over an 8-byte frame, so every single-bit error is detected
+(``rig.e2e`` gives the argument; the tests check it exhaustively).
 """
 
 __all__ = [

@@ -5,20 +5,12 @@ byte 0, ``Crc_CalculateCRC8H2F`` over bytes 1..7 of the payload followed by one
 data ID byte picked from the message's 16-entry DataIDList by that counter.
 Pure functions, no I/O; ``cantools.autosar.end_to_end`` is the test oracle.
 
-DataIDList choice
------------------
-``data_id(frame_id, c) = 0x11 * c ^ salt(frame_id)`` with ``salt`` the sum of
-the frame ID's hex digits mod 16 (TorqueCmd 0x100 -> 1, SensorLink1 0x110 -> 2,
-SensorLink2 0x111 -> 3), i.e. high nibble ``c``, low nibble ``c ^ salt``:
-
-* the 16 entries of a list are distinct (the high nibble is the counter);
-* lists with different salts are disjoint (``hi ^ lo`` nibble is the salt),
-  so a frame can never pass as another message's;
-* flipping counter bit k changes the data ID by ``0x11 << k``. For an 8-byte
-  frame CRC8H2F misses such a flip together with a data ID change of exactly
-  0xF4, 0xC7, 0xA1 or 0x6D (bits 0..3); ``0x11 << k`` is none of them, so every
-  single-bit error in a frame is detected. A naive list (e.g. ``base + c``)
-  does not guarantee this.
+The table and the DataIDLists are the firmware's (``firmware_model.e2e_p2``,
+ported to C), whose docstring gives the choice of the lists. Why that choice
+catches every single-bit error: for an 8-byte frame CRC8H2F misses a flip of
+counter bit k (0..3) only together with a data ID change of exactly 0xF4, 0xC7,
+0xA1 or 0x6D, and flipping counter bit k changes the ID by ``0x11 << k``, none
+of them. A naive list (e.g. ``base + c``) does not guarantee this.
 """
 
 __all__ = [

@@ -298,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _check_args(args)
     try:
-        check_dbc(load_dbc(args.dbc))
+        db = load_dbc(args.dbc)
+        check_dbc(db)
     except DbcError as e:
         raise CliError(f"--dbc: {e}") from None
     smc_params = smc_params_from_args(args)
@@ -446,10 +447,13 @@ def main(argv: list[str] | None = None) -> int:
         if logger is not None:
             logger.stop()
     wall = time.perf_counter() - t0
+    trace = _trace(rec)
     m = _plant_metrics(
         args,
         plant,
         rec,
+        trace,
+        bus_load(db, args.bitrate)["total_percent"],
         pport,
         fport,
         fw_node,
@@ -485,7 +489,6 @@ def main(argv: list[str] | None = None) -> int:
     m["stop_latency_ms"] = stop_ms
     if error:
         m["error"] = error
-    trace = _trace(rec)
     if args.trace and trace.ticks:
         write_trace_csv(trace, args.trace)
     if args.metrics:
@@ -562,6 +565,8 @@ def _plant_metrics(
     args: argparse.Namespace,
     plant: PlantNode,
     rec: Recorder,
+    trace: Trace,
+    dbc_load_percent: float,
     pport: Port,
     fport: Port | None,
     fw: FirmwareNode | None,
@@ -604,7 +609,7 @@ def _plant_metrics(
         "latency_us_p99": lat99,
         # The load this traffic puts on a bus at --bitrate when it runs at 1 kHz.
         "bus_load_percent": 100.0 * pport.bits / sim_s / args.bitrate if sim_s else 0.0,
-        "bus_load_dbc_percent": bus_load(load_dbc(args.dbc), args.bitrate)["total_percent"],
+        "bus_load_dbc_percent": dbc_load_percent,
         "plant_rx": {r.name.lower(): plant.rx[r] for r in PlantRxReason},
     }
     if fw is not None:
@@ -631,7 +636,7 @@ def _plant_metrics(
         m["firmware_schedule"] = fsched.stats()
         m["cpu_us_per_tick_firmware"] = float(np.mean(cpu_fw)) / 1000 if cpu_fw else 0.0
     if ticks:
-        tm = metrics(_trace(rec))
+        tm = metrics(trace)
         for k in (
             "theta1_final",
             "theta2_final",

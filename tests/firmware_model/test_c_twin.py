@@ -324,31 +324,10 @@ def u8_array(data: bytes):
     return (c_uint8 * max(len(data), 1)).from_buffer_copy(data.ljust(1, b"\0"))
 
 
-def fw_state_py(fw: supervisor.Firmware) -> dict:
-    def link(lk: supervisor.FwLink) -> tuple:
-        return (lk.counter, lk.th, lk.thd, lk.ph, lk.valid, lk.fresh, lk.age, lk.last_reject)
+def fw_state(fw: "supervisor.Firmware | FwC") -> dict:
+    """The whole firmware state, read the same way from the Python model and the C struct."""
 
-    return {
-        "state": fw.state,
-        "fault_code": fw.fault_code,
-        "link1": link(fw.link1),
-        "link2": link(fw.link2),
-        "seq": fw.seq,
-        "tx_counter": fw.tx_counter,
-        "good_ticks": fw.good_ticks,
-        "ticks": fw.ticks,
-        "rx_ok": fw.rx_ok,
-        "rx_rejected": fw.rx_rejected,
-        "rejects": tuple(fw.rejects),
-        "lost_frames": fw.lost_frames,
-        "trips": fw.trips,
-        "trip_tick": fw.trip_tick,
-        "smc": (fw.smc.ticks, fw.smc.sat_count),
-    }
-
-
-def fw_state_c(fw: FwC) -> dict:
-    def link(lk: FwLinkC) -> tuple:
+    def link(lk: "supervisor.FwLink | FwLinkC") -> tuple:
         return (lk.counter, lk.th, lk.thd, lk.ph, lk.valid, lk.fresh, lk.age, lk.last_reject)
 
     return {
@@ -636,10 +615,10 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
                 assert cn.both_fresh() == py.both_fresh()
             else:
                 assert cn.rx(*ev[1:]) == supervisor.fw_rx(py.fw, *ev[1:])
-            assert fw_state_c(cn.fw) == fw_state_py(py.fw)
+            assert fw_state(cn.fw) == fw_state(py.fw)
         lib.fw_reset(byref(cn.fw))
         supervisor.fw_reset(py.fw)
-        assert fw_state_c(cn.fw) == fw_state_py(py.fw)
+        assert fw_state(cn.fw) == fw_state(py.fw)
 
     check()
     ran_enough(check)

@@ -47,8 +47,9 @@ import struct
 from enum import IntEnum
 from typing import NoReturn
 
+from firmware_model.e2e_p2 import e2e_p2_crc
 from firmware_model.formats import Q15_MAX, Q15_MIN
-from rig.e2e import DATA_ID_LISTS, SENSOR1_DATA_IDS, SENSOR2_DATA_IDS, TORQUE_DATA_IDS, profile2_crc
+from rig.e2e import DATA_ID_LISTS, SENSOR1_DATA_IDS, SENSOR2_DATA_IDS, TORQUE_DATA_IDS
 
 TORQUE_ID = 0x100  # FW -> PLANT, 1 ms; below the sensors so it wins arbitration
 SENSOR1_ID = 0x110  # PLANT -> FW, 1 ms
@@ -174,7 +175,7 @@ def encode_sensor(link: int, counter: int, th: int, thd: int, ph: int, sat: bool
     except struct.error as exc:
         _raise_range((("th", th, *_INT16), ("thd", thd, *_INT16), ("ph", ph, *_INT16)), exc)
     # Packing twice beats splicing the CRC into a bytearray in CPython.
-    return _SENSOR.pack(profile2_crc(frame, ids[counter]), b1, th, thd, ph)
+    return _SENSOR.pack(e2e_p2_crc(frame, ids), b1, th, thd, ph)
 
 
 def decode_sensor(data: bytes | bytearray | memoryview) -> tuple[int, int, int, int, int]:
@@ -239,7 +240,7 @@ def encode_torque(
         frame = _TORQUE.pack(0, b1, u1, u2, tick)
     except struct.error as exc:
         _raise_range((("u1", u1, *_INT16), ("u2", u2, *_INT16)), exc)
-    return _TORQUE.pack(profile2_crc(frame, TORQUE_DATA_IDS[counter]), b1, u1, u2, tick)
+    return _TORQUE.pack(e2e_p2_crc(frame, TORQUE_DATA_IDS), b1, u1, u2, tick)
 
 
 def decode_torque(
@@ -386,4 +387,4 @@ def check_e2e(frame_id: int, data: bytes | bytearray | memoryview) -> bool:
         raise ValueError(f"frame 0x{frame_id:X} is not E2E protected")
     if len(data) != DLC:
         return False
-    return profile2_crc(data, ids[data[1] & _COUNTER_MAX]) == data[0]
+    return e2e_p2_crc(data, ids) == data[0]

@@ -95,19 +95,8 @@ def profile2_crc(payload: bytes | bytearray | memoryview, data_id: int) -> int:
     ValueError
         If ``payload`` is shorter than 2 bytes.
     """
+    # The 8-byte hot path is the firmware's unrolled e2e_p2_crc, which the codec calls.
     t = CRC8H2F_TABLE
-    if len(payload) == 8:
-        # Unrolled for the 8-byte frames: about 30 % faster than the loop in CPython.
-        _, b1, b2, b3, b4, b5, b6, b7 = payload
-        crc = t[CRC8H2F_INIT ^ b1]
-        crc = t[crc ^ b2]
-        crc = t[crc ^ b3]
-        crc = t[crc ^ b4]
-        crc = t[crc ^ b5]
-        crc = t[crc ^ b6]
-        crc = t[crc ^ b7]
-        crc = t[crc ^ data_id]
-        return crc ^ CRC8H2F_XOR_OUT
     if len(payload) < 2:
         raise ValueError(f"profile 2 needs at least 2 payload bytes, got {len(payload)}")
     crc = CRC8H2F_INIT

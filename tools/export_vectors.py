@@ -83,7 +83,7 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from firmware_model.supervisor import FwConfig, fw_rx, fw_status
-from rig import codec
+from rig import codec, e2e
 from rig.cli import CliError, Parser, run_main
 from rig.closed_loop import run_q15
 from rig.nodes import FirmwareNode
@@ -626,7 +626,7 @@ def edge_fw() -> VectorFile:
     vf.firmware()
     f1 = bytearray(_sensor(1, 0, TH, THD, PH, sat=True))
     f1[1] |= 0xE0
-    f1[0] = codec.profile2_crc(bytes(f1), codec.SENSOR1_DATA_IDS[0])
+    f1[0] = e2e.profile2_crc(bytes(f1), codec.SENSOR1_DATA_IDS[0])
     vf.rx(codec.SENSOR1_ID, bytes(f1))
     vf.rx(codec.SENSOR2_ID, _sensor(2, 0, TH, THD, PH, sat=True))
     vf.tick()

@@ -25,9 +25,11 @@ __all__ = [
     "Port",
     "Recorder",
     "Schedule",
+    "TxMessage",
     "lockstep_both",
     "lockstep_firmware",
     "lockstep_plant",
+    "no_gc_pauses",
     "open_bus",
     "realtime_both",
     "realtime_firmware",
@@ -36,9 +38,10 @@ __all__ = [
 
 import contextlib
 import ctypes
+import gc
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import can
@@ -59,6 +62,57 @@ def _tight_timer_slack() -> None:
     # makes time.sleep wake within ~20-40 us here, well inside the 150 us p99 target.
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL("libc.so.6").prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+
+
+@contextlib.contextmanager
+def no_gc_pauses() -> Iterator[None]:
+    """Hold the cyclic garbage collector off for a timed loop.
+
+    Measured here, a 10 s real-time run triggered ~100 young collections
+    (~0.1 ms each), ~10 middle ones (~1 ms: each a deadline miss) and a full
+    one of ~18 ms. A tick's garbage (messages, tuples, byte strings) has no
+    cycles, so reference counting frees all of it with the collector off;
+    everything alive before the loop is frozen out of later collections.
+    """
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was_enabled:
+            gc.enable()
+
+
+class TxMessage(can.Message):
+    """A ``can.Message`` that copies itself in ~1 us instead of ~6.
+
+    python-can's virtual bus deep-copies every sent message once per receiver;
+    ``Message.__deepcopy__`` re-runs the checked constructor and deep-copies
+    the data through the generic ``copy`` machinery, which was a third of a
+    rig tick. The copy is just as deep here (fresh object, fresh data), only
+    direct. Other interfaces never copy; to them this is a plain Message.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict[int, object] | None) -> "TxMessage":
+        m = TxMessage.__new__(TxMessage)
+        m.timestamp = self.timestamp
+        m.arbitration_id = self.arbitration_id
+        m.is_extended_id = self.is_extended_id
+        m.is_remote_frame = self.is_remote_frame
+        m.is_error_frame = self.is_error_frame
+        m.channel = self.channel
+        m.dlc = self.dlc
+        m.data = bytearray(self.data)
+        m.is_fd = self.is_fd
+        m.is_rx = self.is_rx
+        m.bitrate_switch = self.bitrate_switch
+        m.error_state_indicator = self.error_state_indicator
+        return m
 
 
 class Port:
@@ -85,7 +139,7 @@ class Port:
         self.bits = 0  # worst-case stuffed bits of every frame through this port
 
     def send(self, can_id: int, data: bytes) -> None:
-        msg = can.Message(
+        msg = TxMessage(
             arbitration_id=can_id,
             data=data,
             is_extended_id=False,
@@ -126,12 +180,19 @@ class Schedule:
         the missed ticks back to back, as the plant must to keep simulated
         time equal to wall time; False skips them, as a timer interrupt does:
         the firmware then runs once, late, and resumes on the grid.
+    spin_ns : int
+        Sleep until this long before each deadline, then poll the clock. A
+        sleeping (virtual) CPU wakes with cold caches and some wake-up jitter;
+        polling trades CPU time for both. 0: sleep all the way.
     """
 
-    def __init__(self, start_ns: int, catch_up: bool, period_ns: int = PERIOD_NS) -> None:
+    def __init__(
+        self, start_ns: int, catch_up: bool, period_ns: int = PERIOD_NS, spin_ns: int = 0
+    ) -> None:
         _tight_timer_slack()
         self.due = start_ns
         self.period = period_ns
+        self.spin_ns = spin_ns
         self.catch_up = catch_up
         self.lateness: list[int] = []
         self.overruns = 0  # deadlines that had passed a full period before the tick began
@@ -145,9 +206,12 @@ class Schedule:
                 missed = (now - self.due) // self.period
                 self.skipped += missed
                 self.due += missed * self.period
-        while now < self.due and not stop.is_set():
-            time.sleep(min(self.due - now, 50_000_000) / 1e9)
+        wake = self.due - self.spin_ns
+        while now < wake and not stop.is_set():
+            time.sleep(min(wake - now, 50_000_000) / 1e9)
             now = time.perf_counter_ns()
+        while now < self.due and not stop.is_set():
+            now = time.perf_counter_ns()  # the last spin_ns: poll, the CPU stays awake
         late = now - self.due
         self.lateness.append(late)
         self.due += self.period

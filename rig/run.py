@@ -58,6 +58,7 @@ from rig.loop import (
     lockstep_both,
     lockstep_firmware,
     lockstep_plant,
+    no_gc_pauses,
     open_bus,
     realtime_both,
     realtime_firmware,
@@ -72,6 +73,7 @@ PROG = "python -m rig.run"
 LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
+SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -87,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     run.add_argument("--role", choices=("both", "plant", "firmware"), default="both")
     run.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks (3)")
+    run.add_argument(
+        "--spin-us",
+        type=int,
+        default=SPIN_US_DEFAULT,
+        metavar="US",
+        help=f"real time: poll the clock for the last US before each deadline ({SPIN_US_DEFAULT})",
+    )
     run.add_argument(
         "--fault",
         metavar="SPEC",
@@ -158,6 +167,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise CliError(f"--bitrate {args.bitrate}: must be > 0")
     if not 1 <= args.watchdog <= 255:
         raise CliError(f"--watchdog {args.watchdog}: must be in 1..255")
+    if not 0 <= args.spin_us <= PERIOD_NS // 1000:
+        raise CliError(f"--spin-us {args.spin_us}: must be in 0..{PERIOD_NS // 1000}")
     if args.role == "firmware" and (args.trace or args.plot):
         raise CliError("--trace and --plot record the plant; a firmware-only run has none")
 
@@ -211,6 +222,8 @@ def _child_cmd(
         mfile,
         "--watchdog",
         str(args.watchdog),
+        "--spin-us",
+        str(args.spin_us),
         "--zeta",
         repr(args.zeta),
         "--k-sw",
@@ -278,8 +291,11 @@ def _run_firmware_role(
                 port.send(can_id, data)
         ended = lockstep_firmware(fw, port, stopper.event, IDLE_TIMEOUT_S)
     else:
-        sched = Schedule(time.perf_counter_ns() + FW_PHASE_NS, catch_up=False)
-        ended = realtime_firmware(fw, port, None, stopper.event, sched, cpu)
+        with no_gc_pauses():
+            sched = Schedule(
+                time.perf_counter_ns() + FW_PHASE_NS, catch_up=False, spin_ns=args.spin_us * 1000
+            )
+            ended = realtime_firmware(fw, port, None, stopper.event, sched, cpu)
     m: dict[str, Any] = {
         "role": "firmware",
         "ended": ended,
@@ -377,6 +393,7 @@ def main(argv: list[str] | None = None) -> int:
     psched = fsched = None
     status = StatusLine(enabled=not args.quiet, plant=plant, port=pport, bitrate=args.bitrate)
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     error: str | None = None
     missing = 0
     try:
@@ -407,27 +424,29 @@ def main(argv: list[str] | None = None) -> int:
                     plant, pport, n_ticks, stopper.event, rec, ANSWER_TIMEOUT_S
                 )
         else:
-            start = time.perf_counter_ns() + 2 * PERIOD_NS
-            psched = Schedule(start + PERIOD_NS, catch_up=True)
-            if fw_node is not None and fport is not None:
-                # One thread serves both nodes: a stall freezes both, so both catch up, in
-                # deadline order, and each late plant tick still gets its torque.
-                fsched = Schedule(start + FW_PHASE_NS, catch_up=True)
-                realtime_both(
-                    plant,
-                    fw_node,
-                    pport,
-                    fport,
-                    n_ticks,
-                    stopper.event,
-                    rec,
-                    psched,
-                    fsched,
-                    cpu_plant,
-                    cpu_fw,
-                )
-            else:
-                realtime_plant(plant, pport, n_ticks, stopper.event, rec, psched, cpu_plant)
+            with no_gc_pauses():
+                spin = args.spin_us * 1000
+                start = time.perf_counter_ns() + 2 * PERIOD_NS
+                psched = Schedule(start + PERIOD_NS, catch_up=True, spin_ns=spin)
+                if fw_node is not None and fport is not None:
+                    # One thread serves both nodes: a stall freezes both, so both catch up,
+                    # in deadline order, and each late plant tick still gets its torque.
+                    fsched = Schedule(start + FW_PHASE_NS, catch_up=True, spin_ns=spin)
+                    realtime_both(
+                        plant,
+                        fw_node,
+                        pport,
+                        fport,
+                        n_ticks,
+                        stopper.event,
+                        rec,
+                        psched,
+                        fsched,
+                        cpu_plant,
+                        cpu_fw,
+                    )
+                else:
+                    realtime_plant(plant, pport, n_ticks, stopper.event, rec, psched, cpu_plant)
     except can.CanError as e:
         error = f"bus error during the run: {e}"
     finally:
@@ -447,6 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         if logger is not None:
             logger.stop()
     wall = time.perf_counter() - t0
+    cpu_s = time.process_time() - cpu0
     trace = _trace(rec)
     m = _plant_metrics(
         args,
@@ -466,6 +486,11 @@ def main(argv: list[str] | None = None) -> int:
         interface,
         channel,
     )
+    if args.mode == "realtime":
+        # Honest cost of the schedule: with --spin-us at a full period this process holds
+        # a core for the whole run, whatever the per-tick CPU says.
+        m["spin_us"] = args.spin_us
+        m["process_cpu_percent"] = 100.0 * cpu_s / wall if wall > 0 else 0.0
     if child_metrics is not None:
         with contextlib.suppress(OSError, ValueError):
             cm = json.loads(child_metrics.read_text())
@@ -669,6 +694,10 @@ SUMMARY_KEYS = (
     ("lateness_us_p50", "lateness p50, us"),
     ("lateness_us_p99", "lateness p99, us"),
     ("lateness_us_max", "lateness max, us"),
+    ("cpu_us_per_tick_plant", "CPU/tick plant, us"),
+    ("cpu_us_per_tick_firmware", "CPU/tick firmware, us"),
+    ("spin_us", "spin before tick, us"),
+    ("process_cpu_percent", "process CPU, % core"),
     ("latency_us_p50", "latency p50, us"),
     ("latency_us_p99", "latency p99, us"),
     ("bus_load_percent", "bus load, %"),

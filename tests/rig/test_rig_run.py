@@ -49,6 +49,7 @@ def test_realtime_run_settles_and_reports(tmp_path):
     met = json.loads(m.read_text())
     assert met.keys() >= REQUIRED
     assert met["ticks"] == 2000 and met["mode"] == "realtime"
+    assert met["spin_us"] == 1000 and met["process_cpu_percent"] > 0
     assert 1.8 < met["wall_s"] < 4.0
     assert met["latency_us_p50"] > 0
     if met["firmware"]["watchdog_trips"] == 0:
@@ -135,6 +136,8 @@ def test_candump_format_log_decodes_with_cantools(tmp_path):
         (["--log", "x.pcap"], "unknown log format"),
         (["--watchdog", "0"], "--watchdog"),
         (["--bitrate", "0"], "--bitrate"),
+        (["--spin-us", "-1"], "--spin-us -1: must be in 0..1000"),
+        (["--spin-us", "1001"], "--spin-us 1001: must be in 0..1000"),
     ],
 )
 def test_bad_input_one_line_exit_2(args, words):

@@ -1,0 +1,124 @@
+"""rig.loop's clock and bus helpers: the schedule's sleep/poll split, the GC guard,
+the fast-copying message."""
+
+import copy
+import gc
+import threading
+
+import can
+import pytest
+
+from rig import loop
+from rig.loop import PERIOD_NS, Schedule, TxMessage, no_gc_pauses
+
+
+class FakeClock:
+    """perf_counter_ns advancing 1 us a read; sleep advancing by what it was asked."""
+
+    def __init__(self) -> None:
+        self.now = 0
+        self.sleeps: list[float] = []
+
+    def perf_counter_ns(self) -> int:
+        self.now += 1_000
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.sleeps.append(s)
+        self.now += int(s * 1e9)
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    c = FakeClock()
+    monkeypatch.setattr(loop.time, "perf_counter_ns", c.perf_counter_ns)
+    monkeypatch.setattr(loop.time, "sleep", c.sleep)
+    return c
+
+
+@pytest.mark.parametrize(
+    ("spin_ns", "sleeps"),
+    [(0, True), (200_000, True), (PERIOD_NS, False)],
+)
+def test_schedule_sleeps_until_the_spin_window_then_polls(clock, spin_ns, sleeps):
+    sched = Schedule(PERIOD_NS, catch_up=True, spin_ns=spin_ns)
+    stop = threading.Event()
+    for n in range(5):
+        late = sched.wait(stop)
+        assert 0 <= late <= 2_000  # woke on the deadline (to the fake clock's 1 us step)
+        assert sched.due == (n + 2) * PERIOD_NS  # advanced by exactly one period
+        if clock.sleeps:
+            # Each sleep ends at most at the spin window's start, never past the deadline.
+            assert clock.now <= sched.due - PERIOD_NS + 2_000
+    assert bool(clock.sleeps) is sleeps
+    if sleeps:
+        # Never asked to sleep into the spin window.
+        assert max(clock.sleeps) <= (PERIOD_NS - spin_ns) / 1e9
+
+
+def test_schedule_stop_ends_the_spin(clock):
+    sched = Schedule(10 * PERIOD_NS, catch_up=True, spin_ns=PERIOD_NS)
+    stop = threading.Event()
+    stop.set()
+    sched.wait(stop)
+    assert clock.now < 10 * PERIOD_NS  # returned without waiting for the deadline
+
+
+def test_schedule_catch_up_or_skip_after_an_overrun(clock):
+    for catch_up, due_after in ((True, 2 * PERIOD_NS), (False, 6 * PERIOD_NS)):
+        sched = Schedule(PERIOD_NS, catch_up=catch_up)
+        clock.now = 5 * PERIOD_NS + 10_000  # a stall: four deadlines behind
+        sched.wait(threading.Event())
+        assert sched.overruns == 1
+        assert sched.due == due_after
+        assert sched.skipped == (0 if catch_up else 4)
+
+
+def test_no_gc_pauses_freezes_disables_and_restores():
+    assert gc.isenabled()
+    with no_gc_pauses():
+        assert not gc.isenabled()
+        assert gc.get_freeze_count() > 0
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError), no_gc_pauses():
+        raise RuntimeError
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    gc.disable()
+    try:
+        with no_gc_pauses():
+            pass
+        assert not gc.isenabled()  # a caller's disabled collector stays disabled
+    finally:
+        gc.enable()
+
+
+def test_tx_message_deep_copy_is_whole_and_independent():
+    m = TxMessage(
+        timestamp=12.5,
+        arbitration_id=0x110,
+        data=bytes(range(8)),
+        is_extended_id=False,
+        channel="tlfm",
+        is_rx=False,
+        check=False,
+    )
+    c = copy.deepcopy(m)
+    assert c is not m and c.data is not m.data
+    assert c.equals(m, timestamp_delta=0.0)
+    for slot in can.Message.__slots__:
+        if slot != "__weakref__":
+            assert getattr(c, slot) == getattr(m, slot), slot
+    c.data[0] = 0xFF
+    assert m.data[0] == 0
+
+
+def test_virtual_bus_delivers_tx_messages_intact():
+    with (
+        can.Bus(interface="virtual", channel="test-tx-message") as a,
+        can.Bus(interface="virtual", channel="test-tx-message") as b,
+    ):
+        port = loop.Port(a, None, "test-tx-message")
+        port.send(0x101, bytes([1, 2, 3, 4, 5, 6, 7, 8]))
+        got = b.recv(1.0)
+    assert got is not None and got.is_rx
+    assert (got.arbitration_id, bytes(got.data), got.dlc) == (0x101, bytes(range(1, 9)), 8)

@@ -184,7 +184,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'rig lock-step 15 s, virtual bus':<44} {ls['wall_s']:>12.3f}  s wall")
         print(f"{'  x real time':<44} {ls['realtime_factor']:>12.1f}  x")
         dur = "5" if a.quick else "15"
-        rt = rig_row(["--mode", "realtime", "--duration", dur])
         keys = (
             "lateness_us_p50",
             "lateness_us_p99",
@@ -195,21 +194,28 @@ def main(argv: list[str] | None = None) -> int:
             "cpu_us_per_tick_firmware",
             "latency_us_p50",
             "latency_us_p99",
+            "process_cpu_percent",
         )
-        res["rig_realtime"] = {k: rt[k] for k in keys}
-        miss_pct = 100.0 * rt["deadline_misses"] / (2 * rt["ticks"])
-        print(
-            f"{f'rig real-time {dur} s: lateness p50/p99/max':<44} "
-            f"{rt['lateness_us_p50']:.0f} / {rt['lateness_us_p99']:.0f} / "
-            f"{rt['lateness_us_max']:.0f}  us"
-        )
-        print(f"{'  deadline misses (> 500 us), both nodes':<44} {miss_pct:>12.3f}  % of ticks")
-        cpu = rt["cpu_us_per_tick_plant"] + rt["cpu_us_per_tick_firmware"]
-        print(f"{'  CPU per tick, plant + firmware':<44} {cpu:>12.1f}  us")
-        print(
-            f"{'  latency sensor -> torque p50/p99':<44} "
-            f"{rt['latency_us_p50']:.0f} / {rt['latency_us_p99']:.0f}  us"
-        )
+        # The default schedule polls the whole period; --spin-us 0 sleeps to each deadline.
+        for spin in (1000, 0):
+            rt = rig_row(["--mode", "realtime", "--duration", dur, "--spin-us", str(spin)])
+            res[f"rig_realtime_spin{spin}"] = {k: rt[k] for k in keys}
+            how = "poll (default)" if spin else "sleep, --spin-us 0"
+            miss_pct = 100.0 * rt["deadline_misses"] / (2 * rt["ticks"])
+            print(f"rig real-time {dur} s, virtual bus, {how}")
+            print(
+                f"{'  lateness p50/p99/max':<44} "
+                f"{rt['lateness_us_p50']:.0f} / {rt['lateness_us_p99']:.0f} / "
+                f"{rt['lateness_us_max']:.0f}  us"
+            )
+            print(f"{'  deadline misses (> 500 us), both nodes':<44} {miss_pct:>12.3f}  % of ticks")
+            cpu = rt["cpu_us_per_tick_plant"] + rt["cpu_us_per_tick_firmware"]
+            print(f"{'  CPU per tick, plant + firmware':<44} {cpu:>12.1f}  us")
+            print(f"{'  process CPU':<44} {rt['process_cpu_percent']:>12.0f}  % of a core")
+            print(
+                f"{'  latency sensor -> torque p50/p99':<44} "
+                f"{rt['latency_us_p50']:.0f} / {rt['latency_us_p99']:.0f}  us"
+            )
         cy = cyclic_task_lateness(5.0 if a.quick else 15.0)
         res["python_can_cyclic_task"] = cy
         print(

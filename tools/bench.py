@@ -7,9 +7,11 @@
   same system written inline (the yardstick);
 * the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s;
 * the CAN rig on python-can's virtual bus: a 15 s lock-step run (x real
-  time), a real-time run (lateness, deadline misses, CPU per tick) next to
-  python-can's own thread-based 1 ms cyclic task, and the codec per frame
-  against plain cantools.
+  time), real-time runs polling (the default) and sleeping (lateness,
+  deadline misses, CPU per tick) next to a bare 1 kHz loop that does nothing
+  (how well the machine keeps time right now) and python-can's own
+  thread-based 1 ms cyclic task, and the codec per frame against plain
+  cantools.
 
 ``--quick`` shortens the long rows; ``--json FILE`` also writes the numbers.
 """
@@ -18,6 +20,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -112,6 +115,27 @@ def cyclic_task_lateness(seconds: float) -> dict[str, float]:
         "p99": float(np.percentile(late, 99)),
         "max": float(late.max()),
         "frames": int(t.size),
+    }
+
+
+def bare_loop_lateness(seconds: float, spin_ns: int) -> dict[str, float]:
+    """A 1 kHz schedule that does nothing: how well this machine keeps time right now.
+
+    The rig's rows are only as good as this one; a busy host shows here first.
+    """
+    from rig.loop import Schedule, no_gc_pauses
+
+    stop = threading.Event()
+    with no_gc_pauses():
+        sched = Schedule(time.perf_counter_ns() + 1_000_000, catch_up=True, spin_ns=spin_ns)
+        for _ in range(int(seconds * 1000)):
+            sched.wait(stop)
+    st = sched.stats()
+    return {
+        "p50": st["lateness_us_p50"],
+        "p99": st["lateness_us_p99"],
+        "max": st["lateness_us_max"],
+        "miss_percent": 100.0 * st["deadline_misses"] / len(sched.lateness),
     }
 
 
@@ -215,6 +239,15 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"{'  latency sensor -> torque p50/p99':<44} "
                 f"{rt['latency_us_p50']:.0f} / {rt['latency_us_p99']:.0f}  us"
+            )
+        for spin in (1000, 0):
+            b = bare_loop_lateness(5.0, spin * 1000)
+            res[f"bare_loop_spin{spin}"] = b
+            how = "poll" if spin else "sleep"
+            print(
+                f"{f'bare 1 kHz loop, {how}: lateness p50/p99/max':<44} "
+                f"{b['p50']:.0f} / {b['p99']:.0f} / {b['max']:.0f}  us, "
+                f"misses {b['miss_percent']:.3f} %"
             )
         cy = cyclic_task_lateness(5.0 if a.quick else 15.0)
         res["python_can_cyclic_task"] = cy

@@ -75,13 +75,16 @@ def no_gc_pauses() -> Iterator[None]:
     everything alive before the loop is frozen out of later collections.
     """
     was_enabled = gc.isenabled()
+    freeze = gc.get_freeze_count() == 0  # a caller's own frozen heap stays the caller's
     gc.collect()
-    gc.freeze()
+    if freeze:
+        gc.freeze()
     gc.disable()
     try:
         yield
     finally:
-        gc.unfreeze()
+        if freeze:
+            gc.unfreeze()
         if was_enabled:
             gc.enable()
 
@@ -385,15 +388,20 @@ def _plant_deadline(
     return _publish(plant, port, rec) if publish else sensed
 
 
-def _firmware_deadline(fw: FirmwareNode, port: Port) -> bool:
-    """One firmware deadline: drain the bus, tick, send. False on a RigControl STOP."""
+def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
+    """One firmware deadline: drain the bus, tick, send.
+
+    Returns the number of frames received, or -1 on a RigControl STOP.
+    """
+    n = 0
     while (msg := port.recv(0)) is not None:
         if _is_stop(msg):
-            return False
+            return -1
         _feed_fw(fw, msg)
+        n += 1
     for can_id, data in fw.tick():
         port.send(can_id, data)
-    return True
+    return n
 
 
 def realtime_plant(
@@ -425,20 +433,29 @@ def realtime_firmware(
     stop: threading.Event,
     sched: Schedule,
     cpu_ns: list[int],
+    idle_ticks: int | None = None,
 ) -> str:
     """The firmware on its own 1 kHz schedule: drain the bus, tick, send the torque.
 
-    Runs n_ticks ticks (None: until a RigControl STOP or ``stop``).
+    Runs n_ticks ticks (None: until a RigControl STOP or ``stop``), or until
+    ``idle_ticks`` deadlines in a row received nothing: a plant that died
+    without its STOP must not leave a polling firmware holding a core.
+    Returns why it ended: "done", "stop", "interrupted" or "idle".
     """
     n = 0
+    quiet = 0
     while n_ticks is None or n < n_ticks:
         sched.wait(stop)
         if stop.is_set():
             return "interrupted"
         c0 = time.thread_time_ns()
-        if not _firmware_deadline(fw, port):
+        got = _firmware_deadline(fw, port)
+        if got < 0:
             return "stop"
         cpu_ns.append(time.thread_time_ns() - c0)
+        quiet = 0 if got else quiet + 1
+        if idle_ticks is not None and quiet >= idle_ticks:
+            return "idle"
         n += 1
     return "done"
 

@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=SPIN_US_DEFAULT,
         metavar="US",
-        help=f"real time: poll the clock for the last US before each deadline ({SPIN_US_DEFAULT})",
+        help=f"real time only: poll the clock for the last US before each deadline "
+        f"({SPIN_US_DEFAULT}: the whole period; 0: sleep)",
     )
     run.add_argument(
         "--fault",
@@ -281,6 +282,7 @@ def _run_firmware_role(
         os.write(args.ready_fd, b"ready\n")
         os.close(args.ready_fd)
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     cpu: list[int] = []
     sched = None
     if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6):
@@ -295,11 +297,13 @@ def _run_firmware_role(
             sched = Schedule(
                 time.perf_counter_ns() + FW_PHASE_NS, catch_up=False, spin_ns=args.spin_us * 1000
             )
-            ended = realtime_firmware(fw, port, None, stopper.event, sched, cpu)
+            idle = int(IDLE_TIMEOUT_S * 1000)
+            ended = realtime_firmware(fw, port, None, stopper.event, sched, cpu, idle)
+    wall = time.perf_counter() - t0
     m: dict[str, Any] = {
         "role": "firmware",
         "ended": ended,
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": wall,
         "frames_tx": port.frames_tx,
         "frames_rx": port.frames_rx,
         "firmware": _firmware_metrics(fw),
@@ -307,6 +311,8 @@ def _run_firmware_role(
     if sched is not None:
         m["firmware_schedule"] = sched.stats()
         m["cpu_us_per_tick_firmware"] = float(np.mean(cpu)) / 1000 if cpu else 0.0
+        m["spin_us"] = args.spin_us
+        m["process_cpu_percent"] = 100.0 * (time.process_time() - cpu0) / wall if wall else 0.0
     return m
 
 
@@ -584,6 +590,8 @@ def _merge_child(m: dict[str, Any], cm: dict[str, Any]) -> None:
         m["lateness_us_max"] = max(m["lateness_us_max"], sched["lateness_us_max"])
         m["firmware_schedule"] = sched
         m["cpu_us_per_tick_firmware"] = cm.get("cpu_us_per_tick_firmware", 0.0)
+        # This process's CPU leaves the child's out; a polling child holds a core of its own.
+        m["firmware_process_cpu_percent"] = cm.get("process_cpu_percent", 0.0)
 
 
 def _plant_metrics(
@@ -698,6 +706,7 @@ SUMMARY_KEYS = (
     ("cpu_us_per_tick_firmware", "CPU/tick firmware, us"),
     ("spin_us", "spin before tick, us"),
     ("process_cpu_percent", "process CPU, % core"),
+    ("firmware_process_cpu_percent", "firmware proc CPU, %"),
     ("latency_us_p50", "latency p50, us"),
     ("latency_us_p99", "latency p99, us"),
     ("bus_load_percent", "bus load, %"),

@@ -37,6 +37,7 @@ from rig.batch import run_batch_q15, sample_instances
 from rig.closed_loop import run_f64, run_q15
 from rig.codec_bench import codec_bench
 from rig.plant_sim import PlantSim
+from rig.run import SPIN_US_DEFAULT
 
 
 def per_call_us(fn: Callable[[], object], number: int, repeat: int = 5) -> float:
@@ -221,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
             "process_cpu_percent",
         )
         # The default schedule polls the whole period; --spin-us 0 sleeps to each deadline.
-        for spin in (1000, 0):
+        for spin in (SPIN_US_DEFAULT, 0):
             rt = rig_row(["--mode", "realtime", "--duration", dur, "--spin-us", str(spin)])
             res[f"rig_realtime_spin{spin}"] = {k: rt[k] for k in keys}
             how = "poll (default)" if spin else "sleep, --spin-us 0"
@@ -240,8 +241,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{'  latency sensor -> torque p50/p99':<44} "
                 f"{rt['latency_us_p50']:.0f} / {rt['latency_us_p99']:.0f}  us"
             )
-        for spin in (1000, 0):
-            b = bare_loop_lateness(5.0, spin * 1000)
+        for spin in (SPIN_US_DEFAULT, 0):
+            b = bare_loop_lateness(2.0 if a.quick else 5.0, spin * 1000)
             res[f"bare_loop_spin{spin}"] = b
             how = "poll" if spin else "sleep"
             print(

@@ -18,6 +18,7 @@ class FakeClock:
     def __init__(self) -> None:
         self.now = 0
         self.sleeps: list[float] = []
+        self.woke: list[int] = []  # the clock at the end of each sleep
 
     def perf_counter_ns(self) -> int:
         self.now += 1_000
@@ -26,6 +27,7 @@ class FakeClock:
     def sleep(self, s: float) -> None:
         self.sleeps.append(s)
         self.now += int(s * 1e9)
+        self.woke.append(self.now)
 
 
 @pytest.fixture
@@ -44,16 +46,14 @@ def test_schedule_sleeps_until_the_spin_window_then_polls(clock, spin_ns, sleeps
     sched = Schedule(PERIOD_NS, catch_up=True, spin_ns=spin_ns)
     stop = threading.Event()
     for n in range(5):
+        due = sched.due
+        n_sleeps = len(clock.woke)
         late = sched.wait(stop)
         assert 0 <= late <= 2_000  # woke on the deadline (to the fake clock's 1 us step)
         assert sched.due == (n + 2) * PERIOD_NS  # advanced by exactly one period
-        if clock.sleeps:
-            # Each sleep ends at most at the spin window's start, never past the deadline.
-            assert clock.now <= sched.due - PERIOD_NS + 2_000
+        # Every sleep of this wait ended at or before the spin window opened.
+        assert all(t <= due - spin_ns for t in clock.woke[n_sleeps:])
     assert bool(clock.sleeps) is sleeps
-    if sleeps:
-        # Never asked to sleep into the spin window.
-        assert max(clock.sleeps) <= (PERIOD_NS - spin_ns) / 1e9
 
 
 def test_schedule_stop_ends_the_spin(clock):
@@ -64,9 +64,10 @@ def test_schedule_stop_ends_the_spin(clock):
     assert clock.now < 10 * PERIOD_NS  # returned without waiting for the deadline
 
 
-def test_schedule_catch_up_or_skip_after_an_overrun(clock):
+@pytest.mark.parametrize("spin_ns", [0, PERIOD_NS])
+def test_schedule_catch_up_or_skip_after_an_overrun(clock, spin_ns):
     for catch_up, due_after in ((True, 2 * PERIOD_NS), (False, 6 * PERIOD_NS)):
-        sched = Schedule(PERIOD_NS, catch_up=catch_up)
+        sched = Schedule(PERIOD_NS, catch_up=catch_up, spin_ns=spin_ns)
         clock.now = 5 * PERIOD_NS + 10_000  # a stall: four deadlines behind
         sched.wait(threading.Event())
         assert sched.overruns == 1
@@ -90,21 +91,44 @@ def test_no_gc_pauses_freezes_disables_and_restores():
         assert not gc.isenabled()  # a caller's disabled collector stays disabled
     finally:
         gc.enable()
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        with no_gc_pauses():
+            pass
+        assert gc.get_freeze_count() == frozen  # a caller's frozen heap stays frozen
+    finally:
+        gc.unfreeze()
 
 
-def test_tx_message_deep_copy_is_whole_and_independent():
+FLAGS = (
+    "is_extended_id",
+    "is_remote_frame",
+    "is_error_frame",
+    "is_fd",
+    "is_rx",
+    "bitrate_switch",
+    "error_state_indicator",
+)
+
+
+@pytest.mark.parametrize("flag", [None, *FLAGS])
+def test_tx_message_deep_copy_is_whole_and_independent(flag):
+    # One flag set at a time (and a DLC that is not len(data)): a copy that drops a
+    # field, or swaps two, fails for one of these.
     m = TxMessage(
         timestamp=12.5,
-        arbitration_id=0x110,
+        arbitration_id=0x1ABCDEF,
         data=bytes(range(8)),
-        is_extended_id=False,
+        dlc=9,
         channel="tlfm",
-        is_rx=False,
         check=False,
+        **dict.fromkeys(FLAGS, False),
     )
+    if flag is not None:
+        setattr(m, flag, True)
     c = copy.deepcopy(m)
     assert c is not m and c.data is not m.data
-    assert c.equals(m, timestamp_delta=0.0)
     for slot in can.Message.__slots__:
         if slot != "__weakref__":
             assert getattr(c, slot) == getattr(m, slot), slot
@@ -122,3 +146,18 @@ def test_virtual_bus_delivers_tx_messages_intact():
         got = b.recv(1.0)
     assert got is not None and got.is_rx
     assert (got.arbitration_id, bytes(got.data), got.dlc) == (0x101, bytes(range(1, 9)), 8)
+
+
+def test_realtime_firmware_ends_when_the_plant_goes_quiet():
+    from firmware_model.params import PAPER_PARAMS
+    from firmware_model.smc_q15 import smc_init_q15
+    from rig.nodes import FirmwareNode
+
+    with can.Bus(interface="virtual", channel="test-fw-idle") as bus:
+        port = loop.Port(bus)
+        sched = Schedule(loop.time.perf_counter_ns(), catch_up=False, spin_ns=PERIOD_NS)
+        cpu: list[int] = []
+        fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
+        ended = loop.realtime_firmware(fw, port, None, threading.Event(), sched, cpu, 20)
+    assert ended == "idle"
+    assert len(cpu) == 20  # exactly idle_ticks deadlines with nothing received

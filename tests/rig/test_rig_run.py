@@ -43,13 +43,15 @@ def test_lockstep_trace_bit_identical_to_simulate(tmp_path):
     assert met["bus_load_percent"] == pytest.approx(40.635, abs=0.01)
 
 
-def test_realtime_run_settles_and_reports(tmp_path):
+@pytest.mark.parametrize("spin", [None, "0"])
+def test_realtime_run_settles_and_reports(tmp_path, spin):
     m = tmp_path / "m.json"
-    assert run_main(["--duration", "2", "--metrics", str(m), "--quiet"]) == 0
+    extra = [] if spin is None else ["--spin-us", spin]
+    assert run_main(["--duration", "2", "--metrics", str(m), "--quiet", *extra]) == 0
     met = json.loads(m.read_text())
     assert met.keys() >= REQUIRED
     assert met["ticks"] == 2000 and met["mode"] == "realtime"
-    assert met["spin_us"] == 1000 and met["process_cpu_percent"] > 0
+    assert met["spin_us"] == (1000 if spin is None else 0) and met["process_cpu_percent"] > 0
     assert 1.8 < met["wall_s"] < 4.0
     assert met["latency_us_p50"] > 0
     if met["firmware"]["watchdog_trips"] == 0:

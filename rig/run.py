@@ -311,9 +311,17 @@ def _run_firmware_role(
     if sched is not None:
         m["firmware_schedule"] = sched.stats()
         m["cpu_us_per_tick_firmware"] = float(np.mean(cpu)) / 1000 if cpu else 0.0
-        m["spin_us"] = args.spin_us
-        m["process_cpu_percent"] = 100.0 * (time.process_time() - cpu0) / wall if wall else 0.0
+        m.update(_schedule_cost(args, time.process_time() - cpu0, wall))
     return m
+
+
+def _schedule_cost(args: argparse.Namespace, cpu_s: float, wall: float) -> dict[str, float]:
+    """What a real-time schedule cost this process: with --spin-us at a full period it
+    holds a core for the whole run, whatever the CPU per tick says."""
+    return {
+        "spin_us": args.spin_us,
+        "process_cpu_percent": 100.0 * cpu_s / wall if wall > 0 else 0.0,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -493,10 +501,7 @@ def main(argv: list[str] | None = None) -> int:
         channel,
     )
     if args.mode == "realtime":
-        # Honest cost of the schedule: with --spin-us at a full period this process holds
-        # a core for the whole run, whatever the per-tick CPU says.
-        m["spin_us"] = args.spin_us
-        m["process_cpu_percent"] = 100.0 * cpu_s / wall if wall > 0 else 0.0
+        m.update(_schedule_cost(args, cpu_s, wall))
     if child_metrics is not None:
         with contextlib.suppress(OSError, ValueError):
             cm = json.loads(child_metrics.read_text())

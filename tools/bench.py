@@ -36,8 +36,10 @@ from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
 from rig.batch import run_batch_q15, sample_instances
 from rig.closed_loop import run_f64, run_q15
 from rig.codec_bench import codec_bench
+from rig.loop import Schedule, no_gc_pauses
 from rig.plant_sim import PlantSim
 from rig.run import SPIN_US_DEFAULT
+from rig.run import main as rig_main
 
 
 def per_call_us(fn: Callable[[], object], number: int, repeat: int = 5) -> float:
@@ -124,8 +126,6 @@ def bare_loop_lateness(seconds: float, spin_ns: int) -> dict[str, float]:
 
     The rig's rows are only as good as this one; a busy host shows here first.
     """
-    from rig.loop import Schedule, no_gc_pauses
-
     stop = threading.Event()
     with no_gc_pauses():
         sched = Schedule(time.perf_counter_ns() + 1_000_000, catch_up=True, spin_ns=spin_ns)
@@ -141,10 +141,8 @@ def bare_loop_lateness(seconds: float, spin_ns: int) -> dict[str, float]:
 
 
 def rig_row(args: list[str]) -> dict:
-    from rig.run import main
-
     out = Path("/tmp") / f"tlfm-bench-{time.time_ns()}.json"
-    main([*args, "--metrics", str(out), "--quiet"])
+    rig_main([*args, "--metrics", str(out), "--quiet"])
     m = json.loads(out.read_text())
     out.unlink()
     return m

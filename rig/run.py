@@ -23,11 +23,12 @@ from typing import Any
 import can
 import numpy as np
 
+from firmware_model import codec
 from firmware_model.formats import U_LSB_NM
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
-from rig import codec
-from rig.busload import bus_load
+from rig.analysis.trace import Trace, metrics, write_trace_csv
 from rig.cli import (
     CliError,
     Parser,
@@ -38,16 +39,14 @@ from rig.cli import (
     smc_params_from_args,
     write_json,
 )
-from rig.closed_loop import Trace, metrics, write_trace_csv
-from rig.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
-from rig.faults import (
+from rig.hil.faults import (
     FaultSpecError,
     FaultyBus,
     detected_from_counters,
     fault_report,
     parse_fault_spec,
 )
-from rig.loop import (
+from rig.hil.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
     VIRTUAL_CHANNEL,
@@ -64,10 +63,12 @@ from rig.loop import (
     realtime_firmware,
     realtime_plant,
 )
-from rig.nodes import FirmwareNode, PlantNode, PlantRxReason
-from rig.plant import DT
-from rig.plant_sim import PlantSim
-from rig.status import StatusLine
+from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.hil.status import StatusLine
+from rig.plant.physics import DT
+from rig.plant.simulator import PlantSim
+from rig.wire.busload import bus_load
+from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
 LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
@@ -530,7 +531,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.metrics:
         write_json(args.metrics, m)
     if args.plot and trace.ticks:
-        from rig.plot import plot_run
+        from rig.analysis.plot import plot_run
 
         plot_run({"q15 over CAN": trace}, args.plot, title=f"rig.run {args.mode} on {interface}")
     if not args.quiet:

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.batch import run_batch_q15, sample_instances
+from rig.analysis.ranges import format_ranges, law_ranges
+from rig.analysis.trace import metrics, write_trace_csv
 from rig.cli import (
     CliError,
     Parser,
@@ -24,8 +25,8 @@ from rig.cli import (
     smc_params_from_args,
     write_json,
 )
-from rig.closed_loop import metrics, run_f64, run_q15, write_trace_csv
-from rig.ranges import format_ranges, law_ranges
+from rig.offline.batch import run_batch_q15, sample_instances
+from rig.offline.closed_loop import run_f64, run_q15
 
 PROG = "python -m rig.simulate"
 

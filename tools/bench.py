@@ -33,13 +33,13 @@ import numpy as np
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
-from rig.batch import run_batch_q15, sample_instances
-from rig.closed_loop import run_f64, run_q15
-from rig.codec_bench import codec_bench
-from rig.loop import Schedule, no_gc_pauses
-from rig.plant_sim import PlantSim
+from rig.hil.loop import Schedule, no_gc_pauses
+from rig.offline.batch import run_batch_q15, sample_instances
+from rig.offline.closed_loop import run_f64, run_q15
+from rig.plant.simulator import PlantSim
 from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
+from tools.codec_bench import codec_bench
 
 
 def per_call_us(fn: Callable[[], object], number: int, repeat: int = 5) -> float:

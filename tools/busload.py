@@ -5,7 +5,7 @@ Usage::
     python tools/busload.py dbc/tlfm.dbc --bitrate 1000000
 
 Frame lengths count worst-case bit stuffing and the 3-bit inter-frame space
-(see `rig.busload`). Bad input (missing file, unparsable DBC, bitrate <= 0)
+(see `rig.wire.busload`). Bad input (missing file, unparsable DBC, bitrate <= 0)
 prints one line on stderr and exits with status 2.
 """
 
@@ -19,8 +19,8 @@ try:
 except ImportError:  # run as a script from a checkout: put the repo root on the path
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from rig.busload import bus_load
-from rig.dbc import DbcError, load_dbc
+from rig.wire.busload import bus_load
+from rig.wire.dbc import DbcError, load_dbc
 
 EXIT_USAGE = 2
 DEFAULT_BITRATE = 1_000_000  # bit/s, when neither --bitrate nor the DBC's Baudrate is given

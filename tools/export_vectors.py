@@ -5,7 +5,7 @@ Usage::
     python tools/export_vectors.py --out firmware_model/c/vectors
 
 Every expected value comes from the Python firmware model (`firmware_model`)
-and the Python node (`rig.nodes.FirmwareNode`); the C runner
+and the Python node (`firmware_model.fw_node.FirmwareNode`); the C runner
 (``firmware_model/c/test/vector_runner.c``, ``make -C firmware_model/c test``)
 replays the inputs and requires every output to be equal.
 
@@ -20,7 +20,7 @@ Files (deterministic: fixed inputs and seeded randomness, no dates)
 ``edge_fw.txt``      supervisor scenarios: start-up, watchdog trips, CRC,
                      stale counters, counter jumps, out-of-range values, bad
                      frames, RESET, un-latched recovery, status frames.
-``paper_run.txt``    the 15 s paper run of ``rig.closed_loop.run_q15``: per
+``paper_run.txt``    the 15 s paper run of ``rig.offline.closed_loop.run_q15``: per
                      tick the raw sensor inputs, the torques and the flags.
 ``random_smc.txt``   seeded random coefficient sets (``smc_init_q15`` over
                      random parameters) and random int16 inputs.
@@ -73,7 +73,9 @@ try:
 except ImportError:  # run as a script from a checkout: put the repo root on the path
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from firmware_model import q15
+from firmware_model import codec, q15
+from firmware_model import e2e_p2 as e2e
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import (
     SmcLinkQ15,
@@ -83,10 +85,8 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from firmware_model.supervisor import FwConfig, fw_rx, fw_status
-from rig import codec, e2e
 from rig.cli import CliError, Parser, run_main
-from rig.closed_loop import run_q15
-from rig.nodes import FirmwareNode
+from rig.offline.closed_loop import run_q15
 
 PROG = "tools/export_vectors.py"
 FORMAT_VERSION = 1
@@ -692,7 +692,8 @@ def edge_fw() -> VectorFile:
 def paper_run() -> VectorFile:
     vf = VectorFile(
         "paper_run",
-        f"The {PAPER_DURATION_S:g} s paper run: rig.closed_loop.run_q15({PAPER_DURATION_S!r}).raw\n"
+        f"The {PAPER_DURATION_S:g} s paper run: "
+        f"rig.offline.closed_loop.run_q15({PAPER_DURATION_S!r}).raw\n"
         "per tick (sensor inputs, torques), flags recomputed with smc_step_q15.\n"
         "Records: G (paper gains), H, S per tick, E at the end",
     )

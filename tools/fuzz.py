@@ -46,6 +46,8 @@ import time
 import traceback
 from typing import NoReturn
 
+from firmware_model import codec
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import (
@@ -57,9 +59,8 @@ from firmware_model.supervisor import (
     REJ_LEN,
     FwConfig,
 )
-from rig import codec
-from rig.nodes import FirmwareNode, PlantNode, PlantRxReason
-from rig.plant_sim import PlantSim
+from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.plant.simulator import PlantSim
 
 DEFAULT_FRAMES = 1_000_000
 EXIT_FAIL = 1

@@ -10,10 +10,10 @@ reference (``run_f64``, the paper's set-up) and the Q15 firmware on quantised
 sensors (``run_q15``), then writes to the folder given by ``--out``:
 
 * ``metrics.json``: ``paper`` (the six means the paper reports), ``f64`` and ``q15``
-  (``rig.closed_loop.metrics`` of each run), ``deviation_pct`` (each run's means
+  (``rig.analysis.trace.metrics`` of each run), ``deviation_pct`` (each run's means
   against the paper's, %), ``q15_vs_f64`` (per link: max |th_q15 - th_f64| and the
-  derived bound of ``rig.bounds.trajectory_bound``) and ``setup``;
-* ``figure1.png`` and ``figure2.png`` (``rig.plot.plot_figures``),
+  derived bound of ``rig.analysis.bounds.trajectory_bound``) and ``setup``;
+* ``figure1.png`` and ``figure2.png`` (``rig.analysis.plot.plot_figures``),
 
 and prints the comparison table. The paper prints phi_1 as "5984. x 10^-7 m";
 it is read as 5.984e-7 (the same order as phi_2 = 2.843e-7), and the deflections
@@ -33,12 +33,13 @@ import os
 import numpy as np
 
 from firmware_model.params import SmcParams
-from rig.bounds import trajectory_bound
+from rig.analysis.bounds import trajectory_bound
+from rig.analysis.plot import plot_figures
+from rig.analysis.trace import metrics
 from rig.cli import CliError, Parser, run_main, write_json
-from rig.closed_loop import metrics, run_f64, run_q15
-from rig.plant import PlantParams
-from rig.plant_sim import PAPER_X0
-from rig.plot import plot_figures
+from rig.offline.closed_loop import run_f64, run_q15
+from rig.plant.physics import PlantParams
+from rig.plant.simulator import PAPER_X0
 
 PROG = "python tools/reproduce_paper.py"
 DURATION_S = 15.0  # paper, section 4

@@ -174,7 +174,7 @@ static int port_send(port_t *port, const fw_frame_t *fr)
     return -1;
 }
 
-/* RigControl with the given command, decoded by the generated codec (rig.loop._is_stop). */
+/* RigControl with the given command, decoded by the generated codec (rig.hil.loop._is_stop). */
 static bool is_control(const rx_frame_t *f, uint8_t command)
 {
     struct tlfm_rig_control_t m;
@@ -242,7 +242,7 @@ static int wait_start(fw_t *fw, port_t *port, double timeout_s)
     return 0;
 }
 
-/* rig.loop lockstep_firmware: tick once both links have a fresh sample. */
+/* rig.hil.loop lockstep_firmware: tick once both links have a fresh sample. */
 static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *ticks)
 {
     double last = now_s();

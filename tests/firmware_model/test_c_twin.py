@@ -8,7 +8,7 @@ hypothesis-generated inputs, every output and intermediate of
 * ``smc_law_q15`` and ``smc_step_q15`` (coefficients from ``smc_init_q15``
   over random parameters, and arbitrary coefficients in the documented ranges),
 * ``fw_rx`` / ``fw_tick`` / ``fw_status`` and the node's frames
-  (``fw_node.c`` vs ``rig.nodes.FirmwareNode``) over random frame sequences,
+  (``fw_node.c`` vs ``firmware_model.fw_node.FirmwareNode``) over random frame sequences,
 
 and requires two 15 s closed loops driven by the C code to reproduce
 ``run_q15(15.0)`` exactly. Any UBSan report on stderr fails the test. The
@@ -42,7 +42,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from firmware_model import e2e_p2, q15, supervisor
+from firmware_model import codec, e2e_p2, q15, supervisor
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
 from firmware_model.smc_q15 import (
     LAW_INTERMEDIATES,
@@ -53,10 +54,10 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from firmware_model.supervisor import FwConfig, fw_status
-from rig import codec
-from rig.closed_loop import Trace, run_q15, write_trace_csv
-from rig.nodes import FirmwareNode, PlantNode
-from rig.plant_sim import PlantSim
+from rig.analysis.trace import Trace, write_trace_csv
+from rig.hil.plant_node import PlantNode
+from rig.offline.closed_loop import run_q15
+from rig.plant.simulator import PlantSim
 
 REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
@@ -636,7 +637,7 @@ def test_fw_init_refuses_what_fwconfig_check_refuses(lib):
 
 
 def _c_step_loop(lib, duration: float) -> Trace:
-    """rig.closed_loop.run_q15 with the C smc_step_q15 in place of the Python one."""
+    """rig.offline.closed_loop.run_q15 with the C smc_step_q15 in place of the Python one."""
     sc = smc_c(smc_init_q15(SmcParams()))
     out = StepOutC()
     plant = PlantSim()
@@ -661,7 +662,7 @@ def _c_step_loop(lib, duration: float) -> Trace:
 
 
 def _c_node_loop(lib, duration: float) -> tuple[Trace, CNode]:
-    """rig.loop.lockstep_both without a bus: the Python plant node and the C firmware node."""
+    """rig.hil.loop.lockstep_both without a bus: the Python plant node and the C firmware node."""
     plant = PlantNode(PlantSim())
     fw = CNode(lib, smc_init_q15(SmcParams()), FwConfig())
     n = round(duration / plant.sim.dt)

@@ -20,7 +20,7 @@ from firmware_model.smc_q15 import (
     smc_reset_q15,
     smc_step_q15,
 )
-from rig.bounds import sign_band, tick_bound
+from rig.analysis.bounds import sign_band, tick_bound
 
 INT16 = st.integers(-32768, 32767)
 INT32_LIM = 2**31

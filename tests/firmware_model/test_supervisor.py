@@ -4,10 +4,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from firmware_model import codec
 from firmware_model import supervisor as sv
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
-from rig import codec
 
 
 def make_fw(**cfg) -> sv.Firmware:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from firmware_model.params import SmcParams
-from rig.batch import run_batch_q15, sample_instances
-from rig.closed_loop import run_q15
+from rig.offline.batch import run_batch_q15, sample_instances
+from rig.offline.closed_loop import run_q15
 
 
 @pytest.mark.parametrize("phi", [None, 0.02])

@@ -9,10 +9,11 @@ from hypothesis import strategies as st
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from rig.bounds import trajectory_bound
-from rig.closed_loop import metrics, run_f64, run_q15
-from rig.plant import PlantParams
-from rig.plant_sim import PAPER_X0
+from rig.analysis.bounds import trajectory_bound
+from rig.analysis.trace import metrics
+from rig.offline.closed_loop import run_f64, run_q15
+from rig.plant.physics import PlantParams
+from rig.plant.simulator import PAPER_X0
 
 PAPER = {
     "theta1_mean": 2.764e-2,

@@ -1,4 +1,4 @@
-"""rig.codec against cantools (``scaling=False``) on dbc/tlfm.dbc: bytes and raw values."""
+"""firmware_model.codec against cantools (``scaling=False``) on dbc/tlfm.dbc: bytes, raw values."""
 
 import numpy as np
 import pytest
@@ -6,9 +6,9 @@ from cantools.autosar.end_to_end import apply_profile2_crc
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rig import codec
-from rig.dbc import load_dbc
-from rig.e2e import DATA_ID_LISTS
+from firmware_model import codec
+from firmware_model.e2e_p2 import DATA_ID_LISTS
+from rig.wire.dbc import load_dbc
 
 INT16_MIN = -32768
 INT16_MAX = 32767

@@ -1,13 +1,12 @@
-"""dbc/tlfm.dbc agrees with firmware_model.formats and rig.codec; check_dbc catches drift."""
+"""dbc/tlfm.dbc agrees with firmware_model.formats and .codec; check_dbc catches drift."""
 
 import re
 
 import pytest
 
-from firmware_model import formats
-from rig import codec
-from rig.dbc import DBC_PATH, EXPECTED_MESSAGES, DbcError, check_dbc, load_dbc
-from rig.e2e import DATA_ID_LISTS
+from firmware_model import codec, formats
+from firmware_model.e2e_p2 import DATA_ID_LISTS
+from rig.wire.dbc import DBC_PATH, EXPECTED_MESSAGES, DbcError, check_dbc, load_dbc
 
 DB = load_dbc()
 DBC_TEXT = DBC_PATH.read_text(encoding="cp1252")  # cantools' default DBC encoding

@@ -1,12 +1,12 @@
-"""rig.e2e and rig.codec.check_e2e against cantools' AUTOSAR E2E profile 2 (the oracle)."""
+"""firmware_model.e2e_p2 and codec.check_e2e against cantools' AUTOSAR E2E profile 2 (oracle)."""
 
 import pytest
 from cantools.autosar.end_to_end import check_profile2_crc, compute_profile2_crc
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rig import codec
-from rig.e2e import (
+from firmware_model import codec
+from firmware_model.e2e_p2 import (
     CRC8H2F_TABLE,
     DATA_ID_LISTS,
     SENSOR1_DATA_IDS,
@@ -33,7 +33,7 @@ CRC8H2F_VECTORS = [
 ]
 
 # Data ID changes that CRC8H2F cannot see together with a flip of counter bit k (k = 0..3)
-# in an 8-byte frame: the reason the DataIDLists are built as they are (see rig.e2e).
+# in an 8-byte frame: the reason the DataIDLists are built as they are (see firmware_model.e2e_p2).
 BLIND_DATA_ID_DELTAS = (0xF4, 0xC7, 0xA1, 0x6D)
 
 

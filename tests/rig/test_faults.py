@@ -1,4 +1,4 @@
-"""rig.faults: the spec parser, FaultyBus on python-can's virtual bus, the report."""
+"""rig.hil.faults: the spec parser, FaultyBus on python-can's virtual bus, the report."""
 
 import dataclasses
 import itertools
@@ -11,10 +11,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from firmware_model import codec
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
-from rig import codec
-from rig.faults import (
+from rig.hil.faults import (
     FAULT_KINDS,
     FaultSpec,
     FaultSpecError,
@@ -24,9 +25,9 @@ from rig.faults import (
     format_fault_spec,
     parse_fault_spec,
 )
-from rig.loop import Port, Recorder, lockstep_both
-from rig.nodes import FirmwareNode, PlantNode, PlantRxReason
-from rig.plant_sim import PlantSim
+from rig.hil.loop import Port, Recorder, lockstep_both
+from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.plant.simulator import PlantSim
 
 N_RATE = 20_000  # frames for the rate tests
 SIGMA = 5  # binomial tolerance: 5 standard deviations (a false failure ~ 6e-7 per test)

@@ -6,12 +6,13 @@ The fast, wide sweep is ``tools/fuzz.py``; these are the shrinking property test
 from hypothesis import given
 from hypothesis import strategies as st
 
+from firmware_model import codec
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FW_FAULT, FW_INIT, FW_RUN, REJ_CRC, FwConfig
-from rig import codec
-from rig.nodes import FirmwareNode, PlantNode, PlantRxReason
-from rig.plant_sim import PlantSim
+from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.plant.simulator import PlantSim
 
 INT16_MIN = -32768
 INT16_MAX = 32767

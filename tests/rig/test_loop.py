@@ -1,4 +1,4 @@
-"""rig.loop's clock and bus helpers: the schedule's sleep/poll split, the GC guard,
+"""rig.hil.loop's clock and bus helpers: the schedule's sleep/poll split, the GC guard,
 the fast-copying message."""
 
 import copy
@@ -8,8 +8,8 @@ import threading
 import can
 import pytest
 
-from rig import loop
-from rig.loop import PERIOD_NS, Schedule, TxMessage, no_gc_pauses
+from rig.hil import loop
+from rig.hil.loop import PERIOD_NS, Schedule, TxMessage, no_gc_pauses
 
 
 class FakeClock:
@@ -149,9 +149,9 @@ def test_virtual_bus_delivers_tx_messages_intact():
 
 
 def test_realtime_firmware_ends_when_the_plant_goes_quiet():
+    from firmware_model.fw_node import FirmwareNode
     from firmware_model.params import PAPER_PARAMS
     from firmware_model.smc_q15 import smc_init_q15
-    from rig.nodes import FirmwareNode
 
     with can.Bus(interface="virtual", channel="test-fw-idle") as bus:
         port = loop.Port(bus)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rig.plant import DT, PlantParams, dynamics, rk4_step
+from rig.plant.physics import DT, PlantParams, dynamics, rk4_step
 
 P = PlantParams()
 

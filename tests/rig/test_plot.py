@@ -1,4 +1,4 @@
-"""rig.plot: the run overview and the paper's two figures, on short runs and trace-likes."""
+"""rig.analysis.plot: the run overview and the paper's two figures, on short runs, trace-likes."""
 
 from types import SimpleNamespace
 
@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from firmware_model.params import SmcParams
-from rig.bounds import trajectory_bound
-from rig.closed_loop import run_f64, run_q15
-from rig.plant import PlantParams
-from rig.plant_sim import PAPER_X0
-from rig.plot import _first_switch, plot_figures, plot_run
+from rig.analysis.bounds import trajectory_bound
+from rig.analysis.plot import _first_switch, plot_figures, plot_run
+from rig.offline.closed_loop import run_f64, run_q15
+from rig.plant.physics import PlantParams
+from rig.plant.simulator import PAPER_X0
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 MIN_PNG_BYTES = 20_000  # an empty 3-panel figure is smaller; a drawn one is larger

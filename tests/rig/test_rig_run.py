@@ -8,7 +8,7 @@ from pathlib import Path
 import can
 import pytest
 
-from rig import codec
+from firmware_model import codec
 from rig.run import main as run_main
 from rig.simulate import main as sim_main
 

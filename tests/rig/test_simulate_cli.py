@@ -7,7 +7,8 @@ import sys
 
 import pytest
 
-from rig.closed_loop import RAW_COLUMNS, TRACE_COLUMNS, run_q15
+from rig.analysis.trace import RAW_COLUMNS, TRACE_COLUMNS
+from rig.offline.closed_loop import run_q15
 from rig.simulate import main
 
 METRIC_KEYS = {"theta1_mean", "theta2_mean", "u1_mean", "u2_mean", "phi1_mean", "phi2_mean"}

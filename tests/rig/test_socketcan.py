@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
-from rig import codec
+from firmware_model import codec
 
 pytestmark = pytest.mark.socketcan
 

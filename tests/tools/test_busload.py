@@ -1,4 +1,4 @@
-"""tools/busload.py as a script, and the pure rig.busload it prints."""
+"""tools/busload.py as a script, and the pure rig.wire.busload it prints."""
 
 import subprocess
 import sys
@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from rig.busload import bus_load, frame_bits
-from rig.dbc import DBC_PATH, load_dbc
+from rig.wire.busload import bus_load, frame_bits
+from rig.wire.dbc import DBC_PATH, load_dbc
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "tools" / "busload.py"

@@ -1,6 +1,6 @@
 """Load the wire contract ``dbc/tlfm.dbc`` and check a DBC against the codec.
 
-`rig.codec` hard-codes the frame layouts and `firmware_model.formats` the Q15
+`firmware_model.codec` hard-codes the frame layouts and `firmware_model.formats` the Q15
 scales; the DBC repeats both for tools (cantools, bus monitors). `check_dbc`
 is run on a user-supplied ``--dbc`` at rig start-up so that a DBC that
 disagrees with the firmware fails loudly instead of mis-scaling a log. The
@@ -25,12 +25,12 @@ from typing import NamedTuple
 import cantools
 from cantools.database.can import Database, Message, Signal
 
+from firmware_model.codec import CONTROL_ID, DLC, SENSOR1_ID, SENSOR2_ID, STATUS_ID, TORQUE_ID
+from firmware_model.e2e_p2 import DATA_ID_LISTS
 from firmware_model.formats import Q15_MAX, Q15_MIN, SIGNALS, SignalFormat
-from rig.codec import CONTROL_ID, DLC, SENSOR1_ID, SENSOR2_ID, STATUS_ID, TORQUE_ID
-from rig.e2e import DATA_ID_LISTS
 
 # rig/ sits beside dbc/ in the source tree (editable install or checkout).
-DBC_PATH: Path = Path(__file__).resolve().parent.parent / "dbc" / "tlfm.dbc"
+DBC_PATH: Path = Path(__file__).resolve().parents[2] / "dbc" / "tlfm.dbc"
 
 
 class DbcError(ValueError):
@@ -66,7 +66,7 @@ def _q15(name: str, start: int, fmt: SignalFormat) -> SignalSpec:
 
 def _uint(name: str, start: int, length: int, maximum: int | None = None) -> SignalSpec:
     top = (1 << length) - 1 if maximum is None else maximum
-    return SignalSpec(name, start, length, False, 1, 0, top, "rig.codec layout")
+    return SignalSpec(name, start, length, False, 1, 0, top, "firmware_model.codec layout")
 
 
 def _e2e_header(prefix: str) -> tuple[SignalSpec, ...]:
@@ -188,7 +188,7 @@ def _check_signal(msg: Message, sig: Signal, spec: SignalSpec) -> None:
 
 
 def _check_data_ids(msg: Message) -> None:
-    """If the DBC carries an E2EDataIDList, it must be the one rig.e2e uses."""
+    """If the DBC carries an E2EDataIDList, it must be the one firmware_model.e2e_p2 uses."""
     attr = msg.dbc.attributes.get("E2EDataIDList") if msg.dbc is not None else None
     if attr is None or not str(attr.value).strip():
         return
@@ -201,20 +201,20 @@ def _check_data_ids(msg: Message) -> None:
         expected = ",".join(f"0x{d:02X}" for d in want)
         shown = _one_line(str(attr.value), 60)
         raise DbcError(
-            f"message {msg.name} has E2EDataIDList {shown!r}, rig.e2e uses {expected!r}; "
+            f"message {msg.name} has E2EDataIDList {shown!r}, the firmware uses {expected!r}; "
             "fix the attribute"
         )
 
 
 def check_dbc(db: Database) -> None:
-    """Check that ``db`` describes exactly the frames `rig.codec` sends and receives.
+    """Check that ``db`` describes exactly the frames `firmware_model.codec` sends and receives.
 
     Every message of `EXPECTED_MESSAGES` must be present with its ID, classic
     11-bit frame, DLC 8, and every signal with its start bit, length, Intel
     byte order, signedness, factor (exactly ``FS / 32768`` for Q15 signals, as
     in `firmware_model.formats`), offset 0 and min/max (the physical values of
     the raw range ends, within half an LSB). Extra messages or signals are
-    allowed; an ``E2EDataIDList`` attribute, if present, must match `rig.e2e`.
+    allowed; an ``E2EDataIDList`` attribute, if present, must match `firmware_model.e2e_p2`.
 
     Raises
     ------
@@ -232,7 +232,7 @@ def check_dbc(db: Database) -> None:
             raise DbcError(
                 f"message {name} has ID 0x{msg.frame_id:X}"
                 f"{' (extended)' if msg.is_extended_frame else ''}, expected standard "
-                f"0x{spec.frame_id:03X} (rig.codec); fix its BO_ ID"
+                f"0x{spec.frame_id:03X} (firmware_model.codec); fix its BO_ ID"
             )
         if msg.length != spec.length or msg.is_fd:
             raise DbcError(

@@ -69,7 +69,7 @@ from typing import Any
 
 import can
 
-from rig import codec
+from firmware_model import codec
 
 FAULT_KINDS = ("drop", "duplicate", "corrupt", "delay", "reorder", "outage", "babble")
 CLOCK_EPS_S = 1e-9  # clock readings this close to a due time or window edge have reached it

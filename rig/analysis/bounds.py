@@ -67,8 +67,8 @@ import numpy as np
 from firmware_model import formats
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import SmcLinkQ15, smc_init_q15
-from rig.closed_loop import Trace
-from rig.plant import PlantParams
+from rig.analysis.trace import Trace
+from rig.plant.physics import PlantParams
 
 FLOAT_EPS_LSB = 1e-6  # float64 rounding of the reference law, in torque LSB (it is ~1e-9)
 

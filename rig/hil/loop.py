@@ -47,9 +47,10 @@ from pathlib import Path
 import can
 import numpy as np
 
+from firmware_model import codec
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import control_valid
-from rig import codec
-from rig.nodes import FirmwareNode, PlantNode
+from rig.hil.plant_node import PlantNode
 
 PERIOD_NS = 1_000_000  # the 1 kHz tick
 DEADLINE_MISS_NS = 500_000  # a tick that starts more than half a period late is a miss
@@ -235,7 +236,7 @@ class Schedule:
 
 
 class Recorder:
-    """Per-tick trace rows of the plant, in rig.closed_loop.Trace's layout."""
+    """Per-tick trace rows of the plant, in rig.analysis.trace.Trace's layout."""
 
     def __init__(self) -> None:
         self.x: list[tuple[float, ...]] = []

@@ -1,35 +1,22 @@
-"""The two ECUs of the rig as bus-free, clock-free objects.
+"""The plant's ECU of the rig as a bus-free, clock-free object.
 
 ``PlantNode`` is the HIL simulator: it publishes quantised sensor frames,
 checks the torque frames it receives, and integrates the plant with the
 latest valid torque (zero after ``watchdog_ticks`` ticks without one: the
-driver disables itself). ``FirmwareNode`` feeds received frames to the
-firmware model's ``fw_rx``, runs ``fw_tick`` and encodes the torque frame.
+driver disables itself). Its peer, ``firmware_model.fw_node.FirmwareNode``,
+is the firmware's side.
 
-Neither touches a bus or a clock: ``rig.loop`` owns both, and moves frames
+It touches no bus and no clock: ``rig.hil.loop`` owns both, and moves frames
 (``(can_id, data)`` pairs) between nodes and the bus.
 """
 
-__all__ = ["FirmwareNode", "PlantNode", "PlantRxReason"]
+__all__ = ["PlantNode", "PlantRxReason"]
 
 from enum import IntEnum
 
-from firmware_model.smc_q15 import SmcQ15
-from firmware_model.supervisor import (
-    MAX_DELTA_COUNTER,
-    N_REASONS,
-    REASON_NAMES,
-    RX_OK,
-    FwConfig,
-    fw_init,
-    fw_rx,
-    fw_status,
-    fw_tick,
-)
-from rig import codec
-from rig.plant_sim import PlantSim
-
-STATUS_EVERY = 100  # ticks: FwStatus goes out at 10 Hz (its GenMsgCycleTime)
+from firmware_model import codec
+from firmware_model.supervisor import MAX_DELTA_COUNTER
+from rig.plant.simulator import PlantSim
 
 
 class PlantRxReason(IntEnum):
@@ -125,57 +112,3 @@ class PlantNode:
     @property
     def e2e_errors(self) -> int:
         return self.rx[PlantRxReason.BAD_CRC] + self.rx[PlantRxReason.STALE]
-
-
-class FirmwareNode:
-    """The firmware model behind a CAN interface.
-
-    Parameters
-    ----------
-    smc : SmcQ15
-        Controller instance (from ``smc_init_q15``).
-    cfg : FwConfig
-        Supervisor parameters.
-    """
-
-    def __init__(self, smc: SmcQ15, cfg: FwConfig | None = None) -> None:
-        self.fw = fw_init(cfg or FwConfig(), smc)
-        self.last = (0, 0, 0, 0, 0)
-        self.transitions: list[tuple[int, int]] = []  # (fw tick, new state), for reports
-
-    def on_frame(
-        self, can_id: int, is_extended: bool, is_remote: bool, is_error: bool, data: bytes
-    ) -> int:
-        """Pass a received frame to the firmware's checks (``fw_rx``)."""
-        if can_id == codec.TORQUE_ID or can_id == codec.STATUS_ID:
-            return RX_OK  # our own transmissions echoed by the bus: not input
-        return fw_rx(self.fw, can_id, is_extended, is_remote, is_error, data)
-
-    def both_fresh(self) -> bool:
-        """Both links delivered a good sample since the last tick (lock-step trigger)."""
-        return bool(self.fw.link1.fresh and self.fw.link2.fresh)
-
-    def tick(self) -> list[tuple[int, bytes]]:
-        """Run ``fw_tick`` and return the frames to send: torque, and status every 100 ticks."""
-        fw = self.fw
-        before = fw.state
-        u1, u2, sat1, sat2, fault = fw_tick(fw)
-        self.last = (u1, u2, sat1, sat2, fault)
-        if fw.state != before:
-            self.transitions.append((fw.ticks, fw.state))
-        frames = [
-            (
-                codec.TORQUE_ID,
-                codec.encode_torque(
-                    fw.tx_counter, u1, u2, bool(sat1), bool(sat2), bool(fault), fw.seq
-                ),
-            )
-        ]
-        fw.tx_counter = (fw.tx_counter + 1) & 0x0F
-        if fw.ticks % STATUS_EVERY == 0:
-            frames.append((codec.STATUS_ID, codec.encode_status(*fw_status(fw))))
-        return frames
-
-    def rejects(self) -> dict[str, int]:
-        """Rejected frames by reason."""
-        return {REASON_NAMES[i]: self.fw.rejects[i] for i in range(1, N_REASONS)}

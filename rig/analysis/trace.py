@@ -1,33 +1,16 @@
-"""Offline closed loops (no bus): the Q15 firmware or the float law against the plant.
+"""A closed-loop run as a table: the trace, its CSV form and its summary metrics.
 
-Per 1 ms tick n: sample the plant at t_n, run the controller, hold its torque
-over the RK4 step to t_{n+1}. Trace row n holds the state at t_{n+1} and the
-torque applied during the step.
+Every loop (``rig.offline``, ``rig.hil``) produces a `Trace`; row n holds the
+state at t_{n+1} and the torque applied during the step from t_n.
 """
 
-__all__ = [
-    "RAW_COLUMNS",
-    "TRACE_COLUMNS",
-    "Trace",
-    "metrics",
-    "n_ticks",
-    "run_f64",
-    "run_q15",
-    "write_trace_csv",
-]
+__all__ = ["RAW_COLUMNS", "TRACE_COLUMNS", "Trace", "metrics", "write_trace_csv"]
 
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from firmware_model.formats import U_LSB_NM
-from firmware_model.params import SmcParams
-from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
-from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
-from rig.plant import DT, PlantParams
-from rig.plant_sim import PAPER_X0, PlantSim
 
 TRACE_COLUMNS = (
     "tick", "t", "th1", "th1_dot", "ph1", "ph1_dot", "th2", "th2_dot", "ph2", "ph2_dot", "u1", "u2",
@@ -70,69 +53,6 @@ class Trace:
     @property
     def ticks(self) -> int:
         return len(self.x)
-
-
-def n_ticks(duration: float, dt: float = DT) -> int:
-    """Number of ticks in ``duration`` seconds (15 s -> 15000)."""
-    return round(duration / dt)
-
-
-def run_q15(
-    duration: float,
-    smc_params: SmcParams | None = None,
-    plant_params: PlantParams | None = None,
-    x0: tuple[float, ...] = PAPER_X0,
-    dt: float = DT,
-) -> Trace:
-    """The Q15 firmware step on quantised sensors (exactly what the CAN rig exchanges)."""
-    s = smc_init_q15(smc_params or SmcParams())
-    plant = PlantSim(plant_params, x0, dt)
-    n = n_ticks(duration, dt)
-    xs: list[tuple[float, ...]] = []
-    raws: list[tuple[int, ...]] = []
-    sats: list[tuple[int, int]] = []
-    for _ in range(n):
-        th1, thd1, ph1, th2, thd2, ph2, _s1, _s2 = plant.sense()
-        u1, u2, sat1, sat2, _g1, _g2 = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
-        xs.append(plant.apply_raw(u1, u2))
-        raws.append((th1, thd1, ph1, th2, thd2, ph2, u1, u2))
-        sats.append((sat1, sat2))
-    raw = np.array(raws, dtype=np.int64).reshape(n, 8)
-    return Trace(
-        controller="q15",
-        dt=dt,
-        x=np.array(xs, dtype=float).reshape(n, 8),
-        u=raw[:, 6:8] * U_LSB_NM,
-        raw=raw,
-        sat=np.array(sats, dtype=np.int64).reshape(n, 2),
-        sensor_sat=plant.sat_count,
-    )
-
-
-def run_f64(
-    duration: float,
-    smc_params: SmcParams | None = None,
-    plant_params: PlantParams | None = None,
-    x0: tuple[float, ...] = PAPER_X0,
-    dt: float = DT,
-) -> Trace:
-    """The paper's set-up: the float law on the exact plant states, no quantisation."""
-    s = smc_init_f64(smc_params or SmcParams())
-    plant = PlantSim(plant_params, x0, dt)
-    n = n_ticks(duration, dt)
-    xs: list[tuple[float, ...]] = []
-    us: list[tuple[float, float]] = []
-    for _ in range(n):
-        th1, thd1, ph1, _, th2, thd2, ph2, _ = plant.x
-        u1, u2, _s1, _s2, _g1, _g2 = smc_step_f64(s, th1, thd1, ph1, th2, thd2, ph2)
-        xs.append(plant.apply_si(u1, u2))
-        us.append((u1, u2))
-    return Trace(
-        controller="f64",
-        dt=dt,
-        x=np.array(xs, dtype=float).reshape(n, 8),
-        u=np.array(us, dtype=float).reshape(n, 2),
-    )
 
 
 def metrics(trace: Trace) -> dict[str, float | int | str]:

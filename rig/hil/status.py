@@ -12,8 +12,8 @@ import sys
 import threading
 import time
 
-from rig.loop import Port
-from rig.nodes import PlantNode
+from rig.hil.loop import Port
+from rig.hil.plant_node import PlantNode
 
 UPDATE_S = 0.1  # 10 updates/s at most
 

@@ -1,9 +1,9 @@
 """CAN frame codec for ``dbc/tlfm.dbc``: bytes in, raw integers out, and the reverse.
 
 Pure and fast (each node runs it about 3000 times a second): one precompiled
-`struct.Struct` per layout and the table CRC of `rig.e2e`, no cantools at run
+`struct.Struct` per layout and the table CRC of `firmware_model.e2e_p2`, no cantools at run
 time. The tests check every encoder byte for byte against cantools
-(``scaling=False``) and `rig.dbc.check_dbc` checks a DBC against this layout.
+(``scaling=False``) and `rig.wire.dbc.check_dbc` checks a DBC against this layout.
 
 Layouts (8 bytes, little-endian; ``r`` = reserved, sent as 0)::
 
@@ -47,9 +47,14 @@ import struct
 from enum import IntEnum
 from typing import NoReturn
 
-from firmware_model.e2e_p2 import e2e_p2_crc
+from firmware_model.e2e_p2 import (
+    DATA_ID_LISTS,
+    SENSOR1_DATA_IDS,
+    SENSOR2_DATA_IDS,
+    TORQUE_DATA_IDS,
+    e2e_p2_crc,
+)
 from firmware_model.formats import Q15_MAX, Q15_MIN
-from rig.e2e import DATA_ID_LISTS, SENSOR1_DATA_IDS, SENSOR2_DATA_IDS, TORQUE_DATA_IDS
 
 TORQUE_ID = 0x100  # FW -> PLANT, 1 ms; below the sensors so it wins arbitration
 SENSOR1_ID = 0x110  # PLANT -> FW, 1 ms

@@ -6,7 +6,7 @@ unchanged on numpy arrays of shape (2, N) (link, instance), with numpy's
 ``sign`` and ``clip`` in place of the scalar helpers. int64 holds every
 intermediate of the law (its widest is below 2**61), float64 operations are
 the same IEEE operations in the same order, so each instance is bit-identical
-to a scalar ``rig.closed_loop.run_q15`` with the same parameters (tested).
+to a scalar ``rig.offline.closed_loop.run_q15`` with the same parameters (tested).
 """
 
 __all__ = ["BatchResult", "NumpyOps", "run_batch_q15", "sample_instances"]
@@ -21,9 +21,9 @@ import numpy as np
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import SmcLinkQ15, smc_init_q15, smc_law_q15
-from rig.plant import DT, PlantParams, link_coeffs, rk4_link
-from rig.plant_sim import PAPER_X0
-from rig.sensors import quantise_array
+from rig.plant.physics import DT, PlantParams, link_coeffs, rk4_link
+from rig.plant.sensors import quantise_array
+from rig.plant.simulator import PAPER_X0
 
 _M_TRIM_THRESHOLD = -1  # glibc mallopt parameters
 _M_MMAP_THRESHOLD = -3

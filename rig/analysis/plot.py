@@ -3,12 +3,12 @@
 Anything plotted here is *trace-like*: it needs only
 
 * ``.x``, array of shape (n, 8): the state after each tick, order
-  ``rig.plant.STATE_NAMES`` (th1, th1', ph1, ph1', th2, th2', ph2, ph2'), rad and rad/s;
+  ``rig.plant.physics.STATE_NAMES`` (th1, th1', ph1, ph1', th2, th2', ph2, ph2'), rad and rad/s;
 * ``.u``, array of shape (n, 2): the torque held during each tick, N m;
 * ``.dt``, float: the tick, s.
 
 Row i is plotted at ``t = (i + 1) dt`` (the state at the end of tick i; the torque
-held during it). ``rig.closed_loop.Trace`` and the CAN rig's traces both qualify.
+held during it). ``rig.analysis.trace.Trace`` and the CAN rig's traces both qualify.
 The figures are drawn with matplotlib's Agg backend and written atomically as PNG.
 """
 
@@ -234,7 +234,7 @@ def plot_figures(
         Folder for the two PNGs (created if missing; the files are replaced).
     bounds : pair of objects with ``.th``, optional
         Per-link bound on ``|th_q15 - th_f64|`` per tick, rad: the ``LinkBound`` pair of
-        ``rig.bounds.trajectory_bound``. Without it panel (c) shows the difference only.
+        ``rig.analysis.bounds.trajectory_bound``. Without it panel (c) shows the difference only.
     paper : mapping, optional
         The paper's means (keys ``theta1_mean``, ``theta2_mean``, ``u1_mean``,
         ``u2_mean``, ``phi1_mean``, ``phi2_mean``; rad, N m), drawn as dashed lines.

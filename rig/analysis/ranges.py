@@ -16,8 +16,8 @@ import numpy as np
 from firmware_model.params import SmcParams
 from firmware_model.q15 import INT16_MAX, INT16_MIN
 from firmware_model.smc_q15 import LAW_INTERMEDIATES, SW_ONE, smc_init_q15, smc_law_q15
-from rig.batch import NumpyOps
-from rig.closed_loop import Trace
+from rig.analysis.trace import Trace
+from rig.offline.batch import NumpyOps
 
 # C container of each intermediate, in bits (q15_t, q31_t, q63_t).
 CONTAINER_BITS = {

@@ -1,4 +1,4 @@
-"""Time `rig.codec` against cantools on the same frames (called by ``tools/bench.py``).
+"""Time `firmware_model.codec` against cantools on the same frames (called by ``tools/bench.py``).
 
 Prints nothing and asserts nothing about speed: it returns the numbers.
 """
@@ -10,9 +10,9 @@ from collections.abc import Callable
 
 from cantools.autosar.end_to_end import compute_profile2_crc
 
-from rig import codec
-from rig.dbc import DBC_PATH, load_dbc
-from rig.e2e import data_id
+from firmware_model import codec
+from firmware_model.e2e_p2 import data_id
+from rig.wire.dbc import DBC_PATH, load_dbc
 
 
 def _us_per_call(func: Callable[[], object], number: int, repeat: int) -> float:
@@ -40,7 +40,7 @@ def codec_bench(number: int = 20_000, repeat: int = 5) -> dict:
         ``cantools_decode_us``, ``cantools_us`` (``db.encode_message`` +
         ``db.decode_message``, raw values, no E2E: cantools does not apply it
         for DBC messages) and ``speedup`` = ``cantools_us / ours_us``. The E2E
-        frames add ``ours_check_us`` (`rig.codec.check_e2e`), ``ours_e2e_us``
+        frames add ``ours_check_us`` (`firmware_model.codec.check_e2e`), ``ours_e2e_us``
         (encode + decode + check), ``cantools_e2e_us`` (encode + decode + two
         ``compute_profile2_crc``, to apply and to check) and ``speedup_e2e``.
     """

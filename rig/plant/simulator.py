@@ -9,8 +9,8 @@ bus is what makes a lock-step CAN run bit-identical to ``rig.simulate``.
 __all__ = ["PAPER_X0", "PlantSim"]
 
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
-from rig.plant import DT, PlantParams, link_coeffs, rk4_link
-from rig.sensors import quantise
+from rig.plant.physics import DT, PlantParams, link_coeffs, rk4_link
+from rig.plant.sensors import quantise
 
 # Paper, section 4: (th1, th1', th2, th2') = (0, 0.1, 0, 0.1), every other state 0.
 PAPER_X0 = (0.0, 0.1, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0)
@@ -24,7 +24,7 @@ class PlantSim:
     params : PlantParams
         Physical parameters (Table 1 by default).
     x0 : tuple of 8 floats
-        Initial state, order ``rig.plant.STATE_NAMES``.
+        Initial state, order ``rig.plant.physics.STATE_NAMES``.
     dt : float
         Step, s.
     """

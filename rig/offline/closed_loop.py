@@ -1,0 +1,81 @@
+"""Offline closed loops (no bus): the Q15 firmware or the float law against the plant.
+
+Per 1 ms tick n: sample the plant at t_n, run the controller, hold its torque
+over the RK4 step to t_{n+1}. Trace row n holds the state at t_{n+1} and the
+torque applied during the step.
+"""
+
+__all__ = ["n_ticks", "run_f64", "run_q15"]
+
+import numpy as np
+
+from firmware_model.formats import U_LSB_NM
+from firmware_model.params import SmcParams
+from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
+from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
+from rig.analysis.trace import Trace
+from rig.plant.physics import DT, PlantParams
+from rig.plant.simulator import PAPER_X0, PlantSim
+
+
+def n_ticks(duration: float, dt: float = DT) -> int:
+    """Number of ticks in ``duration`` seconds (15 s -> 15000)."""
+    return round(duration / dt)
+
+
+def run_q15(
+    duration: float,
+    smc_params: SmcParams | None = None,
+    plant_params: PlantParams | None = None,
+    x0: tuple[float, ...] = PAPER_X0,
+    dt: float = DT,
+) -> Trace:
+    """The Q15 firmware step on quantised sensors (exactly what the CAN rig exchanges)."""
+    s = smc_init_q15(smc_params or SmcParams())
+    plant = PlantSim(plant_params, x0, dt)
+    n = n_ticks(duration, dt)
+    xs: list[tuple[float, ...]] = []
+    raws: list[tuple[int, ...]] = []
+    sats: list[tuple[int, int]] = []
+    for _ in range(n):
+        th1, thd1, ph1, th2, thd2, ph2, _s1, _s2 = plant.sense()
+        u1, u2, sat1, sat2, _g1, _g2 = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
+        xs.append(plant.apply_raw(u1, u2))
+        raws.append((th1, thd1, ph1, th2, thd2, ph2, u1, u2))
+        sats.append((sat1, sat2))
+    raw = np.array(raws, dtype=np.int64).reshape(n, 8)
+    return Trace(
+        controller="q15",
+        dt=dt,
+        x=np.array(xs, dtype=float).reshape(n, 8),
+        u=raw[:, 6:8] * U_LSB_NM,
+        raw=raw,
+        sat=np.array(sats, dtype=np.int64).reshape(n, 2),
+        sensor_sat=plant.sat_count,
+    )
+
+
+def run_f64(
+    duration: float,
+    smc_params: SmcParams | None = None,
+    plant_params: PlantParams | None = None,
+    x0: tuple[float, ...] = PAPER_X0,
+    dt: float = DT,
+) -> Trace:
+    """The paper's set-up: the float law on the exact plant states, no quantisation."""
+    s = smc_init_f64(smc_params or SmcParams())
+    plant = PlantSim(plant_params, x0, dt)
+    n = n_ticks(duration, dt)
+    xs: list[tuple[float, ...]] = []
+    us: list[tuple[float, float]] = []
+    for _ in range(n):
+        th1, thd1, ph1, _, th2, thd2, ph2, _ = plant.x
+        u1, u2, _s1, _s2, _g1, _g2 = smc_step_f64(s, th1, thd1, ph1, th2, thd2, ph2)
+        xs.append(plant.apply_si(u1, u2))
+        us.append((u1, u2))
+    return Trace(
+        controller="f64",
+        dt=dt,
+        x=np.array(xs, dtype=float).reshape(n, 8),
+        u=np.array(us, dtype=float).reshape(n, 2),
+    )

@@ -18,7 +18,7 @@ from firmware_model import codec
 
 pytestmark = pytest.mark.socketcan
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 DBC = REPO / "dbc" / "tlfm.dbc"
 
 

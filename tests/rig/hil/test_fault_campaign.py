@@ -9,7 +9,7 @@ import pytest
 
 from rig.run import main as run_main
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def campaign(tmp_path: Path, spec: str, *extra: str, duration: str = "3") -> dict:

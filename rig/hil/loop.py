@@ -19,13 +19,17 @@ misses every torque answers the sensor frames of the same tick.
 
 __all__ = [
     "DEADLINE_MISS_NS",
+    "FW_PHASE_NS",
     "PERIOD_NS",
     "VIRTUAL_CHANNEL",
     "BusOpenError",
+    "Clock",
     "Port",
     "Recorder",
     "Schedule",
+    "TickClock",
     "TxMessage",
+    "WallClock",
     "lockstep_both",
     "lockstep_firmware",
     "lockstep_plant",
@@ -43,6 +47,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Protocol
 
 import can
 import numpy as np
@@ -51,11 +56,38 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import control_valid
 from rig.hil.plant_node import PlantNode
+from rig.plant.physics import DT
 
 PERIOD_NS = 1_000_000  # the 1 kHz tick
 DEADLINE_MISS_NS = 500_000  # a tick that starts more than half a period late is a miss
 FW_PHASE_NS = PERIOD_NS // 2  # firmware deadlines sit between the plant's
 _PR_SET_TIMERSLACK = 29
+
+
+class Clock(Protocol):
+    """Run time in seconds: what fault windows, delays and babble rates are measured on."""
+
+    def now(self) -> float: ...
+
+
+class WallClock:
+    """Real time: seconds of ``time.monotonic`` since the clock was made."""
+
+    def __init__(self) -> None:
+        self.origin = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self.origin
+
+
+class TickClock:
+    """Simulated time: plant tick n is n ms, so lock-step faults land on whole ticks."""
+
+    def __init__(self, plant: PlantNode) -> None:
+        self.plant = plant
+
+    def now(self) -> float:
+        return self.plant.tick * DT
 
 
 def _tight_timer_slack() -> None:

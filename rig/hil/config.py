@@ -1,0 +1,220 @@
+"""The run configuration: built and validated once, then handed whole to every role.
+
+``rig.run`` builds a `RunConfig` from its command line (`RunConfig.from_args`);
+the role runners take it; a firmware child process receives it serialized
+(`RunConfig.to_json` / `RunConfig.from_json`), never a hand-built argument
+list, so an option cannot be forgotten on its way to the child.
+"""
+
+__all__ = [
+    "LOG_SUFFIXES",
+    "MODES",
+    "ROLES",
+    "SPIN_US_DEFAULT",
+    "ConfigError",
+    "RunConfig",
+]
+
+import argparse
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_model.params import SmcParamError, SmcParams
+from firmware_model.smc_q15 import smc_init_q15
+from rig.hil.faults import FaultSpec, FaultSpecError, parse_fault_spec
+from rig.hil.loop import PERIOD_NS
+from rig.wire.dbc import DBC_PATH
+
+LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
+MODES = ("realtime", "lockstep")
+ROLES = ("both", "plant", "firmware")
+SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
+_PATHS = ("dbc", "log", "trace", "metrics", "plot")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run: the message names the problem and the fix."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run of the rig needs, validated.
+
+    Attributes
+    ----------
+    interface, channel : str, str or None
+        python-can interface and channel (``--iface X`` is socketcan, channel X).
+    bitrate : int
+        Bus bit rate, bit/s.
+    dbc : Path
+        The DBC checked against the codec at start-up.
+    duration : float
+        Run length, s.
+    mode, role : str
+        One of `MODES` and one of `ROLES`.
+    watchdog : int
+        Supervisor (and plant driver) watchdog, ticks, 1..255.
+    spin_us : int
+        Real time: poll the clock for this long before each deadline, us.
+    fault : str or None
+        The ``--fault`` spec as given (parsed once by `faults`).
+    fault_stream : int
+        Which random stream this process's fault injector draws from.
+    latch : bool
+        The supervisor latches FAULT (``--no-latch`` clears it).
+    log, trace, metrics, plot : Path or None
+        Outputs.
+    force, quiet : bool
+        Overwrite outputs; print nothing but errors.
+    smc : SmcParams
+        Controller parameters.
+    """
+
+    interface: str = "virtual"
+    channel: str | None = None
+    bitrate: int = 1_000_000
+    dbc: Path = DBC_PATH
+    duration: float = 15.0
+    mode: str = "realtime"
+    role: str = "both"
+    watchdog: int = 3
+    spin_us: int = SPIN_US_DEFAULT
+    fault: str | None = None
+    fault_stream: int = 0
+    latch: bool = True
+    log: Path | None = None
+    trace: Path | None = None
+    metrics: Path | None = None
+    plot: Path | None = None
+    force: bool = False
+    quiet: bool = False
+    smc: SmcParams = field(default_factory=SmcParams)
+
+    def __post_init__(self) -> None:
+        self._check()
+
+    @property
+    def cross_process(self) -> bool:
+        """Every interface but python-can's in-process ``virtual`` reaches other processes."""
+        return self.interface != "virtual"
+
+    @property
+    def faults(self) -> FaultSpec | None:
+        """The parsed fault spec (validated at construction)."""
+        return None if self.fault is None else parse_fault_spec(self.fault)
+
+    def _check(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"mode {self.mode!r}: use one of {', '.join(MODES)}")
+        if self.role not in ROLES:
+            raise ConfigError(f"role {self.role!r}: use one of {', '.join(ROLES)}")
+        if self.bitrate <= 0:
+            raise ConfigError(f"--bitrate {self.bitrate}: must be > 0")
+        if not 1 <= self.watchdog <= 255:
+            raise ConfigError(f"--watchdog {self.watchdog}: must be in 1..255")
+        if not 0 <= self.spin_us <= PERIOD_NS // 1000:
+            raise ConfigError(f"--spin-us {self.spin_us}: must be in 0..{PERIOD_NS // 1000}")
+        self._check_outputs()
+        self._check_faults()
+        try:
+            smc_init_q15(self.smc)
+        except SmcParamError as e:
+            raise ConfigError(f"controller parameters: {e}") from None
+
+    def _check_outputs(self) -> None:
+        if self.log is not None and self.log.suffix.lower() not in LOG_SUFFIXES:
+            raise ConfigError(
+                f"--log {self.log}: unknown log format {self.log.suffix!r}; "
+                f"use one of {' '.join(LOG_SUFFIXES)}"
+            )
+        if self.plot is not None and self.plot.suffix.lower() != ".png":
+            raise ConfigError(f"--plot {self.plot}: must end in .png")
+        if self.role == "firmware" and (self.trace or self.plot):
+            raise ConfigError("--trace and --plot record the plant; a firmware-only run has none")
+
+    def _check_faults(self) -> None:
+        if self.fault is None:
+            return
+        try:
+            parse_fault_spec(self.fault)
+        except FaultSpecError as e:
+            raise ConfigError(f"--fault: {e}") from None
+        if self.mode == "lockstep" and self.cross_process:
+            raise ConfigError(
+                "--fault in lock-step needs both nodes in one process (the virtual bus); "
+                "across processes use --mode realtime"
+            )
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "RunConfig":
+        """The configuration of a parsed ``rig.run`` command line."""
+        interface, channel = _resolve_bus(args.iface, args.interface, args.channel)
+        smc = SmcParams(zeta=args.zeta, k_sw=args.k_sw, u_max=args.u_max, phi=args.phi)
+        return cls(
+            interface=interface,
+            channel=channel,
+            bitrate=args.bitrate,
+            dbc=args.dbc,
+            duration=args.duration,
+            mode=args.mode,
+            role=args.role,
+            watchdog=args.watchdog,
+            spin_us=args.spin_us,
+            fault=args.fault,
+            latch=not args.no_latch,
+            log=args.log,
+            trace=args.trace,
+            metrics=args.metrics,
+            plot=args.plot,
+            force=args.force,
+            quiet=args.quiet,
+            smc=smc,
+        )
+
+    def for_child(self, metrics: Path) -> "RunConfig":
+        """The firmware child's configuration: this one, as the firmware role.
+
+        The parent owns the plant's outputs and the log; the child writes only its
+        metrics, and draws its faults from stream 1 (the parent's plant uses 0).
+        """
+        return dataclasses.replace(
+            self,
+            role="firmware",
+            log=None,
+            trace=None,
+            plot=None,
+            metrics=metrics,
+            force=True,
+            quiet=True,
+            fault_stream=1,
+        )
+
+    def to_json(self) -> str:
+        d: dict[str, Any] = dataclasses.asdict(self)
+        for k in _PATHS:
+            d[k] = None if d[k] is None else str(d[k])
+        return json.dumps(d, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "RunConfig":
+        d = json.loads(text)
+        for k in _PATHS:
+            d[k] = None if d[k] is None else Path(d[k])
+        smc = d.pop("smc")
+        smc["j_eq"] = tuple(smc["j_eq"])
+        return cls(smc=SmcParams(**smc), **d)
+
+
+def _resolve_bus(
+    iface: str | None, interface: str | None, channel: str | None
+) -> tuple[str, str | None]:
+    if iface:
+        if interface and interface != "socketcan":
+            raise ConfigError(f"--iface implies socketcan; drop -i {interface} or --iface")
+        if channel and channel != iface:
+            raise ConfigError("--iface is the channel; drop -c/--channel")
+        return "socketcan", iface
+    return interface or "virtual", channel

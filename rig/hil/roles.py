@@ -1,0 +1,461 @@
+"""The role runners of ``rig.run``: the plant (with the firmware in-process, in a child
+process, or outside), and the firmware alone.
+
+Each takes the validated `RunConfig` and a `Stopper`, opens what it needs,
+runs the loops of `rig.hil.loop`, always closes what it opened, and returns
+what it measured. Nothing here parses a command line or prints a summary.
+"""
+
+__all__ = [
+    "ANSWER_TIMEOUT_S",
+    "IDLE_TIMEOUT_S",
+    "PlantResult",
+    "Stopper",
+    "run_firmware_role",
+    "run_plant_role",
+]
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from firmware_model import codec
+from firmware_model.fw_node import FirmwareNode
+from firmware_model.smc_q15 import smc_init_q15
+from firmware_model.supervisor import FwConfig
+from rig.analysis.trace import Trace
+from rig.hil.config import RunConfig
+from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
+from rig.hil.loop import (
+    FW_PHASE_NS,
+    PERIOD_NS,
+    VIRTUAL_CHANNEL,
+    BusOpenError,
+    Clock,
+    Port,
+    Recorder,
+    Schedule,
+    TickClock,
+    WallClock,
+    lockstep_both,
+    lockstep_firmware,
+    lockstep_plant,
+    no_gc_pauses,
+    open_bus,
+    realtime_both,
+    realtime_firmware,
+    realtime_plant,
+)
+from rig.hil.metrics import (
+    firmware_metrics,
+    merge_child,
+    outage_windows,
+    plant_metrics,
+    schedule_cost,
+    trace_of,
+)
+from rig.hil.plant_node import PlantNode
+from rig.hil.status import StatusLine
+from rig.plant.physics import DT
+from rig.plant.simulator import PlantSim
+from rig.wire.busload import bus_load
+from rig.wire.dbc import load_dbc
+
+ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
+IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
+
+
+class RoleError(Exception):
+    """The run cannot go on (a bus that does not open, a child that does not start)."""
+
+
+class Stopper:
+    """SIGINT/SIGTERM set an event the loops poll every tick; the run then ends cleanly."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum = 0
+        self.at = 0.0  # perf_counter() when the signal came
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+        self.at = time.perf_counter()
+        self.event.set()
+
+    def stop_ms(self) -> float | None:
+        """Milliseconds from the signal to now (the loops have returned), if one came."""
+        return (time.perf_counter() - self.at) * 1000.0 if self.signum else None
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum if self.signum else 0
+
+
+class _Buses:
+    """Opens the run's buses, each wrapped in a FaultyBus when faults are on."""
+
+    def __init__(self, cfg: RunConfig, clock: Clock) -> None:
+        self.cfg = cfg
+        self.spec: FaultSpec | None = cfg.faults
+        self.clock = clock
+        self.faulty: list[FaultyBus] = []
+        self.opened: list[can.BusABC] = []
+
+    def open(self, stream: int = 0) -> can.BusABC:
+        try:
+            b = open_bus(self.cfg.interface, self.cfg.channel, self.cfg.bitrate)
+        except BusOpenError as e:
+            raise RoleError(str(e)) from None
+        if self.spec is not None:
+            b = FaultyBus(b, self.spec, self.clock.now, stream)
+            self.faulty.append(b)
+        self.opened.append(b)
+        return b
+
+    def port(self, stream: int, logger: can.Listener | None) -> Port:
+        return Port(self.open(stream), logger, self.cfg.channel or VIRTUAL_CHANNEL)
+
+    def shutdown(self) -> None:
+        for b in self.opened:
+            b.shutdown()
+
+
+def open_logger(path: Path | None) -> can.Listener | None:
+    if path is None:
+        return None
+    try:
+        return can.Logger(str(path))
+    except (OSError, ValueError) as e:
+        raise RoleError(f"--log {path}: {e}") from None
+
+
+def _fw_config(cfg: RunConfig) -> FwConfig:
+    return FwConfig(watchdog_ticks=cfg.watchdog, latch=cfg.latch)
+
+
+# -- the firmware role -----------------------------------------------------------------------
+
+
+def _wait_start(port: Port, fw: FirmwareNode, stop: threading.Event, timeout: float) -> bool:
+    """Firmware role: wait for RigControl START (or a first sensor frame, fed to fw)."""
+    end = time.monotonic() + timeout
+    while not stop.is_set() and time.monotonic() < end:
+        msg = port.recv(0.05)
+        if msg is None:
+            continue
+        if msg.arbitration_id == codec.CONTROL_ID and len(msg.data) == 8:
+            if msg.data[0] == codec.RigCommand.START:
+                return True
+            continue
+        if msg.arbitration_id == codec.SENSOR1_ID or msg.arbitration_id == codec.SENSOR2_ID:
+            fw.on_frame(
+                msg.arbitration_id,
+                msg.is_extended_id,
+                msg.is_remote_frame,
+                msg.is_error_frame,
+                bytes(msg.data),
+            )
+            return True
+    return False
+
+
+def _firmware_loops(
+    cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, cpu: list[int]
+) -> tuple[str, Schedule | None]:
+    if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6):
+        return ("interrupted" if stopper.event.is_set() else "no plant"), None
+    if cfg.mode == "lockstep":
+        if fw.both_fresh():
+            for can_id, data in fw.tick():
+                port.send(can_id, data)
+        return lockstep_firmware(fw, port, stopper.event, IDLE_TIMEOUT_S), None
+    with no_gc_pauses():
+        sched = Schedule(
+            time.perf_counter_ns() + FW_PHASE_NS, catch_up=False, spin_ns=cfg.spin_us * 1000
+        )
+        idle = int(IDLE_TIMEOUT_S * 1000)
+        return realtime_firmware(fw, port, None, stopper.event, sched, cpu, idle), sched
+
+
+def _firmware_run(
+    cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, ready_fd: int | None
+) -> dict[str, Any]:
+    if ready_fd is not None:
+        os.write(ready_fd, b"ready\n")
+        os.close(ready_fd)
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    cpu: list[int] = []
+    ended, sched = _firmware_loops(cfg, port, fw, stopper, cpu)
+    wall = time.perf_counter() - t0
+    m: dict[str, Any] = {
+        "role": "firmware",
+        "ended": ended,
+        "wall_s": wall,
+        "bitrate": cfg.bitrate,
+        "frames_tx": port.frames_tx,
+        "frames_rx": port.frames_rx,
+        "firmware": firmware_metrics(fw),
+    }
+    if sched is not None:
+        m["firmware_schedule"] = sched.stats()
+        m["cpu_us_per_tick_firmware"] = sum(cpu) / len(cpu) / 1000 if cpu else 0.0
+        m.update(schedule_cost(cfg, time.process_time() - cpu0, wall))
+    return m
+
+
+def run_firmware_role(cfg: RunConfig, stopper: Stopper, ready_fd: int | None) -> dict[str, Any]:
+    """The firmware model alone on the bus, against a plant elsewhere. Returns its metrics."""
+    fw = FirmwareNode(smc_init_q15(cfg.smc), _fw_config(cfg))
+    buses = _Buses(cfg, WallClock())
+    logger = open_logger(cfg.log)
+    try:
+        port = buses.port(cfg.fault_stream, logger)
+        m = _firmware_run(cfg, port, fw, stopper, ready_fd)
+        m["stop_latency_ms"] = stopper.stop_ms()
+    finally:
+        buses.shutdown()
+        if logger is not None:
+            logger.stop()
+    m["interrupted"] = bool(stopper.signum)
+    if buses.spec is not None:
+        m["faults"] = fault_report(buses.spec, buses.faulty, {})
+    return m
+
+
+# -- the plant role (and both) ---------------------------------------------------------------
+
+
+@dataclass
+class PlantResult:
+    """What a plant run produced: its metrics, its trace and the error that ended it."""
+
+    metrics: dict[str, Any]
+    trace: Trace
+    error: str | None = None
+
+
+@dataclass
+class _PlantRun:
+    """The state of one plant-side run, from open to metrics."""
+
+    cfg: RunConfig
+    stopper: Stopper
+    plant: PlantNode
+    buses: _Buses
+    pport: Port
+    logger: can.Listener | None
+    rec: Recorder = field(default_factory=Recorder)
+    fw: FirmwareNode | None = None
+    fport: Port | None = None
+    child: subprocess.Popen[bytes] | None = None
+    child_metrics: Path | None = None
+    psched: Schedule | None = None
+    fsched: Schedule | None = None
+    cpu_plant: list[int] = field(default_factory=list)
+    cpu_fw: list[int] = field(default_factory=list)
+    missing: int = 0
+
+    @property
+    def n_ticks(self) -> int:
+        return round(self.cfg.duration / DT)
+
+    @property
+    def external_firmware(self) -> bool:
+        """The firmware is another process (our child, or a board): it needs START/STOP."""
+        return self.cfg.role == "plant" or self.child is not None
+
+
+def _start_child(run: _PlantRun) -> None:
+    mfile = tempfile.mkstemp(prefix="tlfm-fw-", suffix=".json")[1]
+    run.child_metrics = Path(mfile)
+    child_cfg = run.cfg.for_child(run.child_metrics)
+    r, w = os.pipe()
+    cmd = [sys.executable, "-m", "rig.run", "--child-config", child_cfg.to_json()]
+    run.child = subprocess.Popen([*cmd, "--ready-fd", str(w)], pass_fds=(w,))
+    os.close(w)
+    with os.fdopen(r, "rb") as ready:
+        if ready.readline() != b"ready\n":
+            run.child.wait(10)
+            raise RoleError("the firmware process did not start (see its error above)")
+
+
+def _send_control(port: Port, command: codec.RigCommand, mode: str) -> None:
+    m = codec.RigMode.LOCKSTEP if mode == "lockstep" else codec.RigMode.REALTIME
+    port.send(codec.CONTROL_ID, codec.encode_control(command, m, 0))
+
+
+def _start_firmware(run: _PlantRun) -> None:
+    cfg = run.cfg
+    if cfg.role == "both" and not cfg.cross_process:
+        run.fw = FirmwareNode(smc_init_q15(cfg.smc), _fw_config(cfg))
+        run.fport = run.buses.port(1, None)
+    elif cfg.role == "both":
+        _start_child(run)
+
+
+def _lockstep(run: _PlantRun) -> None:
+    stop = run.stopper.event
+    if run.fw is not None and run.fport is not None:
+        lockstep_both(run.plant, run.fw, run.pport, run.fport, run.n_ticks, stop, run.rec)
+    else:
+        _, run.missing = lockstep_plant(
+            run.plant, run.pport, run.n_ticks, stop, run.rec, ANSWER_TIMEOUT_S
+        )
+
+
+def _realtime(run: _PlantRun) -> None:
+    with no_gc_pauses():
+        spin = run.cfg.spin_us * 1000
+        start = time.perf_counter_ns() + 2 * PERIOD_NS
+        run.psched = Schedule(start + PERIOD_NS, catch_up=True, spin_ns=spin)
+        stop = run.stopper.event
+        if run.fw is not None and run.fport is not None:
+            # One thread serves both nodes: a stall freezes both, so both catch up,
+            # in deadline order, and each late plant tick still gets its torque.
+            run.fsched = Schedule(start + FW_PHASE_NS, catch_up=True, spin_ns=spin)
+            realtime_both(
+                run.plant,
+                run.fw,
+                run.pport,
+                run.fport,
+                run.n_ticks,
+                stop,
+                run.rec,
+                run.psched,
+                run.fsched,
+                run.cpu_plant,
+                run.cpu_fw,
+            )
+        else:
+            realtime_plant(
+                run.plant, run.pport, run.n_ticks, stop, run.rec, run.psched, run.cpu_plant
+            )
+
+
+def _loops(run: _PlantRun, status: StatusLine) -> None:
+    _start_firmware(run)
+    status.start()
+    if run.cfg.role != "plant" and run.fw is None:
+        time.sleep(0.05)  # the child's socket is bound; give it a moment to poll
+    if run.external_firmware:
+        _send_control(run.pport, codec.RigCommand.START, run.cfg.mode)
+    if run.cfg.mode == "lockstep":
+        _lockstep(run)
+    else:
+        _realtime(run)
+
+
+def _close(run: _PlantRun) -> None:
+    with contextlib.suppress(can.CanError):
+        if run.external_firmware:
+            _send_control(run.pport, codec.RigCommand.STOP, run.cfg.mode)
+    if run.child is not None:
+        try:
+            run.child.wait(10)
+        except subprocess.TimeoutExpired:
+            run.child.kill()
+    run.buses.shutdown()
+    if run.logger is not None:
+        run.logger.stop()
+
+
+def _child_results(run: _PlantRun, m: dict[str, Any]) -> None:
+    if run.child_metrics is None:
+        return
+    with contextlib.suppress(OSError, ValueError):
+        cm = json.loads(run.child_metrics.read_text())
+        m["firmware"] = cm.get("firmware")
+        m["firmware_process"] = cm
+        merge_child(m, cm)
+    run.child_metrics.unlink(missing_ok=True)
+
+
+def _fault_results(run: _PlantRun, m: dict[str, Any]) -> None:
+    spec = run.buses.spec
+    if spec is None:
+        return
+    plant_counters = {"rx": m["plant_rx"], "lost_frames": run.plant.lost_frames}
+    detected = detected_from_counters(spec, m.get("firmware"), plant_counters)
+    m["faults"] = fault_report(spec, run.buses.faulty, detected)
+    if run.fw is not None and run.cfg.mode == "lockstep":
+        m["faults"]["outage_windows"] = outage_windows(spec.outages, run.fw, _fw_config(run.cfg))
+    child_faults = (m.get("firmware_process") or {}).get("faults")
+    if child_faults:
+        for kind, v in child_faults.items():
+            if isinstance(v, dict) and kind in m["faults"]:
+                m["faults"][kind]["injected"] += v["injected"]
+                m["faults"][kind]["injected_e2e"] += v["injected_e2e"]
+
+
+def _results(run: _PlantRun, wall: float, cpu_s: float) -> tuple[dict[str, Any], Trace]:
+    cfg = run.cfg
+    trace = trace_of(run.rec)
+    load = bus_load(load_dbc(cfg.dbc), cfg.bitrate)["total_percent"]
+    m = plant_metrics(
+        cfg,
+        run.plant,
+        run.rec,
+        trace,
+        load,
+        run.pport,
+        run.fport,
+        run.fw,
+        run.psched,
+        run.fsched,
+        run.cpu_plant,
+        run.cpu_fw,
+        wall,
+        run.missing,
+        cfg.interface,
+        cfg.channel,
+    )
+    if cfg.mode == "realtime":
+        m.update(schedule_cost(cfg, cpu_s, wall))
+    _child_results(run, m)
+    _fault_results(run, m)
+    return m, trace
+
+
+def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
+    """The plant, with the firmware in this process, in a child, or outside (``plant``)."""
+    plant = PlantNode(PlantSim(), cfg.watchdog)
+    clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
+    buses = _Buses(cfg, clock)
+    pbus = buses.open()
+    logger = open_logger(cfg.log)
+    pport = Port(pbus, logger, cfg.channel or VIRTUAL_CHANNEL)
+    run = _PlantRun(cfg, stopper, plant, buses, pport, logger)
+    status = StatusLine(enabled=not cfg.quiet, plant=plant, port=pport, bitrate=cfg.bitrate)
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    error: str | None = None
+    try:
+        _loops(run, status)
+    except can.CanError as e:
+        error = f"bus error during the run: {e}"
+    finally:
+        stop_ms = stopper.stop_ms()
+        status.stop()
+        _close(run)
+    m, trace = _results(run, time.perf_counter() - t0, time.process_time() - cpu0)
+    m["interrupted"] = bool(stopper.signum)
+    m["stop_latency_ms"] = stop_ms
+    if error:
+        m["error"] = error
+    return PlantResult(m, trace, error)

@@ -1,0 +1,140 @@
+"""One run configuration: every option of ``rig.run`` reaches the config, and a firmware
+child receives the parent's configuration whole (not a hand-built argument list)."""
+
+import dataclasses
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from firmware_model.params import SmcParams
+from rig.hil.config import ConfigError, RunConfig
+from rig.run import build_parser, configure
+
+REPO = Path(__file__).resolve().parents[3]
+
+# A valid, non-default value for every user-facing option (dest -> argv words).
+NON_DEFAULT = {
+    "iface": ["--iface", "vcan7"],
+    "interface": ["-i", "udp_multicast"],
+    "channel": ["-c", "239.74.163.9"],
+    "bitrate": ["-b", "500000"],
+    "dbc": ["--dbc", str(REPO / "dbc" / ".." / "dbc" / "tlfm.dbc")],
+    "duration": ["--duration", "2.5"],
+    "mode": ["--mode", "lockstep"],
+    "role": ["--role", "plant"],
+    "watchdog": ["--watchdog", "7"],
+    "spin_us": ["--spin-us", "250"],
+    "fault": ["--fault", "drop=0.05,seed=3"],
+    "no_latch": ["--no-latch"],
+    "log": ["--log", "run.asc"],
+    "trace": ["--trace", "run.csv"],
+    "metrics": ["--metrics", "run.json"],
+    "plot": ["--plot", "run.png"],
+    "force": ["--force"],
+    "quiet": ["--quiet"],
+    "zeta": ["--zeta", "0.2"],
+    "k_sw": ["--k-sw", "0.02"],
+    "u_max": ["--u-max", "0.4"],
+    "phi": ["--phi", "0.05"],
+}
+INTERNAL = {"help", "child_config", "ready_fd"}  # not a user's option
+
+
+def _user_dests() -> list[str]:
+    return [a.dest for a in build_parser()._actions if a.dest not in INTERNAL]
+
+
+def test_the_table_covers_every_option() -> None:
+    # A new option without a row here fails: it must be shown to reach the config.
+    assert sorted(_user_dests()) == sorted(NON_DEFAULT)
+
+
+def _config(words: list[str]) -> RunConfig:
+    # --fault in lock-step across processes is refused; give each option its own run.
+    return RunConfig.from_args(build_parser().parse_args(words))
+
+
+@pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
+def test_every_option_changes_the_config(dest: str) -> None:
+    words = NON_DEFAULT[dest]
+    if dest == "channel":
+        words = [*NON_DEFAULT["interface"], *words]
+    assert _config(words) != _config([]), f"{words} did not reach RunConfig"
+
+
+@pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
+def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
+    words = NON_DEFAULT[dest]
+    if dest == "channel":
+        words = [*NON_DEFAULT["interface"], *words]
+    parent = _config(words)
+    want = parent.for_child(tmp_path / "fw.json")
+    child_args = build_parser().parse_args(["--child-config", want.to_json()])
+    assert configure(child_args) == want
+    # What the child changes is only what makes it the firmware role.
+    same = {f.name for f in dataclasses.fields(RunConfig)} - {
+        "role", "log", "trace", "plot", "metrics", "force", "quiet", "fault_stream"
+    }  # fmt: skip
+    for name in same:
+        assert getattr(want, name) == getattr(parent, name), name
+
+
+def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
+    cfg = RunConfig(
+        interface="udp_multicast",
+        channel="239.74.163.9",
+        bitrate=250_000,
+        duration=3.0,
+        mode="realtime",
+        role="both",
+        watchdog=9,
+        spin_us=0,
+        fault="drop=0.1,outage=1.0s+0.02s,seed=5",
+        latch=False,
+        smc=SmcParams(zeta=0.3, k_sw=0.02, u_max=0.45, phi=0.1),
+    )
+    child = cfg.for_child(tmp_path / "m.json")
+    assert RunConfig.from_json(child.to_json()) == child
+    assert json.loads(child.to_json())["bitrate"] == 250_000
+
+
+@pytest.mark.parametrize(
+    ("changes", "needle"),
+    [
+        ({"bitrate": 0}, "--bitrate 0"),
+        ({"watchdog": 0}, "--watchdog 0"),
+        ({"spin_us": 1001}, "--spin-us 1001"),
+        ({"mode": "fast"}, "mode 'fast'"),
+        ({"fault": "drop=2"}, "--fault"),
+        ({"log": Path("x.zip")}, "--log x.zip"),
+        ({"smc": SmcParams(k_sw=-1.0)}, "controller parameters"),
+    ],
+)
+def test_invalid_config_is_refused_with_the_option_named(
+    changes: dict[str, object], needle: str
+) -> None:
+    with pytest.raises(ConfigError, match=needle.replace("(", r"\(")):
+        RunConfig(**changes)  # type: ignore[arg-type]
+
+
+def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(tmp_path: Path) -> None:
+    # Before the run configuration, -b never reached the child (it opened at 1 Mbit/s).
+    pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
+    import subprocess
+
+    metrics = tmp_path / "m.json"
+    cmd = [
+        sys.executable, "-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.21",
+        "--mode", "lockstep", "--duration", "0.2", "-b", "500000", "--quiet",
+        "--metrics", str(metrics),
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    p = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    m = json.loads(metrics.read_text())
+    assert m["bitrate"] == 500_000
+    assert m["firmware_process"]["role"] == "firmware"
+    assert m["firmware_process"]["bitrate"] == 500_000

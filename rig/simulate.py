@@ -10,6 +10,7 @@ prints the range instrumentation of the Q15 step.
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,7 @@ def _batch(args: argparse.Namespace) -> int:
     smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
     smcs = [smc] * len(smcs)
     r = run_batch_q15(args.duration, smcs, plants, x0s, workers=max(1, args.workers))
-    summary: dict[str, object] = {
+    summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,
         "seed": args.seed,

@@ -100,7 +100,7 @@ def tick_bound(c: SmcLinkQ15, p: SmcParams, j_eq: float, th: int, thd: int, ph: 
     e += abs(c.u_lim - p.u_max / formats.U_LSB_NM)
     if p.phi is not None:
         e += _bl_bound(c, p, th, thd) + 1.0
-    return e + FLOAT_EPS_LSB
+    return float(e + FLOAT_EPS_LSB)
 
 
 def sign_band(c: SmcLinkQ15, p: SmcParams, th: int) -> float:
@@ -108,7 +108,7 @@ def sign_band(c: SmcLinkQ15, p: SmcParams, th: int) -> float:
     g3 = p.zeta * formats.TH_FS_RAD / formats.THD_FS_RAD_S
     g3q = c.zeta_fract * 2.0 ** (c.zeta_lshift - c.zeta_rshift - 15)
     floor_err = 2.0**-15 if c.zeta_rshift > 0 else 0.0
-    return abs(th) * abs(g3q - g3) + floor_err
+    return float(abs(th) * abs(g3q - g3) + floor_err)
 
 
 def _bl_bound(c: SmcLinkQ15, p: SmcParams, th: int, thd: int) -> float:
@@ -126,7 +126,7 @@ def _bl_bound(c: SmcLinkQ15, p: SmcParams, th: int, thd: int) -> float:
     s_q = abs(thd) + abs(th) * abs(g3) * 1.001 + 1.0  # |S_q| in thd LSB, generously
     dsw = sign_band(c, p, th) * formats.THD_FS_RAD_S / p.phi
     dsw += s_q * 32768.0 * abs(g4q - g4) + 1.0
-    return c.k_sw * dsw / 32768.0
+    return float(c.k_sw * dsw / 32768.0)
 
 
 @dataclass(frozen=True)

@@ -259,18 +259,37 @@ def plot_figures(
             f"plot_figures: f64 has {len(f.x)} ticks of {f.dt} s, q15 {len(q.x)} of {q.dt} s;"
             " the figures compare runs of the same set-up"
         )
-    bound_th = None
-    if bounds is not None:
-        bound_th = [np.asarray(b.th, dtype=float) for b in bounds]
-        if len(bound_th) != 2 or any(b.shape != (len(f.x),) for b in bound_th):
-            raise ValueError(f"plot_figures: bounds must be two arrays of {len(f.x)} ticks")
+    bound_th = _bound_arrays(bounds, len(f.x))
     paper = paper or {}
     out_dir.mkdir(parents=True, exist_ok=True)
     suffix = f" — {title}" if title else ""
     plt = _pyplot()
     p1 = out_dir / "figure1.png"
     p2 = out_dir / "figure2.png"
+    _figure1(plt, f, q, bound_th, paper, suffix, p1)
+    _figure2(plt, f, q, paper, suffix, p2)
+    return p1, p2
 
+
+
+def _bound_arrays(bounds: Sequence[Any] | None, n: int) -> list[np.ndarray] | None:
+    if bounds is None:
+        return None
+    bound_th = [np.asarray(b.th, dtype=float) for b in bounds]
+    if len(bound_th) != 2 or any(b.shape != (n,) for b in bound_th):
+        raise ValueError(f"plot_figures: bounds must be two arrays of {n} ticks")
+    return bound_th
+
+
+def _figure1(
+    plt: Any,
+    f: _Run,
+    q: _Run,
+    bound_th: list[np.ndarray] | None,
+    paper: Mapping[str, float],
+    suffix: str,
+    p1: Path,
+) -> None:
     fig, axes = plt.subplots(3, 1, figsize=(10, 10.5), sharex=True, layout="constrained")
     try:
         for link, ax in enumerate(axes[:2]):
@@ -322,97 +341,138 @@ def plot_figures(
     finally:
         plt.close(fig)
 
+
+
+def _figure2(
+    plt: Any, f: _Run, q: _Run, paper: Mapping[str, float], suffix: str, p2: Path
+) -> None:
     fig, axes = plt.subplots(5, 2, figsize=(13, 16), layout="constrained")
     try:
         t_end = float(f.t[-1])
         for link in (0, 1):
-            ucol, usym = _U[link]
-            pcol, psym = _PH[link]
-            colour = LINK_COLOURS[link]
-            light = _shade(colour, 1, 2)
             ax_full, ax_reach, ax_tick, ax_ph, ax_phz = axes[:, link]
-            i_sw = _first_switch(f.u[:, ucol])
-            tm, um = _running_mean(f.t, f.u[:, ucol], f.dt)
-            for ax in (ax_full, ax_reach):
-                ax.plot(f.t, f.u[:, ucol], color=colour, lw=0.6, label=f"{usym} f64")
-                ax.plot(q.t, q.u[:, ucol], color=light, lw=0.6, alpha=0.7, label=f"{usym} q15")
-                ax.plot(tm, um, color="k", lw=1.0, label=f"f64, {MEAN_WINDOW_S * 1e3:g} ms mean")
-            key = f"u{link + 1}_mean"
-            _hline(ax_full, paper.get(key), f"paper mean = {paper.get(key, 0.0):.3e} N m")
-            ax_full.set_xlim(0.0, t_end)
-            what = f"link {link + 1}: controller torque {usym}"
-            if i_sw is not None and i_sw < len(f.t) - 1:
-                sliding = np.r_[f.u[i_sw:, ucol], q.u[i_sw:, ucol]]
-                _headroom(ax_full, float(sliding.min()), float(sliding.max()), 0.6)
-                what += ", y range of the sliding phase (reaching: below)"
-            _finish(ax_full, "torque (N m)", what, 2)
-            t_reach = min(ZOOM_REACH_S, t_end)
-            ax_reach.set_xlim(0.0, t_reach)
-            _finish(ax_reach, "torque (N m)", f"{usym}, first {t_reach:g} s: reaching", 2)
-
-            t0 = 0.0 if i_sw is None else max(0.0, float(f.t[i_sw]) - ZOOM_LEAD_S)
-            t1 = t0 + ZOOM_WINDOW_S
-            sel = (f.t > t0 - f.dt) & (f.t <= t1 + f.dt)
-            ax_tick.plot(
-                f.t[sel],
-                f.u[sel, ucol],
-                color=colour,
-                lw=1.2,
-                drawstyle="steps-pre",
-                label=f"{usym} f64",
-            )
-            ax_tick.plot(
-                q.t[sel],
-                q.u[sel, ucol],
-                color=light,
-                lw=1.2,
-                ls="--",
-                drawstyle="steps-pre",
-                label=f"{usym} q15",
-            )
-            if i_sw is not None:
-                ax_tick.axvline(
-                    float(f.t[i_sw]),
-                    color="0.4",
-                    lw=0.8,
-                    ls=":",
-                    label=f"first switch (f64), t = {f.t[i_sw]:.3f} s",
-                )
-            ax_tick.set_xlim(t0, t1)
-            if sel.any():
-                win = np.r_[f.u[sel, ucol], q.u[sel, ucol]]
-                _headroom(ax_tick, float(win.min()), float(win.max()), 0.35)
-            where = "around the first switch" if i_sw is not None else "(no switching found)"
-            _finish(ax_tick, "torque (N m)", f"{usym}, {ZOOM_WINDOW_S * 1e3:g} ms {where}", 3)
-
-            ax_ph.plot(q.t, q.x[:, pcol], color=light, lw=0.6, label=f"{psym} q15")
-            ax_ph.plot(f.t, f.x[:, pcol], color=colour, lw=0.6, alpha=0.7, label=f"{psym} f64")
-            key = f"phi{link + 1}_mean"
-            _hline(ax_ph, paper.get(key), f"paper mean = {paper.get(key, 0.0):.3e} rad")
-            both = np.r_[f.x[:, pcol], q.x[:, pcol]]
-            _headroom(ax_ph, float(both.min()), float(both.max()), 0.35)
-            ax_ph.set_xlim(0.0, t_end)
-            _sci(ax_ph)
-            _finish(ax_ph, "deflection (rad)", f"link {link + 1}: deflection {psym}", 3)
-
-            z0 = t_end / 3.0
-            z1 = min(z0 + PH_ZOOM_S, t_end)
-            sel = (f.t >= z0) & (f.t <= z1)
-            ax_phz.plot(f.t[sel], f.x[sel, pcol], color=colour, lw=1.2, label=f"{psym} f64")
-            ax_phz.plot(q.t[sel], q.x[sel, pcol], color=light, lw=1.2, ls="--", label=f"{psym} q15")
-            ax_phz.set_xlim(z0, z1)
-            if sel.sum() > 1:
-                win = np.r_[f.x[sel, pcol], q.x[sel, pcol]]
-                _headroom(ax_phz, float(win.min()), float(win.max()), 0.35)
-            _sci(ax_phz)
-            i0 = 0 if i_sw is None else i_sw
-            hz = _dominant_hz(f.x[i0:, pcol], f.dt)
-            note = f", dominant frequency {hz:.1f} Hz (f64, after reaching)" if hz else ""
-            _finish(ax_phz, "deflection (rad)", f"{psym}, {z1 - z0:g} s window{note}", 2)
+            i_sw = _first_switch(f.u[:, _U[link][0]])
+            _fig2_torque(ax_full, ax_reach, f, q, link, i_sw, paper, t_end)
+            _fig2_tick(ax_tick, f, q, link, i_sw)
+            _fig2_deflection(ax_ph, f, q, link, paper, t_end)
+            _fig2_deflection_zoom(ax_phz, f, q, link, i_sw, t_end)
             for ax in axes[:, link]:
                 ax.set_xlabel("t (s)")
         fig.suptitle(f"Figure 2: sliding-mode controller torques and link deflections{suffix}")
         _save(fig, p2)
     finally:
         plt.close(fig)
-    return p1, p2
+
+
+def _fig2_torque(
+    ax_full: Any,
+    ax_reach: Any,
+    f: _Run,
+    q: _Run,
+    link: int,
+    i_sw: int | None,
+    paper: Mapping[str, float],
+    t_end: float,
+) -> None:
+    ucol, usym = _U[link]
+    colour = LINK_COLOURS[link]
+    light = _shade(colour, 1, 2)
+    tm, um = _running_mean(f.t, f.u[:, ucol], f.dt)
+    for ax in (ax_full, ax_reach):
+        ax.plot(f.t, f.u[:, ucol], color=colour, lw=0.6, label=f"{usym} f64")
+        ax.plot(q.t, q.u[:, ucol], color=light, lw=0.6, alpha=0.7, label=f"{usym} q15")
+        ax.plot(tm, um, color="k", lw=1.0, label=f"f64, {MEAN_WINDOW_S * 1e3:g} ms mean")
+    key = f"u{link + 1}_mean"
+    _hline(ax_full, paper.get(key), f"paper mean = {paper.get(key, 0.0):.3e} N m")
+    ax_full.set_xlim(0.0, t_end)
+    what = f"link {link + 1}: controller torque {usym}"
+    if i_sw is not None and i_sw < len(f.t) - 1:
+        sliding = np.r_[f.u[i_sw:, ucol], q.u[i_sw:, ucol]]
+        _headroom(ax_full, float(sliding.min()), float(sliding.max()), 0.6)
+        what += ", y range of the sliding phase (reaching: below)"
+    _finish(ax_full, "torque (N m)", what, 2)
+    t_reach = min(ZOOM_REACH_S, t_end)
+    ax_reach.set_xlim(0.0, t_reach)
+    _finish(ax_reach, "torque (N m)", f"{usym}, first {t_reach:g} s: reaching", 2)
+
+
+
+def _fig2_tick(ax_tick: Any, f: _Run, q: _Run, link: int, i_sw: int | None) -> None:
+    ucol, usym = _U[link]
+    colour = LINK_COLOURS[link]
+    light = _shade(colour, 1, 2)
+    t0 = 0.0 if i_sw is None else max(0.0, float(f.t[i_sw]) - ZOOM_LEAD_S)
+    t1 = t0 + ZOOM_WINDOW_S
+    sel = (f.t > t0 - f.dt) & (f.t <= t1 + f.dt)
+    ax_tick.plot(
+        f.t[sel],
+        f.u[sel, ucol],
+        color=colour,
+        lw=1.2,
+        drawstyle="steps-pre",
+        label=f"{usym} f64",
+    )
+    ax_tick.plot(
+        q.t[sel],
+        q.u[sel, ucol],
+        color=light,
+        lw=1.2,
+        ls="--",
+        drawstyle="steps-pre",
+        label=f"{usym} q15",
+    )
+    if i_sw is not None:
+        ax_tick.axvline(
+            float(f.t[i_sw]),
+            color="0.4",
+            lw=0.8,
+            ls=":",
+            label=f"first switch (f64), t = {f.t[i_sw]:.3f} s",
+        )
+    ax_tick.set_xlim(t0, t1)
+    if sel.any():
+        win = np.r_[f.u[sel, ucol], q.u[sel, ucol]]
+        _headroom(ax_tick, float(win.min()), float(win.max()), 0.35)
+    where = "around the first switch" if i_sw is not None else "(no switching found)"
+    _finish(ax_tick, "torque (N m)", f"{usym}, {ZOOM_WINDOW_S * 1e3:g} ms {where}", 3)
+
+
+
+def _fig2_deflection(
+    ax_ph: Any, f: _Run, q: _Run, link: int, paper: Mapping[str, float], t_end: float
+) -> None:
+    pcol, psym = _PH[link]
+    colour = LINK_COLOURS[link]
+    light = _shade(colour, 1, 2)
+    ax_ph.plot(q.t, q.x[:, pcol], color=light, lw=0.6, label=f"{psym} q15")
+    ax_ph.plot(f.t, f.x[:, pcol], color=colour, lw=0.6, alpha=0.7, label=f"{psym} f64")
+    key = f"phi{link + 1}_mean"
+    _hline(ax_ph, paper.get(key), f"paper mean = {paper.get(key, 0.0):.3e} rad")
+    both = np.r_[f.x[:, pcol], q.x[:, pcol]]
+    _headroom(ax_ph, float(both.min()), float(both.max()), 0.35)
+    ax_ph.set_xlim(0.0, t_end)
+    _sci(ax_ph)
+    _finish(ax_ph, "deflection (rad)", f"link {link + 1}: deflection {psym}", 3)
+
+
+
+def _fig2_deflection_zoom(
+    ax_phz: Any, f: _Run, q: _Run, link: int, i_sw: int | None, t_end: float
+) -> None:
+    pcol, psym = _PH[link]
+    colour = LINK_COLOURS[link]
+    light = _shade(colour, 1, 2)
+    z0 = t_end / 3.0
+    z1 = min(z0 + PH_ZOOM_S, t_end)
+    sel = (f.t >= z0) & (f.t <= z1)
+    ax_phz.plot(f.t[sel], f.x[sel, pcol], color=colour, lw=1.2, label=f"{psym} f64")
+    ax_phz.plot(q.t[sel], q.x[sel, pcol], color=light, lw=1.2, ls="--", label=f"{psym} q15")
+    ax_phz.set_xlim(z0, z1)
+    if sel.sum() > 1:
+        win = np.r_[f.x[sel, pcol], q.x[sel, pcol]]
+        _headroom(ax_phz, float(win.min()), float(win.max()), 0.35)
+    _sci(ax_phz)
+    i0 = 0 if i_sw is None else i_sw
+    hz = _dominant_hz(f.x[i0:, pcol], f.dt)
+    note = f", dominant frequency {hz:.1f} Hz (f64, after reaching)" if hz else ""
+    _finish(ax_phz, "deflection (rad)", f"{psym}, {z1 - z0:g} s window{note}", 2)

@@ -132,6 +132,13 @@ class FaultSpec:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        self._check_rates()
+        object.__setattr__(self, "outages", _checked_outages(self.outages))
+        _check_babble(self.babble_id, self.babble_hz)
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise FaultSpecError(f"FaultSpec.seed = {self.seed!r}: must be an integer >= 0")
+
+    def _check_rates(self) -> None:
         for name in ("drop", "duplicate", "corrupt", "reorder"):
             p = getattr(self, name)
             if not _is_real(p) or not 0 <= p <= 1:
@@ -140,35 +147,41 @@ class FaultSpec:
             t = getattr(self, name)
             if not _is_real(t) or t < 0:
                 raise FaultSpecError(f"FaultSpec.{name} = {t!r}: must be a time >= 0, s")
-        try:
-            outages = tuple((start, length) for start, length in self.outages)
-        except (TypeError, ValueError):
+
+
+def _checked_outages(
+    given: tuple[tuple[float, float], ...],
+) -> tuple[tuple[float, float], ...]:
+    # Checked at run time too: a FaultSpec may be built by hand with anything in it.
+    try:
+        outages = tuple((start, length) for start, length in given)
+    except (TypeError, ValueError):
+        raise FaultSpecError(
+            f"FaultSpec.outages = {given!r}: must be (start_s, length_s) pairs"
+        ) from None
+    for start, length in outages:
+        if not (_is_real(start) and _is_real(length) and start >= 0 and length > 0):
             raise FaultSpecError(
-                f"FaultSpec.outages = {self.outages!r}: must be (start_s, length_s) pairs"
-            ) from None
-        for start, length in outages:
-            if not (_is_real(start) and _is_real(length) and start >= 0 and length > 0):
-                raise FaultSpecError(
-                    f"FaultSpec.outages has ({start!r}, {length!r}): "
-                    "needs start >= 0 and length > 0, s"
-                )
-        object.__setattr__(self, "outages", outages)
-        bid, hz = self.babble_id, self.babble_hz
-        if bid is not None and (
-            not isinstance(bid, int) or isinstance(bid, bool) or not 0 <= bid <= STD_ID_MAX
-        ):
-            raise FaultSpecError(f"FaultSpec.babble_id = {bid!r}: must be an 11-bit ID or None")
-        if not _is_real(hz) or not 0 <= hz <= BABBLE_HZ_MAX:
-            raise FaultSpecError(
-                f"FaultSpec.babble_hz = {hz!r}: must be in [0, {BABBLE_HZ_MAX}] frames/s"
+                f"FaultSpec.outages has ({start!r}, {length!r}): "
+                "needs start >= 0 and length > 0, s"
             )
-        if (bid is None) != (hz == 0):
-            raise FaultSpecError(
-                f"FaultSpec.babble_id = {bid!r}, babble_hz = {hz!r}: "
-                "give both (an ID and a rate > 0) or neither"
-            )
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise FaultSpecError(f"FaultSpec.seed = {self.seed!r}: must be an integer >= 0")
+    return outages
+
+
+def _check_babble(bid: int | None, hz: float) -> None:
+    if bid is not None and (
+        not isinstance(bid, int) or isinstance(bid, bool) or not 0 <= bid <= STD_ID_MAX
+    ):
+        raise FaultSpecError(f"FaultSpec.babble_id = {bid!r}: must be an 11-bit ID or None")
+    if not _is_real(hz) or not 0 <= hz <= BABBLE_HZ_MAX:
+        raise FaultSpecError(
+            f"FaultSpec.babble_hz = {hz!r}: must be in [0, {BABBLE_HZ_MAX}] frames/s"
+        )
+    if (bid is None) != (hz == 0):
+        raise FaultSpecError(
+            f"FaultSpec.babble_id = {bid!r}, babble_hz = {hz!r}: "
+            "give both (an ID and a rate > 0) or neither"
+        )
 
 
 # -- parsing -------------------------------------------------------------------------------
@@ -453,7 +466,8 @@ class FaultyBus(can.BusABC):
                 self.injected["outage"] += 1
             else:
                 self.inner.send(msg, timeout)
-        while self._babble_due <= now + CLOCK_EPS_S:
+        babble_id = self.spec.babble_id
+        while babble_id is not None and self._babble_due <= now + CLOCK_EPS_S:
             t = self._babble_due
             self._babble_k += 1
             self._babble_due = self._babble_t0 + self._babble_k / self.spec.babble_hz
@@ -462,7 +476,7 @@ class FaultyBus(can.BusABC):
             self._rx.append(
                 can.Message(
                     timestamp=time.time(),
-                    arbitration_id=self.spec.babble_id,
+                    arbitration_id=babble_id,
                     is_extended_id=False,
                     data=self._babble_rng.randbytes(BABBLE_DLC),
                     is_rx=True,

@@ -47,7 +47,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
 import numpy as np
@@ -406,7 +406,7 @@ def _is_stop(msg: can.Message) -> bool:
         msg.arbitration_id == codec.CONTROL_ID
         and not msg.is_extended_id
         and len(msg.data) == codec.DLC
-        and bool(control_valid(msg.data))
+        and bool(control_valid(bytes(msg.data)))
         and msg.data[0] == codec.RigCommand.STOP
     )
 
@@ -558,40 +558,49 @@ def _socketcan_precheck(channel: str) -> None:
         )
 
 
-def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
-    """Open a python-can bus, turning every failure into one clear BusOpenError line."""
+def _bus_kwargs(interface: str, channel: str | None, bitrate: int | None) -> dict[str, Any]:
     if interface not in can.interfaces.VALID_INTERFACES:
         known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
         raise BusOpenError(f"unknown interface {interface!r}; python-can knows: {known}")
-    if interface == "virtual":
-        channel = channel or VIRTUAL_CHANNEL
-    elif not channel:
+    if interface != "virtual" and not channel:
         raise BusOpenError(
             f"interface {interface} needs a channel: give -c/--channel (e.g. can0, PCAN_USBBUS1)"
         )
-    kwargs: dict[str, object] = {"receive_own_messages": False}
+    kwargs: dict[str, Any] = {"receive_own_messages": False}
     if bitrate is not None and interface not in ("virtual", "socketcan"):
         kwargs["bitrate"] = bitrate  # socketcan takes its bitrate from `ip link`
     if interface == "socketcan":
         _socketcan_precheck(str(channel))
+    return kwargs
+
+
+def _os_error(e: OSError, interface: str, channel: str | None) -> BusOpenError:
+    if e.errno == 97:  # EAFNOSUPPORT
+        return BusOpenError(
+            "this kernel has no SocketCAN (AF_CAN not supported); use --interface virtual, "
+            "or run in a guest kernel: tools/vcan-vm -- python -m rig.run --iface vcan0"
+        )
+    if e.errno == 19:  # ENODEV
+        return BusOpenError(
+            f"{channel}: no such CAN interface; create it with tools/vcan-up {channel}"
+        )
+    if e.errno == 1 or e.errno == 13:  # EPERM, EACCES
+        return BusOpenError(
+            f"{channel}: permission denied opening the CAN socket; run as root or grant "
+            "CAP_NET_RAW"
+        )
+    return BusOpenError(f"{interface} {channel}: {e.strerror or e}")
+
+
+def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
+    """Open a python-can bus, turning every failure into one clear BusOpenError line."""
+    kwargs = _bus_kwargs(interface, channel, bitrate)
+    if interface == "virtual":
+        channel = channel or VIRTUAL_CHANNEL
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except OSError as e:
-        if e.errno == 97:  # EAFNOSUPPORT
-            raise BusOpenError(
-                "this kernel has no SocketCAN (AF_CAN not supported); use --interface virtual, "
-                "or run in a guest kernel: tools/vcan-vm -- python -m rig.run --iface vcan0"
-            ) from None
-        if e.errno == 19:  # ENODEV
-            raise BusOpenError(
-                f"{channel}: no such CAN interface; create it with tools/vcan-up {channel}"
-            ) from None
-        if e.errno in (1, 13):  # EPERM, EACCES
-            raise BusOpenError(
-                f"{channel}: permission denied opening the CAN socket; run as root or grant "
-                "CAP_NET_RAW"
-            ) from None
-        raise BusOpenError(f"{interface} {channel}: {e.strerror or e}") from None
+        raise _os_error(e, interface, channel) from None
     except can.CanInterfaceNotImplementedError as e:
         raise BusOpenError(
             f"interface {interface}: {e} (is its driver/library installed?)"

@@ -72,7 +72,9 @@ class PlantNode:
             (codec.SENSOR2_ID, codec.encode_sensor(2, c, th2, thd2, ph2, sat2)),
         )
 
-    def on_frame(self, can_id: int, is_extended: bool, is_remote: bool, data: bytes) -> int:
+    def on_frame(
+        self, can_id: int, is_extended: bool, is_remote: bool, data: bytes | bytearray
+    ) -> int:
         """Check a received frame; keep it if it is a valid torque command."""
         if can_id != codec.TORQUE_ID or is_extended or is_remote:
             self.rx[PlantRxReason.NOT_FOR_PLANT] += 1

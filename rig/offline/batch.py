@@ -15,6 +15,7 @@ import ctypes
 import itertools
 import multiprocessing
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -178,7 +179,7 @@ def run_batch_q15(
     )
 
 
-def _run_chunk(job: tuple) -> BatchResult:
+def _run_chunk(job: tuple[Any, ...]) -> BatchResult:
     return run_batch_q15(*job)
 
 
@@ -198,7 +199,7 @@ def _run_parallel(
     ]
     with multiprocessing.get_context("fork").Pool(workers) as pool:
         parts = pool.map(_run_chunk, jobs)
-    merged = {}
+    merged: dict[str, Any] = {}
     for f in fields(BatchResult):
         vals = [getattr(r, f.name) for r in parts]
         if vals[0] is None:

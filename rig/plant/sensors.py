@@ -43,10 +43,12 @@ def quantise_array(x: np.ndarray, lsb: float) -> np.ndarray:
     """``quantise`` on an array: int64 raw values, bit-identical element by element."""
     r = x / lsb + np.copysign(0.5, x)
     # astype truncates toward zero like int(); clipping first keeps the cast in range.
-    return np.clip(r, INT16_MIN, INT16_MAX).astype(np.int64)
+    raw: np.ndarray = np.clip(r, INT16_MIN, INT16_MAX).astype(np.int64)
+    return raw
 
 
 def saturated_array(x: np.ndarray, lsb: float) -> np.ndarray:
     """Mask of the elements ``quantise`` would clip."""
     r = x / lsb + np.copysign(0.5, x)
-    return (r >= INT16_MAX + 1) | (r <= INT16_MIN - 1)
+    mask: np.ndarray = (r >= INT16_MAX + 1) | (r <= INT16_MIN - 1)
+    return mask

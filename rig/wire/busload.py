@@ -21,6 +21,8 @@ The load counts the stuffed (worst-case) length; event-driven messages (no
 
 __all__ = ["bus_load", "frame_bits"]
 
+from typing import Any
+
 from cantools.database.can import Database
 
 _STUFFED_REGION = {False: 34, True: 54}  # g: bits subject to stuffing, 11-bit / 29-bit ID
@@ -51,7 +53,7 @@ def frame_bits(n_bytes: int, extended: bool = False) -> tuple[int, int]:
     return stuffed, unstuffed
 
 
-def bus_load(db: Database, bitrate: int) -> dict:
+def bus_load(db: Database, bitrate: int) -> dict[str, Any]:
     """Per-message and total worst-case load from the ``GenMsgCycleTime`` attributes.
 
     Parameters
@@ -79,8 +81,8 @@ def bus_load(db: Database, bitrate: int) -> dict:
     """
     if bitrate <= 0:
         raise ValueError(f"bitrate must be a positive number of bit/s, got {bitrate}")
-    messages: dict[str, dict] = {}
-    by_cycle: dict[int, dict] = {}
+    messages: dict[str, dict[str, Any]] = {}
+    by_cycle: dict[int, dict[str, Any]] = {}
     for msg in sorted(db.messages, key=lambda m: (m.is_extended_frame, m.frame_id)):
         if msg.is_fd or msg.length > _MAX_CLASSIC_DLC:
             raise ValueError(

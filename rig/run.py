@@ -13,16 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from rig import cli
 from rig.analysis.trace import write_trace_csv
-from rig.cli import (
-    CliError,
-    Parser,
-    add_param_args,
-    check_output,
-    positive_float,
-    run_main,
-    write_json,
-)
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
 from rig.hil.roles import PlantResult, RoleError, Stopper, run_firmware_role, run_plant_role
@@ -32,7 +24,7 @@ PROG = "python -m rig.run"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])
     bus = p.add_argument_group("bus")
     bus.add_argument("--iface", metavar="CHANNEL", help="SocketCAN device (vcan0, can0)")
     bus.add_argument("-i", "--interface", help="python-can interface (default: virtual)")
@@ -40,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     bus.add_argument("-b", "--bitrate", type=int, default=1_000_000, help="bit/s (1000000)")
     bus.add_argument("--dbc", type=Path, default=DBC_PATH, help="check this DBC at start-up")
     run = p.add_argument_group("run")
-    run.add_argument("--duration", type=positive_float, default=15.0, help="seconds (15)")
+    run.add_argument("--duration", type=cli.positive_float, default=15.0, help="seconds (15)")
     run.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     run.add_argument("--role", choices=("both", "plant", "firmware"), default="both")
     run.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks (3)")
@@ -70,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     # A firmware child: its whole configuration (RunConfig JSON), and the pipe to report on.
     p.add_argument("--child-config", help=argparse.SUPPRESS)
     p.add_argument("--ready-fd", type=int, help=argparse.SUPPRESS)
-    add_param_args(p)
+    cli.add_param_args(p)
     return p
 
 
@@ -81,13 +73,13 @@ def configure(args: argparse.Namespace) -> RunConfig:
             return RunConfig.from_json(args.child_config)
         cfg = RunConfig.from_args(args)
     except ConfigError as e:
-        raise CliError(str(e)) from None
+        raise cli.CliError(str(e)) from None
     for opt in ("log", "trace", "metrics", "plot"):
-        check_output(getattr(cfg, opt), cfg.force, f"--{opt}")
+        cli.check_output(getattr(cfg, opt), cfg.force, f"--{opt}")
     try:
         check_dbc(load_dbc(cfg.dbc))
     except DbcError as e:
-        raise CliError(f"--dbc: {e}") from None
+        raise cli.CliError(f"--dbc: {e}") from None
     return cfg
 
 
@@ -95,7 +87,7 @@ def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
     if cfg.trace and r.trace.ticks:
         write_trace_csv(r.trace, cfg.trace)
     if cfg.metrics:
-        write_json(cfg.metrics, r.metrics)
+        cli.write_json(cfg.metrics, r.metrics)
     if cfg.plot and r.trace.ticks:
         from rig.analysis.plot import plot_run
 
@@ -116,10 +108,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             result = run_plant_role(cfg, stopper)
     except RoleError as e:
-        raise CliError(str(e)) from None
+        raise cli.CliError(str(e)) from None
     if cfg.role == "firmware":
         if cfg.metrics:
-            write_json(cfg.metrics, m)
+            cli.write_json(cfg.metrics, m)
         if not cfg.quiet:
             print_summary(m)
         return stopper.exit_code or (0 if m["ended"] != "no plant" else 1)
@@ -131,4 +123,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run_main(PROG, main, None))
+    sys.exit(cli.run_main(PROG, main, None))

@@ -30,6 +30,11 @@ from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
 
 PROG = "python -m rig.simulate"
+# Per-instance results of a batch that the summary gives as distributions.
+BATCH_KEYS = (
+    "theta1_mean", "theta2_mean", "u1_mean", "u2_mean", "phi1_mean", "phi2_mean",
+    "phi_abs_max", "output_saturations",
+)  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,16 +73,7 @@ def _batch(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "duration_s": args.duration,
     }
-    for key in (
-        "theta1_mean",
-        "theta2_mean",
-        "u1_mean",
-        "u2_mean",
-        "phi1_mean",
-        "phi2_mean",
-        "phi_abs_max",
-        "output_saturations",
-    ):
+    for key in BATCH_KEYS:
         v = np.asarray(getattr(r, key), dtype=float)
         summary[key] = {
             "mean": float(v.mean()),

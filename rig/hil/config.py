@@ -33,6 +33,11 @@ MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
 _PATHS = ("dbc", "log", "trace", "metrics", "plot")
+# Fields that are the rig.run option of the same name, as given.
+_SAME_AS_OPTION = (
+    "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "fault",
+    "log", "trace", "metrics", "plot", "force", "quiet",
+)  # fmt: skip
 
 
 class ConfigError(ValueError):
@@ -153,26 +158,8 @@ class RunConfig:
         """The configuration of a parsed ``rig.run`` command line."""
         interface, channel = _resolve_bus(args.iface, args.interface, args.channel)
         smc = SmcParams(zeta=args.zeta, k_sw=args.k_sw, u_max=args.u_max, phi=args.phi)
-        return cls(
-            interface=interface,
-            channel=channel,
-            bitrate=args.bitrate,
-            dbc=args.dbc,
-            duration=args.duration,
-            mode=args.mode,
-            role=args.role,
-            watchdog=args.watchdog,
-            spin_us=args.spin_us,
-            fault=args.fault,
-            latch=not args.no_latch,
-            log=args.log,
-            trace=args.trace,
-            metrics=args.metrics,
-            plot=args.plot,
-            force=args.force,
-            quiet=args.quiet,
-            smc=smc,
-        )
+        same: dict[str, Any] = {name: getattr(args, name) for name in _SAME_AS_OPTION}
+        return cls(interface=interface, channel=channel, latch=not args.no_latch, smc=smc, **same)
 
     def for_child(self, metrics: Path) -> "RunConfig":
         """The firmware child's configuration: this one, as the firmware role.
@@ -181,16 +168,9 @@ class RunConfig:
         metrics, and draws its faults from stream 1 (the parent's plant uses 0).
         """
         return dataclasses.replace(
-            self,
-            role="firmware",
-            log=None,
-            trace=None,
-            plot=None,
-            metrics=metrics,
-            force=True,
-            quiet=True,
-            fault_stream=1,
-        )
+            self, role="firmware", log=None, trace=None, plot=None, metrics=metrics,
+            force=True, quiet=True, fault_stream=1,
+        )  # fmt: skip
 
     def to_json(self) -> str:
         d: dict[str, Any] = dataclasses.asdict(self)

@@ -119,6 +119,13 @@ def merge_child(m: dict[str, Any], cm: dict[str, Any]) -> None:
         m["firmware_process_cpu_percent"] = cm.get("process_cpu_percent", 0.0)
 
 
+# The trace's metrics that a rig run reports beside its own.
+TRACE_KEYS = (
+    "theta1_final", "theta2_final", "phi_abs_max", "theta1_mean", "theta2_mean", "u1_mean",
+    "u2_mean", "phi1_mean", "phi2_mean", "theta1_dot_final", "theta2_dot_final",
+)  # fmt: skip
+
+
 def plant_metrics(
     cfg: RunConfig,
     plant: PlantNode,
@@ -195,19 +202,7 @@ def plant_metrics(
         m["cpu_us_per_tick_firmware"] = float(np.mean(cpu_fw)) / 1000 if cpu_fw else 0.0
     if ticks:
         tm = metrics(trace)
-        for k in (
-            "theta1_final",
-            "theta2_final",
-            "phi_abs_max",
-            "theta1_mean",
-            "theta2_mean",
-            "u1_mean",
-            "u2_mean",
-            "phi1_mean",
-            "phi2_mean",
-            "theta1_dot_final",
-            "theta2_dot_final",
-        ):
+        for k in TRACE_KEYS:
             m[k] = tm[k]
     return m
 

@@ -1,0 +1,100 @@
+"""The layout is the architecture: the README's table names every package, every path it
+names exists, ``rig/`` holds only thin entry modules, and the firmware imports no rig."""
+
+import ast
+import re
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TOP_LEVEL = ("firmware_model", "rig", "dbc", "tests", "tools")  # the card's folders
+MAX_RIG_MODULES = 8  # rig/ itself: entry modules only (run, simulate, cli, ...)
+FIRMWARE_FORBIDDEN = ("can", "time", "threading", "logging", "rig", "socket", "os")
+
+
+def _layout_paths() -> list[str]:
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\| `([^`]+)` \|", section, flags=re.M)
+
+
+def _packages() -> list[str]:
+    found = []
+    for top in ("firmware_model", "rig"):
+        for init in sorted((REPO / top).rglob("__init__.py")):
+            found.append(init.parent.relative_to(REPO).as_posix() + "/")
+    return found
+
+
+def test_readme_layout_names_every_package_and_top_level_folder() -> None:
+    rows = _layout_paths()
+    missing = [p for p in [*_packages(), *(t + "/" for t in TOP_LEVEL)] if p not in rows]
+    assert not missing, f"README Layout lacks rows for {missing}"
+
+
+def test_every_path_in_the_layout_exists() -> None:
+    gone = [p for p in _layout_paths() if not (REPO / p).exists()]
+    assert not gone, f"README Layout names paths that do not exist: {gone}"
+
+
+def test_every_file_a_layout_row_names_exists() -> None:
+    # Rows name their modules in backticks: `loop.py` must be in that row's folder.
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    for row in re.findall(r"^\| `([^`]+/)` \| (.+) \|$", section, flags=re.M):
+        folder, what = row
+        for name in re.findall(r"`([\w./-]+\.(?:py|dbc|md))`", what):
+            assert (REPO / folder / name).exists(), f"{folder}{name} (README Layout)"
+
+
+def test_rig_holds_only_thin_entry_modules() -> None:
+    modules = sorted(p.name for p in (REPO / "rig").glob("*.py"))
+    assert len(modules) <= MAX_RIG_MODULES, modules
+
+
+def test_every_folder_with_python_is_a_regular_package() -> None:
+    for top in ("firmware_model", "rig", "tools"):
+        for py in (REPO / top).rglob("*.py"):
+            if "c" in py.relative_to(REPO).parts[1:2]:
+                continue  # firmware_model/c holds no Python package
+            assert (py.parent / "__init__.py").exists(), f"{py.parent} lacks __init__.py"
+
+
+def _modules(path: Path) -> set[str]:
+    """Every module ``path`` imports, dotted in full."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+def _imports(path: Path) -> set[str]:
+    return {m.split(".")[0] for m in _modules(path)}
+
+
+def test_the_firmware_has_no_io_no_clock_and_no_rig() -> None:
+    for py in sorted((REPO / "firmware_model").glob("*.py")):
+        bad = _imports(py) & set(FIRMWARE_FORBIDDEN)
+        assert not bad, f"{py.name} imports {sorted(bad)}"
+
+
+def test_the_plant_and_the_offline_loops_know_no_bus() -> None:
+    for pkg in ("plant", "offline", "analysis", "wire"):
+        for py in sorted((REPO / "rig" / pkg).glob("*.py")):
+            hil = [m for m in _modules(py) if m.startswith("rig.hil")]
+            assert not hil, f"rig/{pkg}/{py.name} imports {hil}"
+            assert "can" not in _imports(py), f"rig/{pkg}/{py.name} imports python-can"
+
+
+def test_entry_modules_talk_to_the_layers_only() -> None:
+    # rig.run goes through the HIL and analysis layers, not straight to the firmware or plant.
+    for entry in ("run.py", "simulate.py"):
+        tree = ast.parse((REPO / "rig" / entry).read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert not node.module.startswith(("firmware_model", "rig.plant")), (
+                    f"rig/{entry} imports {node.module}"
+                )

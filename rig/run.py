@@ -17,10 +17,18 @@ from rig import cli
 from rig.analysis.trace import write_trace_csv
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
-from rig.hil.roles import PlantResult, RoleError, Stopper, run_firmware_role, run_plant_role
+from rig.hil.roles import (
+    PlantResult,
+    RoleError,
+    RunError,
+    Stopper,
+    run_firmware_role,
+    run_plant_role,
+)
 from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
+EXIT_RUN_FAILED = 3  # the run could not complete (README, "Exit codes")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,6 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="US",
         help=f"real time only: poll the clock for the last US before each deadline "
         f"({SPIN_US_DEFAULT}: the whole period; 0: sleep)",
+    )
+    run.add_argument(
+        "--start-timeout",
+        type=cli.positive_float,
+        default=30.0,
+        metavar="SECONDS",
+        help="plant: repeat START until a firmware answers, this long at most (30)",
     )
     run.add_argument(
         "--fault",
@@ -109,16 +124,19 @@ def main(argv: list[str] | None = None) -> int:
             result = run_plant_role(cfg, stopper)
     except RoleError as e:
         raise cli.CliError(str(e)) from None
+    except RunError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return EXIT_RUN_FAILED
     if cfg.role == "firmware":
         if cfg.metrics:
             cli.write_json(cfg.metrics, m)
         if not cfg.quiet:
             print_summary(m)
-        return stopper.exit_code or (0 if m["ended"] != "no plant" else 1)
+        return stopper.exit_code or (0 if m["ended"] != "no plant" else EXIT_RUN_FAILED)
     _report_plant(cfg, result)
     if result.error:
         print(f"{PROG}: error: {result.error}", file=sys.stderr)
-        return 1
+        return EXIT_RUN_FAILED
     return stopper.exit_code
 
 

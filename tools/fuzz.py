@@ -248,7 +248,9 @@ def fuzz(n_frames: int, seed: int) -> dict:
                 crash("plant step", ("step", ticks), exc)
                 continue
             applied = plant.applied
-            if applied != (0, 0) and applied != (plant.u1, plant.u2):
+            lim = plant.limit
+            clamped = (max(-lim, min(lim, plant.u1)), max(-lim, min(lim, plant.u2)))
+            if applied != (0, 0) and (applied != clamped or plant.cmd_fault):
                 violation(f"tick {ticks}: plant applied {applied}, command {plant.u1, plant.u2}")
             if not all(map(math.isfinite, x)):
                 violation(f"tick {ticks}: plant state not finite: {x}")
@@ -310,7 +312,7 @@ def fuzz(n_frames: int, seed: int) -> dict:
             crash("firmware on_frame", (hex(can_id), is_ext, is_remote, is_error, data), exc)
             rf = None
         try:
-            rp = plant.on_frame(can_id, is_ext, is_remote, data)
+            rp = plant.on_frame(can_id, is_ext, is_remote, data, is_error)
         except Exception as exc:
             crash("plant on_frame", (hex(can_id), is_ext, is_remote, data), exc)
             rp = None

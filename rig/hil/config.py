@@ -35,7 +35,7 @@ SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's de
 _PATHS = ("dbc", "log", "trace", "metrics", "plot")
 # Fields that are the rig.run option of the same name, as given.
 _SAME_AS_OPTION = (
-    "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "fault",
+    "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
     "log", "trace", "metrics", "plot", "force", "quiet",
 )  # fmt: skip
 
@@ -64,6 +64,8 @@ class RunConfig:
         Supervisor (and plant driver) watchdog, ticks, 1..255.
     spin_us : int
         Real time: poll the clock for this long before each deadline, us.
+    start_timeout : float
+        How long the plant repeats START until a firmware answers, s.
     fault : str or None
         The ``--fault`` spec as given (parsed once by `faults`).
     fault_stream : int
@@ -87,6 +89,7 @@ class RunConfig:
     role: str = "both"
     watchdog: int = 3
     spin_us: int = SPIN_US_DEFAULT
+    start_timeout: float = 30.0
     fault: str | None = None
     fault_stream: int = 0
     latch: bool = True
@@ -122,6 +125,8 @@ class RunConfig:
             raise ConfigError(f"--watchdog {self.watchdog}: must be in 1..255")
         if not 0 <= self.spin_us <= PERIOD_NS // 1000:
             raise ConfigError(f"--spin-us {self.spin_us}: must be in 0..{PERIOD_NS // 1000}")
+        if not self.start_timeout > 0:
+            raise ConfigError(f"--start-timeout {self.start_timeout}: must be > 0 s")
         self._check_outputs()
         self._check_faults()
         try:

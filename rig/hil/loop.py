@@ -38,6 +38,7 @@ __all__ = [
     "realtime_both",
     "realtime_firmware",
     "realtime_plant",
+    "start_handshake",
 ]
 
 import contextlib
@@ -61,6 +62,7 @@ from rig.plant.physics import DT
 PERIOD_NS = 1_000_000  # the 1 kHz tick
 DEADLINE_MISS_NS = 500_000  # a tick that starts more than half a period late is a miss
 FW_PHASE_NS = PERIOD_NS // 2  # firmware deadlines sit between the plant's
+HANDSHAKE_RESEND_S = 0.1  # the plant repeats START (and tick 0) this often until answered
 _PR_SET_TIMERSLACK = 29
 
 
@@ -282,7 +284,9 @@ class Recorder:
 
 
 def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
-    r = plant.on_frame(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.data)
+    r = plant.on_frame(
+        msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.data, msg.is_error_frame
+    )
     if r == 0:
         sent = rec.sent_s.pop(plant.cmd_tick, None)
         if sent is not None:
@@ -332,12 +336,68 @@ def lockstep_both(
             _feed_fw(fw, msg)
         for can_id, data in fw.tick():
             fport.send(can_id, data)
+        plant.expect_tick = n & 0xFFFF
         while (msg := pport.recv(0)) is not None:
             _feed_plant(plant, msg, rec)
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
     return n_ticks
+
+
+def start_handshake(
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    stop: threading.Event,
+    timeout: float,
+    lockstep: bool,
+    resend: float = HANDSHAKE_RESEND_S,
+) -> bool:
+    """Repeat RigControl START (and, in lock-step, tick 0's sensor frames) until a
+    firmware answers: with the torque of tick 0 in lock-step, with any valid torque
+    frame in real time (a real-time firmware ticks on its own timer once started).
+
+    Whichever side starts first, and however late the other joins within
+    ``timeout`` s, the run proper begins at the first answer, so the lock-step trace
+    is the same and a real-time firmware sees no gap in its samples. Returns False
+    if no firmware answered (or ``stop`` was set).
+    """
+    mode = codec.RigMode.LOCKSTEP if lockstep else codec.RigMode.REALTIME
+    start = codec.encode_control(codec.RigCommand.START, mode, 0)
+    frames = plant.sensor_frames() if lockstep else ()
+    plant.expect_tick = 0 if lockstep else None
+    end = time.monotonic() + timeout
+    due = 0.0
+    while not stop.is_set():
+        now = time.monotonic()
+        if now >= end:
+            return False
+        if now >= due:
+            port.send(codec.CONTROL_ID, start)
+            rec.sent_s[0] = time.time()
+            for can_id, data in frames:
+                port.send(can_id, data)
+            due = now + resend
+        msg = port.recv(min(due, end) - now)
+        if msg is not None and _feed_plant(plant, msg, rec) == 0:
+            return True
+    return False
+
+
+def _await_answer(
+    plant: PlantNode, port: Port, rec: Recorder, stop: threading.Event, timeout: float
+) -> bool:
+    want = plant.expect_tick
+    deadline = time.monotonic() + timeout
+    while not stop.is_set():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        msg = port.recv(min(left, 0.05))
+        if msg is not None and _feed_plant(plant, msg, rec) == 0 and plant.cmd_tick == want:
+            return True
+    return True
 
 
 def lockstep_plant(
@@ -348,27 +408,24 @@ def lockstep_plant(
     rec: Recorder,
     answer_timeout: float,
     progress: Callable[[int], None] | None = None,
+    first_answered: bool = False,
 ) -> tuple[int, int]:
     """The plant alone, against a firmware elsewhere: publish, wait for the answer, step.
 
+    ``first_answered``: tick 0 was published and answered by `start_handshake`.
     Returns (ticks run, ticks whose answer did not come within answer_timeout s).
     """
     missing = 0
     for n in range(n_ticks):
         if stop.is_set():
             return n, missing
-        sensed = _publish(plant, port, rec)
-        want = n & 0xFFFF
-        deadline = time.monotonic() + answer_timeout
-        answered = False
-        while not answered and not stop.is_set():
-            left = deadline - time.monotonic()
-            if left <= 0:
+        if n == 0 and first_answered:
+            sensed = plant.sensed
+        else:
+            sensed = _publish(plant, port, rec)
+            plant.expect_tick = n & 0xFFFF
+            if not _await_answer(plant, port, rec, stop, answer_timeout):
                 missing += 1
-                break
-            msg = port.recv(min(left, 0.05))
-            if msg is not None and _feed_plant(plant, msg, rec) == 0:
-                answered = plant.cmd_tick == want
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)

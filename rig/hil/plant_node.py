@@ -3,20 +3,30 @@
 ``PlantNode`` is the HIL simulator: it publishes quantised sensor frames,
 checks the torque frames it receives, and integrates the plant with the
 latest valid torque (zero after ``watchdog_ticks`` ticks without one: the
-driver disables itself). Its peer, ``firmware_model.fw_node.FirmwareNode``,
+driver disables itself).
+
+It defends itself as a motor driver does, whatever the firmware under test
+sends: the applied torque is clamped to the actuator limit (counted), a torque
+frame with the fault flag set drives zero torque, error and remote frames are
+counted and ignored, CRC and alive counter are checked as strictly as the
+firmware checks the sensor frames, and in lock-step a torque frame must answer
+the current tick (``expect_tick``). Its peer, ``firmware_model.fw_node.FirmwareNode``,
 is the firmware's side.
 
 It touches no bus and no clock: ``rig.hil.loop`` owns both, and moves frames
 (``(can_id, data)`` pairs) between nodes and the bus.
 """
 
-__all__ = ["PlantNode", "PlantRxReason"]
+__all__ = ["ACTUATOR_LIMIT_NM", "PlantNode", "PlantRxReason"]
 
 from enum import IntEnum
 
 from firmware_model import codec
+from firmware_model.formats import U_LSB_NM
 from firmware_model.supervisor import MAX_DELTA_COUNTER
 from rig.plant.simulator import PlantSim
+
+ACTUATOR_LIMIT_NM = 0.5  # the motor driver's torque limit, N m (the paper's actuators)
 
 
 class PlantRxReason(IntEnum):
@@ -27,6 +37,9 @@ class PlantRxReason(IntEnum):
     WRONG_LENGTH = 2
     BAD_CRC = 3
     STALE = 4
+    ERROR_FRAME = 5  # a bus error frame: never data
+    REMOTE_FRAME = 6
+    WRONG_TICK = 7  # lock-step: a valid torque frame that does not answer the current tick
 
 
 class PlantNode:
@@ -38,11 +51,19 @@ class PlantNode:
         The plant and its quantiser.
     watchdog_ticks : int
         Ticks without a valid torque frame after which the torque is zero.
+    limit_nm : float
+        Actuator limit, N m: the applied torque is clamped to +-limit_nm.
     """
 
-    def __init__(self, sim: PlantSim, watchdog_ticks: int = 3) -> None:
+    def __init__(
+        self, sim: PlantSim, watchdog_ticks: int = 3, limit_nm: float = ACTUATOR_LIMIT_NM
+    ) -> None:
         self.sim = sim
         self.watchdog_ticks = watchdog_ticks
+        self.limit = int(limit_nm / U_LSB_NM)  # raw torque LSB
+        self.expect_tick: int | None = None  # lock-step: the Tick a torque frame must carry
+        self.clamped_ticks = 0  # ticks whose commanded torque exceeded the limit
+        self.fault_flag_ticks = 0  # ticks driven at zero because the frame's fault flag was set
         self.u1 = 0  # latest valid torque command, raw
         self.u2 = 0
         self.cmd_tick = -1  # Tick field of the latest valid torque frame
@@ -73,12 +94,20 @@ class PlantNode:
         )
 
     def on_frame(
-        self, can_id: int, is_extended: bool, is_remote: bool, data: bytes | bytearray
+        self,
+        can_id: int,
+        is_extended: bool,
+        is_remote: bool,
+        data: bytes | bytearray,
+        is_error: bool = False,
     ) -> int:
         """Check a received frame; keep it if it is a valid torque command."""
-        if can_id != codec.TORQUE_ID or is_extended or is_remote:
-            self.rx[PlantRxReason.NOT_FOR_PLANT] += 1
-            return PlantRxReason.NOT_FOR_PLANT
+        if is_error:
+            return self._ignore(PlantRxReason.ERROR_FRAME)
+        if is_remote:
+            return self._ignore(PlantRxReason.REMOTE_FRAME)
+        if can_id != codec.TORQUE_ID or is_extended:
+            return self._ignore(PlantRxReason.NOT_FOR_PLANT)
         if len(data) != codec.DLC:
             self.rx[PlantRxReason.WRONG_LENGTH] += 1
             return PlantRxReason.WRONG_LENGTH
@@ -95,6 +124,9 @@ class PlantNode:
                 return PlantRxReason.STALE
             self.lost_frames += delta - 1
         self.cmd_counter = counter
+        if self.expect_tick is not None and tick != self.expect_tick:
+            self.rx[PlantRxReason.WRONG_TICK] += 1
+            return PlantRxReason.WRONG_TICK
         self.u1, self.u2, self.cmd_tick, self.cmd_fault = u1, u2, tick, fault
         self.fresh = True
         self.rx[PlantRxReason.OK] += 1
@@ -107,10 +139,26 @@ class PlantNode:
         if self.age >= self.watchdog_ticks:
             self.driver_off_ticks += 1
             self.applied = (0, 0)
+        elif self.cmd_fault:
+            self.fault_flag_ticks += 1
+            self.applied = (0, 0)
         else:
-            self.applied = (self.u1, self.u2)
+            self.applied = (self._clamp(self.u1), self._clamp(self.u2))
+            if self.applied != (self.u1, self.u2):
+                self.clamped_ticks += 1
         return self.sim.apply_raw(*self.applied)
+
+    def _clamp(self, u: int) -> int:
+        return max(-self.limit, min(self.limit, u))
+
+    def _ignore(self, reason: PlantRxReason) -> int:
+        self.rx[reason] += 1
+        return reason
 
     @property
     def e2e_errors(self) -> int:
-        return self.rx[PlantRxReason.BAD_CRC] + self.rx[PlantRxReason.STALE]
+        return (
+            self.rx[PlantRxReason.BAD_CRC]
+            + self.rx[PlantRxReason.STALE]
+            + self.rx[PlantRxReason.WRONG_TICK]
+        )

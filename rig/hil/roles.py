@@ -10,6 +10,8 @@ __all__ = [
     "ANSWER_TIMEOUT_S",
     "IDLE_TIMEOUT_S",
     "PlantResult",
+    "RoleError",
+    "RunError",
     "Stopper",
     "run_firmware_role",
     "run_plant_role",
@@ -56,6 +58,7 @@ from rig.hil.loop import (
     realtime_both,
     realtime_firmware,
     realtime_plant,
+    start_handshake,
 )
 from rig.hil.metrics import (
     firmware_metrics,
@@ -77,7 +80,11 @@ IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
 
 
 class RoleError(Exception):
-    """The run cannot go on (a bus that does not open, a child that does not start)."""
+    """The run cannot start as configured (a bus that does not open): exit 2."""
+
+
+class RunError(Exception):
+    """The run could not complete (no peer, a child that died or did not start): exit 3."""
 
 
 class Stopper:
@@ -292,12 +299,27 @@ def _start_child(run: _PlantRun) -> None:
     with os.fdopen(r, "rb") as ready:
         if ready.readline() != b"ready\n":
             run.child.wait(10)
-            raise RoleError("the firmware process did not start (see its error above)")
+            raise RunError("the firmware process did not start (see its error above)")
 
 
 def _send_control(port: Port, command: codec.RigCommand, mode: str) -> None:
     m = codec.RigMode.LOCKSTEP if mode == "lockstep" else codec.RigMode.REALTIME
     port.send(codec.CONTROL_ID, codec.encode_control(command, m, 0))
+
+
+def _handshake(run: _PlantRun) -> None:
+    cfg = run.cfg
+    lockstep = cfg.mode == "lockstep"
+    stop = run.stopper.event
+    if start_handshake(run.plant, run.pport, run.rec, stop, cfg.start_timeout, lockstep):
+        return
+    if run.stopper.event.is_set():
+        return
+    where = f"{cfg.interface} channel {cfg.channel or VIRTUAL_CHANNEL}"
+    raise RunError(
+        f"no firmware answered on {where} within {cfg.start_timeout:g} s "
+        "(--start-timeout); start the firmware on that bus, or check the bus"
+    )
 
 
 def _start_firmware(run: _PlantRun) -> None:
@@ -315,7 +337,13 @@ def _lockstep(run: _PlantRun) -> None:
         lockstep_both(run.plant, run.fw, run.pport, run.fport, run.n_ticks, stop, run.rec)
     else:
         _, run.missing = lockstep_plant(
-            run.plant, run.pport, run.n_ticks, stop, run.rec, ANSWER_TIMEOUT_S
+            run.plant,
+            run.pport,
+            run.n_ticks,
+            stop,
+            run.rec,
+            ANSWER_TIMEOUT_S,
+            first_answered=True,
         )
 
 
@@ -351,10 +379,10 @@ def _realtime(run: _PlantRun) -> None:
 def _loops(run: _PlantRun, status: StatusLine) -> None:
     _start_firmware(run)
     status.start()
-    if run.cfg.role != "plant" and run.fw is None:
-        time.sleep(0.05)  # the child's socket is bound; give it a moment to poll
     if run.external_firmware:
-        _send_control(run.pport, codec.RigCommand.START, run.cfg.mode)
+        _handshake(run)
+        if run.stopper.event.is_set():
+            return
     if run.cfg.mode == "lockstep":
         _lockstep(run)
     else:

@@ -27,6 +27,7 @@ NON_DEFAULT = {
     "role": ["--role", "plant"],
     "watchdog": ["--watchdog", "7"],
     "spin_us": ["--spin-us", "250"],
+    "start_timeout": ["--start-timeout", "4.5"],
     "fault": ["--fault", "drop=0.05,seed=3"],
     "no_latch": ["--no-latch"],
     "log": ["--log", "run.asc"],

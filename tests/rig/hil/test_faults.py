@@ -602,11 +602,14 @@ def test_lockstep_without_faults_is_the_unwrapped_run():
 
 def test_lockstep_delay_lands_whole_ticks_later():
     plant, fw, _, _ = _lockstep(FaultSpec(delay_s=0.002))
-    # sensors of tick n reach the firmware at n + 2; its torque reaches the plant at n + 4
-    assert plant.tick - 1 - plant.cmd_tick == 4
-    # the firmware answers (zero, in INIT) from its first tick: 2 ticks < the 3-tick watchdog
-    assert plant.driver_off_ticks == 0
-    assert plant.e2e_errors == 0 and fw.fw.lost_frames == 0
+    # The firmware sends a torque every tick (zero in INIT, from its first tick); each one
+    # reaches the plant 2 ticks after it was sent, so from tick 2 on every torque answers
+    # an older tick. In lock-step a torque must answer the current tick: every one is
+    # refused as WRONG_TICK, and the driver is off once the watchdog runs out.
+    assert plant.rx[PlantRxReason.WRONG_TICK] == plant.tick - 2
+    assert plant.rx[PlantRxReason.OK] == 0
+    assert plant.driver_off_ticks == plant.tick - (plant.watchdog_ticks - 1)  # ages 1, 2, 3...
+    assert fw.fw.lost_frames == 0 and fw.rejects()["bad_crc"] == 0
 
 
 def test_lockstep_runs_are_reproducible():

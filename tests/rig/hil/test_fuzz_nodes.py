@@ -93,7 +93,7 @@ def run(evts, cfg: FwConfig) -> dict[int, int]:
 
     def feed(can_id: int, is_ext: bool, is_remote: bool, is_error: bool, data: bytes) -> None:
         fw.on_frame(can_id, is_ext, is_remote, is_error, data)
-        plant.on_frame(can_id, is_ext, is_remote, data)
+        plant.on_frame(can_id, is_ext, is_remote, data, is_error)
 
     for ev in evts:
         if ev[0] == "frame":
@@ -119,8 +119,12 @@ def run(evts, cfg: FwConfig) -> dict[int, int]:
         assert tid == codec.TORQUE_ID and codec.check_e2e(tid, tdata)
         assert codec.decode_torque(tdata)[1:3] == (u1, u2)
         plant.step()
-        assert plant.applied in ((0, 0), (plant.u1, plant.u2))
-        assert all(INT16_MIN <= u <= INT16_MAX for u in plant.applied)
+        # The plant defends itself: never beyond the actuator limit, zero on a fault flag.
+        clamped = tuple(max(-plant.limit, min(plant.limit, u)) for u in (plant.u1, plant.u2))
+        assert plant.applied in ((0, 0), clamped)
+        assert all(abs(u) <= plant.limit for u in plant.applied)
+        if plant.cmd_fault:
+            assert plant.applied == (0, 0)
     return states
 
 

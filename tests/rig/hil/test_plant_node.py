@@ -1,0 +1,73 @@
+"""The plant defends itself as a motor driver does, whatever the firmware under test sends."""
+
+from hypothesis import given
+from hypothesis import strategies as st
+
+from firmware_model import codec
+from firmware_model.formats import U_LSB_NM
+from rig.hil.plant_node import ACTUATOR_LIMIT_NM, PlantNode, PlantRxReason
+from rig.plant.simulator import PlantSim
+
+LIMIT = round(ACTUATOR_LIMIT_NM / U_LSB_NM)  # 16384 raw
+int16 = st.integers(-32768, 32767)
+
+
+def _torque(counter: int, u1: int, u2: int, fault: bool = False, tick: int = 0) -> bytes:
+    return codec.encode_torque(counter, u1, u2, False, False, fault, tick)
+
+
+def test_all_zero_frame_is_applied_as_zero() -> None:
+    plant = PlantNode(PlantSim())
+    assert plant.on_frame(codec.TORQUE_ID, False, False, _torque(0, 0, 0)) == PlantRxReason.OK
+    plant.step()
+    assert plant.applied == (0, 0)
+    assert plant.clamped_ticks == 0
+
+
+def test_torque_beyond_the_actuator_limit_is_clamped_and_counted() -> None:
+    plant = PlantNode(PlantSim())
+    plant.on_frame(codec.TORQUE_ID, False, False, _torque(0, 32767, -32768))
+    plant.step()
+    assert plant.applied == (LIMIT, -LIMIT)
+    assert plant.clamped_ticks == 1
+
+
+def test_the_fault_flag_forces_zero_torque() -> None:
+    plant = PlantNode(PlantSim())
+    plant.on_frame(codec.TORQUE_ID, False, False, _torque(0, 1000, -1000, fault=True))
+    plant.step()
+    assert plant.applied == (0, 0)
+    assert plant.fault_flag_ticks == 1
+
+
+def test_error_and_remote_frames_are_counted_and_never_data() -> None:
+    plant = PlantNode(PlantSim())
+    good = _torque(0, 1000, 1000)
+    assert plant.on_frame(codec.TORQUE_ID, False, False, good, True) == PlantRxReason.ERROR_FRAME
+    assert plant.on_frame(codec.TORQUE_ID, False, True, good) == PlantRxReason.REMOTE_FRAME
+    plant.step()
+    assert plant.applied == (0, 0)
+    assert plant.rx[PlantRxReason.ERROR_FRAME] == 1 and plant.rx[PlantRxReason.REMOTE_FRAME] == 1
+
+
+def test_lockstep_refuses_a_torque_for_another_tick() -> None:
+    plant = PlantNode(PlantSim())
+    plant.expect_tick = 5
+    assert plant.on_frame(codec.TORQUE_ID, False, False, _torque(0, 9, 9, tick=4)) == (
+        PlantRxReason.WRONG_TICK
+    )
+    assert plant.on_frame(codec.TORQUE_ID, False, False, _torque(1, 9, 9, tick=5)) == (
+        PlantRxReason.OK
+    )
+    assert plant.e2e_errors == 1
+
+
+@given(st.lists(st.tuples(int16, int16, st.booleans(), st.booleans()), max_size=50))
+def test_applied_torque_never_exceeds_the_limit(cmds: list[tuple[int, int, bool, bool]]) -> None:
+    plant = PlantNode(PlantSim())
+    for k, (u1, u2, fault, is_error) in enumerate(cmds):
+        plant.on_frame(codec.TORQUE_ID, False, False, _torque(k & 0xF, u1, u2, fault), is_error)
+        plant.step()
+        assert all(abs(u) <= LIMIT for u in plant.applied)
+        if fault and not is_error:
+            assert plant.applied == (0, 0)

@@ -72,7 +72,7 @@ DATA_ID_LISTS: dict[int, tuple[int, ...]] = {
 }
 
 
-def e2e_p2_crc(d: bytes | bytearray, ids: tuple[int, ...]) -> int:
+def e2e_p2_crc(d: bytes | bytearray | memoryview, ids: tuple[int, ...]) -> int:
     """Profile 2 CRC of an 8-byte frame ``d`` with DataIDList ``ids`` (uint8_t).
 
     Scaling and overflow: every intermediate is a uint8_t table index.

@@ -6,6 +6,12 @@ packed by ``firmware_model.codec`` (C: the cantools-generated ``tlfm.c``) and
 protected with the E2E profile 2 CRC of ``firmware_model.e2e_p2``. Whoever
 owns the bus and the clock (``rig.hil.loop`` in the rig, ``sil_node.c`` on
 Linux, the ISRs on a target) moves the frames.
+
+Method ``X`` is C ``fw_node_X`` (the instance is the C's ``fw_t *fw``), in the
+C's order. Python-side only: ``__init__`` (the C caller runs ``fw_init``),
+``last`` and ``transitions`` (what the rig reports), ``rejects``
+(diagnostics). The C's static ``encode_torque``/``encode_status`` are
+``codec.encode_torque``/``codec.encode_status`` here.
 """
 
 __all__ = ["STATUS_EVERY", "FirmwareNode"]
@@ -17,6 +23,7 @@ from firmware_model.supervisor import (
     REASON_NAMES,
     RX_OK,
     FwConfig,
+    FwOut,
     fw_init,
     fw_rx,
     fw_status,
@@ -39,7 +46,12 @@ class FirmwareNode:
 
     def __init__(self, smc: SmcQ15, cfg: FwConfig | None = None) -> None:
         self.fw = fw_init(cfg or FwConfig(), smc)
-        self.last = (0, 0, 0, 0, 0)
+        self.last = FwOut()  # fw_tick's last output: all zero before the first tick
+        self.last.u1 = 0
+        self.last.u2 = 0
+        self.last.sat1 = 0
+        self.last.sat2 = 0
+        self.last.fault = 0
         self.transitions: list[tuple[int, int]] = []  # (fw tick, new state), for reports
 
     def on_frame(
@@ -58,21 +70,35 @@ class FirmwareNode:
         """Run ``fw_tick`` and return the frames to send: torque, and status every 100 ticks."""
         fw = self.fw
         before = fw.state
-        u1, u2, sat1, sat2, fault = fw_tick(fw)
-        self.last = (u1, u2, sat1, sat2, fault)
+        out = fw_tick(fw)
+        self.last = out
         if fw.state != before:
             self.transitions.append((fw.ticks, fw.state))
         frames = [
             (
                 codec.TORQUE_ID,
                 codec.encode_torque(
-                    fw.tx_counter, u1, u2, bool(sat1), bool(sat2), bool(fault), fw.seq
+                    fw.tx_counter,
+                    out.u1,
+                    out.u2,
+                    bool(out.sat1),
+                    bool(out.sat2),
+                    bool(out.fault),
+                    fw.seq,
                 ),
             )
         ]
         fw.tx_counter = (fw.tx_counter + 1) & 0x0F
         if fw.ticks % STATUS_EVERY == 0:
-            frames.append((codec.STATUS_ID, codec.encode_status(*fw_status(fw))))
+            st = fw_status(fw)
+            frames.append(
+                (
+                    codec.STATUS_ID,
+                    codec.encode_status(
+                        st.state, st.fault_code, st.rx_ok, st.rx_rejected, st.ticks, st.sat_count
+                    ),
+                )
+            )
         return frames
 
     def rejects(self) -> dict[str, int]:

@@ -27,6 +27,7 @@ __all__ = [
     "abs_q15",
     "add_q15",
     "clip",
+    "clip_q63",
     "float_to_q15",
     "mult_q15",
     "negate_q15",
@@ -63,7 +64,23 @@ def ssat(x: int, bits: int) -> int:
 
 
 def clip(x: int, lo: int, hi: int) -> int:
-    """Clamp ``x`` to [lo, hi] (``arm_clip_q15`` for one sample)."""
+    """Clamp ``x`` to [lo, hi] (``arm_clip_q31`` for one sample); needs lo <= hi.
+
+    Scaling and overflow: none; q31 operands in C.
+    """
+    if x > hi:
+        return hi
+    if x < lo:
+        return lo
+    return x
+
+
+def clip_q63(x: int, lo: int, hi: int) -> int:
+    """``clip`` on q63 operands (C ``clip_q63``: its own function for the 64-bit type).
+
+    Python ints have no width, so the body is ``clip``'s; the name says which
+    C function the caller is.
+    """
     if x > hi:
         return hi
     if x < lo:

@@ -21,7 +21,7 @@ Fixed-point realisation (raw values are Q15 of the full scales in
     s_zeta = (th * zeta_fract * 2**zeta_lshift) >> zeta_rshift   q63, Q15 below thd LSB
     s_acc  = thd * 2**15 + s_zeta                                q63, same
     sgn_s  = sgn(s_acc)
-    sw     = ssat((s_acc * bl_fract) >> bl_rshift, +-32768)      q31, Q15 (1.0 = 32768)
+    sw     = clip((s_acc * bl_fract) >> bl_rshift, +-32768)      q31, Q15 (1.0 = 32768)
     k_term = (k_sw * sw) >> 15            or  k_sw * sgn_s       q31, U raw
     t_thd  = (thd * thd_fract) >> thd_rshift                     q31, U raw
     t_ph   = (ph * ph_fract) >> ph_rshift                        q31, U raw
@@ -31,11 +31,12 @@ Fixed-point realisation (raw values are Q15 of the full scales in
 Scaling and overflow (inputs are any int16; the init guarantees every shift
 below, and a test drives every intermediate to its extreme):
 
-* ``t_thd``, ``t_ph``: the 2.30 product is below 2**30 in magnitude and the
-  right shift is at least 1 (gain shift <= 14), so each term is below 2**29;
+* ``t_thd``, ``t_ph``: the 2.30 product is at most 2**30 in magnitude and the
+  right shift is at least 1 (gain shift <= 14), so each term is at most 2**29;
   ``acc`` is below 2**29 + 2**29 + 2**15 < 2**31: int32 never overflows.
-* ``s_zeta`` is below 2**30 * 2**14 = 2**44, ``s_acc`` below 2**45; the
+* ``s_zeta`` is at most 2**30 * 2**14 = 2**44, ``s_acc`` below 2**45; the
   boundary-layer product below 2**60: int64 never overflows.
+* ``k_term``: ``|k_sw * sw| <= 32767 * 32768 < 2**30``.
 * Products floor (arithmetic right shift); the only narrowing is the final
   clip to the actuator limit, which sets the saturation flag.
 """
@@ -43,7 +44,9 @@ below, and a test drives every intermediate to its extreme):
 __all__ = [
     "ACC_SHIFT_MAX",
     "LAW_INTERMEDIATES",
+    "SmcLawOutQ15",
     "SmcLinkQ15",
+    "SmcOutQ15",
     "SmcQ15",
     "fract_shift",
     "smc_init_q15",
@@ -53,12 +56,12 @@ __all__ = [
 ]
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 from firmware_model import formats
 from firmware_model.params import SmcParamError, SmcParams
-from firmware_model.q15 import INT16_MAX, clip, round_to_int, sign
+from firmware_model.q15 import INT16_MAX, clip, clip_q63, round_to_int, sign
 
 # Largest gain exponent a torque term may have: keeps t_thd, t_ph < 2**29, acc < 2**31.
 ACC_SHIFT_MAX = 14
@@ -73,9 +76,6 @@ BL_SHIFT_MAX = 15
 BL_SHIFT_MIN = -47
 
 SW_ONE = 32768  # sw at saturation: +1.0 in Q15 held in an int32
-
-# Names of what smc_law_q15 returns, in order (range instrumentation reads them).
-LAW_INTERMEDIATES = ("u", "sgn_s", "s_zeta", "s_acc", "sw", "k_term", "t_thd", "t_ph", "acc")
 
 
 @dataclass(slots=True)
@@ -108,6 +108,42 @@ class SmcQ15:
     boundary: bool  # bool: sat(S/phi) instead of sgn(S)
     ticks: int = 0  # uint32_t: steps since reset (wraps)
     sat_count: int = 0  # uint16_t: steps with a saturated output (saturating)
+
+
+@dataclass(slots=True, init=False)
+class SmcLawOutQ15:
+    """What ``smc_law_q15`` returns: u, sgn(S), every intermediate (C: ``smc_law_out_q15_t``).
+
+    Built empty and filled one field per line, as the C fills ``*r`` (no
+    ``__init__``: that keeps the step as fast as the tuple it replaces).
+    Ints in the firmware, numpy arrays on the batch path.
+    """
+
+    u: Any  # q15_t, U raw, within +-u_lim: the torque
+    sgn_s: Any  # int32_t, -1, 0, +1: sign of S
+    s_zeta: Any  # q63_t, S raw * 2**15: the surface's angle term
+    s_acc: Any  # q63_t, S raw * 2**15: the surface
+    sw: Any  # q31_t, Q15 (1.0 = 32768): switching function
+    k_term: Any  # q31_t, U raw: switching torque
+    t_thd: Any  # q31_t, U raw: rate torque
+    t_ph: Any  # q31_t, U raw: deflection torque
+    acc: Any  # q31_t, U raw: torque before the actuator limit
+
+
+@dataclass(slots=True, init=False)
+class SmcOutQ15:
+    """What ``smc_step_q15`` returns (C: ``smc_out_q15_t``), filled like ``SmcLawOutQ15``."""
+
+    u1: int  # q15_t, U raw: link 1 torque
+    u2: int  # q15_t, U raw: link 2 torque
+    sat1: int  # uint8_t, 0/1: link 1 clipped to the actuator limit
+    sat2: int  # uint8_t, 0/1: link 2 clipped to the actuator limit
+    sgn1: int  # int8_t, -1, 0, +1: sign of S, link 1
+    sgn2: int  # int8_t, -1, 0, +1: sign of S, link 2
+
+
+# Names of SmcLawOutQ15's fields, in order (range instrumentation reads them).
+LAW_INTERMEDIATES = tuple(f.name for f in fields(SmcLawOutQ15))
 
 
 def fract_shift(gain: float, name: str, shift_min: int, shift_max: int) -> tuple[int, int]:
@@ -229,11 +265,12 @@ class _IntOps:
 
     sign = staticmethod(sign)
     clip = staticmethod(clip)
+    clip_q63 = staticmethod(clip_q63)
 
 
 def smc_law_q15(
     c: SmcLinkQ15, boundary: bool, th: Any, thd: Any, ph: Any, ops: Any = _IntOps
-) -> tuple[Any, ...]:
+) -> SmcLawOutQ15:
     """One link of the law on raw Q15 sensor values (the single source of truth).
 
     Parameters
@@ -246,13 +283,13 @@ def smc_law_q15(
         Joint angle, joint rate, link deflection: int16, Q15 of TH_FS_RAD,
         THD_FS_RAD_S, PH_FS_RAD. Any int16 value is allowed.
     ops
-        ``sign`` and ``clip`` for the operand type; ints by default.
+        ``sign``, ``clip`` and ``clip_q63`` for the operand type; ints by default.
 
     Returns
     -------
-    tuple
-        The values named by LAW_INTERMEDIATES; ``u`` (int16, Q15 of U_FS_NM,
-        within +-u_lim) and ``sgn_s`` (-1, 0, 1) are the outputs.
+    SmcLawOutQ15
+        ``u`` (int16, Q15 of U_FS_NM, within +-u_lim) and ``sgn_s`` (-1, 0, 1)
+        are the outputs; the other fields are the intermediates.
 
     Scaling and overflow: see the module docstring; int32 holds every torque
     term and int64 the surface, for every int16 input.
@@ -262,7 +299,7 @@ def smc_law_q15(
     s_acc = thd * 32768 + s_zeta  # q63, S raw * 2**15
     sgn_s = ops.sign(s_acc)  # -1, 0, +1
     if boundary:
-        sw = ops.clip((s_acc * c.bl_fract) >> c.bl_rshift, -SW_ONE, SW_ONE)  # q31, Q15
+        sw = ops.clip_q63((s_acc * c.bl_fract) >> c.bl_rshift, -SW_ONE, SW_ONE)  # q31, Q15
         k_term = (c.k_sw * sw) >> 15  # q31, U raw
     else:
         sw = sgn_s * SW_ONE  # q31, Q15
@@ -271,12 +308,22 @@ def smc_law_q15(
     t_ph = (ph * c.ph_fract) >> c.ph_rshift  # q31, U raw
     acc = t_thd - t_ph - k_term  # q31, U raw
     u = ops.clip(acc, -c.u_lim, c.u_lim)  # q15, U raw
-    return u, sgn_s, s_zeta, s_acc, sw, k_term, t_thd, t_ph, acc
+    r = SmcLawOutQ15()
+    r.u = u
+    r.sgn_s = sgn_s
+    r.s_zeta = s_zeta
+    r.s_acc = s_acc
+    r.sw = sw
+    r.k_term = k_term
+    r.t_thd = t_thd
+    r.t_ph = t_ph
+    r.acc = acc
+    return r
 
 
 def smc_step_q15(
     s: SmcQ15, th1: int, thd1: int, ph1: int, th2: int, thd2: int, ph2: int
-) -> tuple[int, int, int, int, int, int]:
+) -> SmcOutQ15:
     """One 1 kHz tick of both links on raw Q15 sensor values. No floats.
 
     Parameters
@@ -289,21 +336,28 @@ def smc_step_q15(
 
     Returns
     -------
-    (u1, u2, sat1, sat2, sgn1, sgn2)
-        Torques (int16, Q15 of U_FS_NM, within +-u_lim), saturation flags
+    SmcOutQ15
+        ``u1``, ``u2``: torques (int16, Q15 of U_FS_NM, within +-u_lim), saturation flags
         (0/1: the law's value was clipped to the actuator limit) and the signs
         of S (-1, 0, +1).
 
     Scaling and overflow: as smc_law_q15; ``ticks`` wraps at 2**32 and
     ``sat_count`` saturates at 65535, as their C types do.
     """
+    out = SmcOutQ15()
     r1 = smc_law_q15(s.link1, s.boundary, th1, thd1, ph1)
     r2 = smc_law_q15(s.link2, s.boundary, th2, thd2, ph2)
-    u1 = r1[0]
-    u2 = r2[0]
-    sat1 = 1 if r1[8] != u1 else 0
-    sat2 = 1 if r2[8] != u2 else 0
-    s.ticks = (s.ticks + 1) & 0xFFFFFFFF
+    u1 = r1.u
+    u2 = r2.u
+    sat1 = 1 if r1.acc != u1 else 0  # the law's value was clipped
+    sat2 = 1 if r2.acc != u2 else 0
+    s.ticks = (s.ticks + 1) & 0xFFFFFFFF  # uint32_t: wraps at 2**32
     if (sat1 | sat2) and s.sat_count < 0xFFFF:
-        s.sat_count = s.sat_count + 1
-    return u1, u2, sat1, sat2, r1[1], r2[1]
+        s.sat_count = s.sat_count + 1  # saturates at 65535
+    out.u1 = u1
+    out.u2 = u2
+    out.sat1 = sat1
+    out.sat2 = sat2
+    out.sgn1 = r1.sgn_s  # int8_t: -1, 0, +1
+    out.sgn2 = r2.sgn_s
+    return out

@@ -70,7 +70,10 @@ __all__ = [
     "Firmware",
     "FwConfig",
     "FwLink",
+    "FwOut",
+    "FwStatus",
     "control_valid",
+    "fw_config_check",
     "fw_init",
     "fw_reset",
     "fw_rx",
@@ -145,16 +148,9 @@ class FwConfig:
         M, 1..65535, used when ``latch`` is False.
     """
 
-    watchdog_ticks: int = 3
-    latch: bool = True
-    clear_ticks: int = 10
-
-    def check(self) -> None:
-        """Raise SmcParamError for values the C types cannot hold."""
-        if not 1 <= self.watchdog_ticks <= 255:
-            raise SmcParamError(f"watchdog_ticks = {self.watchdog_ticks}: must be in 1..255")
-        if not 1 <= self.clear_ticks <= U16:
-            raise SmcParamError(f"clear_ticks = {self.clear_ticks}: must be in 1..65535")
+    watchdog_ticks: int = 3  # uint8_t
+    latch: bool = True  # bool
+    clear_ticks: int = 10  # uint16_t
 
 
 @dataclass(slots=True)
@@ -193,10 +189,46 @@ class Firmware:
     trip_tick: int = 0  # uint32_t: ticks value at the last trip
 
 
-def fw_init(cfg: FwConfig, smc: SmcQ15) -> Firmware:
-    """Build the firmware around a Q15 controller instance (offline)."""
-    cfg.check()
-    return Firmware(cfg=cfg, smc=smc)
+@dataclass(slots=True, init=False)
+class FwOut:
+    """What ``fw_tick`` returns (C: ``fw_out_t``).
+
+    Built empty and filled one field per line, as the C fills ``*out`` (no
+    ``__init__``: that keeps the tick as fast as the tuple it replaces).
+    """
+
+    u1: int  # q15_t, U raw: link 1 torque; 0 unless RUN
+    u2: int  # q15_t, U raw: link 2 torque; 0 unless RUN
+    sat1: int  # uint8_t, 0/1
+    sat2: int  # uint8_t, 0/1
+    fault: int  # uint8_t, 1 in the safe state
+
+
+@dataclass(slots=True, init=False)
+class FwStatus:
+    """FwStatus frame fields, what ``fw_status`` returns (C: ``fw_status_t``)."""
+
+    state: int  # uint8_t
+    fault_code: int  # uint8_t
+    rx_ok: int  # uint16_t: low 16 bits
+    rx_rejected: int  # uint16_t: low 16 bits
+    ticks: int  # uint16_t: low 16 bits
+    sat_count: int  # uint8_t: smc sat_count, saturated at 255
+
+
+def fw_config_check(cfg: FwConfig) -> None:
+    """Check a configuration (offline; C returns -1 where this raises).
+
+    Raises
+    ------
+    SmcParamError
+        For values the C types cannot hold. The C checks only the lower
+        bounds: its types are the upper ones, which Python ints do not have.
+    """
+    if cfg.watchdog_ticks < 1 or cfg.watchdog_ticks > 255:
+        raise SmcParamError(f"watchdog_ticks = {cfg.watchdog_ticks}: must be in 1..255")
+    if cfg.clear_ticks < 1 or cfg.clear_ticks > U16:
+        raise SmcParamError(f"clear_ticks = {cfg.clear_ticks}: must be in 1..65535")
 
 
 def _link_clear(lk: FwLink) -> None:
@@ -207,6 +239,21 @@ def _link_clear(lk: FwLink) -> None:
     lk.fresh = 0
     lk.age = 0
     lk.last_reject = RX_OK
+
+
+def fw_init(cfg: FwConfig, smc: SmcQ15) -> Firmware:
+    """Build the firmware around a Q15 controller instance (offline).
+
+    The C fills a caller's ``fw_t`` field by field; here the dataclass
+    defaults are that state (counters -1, everything else 0).
+
+    Raises
+    ------
+    SmcParamError
+        If ``cfg`` fails ``fw_config_check`` (the C returns -1).
+    """
+    fw_config_check(cfg)
+    return Firmware(cfg=cfg, smc=smc)
 
 
 def fw_reset(fw: Firmware) -> None:
@@ -224,6 +271,15 @@ def fw_reset(fw: Firmware) -> None:
     smc_reset_q15(fw.smc)
 
 
+def control_valid(data: bytes) -> int:
+    """1 if an 8-byte RigControl payload is well formed (command, mode, zero reserved bytes)."""
+    if data[0] > CMD_MAX or data[1] > MODE_MAX:
+        return 0
+    if (data[4] | data[5] | data[6] | data[7]) != 0:
+        return 0
+    return 1
+
+
 def _reject(fw: Firmware, lk: FwLink | None, reason: int) -> int:
     fw.rejects[reason] = (fw.rejects[reason] + 1) & U32
     fw.rx_rejected = (fw.rx_rejected + 1) & U32
@@ -233,12 +289,12 @@ def _reject(fw: Firmware, lk: FwLink | None, reason: int) -> int:
 
 
 def _s16(lo: int, hi: int) -> int:
-    """Little-endian int16 from two bytes, sign-extended explicitly (C: (int16_t)(lo | hi << 8))."""
+    """Little-endian int16 from two bytes, sign-extended explicitly (no cast, as in the C)."""
     v = lo | (hi << 8)  # uint16_t
     return (v ^ 0x8000) - 0x8000  # int16_t
 
 
-def fw_rx(
+def fw_rx(  # noqa: C901, RUF100 -- fw.c's fw_rx, check by check: split, it would not mirror it
     fw: Firmware, can_id: int, is_extended: bool, is_remote: bool, is_error: bool, data: bytes
 ) -> int:
     """Check one received frame; store it if it is a good sensor sample.
@@ -294,9 +350,10 @@ def fw_rx(
     th = _s16(data[2], data[3])
     thd = _s16(data[4], data[5])
     ph = _s16(data[6], data[7])
-    if th in (INT16_MIN, INT16_MAX) or thd in (INT16_MIN, INT16_MAX):
+    # The C's == chains, not `x in (a, b)` (SIM109 would have the Python idiom).
+    if th == INT16_MIN or th == INT16_MAX or thd == INT16_MIN or thd == INT16_MAX:  # noqa: SIM109
         return _reject(fw, lk, REJ_RANGE)
-    if ph in (INT16_MIN, INT16_MAX):
+    if ph == INT16_MIN or ph == INT16_MAX:  # noqa: SIM109
         return _reject(fw, lk, REJ_RANGE)
     lk.th = th
     lk.thd = thd
@@ -308,15 +365,6 @@ def fw_rx(
     return RX_OK
 
 
-def control_valid(data: bytes) -> int:
-    """1 if an 8-byte RigControl payload is well formed (command, mode, zero reserved bytes)."""
-    if data[0] > CMD_MAX or data[1] > MODE_MAX:
-        return 0
-    if data[4] | data[5] | data[6] | data[7]:
-        return 0
-    return 1
-
-
 def _age(lk: FwLink) -> None:
     if lk.fresh:
         lk.age = 0
@@ -324,15 +372,16 @@ def _age(lk: FwLink) -> None:
         lk.age = lk.age + 1
 
 
-def fw_tick(fw: Firmware) -> tuple[int, int, int, int, int]:
+def fw_tick(fw: Firmware) -> FwOut:
     """One 1 kHz tick: watchdog, state machine, controller step.
 
     Returns
     -------
-    (u1, u2, sat1, sat2, fault)
-        Torques (int16, Q15 of U_FS_NM; 0 unless RUN), saturation flags, and 1
-        when in the safe state.
+    FwOut
+        Torques (int16, Q15 of U_FS_NM; 0 unless RUN), saturation flags, and
+        ``fault`` 1 when in the safe state.
     """
+    out = FwOut()
     fw.ticks = (fw.ticks + 1) & U32
     _age(fw.link1)
     _age(fw.link2)
@@ -356,14 +405,31 @@ def fw_tick(fw: Firmware) -> tuple[int, int, int, int, int]:
             fw.fault_code = FAULT_NONE
             fw.good_ticks = 0
     if fw.state != FW_RUN:
-        return 0, 0, 0, 0, 1 if fw.state == FW_FAULT else 0
+        out.u1 = 0
+        out.u2 = 0
+        out.sat1 = 0
+        out.sat2 = 0
+        out.fault = 1 if fw.state == FW_FAULT else 0
+        return out
     l1 = fw.link1
     l2 = fw.link2
-    u1, u2, sat1, sat2, _, _ = smc_step_q15(fw.smc, l1.th, l1.thd, l1.ph, l2.th, l2.thd, l2.ph)
-    return u1, u2, sat1, sat2, 0
+    r = smc_step_q15(fw.smc, l1.th, l1.thd, l1.ph, l2.th, l2.thd, l2.ph)
+    out.u1 = r.u1
+    out.u2 = r.u2
+    out.sat1 = r.sat1
+    out.sat2 = r.sat2
+    out.fault = 0
+    return out
 
 
-def fw_status(fw: Firmware) -> tuple[int, int, int, int, int, int]:
+def fw_status(fw: Firmware) -> FwStatus:
     """FwStatus frame fields: state, fault code, rx_ok, rx_rejected, ticks (16 bits), sat count."""
+    st = FwStatus()
     sat = fw.smc.sat_count if fw.smc.sat_count < 0xFF else 0xFF
-    return fw.state, fw.fault_code, fw.rx_ok & U16, fw.rx_rejected & U16, fw.ticks & U16, sat
+    st.state = fw.state
+    st.fault_code = fw.fault_code
+    st.rx_ok = fw.rx_ok & U16
+    st.rx_rejected = fw.rx_rejected & U16
+    st.ticks = fw.ticks & U16
+    st.sat_count = sat
+    return st

@@ -65,7 +65,7 @@ import copy
 import random
 import sys
 from collections.abc import Callable, Iterable
-from dataclasses import fields
+from dataclasses import astuple, fields
 from pathlib import Path
 
 try:
@@ -78,13 +78,15 @@ from firmware_model import e2e_p2 as e2e
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import (
+    SmcLawOutQ15,
     SmcLinkQ15,
+    SmcOutQ15,
     SmcQ15,
     smc_init_q15,
     smc_law_q15,
     smc_step_q15,
 )
-from firmware_model.supervisor import FwConfig, fw_rx, fw_status
+from firmware_model.supervisor import FwConfig, FwOut, fw_rx, fw_status
 from rig.cli import CliError, Parser, run_main
 from rig.offline.closed_loop import run_q15
 
@@ -144,19 +146,19 @@ class VectorFile:
     def header_gains(self) -> None:
         self._rec("H")
 
-    def law(self, link: int, th: int, thd: int, ph: int) -> tuple[int, ...]:
+    def law(self, link: int, th: int, thd: int, ph: int) -> SmcLawOutQ15:
         assert self.smc is not None
         _check_i16(th, thd, ph)
         c = self.smc.link1 if link == 1 else self.smc.link2
         r = smc_law_q15(c, self.smc.boundary, th, thd, ph)
-        self._rec("L", link, th, thd, ph, *r)
+        self._rec("L", link, th, thd, ph, *astuple(r))
         return r
 
-    def step(self, th1: int, thd1: int, ph1: int, th2: int, thd2: int, ph2: int) -> tuple:
+    def step(self, th1: int, thd1: int, ph1: int, th2: int, thd2: int, ph2: int) -> SmcOutQ15:
         assert self.smc is not None
         _check_i16(th1, thd1, ph1, th2, thd2, ph2)
         r = smc_step_q15(self.smc, th1, thd1, ph1, th2, thd2, ph2)
-        self._rec("S", th1, thd1, ph1, th2, thd2, ph2, *r)
+        self._rec("S", th1, thd1, ph1, th2, thd2, ph2, *astuple(r))
         return r
 
     def state(self) -> None:
@@ -182,7 +184,7 @@ class VectorFile:
         self._rec("R", can_id, is_extended, is_remote, is_error, len(data), *data, r)
         return r
 
-    def tick(self) -> tuple[int, ...]:
+    def tick(self) -> FwOut:
         assert self.node is not None
         fw = self.node.fw
         frames = self.node.tick()
@@ -192,7 +194,7 @@ class VectorFile:
         flat: list[int] = [len(frames)]
         for can_id, data in frames:
             flat += [can_id, len(data), *data]
-        self._rec("T", *out, *status, *internal, *flat)
+        self._rec("T", *astuple(out), *astuple(status), *internal, *flat)
         return out
 
     def text(self) -> str:
@@ -228,7 +230,7 @@ def _flip(data: bytes, byte: int, mask: int) -> bytes:
 
 
 def _s_acc(c: SmcLinkQ15, th: int, thd: int) -> int:
-    return smc_law_q15(c, False, th, thd, 0)[3]
+    return smc_law_q15(c, False, th, thd, 0).s_acc
 
 
 # -- edge_q15 ----------------------------------------------------------------------------
@@ -321,7 +323,7 @@ def _find_acc(c: SmcLinkQ15, targets: Iterable[int]) -> dict[int, tuple[int, int
     found: dict[int, tuple[int, int, int]] = {}
     for thd in OUTWARD:
         for ph in range(-40, 41):
-            acc = smc_law_q15(c, False, 0, thd, ph)[8]
+            acc = smc_law_q15(c, False, 0, thd, ph).acc
             if acc in want and acc not in found:
                 found[acc] = (0, thd, ph)
         if len(found) == len(want):
@@ -352,7 +354,7 @@ def _find_sw(c: SmcLinkQ15, targets: Iterable[int]) -> list[tuple[int, int, int]
     out: list[tuple[int, int, int]] = []
     for target in targets:
         for th in range(-32768, 32768, 7):
-            s_zeta = smc_law_q15(c, False, th, 0, 0)[2]
+            s_zeta = smc_law_q15(c, False, th, 0, 0).s_zeta
             # smallest s_acc with pre >= target: s_acc * bl_fract >= target * 2**bl_rshift
             num = target * (1 << c.bl_rshift)
             s_min = -((-num) // c.bl_fract)  # ceil
@@ -400,7 +402,7 @@ def edge_smc() -> VectorFile:
     for acc in sorted(found):
         th, thd, ph = found[acc]
         r = vf.law(1, th, thd, ph)
-        assert r[8] == acc
+        assert r.acc == acc
         vf.step(th, thd, ph, th, thd, ph)
     vf.state()
 
@@ -446,7 +448,7 @@ def edge_smc() -> VectorFile:
             vf.gains(inst)
             for target, th, thd in _find_s(inst.link1, s_targets):
                 r = vf.law(1, th, thd, 0)
-                assert r[3] == target
+                assert r.s_acc == target
                 vf.law(1, th, thd, 1)
                 vf.law(1, th, thd, -1)
                 vf.step(th, thd, 0, th, thd, 0)
@@ -642,9 +644,7 @@ def edge_fw() -> VectorFile:
         vf.rx(codec.SENSOR2_ID, _sensor(2, c + k, TH, THD, PH))
         vf.tick()
 
-    vf.comment(
-        "case RESET: from FAULT and from RUN; served at the next tick; NOP/START/STOP no-ops"
-    )
+    vf.comment("case RESET: from FAULT and from RUN; acts at once in fw_rx; NOP/START/STOP no-ops")
     vf.firmware()
     c = _run(vf, 0, 2)
     for _ in range(3):
@@ -703,7 +703,7 @@ def paper_run() -> VectorFile:
     vf.header_gains()
     for n, row in enumerate(trace.raw.tolist()):
         r = vf.step(*row[:6])
-        if (r[0], r[1]) != (row[6], row[7]) or (r[2], r[3]) != tuple(trace.sat[n].tolist()):
+        if (r.u1, r.u2) != (row[6], row[7]) or (r.sat1, r.sat2) != tuple(trace.sat[n].tolist()):
             raise AssertionError(f"tick {n}: smc_step_q15 does not reproduce run_q15's trace")
     vf.state()
     return vf

@@ -229,7 +229,9 @@ def fuzz(n_frames: int, seed: int) -> dict:
                 states[state] += 1
             else:
                 violation(f"tick {ticks}: firmware state {state!r} is not INIT, RUN or FAULT")
-            u1, u2, _sat1, _sat2, fault = fw.last
+            out = fw.last
+            u1 = out.u1
+            u2 = out.u2
             if not (-u_lim1 <= u1 <= u_lim1 and -u_lim2 <= u2 <= u_lim2):
                 violation(f"tick {ticks}: torque ({u1}, {u2}) outside +-({u_lim1}, {u_lim2})")
             if state != FW_RUN and (u1 != 0 or u2 != 0):
@@ -240,8 +242,8 @@ def fuzz(n_frames: int, seed: int) -> dict:
                     violation(f"tick {ticks}: bad torque frame 0x{tid:03X} {tdata.hex()}")
                 else:
                     _, d1, d2, _, _, dfault, _ = codec.decode_torque(tdata)
-                    if (d1, d2, dfault) != (u1, u2, fault):
-                        violation(f"tick {ticks}: torque frame {(d1, d2, dfault)}, fw {fw.last}")
+                    if (d1, d2, dfault) != (u1, u2, out.fault):
+                        violation(f"tick {ticks}: torque frame {(d1, d2, dfault)}, fw {out}")
             try:
                 x = plant.step()
             except Exception as exc:

@@ -1,6 +1,6 @@
 /**
  * @file fw_node.c
- * @brief FirmwareNode (rig/nodes.py) in C: frame filter and torque/status frames.
+ * @brief FirmwareNode (firmware_model/fw_node.py) in C: frame filter and torque/status frames.
  */
 #include "fw_node.h"
 

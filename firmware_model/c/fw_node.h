@@ -1,6 +1,6 @@
 /**
  * @file fw_node.h
- * @brief The firmware behind a CAN interface: C twin of rig/nodes.py FirmwareNode.
+ * @brief The firmware behind a CAN interface: C twin of firmware_model/fw_node.py FirmwareNode.
  *
  * Bus-free and clock-free: frames in (fw_node_on_frame), frames out
  * (fw_node_tick). The torque and status frames are packed by the code that

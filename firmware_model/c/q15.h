@@ -105,7 +105,7 @@ inline q31_t clip(q31_t x, q31_t lo, q31_t hi)
 }
 
 /**
- * @brief clip on 64-bit values (q15.py's clip on a q63 operand); needs lo <= hi.
+ * @brief clip on 64-bit values (q15.py's clip_q63); needs lo <= hi.
  */
 inline q63_t clip_q63(q63_t x, q63_t lo, q63_t hi)
 {

@@ -5,7 +5,7 @@
  * Usage: sil_node IFACE [--start-timeout S] [--idle S]
  *
  * The C counterpart of `python -m rig.run --role firmware --mode lockstep`
- * (rig/run.py _run_firmware_role, rig/loop.py lockstep_firmware, rig/nodes.py
+ * (rig/run.py _run_firmware_role, rig/hil/loop.py lockstep_firmware, firmware_model/fw_node.py
  * FirmwareNode): this file owns the socket and the clock; the firmware
  * (fw.c, smc_q15.c) and the node logic (fw_node.c: frame filter, torque and
  * status frames packed by the cantools-generated codec with the E2E CRC)

@@ -71,7 +71,7 @@ def law_ranges(trace: Trace, smc_params: SmcParams | None = None) -> list[RangeR
             sat = int(((v == INT16_MAX) | (v == INT16_MIN)).sum())
             rows.append(RangeRow(link, name, int(v.min()), int(v.max()), sat, 16))
         out = smc_law_q15(c, s.boundary, th, thd, ph, NumpyOps)
-        values = dict(zip(LAW_INTERMEDIATES, out, strict=True))
+        values = {name: getattr(out, name) for name in LAW_INTERMEDIATES}
         for name in LAW_INTERMEDIATES:
             v = np.asarray(values[name])
             sat = 0

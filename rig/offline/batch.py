@@ -4,9 +4,10 @@ For Monte Carlo over parameter spreads and initial states. Nothing here
 re-states the law or the physics: ``smc_law_q15`` and ``rk4_link`` run
 unchanged on numpy arrays of shape (2, N) (link, instance), with numpy's
 ``sign`` and ``clip`` in place of the scalar helpers. int64 holds every
-intermediate of the law (its widest is below 2**61), float64 operations are
-the same IEEE operations in the same order, so each instance is bit-identical
-to a scalar ``rig.offline.closed_loop.run_q15`` with the same parameters (tested).
+intermediate of the law (the widest, the boundary-layer product, is below
+2**60), float64 operations are the same IEEE operations in the same order,
+so each instance is bit-identical to a scalar
+``rig.offline.closed_loop.run_q15`` with the same parameters (tested).
 """
 
 __all__ = ["BatchResult", "NumpyOps", "run_batch_q15", "sample_instances"]
@@ -30,10 +31,11 @@ _M_MMAP_THRESHOLD = -3
 
 
 class NumpyOps:
-    """Array versions of the law's two non-arithmetic helpers."""
+    """Array versions of the law's non-arithmetic helpers (``clip_q63``: ``clip`` on int64)."""
 
     sign = staticmethod(np.sign)
     clip = staticmethod(np.clip)
+    clip_q63 = staticmethod(np.clip)
 
 
 @dataclass
@@ -153,7 +155,7 @@ def run_batch_q15(
         thd_r = quantise_array(thd, THD_LSB_RAD_S)
         ph_r = quantise_array(ph, PH_LSB_RAD)
         r = smc_law_q15(c, boundary, th_r, thd_r, ph_r, NumpyOps)
-        u_raw, pre = r[0], r[8]
+        u_raw, pre = r.u, r.acc
         sats += (u_raw != pre).any(axis=0)
         u = u_raw * U_LSB_NM
         th, thd, ph, phd = rk4_link(pc, th, thd, ph, phd, u, dt)

@@ -39,10 +39,10 @@ def run_q15(
     sats: list[tuple[int, int]] = []
     for _ in range(n):
         th1, thd1, ph1, th2, thd2, ph2, _s1, _s2 = plant.sense()
-        u1, u2, sat1, sat2, _g1, _g2 = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
-        xs.append(plant.apply_raw(u1, u2))
-        raws.append((th1, thd1, ph1, th2, thd2, ph2, u1, u2))
-        sats.append((sat1, sat2))
+        out = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
+        xs.append(plant.apply_raw(out.u1, out.u2))
+        raws.append((th1, thd1, ph1, th2, thd2, ph2, out.u1, out.u2))
+        sats.append((out.sat1, out.sat2))
     raw = np.array(raws, dtype=np.int64).reshape(n, 8)
     return Trace(
         controller="q15",

@@ -34,7 +34,7 @@ from ctypes import (
     c_uint16,
     c_uint32,
 )
-from dataclasses import fields
+from dataclasses import astuple, fields
 from pathlib import Path
 
 import numpy as np
@@ -321,6 +321,11 @@ def law_c(lib, c: SmcLinkQ15, boundary: bool, th: int, thd: int, ph: int) -> tup
     return tuple(getattr(out, name) for name in LAW_INTERMEDIATES)
 
 
+def law_py(c: SmcLinkQ15, boundary: bool, th: int, thd: int, ph: int) -> tuple[int, ...]:
+    r = smc_law_q15(c, boundary, th, thd, ph)
+    return tuple(getattr(r, name) for name in LAW_INTERMEDIATES)
+
+
 def u8_array(data: bytes):
     return (c_uint8 * max(len(data), 1)).from_buffer_copy(data.ljust(1, b"\0"))
 
@@ -431,7 +436,7 @@ def test_primitives(lib, no_ub):
         lo, hi = sorted(data.draw(st.tuples(INT32, INT32), "clip bounds"))
         assert lib.clip(x32, lo, hi) == q15.clip(x32, lo, hi)
         lo, hi = sorted(data.draw(st.tuples(INT64, INT64), "clip_q63 bounds"))
-        assert lib.clip_q63(x64, lo, hi) == q15.clip(x64, lo, hi)
+        assert lib.clip_q63(x64, lo, hi) == q15.clip_q63(x64, lo, hi)
         assert lib.sign(x64) == q15.sign(x64)
 
     check()
@@ -478,7 +483,7 @@ def test_law_on_init_coefficients(lib, no_ub):
         s = _init_or_reject(p)
         c = s.link1 if link == 1 else s.link2
         boundary = boundary and s.boundary  # bl_fract = 0 without phi: sgn(S) only
-        assert law_c(lib, c, boundary, th, thd, ph) == smc_law_q15(c, boundary, th, thd, ph)
+        assert law_c(lib, c, boundary, th, thd, ph) == law_py(c, boundary, th, thd, ph)
 
     check()
     ran_enough(check)
@@ -489,7 +494,7 @@ def test_law_on_any_coefficients_in_range(lib, no_ub):
     @counting
     def check(data, boundary, th, thd, ph):
         c = data.draw(st.composite(lambda draw: _arbitrary_link(draw))(), "link")
-        assert law_c(lib, c, boundary, th, thd, ph) == smc_law_q15(c, boundary, th, thd, ph)
+        assert law_c(lib, c, boundary, th, thd, ph) == law_py(c, boundary, th, thd, ph)
 
     check()
     ran_enough(check)
@@ -515,7 +520,7 @@ def test_step_sequences(lib, no_ub):
             expected = smc_step_q15(s, *x)
             lib.smc_step_q15(byref(sc), *x, byref(out))
             got = (out.u1, out.u2, out.sat1, out.sat2, out.sgn1, out.sgn2)
-            assert got == expected
+            assert got == astuple(expected)
             assert (sc.ticks, sc.sat_count) == (s.ticks, s.sat_count)
         lib.smc_reset_q15(byref(sc))
         assert (sc.ticks, sc.sat_count) == (0, 0)
@@ -609,8 +614,8 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
         for ev in (e for chunk in chunks for e in chunk):
             if ev[0] == "tick":
                 assert cn.tick() == py.tick()
-                assert cn.last == py.last
-                assert cn.status() == fw_status(py.fw)
+                assert cn.last == astuple(py.last)
+                assert cn.status() == astuple(fw_status(py.fw))
             elif through_node:
                 assert cn.on_frame(*ev[1:]) == py.on_frame(*ev[1:])
                 assert cn.both_fresh() == py.both_fresh()

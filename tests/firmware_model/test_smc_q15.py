@@ -4,6 +4,7 @@ import ast
 import inspect
 import itertools
 import math
+from dataclasses import astuple
 
 import pytest
 from hypothesis import assume, given
@@ -40,7 +41,7 @@ PARAMS = st.builds(
 
 def test_all_zero_inputs_give_zero_torque():
     s = smc_init_q15(PAPER_PARAMS)
-    assert smc_step_q15(s, 0, 0, 0, 0, 0, 0) == (0, 0, 0, 0, 0, 0)
+    assert astuple(smc_step_q15(s, 0, 0, 0, 0, 0, 0)) == (0, 0, 0, 0, 0, 0)
     assert s.ticks == 1 and s.sat_count == 0
 
 
@@ -133,8 +134,8 @@ def test_accumulators_cannot_overflow():
         for boundary in (False, True):
             for th, thd, ph in corners:
                 out = smc_law_q15(c, boundary, th, thd, ph)
-                for name, v in zip(LAW_INTERMEDIATES, out, strict=True):
-                    worst[name] = max(worst[name], abs(v))
+                for name in LAW_INTERMEDIATES:
+                    worst[name] = max(worst[name], abs(getattr(out, name)))
     for name, v in worst.items():
         lim = INT64_LIM if name in q63 else INT32_LIM
         assert v < lim, (name, v)
@@ -147,14 +148,14 @@ def test_accumulators_cannot_overflow():
 def test_output_within_limit_and_flags(th1, thd1, ph1, th2, thd2, ph2):
     p = SmcParams(u_max=0.05)
     s = smc_init_q15(p)
-    u1, u2, sat1, sat2, g1, _g2 = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
-    for u, sat, c in ((u1, sat1, s.link1), (u2, sat2, s.link2)):
+    out = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
+    for u, sat, c in ((out.u1, out.sat1, s.link1), (out.u2, out.sat2, s.link2)):
         assert -c.u_lim <= u <= c.u_lim and isinstance(u, int)
         if sat:
             assert abs(u) == c.u_lim
     r1 = smc_law_q15(s.link1, False, th1, thd1, ph1)
-    assert sat1 == (r1[8] != u1) and g1 == r1[1]
-    assert s.sat_count == (1 if sat1 or sat2 else 0)
+    assert out.sat1 == (r1.acc != out.u1) and out.sgn1 == r1.sgn_s
+    assert s.sat_count == (1 if out.sat1 or out.sat2 else 0)
     smc_reset_q15(s)
     assert s.ticks == 0 and s.sat_count == 0
 
@@ -176,7 +177,8 @@ def test_one_tick_bound(p, link, th, thd, ph):
         assume(False)
     c = (s.link1, s.link2)[link]
     j_eq = p.j_eq[link]
-    u_q, sgn_q = smc_law_q15(c, False, th, thd, ph)[:2]
+    r = smc_law_q15(c, False, th, thd, ph)
+    u_q, sgn_q = r.u, r.sgn_s
     u_f, sgn_f, s_f = _f64_lsb(p, j_eq, th, thd, ph)
     bound = tick_bound(c, p, j_eq, th, thd, ph)
     if abs(s_f) > sign_band(c, p, th):
@@ -195,7 +197,7 @@ def test_one_tick_bound_boundary_layer(p, phi, link, th, thd, ph):
         assume(False)
     c = (s.link1, s.link2)[link]
     j_eq = p.j_eq[link]
-    u_q = smc_law_q15(c, True, th, thd, ph)[0]
+    u_q = smc_law_q15(c, True, th, thd, ph).u
     u_f, _, _ = _f64_lsb(p, j_eq, th, thd, ph)
     # No sign band: sat(S/phi) is continuous, its error is inside tick_bound.
     assert abs(u_q - u_f) <= tick_bound(c, p, j_eq, th, thd, ph)
@@ -208,7 +210,7 @@ def test_bound_is_not_vacuous():
     worst_bound = tick_bound(c, PAPER_PARAMS, 0.099, 32767, 32767, 32767)
     assert worst_bound < 12
     errs = [
-        abs(smc_law_q15(c, False, 0, thd, ph)[0] - _f64_lsb(PAPER_PARAMS, 0.099, 0, thd, ph)[0])
+        abs(smc_law_q15(c, False, 0, thd, ph).u - _f64_lsb(PAPER_PARAMS, 0.099, 0, thd, ph)[0])
         for thd in range(1, 3000, 7)
         for ph in (-5, 0, 5)
     ]
@@ -224,7 +226,8 @@ def test_sign_band_flip_is_possible_and_bounded():
     found = False
     for th in range(-32768, 32768, 97):
         thd = -math.floor(0.1 * th)
-        u_q, sgn_q = smc_law_q15(c, False, th, thd, 0)[:2]
+        r = smc_law_q15(c, False, th, thd, 0)
+        u_q, sgn_q = r.u, r.sgn_s
         u_f, sgn_f, s_f = _f64_lsb(p, 0.099, th, thd, 0)
         if sgn_q != sgn_f:
             found = True

@@ -1,5 +1,7 @@
 """Firmware supervisor: frame checks, watchdog, state machine, recovery policies, fuzzing."""
 
+from dataclasses import astuple
+
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -27,16 +29,16 @@ def good_tick(fw, counter, values=(100, 200, 3)):
 
 def test_all_zero_start_is_init_with_zero_torque():
     fw = make_fw()
-    assert sv.fw_tick(fw) == (0, 0, 0, 0, 0)
+    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 0)
     assert fw.state == sv.FW_INIT and fw.fault_code == sv.FAULT_NONE
 
 
 def test_run_steps_the_controller_on_the_received_samples():
     fw = make_fw()
-    u1, u2, s1, s2, fault = good_tick(fw, 0, (500, -800, 12))
-    assert fw.state == sv.FW_RUN and fault == 0
+    out = good_tick(fw, 0, (500, -800, 12))
+    assert fw.state == sv.FW_RUN and out.fault == 0
     ref = smc_step_q15(smc_init_q15(PAPER_PARAMS), 500, -800, 12, 500, -800, 12)
-    assert (u1, u2, s1, s2) == ref[:4]
+    assert (out.u1, out.u2, out.sat1, out.sat2) == (ref.u1, ref.u2, ref.sat1, ref.sat2)
 
 
 @pytest.mark.parametrize(
@@ -82,9 +84,9 @@ def test_watchdog_trips_within_n_ticks(n):
     good_tick(fw, 0)
     for k in range(1, n):
         assert feed(fw, 2, k) == sv.RX_OK  # link 2 alive, link 1 silent
-        assert sv.fw_tick(fw)[4] == 0 and fw.state == sv.FW_RUN
+        assert sv.fw_tick(fw).fault == 0 and fw.state == sv.FW_RUN
     feed(fw, 2, n)
-    assert sv.fw_tick(fw) == (0, 0, 0, 0, 1)
+    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 1)
     assert fw.state == sv.FW_FAULT and fw.fault_code == sv.FAULT_SENSOR_TIMEOUT
     assert fw.trips == 1 and fw.trip_tick == n + 1
 
@@ -113,10 +115,10 @@ def test_latched_fault_needs_reset():
         sv.fw_tick(fw)
     assert fw.state == sv.FW_FAULT
     for k in range(1, 50):
-        assert good_tick(fw, k)[4] == 1
+        assert good_tick(fw, k).fault == 1
     sv.fw_rx(fw, codec.CONTROL_ID, False, False, False, codec.encode_control(3, 1, 0))
-    assert sv.fw_tick(fw) == (0, 0, 0, 0, 0) and fw.state == sv.FW_INIT
-    assert good_tick(fw, 50)[4] == 0 and fw.state == sv.FW_RUN
+    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 0) and fw.state == sv.FW_INIT
+    assert good_tick(fw, 50).fault == 0 and fw.state == sv.FW_RUN
 
 
 @pytest.mark.parametrize("m", [1, 10])
@@ -127,10 +129,10 @@ def test_unlatched_fault_clears_after_m_good_ticks(m):
         sv.fw_tick(fw)
     assert fw.state == sv.FW_FAULT
     for k in range(1, m):
-        assert good_tick(fw, k)[4] == 1
+        assert good_tick(fw, k).fault == 1
     out = good_tick(fw, m)
-    assert fw.state == sv.FW_RUN and fw.fault_code == sv.FAULT_NONE and out[4] == 0
-    assert out[:2] != (0, 0)
+    assert fw.state == sv.FW_RUN and fw.fault_code == sv.FAULT_NONE and out.fault == 0
+    assert (out.u1, out.u2) != (0, 0)
 
 
 def test_config_limits():
@@ -158,8 +160,8 @@ def test_fuzz_frames_never_break_the_firmware(events, latch):
     lim = fw.smc.link1.u_lim
     for ev in events:
         if ev == "tick":
-            u1, u2, *_ = sv.fw_tick(fw)
-            assert -lim <= u1 <= lim and -lim <= u2 <= lim
+            out = sv.fw_tick(fw)
+            assert -lim <= out.u1 <= lim and -lim <= out.u2 <= lim
         else:
             can_id, ext, rtr, err, data = ev
             assert sv.fw_rx(fw, can_id, ext, rtr, err, data) in range(sv.N_REASONS)
@@ -184,7 +186,7 @@ def test_counter_resynchronises_after_the_watchdog_ran_out():
     for _ in range(3):
         sv.fw_tick(fw)
     assert fw.state == sv.FW_FAULT
-    assert good_tick(fw, 12)[4] == 0  # 12 steps ahead: taken, the old counter is stale
+    assert good_tick(fw, 12).fault == 0  # 12 steps ahead: taken, the old counter is stale
     assert fw.state == sv.FW_RUN
 
 
@@ -212,4 +214,4 @@ def test_reset_keeps_the_sequence_of_the_plant_ticks():
     sv.fw_rx(fw, codec.CONTROL_ID, False, False, False, codec.encode_control(3, 1, 0))
     assert fw.state == sv.FW_INIT and fw.ticks == 0
     out = good_tick(fw, 20)  # the frames after the RESET count, in the same tick
-    assert fw.seq == 20 and fw.state == sv.FW_RUN and out[:2] != (0, 0)
+    assert fw.seq == 20 and fw.state == sv.FW_RUN and (out.u1, out.u2) != (0, 0)

@@ -121,7 +121,7 @@ def test_a_torque_beyond_the_limit_is_a_violation(monkeypatch, capsys):
 
     def too_strong(self):
         frames = real(self)
-        self.last = (40_000, 0, 0, 0, 0)
+        self.last.u1 = 40_000  # beyond any int16 torque
         return frames
 
     monkeypatch.setattr(fuzz.FirmwareNode, "tick", too_strong)

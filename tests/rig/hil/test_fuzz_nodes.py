@@ -110,11 +110,12 @@ def run(evts, cfg: FwConfig) -> dict[int, int]:
         state = fw.fw.state
         assert state in states
         states[state] += 1
-        u1, u2, _, _, fault = fw.last
+        u1 = fw.last.u1
+        u2 = fw.last.u2
         assert -u_lim[0] <= u1 <= u_lim[0] and -u_lim[1] <= u2 <= u_lim[1]
         if state != FW_RUN:
             assert (u1, u2) == (0, 0)
-        assert fault == (state == FW_FAULT)
+        assert fw.last.fault == (state == FW_FAULT)
         tid, tdata = frames[0]
         assert tid == codec.TORQUE_ID and codec.check_e2e(tid, tdata)
         assert codec.decode_torque(tdata)[1:3] == (u1, u2)

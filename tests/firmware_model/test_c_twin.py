@@ -11,14 +11,23 @@ hypothesis-generated inputs, every output and intermediate of
   (``fw_node.c`` vs ``firmware_model.fw_node.FirmwareNode``) over random frame sequences,
 
 and requires two 15 s closed loops driven by the C code to reproduce
-``run_q15(15.0)`` exactly. Any UBSan report on stderr fails the test. The
+``run_q15(15.0)`` exactly.
+
+The source is checked too, without building: each twin pair (``q15``,
+``smc_q15``, ``e2e_p2``, ``supervisor``, ``fw_node``) defines the same
+functions in the same order (minus the explicit allow-lists PY_ONLY and
+C_ONLY), every C struct of the headers has a Python class with its fields in
+its order, and the twin functions use no Python-only idiom (comprehension,
+chained comparison, ``in``). Any UBSan report on stderr fails the test. The
 example counts come from the hypothesis profile (tests/conftest.py): 200 by
 default, 10,000 with ``HYPOTHESIS_PROFILE=ci``.
 """
 
+import ast
 import copy
 import ctypes
 import functools
+import re
 import shutil
 import subprocess
 from ctypes import (
@@ -42,7 +51,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from firmware_model import codec, e2e_p2, q15, supervisor
+from firmware_model import codec, e2e_p2, q15, smc_q15, supervisor
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
 from firmware_model.smc_q15 import (
@@ -414,6 +423,207 @@ def test_e2e_crc(lib, data, frame_id):
     ids = e2e_p2.DATA_ID_LISTS[frame_id]
     got = lib.e2e_p2_crc(u8_array(data), (c_uint8 * 16)(*ids))
     assert got == e2e_p2.e2e_p2_crc(data, ids)
+
+
+# -- the source: same functions in the same order, same struct fields ---------------------
+#
+# The twins are read, not run: the C with regular expressions (comments stripped), the
+# Python with ast. A Python function ``_x`` is the C ``static x``; FirmwareNode's method
+# ``x`` is the C ``fw_node_x``. The allow-lists name everything one side has and the
+# other has not, with the reason; an entry that no longer exists fails too.
+
+PY_ONLY = {
+    "q15": {
+        "round_to_int": "offline quantisation of a float (never in a step)",
+        "float_to_q15": "float conversion, for comparing against CMSIS",
+        "q15_to_float": "float conversion, for comparing against CMSIS",
+    },
+    "smc_q15": {
+        "fract_shift": "offline: gains from SI floats (C takes smc_gains_paper.h)",
+        "_init_link": "offline: gains from SI floats",
+        "smc_init_q15": "offline: gains from SI floats (tools/export_gains.py writes the C's)",
+    },
+    "e2e_p2": {
+        "_make_table": "builds CRC8H2F_TABLE, a constant written out in e2e_p2.c",
+        "_data_id_list": "builds the DataIDLists, constants written out in e2e_p2.c",
+        "crc8_h2f": "general AUTOSAR form for the tests and tools (cantools is its oracle)",
+        "profile2_crc": "general profile 2 form for the tests and tools",
+        "data_id": "general profile 2 form for the tests and tools",
+    },
+    "supervisor": {},
+    "fw_node": {
+        "__init__": "the C caller runs fw_init on its own fw_t",
+        "rejects": "diagnostics for the rig's reports",
+    },
+}
+C_ONLY = {
+    "fw_node": {
+        "encode_torque": "codec.encode_torque on the Python side",
+        "encode_status": "codec.encode_status on the Python side",
+    },
+}
+# Python module -> the C file that defines its functions (q15's are inline in q15.h).
+TWIN_SOURCES = {
+    "q15": "q15.h",
+    "smc_q15": "smc_q15.c",
+    "e2e_p2": "e2e_p2.c",
+    "supervisor": "fw.c",
+    "fw_node": "fw_node.c",
+}
+# C struct -> (Python module, class) with the same fields in the same order.
+TWIN_STRUCTS = {
+    "smc_link_q15_t": ("smc_q15", "SmcLinkQ15"),
+    "smc_q15_t": ("smc_q15", "SmcQ15"),
+    "smc_law_out_q15_t": ("smc_q15", "SmcLawOutQ15"),
+    "smc_out_q15_t": ("smc_q15", "SmcOutQ15"),
+    "fw_config_t": ("supervisor", "FwConfig"),
+    "fw_link_t": ("supervisor", "FwLink"),
+    "fw_t": ("supervisor", "Firmware"),
+    "fw_out_t": ("supervisor", "FwOut"),
+    "fw_status_t": ("supervisor", "FwStatus"),
+}
+C_ONLY_STRUCTS = {"fw_frame_t": "the Python node returns (can_id, data) tuples"}
+TWIN_HEADERS = ("q15.h", "smc_q15.h", "e2e_p2.h", "fw.h", "fw_node.h")
+
+C_FUNCTION = re.compile(
+    r"^(?!typedef\b)([A-Za-z_][\w \t*]*?)\b([A-Za-z_]\w*)\s*\([^()]*\)\s*\{", re.M
+)
+C_STRUCT = re.compile(r"typedef struct\s*\{(.*?)\}\s*(\w+)\s*;", re.S)
+
+
+def _c_code(name: str) -> str:
+    """A C file's text with its comments blanked out."""
+    text = (C_DIR / name).read_text()
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    return re.sub(r"//[^\n]*", "", text)
+
+
+def c_functions(text: str) -> list[str]:
+    """Names of the functions a C text defines, in order; ``static`` ones prefixed ``_``."""
+    return [
+        ("_" if re.match(r"static\b", m.group(1)) else "") + m.group(2)
+        for m in C_FUNCTION.finditer(text)
+    ]
+
+
+def c_structs(text: str) -> dict[str, list[str]]:
+    """Field names of each ``typedef struct {...} name;`` of a C text, in order."""
+    out = {}
+    for m in C_STRUCT.finditer(text):
+        decls = [d.strip() for d in m.group(1).split(";") if d.strip()]
+        out[m.group(2)] = [re.search(r"(\w+)\s*(?:\[[^\]]*\])?$", d).group(1) for d in decls]
+    return out
+
+
+def _py_tree(module: str) -> ast.Module:
+    return ast.parse((REPO / "firmware_model" / f"{module}.py").read_text())
+
+
+def py_functions(module: str) -> list[str]:
+    """Names of a twin module's functions in order (FirmwareNode's methods for fw_node)."""
+    tree = _py_tree(module)
+    if module == "fw_node":
+        (node,) = (n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "FirmwareNode")
+        body = node.body
+    else:
+        body = tree.body
+    return [n.name for n in body if isinstance(n, ast.FunctionDef)]
+
+
+def _as_c_name(module: str, name: str) -> str:
+    """The C name of a Python function: fw_node's methods gain the C prefix."""
+    if module != "fw_node":
+        return name
+    return ("_" if name.startswith("_") else "") + "fw_node_" + name.lstrip("_")
+
+
+def _without(names: list[str], allowed: dict[str, str], side: str) -> list[str]:
+    missing = sorted(set(allowed) - set(names))
+    assert not missing, f"{side} allow-list names what the code no longer has: {missing}"
+    return [n for n in names if n not in allowed]
+
+
+def _c_only_names(module: str) -> dict[str, str]:
+    return {"_" + n: why for n, why in C_ONLY.get(module, {}).items()}
+
+
+@pytest.mark.parametrize("module", sorted(TWIN_SOURCES))
+def test_twin_has_the_same_functions_in_the_same_order(module):
+    py = _without(py_functions(module), PY_ONLY[module], f"{module}.py")
+    py = [_as_c_name(module, n) for n in py]
+    c = _without(c_functions(_c_code(TWIN_SOURCES[module])), _c_only_names(module), "C")
+    assert py == c, f"firmware_model/{module}.py vs c/{TWIN_SOURCES[module]}"
+
+
+@pytest.mark.parametrize("module", sorted(set(TWIN_SOURCES) - {"q15"}))
+def test_header_declares_the_public_functions_in_the_definition_order(module):
+    header = TWIN_SOURCES[module].replace(".c", ".h")
+    declared = re.findall(r"^[A-Za-z_][\w \t*]*?\b(\w+)\s*\([^()]*\)\s*;", _c_code(header), re.M)
+    defined = [n for n in c_functions(_c_code(TWIN_SOURCES[module])) if not n.startswith("_")]
+    assert declared == defined, header
+
+
+def test_q15_c_defines_each_inline_primitive_once_in_the_header_order():
+    externs = re.findall(r"^extern inline [\w ]*?\b(\w+)\(", _c_code("q15.c"), flags=re.M)
+    assert externs == c_functions(_c_code("q15.h"))
+
+
+def _mirrored_classes(module: str) -> list[str]:
+    wanted = {cls for mod, cls in TWIN_STRUCTS.values() if mod == module}
+    return [
+        n.name for n in _py_tree(module).body if isinstance(n, ast.ClassDef) and n.name in wanted
+    ]
+
+
+def test_twin_structs_have_the_c_fields_in_the_c_order():
+    structs: dict[str, list[str]] = {}
+    order: list[str] = []
+    for header in TWIN_HEADERS:
+        found = c_structs(_c_code(header))
+        structs.update(found)
+        order += list(found)
+    assert sorted(set(structs) - set(C_ONLY_STRUCTS)) == sorted(TWIN_STRUCTS)
+    modules = {"smc_q15": smc_q15, "supervisor": supervisor}
+    for c_name, (module, cls) in TWIN_STRUCTS.items():
+        py_fields = [f.name for f in fields(getattr(modules[module], cls))]
+        assert py_fields == structs[c_name], f"{module}.{cls} vs {c_name}"
+    for c_name, ctype in ABI_STRUCTS.items():  # this file's ctypes mirrors, too
+        assert [f[0] for f in ctype._fields_] == structs[c_name], c_name
+    for module in ("smc_q15", "supervisor"):
+        c_order = [TWIN_STRUCTS[s][1] for s in order if TWIN_STRUCTS.get(s, ("",))[0] == module]
+        assert _mirrored_classes(module) == c_order, module
+
+
+def _step_functions(module: str):
+    tree = _py_tree(module)
+    if module == "fw_node":
+        tree = next(n for n in tree.body if isinstance(n, ast.ClassDef))
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name not in PY_ONLY[module]:
+            yield node
+
+
+@pytest.mark.parametrize("module", sorted(TWIN_SOURCES))
+def test_twin_functions_use_no_python_only_idioms(module):
+    """No comprehension, chained comparison or ``x in (a, b)`` where C has none."""
+    for fn in _step_functions(module):
+        for node in ast.walk(fn):
+            where = f"{module}.{fn.name}, line {getattr(node, 'lineno', '?')}"
+            comp = ast.ListComp | ast.SetComp | ast.DictComp | ast.GeneratorExp | ast.Lambda
+            assert not isinstance(node, comp), where
+            if isinstance(node, ast.Compare):
+                assert len(node.ops) == 1, f"chained comparison: {where}"
+                assert not isinstance(node.ops[0], ast.In | ast.NotIn), f"`in`: {where}"
+
+
+def test_the_source_check_sees_drift():
+    """The parsers notice a swap, a rename and a moved field (the check is not vacuous)."""
+    c = _c_code("fw.c")
+    assert c_functions(c)[:3] == ["fw_config_check", "_link_clear", "fw_init"]
+    swapped = c.replace("int fw_config_check(", "int fw_config_chek(")
+    assert c_functions(swapped)[0] == "fw_config_chek"
+    text = "typedef struct {\n    q15_t u2;\n    q15_t u1;\n    uint32_t r[N];\n} x_t;"
+    assert c_structs(text) == {"x_t": ["u2", "u1", "r"]}
 
 
 # -- primitives ----------------------------------------------------------------------------

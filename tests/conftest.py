@@ -1,10 +1,14 @@
-"""Shared test set-up: hypothesis profiles and the socketcan marker's skip rule.
+"""Shared test set-up: hypothesis profiles, the socketcan marker's skip rule, and the
+fixtures that run an entry point as a subprocess and check its one-line errors.
 
 Profiles: ``default`` (quick, for every run) and ``ci`` (many more examples,
 selected with ``HYPOTHESIS_PROFILE=ci``, as ``.ci/run`` does).
 """
 
 import os
+import subprocess
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -36,3 +40,56 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "socketcan" in item.keywords:
             item.add_marker(skip)
+
+
+REPO = Path(__file__).resolve().parents[1]
+
+RunModule = Callable[..., subprocess.CompletedProcess[str]]
+
+
+@pytest.fixture(scope="session")
+def run_module() -> RunModule:
+    """``run_module("tools.busload", *args, cwd=REPO, timeout=120)``: ``python -m`` it.
+
+    The child imports this checkout's packages (``PYTHONPATH`` starts with the repo
+    root) from any ``cwd``, so a test that runs a tool elsewhere still tests this tree.
+    """
+
+    def run(
+        module: str,
+        *args: str,
+        cwd: Path = REPO,
+        timeout: float = 120,
+        env: dict[str, str] | None = None,
+    ) -> subprocess.CompletedProcess[str]:
+        env = dict(os.environ if env is None else env)
+        env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+        return subprocess.run(
+            [sys.executable, "-m", module, *args],
+            cwd=cwd,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def one_line_error() -> Callable[..., str]:
+    """``one_line_error(result, *words)``: exit 2, no stdout, no traceback, one stderr
+    line holding every word; returns that line."""
+
+    def check(result: subprocess.CompletedProcess[str], *words: str) -> str:
+        assert result.returncode == 2, (result.stdout, result.stderr)
+        assert result.stdout == "", result.stdout
+        assert "Traceback" not in result.stderr, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1, result.stderr
+        for word in words:
+            assert word in lines[0], (word, lines[0])
+        return lines[0]
+
+    return check

@@ -1,6 +1,6 @@
 """Benchmarks: print numbers, never pass or fail.
 
-``python tools/bench.py`` measures, side by side in one run on this machine:
+``python -m tools.bench`` measures, side by side in one run on this machine:
 
 * one scalar Q15 step (both links), one f64 step, one plant RK4 step;
 * a 15 s closed loop (Q15 and f64) against a plain-Python float loop of the
@@ -24,8 +24,6 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import can
 import numpy as np
@@ -149,7 +147,7 @@ def rig_row(args: list[str]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python tools/bench.py", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="shorter batch and real-time rows")
     p.add_argument("--json", type=Path, help="also write the numbers to this file")
     p.add_argument("--skip-rig", action="store_true", help="only the model rows")

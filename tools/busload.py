@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/busload.py dbc/tlfm.dbc --bitrate 1000000
+    python -m tools.busload dbc/tlfm.dbc --bitrate 1000000
 
 Frame lengths count worst-case bit stuffing and the 3-bit inter-frame space
 (see `rig.wire.busload`). Bad input (missing file, unparsable DBC, bitrate <= 0)
@@ -11,29 +11,17 @@ prints one line on stderr and exits with status 2.
 
 import argparse
 import sys
-from pathlib import Path
-from typing import NoReturn
+from typing import Any
 
-try:
-    import rig  # noqa: F401  (installed, or run from the repo root with -m)
-except ImportError:  # run as a script from a checkout: put the repo root on the path
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
+from rig.cli import CliError, Parser, run_main
 from rig.wire.busload import bus_load
 from rig.wire.dbc import DbcError, load_dbc
 
-EXIT_USAGE = 2
+PROG = "python -m tools.busload"
 DEFAULT_BITRATE = 1_000_000  # bit/s, when neither --bitrate nor the DBC's Baudrate is given
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """Argument errors as one line on stderr, exit 2 (argparse adds a usage block)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
-
-
-def _format_table(path: str, load: dict) -> str:
+def _format_table(path: str, load: dict[str, Any]) -> str:
     lines = [
         f"Bus load of {path} at {load['bitrate']} bit/s "
         "(worst-case bit stuffing, 3-bit inter-frame space included)",
@@ -58,23 +46,27 @@ def _format_table(path: str, load: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Parse arguments, print the table; return the exit status."""
-    parser = _OneLineParser(description=__doc__.splitlines()[0])
-    parser.add_argument("dbc", help="DBC file, e.g. dbc/tlfm.dbc")
-    parser.add_argument(
+def build_parser() -> argparse.ArgumentParser:
+    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("dbc", help="DBC file, e.g. dbc/tlfm.dbc")
+    p.add_argument(
         "--bitrate",
         type=int,
         default=None,
         help="nominal bit rate in bit/s (default: the DBC's Baudrate, else 1000000)",
     )
-    args = parser.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments, print the table; return the exit status."""
+    args = build_parser().parse_args(argv)
     if args.bitrate is not None and args.bitrate <= 0:
-        parser.error(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
+        raise CliError(f"--bitrate must be a positive number of bit/s, got {args.bitrate}")
     try:
         db = load_dbc(args.dbc)
     except DbcError as exc:
-        parser.error(str(exc))
+        raise CliError(str(exc)) from None
     bitrate = args.bitrate
     if bitrate is None:
         baudrates = [bus.baudrate for bus in db.buses if bus.baudrate]
@@ -82,10 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         load = bus_load(db, bitrate)
     except ValueError as exc:
-        parser.error(str(exc))
+        raise CliError(str(exc)) from None
     print(_format_table(args.dbc, load))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(PROG, main, None))

@@ -1,4 +1,4 @@
-"""Time `firmware_model.codec` against cantools on the same frames (called by ``tools/bench.py``).
+"""Time `firmware_model.codec` against cantools on the same frames (for ``tools.bench``).
 
 Prints nothing and asserts nothing about speed: it returns the numbers.
 """

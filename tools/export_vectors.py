@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/export_vectors.py --out firmware_model/c/vectors
+    python -m tools.export_vectors --out firmware_model/c/vectors
 
 Every expected value comes from the Python firmware model (`firmware_model`)
 and the Python node (`firmware_model.fw_node.FirmwareNode`); the C runner
@@ -68,11 +68,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import fields
 from pathlib import Path
 
-try:
-    import rig  # noqa: F401  (installed, or run from the repo root with -m)
-except ImportError:  # run as a script from a checkout: put the repo root on the path
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
 from firmware_model import codec, q15
 from firmware_model import e2e_p2 as e2e
 from firmware_model.fw_node import FirmwareNode
@@ -88,7 +83,7 @@ from firmware_model.supervisor import FwConfig, fw_rx, fw_status
 from rig.cli import CliError, Parser, run_main
 from rig.offline.closed_loop import run_q15
 
-PROG = "tools/export_vectors.py"
+PROG = "python -m tools.export_vectors"
 FORMAT_VERSION = 1
 MAGIC = "TLFMVEC"
 PAPER_DURATION_S = 15.0

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/fuzz.py --frames 1000000 --seed 0
+    python -m tools.fuzz --frames 1000000 --seed 0
 
 Pushes N frames through ``FirmwareNode.on_frame`` and ``PlantNode.on_frame``
 (every frame to both, as on a shared bus), interleaved with firmware ticks and
@@ -34,17 +34,12 @@ Prints counts and the rate; exits 1 if any crash or violation occurred. A
 benchmark as much as a check: it never fails on time.
 """
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 import argparse
 import math
 import random
+import sys
 import time
 import traceback
-from typing import NoReturn
 
 from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
@@ -59,12 +54,13 @@ from firmware_model.supervisor import (
     REJ_LEN,
     FwConfig,
 )
+from rig.cli import Parser
 from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.plant.simulator import PlantSim
 
+PROG = "python -m tools.fuzz"
 DEFAULT_FRAMES = 1_000_000
 EXIT_FAIL = 1
-EXIT_USAGE = 2
 POOL_BITS = 5
 POOL = 1 << POOL_BITS  # valid payloads per (frame, counter)
 MAX_SHOWN = 5  # crashes and violations printed in full
@@ -91,13 +87,6 @@ TICK_P = 0.25  # chaos phase: a tick after a frame with this probability
 # Alive counters by phase (index: nominal): next in sequence, a random jump; else a repeat.
 P_IN_SEQUENCE = (0.85, 0.98)
 P_JUMP = (0.10, 0.01)
-
-
-class _OneLineParser(argparse.ArgumentParser):
-    """Argument errors as one line on stderr, exit 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
 def _positive_int(text: str) -> int:
@@ -379,14 +368,14 @@ def report(res: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = _OneLineParser(prog="tools/fuzz.py", description=__doc__.splitlines()[0])
+    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument(
         "--frames", type=_positive_int, default=DEFAULT_FRAMES, help=f"({DEFAULT_FRAMES})"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
     args = p.parse_args(argv)
     res = fuzz(args.frames, args.seed)
-    print(f"tools/fuzz.py --frames {args.frames} --seed {args.seed}")
+    print(f"{PROG} --frames {args.frames} --seed {args.seed}")
     print(report(res))
     return EXIT_FAIL if res["violations"] or res["crashes"] else 0
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/port_report.py [--build DIR] [--check] [--json FILE]
+    python -m tools.port_report [--build DIR] [--check] [--json FILE]
 
 Compiles ``firmware_model/c`` with ``arm-none-eabi-gcc -mcpu=cortex-m4
 -mthumb -O2 -ffunction-sections -fdata-sections -fstack-usage
@@ -36,7 +36,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-PROG = "tools/port_report.py"
+PROG = "python -m tools.port_report"
 REPO = Path(__file__).resolve().parent.parent
 C_DIR = REPO / "firmware_model" / "c"
 CC = "arm-none-eabi-gcc"

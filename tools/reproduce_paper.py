@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/reproduce_paper.py --out out/paper [--force]
+    python -m tools.reproduce_paper --out out/paper [--force]
 
 Runs the paper's set-up (section 4: RK4 at 1 ms, x0 = (th1, th1', th2, th2') =
 (0, 0.1, 0, 0.1), zeta = 0.1 1/s, K = 0.01 N m, Table 1 plant) with the float
@@ -21,14 +21,11 @@ as the model's rad. Existing outputs are replaced only with ``--force``. Bad inp
 prints one line on stderr and exits with status 2.
 """
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 import argparse
 import math
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -41,7 +38,7 @@ from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0
 
-PROG = "python tools/reproduce_paper.py"
+PROG = "python -m tools.reproduce_paper"
 DURATION_S = 15.0  # paper, section 4
 OUTPUTS = ("metrics.json", "figure1.png", "figure2.png")
 

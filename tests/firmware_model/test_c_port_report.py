@@ -1,40 +1,29 @@
-"""tools/port_report.py: the Cortex-M4 build fits the budgets; a missing toolchain is exit 2."""
+"""``python -m tools.port_report``: the Cortex-M4 build fits the budgets; a missing toolchain
+is exit 2."""
 
 import json
 import os
 import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "tools" / "port_report.py"
 STEP_FLASH_BUDGET = 1024
 SMC_RAM_BUDGET = 64
 
 
-def run(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-        env=env,
-    )
+@pytest.fixture
+def run(run_module):
+    return lambda *args, **kw: run_module("tools.port_report", *args, timeout=600, **kw)
 
 
-def test_missing_toolchain_says_how_to_install(tmp_path):
+def test_missing_toolchain_says_how_to_install(run, tmp_path):
     env = dict(os.environ, PATH=str(tmp_path))  # nothing on PATH
     r = run(env=env)
     assert r.returncode == 2
     assert "arm-none-eabi-gcc" in r.stderr and "apt-get install gcc-arm-none-eabi" in r.stderr
 
 
-def test_cortex_m4_build_within_budget(tmp_path):
+def test_cortex_m4_build_within_budget(run, tmp_path):
     if shutil.which("arm-none-eabi-gcc") is None:
         pytest.skip("arm-none-eabi-gcc not installed (apt-get install gcc-arm-none-eabi)")
     out = tmp_path / "report.json"

@@ -1,28 +1,16 @@
-"""tools/busload.py as a script, and the pure rig.wire.busload it prints."""
-
-import subprocess
-import sys
-from pathlib import Path
+"""``python -m tools.busload``, and the pure rig.wire.busload it prints."""
 
 import pytest
 
 from rig.wire.busload import bus_load, frame_bits
 from rig.wire.dbc import DBC_PATH, load_dbc
 
-REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "tools" / "busload.py"
 BUS_LOAD_LIMIT_PERCENT = 50.0  # budget for the 1 kHz set
 
 
-def run(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+@pytest.fixture
+def run(run_module):
+    return lambda *args, **kw: run_module("tools.busload", *args, **kw)
 
 
 def _row(stdout: str, label: str) -> list[str]:
@@ -81,7 +69,7 @@ def test_bus_load_rejects_non_positive_bitrate(bitrate):
 # -- the script --------------------------------------------------------------------------
 
 
-def test_script_prints_40_5_percent_at_1_mbit():
+def test_script_prints_40_5_percent_at_1_mbit(run):
     result = run("dbc/tlfm.dbc", "--bitrate", "1000000")
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
@@ -100,13 +88,13 @@ def test_script_prints_40_5_percent_at_1_mbit():
     assert _row(result.stdout, "total")[-1] == "40.635"
 
 
-def test_script_prints_81_percent_at_500_kbit_from_another_cwd(tmp_path):
+def test_script_prints_81_percent_at_500_kbit_from_another_cwd(run, tmp_path):
     result = run(str(DBC_PATH), "--bitrate", "500000", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert _row(result.stdout, "cycle 1 ms")[-1] == "81.000"
 
 
-def test_script_defaults_to_the_dbc_baudrate():
+def test_script_defaults_to_the_dbc_baudrate(run):
     result = run("dbc/tlfm.dbc")
     assert result.returncode == 0, result.stderr
     assert "at 1000000 bit/s" in result.stdout
@@ -124,13 +112,8 @@ def test_script_defaults_to_the_dbc_baudrate():
     ],
     ids=lambda v: v if isinstance(v, str) else None,
 )
-def test_script_bad_input_exits_2_with_one_line(tmp_path, case, args, message):
+def test_script_bad_input_exits_2_with_one_line(run, one_line_error, tmp_path, case, args, message):
     garbage = tmp_path / "garbage.dbc"
     garbage.write_bytes(b"this is not a DBC\x00\xff\n")
     args = [str(garbage) if a == "@garbage" else a for a in args]
-    result = run(*args)
-    assert result.returncode == 2, case
-    assert result.stdout == ""
-    assert "Traceback" not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert message in result.stderr
+    one_line_error(run(*args), message)

@@ -1,9 +1,9 @@
-"""tools/export_gains.py: the committed gains header is a fresh generation, and it compiles."""
+"""``python -m tools.export_gains``: the committed gains header is a fresh generation, and it
+compiles."""
 
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -12,7 +12,6 @@ from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 
 REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "tools" / "export_gains.py"
 C_DIR = REPO / "firmware_model" / "c"
 COMMITTED = C_DIR / "smc_gains_paper.h"
 LINK_FIELDS = (
@@ -21,15 +20,9 @@ LINK_FIELDS = (
 )  # fmt: skip
 
 
-def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+@pytest.fixture
+def run(run_module):
+    return lambda *args: run_module("tools.export_gains", *args)
 
 
 def _initialiser(text: str, link: str) -> dict[str, int]:
@@ -38,13 +31,13 @@ def _initialiser(text: str, link: str) -> dict[str, int]:
     return {k: int(v) for k, v in re.findall(r"\.(\w+) = (-?\d+)u?", block.group(1))}
 
 
-def test_committed_paper_header_is_a_fresh_generation(tmp_path):
+def test_committed_paper_header_is_a_fresh_generation(run, tmp_path):
     out = tmp_path / "smc_gains_paper.h"
     r = run("--out", str(out))
     assert r.returncode == 0, r.stderr
     assert out.read_bytes() == COMMITTED.read_bytes(), (
         "firmware_model/c/smc_gains_paper.h is stale: "
-        "python tools/export_gains.py --out firmware_model/c/smc_gains_paper.h"
+        "python -m tools.export_gains --force --out firmware_model/c/smc_gains_paper.h"
     )
 
 
@@ -59,7 +52,7 @@ def test_header_holds_smc_init_q15_of_the_paper_parameters():
     assert "rel. error" in text
 
 
-def test_stdout_and_parameters(tmp_path):
+def test_stdout_and_parameters(run):
     r = run("--phi", "0.05", "--u-max", "0.25", "--name", "smc_gains_bl")
     assert r.returncode == 0, r.stderr
     s = smc_init_q15(SmcParams(phi=0.05, u_max=0.25))
@@ -79,13 +72,11 @@ def test_stdout_and_parameters(tmp_path):
         (("--name", "9lives"), "not a C identifier"),
     ],
 )
-def test_bad_input_is_one_line_and_exit_2(args, words):
-    r = run(*args)
-    assert r.returncode == 2
-    assert words in r.stderr and r.stderr.count("\n") == 1 and not r.stdout
+def test_bad_input_is_one_line_and_exit_2(run, one_line_error, args, words):
+    one_line_error(run(*args), words)
 
 
-def test_generated_headers_compile_into_an_instance(tmp_path):
+def test_generated_headers_compile_into_an_instance(run, tmp_path):
     """Both flavours compile as C99 with the strict flags and initialise an smc_q15_t."""
     if shutil.which("gcc") is None:
         pytest.skip("gcc not found")

@@ -1,13 +1,11 @@
-"""tools/export_vectors.py: the committed golden vectors are a fresh export, and well formed."""
+"""``python -m tools.export_vectors``: the committed golden vectors are a fresh export, and
+well formed."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "tools" / "export_vectors.py"
 VECTORS = REPO / "firmware_model" / "c" / "vectors"
 FILES = ("edge_q15", "edge_smc", "edge_fw", "paper_run", "random_smc", "random_fw")
 # Tag -> number of integers after it (None: variable, checked separately).
@@ -15,16 +13,9 @@ ARITY = {"G": 25, "H": 0, "L": 13, "S": 12, "E": 2, "W": 3, "R": None, "T": None
 
 
 @pytest.fixture(scope="module")
-def fresh(tmp_path_factory):
+def fresh(tmp_path_factory, run_module):
     out = tmp_path_factory.mktemp("vectors")
-    r = subprocess.run(
-        [sys.executable, str(SCRIPT), "--out", str(out)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    r = run_module("tools.export_vectors", "--out", str(out), timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1].startswith("total: ")
     return out
@@ -38,7 +29,7 @@ def test_exports_exactly_the_committed_files(fresh):
 @pytest.mark.parametrize("name", FILES)
 def test_committed_vectors_are_a_fresh_export(fresh, name):
     assert (fresh / f"{name}.txt").read_bytes() == (VECTORS / f"{name}.txt").read_bytes(), (
-        f"vectors/{name}.txt is stale: python tools/export_vectors.py --out "
+        f"vectors/{name}.txt is stale: python -m tools.export_vectors --force --out "
         "firmware_model/c/vectors"
     )
 

@@ -1,26 +1,17 @@
-"""tools/fuzz.py as a script: counts, exit status, and that a crash or violation fails it."""
+"""``python -m tools.fuzz``: counts, exit status, and that a crash or violation fails it."""
 
-import importlib.util
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "tools" / "fuzz.py"
+from tools import fuzz
+
 N_FRAMES = 20_000
 
 
-def run(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+@pytest.fixture(scope="module")
+def run(run_module):
+    return lambda *args, **kw: run_module("tools.fuzz", *args, **kw)
 
 
 def fields(stdout: str) -> dict[str, str]:
@@ -43,7 +34,7 @@ def counts(text: str) -> dict[str, int]:
 
 
 @pytest.fixture(scope="module")
-def result() -> subprocess.CompletedProcess[str]:
+def result(run):
     return run("--frames", str(N_FRAMES), "--seed", "3", cwd=Path("/"))  # runs from anywhere
 
 
@@ -74,7 +65,7 @@ def test_counts_add_up(result):
     assert float(f["frames/s"]) > 0 and float(f["seconds"]) > 0 and float(f["cpu seconds"]) > 0
 
 
-def test_same_seed_same_counts(result):
+def test_same_seed_same_counts(run, result):
     again = run("--frames", str(N_FRAMES), "--seed", "3")
     drop = ("seconds", "cpu seconds", "frames/s")
     a = {k: v for k, v in fields(result.stdout).items() if k not in drop}
@@ -83,22 +74,11 @@ def test_same_seed_same_counts(result):
 
 
 @pytest.mark.parametrize("bad", [["--frames", "0"], ["--frames", "x"], ["--seed", "y"]])
-def test_usage_errors_are_one_line_exit_2(bad):
-    r = run(*bad)
-    assert r.returncode == 2 and r.stdout == ""
-    assert len(r.stderr.strip().splitlines()) == 1 and "error" in r.stderr
-
-
-def _load_module():
-    spec = importlib.util.spec_from_file_location("fuzz_tool", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def test_usage_errors_are_one_line_exit_2(run, one_line_error, bad):
+    one_line_error(run(*bad), "error", bad[0])
 
 
 def test_a_crash_is_counted_shown_and_fails_the_run(monkeypatch, capsys):
-    fuzz = _load_module()
     real = fuzz.FirmwareNode.on_frame
 
     def fragile(self, can_id, is_ext, is_remote, is_error, data):
@@ -116,7 +96,6 @@ def test_a_crash_is_counted_shown_and_fails_the_run(monkeypatch, capsys):
 
 
 def test_a_torque_beyond_the_limit_is_a_violation(monkeypatch, capsys):
-    fuzz = _load_module()
     real = fuzz.FirmwareNode.tick
 
     def too_strong(self):

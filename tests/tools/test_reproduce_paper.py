@@ -1,15 +1,12 @@
-"""tools/reproduce_paper.py as a script: metrics.json, both figures, the table, refusals."""
+"""``python -m tools.reproduce_paper``: metrics.json, both figures, the table, refusals."""
 
-import importlib.util
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-SCRIPT = REPO / "tools" / "reproduce_paper.py"
+from tools import reproduce_paper
+
 OUTPUTS = ("metrics.json", "figure1.png", "figure2.png")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 MIN_PNG_BYTES = 50_000  # a blank figure of that size is a few kB; these hold 15 000 ticks
@@ -25,15 +22,9 @@ PAPER = {
 EXTRA_METRICS = {"theta1_final", "theta2_final", "phi_abs_max", "u_abs_max", "ticks"}
 
 
-def run(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+@pytest.fixture(scope="module")
+def run(run_module):
+    return lambda *args, **kw: run_module("tools.reproduce_paper", *args, timeout=300, **kw)
 
 
 def _snapshot(out: Path) -> dict[str, tuple[bytes, int]]:
@@ -41,7 +32,7 @@ def _snapshot(out: Path) -> dict[str, tuple[bytes, int]]:
 
 
 @pytest.fixture(scope="module")
-def paper_run(tmp_path_factory):
+def paper_run(run, tmp_path_factory):
     """One run from another cwd into a folder that does not exist yet."""
     base = tmp_path_factory.mktemp("reproduce")
     out = base / "x"
@@ -109,22 +100,15 @@ def test_table_has_the_six_metrics_and_the_bound_lines(paper_run):
 
 
 @pytest.mark.slow
-def test_second_run_without_force_refuses_and_keeps_the_files(paper_run):
+def test_second_run_without_force_refuses_and_keeps_the_files(run, one_line_error, paper_run):
     out, _ = paper_run
     before = _snapshot(out)
-    result = run("--out", str(out))
-    assert result.returncode == 2
-    assert result.stdout == ""
-    assert "Traceback" not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert "--force" in result.stderr
-    for name in OUTPUTS:
-        assert str(out / name) in result.stderr
+    one_line_error(run("--out", str(out)), "--force", *(str(out / name) for name in OUTPUTS))
     assert _snapshot(out) == before
 
 
 @pytest.mark.slow
-def test_force_overwrites(tmp_path):
+def test_force_overwrites(run, tmp_path):
     out = tmp_path / "x"
     out.mkdir()
     (out / "metrics.json").write_text("stale")
@@ -148,23 +132,11 @@ def test_force_overwrites(tmp_path):
     ],
     ids=lambda v: v if isinstance(v, str) else None,
 )
-def test_bad_input_one_line_exit_2(tmp_path, case, args, words):
+def test_bad_input_one_line_exit_2(run, one_line_error, tmp_path, case, args, words):
     (tmp_path / "file").write_text("not a folder")
     (tmp_path / "dirclash" / "figure1.png").mkdir(parents=True)
     args = [str(tmp_path / a[1:]) if a.startswith("@") else a for a in args]
-    result = run(*args, cwd=tmp_path)
-    assert result.returncode == 2, case
-    assert result.stdout == ""
-    assert "Traceback" not in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert words in result.stderr
-
-
-def _load_tool():
-    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    one_line_error(run(*args, cwd=tmp_path), words)
 
 
 @pytest.mark.parametrize(
@@ -177,6 +149,6 @@ def _load_tool():
 def test_main_in_process_returns_2(tmp_path, capsys, args, words):
     (tmp_path / "file").write_text("not a folder")
     args = [str(tmp_path / a[1:]) if a.startswith("@") else a for a in args]
-    assert _load_tool().main(args) == 2
+    assert reproduce_paper.main(args) == 2
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1

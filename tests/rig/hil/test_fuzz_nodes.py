@@ -1,6 +1,6 @@
 """Both rig nodes under arbitrary frames: no exception escapes, torque and state stay valid.
 
-The fast, wide sweep is ``tools/fuzz.py``; these are the shrinking property tests.
+The fast, wide sweep is ``python -m tools.fuzz``; these are the shrinking property tests.
 """
 
 from hypothesis import given

@@ -13,10 +13,11 @@
   thread-based 1 ms cyclic task, and the codec per frame against plain
   cantools.
 
-``--quick`` shortens the long rows; ``--json FILE`` also writes the numbers.
+``--quick`` shortens the long rows; ``--json FILE`` also writes the numbers (an
+existing FILE only with ``--force``: checked before the first row, one line on
+stderr and exit 2).
 """
 
-import argparse
 import json
 import math
 import sys
@@ -31,6 +32,7 @@ import numpy as np
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
+from rig.cli import Parser, check_output, run_main
 from rig.hil.loop import Schedule, no_gc_pauses
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
@@ -38,6 +40,8 @@ from rig.plant.simulator import PlantSim
 from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
 from tools.codec_bench import codec_bench
+
+PROG = "python -m tools.bench"
 
 
 def per_call_us(fn: Callable[[], object], number: int, repeat: int = 5) -> float:
@@ -147,11 +151,13 @@ def rig_row(args: list[str]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench", description=__doc__.splitlines()[0])
+    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="shorter batch and real-time rows")
     p.add_argument("--json", type=Path, help="also write the numbers to this file")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     p.add_argument("--skip-rig", action="store_true", help="only the model rows")
     a = p.parse_args(argv)
+    check_output(a.json, a.force, "--json")
     res: dict[str, object] = {}
 
     s = smc_init_q15(PAPER_PARAMS)
@@ -258,4 +264,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(PROG, main, None))

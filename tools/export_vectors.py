@@ -2,7 +2,11 @@
 
 Usage::
 
-    python -m tools.export_vectors --out firmware_model/c/vectors
+    python -m tools.export_vectors --out firmware_model/c/vectors [--force]
+
+Files that exist are replaced only with ``--force``; bad input (an existing file
+without it, a folder that is missing or cannot be written) prints one line on
+stderr and exits 2 before anything is written.
 
 Every expected value comes from the Python firmware model (`firmware_model`)
 and the Python node (`firmware_model.fw_node.FirmwareNode`); the C runner
@@ -80,8 +84,9 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from firmware_model.supervisor import FwConfig, fw_rx, fw_status
-from rig.cli import CliError, Parser, run_main
+from rig.cli import Parser, run_main
 from rig.offline.closed_loop import run_q15
+from tools.outputs import check_out_dir, write_texts
 
 PROG = "python -m tools.export_vectors"
 FORMAT_VERSION = 1
@@ -818,13 +823,10 @@ BUILDERS: dict[str, Callable[[], VectorFile]] = {
 
 
 def export(out: Path, names: Iterable[str] | None = None) -> dict[str, int]:
-    """Write the vector files into ``out``; returns records per file."""
-    counts: dict[str, int] = {}
-    for name in names or BUILDERS:
-        vf = BUILDERS[name]()
-        (out / f"{name}.txt").write_text(vf.text(), encoding="ascii", newline="\n")
-        counts[name] = vf.records
-    return counts
+    """Build every file first, then write them into ``out``; returns records per file."""
+    files = [BUILDERS[name]() for name in names or BUILDERS]
+    write_texts(out, {f"{vf.name}.txt": vf.text() for vf in files})
+    return {vf.name: vf.records for vf in files}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -832,14 +834,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="directory to write the files into")
     p.add_argument("--only", choices=sorted(BUILDERS), action="append", help="just this file")
     p.add_argument("--quiet", action="store_true", help="no summary")
+    p.add_argument("--force", action="store_true", help="overwrite existing files")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if not args.out.is_dir():
-        raise CliError(f"--out {args.out}: not a directory; create it first")
-    counts = export(args.out, args.only)
+    names = args.only or list(BUILDERS)
+    check_out_dir(args.out, [f"{name}.txt" for name in names], args.force)
+    counts = export(args.out, names)
     if not args.quiet:
         for name, n in counts.items():
             print(f"{args.out / (name + '.txt')}: {n} records")

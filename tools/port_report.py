@@ -22,7 +22,8 @@ into a temporary directory (or ``--build DIR``), then reports
   sizes (``.su``) along a call-graph path (``.ci``), library calls counted 0
   and named.
 
-``--check`` exits 1 when a budget is exceeded (it never judges timing). If
+``--check`` exits 1 when a budget is exceeded (it never judges timing). An
+existing ``--json`` file is replaced only with ``--force``. If
 arm-none-eabi-gcc is missing, says how to install it and exits 2.
 """
 
@@ -35,6 +36,8 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from rig.cli import CliError, check_output
 
 PROG = "python -m tools.port_report"
 REPO = Path(__file__).resolve().parent.parent
@@ -332,11 +335,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--build", type=Path, help="keep the objects here (default: a temp dir)")
     p.add_argument("--check", action="store_true", help="exit 1 if a budget is exceeded")
     p.add_argument("--json", type=Path, help="also write the figures as JSON")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --json file")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        check_output(args.json, args.force, "--json")
+    except CliError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
     missing = [t for t in (CC, SIZE, NM) if shutil.which(t) is None]
     if missing:
         print(

@@ -23,7 +23,6 @@ prints one line on stderr and exits with status 2.
 
 import argparse
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from rig.cli import CliError, Parser, run_main, write_json
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0
+from tools.outputs import check_out_dir
 
 PROG = "python -m tools.reproduce_paper"
 DURATION_S = 15.0  # paper, section 4
@@ -67,26 +67,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     return p
-
-
-def check_out_dir(out: Path, force: bool) -> None:
-    """Refuse a folder that is a file, holds outputs (without --force) or is not writable."""
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--out {out}: is not a folder; give a folder name")
-    if not out.exists():
-        return
-    paths = [out / name for name in OUTPUTS]
-    dirs = [str(p) for p in paths if p.is_dir()]
-    if dirs:
-        raise CliError(f"--out {out}: {', '.join(dirs)} is a folder; remove it first")
-    existing = [str(p) for p in paths if p.exists()]
-    if existing and not force:
-        raise CliError(
-            f"--out {out}: {', '.join(existing)} already exist{'s' if len(existing) == 1 else ''}; "
-            "pass --force to overwrite or choose another folder"
-        )
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise CliError(f"--out {out}: not writable; choose a writable folder")
 
 
 def deviation_pct(run: dict, paper: dict) -> dict[str, float]:
@@ -162,7 +142,7 @@ def reproduce() -> tuple[dict, object, object, tuple]:
 def run(args: argparse.Namespace) -> int:
     """Check DIR, run, write DIR/metrics.json and the figures, print the table."""
     out: Path = args.out
-    check_out_dir(out, args.force)
+    check_out_dir(out, OUTPUTS, args.force, create=True)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

@@ -47,3 +47,10 @@ def test_cortex_m4_build_within_budget(run, tmp_path):
     assert rep["image"]["from_libraries"] == []
     assert set(rep["codec_used"]) == {"tlfm_torque_cmd_pack", "tlfm_fw_status_pack"}
     assert "step flash:" in r.stdout and "sizeof(smc_q15_t) = " in r.stdout
+
+
+def test_existing_json_is_refused_without_force(run, one_line_error, tmp_path):
+    out = tmp_path / "report.json"
+    out.write_text("precious")
+    line = one_line_error(run("--json", str(out)))
+    assert str(out) in line and "--force" in line and out.read_text() == "precious"

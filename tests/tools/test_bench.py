@@ -54,3 +54,10 @@ def test_model_rows_print_and_write_json(run_module, tmp_path):
         assert _positive_finite(rate)
     # Units agree: 15,000 Q15 steps (us each) fit inside the 15 s Q15 loop (s) they are part of.
     assert res["loop_q15_15s_s"] > 15_000 * res["q15_step_us"] * 1e-6
+
+
+def test_existing_json_is_refused_before_any_row(run_module, one_line_error, tmp_path):
+    out = tmp_path / "bench.json"
+    out.write_text("precious")
+    line = one_line_error(run_module("tools.bench", "--skip-rig", "--json", str(out)))
+    assert str(out) in line and "--force" in line and out.read_text() == "precious"

@@ -108,3 +108,19 @@ def test_generated_headers_compile_into_an_instance(run, tmp_path):
         check=False,
     )
     assert r.returncode == 0, r.stderr
+
+
+def test_existing_header_is_refused_without_force_then_overwritten_with_it(
+    run, one_line_error, tmp_path
+):
+    out = tmp_path / "smc_gains_paper.h"
+    out.write_text("precious")
+    line = one_line_error(run("--out", str(out)), str(out), "--force")
+    assert "already exists" in line and out.read_text() == "precious"
+    r = run("--out", str(out), "--force")
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes() == COMMITTED.read_bytes()
+
+
+def test_unwritable_out_is_one_line_exit_2(run, one_line_error):
+    one_line_error(run("--out", "/sys/smc_gains_x.h"), "/sys/smc_gains_x.h", "cannot be written")

@@ -81,3 +81,53 @@ def test_edge_cases_cover_what_the_brief_lists():
         "un-latched",
     ):
         assert f"case {case}" in fw
+
+
+# -- refusals: nothing is overwritten without --force, nothing written on an error ------------
+
+FAST = ("--only", "edge_q15", "--only", "edge_smc")  # seconds, not the 15 s paper run
+
+
+def test_existing_file_is_refused_without_force_and_nothing_written(
+    run_module, one_line_error, tmp_path
+):
+    stale = tmp_path / "edge_q15.txt"
+    stale.write_text("stale")
+    line = one_line_error(run_module("tools.export_vectors", "--out", str(tmp_path), *FAST))
+    assert str(stale) in line and "--force" in line
+    assert stale.read_text() == "stale"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["edge_q15.txt"]
+
+
+def test_force_overwrites(run_module, tmp_path):
+    (tmp_path / "edge_q15.txt").write_text("stale")
+    r = run_module("tools.export_vectors", "--out", str(tmp_path), "--force", *FAST)
+    assert r.returncode == 0, r.stderr
+    for name in ("edge_q15", "edge_smc"):
+        assert (tmp_path / f"{name}.txt").read_bytes() == (VECTORS / f"{name}.txt").read_bytes()
+
+
+def _read_only_dir(tmp_path: Path) -> Path:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        (ro / "probe").touch()
+    except OSError:
+        return ro
+    pytest.skip("this user writes into a mode-555 folder (root): /sys covers read-only here")
+
+
+@pytest.mark.parametrize("where", ["mode 555", "/sys"])
+def test_read_only_folder_is_one_line_exit_2(run_module, one_line_error, tmp_path, where):
+    out = _read_only_dir(tmp_path) if where == "mode 555" else Path("/sys")
+    if not out.is_dir():
+        pytest.skip(f"{out} does not exist here")
+    line = one_line_error(run_module("tools.export_vectors", "--out", str(out), *FAST))
+    assert "cannot write" in line and "writable folder" in line
+
+
+def test_missing_folder_is_one_line_exit_2(run_module, one_line_error, tmp_path):
+    missing = tmp_path / "nope"
+    one_line_error(run_module("tools.export_vectors", "--out", str(missing)), "create it first")
+    assert not missing.exists()

@@ -1,6 +1,9 @@
 """Q15 primitives against exact integer arithmetic and against CMSIS-DSP (cmsisdsp 1.10.1)."""
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +12,13 @@ from hypothesis import strategies as st
 
 from firmware_model import q15
 
-cmsisdsp = pytest.importorskip("cmsisdsp")
+try:
+    import cmsisdsp
+except ImportError:  # an optional test dependency: only the tests against it skip
+    cmsisdsp = None
+needs_cmsisdsp = pytest.mark.skipif(
+    cmsisdsp is None, reason="cmsisdsp not installed: pip install -e '.[test]'"
+)
 
 INT16 = st.integers(q15.INT16_MIN, q15.INT16_MAX)
 ALL16 = np.arange(q15.INT16_MIN, q15.INT16_MAX + 1, dtype=np.int64)
@@ -108,6 +117,7 @@ def test_round_to_int_half_away(x):
 # --- bit-exact against CMSIS-DSP's portable build --------------------------------------------
 
 
+@needs_cmsisdsp
 def test_cmsis_unary_whole_domain():
     x = i16(ALL16)
     np.testing.assert_array_equal(
@@ -116,12 +126,14 @@ def test_cmsis_unary_whole_domain():
     np.testing.assert_array_equal(cmsis(cmsisdsp.arm_abs_q15, x), [q15.abs_q15(v) for v in ALL16])
 
 
+@needs_cmsisdsp
 @pytest.mark.parametrize("shift", [-15, -8, -1, 0, 1, 3, 8, 15])
 def test_cmsis_shift_whole_domain(shift):
     got = cmsis(cmsisdsp.arm_shift_q15, i16(ALL16), shift)
     np.testing.assert_array_equal(got, [q15.shift_q15(v, shift) for v in ALL16])
 
 
+@needs_cmsisdsp
 @pytest.mark.parametrize("fract", [-32768, -16384, -1, 0, 1, 16384, 26214, 32767])
 @pytest.mark.parametrize("shift", [-14, -3, 0, 2, 3, 8, 15])
 def test_cmsis_scale_whole_domain(fract, shift):
@@ -129,6 +141,7 @@ def test_cmsis_scale_whole_domain(fract, shift):
     np.testing.assert_array_equal(got, [q15.scale_q15(v, fract, shift) for v in ALL16])
 
 
+@needs_cmsisdsp
 def test_cmsis_binary_edge_table():
     a = i16([x for x in EDGES for _ in EDGES])
     b = i16([y for _ in EDGES for y in EDGES])
@@ -141,6 +154,7 @@ def test_cmsis_binary_edge_table():
         np.testing.assert_array_equal(cmsis(fn, a, b), want)
 
 
+@needs_cmsisdsp
 @given(st.lists(st.tuples(INT16, INT16), min_size=1, max_size=64))
 def test_cmsis_binary_random(pairs):
     a = i16([p[0] for p in pairs])
@@ -154,6 +168,7 @@ def test_cmsis_binary_random(pairs):
         np.testing.assert_array_equal(cmsis(fn, a, b), want)
 
 
+@needs_cmsisdsp
 @given(st.lists(INT16, min_size=1, max_size=64), INT16, INT16)
 def test_cmsis_clip(xs, lo, hi):
     lo, hi = min(lo, hi), max(lo, hi)
@@ -161,6 +176,7 @@ def test_cmsis_clip(xs, lo, hi):
     np.testing.assert_array_equal(got, [q15.clip(x, lo, hi) for x in xs])
 
 
+@needs_cmsisdsp
 def test_cmsis_float_conversions():
     # float32-representable inputs: cmsisdsp converts in single precision.
     xs = np.array(
@@ -185,3 +201,24 @@ def test_cmsis_float_conversions():
     np.testing.assert_array_equal(got, [q15.float_to_q15(float(x)) for x in xs])
     back = np.asarray(cmsisdsp.arm_q15_to_float(i16(EDGES)))
     np.testing.assert_array_equal(back, [q15.q15_to_float(v) for v in EDGES])
+
+
+def test_exact_tests_run_without_cmsisdsp():
+    """Without cmsisdsp the CMSIS comparisons skip, one by one; the rest still runs."""
+    blocked = (
+        "import sys; sys.modules['cmsisdsp'] = None; import pytest; "
+        "sys.exit(pytest.main([sys.argv[1], '-q', '-rs', '-p', 'no:cacheprovider', "
+        "'-k', 'not without_cmsisdsp']))"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", blocked, __file__],
+        cwd=Path(__file__).resolve().parents[2],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    summary = r.stdout.strip().splitlines()[-1]
+    assert " passed" in summary and " skipped" in summary and "failed" not in summary, summary
+    assert "cmsisdsp not installed" in r.stdout

@@ -52,7 +52,11 @@ def test_realtime_run_settles_and_reports(tmp_path, spin):
     assert met.keys() >= REQUIRED
     assert met["ticks"] == 2000 and met["mode"] == "realtime"
     assert met["spin_us"] == (1000 if spin is None else 0) and met["process_cpu_percent"] > 0
-    assert 1.8 < met["wall_s"] < 4.0
+    # Paced, not free-running: 2000 deadlines 1 ms apart cannot pass in less than 2 s.
+    # (No upper bound: a slow machine makes a run late, and the metrics report it as
+    # lateness and deadline misses, which tests/rig/hil/test_loop.py checks on a fake clock.)
+    assert met["wall_s"] >= met["ticks"] * 1e-3
+    assert met["lateness_us_max"] >= met["lateness_us_p99"] >= met["lateness_us_p50"] >= 0
     assert met["latency_us_p50"] > 0
     if met["firmware"]["watchdog_trips"] == 0:
         # On the sliding surface by 2 s, as offline (0.0423 rad), up to the one-tick

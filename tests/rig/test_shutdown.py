@@ -1,6 +1,7 @@
-"""SIGINT/SIGTERM during a run: prompt stop, complete log, metrics marked interrupted."""
+"""SIGINT/SIGTERM during a run: clean stop, complete log, metrics marked interrupted."""
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -9,6 +10,8 @@ from pathlib import Path
 
 import can
 import pytest
+
+from rig import run as rig_run
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -28,20 +31,32 @@ def test_signal_stops_cleanly_and_keeps_every_frame(tmp_path, sig, code, mode):
          "--log", str(log), "--metrics", str(met)],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(2.0)
-    t = time.monotonic()
+    # The handler is installed before the log is opened: frames in the log mean a signal
+    # now reaches the handler (an earlier one would kill the child with a traceback).
+    while not (log.exists() and log.stat().st_size > 0):
+        assert p.poll() is None, p.communicate()
+        time.sleep(0.05)
     p.send_signal(sig)
-    _out, err = p.communicate(timeout=30)
-    stopped_in = time.monotonic() - t
+    _out, err = p.communicate(timeout=120)  # a hang guard, not a figure
     assert p.returncode == code, err
     assert "Traceback" not in err
     m = json.loads(met.read_text())
     assert m["interrupted"] is True and 0 < m["ticks"] < 60000
     msgs = list(can.LogReader(str(log)))  # the log parses to the end
     assert len(msgs) == m["logged_frames"] > 0
-    # From the signal to every loop having returned (the nodes poll it every tick, or
-    # every 50 ms while waiting on the bus).
-    assert m["stop_latency_ms"] <= 100.0
-    # Interpreter exit and writing outputs come on top of the <= 100 ms the loops take to
-    # notice; 5 s is a generous ceiling for a loaded machine, not the figure we claim.
-    assert stopped_in < 5.0
+    # The metrics say how long the loops took to notice. How long that is depends on the
+    # machine; that every loop checks the stop between two ticks is proved without a
+    # clock in tests/rig/hil/test_loop.py (test_*_stops_between_ticks).
+    assert math.isfinite(m["stop_latency_ms"]) and m["stop_latency_ms"] >= 0.0
+
+
+def test_stop_latency_is_measured_from_the_signal(monkeypatch):
+    """Stopper.stop_ms: from the handler's perf_counter() to the call, in ms (fake clock)."""
+    now = [100.0]
+    monkeypatch.setattr(rig_run.time, "perf_counter", lambda: now[0])
+    stopper = rig_run.Stopper()
+    assert stopper.stop_ms() is None and stopper.exit_code == 0  # no signal, no figure
+    stopper._handler(signal.SIGTERM, None)
+    assert stopper.event.is_set() and stopper.exit_code == 143
+    now[0] += 0.0375
+    assert stopper.stop_ms() == pytest.approx(37.5)

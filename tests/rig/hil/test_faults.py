@@ -4,7 +4,6 @@ import dataclasses
 import itertools
 import math
 import threading
-import time
 
 import can
 import pytest
@@ -532,25 +531,49 @@ def test_faultybus_corrupted_sensor_and_torque_frames_fail_check_e2e(rig):
     assert not any(codec.check_e2e(m.arbitration_id, m.data) for m in got)
 
 
-# -- a blocking recv on a real clock -------------------------------------------------------
+# -- a blocking recv, on a fake clock -------------------------------------------------------
 
 
-def test_blocking_recv_still_releases_held_frames_on_time():
-    t0 = time.monotonic()
-    with (
-        can.Bus(interface="virtual", channel="test-faults-rt") as rx,
-        FaultyBus(
-            can.Bus(interface="virtual", channel="test-faults-rt"),
-            FaultSpec(delay_s=0.02),
-            lambda: time.monotonic() - t0,
-        ) as tx,
-    ):
+class SleepyBus:
+    """An inner bus on a fake clock: ``recv(timeout)`` sleeps the clock that long and gets
+    nothing; ``send`` records the clock's time."""
+
+    channel_info = "sleepy"
+
+    def __init__(self, clock: Clock) -> None:
+        self.clock = clock
+        self.sent: list[tuple[float, can.Message]] = []
+        self.waits: list[float | None] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append((self.clock.t, msg))
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        assert timeout is not None  # a blocking recv never blocks for ever
+        self.waits.append(timeout)
+        self.clock.t += timeout
+        return None
+
+    def shutdown(self) -> None:
+        pass
+
+
+def test_blocking_recv_still_releases_held_frames_on_time(monkeypatch):
+    clock = Clock()
+    monkeypatch.setattr(can.bus, "time", clock)  # BusABC.recv's own timeout arithmetic
+    inner = SleepyBus(clock)
+    tx = FaultyBus(inner, FaultSpec(delay_s=0.02), clock)  # type: ignore[arg-type]
+    try:
         tx.send(frame(1))
-        sent = time.time()
+        assert inner.sent == []  # held for its delay
         assert tx.recv(0.2) is None  # waits the whole 0.2 s, releasing the frame on the way
-        msg = rx.recv(0)
-        assert msg is not None and index(msg) == 1
-        assert 0.02 <= msg.timestamp - sent < 0.1  # the virtual bus stamps the release
+    finally:
+        tx.shutdown()
+    ((released_at, msg),) = inner.sent
+    assert index(msg) == 1
+    assert released_at == pytest.approx(0.02)  # when it fell due, not when the wait ended
+    assert inner.waits[0] == pytest.approx(0.02)  # the first wait ends at the due frame
+    assert clock.t == pytest.approx(0.2)
 
 
 # -- in the rig's lock-step loop -----------------------------------------------------------

@@ -161,3 +161,94 @@ def test_realtime_firmware_ends_when_the_plant_goes_quiet():
         ended = loop.realtime_firmware(fw, port, None, threading.Event(), sched, cpu, 20)
     assert ended == "idle"
     assert len(cpu) == 20  # exactly idle_ticks deadlines with nothing received
+
+
+# -- a stop (SIGINT/SIGTERM sets it) ends every loop between two ticks -----------------------
+
+STOP_AT = 5  # the stop comes during this wait (1-based), as a signal during a sleep does
+
+
+class StopDuringWait:
+    """A schedule whose ``STOP_AT``-th wait sets ``stop``: no clock, only the order of
+    events, so the check cannot depend on how fast the machine is."""
+
+    def __init__(self) -> None:
+        self.due = 0
+        self.waits = 0
+
+    def wait(self, stop: threading.Event) -> int:
+        self.waits += 1
+        self.due += PERIOD_NS
+        if self.waits == STOP_AT:
+            stop.set()
+        return 0
+
+
+class StopAfterChecks(threading.Event):
+    """An event that becomes set at its ``STOP_AT``-th ``is_set()`` (lock-step loops
+    have no schedule: they check the event once a tick)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.checks = 0
+
+    def is_set(self) -> bool:
+        self.checks += 1
+        if self.checks == STOP_AT:
+            self.set()
+        return super().is_set()
+
+
+@pytest.fixture
+def nodes():
+    from firmware_model.fw_node import FirmwareNode
+    from firmware_model.params import PAPER_PARAMS
+    from firmware_model.smc_q15 import smc_init_q15
+    from rig.hil.plant_node import PlantNode
+    from rig.plant.simulator import PlantSim
+
+    with (
+        can.Bus(interface="virtual", channel="test-stop") as a,
+        can.Bus(interface="virtual", channel="test-stop") as b,
+    ):
+        plant = PlantNode(PlantSim())
+        fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
+        yield plant, fw, loop.Port(a), loop.Port(b)
+
+
+def test_realtime_plant_stops_between_ticks(nodes):
+    plant, _fw, pport, _fport = nodes
+    cpu: list[int] = []
+    n = loop.realtime_plant(
+        plant, pport, 60_000, threading.Event(), loop.Recorder(), StopDuringWait(), cpu
+    )
+    # Ticks 1..4 ran; the stop came in the 5th wait and no tick ran after it.
+    assert n == STOP_AT - 1 and len(cpu) == STOP_AT - 1 and plant.tick == STOP_AT - 1
+
+
+def test_realtime_firmware_stops_between_ticks(nodes):
+    _plant, fw, _pport, fport = nodes
+    cpu: list[int] = []
+    ended = loop.realtime_firmware(fw, fport, None, threading.Event(), StopDuringWait(), cpu)
+    assert ended == "interrupted" and len(cpu) == STOP_AT - 1
+
+
+def test_realtime_both_stops_between_ticks(nodes):
+    plant, fw, pport, fport = nodes
+    psched, fsched = StopDuringWait(), StopDuringWait()
+    cpu_p: list[int] = []
+    cpu_f: list[int] = []
+    n = loop.realtime_both(
+        plant, fw, pport, fport, 60_000, threading.Event(), loop.Recorder(),
+        psched, fsched, cpu_p, cpu_f,
+    )  # fmt: skip
+    # Whichever schedule saw the stop, nothing ran after it: one wait more than ticks run.
+    assert psched.waits + fsched.waits == len(cpu_p) + len(cpu_f) + 1
+    assert n == len(cpu_p) == plant.tick < STOP_AT
+
+
+def test_lockstep_both_stops_between_ticks(nodes):
+    plant, fw, pport, fport = nodes
+    stop = StopAfterChecks()
+    n = loop.lockstep_both(plant, fw, pport, fport, 60_000, stop, loop.Recorder())
+    assert n == STOP_AT - 1 and plant.tick == STOP_AT - 1

@@ -21,11 +21,9 @@ REQUIRED = {
 }  # fmt: skip
 
 
-def rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "rig.run", *args], capture_output=True, text=True,
-        timeout=timeout, cwd=REPO,
-    )  # fmt: skip
+@pytest.fixture
+def rig(run_module):
+    return lambda *args: run_module("rig.run", *args)
 
 
 @pytest.mark.slow
@@ -146,14 +144,13 @@ def test_candump_format_log_decodes_with_cantools(tmp_path):
         (["--spin-us", "1001"], "--spin-us 1001: must be in 0..1000"),
     ],
 )
-def test_bad_input_one_line_exit_2(args, words):
-    r = rig(*args, "--duration", "0.1") if "--duration" not in args else rig(*args)
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert words in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+def test_bad_input_one_line_exit_2(rig, one_line_error, args, words):
+    one_line_error(
+        rig(*args, "--duration", "0.1") if "--duration" not in args else rig(*args), words
+    )
 
 
-def test_no_socketcan_message_names_the_alternatives():
+def test_no_socketcan_message_names_the_alternatives(rig):
     if Path("/sys/class/net/vcan0").exists():
         pytest.skip("this kernel has vcan0")
     r = rig("--iface", "vcan0", "--duration", "0.1")
@@ -161,7 +158,7 @@ def test_no_socketcan_message_names_the_alternatives():
     assert "tools/vcan-up" in r.stderr or "tools/vcan-vm" in r.stderr
 
 
-def test_dbc_that_disagrees_is_refused(tmp_path):
+def test_dbc_that_disagrees_is_refused(rig, one_line_error, tmp_path):
     bad = tmp_path / "bad.dbc"
     bad.write_text(DBC.read_text().replace("(0.0001220703125,0)", "(0.0001,0)", 1))
     r = rig("--dbc", str(bad), "--duration", "0.1")
@@ -172,12 +169,10 @@ def test_dbc_that_disagrees_is_refused(tmp_path):
     assert r.returncode == 2 and "TorqueCmd" in r.stderr
     garbage = tmp_path / "garbage.dbc"
     garbage.write_text("BO_ this is not a DBC\n")
-    r = rig("--dbc", str(garbage), "--duration", "0.1")
-    assert r.returncode == 2 and "--dbc" in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    one_line_error(rig("--dbc", str(garbage), "--duration", "0.1"), "--dbc")
 
 
-def test_existing_outputs_are_never_overwritten(tmp_path):
+def test_existing_outputs_are_never_overwritten(rig, tmp_path):
     log = tmp_path / "x.log"
     log.write_text("precious")
     r = rig("--log", str(log), "--duration", "0.1")

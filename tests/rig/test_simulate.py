@@ -2,8 +2,6 @@
 
 import csv
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -63,24 +61,14 @@ def test_batch_summary(tmp_path, capsys):
         (["--controller", "f64", "--ranges"], "drop --controller f64"),
     ],
 )
-def test_bad_input_one_line_exit_2(args, words):
-    r = subprocess.run(
-        [sys.executable, "-m", "rig.simulate", *args], capture_output=True, text=True, timeout=60
-    )
-    assert r.returncode == 2, r.stderr
-    assert words in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+def test_bad_input_one_line_exit_2(run_module, one_line_error, args, words):
+    one_line_error(run_module("rig.simulate", *args), words)
 
 
-def test_existing_output_kept_without_force(tmp_path):
+def test_existing_output_kept_without_force(run_module, tmp_path):
     met = tmp_path / "m.json"
     met.write_text("keep me")
-    r = subprocess.run(
-        [sys.executable, "-m", "rig.simulate", "--duration", "0.1", "--metrics", str(met)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_module("rig.simulate", "--duration", "0.1", "--metrics", str(met))
     assert r.returncode == 2 and "already exists" in r.stderr and met.read_text() == "keep me"
     assert main(["--duration", "0.1", "--metrics", str(met), "--force", "--quiet"]) == 0
     assert json.loads(met.read_text())["ticks"] == 100

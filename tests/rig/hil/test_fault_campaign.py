@@ -1,15 +1,11 @@
 """Fault campaigns through rig.run (lock-step, one process: reproducible to the frame)."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from rig.run import main as run_main
-
-REPO = Path(__file__).resolve().parents[3]
 
 
 def campaign(tmp_path: Path, spec: str, *extra: str, duration: str = "3") -> dict:
@@ -64,8 +60,5 @@ def test_duplicates_rejected_as_stale(tmp_path):
 @pytest.mark.parametrize(
     "spec", ["drop=abc", "drop=2", "delay=fast", "outage=5s", "babble=0x123", "warp=0.1", "seed=x"]
 )
-def test_malformed_spec_one_line_exit_2(spec):
-    r = subprocess.run([sys.executable, "-m", "rig.run", "--fault", spec, "--duration", "0.1"],
-                       capture_output=True, text=True, timeout=60, cwd=REPO)  # fmt: skip
-    assert r.returncode == 2 and "--fault" in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+def test_malformed_spec_one_line_exit_2(run_module, one_line_error, spec):
+    one_line_error(run_module("rig.run", "--fault", spec, "--duration", "0.1"), "--fault")

@@ -66,6 +66,7 @@ seq lost_frames trips trip_tick tx_counter nframes (id len data[8])*nframes``
 
 import argparse
 import copy
+import itertools
 import random
 import sys
 from collections.abc import Callable, Iterable
@@ -238,6 +239,22 @@ V32 = (-(2**31), -(2**31) + 1, -65536, -32769, -32768, -1, 0, 1, 32767, 32768, 2
 V64 = (-(2**63), -(2**60), -(2**31) - 1, -32769, -1, 0, 1, 32769, 2**31, 2**60, 2**63 - 1)
 
 
+BINARY = (("add_q15", q15.add_q15), ("sub_q15", q15.sub_q15), ("mult_q15", q15.mult_q15))
+SCALE_FRACTS = (-32768, -16384, -1, 0, 1, 16384, 32767)
+SCALE_SHIFTS = (-14, -7, -1, 0, 1, 8, 15)
+SHIFTS = (-31, -16, -15, -8, -1, 0, 1, 2, 8, 15, 16)
+SSAT_BITS = (1, 2, 8, 15, 16, 17, 24, 31, 32)
+CLIP_RANGES = ((-3, 3), (0, 0), (-(2**31), 2**31 - 1), (1, 5), (-16384, 16384))
+CLIP_Q63_RANGES = ((-32768, 32768), (0, 0), (-(2**63), 2**63 - 1), (-(2**40), 2**40))
+
+
+def _prims(vf: VectorFile, op: str, fn: Callable[..., int], argsets: Iterable[tuple]) -> None:
+    """One P record per argument tuple (nested tuples are flattened: (x, (lo, hi)))."""
+    for args in argsets:
+        flat = [a for arg in args for a in (arg if isinstance(arg, tuple) else (arg,))]
+        vf.prim(op, fn, *flat)
+
+
 def edge_q15() -> VectorFile:
     vf = VectorFile(
         "edge_q15",
@@ -245,40 +262,26 @@ def edge_q15() -> VectorFile:
         "Record: P op args... expected",
     )
     vf.comment("zero case first")
-    for op, fn in (("add_q15", q15.add_q15), ("sub_q15", q15.sub_q15), ("mult_q15", q15.mult_q15)):
+    for op, fn in BINARY:
         vf.prim(op, fn, 0, 0)
     vf.comment("saturating add, subtract, multiply: every pair of corner values")
-    for op, fn in (("add_q15", q15.add_q15), ("sub_q15", q15.sub_q15), ("mult_q15", q15.mult_q15)):
-        for a in V16:
-            for b in V16:
-                vf.prim(op, fn, a, b)
+    for op, fn in BINARY:
+        _prims(vf, op, fn, itertools.product(V16, V16))
     vf.comment("negate and abs: -(-32768) and |-32768| saturate to 32767")
     for x in V16:
         vf.prim("negate_q15", q15.negate_q15, x)
         vf.prim("abs_q15", q15.abs_q15, x)
     vf.comment("scale_q15: shift in -14..15 (right shift 15 - shift in 0..29), floor then ssat")
-    for x in V16:
-        for fract in (-32768, -16384, -1, 0, 1, 16384, 32767):
-            for shift in (-14, -7, -1, 0, 1, 8, 15):
-                vf.prim("scale_q15", q15.scale_q15, x, fract, shift)
+    _prims(vf, "scale_q15", q15.scale_q15, itertools.product(V16, SCALE_FRACTS, SCALE_SHIFTS))
     vf.comment("shift_q15: shift in -31..16; left saturates, right floors")
-    for x in V16:
-        for shift in (-31, -16, -15, -8, -1, 0, 1, 2, 8, 15, 16):
-            vf.prim("shift_q15", q15.shift_q15, x, shift)
+    _prims(vf, "shift_q15", q15.shift_q15, itertools.product(V16, SHIFTS))
     vf.comment("ssat on int32 values, bits 1..32")
-    for x in V32:
-        for bits in (1, 2, 8, 15, 16, 17, 24, 31, 32):
-            vf.prim("ssat", q15.ssat, x, bits)
+    _prims(vf, "ssat", q15.ssat, itertools.product(V32, SSAT_BITS))
     vf.comment("clip (int32) and clip_q63 (int64)")
-    for x in V32:
-        for lo, hi in ((-3, 3), (0, 0), (-(2**31), 2**31 - 1), (1, 5), (-16384, 16384)):
-            vf.prim("clip", q15.clip, x, lo, hi)
-    for x in V64:
-        for lo, hi in ((-32768, 32768), (0, 0), (-(2**63), 2**63 - 1), (-(2**40), 2**40)):
-            vf.prim("clip_q63", q15.clip, x, lo, hi)
+    _prims(vf, "clip", q15.clip, itertools.product(V32, CLIP_RANGES))
+    _prims(vf, "clip_q63", q15.clip, itertools.product(V64, CLIP_Q63_RANGES))
     vf.comment("sign of int64 values")
-    for x in V64:
-        vf.prim("sign", q15.sign, x)
+    _prims(vf, "sign", q15.sign, ((x,) for x in V64))
     return vf
 
 
@@ -366,13 +369,28 @@ def _find_sw(c: SmcLinkQ15, targets: Iterable[int]) -> list[tuple[int, int, int]
     return out
 
 
-def edge_smc() -> VectorFile:
-    vf = VectorFile(
-        "edge_smc",
-        "smc_law_q15 / smc_step_q15 at the corners of their domains (C: smc_q15.c).\n"
-        "Records: G (instance), L (law), S (step), E (run state), H (gains header)",
-    )
-    paper = smc_init_q15(SmcParams())
+CORNERS3 = tuple(itertools.product(CORNERS, repeat=3))  # (th, thd, ph), th outermost
+ACC_NEAR_LIMIT = (-1, 0, 1)  # acc at -u_lim + d and u_lim + d, plus one beyond each
+S_TARGETS = (-32769, -32768, -32767, -1, 0, 1, 32767, 32768, 32769)
+SW_TARGETS = (-32770, -32769, -32768, -32767, -16384, -1, 0, 1, 16384, 32767, 32768, 32769)
+U_LIMIT_INPUTS = ((0, 1, 0), (0, -1, 0), (0, 0, 0), (0, 32767, -32768), (0, -32768, 32767))
+# A hand-made link with no power-of-two gains and the boundary layer on.
+CUSTOM_LINK = dict(
+    thd_fract=-20000,
+    thd_rshift=9,
+    ph_fract=30000,
+    ph_rshift=14,
+    zeta_fract=-23171,
+    zeta_lshift=3,
+    zeta_rshift=0,
+    k_sw=1000,
+    u_lim=30000,
+    bl_fract=24000,
+    bl_rshift=20,
+)
+
+
+def _smc_zero(vf: VectorFile, paper: SmcQ15) -> None:
     vf.comment("zero case: the paper's gains, all-zero inputs give zero torque")
     vf.gains(paper)
     vf.header_gains()
@@ -381,113 +399,110 @@ def edge_smc() -> VectorFile:
     vf.step(0, 0, 0, 0, 0, 0)
     vf.state()
 
+
+def _smc_corners(vf: VectorFile) -> None:
     vf.comment("paper gains: every corner of (th, thd, ph) in {-32768, 0, 32767}^3, both links")
     for link in (1, 2):
-        for th in CORNERS:
-            for thd in CORNERS:
-                for ph in CORNERS:
-                    vf.law(link, th, thd, ph)
-    for th in CORNERS:
-        for thd in CORNERS:
-            for ph in CORNERS:
-                vf.step(th, thd, ph, q15.negate_q15(th), thd, q15.negate_q15(ph))
+        for th, thd, ph in CORNERS3:
+            vf.law(link, th, thd, ph)
+    for th, thd, ph in CORNERS3:
+        vf.step(th, thd, ph, q15.negate_q15(th), thd, q15.negate_q15(ph))
     vf.state()
 
+
+def _smc_saturation(vf: VectorFile, paper: SmcQ15) -> None:
     vf.comment("actuator saturation: acc at -u_lim-1, -u_lim, -u_lim+1, u_lim-1, u_lim, u_lim+1")
     c = paper.link1
     lim = c.u_lim
-    found = _find_acc(c, (-lim - 1, -lim, -lim + 1, lim - 1, lim, lim + 1))
+    targets = [-lim + d for d in ACC_NEAR_LIMIT] + [lim + d for d in ACC_NEAR_LIMIT]
+    found = _find_acc(c, targets)
     for acc in sorted(found):
         th, thd, ph = found[acc]
         r = vf.law(1, th, thd, ph)
         assert r[8] == acc
         vf.step(th, thd, ph, th, thd, ph)
     vf.state()
-
     vf.comment("actuator limit 1 LSB and 32767 LSB (the init's extremes)")
     for u_max in (q15.INT16_MAX / 32768.0, 1.0 / 32768.0):
-        s = smc_init_q15(SmcParams(u_max=u_max))
-        vf.gains(s)
-        for th, thd, ph in (
-            (0, 1, 0),
-            (0, -1, 0),
-            (0, 0, 0),
-            (0, 32767, -32768),
-            (0, -32768, 32767),
-        ):
+        vf.gains(smc_init_q15(SmcParams(u_max=u_max)))
+        for th, thd, ph in U_LIMIT_INPUTS:
             vf.law(1, th, thd, ph)
             vf.step(th, thd, ph, th, thd, ph)
         vf.state()
 
+
+def _sign_cases(vf: VectorFile, inst: SmcQ15) -> None:
+    vf.gains(inst)
+    for target, th, thd in _find_s(inst.link1, S_TARGETS):
+        r = vf.law(1, th, thd, 0)
+        assert r[3] == target
+        vf.law(1, th, thd, 1)
+        vf.law(1, th, thd, -1)
+        vf.step(th, thd, 0, th, thd, 0)
+    vf.state()
+
+
+def _smc_sign_boundary(vf: VectorFile, paper: SmcQ15) -> None:
     vf.comment("sign boundary: s_acc exactly 0, +-1 (the q63 LSB) and +-32768 (one thd LSB)")
-    s_targets = (-32769, -32768, -32767, -1, 0, 1, 32767, 32768, 32769)
     bl = smc_init_q15(SmcParams(phi=0.05))
-    custom = _instance(
-        _link(
-            thd_fract=-20000,
-            thd_rshift=9,
-            ph_fract=30000,
-            ph_rshift=14,
-            zeta_fract=-23171,
-            zeta_lshift=3,
-            zeta_rshift=0,
-            k_sw=1000,
-            u_lim=30000,
-            bl_fract=24000,
-            bl_rshift=20,
-        )
-    )
+    custom = _instance(_link(**CUSTOM_LINK))
     for s in (paper, bl, custom):
         for boundary in (False, True):
+            if boundary and s.link1.bl_fract == 0:
+                continue
             inst = copy.deepcopy(s)
             inst.boundary = boundary
-            if boundary and inst.link1.bl_fract == 0:
-                continue
-            vf.gains(inst)
-            for target, th, thd in _find_s(inst.link1, s_targets):
-                r = vf.law(1, th, thd, 0)
-                assert r[3] == target
-                vf.law(1, th, thd, 1)
-                vf.law(1, th, thd, -1)
-                vf.step(th, thd, 0, th, thd, 0)
-            vf.state()
+            _sign_cases(vf, inst)
 
+
+def _smc_boundary_layer(vf: VectorFile) -> None:
     vf.comment("boundary layer: pre-clip sw at +-32768 +-1, +-1, 0 and mid-layer; three widths")
-    sw_targets = (-32770, -32769, -32768, -32767, -16384, -1, 0, 1, 16384, 32767, 32768, 32769)
     for phi in (0.05, 1e-3, 5.0):
         s = smc_init_q15(SmcParams(phi=phi))
         vf.comment(f"phi = {phi!r} rad/s: bl_fract {s.link1.bl_fract} >> {s.link1.bl_rshift}")
         vf.gains(s)
-        for _target, th, thd in _find_sw(s.link1, sw_targets):
+        for _target, th, thd in _find_sw(s.link1, SW_TARGETS):
             for ph in (0, 100, -100):
                 vf.law(1, th, thd, ph)
             vf.step(th, thd, 0, th, thd, 0)
-        for th in CORNERS:
-            for thd in CORNERS:
-                vf.law(2, th, thd, 0)
+        for th, thd in itertools.product(CORNERS, CORNERS):
+            vf.law(2, th, thd, 0)
         vf.state()
 
+
+def _smc_extremes(vf: VectorFile) -> None:
     vf.comment("extreme coefficient sets x every corner input, sgn(S) and boundary layer")
     for boundary in (False, True):
         for c in _extreme_links(boundary):
             vf.gains(_instance(c, boundary=boundary))
-            for th in CORNERS:
-                for thd in CORNERS:
-                    for ph in CORNERS:
-                        vf.law(1, th, thd, ph)
+            for th, thd, ph in CORNERS3:
+                vf.law(1, th, thd, ph)
             vf.step(I16_MAX, I16_MIN, I16_MAX, I16_MIN, I16_MAX, I16_MIN)
             vf.state()
 
+
+def _smc_run_state(vf: VectorFile, paper: SmcQ15) -> None:
     vf.comment("run state: ticks wraps at 2**32, sat_count saturates at 65535")
     vf.gains(paper, ticks=0xFFFFFFFF, sat_count=0xFFFE)
-    vf.step(0, 0, 0, 0, 0, 0)
-    vf.state()
-    vf.step(0, I16_MAX, 0, 0, 0, 0)
-    vf.state()
-    vf.step(0, 0, 0, 0, I16_MIN, 0)
-    vf.state()
-    vf.step(0, I16_MAX, 0, 0, I16_MAX, 0)
-    vf.state()
+    for thd1, thd2 in ((0, 0), (I16_MAX, 0), (0, I16_MIN), (I16_MAX, I16_MAX)):
+        vf.step(0, thd1, 0, 0, thd2, 0)
+        vf.state()
+
+
+def edge_smc() -> VectorFile:
+    vf = VectorFile(
+        "edge_smc",
+        "smc_law_q15 / smc_step_q15 at the corners of their domains (C: smc_q15.c).\n"
+        "Records: G (instance), L (law), S (step), E (run state), H (gains header)",
+    )
+    paper = smc_init_q15(SmcParams())
+    _smc_zero(vf, paper)
+    _smc_corners(vf)
+    _smc_saturation(vf, paper)
+    _smc_sign_boundary(vf, paper)
+    _smc_boundary_layer(vf)
+    _smc_extremes(vf)
+    _smc_run_state(vf, paper)
     return vf
 
 
@@ -510,15 +525,8 @@ def _run(vf: VectorFile, first: int, n: int, values: tuple[int, ...] = (TH, THD,
     return first + n
 
 
-def edge_fw() -> VectorFile:
-    vf = VectorFile(
-        "edge_fw",
-        "Supervisor scenarios (C: fw.c, fw_node.c) as sequences of frames and ticks.\n"
-        "Records: G (gains), W (fw_init), R (fw_rx), T (fw_node_tick and fw_status)",
-    )
-    paper = smc_init_q15(SmcParams())
-    vf.gains(paper)
-
+def _fw_start_up(vf: VectorFile) -> None:
+    """Cases: start-up: no frames, both links, one link only."""
     vf.comment("case zero: no frames at all, stays INIT with zero torque, no fault")
     vf.firmware()
     for _ in range(4):
@@ -534,6 +542,9 @@ def edge_fw() -> VectorFile:
         vf.rx(codec.SENSOR1_ID, _sensor(1, k, TH, THD, PH))
         vf.tick()
 
+
+def _fw_watchdog(vf: VectorFile) -> None:
+    """Cases: watchdog trips: one link stops, both starve."""
     for n in (1, 3, 5):
         vf.comment(
             f"case watchdog N={n}: link 2 stops; FAULT SENSOR_TIMEOUT after {n} ticks, latched"
@@ -551,6 +562,9 @@ def edge_fw() -> VectorFile:
     for _ in range(4):
         vf.tick()
 
+
+def _fw_e2e(vf: VectorFile) -> None:
+    """Cases: E2E checks: CRC, stale and jumping counters, the first counter."""
     vf.comment("case CRC: link 1 frames with a flipped CRC bit, then a flipped data bit")
     vf.firmware()
     c = _run(vf, 0, 2)
@@ -581,6 +595,9 @@ def edge_fw() -> VectorFile:
     vf.firmware()
     _run(vf, 11, 7)
 
+
+def _fw_range(vf: VectorFile) -> None:
+    """Cases: out-of-range values, and the rails' neighbours that are not."""
     vf.comment("case range: rails in th, thd, ph; counter taken, values not; FAULT SENSOR_RANGE")
     vf.firmware()
     c = _run(vf, 0, 2)
@@ -591,10 +608,14 @@ def edge_fw() -> VectorFile:
         vf.rx(codec.SENSOR1_ID, _sensor(1, c + k, TH, THD, PH))  # same counter: stale now
         vf.rx(codec.SENSOR2_ID, _sensor(2, c + k, TH, THD, PH))
         vf.tick()
+
     vf.comment("rails -32767 and 32766 are measurements: accepted")
     vf.firmware()
     _run(vf, 0, 2, (-32767, 32766, -32767))
 
+
+def _fw_bad_frames(vf: VectorFile) -> None:
+    """Cases: frames that are not sensor frames of this link, and the fault code."""
     vf.comment("case bad frames: wrong ID, extended, remote, error, short DLC; FAULT BAD_FRAME")
     vf.firmware()
     c = _run(vf, 0, 2)
@@ -642,6 +663,9 @@ def edge_fw() -> VectorFile:
         vf.rx(codec.SENSOR2_ID, _sensor(2, c + k, TH, THD, PH))
         vf.tick()
 
+
+def _fw_recovery(vf: VectorFile) -> None:
+    """Cases: RESET and un-latched recovery."""
     vf.comment(
         "case RESET: from FAULT and from RUN; served at the next tick; NOP/START/STOP no-ops"
     )
@@ -674,6 +698,9 @@ def edge_fw() -> VectorFile:
     vf.tick()
     _run(vf, c + 1, 6)
 
+
+def _fw_outputs(vf: VectorFile) -> None:
+    """Cases: saturation flags and status frames."""
     vf.comment("case saturation: large rates clip at u_lim; sat flags and sat_count in the status")
     vf.firmware()
     _run(vf, 0, 4, (0, 30000, 0, 0, -30000, 0))
@@ -683,6 +710,23 @@ def edge_fw() -> VectorFile:
     c = _run(vf, 0, 205)
     vf.rx(codec.CONTROL_ID, _control(codec.RigCommand.RESET))
     _run(vf, c, 101)
+
+
+def edge_fw() -> VectorFile:
+    vf = VectorFile(
+        "edge_fw",
+        "Supervisor scenarios (C: fw.c, fw_node.c) as sequences of frames and ticks.\n"
+        "Records: G (gains), W (fw_init), R (fw_rx), T (fw_node_tick and fw_status)",
+    )
+    paper = smc_init_q15(SmcParams())
+    vf.gains(paper)
+    _fw_start_up(vf)
+    _fw_watchdog(vf)
+    _fw_e2e(vf)
+    _fw_range(vf)
+    _fw_bad_frames(vf)
+    _fw_recovery(vf)
+    _fw_outputs(vf)
     return vf
 
 

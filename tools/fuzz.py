@@ -40,6 +40,7 @@ import random
 import sys
 import time
 import traceback
+from typing import Any
 
 from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
@@ -68,6 +69,7 @@ INT16_MIN = -32768
 INT16_MAX = 32767
 PROTECTED_IDS = (codec.TORQUE_ID, codec.SENSOR1_ID, codec.SENSOR2_ID, codec.CONTROL_ID)
 FD_LENGTHS = (12, 16, 20, 24, 32, 48, 64)  # payloads no classic frame has
+IDS = (codec.SENSOR1_ID, codec.SENSOR2_ID, codec.TORQUE_ID)  # by K_SENSOR1..K_TORQUE
 STATE_NAMES = {FW_INIT: "INIT", FW_RUN: "RUN", FW_FAULT: "FAULT"}
 
 # What comes next. K_SENSOR1..K_TORQUE index the payload pools and the counters.
@@ -137,206 +139,269 @@ def _in_range(data: bytes) -> bool:
     return INT16_MIN < th < INT16_MAX and INT16_MIN < thd < INT16_MAX and INT16_MIN < ph < INT16_MAX
 
 
-def fuzz(n_frames: int, seed: int) -> dict:
-    """Run the fuzzer; return every count it prints."""
-    rng = random.Random(seed)
-    pools = _pools(rng)  # link 1 sensor, link 2 sensor, torque
-    in_range = {d for pool in pools[:2] for by_counter in pool for d in by_counter if _in_range(d)}
-    ids = (codec.SENSOR1_ID, codec.SENSOR2_ID, codec.TORQUE_ID)
-    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS), FwConfig(latch=False, clear_ticks=5))
-    plant = PlantNode(PlantSim())
-    u_lim1 = fw.fw.smc.link1.u_lim
-    u_lim2 = fw.fw.smc.link2.u_lim
-    counters = [0, 0, 0]  # next alive counter: link 1, link 2, torque
-    mix = dict.fromkeys(KIND_NAMES, 0)
-    states = {FW_INIT: 0, FW_RUN: 0, FW_FAULT: 0}
-    violations: list[str] = []
-    n_violations = 0
-    crashes: list[str] = []
-    n_crashes = 0
-    flips_rejected = 0
-    ticks = 0
-    nominal = False  # phase: the rig's own traffic plus some noise, or chaos
-    script: list[int] = []  # what comes before the next draw (nominal: a tick's frames, TICK)
+Frame = tuple[int, bool, bool, bool, bytes]  # can_id, is_extended, is_remote, is_error, data
 
-    def violation(text: str) -> None:
-        nonlocal n_violations
-        n_violations += 1
-        if len(violations) < MAX_SHOWN:
-            violations.append(text)
 
-    def crash(where: str, frame: tuple, exc: Exception) -> None:
-        nonlocal n_crashes
-        n_crashes += 1
-        if len(crashes) < MAX_SHOWN:
+class Fuzzer:
+    """One fuzzing run's nodes, random source and counts; `run` drives it."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = random.Random(seed)
+        self.pools = _pools(self.rng)  # link 1 sensor, link 2 sensor, torque
+        self.in_range = {
+            d for pool in self.pools[:2] for by_counter in pool for d in by_counter if _in_range(d)
+        }
+        self.fw = FirmwareNode(smc_init_q15(PAPER_PARAMS), FwConfig(latch=False, clear_ticks=5))
+        self.plant = PlantNode(PlantSim())
+        self.u_lim = (self.fw.fw.smc.link1.u_lim, self.fw.fw.smc.link2.u_lim)
+        self.counters = [0, 0, 0]  # next alive counter: link 1, link 2, torque
+        self.mix = dict.fromkeys(KIND_NAMES, 0)
+        self.states = {FW_INIT: 0, FW_RUN: 0, FW_FAULT: 0}
+        self.violations: list[str] = []
+        self.n_violations = 0
+        self.crashes: list[str] = []
+        self.n_crashes = 0
+        self.flips_rejected = 0
+        self.ticks = 0
+        self.nominal = False  # phase: the rig's own traffic plus some noise, or chaos
+        self.script: list[int] = []  # what comes before the next draw (a tick's frames, TICK)
+        self.uniform = self.rng.random  # bound methods: the loop is the hot path
+        self.bits = self.rng.getrandbits
+
+    # -- findings ------------------------------------------------------------------------
+
+    def violation(self, text: str) -> None:
+        self.n_violations += 1
+        if len(self.violations) < MAX_SHOWN:
+            self.violations.append(text)
+
+    def crash(self, where: str, frame: tuple[object, ...], exc: Exception) -> None:
+        self.n_crashes += 1
+        if len(self.crashes) < MAX_SHOWN:
             tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
-            crashes.append(f"{where} on {frame!r}: {tb}")
+            self.crashes.append(f"{where} on {frame!r}: {tb}")
 
-    uniform = rng.random  # bound methods: the loop is the hot path
-    bits = rng.getrandbits
-    t0 = time.perf_counter()
-    c0 = time.process_time()
-    frames_done = 0
-    while frames_done < n_frames:
-        # -- what comes next: a frame of some kind, or a tick ----------------------------
-        if script:
-            kind = script.pop(0)
-        elif nominal:
-            script = [K_SENSOR1, K_SENSOR2, K_TORQUE]
-            if uniform() < P_NOISE:
-                script.insert(bits(2), K_FLIPPED if uniform() < 0.5 else K_RANDOM)
-            script.append(K_TICK)
-            kind = script.pop(0)
+    # -- what comes next: a frame of some kind, or a tick --------------------------------
+
+    def _chaos_kind(self) -> int:
+        r = self.uniform()
+        if r < P_SENSOR:
+            kind = K_SENSOR1 if self.uniform() < 0.5 else K_SENSOR2
+        elif r < P_TORQUE:
+            kind = K_TORQUE
+        elif r < P_FLIPPED:
+            kind = K_FLIPPED
+        elif r < P_CONTROL:
+            kind = K_CONTROL
         else:
-            r = uniform()
-            if r < P_SENSOR:
-                kind = K_SENSOR1 if uniform() < 0.5 else K_SENSOR2
-            elif r < P_TORQUE:
-                kind = K_TORQUE
-            elif r < P_FLIPPED:
-                kind = K_FLIPPED
-            elif r < P_CONTROL:
-                kind = K_CONTROL
-            else:
-                kind = K_RANDOM
-            if uniform() < TICK_P:
-                script = [K_TICK]  # after this frame
+            kind = K_RANDOM
+        if self.uniform() < TICK_P:
+            self.script = [K_TICK]  # after this frame
+        return kind
 
-        if kind == K_TICK:
-            ticks += 1
-            if uniform() < P_PHASE_SWITCH:
-                nominal = not nominal
-                script = []
-            try:
-                frames = fw.tick()
-            except Exception as exc:  # a crash is a finding: count it and go on
-                crash("firmware tick", ("tick", ticks), exc)
-                frames = None
-            f = fw.fw
-            state = f.state
-            if state in states:
-                states[state] += 1
-            else:
-                violation(f"tick {ticks}: firmware state {state!r} is not INIT, RUN or FAULT")
-            u1, u2, _sat1, _sat2, fault = fw.last
-            if not (-u_lim1 <= u1 <= u_lim1 and -u_lim2 <= u2 <= u_lim2):
-                violation(f"tick {ticks}: torque ({u1}, {u2}) outside +-({u_lim1}, {u_lim2})")
-            if state != FW_RUN and (u1 != 0 or u2 != 0):
-                violation(f"tick {ticks}: torque ({u1}, {u2}) in state {state!r}")
-            if frames:
-                tid, tdata = frames[0]
-                if tid != codec.TORQUE_ID or not codec.check_e2e(codec.TORQUE_ID, tdata):
-                    violation(f"tick {ticks}: bad torque frame 0x{tid:03X} {tdata.hex()}")
-                else:
-                    _, d1, d2, _, _, dfault, _ = codec.decode_torque(tdata)
-                    if (d1, d2, dfault) != (u1, u2, fault):
-                        violation(f"tick {ticks}: torque frame {(d1, d2, dfault)}, fw {fw.last}")
-            try:
-                x = plant.step()
-            except Exception as exc:
-                crash("plant step", ("step", ticks), exc)
-                continue
-            applied = plant.applied
-            if applied != (0, 0) and applied != (plant.u1, plant.u2):
-                violation(f"tick {ticks}: plant applied {applied}, command {plant.u1, plant.u2}")
-            if not all(map(math.isfinite, x)):
-                violation(f"tick {ticks}: plant state not finite: {x}")
-            continue
+    def next_kind(self) -> int:
+        if self.script:
+            return self.script.pop(0)
+        if not self.nominal:
+            return self._chaos_kind()
+        self.script = [K_SENSOR1, K_SENSOR2, K_TORQUE]
+        if self.uniform() < P_NOISE:
+            self.script.insert(self.bits(2), K_FLIPPED if self.uniform() < 0.5 else K_RANDOM)
+        self.script.append(K_TICK)
+        return self.script.pop(0)
 
-        # -- make the frame --------------------------------------------------------------
-        frames_done += 1
-        mix[KIND_NAMES[kind]] += 1
-        is_ext = is_remote = is_error = False
-        check_sensor = False
-        if kind <= K_TORQUE:
-            can_id = ids[kind]
-            c = counters[kind]
-            s = uniform()
-            if s < P_IN_SEQUENCE[nominal]:
-                counters[kind] = (c + 1) & 0x0F
-            elif s < P_IN_SEQUENCE[nominal] + P_JUMP[nominal]:
-                counters[kind] = bits(4)  # a jump (or, 1 in 16, a repeat)
-            # else: the next frame repeats this counter (stale)
-            data = pools[kind][c][bits(POOL_BITS)]
-            check_sensor = kind != K_TORQUE and data in in_range
-        elif kind == K_FLIPPED:
-            k = int(uniform() * 3)
-            can_id = ids[k]
-            bad = bytearray(pools[k][bits(4)][bits(POOL_BITS)])
-            bit = bits(6)
-            bad[bit >> 3] ^= 1 << (bit & 7)
-            data = bytes(bad)
-        elif kind == K_CONTROL:
-            can_id = codec.CONTROL_ID
-            data = codec.encode_control(bits(2), bits(1), bits(16))
+    # -- a tick of both nodes, and its invariants ----------------------------------------
+
+    def _check_firmware(self, frames: list[tuple[int, bytes]] | None) -> None:
+        ticks, fw = self.ticks, self.fw
+        state = fw.fw.state
+        if state in self.states:
+            self.states[state] += 1
         else:
-            s = uniform()
-            if s < 0.40:
-                can_id = PROTECTED_IDS[bits(2)]
-                is_ext = uniform() < 0.05  # the right number in a 29-bit frame
-            elif s < 0.45:
-                can_id = codec.STATUS_ID
-            elif s < 0.75:
-                can_id = bits(11)
-            else:
-                can_id = bits(29)
-                is_ext = True
-            d = uniform()
-            if d < 0.60:
-                n = 8
-            elif d < 0.95:
-                n = int(uniform() * 9)
-            else:
-                n = FD_LENGTHS[int(uniform() * len(FD_LENGTHS))]
-            is_remote = uniform() < 0.05
-            is_error = uniform() < 0.03
-            data = b"" if is_remote else rng.randbytes(n)
+            self.violation(f"tick {ticks}: firmware state {state!r} is not INIT, RUN or FAULT")
+        u1, u2, _sat1, _sat2, fault = fw.last
+        lim1, lim2 = self.u_lim
+        if not (-lim1 <= u1 <= lim1 and -lim2 <= u2 <= lim2):
+            self.violation(f"tick {ticks}: torque ({u1}, {u2}) outside +-({lim1}, {lim2})")
+        if state != FW_RUN and (u1 != 0 or u2 != 0):
+            self.violation(f"tick {ticks}: torque ({u1}, {u2}) in state {state!r}")
+        if not frames:
+            return
+        tid, tdata = frames[0]
+        if tid != codec.TORQUE_ID or not codec.check_e2e(codec.TORQUE_ID, tdata):
+            self.violation(f"tick {ticks}: bad torque frame 0x{tid:03X} {tdata.hex()}")
+            return
+        _, d1, d2, _, _, dfault, _ = codec.decode_torque(tdata)
+        if (d1, d2, dfault) != (u1, u2, fault):
+            self.violation(f"tick {ticks}: torque frame {(d1, d2, dfault)}, fw {fw.last}")
 
-        # -- both nodes receive it -------------------------------------------------------
+    def _step_plant(self) -> None:
+        plant = self.plant
         try:
-            rf = fw.on_frame(can_id, is_ext, is_remote, is_error, data)
+            x = plant.step()
+        except Exception as exc:  # a crash is a finding: count it and go on
+            self.crash("plant step", ("step", self.ticks), exc)
+            return
+        applied = plant.applied
+        if applied != (0, 0) and applied != (plant.u1, plant.u2):
+            self.violation(
+                f"tick {self.ticks}: plant applied {applied}, command {plant.u1, plant.u2}"
+            )
+        if not all(map(math.isfinite, x)):
+            self.violation(f"tick {self.ticks}: plant state not finite: {x}")
+
+    def tick(self) -> None:
+        self.ticks += 1
+        if self.uniform() < P_PHASE_SWITCH:
+            self.nominal = not self.nominal
+            self.script = []
+        frames: list[tuple[int, bytes]] | None
+        try:
+            frames = self.fw.tick()
+        except Exception as exc:  # a crash is a finding: count it and go on
+            self.crash("firmware tick", ("tick", self.ticks), exc)
+            frames = None
+        self._check_firmware(frames)
+        self._step_plant()
+
+    # -- make a frame --------------------------------------------------------------------
+
+    def _valid_frame(self, kind: int) -> tuple[Frame, bool]:
+        """A valid sensor or torque frame, its alive counter mostly in sequence; and
+        whether it is an in-range sensor frame (the firmware must accept its ID, DLC, CRC)."""
+        c = self.counters[kind]
+        s = self.uniform()
+        if s < P_IN_SEQUENCE[self.nominal]:
+            self.counters[kind] = (c + 1) & 0x0F
+        elif s < P_IN_SEQUENCE[self.nominal] + P_JUMP[self.nominal]:
+            self.counters[kind] = self.bits(4)  # a jump (or, 1 in 16, a repeat)
+        # else: the next frame repeats this counter (stale)
+        data = self.pools[kind][c][self.bits(POOL_BITS)]
+        check_sensor = kind != K_TORQUE and data in self.in_range
+        return (IDS[kind], False, False, False, data), check_sensor
+
+    def _flipped_frame(self) -> Frame:
+        k = int(self.uniform() * 3)
+        bad = bytearray(self.pools[k][self.bits(4)][self.bits(POOL_BITS)])
+        bit = self.bits(6)
+        bad[bit >> 3] ^= 1 << (bit & 7)
+        return IDS[k], False, False, False, bytes(bad)
+
+    def _random_id(self) -> tuple[int, bool]:
+        s = self.uniform()
+        if s < 0.40:
+            return PROTECTED_IDS[self.bits(2)], self.uniform() < 0.05  # maybe 29-bit
+        if s < 0.45:
+            return codec.STATUS_ID, False
+        if s < 0.75:
+            return self.bits(11), False
+        return self.bits(29), True
+
+    def _random_frame(self) -> Frame:
+        can_id, is_ext = self._random_id()
+        d = self.uniform()
+        if d < 0.60:
+            n = 8
+        elif d < 0.95:
+            n = int(self.uniform() * 9)
+        else:
+            n = FD_LENGTHS[int(self.uniform() * len(FD_LENGTHS))]
+        is_remote = self.uniform() < 0.05
+        is_error = self.uniform() < 0.03
+        data = b"" if is_remote else self.rng.randbytes(n)
+        return can_id, is_ext, is_remote, is_error, data
+
+    def make_frame(self, kind: int) -> tuple[Frame, bool]:
+        if kind <= K_TORQUE:
+            return self._valid_frame(kind)
+        if kind == K_FLIPPED:
+            return self._flipped_frame(), False
+        if kind == K_CONTROL:
+            data = codec.encode_control(self.bits(2), self.bits(1), self.bits(16))
+            return (codec.CONTROL_ID, False, False, False, data), False
+        return self._random_frame(), False
+
+    # -- both nodes receive it -----------------------------------------------------------
+
+    def deliver(self, kind: int, frame: Frame, check_sensor: bool) -> None:
+        can_id, is_ext, is_remote, is_error, data = frame
+        rf: int | None
+        rp: PlantRxReason | None
+        try:
+            rf = self.fw.on_frame(can_id, is_ext, is_remote, is_error, data)
         except Exception as exc:
-            crash("firmware on_frame", (hex(can_id), is_ext, is_remote, is_error, data), exc)
+            self.crash("firmware on_frame", (hex(can_id), is_ext, is_remote, is_error, data), exc)
             rf = None
         try:
-            rp = plant.on_frame(can_id, is_ext, is_remote, data)
+            rp = self.plant.on_frame(can_id, is_ext, is_remote, data)
         except Exception as exc:
-            crash("plant on_frame", (hex(can_id), is_ext, is_remote, data), exc)
+            self.crash("plant on_frame", (hex(can_id), is_ext, is_remote, data), exc)
             rp = None
         if kind == K_FLIPPED:
-            if (rp if can_id == codec.TORQUE_ID else rf) == (
-                PlantRxReason.BAD_CRC if can_id == codec.TORQUE_ID else REJ_CRC
-            ):
-                flips_rejected += 1
-            else:
-                violation(
-                    f"single-bit error not rejected as bad_crc: 0x{can_id:03X} {data.hex()} "
-                    f"-> firmware {rf}, plant {rp}"
-                )
+            self._check_flip(can_id, data, rf, rp)
         elif check_sensor and rf in (REJ_ID, REJ_LEN, REJ_CRC):
-            violation(f"valid sensor frame rejected: 0x{can_id:03X} {data.hex()} -> {rf}")
-    seconds = time.perf_counter() - t0
-    cpu_seconds = time.process_time() - c0
+            self.violation(f"valid sensor frame rejected: 0x{can_id:03X} {data.hex()} -> {rf}")
 
-    return {
-        "frames": n_frames,
-        "ticks": ticks,
-        "seconds": seconds,
-        "cpu_seconds": cpu_seconds,
-        "frames_per_s": n_frames / seconds if seconds > 0 else 0.0,
-        "mix": mix,
-        "firmware_accepted": fw.fw.rx_ok,
-        "firmware_rejects": fw.rejects(),
-        "firmware_states": {STATE_NAMES[s]: n for s, n in states.items()},
-        "firmware_trips": fw.fw.trips,
-        "plant_rx": {r.name.lower(): plant.rx[r] for r in PlantRxReason},
-        "flips_sent": mix["bit-flipped"],
-        "flips_rejected": flips_rejected,
-        "violations": n_violations,
-        "violation_examples": violations,
-        "crashes": n_crashes,
-        "crash_examples": crashes,
-    }
+    def _check_flip(
+        self, can_id: int, data: bytes, rf: int | None, rp: PlantRxReason | None
+    ) -> None:
+        """A single-bit error must be rejected as bad_crc by the node it is addressed to."""
+        if can_id == codec.TORQUE_ID:
+            caught = rp == PlantRxReason.BAD_CRC
+        else:
+            caught = rf == REJ_CRC
+        if caught:
+            self.flips_rejected += 1
+        else:
+            self.violation(
+                f"single-bit error not rejected as bad_crc: 0x{can_id:03X} {data.hex()} "
+                f"-> firmware {rf}, plant {rp}"
+            )
+
+    # -- the run -------------------------------------------------------------------------
+
+    def run(self, n_frames: int) -> None:
+        frames_done = 0
+        while frames_done < n_frames:
+            kind = self.next_kind()
+            if kind == K_TICK:
+                self.tick()
+                continue
+            frames_done += 1
+            self.mix[KIND_NAMES[kind]] += 1
+            frame, check_sensor = self.make_frame(kind)
+            self.deliver(kind, frame, check_sensor)
+
+    def result(self, n_frames: int, seconds: float, cpu_seconds: float) -> dict[str, Any]:
+        fw, plant = self.fw, self.plant
+        return {
+            "frames": n_frames,
+            "ticks": self.ticks,
+            "seconds": seconds,
+            "cpu_seconds": cpu_seconds,
+            "frames_per_s": n_frames / seconds if seconds > 0 else 0.0,
+            "mix": self.mix,
+            "firmware_accepted": fw.fw.rx_ok,
+            "firmware_rejects": fw.rejects(),
+            "firmware_states": {STATE_NAMES[s]: n for s, n in self.states.items()},
+            "firmware_trips": fw.fw.trips,
+            "plant_rx": {r.name.lower(): plant.rx[r] for r in PlantRxReason},
+            "flips_sent": self.mix["bit-flipped"],
+            "flips_rejected": self.flips_rejected,
+            "violations": self.n_violations,
+            "violation_examples": self.violations,
+            "crashes": self.n_crashes,
+            "crash_examples": self.crashes,
+        }
+
+
+def fuzz(n_frames: int, seed: int) -> dict[str, Any]:
+    """Run the fuzzer; return every count it prints."""
+    fuzzer = Fuzzer(seed)
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    fuzzer.run(n_frames)
+    return fuzzer.result(n_frames, time.perf_counter() - t0, time.process_time() - c0)
 
 
 def _counts(d: dict) -> str:

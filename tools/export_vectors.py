@@ -87,6 +87,7 @@ from firmware_model.smc_q15 import (
 from firmware_model.supervisor import FwConfig, fw_rx, fw_status
 from rig.cli import Parser, run_main
 from rig.offline.closed_loop import run_q15
+from tools.corners import BL_RSHIFT_MAX, PARAM_RANGES, ZETA_SHIFTS, extreme_link
 from tools.outputs import check_out_dir, write_texts
 
 PROG = "python -m tools.export_vectors"
@@ -290,32 +291,21 @@ def edge_q15() -> VectorFile:
 
 def _extreme_links(boundary: bool) -> Iterable[SmcLinkQ15]:
     """24 coefficient sets at the extremes the init allows (and beyond its sign choices)."""
+    zl_max, zl_unit, zr_min = ZETA_SHIFTS
     for thd_f, ph_f in ((-32768, 32767), (32767, -32768)):
-        for z_f, (zl, zr) in (
-            (32767, (14, 0)),
-            (-32768, (14, 0)),
-            (32767, (0, 0)),
-            (-32768, (0, 0)),
-            (32767, (0, 15)),
-            (16384, (0, 15)),
+        for z_f, z_shifts in (
+            (32767, zl_max),
+            (-32768, zl_max),
+            (32767, zl_unit),
+            (-32768, zl_unit),
+            (32767, zr_min),
+            (16384, zr_min),
         ):
             for k in (1, 32767):
-                bl_f, bl_r = (32767, 0) if boundary else (0, 0)
+                bl = (32767, 0) if boundary else (0, 0)
                 if boundary and k == 1:
-                    bl_f, bl_r = 16384, 62
-                yield _link(
-                    thd_fract=thd_f,
-                    thd_rshift=1,
-                    ph_fract=ph_f,
-                    ph_rshift=1,
-                    zeta_fract=z_f,
-                    zeta_lshift=zl,
-                    zeta_rshift=zr,
-                    k_sw=k,
-                    u_lim=32767,
-                    bl_fract=bl_f,
-                    bl_rshift=bl_r,
-                )
+                    bl = (16384, BL_RSHIFT_MAX)
+                yield extreme_link(thd_f, ph_f, z_f, z_shifts, k, bl)
 
 
 def _find_acc(c: SmcLinkQ15, targets: Iterable[int]) -> dict[int, tuple[int, int, int]]:
@@ -718,8 +708,7 @@ def edge_fw() -> VectorFile:
         "Supervisor scenarios (C: fw.c, fw_node.c) as sequences of frames and ticks.\n"
         "Records: G (gains), W (fw_init), R (fw_rx), T (fw_node_tick and fw_status)",
     )
-    paper = smc_init_q15(SmcParams())
-    vf.gains(paper)
+    vf.gains(smc_init_q15(SmcParams()))
     _fw_start_up(vf)
     _fw_watchdog(vf)
     _fw_e2e(vf)
@@ -757,16 +746,17 @@ def paper_run() -> VectorFile:
 
 
 def _random_params(rng: random.Random) -> SmcParams:
-    """The supported parameter ranges of tests/firmware_model/test_smc_q15.py (PARAMS)."""
+    """A parameter set drawn from tools.corners.PARAM_RANGES (as the property tests draw)."""
+    r = PARAM_RANGES
     while True:
         p = SmcParams(
-            zeta=rng.uniform(0.01, 50.0),
-            k_sw=rng.uniform(1e-3, 0.25),
-            b_eq=rng.uniform(0.0, 10.0),
-            k_stiff=rng.uniform(0.0, 200.0),
-            j_eq=(rng.uniform(0.005, 1.0), rng.uniform(0.005, 1.0)),
-            u_max=rng.uniform(0.3, 0.99),
-            phi=rng.uniform(1e-3, 1.0) if rng.random() < 0.5 else None,
+            zeta=rng.uniform(*r["zeta"]),
+            k_sw=rng.uniform(*r["k_sw"]),
+            b_eq=rng.uniform(*r["b_eq"]),
+            k_stiff=rng.uniform(*r["k_stiff"]),
+            j_eq=(rng.uniform(*r["j_eq"]), rng.uniform(*r["j_eq"])),
+            u_max=rng.uniform(*r["u_max"]),
+            phi=rng.uniform(*r["phi"]) if rng.random() < 0.5 else None,
         )
         try:
             smc_init_q15(p)

@@ -16,6 +16,8 @@ from pathlib import Path
 import cantools
 import pytest
 
+from tools.port_report import WARN_FLAGS
+
 REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
 GENERATED = C_DIR / "generated"
@@ -99,12 +101,7 @@ def test_generated_codec_compiles_warning_free():
     r = subprocess.run(
         [
             "gcc",
-            "-std=c99",
-            "-Wall",
-            "-Wextra",
-            "-Wconversion",
-            "-Wsign-conversion",
-            "-Werror",
+            *WARN_FLAGS,  # the project's C warning set, as the port build uses
             "-fsyntax-only",
             str(GENERATED / "tlfm.c"),
         ],

@@ -58,6 +58,7 @@ from rig.analysis.trace import Trace, write_trace_csv
 from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.simulator import PlantSim
+from tools.corners import param_sets
 
 REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
@@ -68,16 +69,7 @@ INT32 = st.integers(-(2**31), 2**31 - 1)
 INT64 = st.integers(-(2**63), 2**63 - 1)
 
 # Supported parameter ranges, as tests/firmware_model/test_smc_q15.py draws them, plus phi.
-PARAMS = st.builds(
-    SmcParams,
-    zeta=st.floats(0.01, 50.0),
-    k_sw=st.floats(1e-3, 0.25),
-    b_eq=st.floats(0.0, 10.0),
-    k_stiff=st.floats(0.0, 200.0),
-    j_eq=st.tuples(st.floats(0.005, 1.0), st.floats(0.005, 1.0)),
-    u_max=st.floats(0.3, 0.99),
-    phi=st.none() | st.floats(1e-3, 1.0),
-)
+PARAMS = param_sets(phi=True)
 
 
 # -- ctypes mirrors of the C structs (sizes and offsets checked against test/abi.c) --------

@@ -9,33 +9,25 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from firmware_model import formats, smc_q15
+from firmware_model import formats
 from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
 from firmware_model.smc_f64 import smc_law_f64
 from firmware_model.smc_q15 import (
     LAW_INTERMEDIATES,
-    SmcLinkQ15,
     smc_init_q15,
     smc_law_q15,
     smc_reset_q15,
     smc_step_q15,
 )
 from rig.analysis.bounds import sign_band, tick_bound
+from tools.corners import BL_RSHIFT_MAX, ZETA_SHIFTS, extreme_link, param_sets
 
 INT16 = st.integers(-32768, 32767)
 INT32_LIM = 2**31
 INT64_LIM = 2**63
 
 # Supported parameter ranges (README, "Q formats"): the property tests draw from these.
-PARAMS = st.builds(
-    SmcParams,
-    zeta=st.floats(0.01, 50.0),
-    k_sw=st.floats(1e-3, 0.25),
-    b_eq=st.floats(0.0, 10.0),
-    k_stiff=st.floats(0.0, 200.0),
-    j_eq=st.tuples(st.floats(0.005, 1.0), st.floats(0.005, 1.0)),
-    u_max=st.floats(0.3, 0.99),
-)
+PARAMS = param_sets(phi=False)
 
 
 def test_all_zero_inputs_give_zero_torque():
@@ -99,28 +91,11 @@ def test_step_has_no_floats_and_no_division():
 
 def _extreme_links():
     """Coefficient sets at every extreme the init allows."""
-    for thd_f, ph_f, z_f, (zl, zr), k, bl_f, bl_r in itertools.product(
-        (-32768, 32767),
-        (-32768, 32767),
-        (-32768, 32767),
-        ((smc_q15.ZETA_SHIFT_MAX, 0), (0, 0), (0, -smc_q15.ZETA_SHIFT_MIN)),
-        (1, 32767),
-        (0, -32768, 32767),
-        (0, 15 - smc_q15.BL_SHIFT_MIN),
+    rails = (-32768, 32767)
+    for thd_f, ph_f, z_f, z_shifts, k, bl_f, bl_r in itertools.product(
+        rails, rails, rails, ZETA_SHIFTS, (1, 32767), (0, *rails), (0, BL_RSHIFT_MAX)
     ):
-        yield SmcLinkQ15(
-            thd_fract=thd_f,
-            thd_rshift=15 - smc_q15.ACC_SHIFT_MAX,
-            ph_fract=ph_f,
-            ph_rshift=15 - smc_q15.ACC_SHIFT_MAX,
-            zeta_fract=z_f,
-            zeta_lshift=zl,
-            zeta_rshift=zr,
-            k_sw=k,
-            u_lim=32767,
-            bl_fract=bl_f,
-            bl_rshift=bl_r,
-        )
+        yield extreme_link(thd_f, ph_f, z_f, z_shifts, k, (bl_f, bl_r))
 
 
 def test_accumulators_cannot_overflow():

@@ -10,6 +10,7 @@ import pytest
 
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from tools.port_report import WARN_FLAGS
 
 REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
@@ -90,12 +91,7 @@ def test_generated_headers_compile_into_an_instance(run, tmp_path):
     r = subprocess.run(
         [
             "gcc",
-            "-std=c99",
-            "-Wall",
-            "-Wextra",
-            "-Wconversion",
-            "-Wsign-conversion",
-            "-Werror",
+            *WARN_FLAGS,  # the project's C warning set, as the port build uses
             f"-I{C_DIR}",
             f"-I{tmp_path}",
             "-c",

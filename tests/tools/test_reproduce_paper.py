@@ -11,14 +11,7 @@ OUTPUTS = ("metrics.json", "figure1.png", "figure2.png")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 MIN_PNG_BYTES = 50_000  # a blank figure of that size is a few kB; these hold 15 000 ticks
 ANGLE_TOLERANCE_PCT = 8.0  # f64 angle means against the paper (see test_closed_loop)
-PAPER = {
-    "theta1_mean": 2.764e-2,
-    "theta2_mean": 2.532e-2,
-    "u1_mean": 9.675e-4,
-    "u2_mean": 8.765e-4,
-    "phi1_mean": 5.984e-7,
-    "phi2_mean": 2.843e-7,
-}
+PAPER = reproduce_paper.PAPER_MEANS  # the six means of the paper, section 4
 EXTRA_METRICS = {"theta1_final", "theta2_final", "phi_abs_max", "u_abs_max", "ticks"}
 
 

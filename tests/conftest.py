@@ -64,14 +64,9 @@ def run_module() -> RunModule:
     ) -> subprocess.CompletedProcess[str]:
         env = dict(os.environ if env is None else env)
         env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+        cmd = [sys.executable, "-m", module, *args]
         return subprocess.run(
-            [sys.executable, "-m", module, *args],
-            cwd=cwd,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
+            cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
         )
 
     return run

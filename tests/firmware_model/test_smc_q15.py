@@ -14,6 +14,7 @@ from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
 from firmware_model.smc_f64 import smc_law_f64
 from firmware_model.smc_q15 import (
     LAW_INTERMEDIATES,
+    SmcLinkQ15,
     smc_init_q15,
     smc_law_q15,
     smc_reset_q15,
@@ -142,15 +143,20 @@ def _f64_lsb(p: SmcParams, j_eq: float, th: int, thd: int, ph: int) -> tuple[flo
     return u / formats.U_LSB_NM, sgn, s / formats.THD_LSB_RAD_S
 
 
-@given(PARAMS, st.sampled_from([0, 1]), INT16, INT16, INT16)
-def test_one_tick_bound(p, link, th, thd, ph):
-    """|u_q - u_f| <= the derived bound outside the sign band; inside, at most 2 K more."""
+def _link_or_reject(p: SmcParams, link: int) -> tuple[SmcLinkQ15, float]:
+    """Link ``link`` (0, 1) of smc_init_q15(p) and its j_eq; a set the init refuses is
+    not an example (hypothesis draws another)."""
     try:
         s = smc_init_q15(p)
     except SmcParamError:
         assume(False)
-    c = (s.link1, s.link2)[link]
-    j_eq = p.j_eq[link]
+    return (s.link1, s.link2)[link], p.j_eq[link]
+
+
+@given(PARAMS, st.sampled_from([0, 1]), INT16, INT16, INT16)
+def test_one_tick_bound(p, link, th, thd, ph):
+    """|u_q - u_f| <= the derived bound outside the sign band; inside, at most 2 K more."""
+    c, j_eq = _link_or_reject(p, link)
     u_q, sgn_q = smc_law_q15(c, False, th, thd, ph)[:2]
     u_f, sgn_f, s_f = _f64_lsb(p, j_eq, th, thd, ph)
     bound = tick_bound(c, p, j_eq, th, thd, ph)
@@ -164,12 +170,7 @@ def test_one_tick_bound(p, link, th, thd, ph):
 @given(PARAMS, st.floats(1e-3, 1.0), st.sampled_from([0, 1]), INT16, INT16, INT16)
 def test_one_tick_bound_boundary_layer(p, phi, link, th, thd, ph):
     p = SmcParams(p.zeta, p.k_sw, p.b_eq, p.k_stiff, p.j_eq, p.u_max, phi)
-    try:
-        s = smc_init_q15(p)
-    except SmcParamError:
-        assume(False)
-    c = (s.link1, s.link2)[link]
-    j_eq = p.j_eq[link]
+    c, j_eq = _link_or_reject(p, link)
     u_q = smc_law_q15(c, True, th, thd, ph)[0]
     u_f, _, _ = _f64_lsb(p, j_eq, th, thd, ph)
     # No sign band: sat(S/phi) is continuous, its error is inside tick_bound.

@@ -326,7 +326,7 @@ class Fuzzer:
     def deliver(self, kind: int, frame: Frame, check_sensor: bool) -> None:
         can_id, is_ext, is_remote, is_error, data = frame
         rf: int | None
-        rp: PlantRxReason | None
+        rp: int | None
         try:
             rf = self.fw.on_frame(can_id, is_ext, is_remote, is_error, data)
         except Exception as exc:
@@ -342,9 +342,7 @@ class Fuzzer:
         elif check_sensor and rf in (REJ_ID, REJ_LEN, REJ_CRC):
             self.violation(f"valid sensor frame rejected: 0x{can_id:03X} {data.hex()} -> {rf}")
 
-    def _check_flip(
-        self, can_id: int, data: bytes, rf: int | None, rp: PlantRxReason | None
-    ) -> None:
+    def _check_flip(self, can_id: int, data: bytes, rf: int | None, rp: int | None) -> None:
         """A single-bit error must be rejected as bad_crc by the node it is addressed to."""
         if can_id == codec.TORQUE_ID:
             caught = rp == PlantRxReason.BAD_CRC

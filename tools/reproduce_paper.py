@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/reproduce_paper.py --out out/paper [--force]
+    python -m tools.reproduce_paper --out out/paper [--force]
 
 Runs the paper's set-up (section 4: RK4 at 1 ms, x0 = (th1, th1', th2, th2') =
 (0, 0.1, 0, 0.1), zeta = 0.1 1/s, K = 0.01 N m, Table 1 plant) with the float
@@ -21,14 +21,10 @@ as the model's rad. Existing outputs are replaced only with ``--force``. Bad inp
 prints one line on stderr and exits with status 2.
 """
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 import argparse
 import math
-import os
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -40,8 +36,9 @@ from rig.cli import CliError, Parser, run_main, write_json
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0
+from tools.outputs import check_out_dir
 
-PROG = "python tools/reproduce_paper.py"
+PROG = "python -m tools.reproduce_paper"
 DURATION_S = 15.0  # paper, section 4
 OUTPUTS = ("metrics.json", "figure1.png", "figure2.png")
 
@@ -70,26 +67,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     return p
-
-
-def check_out_dir(out: Path, force: bool) -> None:
-    """Refuse a folder that is a file, holds outputs (without --force) or is not writable."""
-    if out.exists() and not out.is_dir():
-        raise CliError(f"--out {out}: is not a folder; give a folder name")
-    if not out.exists():
-        return
-    paths = [out / name for name in OUTPUTS]
-    dirs = [str(p) for p in paths if p.is_dir()]
-    if dirs:
-        raise CliError(f"--out {out}: {', '.join(dirs)} is a folder; remove it first")
-    existing = [str(p) for p in paths if p.exists()]
-    if existing and not force:
-        raise CliError(
-            f"--out {out}: {', '.join(existing)} already exist{'s' if len(existing) == 1 else ''}; "
-            "pass --force to overwrite or choose another folder"
-        )
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise CliError(f"--out {out}: not writable; choose a writable folder")
 
 
 def deviation_pct(run: dict, paper: dict) -> dict[str, float]:
@@ -165,7 +142,7 @@ def reproduce() -> tuple[dict, object, object, tuple]:
 def run(args: argparse.Namespace) -> int:
     """Check DIR, run, write DIR/metrics.json and the figures, print the table."""
     out: Path = args.out
-    check_out_dir(out, args.force)
+    check_out_dir(out, OUTPUTS, args.force, create=True)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

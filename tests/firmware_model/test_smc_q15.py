@@ -10,7 +10,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from firmware_model import formats, smc_q15
+from firmware_model import formats
 from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
 from firmware_model.smc_f64 import smc_law_f64
 from firmware_model.smc_q15 import (
@@ -22,21 +22,14 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from rig.analysis.bounds import sign_band, tick_bound
+from tools.corners import BL_RSHIFT_MAX, ZETA_SHIFTS, extreme_link, param_sets
 
 INT16 = st.integers(-32768, 32767)
 INT32_LIM = 2**31
 INT64_LIM = 2**63
 
 # Supported parameter ranges (README, "Q formats"): the property tests draw from these.
-PARAMS = st.builds(
-    SmcParams,
-    zeta=st.floats(0.01, 50.0),
-    k_sw=st.floats(1e-3, 0.25),
-    b_eq=st.floats(0.0, 10.0),
-    k_stiff=st.floats(0.0, 200.0),
-    j_eq=st.tuples(st.floats(0.005, 1.0), st.floats(0.005, 1.0)),
-    u_max=st.floats(0.3, 0.99),
-)
+PARAMS = param_sets(phi=False)
 
 
 def test_all_zero_inputs_give_zero_torque():
@@ -100,28 +93,11 @@ def test_step_has_no_floats_and_no_division():
 
 def _extreme_links():
     """Coefficient sets at every extreme the init allows."""
-    for thd_f, ph_f, z_f, (zl, zr), k, bl_f, bl_r in itertools.product(
-        (-32768, 32767),
-        (-32768, 32767),
-        (-32768, 32767),
-        ((smc_q15.ZETA_SHIFT_MAX, 0), (0, 0), (0, -smc_q15.ZETA_SHIFT_MIN)),
-        (1, 32767),
-        (0, -32768, 32767),
-        (0, 15 - smc_q15.BL_SHIFT_MIN),
+    rails = (-32768, 32767)
+    for thd_f, ph_f, z_f, z_shifts, k, bl_f, bl_r in itertools.product(
+        rails, rails, rails, ZETA_SHIFTS, (1, 32767), (0, *rails), (0, BL_RSHIFT_MAX)
     ):
-        yield SmcLinkQ15(
-            thd_fract=thd_f,
-            thd_rshift=15 - smc_q15.ACC_SHIFT_MAX,
-            ph_fract=ph_f,
-            ph_rshift=15 - smc_q15.ACC_SHIFT_MAX,
-            zeta_fract=z_f,
-            zeta_lshift=zl,
-            zeta_rshift=zr,
-            k_sw=k,
-            u_lim=32767,
-            bl_fract=bl_f,
-            bl_rshift=bl_r,
-        )
+        yield extreme_link(thd_f, ph_f, z_f, z_shifts, k, (bl_f, bl_r))
 
 
 def test_accumulators_cannot_overflow():
@@ -168,15 +144,20 @@ def _f64_lsb(p: SmcParams, j_eq: float, th: int, thd: int, ph: int) -> tuple[flo
     return u / formats.U_LSB_NM, sgn, s / formats.THD_LSB_RAD_S
 
 
-@given(PARAMS, st.sampled_from([0, 1]), INT16, INT16, INT16)
-def test_one_tick_bound(p, link, th, thd, ph):
-    """|u_q - u_f| <= the derived bound outside the sign band; inside, at most 2 K more."""
+def _link_or_reject(p: SmcParams, link: int) -> tuple[SmcLinkQ15, float]:
+    """Link ``link`` (0, 1) of smc_init_q15(p) and its j_eq; a set the init refuses is
+    not an example (hypothesis draws another)."""
     try:
         s = smc_init_q15(p)
     except SmcParamError:
         assume(False)
-    c = (s.link1, s.link2)[link]
-    j_eq = p.j_eq[link]
+    return (s.link1, s.link2)[link], p.j_eq[link]
+
+
+@given(PARAMS, st.sampled_from([0, 1]), INT16, INT16, INT16)
+def test_one_tick_bound(p, link, th, thd, ph):
+    """|u_q - u_f| <= the derived bound outside the sign band; inside, at most 2 K more."""
+    c, j_eq = _link_or_reject(p, link)
     r = smc_law_q15(c, False, th, thd, ph)
     u_q, sgn_q = r.u, r.sgn_s
     u_f, sgn_f, s_f = _f64_lsb(p, j_eq, th, thd, ph)
@@ -191,12 +172,7 @@ def test_one_tick_bound(p, link, th, thd, ph):
 @given(PARAMS, st.floats(1e-3, 1.0), st.sampled_from([0, 1]), INT16, INT16, INT16)
 def test_one_tick_bound_boundary_layer(p, phi, link, th, thd, ph):
     p = SmcParams(p.zeta, p.k_sw, p.b_eq, p.k_stiff, p.j_eq, p.u_max, phi)
-    try:
-        s = smc_init_q15(p)
-    except SmcParamError:
-        assume(False)
-    c = (s.link1, s.link2)[link]
-    j_eq = p.j_eq[link]
+    c, j_eq = _link_or_reject(p, link)
     u_q = smc_law_q15(c, True, th, thd, ph).u
     u_f, _, _ = _f64_lsb(p, j_eq, th, thd, ph)
     # No sign band: sat(S/phi) is continuous, its error is inside tick_bound.

@@ -294,6 +294,24 @@ def _s16(lo: int, hi: int) -> int:
     return (v ^ 0x8000) - 0x8000  # int16_t
 
 
+def _ticks_since(delta: int, age: int) -> int:
+    """Plant ticks since a link's last good sample (uint16_t).
+
+    ``delta`` is the 4-bit alive counter's step (1..15), ``age`` the firmware's own
+    count of ticks without a good sample. The result is the value congruent to delta
+    mod 16 nearest age + 1: a gap longer than the counter can tell (an outage of 16
+    ticks or more) still advances ``seq`` by the plant's true tick count, as long as
+    the two clocks drift apart by fewer than 8 ticks over the gap. A firmware that
+    ticks only on fresh samples (lock-step) has age 0, so the step is delta.
+
+    Scaling and overflow: span < 2^17 in a uint32_t; the result wraps in uint16_t.
+    """
+    span = age + 9  # uint32_t: age + 1, plus half the counter's period for rounding
+    if span <= delta:
+        return delta
+    return (delta + (((span - delta) >> 4) << 4)) & U16
+
+
 def fw_rx(  # noqa: C901, RUF100 -- fw.c's fw_rx, check by check: split, it would not mirror it
     fw: Firmware, can_id: int, is_extended: bool, is_remote: bool, is_error: bool, data: bytes
 ) -> int:
@@ -343,6 +361,7 @@ def fw_rx(  # noqa: C901, RUF100 -- fw.c's fw_rx, check by check: split, it woul
             return _reject(fw, lk, REJ_STALE)
         if delta > MAX_DELTA_COUNTER and lk.age < fw.cfg.watchdog_ticks:
             return _reject(fw, lk, REJ_STALE)  # an older frame, late or reordered
+        delta = _ticks_since(delta, lk.age)  # resynchronises seq after an outage
         fw.lost_frames = (fw.lost_frames + delta - 1) & U32
     if lk is fw.link1:
         fw.seq = (fw.seq + delta) & U16 if lk.counter >= 0 else counter

@@ -690,6 +690,17 @@ def _fw_recovery(vf: VectorFile) -> None:
     vf.tick()
     _run(vf, c + 1, 6)
 
+    for gap in (7, 16, 20, 50):
+        vf.comment(
+            f"case resync: a {gap}-tick outage, un-latched; seq steps by the plant's ticks "
+            "(the 4-bit counter's step, rounded by the link's age)"
+        )
+        vf.firmware(watchdog_ticks=3, latch=False, clear_ticks=4)
+        c = _run(vf, 0, 5)
+        for _ in range(gap):
+            vf.tick()
+        _run(vf, c + gap, 6)
+
 
 def _fw_outputs(vf: VectorFile) -> None:
     """Cases: saturation flags and status frames."""

@@ -116,13 +116,25 @@ static q15_t s16(uint8_t lo, uint8_t hi)
     return (q15_t)((v ^ 0x8000) - 0x8000);         /* int16_t */
 }
 
+/* Plant ticks since a link's last good sample: the value congruent to delta mod 16
+ * nearest age + 1, so a gap longer than the 4-bit counter can tell still advances seq
+ * by the true tick count (clocks within 8 ticks over the gap). span < 2^17. */
+static uint16_t ticks_since(uint16_t delta, uint16_t age)
+{
+    uint32_t span = (uint32_t)age + 9u; /* age + 1, plus half the counter's period */
+    if (span <= delta) {
+        return delta;
+    }
+    return (uint16_t)(delta + (((span - delta) >> 4) << 4)); /* uint16_t, wraps */
+}
+
 uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool is_error,
               const uint8_t *data, uint8_t len)
 {
     fw_link_t *lk;
     const uint8_t *ids;
     uint8_t counter;
-    uint8_t delta;
+    uint16_t delta;
     q15_t th;
     q15_t thd;
     q15_t ph;
@@ -160,13 +172,14 @@ uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool 
     counter = (uint8_t)(data[1] & 0x0Fu);
     delta = 1u;
     if (lk->counter >= 0) {
-        delta = (uint8_t)((counter - (uint32_t)lk->counter) & 0x0Fu); /* 1 in sequence, k > 1 after k - 1 losses */
+        delta = (uint16_t)((counter - (uint32_t)lk->counter) & 0x0Fu); /* 1 in sequence, k > 1 after k - 1 losses */
         if (delta == 0u) {
             return reject(fw, lk, REJ_STALE);
         }
         if (delta > MAX_DELTA_COUNTER && lk->age < fw->cfg.watchdog_ticks) {
             return reject(fw, lk, REJ_STALE); /* an older frame, late or reordered */
         }
+        delta = ticks_since(delta, lk->age); /* resynchronises seq after an outage */
         fw->lost_frames = fw->lost_frames + delta - 1u; /* uint32_t, wraps */
     }
     if (lk == &fw->link1) {

@@ -215,3 +215,46 @@ def test_reset_keeps_the_sequence_of_the_plant_ticks():
     assert fw.state == sv.FW_INIT and fw.ticks == 0
     out = good_tick(fw, 20)  # the frames after the RESET count, in the same tick
     assert fw.seq == 20 and fw.state == sv.FW_RUN and (out.u1, out.u2) != (0, 0)
+
+
+# -- resynchronisation after an outage (simulated time: one loop step is one tick) --------
+
+
+def _sensor_pair(fw: sv.Firmware, tick: int) -> None:
+    c = tick & 0x0F
+    sv.fw_rx(fw, codec.SENSOR1_ID, False, False, False, codec.encode_sensor(1, c, 100, 10, 0))
+    sv.fw_rx(fw, codec.SENSOR2_ID, False, False, False, codec.encode_sensor(2, c, 100, 10, 0))
+
+
+@given(st.integers(1, 2000), st.integers(-7, 7))
+def test_seq_follows_the_plant_after_any_outage(gap: int, drift: int) -> None:
+    """After an outage of any length, seq is the plant's tick again from the first sample
+    the firmware accepts, as long as its clock drifted by fewer than 8 ticks over the gap
+    (the bound). (After a gap of exactly 16 k ticks the first frame repeats the last
+    counter and is refused as stale, as a repeat must be; the next one resynchronises.)
+
+    Before the fix, a gap of 16 ticks or more left seq behind by a multiple of 16 for the
+    rest of the run: a real-time firmware answered "old" ticks forever.
+    """
+    fw = sv.fw_init(sv.FwConfig(watchdog_ticks=3, latch=False), smc_init_q15(PAPER_PARAMS))
+    for t in range(5):
+        _sensor_pair(fw, t)
+        sv.fw_tick(fw)
+    resume = 5 + gap  # the plant's tick at the first frame after the outage
+    for _ in range(max(0, gap + drift)):  # the firmware's own count of the gap
+        sv.fw_tick(fw)
+    _sensor_pair(fw, resume)
+    sv.fw_tick(fw)
+    _sensor_pair(fw, resume + 1)
+    assert fw.seq == (resume + 1) & 0xFFFF
+
+
+def test_seq_beyond_the_bound_is_off_by_the_counter_period() -> None:
+    # 8 ticks of drift is where the rounding picks the neighbouring period: the bound is tight.
+    fw = sv.fw_init(sv.FwConfig(watchdog_ticks=3, latch=False), smc_init_q15(PAPER_PARAMS))
+    _sensor_pair(fw, 0)
+    sv.fw_tick(fw)
+    for _ in range(40 + 8):
+        sv.fw_tick(fw)
+    _sensor_pair(fw, 41)
+    assert fw.seq == 41 + 16

@@ -1,12 +1,22 @@
 """Pieces the command-line entry points share: one-line errors, output paths, parameters."""
 
 __all__ = [
+    "EXIT_CODES_HELP",
+    "EXIT_FAILED_EXPECTATION",
+    "EXIT_OK",
+    "EXIT_RUN_FAILED",
+    "EXIT_SIGINT",
+    "EXIT_SIGTERM",
+    "EXIT_USAGE",
     "CliError",
     "Parser",
+    "RunFailed",
     "add_param_args",
     "check_output",
+    "int_at_least",
     "positive_float",
     "run_main",
+    "run_seconds",
     "smc_params_from_args",
     "write_json",
 ]
@@ -18,21 +28,50 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from rig.plant.physics import DT
+
+# The exit codes of every command (rig.run, rig.simulate, tools/*): one table, here.
+EXIT_OK = 0  # the run completed (and every expectation held)
+EXIT_FAILED_EXPECTATION = 1  # reserved: the run completed, an expectation did not hold
+EXIT_USAGE = 2  # bad input or a refused set-up; nothing was written
+EXIT_RUN_FAILED = 3  # the run could not complete: no peer, a peer died, a write or bus error
+EXIT_SIGINT = 128 + 2  # interrupted by SIGINT (Ctrl-C); outputs hold what ran
+EXIT_SIGTERM = 128 + 15  # interrupted by SIGTERM
+EXIT_CODES_HELP = f"""\
+exit codes:
+  {EXIT_OK}    the run completed (and every expectation held)
+  {EXIT_FAILED_EXPECTATION}    reserved: an expectation did not hold
+  {EXIT_USAGE}    bad input or a refused set-up (nothing written)
+  {EXIT_RUN_FAILED}    the run could not complete (no peer, a peer or child died,
+       a write error, a bus error during the run)
+  {EXIT_SIGINT}  interrupted by SIGINT (Ctrl-C)
+  {EXIT_SIGTERM}  interrupted by SIGTERM"""
 
 
 class CliError(Exception):
-    """Bad input: the message names the problem and the fix; exit code 2."""
+    """Bad input or a refused set-up: the message names the problem and the fix; exit 2."""
+
+
+class RunFailed(Exception):
+    """The run started but could not complete (no peer, a dead child, a bus or write
+    error): the message says what happened; exit 3."""
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors: no usage block, a pointer to --help instead."""
+    """argparse with one-line errors (no usage block, a pointer to --help instead) and
+    the exit-code table as the epilog of --help."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("epilog", EXIT_CODES_HELP)
+        kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def positive_float(text: str) -> float:
@@ -43,6 +82,32 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not math.isfinite(v) or v <= 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be a number > 0")
+    return v
+
+
+def int_at_least(low: int) -> Callable[[str], int]:
+    """argparse type: an integer >= low."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= {low}")
+        return v
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def run_seconds(text: str) -> float:
+    """argparse type: a run length in s, finite and at least one 1 ms tick."""
+    v = positive_float(text)
+    if round(v / DT) < 1:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is less than one tick ({DT * 1000:g} ms); give at least {DT:g}"
+        )
     return v
 
 
@@ -105,11 +170,15 @@ def write_json(path: Path, obj: object) -> None:
 
 
 def run_main(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None) -> int:
-    """Run ``main``; a CliError becomes one line on stderr and exit 2, never a traceback."""
+    """Run ``main``; a CliError (exit 2) or a RunFailed (exit 3) becomes one line on
+    stderr, ``prog: error: ...``, never a traceback."""
     try:
         return main(argv)
     except CliError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except RunFailed as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return EXIT_RUN_FAILED
     except BrokenPipeError:  # `... | head`: the reader left, nothing to report
         return 0

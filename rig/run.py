@@ -10,6 +10,8 @@ Parse, configure (one `RunConfig`), open and run (`rig.hil.roles`), report.
 """
 
 import argparse
+import importlib
+import os
 import sys
 from pathlib import Path
 
@@ -17,14 +19,21 @@ from rig import cli
 from rig.analysis.trace import write_trace_csv
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
-from rig.hil.roles import PlantResult, RoleError, Stopper, run_firmware_role, run_plant_role
+from rig.hil.roles import (
+    PlantResult,
+    RoleError,
+    RunError,
+    Stopper,
+    run_firmware_role,
+    run_plant_role,
+)
 from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])
+    p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])  # epilog: the exit codes
     bus = p.add_argument_group("bus")
     bus.add_argument("--iface", metavar="CHANNEL", help="SocketCAN device (vcan0, can0)")
     bus.add_argument("-i", "--interface", help="python-can interface (default: virtual)")
@@ -32,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     bus.add_argument("-b", "--bitrate", type=int, default=1_000_000, help="bit/s (1000000)")
     bus.add_argument("--dbc", type=Path, default=DBC_PATH, help="check this DBC at start-up")
     run = p.add_argument_group("run")
-    run.add_argument("--duration", type=cli.positive_float, default=15.0, help="seconds (15)")
+    run.add_argument("--duration", type=cli.run_seconds, default=15.0, help="seconds (15)")
     run.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     run.add_argument("--role", choices=("both", "plant", "firmware"), default="both")
     run.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks (3)")
@@ -66,14 +75,44 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_ready_fd(fd: int | None) -> None:
+    """The firmware child's pipe to its parent (a hidden option) must be open."""
+    if fd is None:
+        return
+    try:
+        os.fstat(fd)
+    except (OSError, OverflowError):
+        raise cli.CliError(
+            f"--ready-fd {fd}: not an open file descriptor (an internal option of the "
+            "firmware child; drop it)"
+        ) from None
+
+
+def _check_log_writer(log: Path | None) -> None:
+    """python-can writes .mf4 only with asammdf installed; say so before anything opens."""
+    if log is None or log.suffix.lower() != ".mf4":
+        return
+    try:
+        importlib.import_module("asammdf")
+    except ImportError:
+        raise cli.CliError(
+            f"--log {log}: the MF4 format needs the asammdf package; install it "
+            "(pip install 'python-can[mf4]') or log to .blf or .asc"
+        ) from None
+
+
 def configure(args: argparse.Namespace) -> RunConfig:
     """The run's configuration: a child's is given whole, a user's is built and checked."""
+    _check_ready_fd(args.ready_fd)
     try:
         if args.child_config is not None:
             return RunConfig.from_json(args.child_config)
         cfg = RunConfig.from_args(args)
     except ConfigError as e:
         raise cli.CliError(str(e)) from None
+    except (ValueError, KeyError, TypeError) as e:  # a --child-config that is not one
+        raise cli.CliError(f"--child-config: not a run configuration ({e!r})") from None
+    _check_log_writer(cfg.log)
     for opt in ("log", "trace", "metrics", "plot"):
         cli.check_output(getattr(cfg, opt), cfg.force, f"--{opt}")
     try:
@@ -107,18 +146,24 @@ def main(argv: list[str] | None = None) -> int:
             m = run_firmware_role(cfg, stopper, args.ready_fd)
         else:
             result = run_plant_role(cfg, stopper)
-    except RoleError as e:
+    except RoleError as e:  # a refused set-up: exit 2
         raise cli.CliError(str(e)) from None
+    except RunError as e:  # started, could not complete: exit 3
+        raise cli.RunFailed(str(e)) from None
     if cfg.role == "firmware":
         if cfg.metrics:
             cli.write_json(cfg.metrics, m)
         if not cfg.quiet:
             print_summary(m)
-        return stopper.exit_code or (0 if m["ended"] != "no plant" else 1)
+        if m["ended"] == "no plant" and not stopper.exit_code:
+            raise cli.RunFailed(
+                f"no plant started a run on {cfg.interface} {cfg.channel}; start one on the "
+                "same bus (python -m rig.run --role plant ...)"
+            )
+        return stopper.exit_code
     _report_plant(cfg, result)
     if result.error:
-        print(f"{PROG}: error: {result.error}", file=sys.stderr)
-        return 1
+        raise cli.RunFailed(result.error)
     return stopper.exit_code
 
 

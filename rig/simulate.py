@@ -21,8 +21,9 @@ from rig.cli import (
     Parser,
     add_param_args,
     check_output,
-    positive_float,
+    int_at_least,
     run_main,
+    run_seconds,
     smc_params_from_args,
     write_json,
 )
@@ -40,15 +41,17 @@ BATCH_KEYS = (
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--controller", choices=("q15", "f64"), default="q15")
-    p.add_argument("--duration", type=positive_float, default=15.0, help="seconds (15)")
+    p.add_argument("--duration", type=run_seconds, default=15.0, help="seconds (15)")
     p.add_argument("--trace", type=Path, help="write a per-tick CSV trace")
     p.add_argument("--metrics", type=Path, help="write metrics JSON")
-    p.add_argument("--batch", type=int, default=0, metavar="N", help="run N instances (q15)")
+    p.add_argument(
+        "--batch", type=int_at_least(1), metavar="N", help="run N instances (q15), N >= 1"
+    )
     p.add_argument(
         "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
     )
-    p.add_argument("--seed", type=int, default=1, help="batch random seed (1)")
-    p.add_argument("--workers", type=int, default=1, help="batch processes (1)")
+    p.add_argument("--seed", type=int_at_least(0), default=1, help="batch random seed >= 0 (1)")
+    p.add_argument("--workers", type=int_at_least(1), default=1, help="batch processes (1)")
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -66,7 +69,7 @@ def _batch(args: argparse.Namespace) -> int:
     smc = smc_params_from_args(args)
     smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
     smcs = [smc] * len(smcs)
-    r = run_batch_q15(args.duration, smcs, plants, x0s, workers=max(1, args.workers))
+    r = run_batch_q15(args.duration, smcs, plants, x0s, workers=args.workers)
     summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,
@@ -105,9 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_output(args.trace, args.force, "--trace")
     check_output(args.metrics, args.force, "--metrics")
-    if args.batch < 0:
-        raise CliError(f"--batch {args.batch}: must be >= 1")
-    if args.batch:
+    if args.ranges and args.controller != "q15":
+        raise CliError("--ranges instruments the q15 step; drop --controller f64")
+    if args.batch is not None:
         return _batch(args)
     smc = smc_params_from_args(args)
     run = run_q15 if args.controller == "q15" else run_f64
@@ -117,9 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         write_trace_csv(trace, args.trace)
     if args.metrics:
         write_json(args.metrics, m)
-    if args.ranges:
-        if trace.raw is None:
-            raise CliError("--ranges instruments the q15 step; drop --controller f64")
+    if args.ranges and trace.raw is not None:
         print(format_ranges(law_ranges(trace, smc)))
     if not args.quiet:
         for k, v in m.items():

@@ -116,6 +116,12 @@ class RunConfig:
             raise ConfigError(f"mode {self.mode!r}: use one of {', '.join(MODES)}")
         if self.role not in ROLES:
             raise ConfigError(f"role {self.role!r}: use one of {', '.join(ROLES)}")
+        if self.role != "both" and not self.cross_process:
+            raise ConfigError(
+                f"--role {self.role} needs a peer in another process, which the in-process "
+                "virtual bus cannot reach; use -i udp_multicast (python-can, needs msgpack), "
+                "--iface vcan0 or a real adapter"
+            )
         if self.bitrate <= 0:
             raise ConfigError(f"--bitrate {self.bitrate}: must be > 0")
         if not 1 <= self.watchdog <= 255:

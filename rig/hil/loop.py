@@ -43,6 +43,8 @@ __all__ = [
 import contextlib
 import ctypes
 import gc
+import importlib
+import logging
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -558,6 +560,30 @@ def _socketcan_precheck(channel: str) -> None:
         )
 
 
+# What to install when python-can cannot load an interface's driver library.
+_DRIVERS = {
+    "kvaser": "Kvaser's CANlib (libcanlib.so, the linuxcan package from kvaser.com)",
+    "neovi": "python-ics (pip install python-ics) and Intrepid's libicsneo",
+    "pcan": "PEAK's PCAN-Basic (libpcanbasic.so, from peak-system.com)",
+    "vector": "Vector's XL Driver Library (Windows only)",
+}
+
+
+def _missing_driver(interface: str, detail: object) -> BusOpenError:
+    what = _DRIVERS.get(interface, "the interface's driver library")
+    said = str(detail).rstrip(".")
+    return BusOpenError(f"interface {interface}: driver library not found ({said}); install {what}")
+
+
+def _driver_precheck(interface: str) -> None:
+    # python-can's kvaser module loads CANlib at import and, without it, fails later in
+    # the bus constructor with a NameError; ask the module what it loaded instead.
+    if interface == "kvaser":
+        canlib = importlib.import_module("can.interfaces.kvaser.canlib")
+        if getattr(canlib, "__canlib", None) is None:
+            raise _missing_driver(interface, "libcanlib.so did not load")
+
+
 def _bus_kwargs(interface: str, channel: str | None, bitrate: int | None) -> dict[str, Any]:
     if interface not in can.interfaces.VALID_INTERFACES:
         known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
@@ -571,6 +597,7 @@ def _bus_kwargs(interface: str, channel: str | None, bitrate: int | None) -> dic
         kwargs["bitrate"] = bitrate  # socketcan takes its bitrate from `ip link`
     if interface == "socketcan":
         _socketcan_precheck(str(channel))
+    _driver_precheck(interface)
     return kwargs
 
 
@@ -589,21 +616,65 @@ def _os_error(e: OSError, interface: str, channel: str | None) -> BusOpenError:
             f"{channel}: permission denied opening the CAN socket; run as root or grant "
             "CAP_NET_RAW"
         )
+    if e.errno is None and "library" in str(e) and interface in _DRIVERS:  # pcan
+        return _missing_driver(interface, e)
     return BusOpenError(f"{interface} {channel}: {e.strerror or e}")
 
 
-def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
-    """Open a python-can bus, turning every failure into one clear BusOpenError line."""
+class _HeldLogs(logging.Handler):
+    """Holds python-can's log records while a bus opens."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
+@contextlib.contextmanager
+def _hold_can_logs() -> Iterator[_HeldLogs]:
+    log = logging.getLogger("can")
+    held, propagate = _HeldLogs(), log.propagate
+    log.addHandler(held)
+    log.propagate = False
+    try:
+        yield held
+    finally:
+        log.removeHandler(held)
+        log.propagate = propagate
+
+
+def _open(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
     kwargs = _bus_kwargs(interface, channel, bitrate)
     if interface == "virtual":
         channel = channel or VIRTUAL_CHANNEL
+    err: BusOpenError
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except OSError as e:
-        raise _os_error(e, interface, channel) from None
+        err = _os_error(e, interface, channel)
+    except ImportError as e:  # neovi: python-ics
+        err = _missing_driver(interface, e)
     except can.CanInterfaceNotImplementedError as e:
-        raise BusOpenError(
-            f"interface {interface}: {e} (is its driver/library installed?)"
-        ) from None
+        err = BusOpenError(f"interface {interface}: {e} (is its driver/library installed?)")
     except (can.CanError, ValueError, TypeError) as e:
-        raise BusOpenError(f"interface {interface} channel {channel}: {e}") from None
+        err = BusOpenError(f"interface {interface} channel {channel}: {e}")
+    # Raised outside the handler, so it carries no context: the half-built bus in the
+    # failed constructor's frames is freed here, while its warnings are still held.
+    gc.collect()
+    raise err
+
+
+def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
+    """Open a python-can bus, turning every failure into one clear BusOpenError line.
+
+    python-can's log records during the open (import-time warnings about missing
+    driver libraries, "was not properly shut down" from a half-built bus) are held:
+    replayed if the bus opens, dropped if it does not, so a failure is one line.
+    """
+    with _hold_can_logs() as held:
+        bus = _open(interface, channel, bitrate)
+    for record in held.records:
+        logging.getLogger(record.name).handle(record)
+    return bus

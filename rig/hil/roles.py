@@ -10,6 +10,8 @@ __all__ = [
     "ANSWER_TIMEOUT_S",
     "IDLE_TIMEOUT_S",
     "PlantResult",
+    "RoleError",
+    "RunError",
     "Stopper",
     "run_firmware_role",
     "run_plant_role",
@@ -77,7 +79,11 @@ IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
 
 
 class RoleError(Exception):
-    """The run cannot go on (a bus that does not open, a child that does not start)."""
+    """A refused set-up: the run cannot start (a bus or a log that does not open)."""
+
+
+class RunError(Exception):
+    """The run could not complete (a firmware child that did not start or died)."""
 
 
 class Stopper:
@@ -292,7 +298,7 @@ def _start_child(run: _PlantRun) -> None:
     with os.fdopen(r, "rb") as ready:
         if ready.readline() != b"ready\n":
             run.child.wait(10)
-            raise RoleError("the firmware process did not start (see its error above)")
+            raise RunError("the firmware process did not start (see its error above)")
 
 
 def _send_control(port: Port, command: codec.RigCommand, mode: str) -> None:
@@ -432,6 +438,20 @@ def _results(run: _PlantRun, wall: float, cpu_s: float) -> tuple[dict[str, Any],
     return m, trace
 
 
+def _run_failure(run: _PlantRun, m: dict[str, Any]) -> str | None:
+    """Why a run that was not interrupted did not complete: the peer died or never was."""
+    if run.stopper.signum:
+        return None
+    rc = None if run.child is None else run.child.poll()
+    if run.child is not None and rc != 0:
+        how = "did not stop and was killed" if rc is None else f"exited with code {rc}"
+        return f"the firmware process {how} (see its error above)"
+    if run.external_firmware and m["plant_rx"]["ok"] == 0 and m["ticks"] > 0:
+        where = f"{run.cfg.interface} {run.cfg.channel}"
+        return f"no firmware answered on {where}; start it on the same bus and channel"
+    return None
+
+
 def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``)."""
     plant = PlantNode(PlantSim(), cfg.watchdog)
@@ -456,6 +476,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     m, trace = _results(run, time.perf_counter() - t0, time.process_time() - cpu0)
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms
+    error = error or _run_failure(run, m)
     if error:
         m["error"] = error
     return PlantResult(m, trace, error)

@@ -41,6 +41,12 @@ NON_DEFAULT = {
     "phi": ["--phi", "0.05"],
 }
 INTERNAL = {"help", "child_config", "ready_fd"}  # not a user's option
+# Options that need others to be valid: a channel needs its interface; a plant or a
+# firmware alone needs a bus that reaches another process (never the virtual bus).
+PREREQUISITE = {
+    "channel": NON_DEFAULT["interface"],
+    "role": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"]],
+}
 
 
 def _user_dests() -> list[str]:
@@ -59,18 +65,16 @@ def _config(words: list[str]) -> RunConfig:
 
 @pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
 def test_every_option_changes_the_config(dest: str) -> None:
-    words = NON_DEFAULT[dest]
-    if dest == "channel":
-        words = [*NON_DEFAULT["interface"], *words]
-    assert _config(words) != _config([]), f"{words} did not reach RunConfig"
+    base = PREREQUISITE.get(dest, [])
+    words = [*base, *NON_DEFAULT[dest]]
+    assert _config(words) != _config(base), f"{words} did not reach RunConfig"
 
 
 @pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
 def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
-    words = NON_DEFAULT[dest]
-    if dest == "channel":
-        words = [*NON_DEFAULT["interface"], *words]
-    parent = _config(words)
+    # A child exists only on a bus that reaches other processes.
+    bus = PREREQUISITE["role"] if dest not in ("iface", "interface", "channel") else []
+    parent = _config([*PREREQUISITE.get(dest, bus), *NON_DEFAULT[dest]])
     want = parent.for_child(tmp_path / "fw.json")
     child_args = build_parser().parse_args(["--child-config", want.to_json()])
     assert configure(child_args) == want
@@ -111,6 +115,8 @@ def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
         ({"fault": "drop=2"}, "--fault"),
         ({"log": Path("x.zip")}, "--log x.zip"),
         ({"smc": SmcParams(k_sw=-1.0)}, "controller parameters"),
+        ({"role": "plant"}, "--role plant needs a peer in another process"),
+        ({"role": "firmware"}, "use -i udp_multicast"),
     ],
 )
 def test_invalid_config_is_refused_with_the_option_named(

@@ -33,6 +33,7 @@ import numpy as np
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
+from rig.cli import EXIT_CODES_HELP
 from rig.hil.loop import Schedule, no_gc_pauses
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
@@ -149,7 +150,12 @@ def rig_row(args: list[str]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python tools/bench.py", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python tools/bench.py",
+        description=__doc__.splitlines()[0],
+        epilog=EXIT_CODES_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--quick", action="store_true", help="shorter batch and real-time rows")
     p.add_argument("--json", type=Path, help="also write the numbers to this file")
     p.add_argument("--skip-rig", action="store_true", help="only the model rows")

@@ -19,10 +19,10 @@ try:
 except ImportError:  # run as a script from a checkout: put the repo root on the path
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from rig.cli import EXIT_CODES_HELP, EXIT_USAGE
 from rig.wire.busload import bus_load
 from rig.wire.dbc import DbcError, load_dbc
 
-EXIT_USAGE = 2
 DEFAULT_BITRATE = 1_000_000  # bit/s, when neither --bitrate nor the DBC's Baudrate is given
 
 
@@ -60,7 +60,11 @@ def _format_table(path: str, load: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments, print the table; return the exit status."""
-    parser = _OneLineParser(description=__doc__.splitlines()[0])
+    parser = _OneLineParser(
+        description=__doc__.splitlines()[0],
+        epilog=EXIT_CODES_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("dbc", help="DBC file, e.g. dbc/tlfm.dbc")
     parser.add_argument(
         "--bitrate",

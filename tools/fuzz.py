@@ -59,12 +59,12 @@ from firmware_model.supervisor import (
     REJ_LEN,
     FwConfig,
 )
+from rig.cli import EXIT_CODES_HELP, EXIT_FAILED_EXPECTATION, EXIT_USAGE
 from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.plant.simulator import PlantSim
 
 DEFAULT_FRAMES = 1_000_000
-EXIT_FAIL = 1
-EXIT_USAGE = 2
+EXIT_FAIL = EXIT_FAILED_EXPECTATION  # a crash or an invariant violation
 POOL_BITS = 5
 POOL = 1 << POOL_BITS  # valid payloads per (frame, counter)
 MAX_SHOWN = 5  # crashes and violations printed in full
@@ -379,7 +379,12 @@ def report(res: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = _OneLineParser(prog="tools/fuzz.py", description=__doc__.splitlines()[0])
+    p = _OneLineParser(
+        prog="tools/fuzz.py",
+        description=__doc__.splitlines()[0],
+        epilog=EXIT_CODES_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument(
         "--frames", type=_positive_int, default=DEFAULT_FRAMES, help=f"({DEFAULT_FRAMES})"
     )

@@ -36,6 +36,13 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+try:
+    import rig  # noqa: F401  (installed, or run from the repo root with -m)
+except ImportError:  # run as a script from a checkout: put the repo root on the path
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from rig.cli import EXIT_CODES_HELP, EXIT_FAILED_EXPECTATION, EXIT_USAGE
+
 PROG = "tools/port_report.py"
 REPO = Path(__file__).resolve().parent.parent
 C_DIR = REPO / "firmware_model" / "c"
@@ -328,7 +335,12 @@ def within_budget(r: dict) -> bool:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__.splitlines()[0],
+        epilog=EXIT_CODES_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--build", type=Path, help="keep the objects here (default: a temp dir)")
     p.add_argument("--check", action="store_true", help="exit 1 if a budget is exceeded")
     p.add_argument("--json", type=Path, help="also write the figures as JSON")
@@ -345,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             "or Arm's arm-gnu-toolchain release, and put it on PATH",
             file=sys.stderr,
         )
-        return 2
+        return EXIT_USAGE
     try:
         if args.build is not None:
             args.build.mkdir(parents=True, exist_ok=True)
@@ -355,12 +367,12 @@ def main(argv: list[str] | None = None) -> int:
                 r = report(Path(tmp))
     except ReportError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     print(format_report(r))
     if args.json is not None:
         args.json.write_text(json.dumps(r, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     if args.check and not within_budget(r):
-        return 1
+        return EXIT_FAILED_EXPECTATION
     return 0
 
 

@@ -444,7 +444,12 @@ def _run_failure(run: _PlantRun, m: dict[str, Any]) -> str | None:
         return None
     rc = None if run.child is None else run.child.poll()
     if run.child is not None and rc != 0:
-        how = "did not stop and was killed" if rc is None else f"exited with code {rc}"
+        if rc is None:
+            how = "did not stop and was killed"
+        elif rc < 0:
+            how = f"was killed by {signal.Signals(-rc).name}"
+        else:
+            how = f"exited with code {rc}"
         return f"the firmware process {how} (see its error above)"
     if run.external_firmware and m["plant_rx"]["ok"] == 0 and m["ticks"] > 0:
         where = f"{run.cfg.interface} {run.cfg.channel}"

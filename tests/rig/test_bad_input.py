@@ -1,0 +1,116 @@
+"""The bad-input table: each input a user can type is refused in one line, never a
+traceback, with the exit code of the table in ``rig.cli``, and nothing is written.
+
+The rows are the README's bad-input table (section "Bad input"), in the same order.
+"""
+
+import ctypes
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rig.cli import EXIT_RUN_FAILED, EXIT_USAGE
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _has_module(name: str) -> bool:
+    return importlib.util.find_spec(name) is not None
+
+
+def _has_library(name: str) -> bool:
+    try:
+        ctypes.cdll.LoadLibrary(name)
+    except OSError:
+        return False
+    return True
+
+
+def _skip_if(condition: bool, reason: str) -> pytest.MarkDecorator:
+    return pytest.mark.skipif(condition, reason=reason)
+
+
+# (entry module, arguments ({tmp}: an empty folder), words in the one line, exit code)
+BAD_INPUT = [
+    ("rig.simulate", ["--duration", "0.0001"], "less than one tick", EXIT_USAGE),
+    ("rig.simulate", ["--duration", "nan"], "must be a number > 0", EXIT_USAGE),
+    ("rig.simulate", ["--batch", "4", "--seed", "-1"], "--seed: '-1' must be an integer >= 0",
+     EXIT_USAGE),
+    ("rig.simulate", ["--batch", "0"], "--batch: '0' must be an integer >= 1", EXIT_USAGE),
+    ("rig.simulate", ["--batch", "2", "--workers", "0"], "--workers: '0' must be", EXIT_USAGE),
+    ("rig.simulate", ["--batch", "2", "--spread", "-3"], "--spread -3.0: must be in [0, 100)",
+     EXIT_USAGE),
+    ("rig.simulate", ["--trace", "{tmp}/missing/x.csv"], "does not exist; create it first",
+     EXIT_USAGE),
+    ("rig.simulate", ["--controller", "f64", "--ranges", "--trace", "{tmp}/x.csv"],
+     "--ranges instruments the q15 step", EXIT_USAGE),
+    ("rig.run", ["--duration", "0.0001"], "less than one tick", EXIT_USAGE),
+    ("rig.run", ["--duration", "nan"], "must be a number > 0", EXIT_USAGE),
+    ("rig.run", ["--watchdog", "abc"], "invalid int value: 'abc'", EXIT_USAGE),
+    ("rig.run", ["--fault", "garbage"], "unknown key 'garbage'", EXIT_USAGE),
+    ("rig.run", ["-b", "-5"], "--bitrate -5: must be > 0", EXIT_USAGE),
+    ("rig.run", ["--dbc", "/nonexistent.dbc"], "DBC file not found", EXIT_USAGE),
+    ("rig.run", ["--dbc", str(REPO / "ARCHITECTURE.md")], "cannot parse DBC", EXIT_USAGE),
+    ("rig.run", ["--trace", "{tmp}/missing/x.csv"], "does not exist; create it first",
+     EXIT_USAGE),
+    ("rig.run", ["--role", "plant"], "use -i udp_multicast", EXIT_USAGE),
+    ("rig.run", ["--role", "firmware"], "use -i udp_multicast", EXIT_USAGE),
+    ("rig.run", ["--ready-fd", "99"], "--ready-fd 99: not an open file descriptor", EXIT_USAGE),
+    ("rig.run", ["--child-config", "{{"], "--child-config: not a run configuration",
+     EXIT_USAGE),
+    pytest.param(
+        "rig.run", ["--log", "{tmp}/x.mf4"], "needs the asammdf package", EXIT_USAGE,
+        marks=_skip_if(_has_module("asammdf"), "asammdf is installed"),
+    ),
+    pytest.param(
+        "rig.run", ["-i", "kvaser", "-c", "0"], "install Kvaser's CANlib", EXIT_USAGE,
+        marks=_skip_if(_has_library("libcanlib.so"), "Kvaser CANlib is installed"),
+    ),
+    pytest.param(
+        "rig.run", ["-i", "neovi", "-c", "0"], "install python-ics", EXIT_USAGE,
+        marks=_skip_if(_has_module("ics"), "python-ics is installed"),
+    ),
+    pytest.param(
+        "rig.run", ["-i", "pcan", "-c", "PCAN_USBBUS1"], "install PEAK's PCAN-Basic", EXIT_USAGE,
+        marks=_skip_if(_has_library("libpcanbasic.so"), "PCAN-Basic is installed"),
+    ),
+]  # fmt: skip
+
+
+def _run(module: str, args: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", module, *args, "--quiet"], capture_output=True, text=True,
+        timeout=120, cwd=REPO,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(("module", "args", "words", "code"), BAD_INPUT)
+def test_bad_input_is_one_line_and_its_exit_code(
+    tmp_path: Path, module: str, args: list[str], words: str, code: int
+) -> None:
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    if module == "rig.run" and "--duration" not in argv:
+        argv += ["--duration", "0.1"]
+    r = _run(module, argv)
+    assert r.returncode == code, (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith(f"python -m {module}: error: "), r.stderr
+    assert words in lines[0], r.stderr
+    assert list(tmp_path.iterdir()) == [], "a refused run wrote something"
+
+
+@pytest.mark.xfail(
+    reason="the output writers are being rewritten (write errors -> one line, exit 3)",
+    strict=False,
+)
+def test_a_write_error_is_one_line_not_a_traceback() -> None:
+    r = _run("rig.run", ["--force", "--trace", "/dev/full", "--duration", "0.05"])
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert r.returncode == EXIT_RUN_FAILED

@@ -8,6 +8,7 @@ by row in ``tests/rig/test_bad_input.py``.
 import importlib.util
 import itertools
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -192,3 +193,13 @@ def test_a_firmware_child_that_dies_is_exit_3() -> None:
     assert err.splitlines() == [
         "python -m rig.run: error: the firmware process was killed by SIGKILL (see its error above)"
     ]
+
+
+def test_the_readme_table_is_the_table() -> None:
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Exit codes and bad input", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| (\d+) \| `(EXIT_\w+)` \|", section, flags=re.M)
+    assert {name: int(code) for code, name in rows} == {
+        name: getattr(cli, name) for name in cli.__all__ if name.startswith("EXIT_")
+        and name != "EXIT_CODES_HELP"
+    }  # fmt: skip

@@ -10,6 +10,7 @@ Layouts (8 bytes, little-endian; ``r`` = reserved, sent as 0)::
     TorqueCmd   0x100  CRC | r F S2 S1 ctr | U1 int16 | U2 int16 | Tick uint16
     SensorLinkN 0x11N  CRC | r r r Sat ctr | Theta int16 | ThetaDot int16 | Phi int16
     FwStatus    0x300  Fault<<4 | State | RxOk u16 | RxRejected u16 | Ticks u16 | SatCount u8
+    FwProfile   0x301  Section | Samples | Min u16 | Mean u16 (1/16) | Max u16   (target only)
     RigControl  0x010  Command | Mode | Seq uint16 | r r r r
 
 Q15 values are raw int16 (real = raw * FS / 32768, FS in
@@ -22,6 +23,7 @@ Decoders return raw integers, flags as 0/1, and never check the CRC: that is
 __all__ = [
     "CONTROL_ID",
     "DLC",
+    "PROFILE_ID",
     "SENSOR1_ID",
     "SENSOR2_ID",
     "SENSOR_ID",
@@ -29,14 +31,17 @@ __all__ = [
     "TORQUE_ID",
     "FaultCode",
     "FwState",
+    "ProfileSection",
     "RigCommand",
     "RigMode",
     "check_e2e",
     "decode_control",
+    "decode_profile",
     "decode_sensor",
     "decode_status",
     "decode_torque",
     "encode_control",
+    "encode_profile",
     "encode_sensor",
     "encode_status",
     "encode_torque",
@@ -55,6 +60,7 @@ TORQUE_ID = 0x100  # FW -> PLANT, 1 ms; below the sensors so it wins arbitration
 SENSOR1_ID = 0x110  # PLANT -> FW, 1 ms
 SENSOR2_ID = 0x111  # PLANT -> FW, 1 ms
 STATUS_ID = 0x300  # FW -> RIG, 100 ms
+PROFILE_ID = 0x301  # FW -> RIG, 100 ms, the Cortex-M4 target's cycle profile (debug)
 CONTROL_ID = 0x010  # RIG -> PLANT, FW, on event
 DLC = 8  # every frame, classic CAN
 SENSOR_ID: dict[int, int] = {1: SENSOR1_ID, 2: SENSOR2_ID}
@@ -77,6 +83,13 @@ class FaultCode(IntEnum):
     E2E_SEQUENCE = 3
     SENSOR_RANGE = 4
     BAD_FRAME = 5
+
+
+class ProfileSection(IntEnum):
+    """``FwProfile_Section`` value table: what a profile frame measured."""
+
+    STEP = 0  # fw_node_tick
+    FRAME = 1  # fw_node_on_frame
 
 
 class RigCommand(IntEnum):
@@ -106,6 +119,7 @@ _SENSOR = struct.Struct("<BBhhh")  # CRC, counter|flags, theta, theta_dot, phi
 _TORQUE = struct.Struct("<BBhhH")  # CRC, counter|flags, u1, u2, tick
 _STATUS = struct.Struct("<BHHHB")  # fault_code<<4|state, rx_ok, rx_rejected, ticks, sat_count
 _CONTROL = struct.Struct("<BBH4x")  # command, mode, seq, 4 reserved zero bytes
+_PROFILE = struct.Struct("<BBHHH")  # section, samples, min, mean * 16, max
 
 _SENSOR_DATA_IDS = {1: SENSOR1_DATA_IDS, 2: SENSOR2_DATA_IDS}
 
@@ -323,6 +337,61 @@ def decode_status(data: bytes | bytearray | memoryview) -> tuple[int, int, int, 
     except struct.error:
         _raise_length("status", data)
     return b0 & 0x0F, b0 >> 4, rx_ok, rx_rejected, ticks, sat_count
+
+
+def encode_profile(section: int, samples: int, minimum: int, mean_x16: int, maximum: int) -> bytes:
+    """Encode a ``FwProfile`` frame (the target's debug frame, no E2E protection).
+
+    Parameters
+    ----------
+    section : int
+        `ProfileSection`, 0..1 (the multiplexor).
+    samples : int
+        Measurements in the window, 0..255.
+    minimum, maximum : int
+        Shortest and longest measurement, SysTick counts (core cycles), 0..65535.
+    mean_x16 : int
+        Mean measurement in 1/16 count, 0..65535.
+
+    Raises
+    ------
+    ValueError
+        If a value is outside its range.
+    """
+    if not 0 <= section <= ProfileSection.FRAME:
+        raise ValueError(f"section must be in 0..{int(ProfileSection.FRAME)}, got {section}")
+    try:
+        return _PROFILE.pack(section, samples, minimum, mean_x16, maximum)
+    except struct.error as exc:
+        _raise_range(
+            (
+                ("samples", samples, 0, 255),
+                ("minimum", minimum, *_UINT16),
+                ("mean_x16", mean_x16, *_UINT16),
+                ("maximum", maximum, *_UINT16),
+            ),
+            exc,
+        )
+
+
+def decode_profile(data: bytes | bytearray | memoryview) -> tuple[int, int, int, int, int]:
+    """Decode a ``FwProfile`` frame.
+
+    Returns
+    -------
+    tuple of int
+        ``(section, samples, minimum, mean_x16, maximum)``, raw: counts, the
+        mean in 1/16 count; a section outside the value table is passed on.
+
+    Raises
+    ------
+    ValueError
+        If ``data`` is not 8 bytes.
+    """
+    try:
+        return _PROFILE.unpack(data)
+    except struct.error:
+        _raise_length("profile", data)
 
 
 def encode_control(command: int, mode: int, seq: int) -> bytes:

@@ -26,7 +26,15 @@ import cantools
 from cantools.database.can import Database, Message, Signal
 
 from firmware_model.formats import Q15_MAX, Q15_MIN, SIGNALS, SignalFormat
-from rig.codec import CONTROL_ID, DLC, SENSOR1_ID, SENSOR2_ID, STATUS_ID, TORQUE_ID
+from rig.codec import (
+    CONTROL_ID,
+    DLC,
+    PROFILE_ID,
+    SENSOR1_ID,
+    SENSOR2_ID,
+    STATUS_ID,
+    TORQUE_ID,
+)
 from rig.e2e import DATA_ID_LISTS
 
 # rig/ sits beside dbc/ in the source tree (editable install or checkout).
@@ -69,6 +77,11 @@ def _uint(name: str, start: int, length: int, maximum: int | None = None) -> Sig
     return SignalSpec(name, start, length, False, 1, 0, top, "rig.codec layout")
 
 
+def _mean_x16(name: str, start: int) -> SignalSpec:
+    # A 16-bit unsigned mean in 1/16 count.
+    return SignalSpec(name, start, 16, False, 1 / 16, 0, 65535 / 16, "rig.codec layout")
+
+
 def _e2e_header(prefix: str) -> tuple[SignalSpec, ...]:
     return (_uint(f"{prefix}_CRC", 0, 8), _uint(f"{prefix}_Counter", 8, 4))
 
@@ -109,6 +122,22 @@ EXPECTED_MESSAGES: dict[str, MessageSpec] = {
             _uint("FwStatus_RxRejected", 24, 16),
             _uint("FwStatus_Ticks", 40, 16),
             _uint("FwStatus_SatCount", 56, 8),
+        ),
+    ),
+    # The Cortex-M4 target's debug frame (firmware_model/c/target): multiplexed by Section,
+    # listed in cantools' order (by start bit).
+    "FwProfile": MessageSpec(
+        PROFILE_ID,
+        DLC,
+        (
+            _uint("FwProfile_Section", 0, 8, maximum=1),
+            _uint("FwProfile_Samples", 8, 8),
+            _uint("FwProfile_StepMin", 16, 16),
+            _uint("FwProfile_FrameMin", 16, 16),
+            _mean_x16("FwProfile_StepMean", 32),
+            _mean_x16("FwProfile_FrameMean", 32),
+            _uint("FwProfile_StepMax", 48, 16),
+            _uint("FwProfile_FrameMax", 48, 16),
         ),
     ),
     "RigControl": MessageSpec(

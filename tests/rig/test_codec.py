@@ -102,6 +102,7 @@ def test_constants_match_the_dbc():
         codec.SENSOR2_ID: "SensorLink2",
         codec.STATUS_ID: "FwStatus",
         codec.CONTROL_ID: "RigControl",
+        codec.PROFILE_ID: "FwProfile",
     }
     for frame_id, name in names.items():
         msg = DB.get_message_by_frame_id(frame_id)
@@ -118,6 +119,7 @@ def test_constants_match_the_dbc():
         (codec.FaultCode, "FwStatus_FaultCode"),
         (codec.RigCommand, "RigControl_Command"),
         (codec.RigMode, "RigControl_Mode"),
+        (codec.ProfileSection, "FwProfile_Section"),
     ],
 )
 def test_enums_mirror_the_dbc_value_tables(enum, signal):
@@ -184,6 +186,38 @@ def test_control_round_trip_and_cantools(command, mode, seq):
     assert frame == cantools_frame(codec.CONTROL_ID, raw)
     assert codec.decode_control(frame) == (command, mode, seq)
     assert db_decode(codec.CONTROL_ID, frame) == raw
+
+
+def profile_raw(section, samples, minimum, mean_x16, maximum) -> dict[str, int]:
+    name = codec.ProfileSection(section).name.capitalize()
+    return {
+        "FwProfile_Section": section,
+        "FwProfile_Samples": samples,
+        f"FwProfile_{name}Min": minimum,
+        f"FwProfile_{name}Mean": mean_x16,
+        f"FwProfile_{name}Max": maximum,
+    }
+
+
+@given(st.sampled_from(codec.ProfileSection), st.integers(0, 255), uint16, uint16, uint16)
+def test_profile_round_trip_and_cantools(section, samples, minimum, mean_x16, maximum):
+    fields = (section, samples, minimum, mean_x16, maximum)
+    frame = codec.encode_profile(*fields)
+    raw = profile_raw(*fields)
+    assert frame == cantools_frame(codec.PROFILE_ID, raw)
+    assert codec.decode_profile(frame) == fields
+    assert db_decode(codec.PROFILE_ID, frame) == raw
+
+
+def test_profile_out_of_range_names_the_field():
+    with pytest.raises(ValueError, match=r"section must be in 0\.\.1, got 2"):
+        codec.encode_profile(2, 0, 0, 0, 0)
+    with pytest.raises(ValueError, match=r"samples must be in 0\.\.255, got 256"):
+        codec.encode_profile(0, 256, 0, 0, 0)
+    with pytest.raises(ValueError, match=r"mean_x16 must be in 0\.\.65535, got 65536"):
+        codec.encode_profile(1, 0, 0, 65536, 0)
+    with pytest.raises(ValueError, match="profile frame must be 8 bytes, got 7"):
+        codec.decode_profile(bytes(7))
 
 
 @given(st.binary(min_size=8, max_size=8))

@@ -35,6 +35,7 @@ MESSAGES = {
     "SensorLink2": (0x111, "PLANT", {"FW"}, 1),
     "FwStatus": (0x300, "FW", {"RIG"}, 100),
     "RigControl": (0x010, "RIG", {"PLANT", "FW"}, None),
+    "FwProfile": (0x301, "FW", {"RIG"}, 100),
 }
 
 
@@ -291,3 +292,13 @@ def test_load_dbc_rejects_unparsable_file(tmp_path, content):
     with pytest.raises(DbcError) as exc:
         load_dbc(path)
     _assert_one_line(exc, "cannot parse DBC", "bad.dbc")
+
+
+def test_profile_is_multiplexed_by_section():
+    msg = DB.get_message_by_name("FwProfile")
+    mux = {s.name: s.multiplexer_ids for s in msg.signals}
+    assert msg.get_signal_by_name("FwProfile_Section").is_multiplexer
+    assert mux["FwProfile_Section"] is None and mux["FwProfile_Samples"] is None
+    for field in ("Min", "Mean", "Max"):
+        assert mux[f"FwProfile_Step{field}"] == [codec.ProfileSection.STEP]
+        assert mux[f"FwProfile_Frame{field}"] == [codec.ProfileSection.FRAME]

@@ -541,6 +541,11 @@ def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.Bu
         kwargs["bitrate"] = bitrate  # socketcan takes its bitrate from `ip link`
     if interface == "socketcan":
         _socketcan_precheck(str(channel))
+    if interface == "slcan":
+        # python-can sleeps 2 s after opening the port by default (for boards that reset on
+        # open); an SLCAN device that is ready when its port is (a USB CDC adapter, the
+        # emulated target's TCP socket) needs none.
+        kwargs["sleep_after_open"] = 0.0
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except OSError as e:

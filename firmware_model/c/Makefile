@@ -6,6 +6,9 @@
 #   make -C firmware_model/c sil        build/sil_node (Linux SocketCAN)
 #   make -C firmware_model/c test-cm4   the vectors on an emulated Cortex-M4 (arm-none-eabi-gcc -O2,
 #                                       QEMU mps2-an386, semihosting)
+#   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
+#                                       (SLCAN on UART0, SysTick 1 kHz; target/)
+#   make -C firmware_model/c run-target PORT=5555   run it, SLCAN on tcp:127.0.0.1:PORT
 #   make -C firmware_model/c generated  regenerate generated/ from dbc/tlfm.dbc with cantools
 #   make -C firmware_model/c clean
 #
@@ -36,9 +39,19 @@ QEMU_ARGS := -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none
 comma := ,
 empty :=
 space := $(empty) $(empty)
+# The firmware image: the unchanged firmware plus target/ (startup, vector table, UART, SLCAN,
+# SysTick profile); no C library, no heap, no semihosting.
+TARGET_SRC := target/cm4_vectors.c target/startup.c target/main.c target/uart_cmsdk.c \
+	target/slcan.c target/profile.c
+TARGET_HDR := target/cm4.h target/uart_cmsdk.h target/slcan.h target/profile.h
+TARGET_LD := target/an386.ld
+TARGET_ELF := $(BUILD)/tlfm_fw_cm4.elf
+PORT ?= 5555
+RUN_TARGET_ARGS = -machine mps2-an386 -nographic -monitor none -kernel $(TARGET_ELF) \
+	-serial tcp:127.0.0.1:$(PORT),server,nowait,nodelay
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
 
-.PHONY: all lib test test-cm4 sil generated clean
+.PHONY: all lib test test-cm4 sil target run-target generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
 
@@ -73,10 +86,21 @@ test: $(BUILD)/vector_runner $(BUILD)/vector_runner_san
 	UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ASAN_OPTIONS=detect_leaks=1 \
 		$(BUILD)/vector_runner_san $(VECTORS)
 
-$(BUILD)/vector_runner_cm4.elf: test/vector_runner.c test/cm4_vectors.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+# The same vector table as the image (target/cm4_vectors.c), reset to newlib's crt0 _start.
+$(BUILD)/vector_runner_cm4.elf: test/vector_runner.c target/cm4_vectors.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) --specs=rdimon.specs -Wl,--gc-sections \
 		-Wl,-u,vector_table -Wl,--section-start=.vectors=0x0 \
-		-o $@ test/cm4_vectors.c test/vector_runner.c $(FW_SRC)
+		-DCM4_RESET_HANDLER=_start -DCM4_INITIAL_SP=0x20400000u \
+		-o $@ target/cm4_vectors.c test/vector_runner.c $(FW_SRC)
+
+target: $(TARGET_ELF)
+
+$(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) -g -nostdlib -Wl,--gc-sections -T $(TARGET_LD) \
+		-Wl,-Map,$(BUILD)/tlfm_fw_cm4.map -o $@ $(TARGET_SRC) $(FW_SRC) -lgcc
+
+run-target: $(TARGET_ELF)
+	$(QEMU_ARM) $(RUN_TARGET_ARGS)
 
 test-cm4: $(BUILD)/vector_runner_cm4.elf
 	@echo "== vectors on Cortex-M4 ($(ARM_CC) $(ARM_FLAGS); $(QEMU_ARM) mps2-an386)"

@@ -1,0 +1,112 @@
+/**
+ * @file cm4_vectors.c
+ * @brief Cortex-M4 vector table for QEMU mps2-an386: the firmware image and the vector runner.
+ *
+ * One table for both Cortex-M4 builds:
+ *
+ * - `make target` (tlfm_fw_cm4.elf): reset is startup.c's Reset_Handler
+ *   (copy .data, zero .bss, call main), the initial SP is the linker
+ *   script's __stack_top, and main.c supplies SysTick_Handler and
+ *   UART0RX_IRQHandler.
+ * - `make test-cm4` (vector_runner_cm4.elf) builds this file with
+ *   -DCM4_RESET_HANDLER=_start -DCM4_INITIAL_SP=0x20400000u: reset is
+ *   newlib's crt0 _start (rdimon semihosting: it zeroes .bss, sets up heap
+ *   and stack via SYS_HEAPINFO and calls main(argc, argv)); everything runs
+ *   in the 4 MB SSRAM at 0, so there is no .data to copy.
+ *
+ * Either build places the table at address 0 (section .vectors). Every
+ * handler nobody defines is a weak alias of Default_Handler, which parks
+ * the core in a loop a debugger can find.
+ *
+ * External interrupts: the AN386 application note's list (UART0 RX is
+ * IRQ 0, as QEMU's hw/arm/mps2.c wires it); QEMU's mps2 NVIC has 32.
+ */
+#include <stdint.h>
+
+#ifndef CM4_RESET_HANDLER
+#define CM4_RESET_HANDLER Reset_Handler
+#endif
+
+#define CM4_N_IRQ 32u
+#define CM4_N_VECTORS (16u + CM4_N_IRQ)
+
+typedef void (*cm4_vector_t)(void);
+
+extern void CM4_RESET_HANDLER(void);
+extern const cm4_vector_t vector_table[CM4_N_VECTORS];
+
+#ifdef CM4_INITIAL_SP
+#define CM4_SP_VECTOR ((cm4_vector_t)(CM4_INITIAL_SP))
+#else
+extern uint32_t __stack_top; /* linker script: top of the stack region */
+#define CM4_SP_VECTOR ((cm4_vector_t)(&__stack_top))
+#endif
+
+void Default_Handler(void);
+void Default_Handler(void)
+{
+    for (;;) {
+    }
+}
+
+#define WEAK_HANDLER(name) \
+    void name(void) __attribute__((weak, alias("Default_Handler")))
+
+WEAK_HANDLER(NMI_Handler);
+WEAK_HANDLER(HardFault_Handler);
+WEAK_HANDLER(MemManage_Handler);
+WEAK_HANDLER(BusFault_Handler);
+WEAK_HANDLER(UsageFault_Handler);
+WEAK_HANDLER(SVC_Handler);
+WEAK_HANDLER(DebugMon_Handler);
+WEAK_HANDLER(PendSV_Handler);
+WEAK_HANDLER(SysTick_Handler);
+WEAK_HANDLER(UART0RX_IRQHandler);
+WEAK_HANDLER(UART0TX_IRQHandler);
+WEAK_HANDLER(UART1RX_IRQHandler);
+WEAK_HANDLER(UART1TX_IRQHandler);
+WEAK_HANDLER(UART2RX_IRQHandler);
+WEAK_HANDLER(UART2TX_IRQHandler);
+WEAK_HANDLER(GPIO0_IRQHandler);
+WEAK_HANDLER(GPIO1_IRQHandler);
+WEAK_HANDLER(TIMER0_IRQHandler);
+WEAK_HANDLER(TIMER1_IRQHandler);
+WEAK_HANDLER(DUALTIMER_IRQHandler);
+WEAK_HANDLER(SPI_IRQHandler);
+WEAK_HANDLER(UARTOVF_IRQHandler);
+WEAK_HANDLER(ETHERNET_IRQHandler);
+
+__attribute__((section(".vectors"), used)) const cm4_vector_t vector_table[CM4_N_VECTORS] = {
+    CM4_SP_VECTOR,        /* initial SP */
+    CM4_RESET_HANDLER,    /* reset */
+    NMI_Handler,          /* NMI */
+    HardFault_Handler,    /* HardFault */
+    MemManage_Handler,    /* MemManage */
+    BusFault_Handler,     /* BusFault */
+    UsageFault_Handler,   /* UsageFault */
+    0, 0, 0, 0,           /* reserved */
+    SVC_Handler,          /* SVCall */
+    DebugMon_Handler,     /* DebugMonitor */
+    0,                    /* reserved */
+    PendSV_Handler,       /* PendSV */
+    SysTick_Handler,      /* SysTick */
+    UART0RX_IRQHandler,   /* IRQ 0: UART 0 receive */
+    UART0TX_IRQHandler,   /* IRQ 1: UART 0 transmit */
+    UART1RX_IRQHandler,   /* IRQ 2 */
+    UART1TX_IRQHandler,   /* IRQ 3 */
+    UART2RX_IRQHandler,   /* IRQ 4 */
+    UART2TX_IRQHandler,   /* IRQ 5 */
+    GPIO0_IRQHandler,     /* IRQ 6: GPIO 0 combined */
+    GPIO1_IRQHandler,     /* IRQ 7: GPIO 1 combined */
+    TIMER0_IRQHandler,    /* IRQ 8 */
+    TIMER1_IRQHandler,    /* IRQ 9 */
+    DUALTIMER_IRQHandler, /* IRQ 10 */
+    SPI_IRQHandler,       /* IRQ 11 */
+    UARTOVF_IRQHandler,   /* IRQ 12: UARTs 0..2 overflow */
+    ETHERNET_IRQHandler,  /* IRQ 13 */
+    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 14..17 */
+    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 18..21 */
+    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 22..25 */
+    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 26..29 */
+    Default_Handler, Default_Handler,                                   /* IRQ 30..31 */
+};

@@ -31,12 +31,22 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import IO
+
+import can
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's rig
+
+from rig import codec
+from rig.loop import Port, Recorder, lockstep_plant, open_bus
+from rig.nodes import PlantNode
+from rig.run import ANSWER_TIMEOUT_S
 
 PROG = "tools/pil.py"
 REPO = Path(__file__).resolve().parent.parent
@@ -171,10 +181,73 @@ def qemu_target(elf: Path, port: int | None = None, icount: bool = False) -> Ite
         stop_qemu(q)
 
 
+def slcan_channel(port: int) -> str:
+    """The python-can slcan channel of the target's UART (pyserial's socket:// URL)."""
+    return f"socket://127.0.0.1:{port}"
+
+
+class FrameLog(can.Listener):
+    """Every frame through a Port, in order (the Port's logger)."""
+
+    def __init__(self) -> None:
+        self.frames: list[can.Message] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames.append(msg)
+
+
+def _control(command: codec.RigCommand) -> bytes:
+    return codec.encode_control(command, codec.RigMode.LOCKSTEP, 0)
+
+
+def run_lockstep(
+    port: int, plant: PlantNode, n_ticks: int, log: can.Listener | None = None
+) -> tuple[Recorder, int]:
+    """In-process lock-step plant against the target on ``port``, as ``rig.run --role plant
+    --mode lockstep`` runs it: START, ``lockstep_plant``, STOP.
+
+    Returns the recorder (trace rows) and the ticks left unanswered.
+    """
+    bus = open_bus("slcan", slcan_channel(port), 1_000_000)
+    pport = Port(bus, log)
+    rec = Recorder()
+    try:
+        pport.send(codec.CONTROL_ID, _control(codec.RigCommand.START))
+        _, missing = lockstep_plant(plant, pport, n_ticks, threading.Event(), rec, ANSWER_TIMEOUT_S)
+        pport.send(codec.CONTROL_ID, _control(codec.RigCommand.STOP))
+    finally:
+        bus.shutdown()
+    return rec, missing
+
+
+def profile_summary(frames: list[can.Message]) -> dict[str, dict[str, float]]:
+    """Aggregate FwProfile frames per section: smallest min, sample-weighted mean, largest max
+    (SysTick counts), samples and windows."""
+    acc: dict[str, list[tuple[int, int, int, int]]] = {}
+    for msg in frames:
+        if msg.arbitration_id != codec.PROFILE_ID or len(msg.data) != codec.DLC:
+            continue
+        section, samples, lo, mean_x16, hi = codec.decode_profile(bytes(msg.data))
+        if samples and section in tuple(codec.ProfileSection):
+            acc.setdefault(codec.ProfileSection(section).name.lower(), []).append(
+                (samples, lo, mean_x16, hi)
+            )
+    out: dict[str, dict[str, float]] = {}
+    for name, rows in acc.items():
+        n = sum(r[0] for r in rows)
+        out[name] = {
+            "windows": len(rows),
+            "samples": n,
+            "min": min(r[1] for r in rows),
+            "mean": sum(r[0] * r[2] for r in rows) / n / 16,
+            "max": max(r[3] for r in rows),
+        }
+    return out
+
+
 def rig_command(port: int, rig_args: list[str]) -> list[str]:
     """``python -m rig.run`` on the target's SLCAN port."""
-    channel = f"socket://127.0.0.1:{port}"
-    return [sys.executable, "-m", "rig.run", "-i", "slcan", "-c", channel, *rig_args]
+    return [sys.executable, "-m", "rig.run", "-i", "slcan", "-c", slcan_channel(port), *rig_args]
 
 
 def rig_env() -> dict[str, str]:

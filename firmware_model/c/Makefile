@@ -9,6 +9,7 @@
 #   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
 #                                       (SLCAN on UART0, SysTick 1 kHz; target/)
 #   make -C firmware_model/c run-target PORT=5555   run it, SLCAN on tcp:127.0.0.1:PORT
+#                                       (TARGET_DEFS=-DTARGET_WATCHDOG_TICKS=50u: a wider watchdog)
 #   make -C firmware_model/c generated  regenerate generated/ from dbc/tlfm.dbc with cantools
 #   make -C firmware_model/c clean
 #
@@ -46,6 +47,7 @@ TARGET_SRC := target/cm4_vectors.c target/startup.c target/main.c target/uart_cm
 TARGET_HDR := target/cm4.h target/uart_cmsdk.h target/slcan.h target/profile.h
 TARGET_LD := target/an386.ld
 TARGET_ELF := $(BUILD)/tlfm_fw_cm4.elf
+TARGET_DEFS ?=
 PORT ?= 5555
 RUN_TARGET_ARGS = -machine mps2-an386 -nographic -monitor none -kernel $(TARGET_ELF) \
 	-serial tcp:127.0.0.1:$(PORT),server,nowait,nodelay
@@ -96,7 +98,7 @@ $(BUILD)/vector_runner_cm4.elf: test/vector_runner.c target/cm4_vectors.c $(FW_S
 target: $(TARGET_ELF)
 
 $(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
-	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) -g -nostdlib -Wl,--gc-sections -T $(TARGET_LD) \
+	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) $(TARGET_DEFS) -g -nostdlib -Wl,--gc-sections -T $(TARGET_LD) \
 		-Wl,-Map,$(BUILD)/tlfm_fw_cm4.map -o $@ $(TARGET_SRC) $(FW_SRC) -lgcc
 
 run-target: $(TARGET_ELF)

@@ -47,6 +47,12 @@
 #define SYSTICK_PERIOD (CM4_CORE_HZ / TICK_HZ) /* counts per tick: 25,000 */
 #define UART_BAUD 115200u
 
+/* FwConfig().watchdog_ticks; a test image may widen it (make target TARGET_DEFS=...): the
+ * emulated UART cannot feed a real-time run at 1 kHz, a 3-tick watchdog would trip at once. */
+#ifndef TARGET_WATCHDOG_TICKS
+#define TARGET_WATCHDOG_TICKS 3u
+#endif
+
 #define RUN_IDLE 0u
 #define RUN_LOCKSTEP 1u
 #define RUN_REALTIME 2u
@@ -54,7 +60,7 @@
 static uart_cmsdk_t uart0;
 static fw_t fw;
 static const smc_q15_t gains = SMC_GAINS_PAPER;
-static const fw_config_t cfg = {3u, true, 10u}; /* FwConfig() */
+static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u}; /* FwConfig() */
 static slcan_t slcan;
 static slcan_line_t line;
 static profile_t prof_step;

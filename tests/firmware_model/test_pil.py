@@ -1,0 +1,504 @@
+"""Processor in the loop: the firmware image on an emulated Cortex-M4 against the Python rig.
+
+``make -C firmware_model/c target`` builds ``tlfm_fw_cm4.elf`` (the unchanged C
+twin behind an SLCAN front end on UART0, target/); QEMU's mps2-an386 runs it
+with the UART on a TCP socket, and python-can's slcan interface talks to it
+(``socket://127.0.0.1:PORT``), through ``tools/pil.py`` or in process.
+
+* the image: freestanding (no C library, heap, semihosting or floating point);
+* SLCAN: the channel commands python-can sends, and the error replies;
+* lock-step: ``rig.run --role plant`` against the target writes a trace
+  byte-identical to ``rig.simulate --controller q15`` (2 s; 15 s with
+  ``HYPOTHESIS_PROFILE=ci``), and another plant and initial state in process
+  give exactly the offline run of that plant (the target computes; it does not
+  play a recording back);
+* tools/pil.py leaves no QEMU behind, whether the rig ends, fails or is
+  interrupted;
+* fault reaction: a real-time run with the sensor frames withheld for 300 ms
+  trips the watchdog on the target, and every TorqueCmd and FwStatus frame
+  equals what the Python FirmwareNode sends when fed the same frames;
+* FwProfile: the SysTick windows of the step and of the frame handling, under
+  ``-icount shift=0``.
+
+Skipped where make, arm-none-eabi-gcc or qemu-system-arm is missing. No
+assertion is on a wall-clock time: runs wait for events (a port that accepts,
+a frame, a process exit), with generous timeouts only against hangs.
+"""
+
+import copy
+import importlib.util
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+
+import can
+import numpy as np
+import pytest
+
+from firmware_model.params import SmcParams
+from firmware_model.smc_q15 import smc_init_q15
+from firmware_model.supervisor import FwConfig
+from rig import codec
+from rig.closed_loop import run_q15
+from rig.loop import open_bus
+from rig.nodes import FirmwareNode, PlantNode
+from rig.plant import PlantParams
+from rig.plant_sim import PAPER_X0, PlantSim
+
+pytestmark = pytest.mark.pil
+
+REPO = Path(__file__).resolve().parents[2]
+C_DIR = REPO / "firmware_model" / "c"
+PIL_SCRIPT = REPO / "tools" / "pil.py"
+LONG = os.environ.get("HYPOTHESIS_PROFILE") == "ci"
+DURATION_S = "15" if LONG else "2"
+WIDE_WATCHDOG = 50  # ticks: the test image's watchdog for the real-time run (see below)
+RUN_TIMEOUT_S = 1800  # against hangs only
+
+
+def _need_tools() -> None:
+    for tool in ("make", "arm-none-eabi-gcc", "arm-none-eabi-nm", "qemu-system-arm"):
+        if shutil.which(tool) is None:
+            pytest.skip(
+                f"{tool} not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi "
+                "qemu-system-arm)"
+            )
+
+
+def _load_pil() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("tlfm_pil", PIL_SCRIPT)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+pil = _load_pil()
+
+
+def _build(build: Path, defs: str = "") -> Path:
+    r = subprocess.run(
+        ["make", "-C", str(C_DIR), "target", f"BUILD={build}", f"TARGET_DEFS={defs}"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    elf = build / "tlfm_fw_cm4.elf"
+    assert elf.is_file()
+    return elf
+
+
+@pytest.fixture(scope="module")
+def image(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    _need_tools()
+    return _build(tmp_path_factory.mktemp("target"))
+
+
+@pytest.fixture(scope="module")
+def wide_image(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The image with a 50-tick watchdog. The emulated UART carries a few hundred sensor
+    pairs a second (README: not the 1,000 a real-time run needs), so with the default
+    3 ticks a real-time run starves and trips by itself; the fault test needs RUN first."""
+    _need_tools()
+    return _build(
+        tmp_path_factory.mktemp("target_wide"), f"-DTARGET_WATCHDOG_TICKS={WIDE_WATCHDOG}u"
+    )
+
+
+def _nm(elf: Path) -> dict[str, str]:
+    out = subprocess.run(
+        ["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True
+    ).stdout
+    return {line.split()[-1]: line.split()[0] for line in out.splitlines() if line.strip()}
+
+
+# -- the image -----------------------------------------------------------------------------
+
+
+def test_image_is_freestanding(image: Path) -> None:
+    syms = _nm(image)
+    assert int(syms["vector_table"], 16) == 0  # the core boots from address 0
+    for fn in (
+        "Reset_Handler",
+        "SysTick_Handler",
+        "UART0RX_IRQHandler",
+        "main",
+        "fw_node_tick",
+        "fw_node_on_frame",
+        "smc_step_q15",
+        "tlfm_fw_profile_pack",
+    ):
+        assert fn in syms, fn  # fmt: skip
+    # No C library, heap or semihosting; no soft-float helper anywhere in the image.
+    for bad in ("malloc", "_sbrk", "initialise_monitor_handles", "_start", "printf"):
+        assert bad not in syms, bad
+    assert not [s for s in syms if s.startswith(("__aeabi_d", "__aeabi_f"))]
+    dis = subprocess.run(
+        ["arm-none-eabi-objdump", "-d", str(image)], capture_output=True, text=True, check=True
+    ).stdout
+    assert not re.search(r"\bbkpt\s+0x00ab\b", dis)  # semihosting trap
+    assert not re.search(r"\tv(add|sub|mul|div|ldr|str|mov|cvt)\.?", dis)  # no FPU instruction
+
+
+# -- SLCAN -----------------------------------------------------------------------------------
+
+
+def _ask(s: socket.socket, line: bytes) -> bytes:
+    """Send one line, return the reply up to its CR or BEL."""
+    s.sendall(line)
+    reply = b""
+    while not reply.endswith((b"\r", b"\a")):
+        chunk = s.recv(64)
+        assert chunk, "target closed the connection"
+        reply += chunk
+    return reply
+
+
+def test_slcan_commands_as_an_slcan_adapter_answers(image: Path) -> None:
+    with pil.qemu_target(image) as q, socket.create_connection(("127.0.0.1", q.port)) as s:
+        s.settimeout(30)
+        # python-can's open sequence: C (already closed: BEL), S8, an empty line, O, O again.
+        assert _ask(s, b"C\r") == b"\a"
+        assert _ask(s, b"S8\r") == b"\r"
+        assert _ask(s, b"\r") == b"\r"
+        assert _ask(s, b"t1100\r") == b"\a"  # a frame while closed
+        assert _ask(s, b"O\r") == b"\r"
+        assert _ask(s, b"O\r") == b"\a"
+        assert _ask(s, b"S6\r") == b"\a"  # bit rate only while closed
+        assert _ask(s, b"V\r") == b"V0101\r"
+        assert _ask(s, b"N\r") == b"NTLFM\r"
+        assert _ask(s, b"F\r") == b"F00\r"
+        assert _ask(s, b"X\r") == b"\a"
+        assert _ask(s, b"t2008" + b"00" * 8 + b"\r") == b"z\r"  # not for the firmware: rejected
+        assert _ask(s, b"t2009" + b"00" * 8 + b"\r") == b"\a"  # DLC 9
+        assert _ask(s, b"t20020\r") == b"\a"  # odd data length
+        assert _ask(s, b"T123456782ABCD\r") == b"Z\r"
+        assert _ask(s, b"r1108\r") == b"z\r"
+        assert _ask(s, b"t" + b"1" * 40 + b"\r") == b"\a"  # too long
+        assert _ask(s, b"C\r") == b"\r"
+        assert _ask(s, b"L\r") == b"\r"  # listen-only: no frames from the host
+        assert _ask(s, b"t2000\r") == b"\a"
+
+
+# -- lock-step closed loop -------------------------------------------------------------------
+
+
+def test_pil_lockstep_trace_is_byte_identical_to_simulate(image: Path, tmp_path: Path) -> None:
+    trace = tmp_path / "pil.csv"
+    metrics = tmp_path / "pil.json"
+    reference = tmp_path / "simulate.csv"
+    r = subprocess.run(
+        [sys.executable, str(PIL_SCRIPT), "--elf", str(image), "--role", "plant", "--mode",
+         "lockstep", "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
+         "--quiet"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    m = json.loads(metrics.read_text())
+    ticks = round(float(DURATION_S) * 1000)
+    assert m["ticks"] == ticks and m["unanswered_ticks"] == 0, m
+    assert m["e2e_errors"] == 0 and m["driver_off_ticks"] == 0, m
+    sim = subprocess.run(
+        [sys.executable, "-m", "rig.simulate", "--controller", "q15", "--duration", DURATION_S,
+         "--trace", str(reference), "--quiet"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+        env=pil.rig_env(),
+    )  # fmt: skip
+    assert sim.returncode == 0, sim.stderr
+    assert trace.read_bytes() == reference.read_bytes()
+    print(f"PIL lock-step {ticks} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
+
+
+def test_pil_other_plant_and_initial_state_compute_the_offline_run(image: Path) -> None:
+    params = PlantParams(b_eq=1.5, k_stiff=15.0, j_eq=(0.12, 0.08), j_link=(0.003, 0.007))
+    x0 = (0.3, -0.2, 0.01, 0.0, -0.25, 0.15, -0.005, 0.0)
+    n = 1500
+    with pil.qemu_target(image) as q:
+        rec, missing = pil.run_lockstep(q.port, PlantNode(PlantSim(params, x0)), n)
+    assert missing == 0
+    ref = run_q15(n / 1000, None, params, x0)
+    raw = np.array(rec.raw, dtype=np.int64)
+    assert np.array_equal(raw, ref.raw)  # sensors and torques, bit for bit
+    assert np.array_equal(np.array(rec.x, dtype=float), ref.x)
+    paper = run_q15(n / 1000, None, None, PAPER_X0)
+    assert not np.array_equal(raw[:, 6:8], paper.raw[:, 6:8])  # a different run, not a replay
+    assert np.count_nonzero(raw[:, 6:8]) > n  # the controller acted
+
+
+# -- tools/pil.py never leaves QEMU behind -------------------------------------------------
+
+
+def _qemu_pid(stderr_line: str) -> int:
+    m = re.search(r"qemu-system-arm pid (\d+) on 127\.0\.0\.1:(\d+)", stderr_line)
+    assert m is not None, stderr_line
+    return int(m.group(1))
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_pil_stops_qemu_on_sigint(image: Path, tmp_path: Path) -> None:
+    trace = tmp_path / "t.csv"
+    proc = subprocess.Popen(
+        [sys.executable, str(PIL_SCRIPT), "--elf", str(image), "--role", "plant", "--mode",
+         "lockstep", "--duration", "600", "--quiet", "--trace", str(trace)],
+        cwd=REPO,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    try:
+        pid = _qemu_pid(proc.stderr.readline())
+        assert not _gone(pid)
+        time.sleep(3)  # let the rig connect and run some ticks (an event would be better)
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == 128 + signal.SIGINT, proc.stderr.read()
+    assert _gone(pid)
+    assert trace.read_text().count("\n") > 1  # the interrupted run still wrote what it ran
+
+
+def test_pil_stops_qemu_when_the_rig_fails(image: Path) -> None:
+    r = subprocess.run(
+        [sys.executable, str(PIL_SCRIPT), "--elf", str(image), "--role", "plant",
+         "--watchdog", "0"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )  # fmt: skip
+    assert r.returncode == 2, r.stderr  # rig.run refused --watchdog 0
+    assert "--watchdog 0" in r.stderr
+    assert _gone(_qemu_pid(r.stderr))
+
+
+def test_pil_reports_a_missing_image(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [sys.executable, str(PIL_SCRIPT), "--elf", str(tmp_path / "none.elf"), "--role", "plant"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert r.returncode == 2 and "no such image" in r.stderr, r.stderr
+
+
+# -- fault reaction ---------------------------------------------------------------------------
+
+# Real-time run, phases by target tick (one TorqueCmd per tick).
+OUTAGE_START = 400  # ticks of streaming before the outage
+OUTAGE_TICKS = 300  # nothing sent
+RESET_AT = 900  # streaming again (latched: FAULT holds), then RESET, then streaming
+END_AT = 1200
+
+
+def _sensor_pair(p: int) -> list[tuple[int, bytes]]:
+    """Pair p (counter p mod 16): slowly moving values, so the torques depend on which
+    samples the firmware holds."""
+    c = p & 0x0F
+    w = p % 64
+    return [
+        (codec.SENSOR1_ID, codec.encode_sensor(1, c, 800 + 5 * w, -300 + 3 * w, 40 - w)),
+        (codec.SENSOR2_ID, codec.encode_sensor(2, c, -600 + 4 * w, 250 - 2 * w, -20 + w)),
+    ]
+
+
+def _drive_realtime_outage(bus: can.BusABC) -> tuple[list[tuple[int, bytes]], list[int], list]:
+    """Act as a plant paced by the target's ticks: a new sensor pair once the previous
+    pair's link-1 frame shows in a TorqueCmd (its Tick field is link 1's extended alive
+    counter), except during the outage.
+
+    Returns the frames sent after START in order, and per target tick the number of them
+    sent before its TorqueCmd arrived (the frames it can have consumed) and the frames it
+    sent (TorqueCmd, FwStatus; FwProfile dropped).
+    """
+    sent: list[tuple[int, bytes]] = []
+    bound: list[int] = []
+    ticks: list[list[tuple[int, bytes]]] = []
+
+    def send(can_id: int, data: bytes) -> None:
+        bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        sent.append((can_id, data))
+
+    bus.send(
+        can.Message(
+            arbitration_id=codec.CONTROL_ID,
+            data=codec.encode_control(codec.RigCommand.START, codec.RigMode.REALTIME, 0),
+            is_extended_id=False,
+        )
+    )
+    pair = 1
+    for f in _sensor_pair(pair):
+        send(*f)
+    stopped = False
+    while True:
+        msg = bus.recv(1.0 if len(ticks) == END_AT else 30.0)
+        if msg is None:
+            assert len(ticks) == END_AT, "the target sent nothing for 30 s"
+            break
+        data = bytes(msg.data)
+        if stopped:
+            continue  # ticks the target ran before it read our STOP: not part of the run
+        if msg.arbitration_id == codec.STATUS_ID and ticks:
+            ticks[-1].append((codec.STATUS_ID, data))
+        if msg.arbitration_id != codec.TORQUE_ID:
+            continue
+        if len(ticks) == END_AT:
+            stopped = True  # the tick after the last one (its FwStatus, if any, came before)
+            continue
+        ticks.append([(codec.TORQUE_ID, data)])
+        bound.append(len(sent))
+        t = len(ticks)
+        tick_field = codec.decode_torque(data)[6]
+        if t == RESET_AT:
+            send(codec.CONTROL_ID, codec.encode_control(codec.RigCommand.RESET, 0, 0))
+        if t == END_AT:
+            bus.send(
+                can.Message(
+                    arbitration_id=codec.CONTROL_ID,
+                    data=codec.encode_control(codec.RigCommand.STOP, codec.RigMode.REALTIME, 0),
+                    is_extended_id=False,
+                )
+            )
+            continue
+        streaming = not OUTAGE_START <= t < OUTAGE_START + OUTAGE_TICKS
+        if streaming and (tick_field == pair & 0xFFFF or t == OUTAGE_START + OUTAGE_TICKS):
+            pair += 1
+            for f in _sensor_pair(pair):
+                send(*f)
+    return sent, bound, ticks
+
+
+class _Cons:
+    """A candidate's feeding history: per tick, how many frames it had consumed."""
+
+    __slots__ = ("k", "prev")
+
+    def __init__(self, k: int, prev: "_Cons | None") -> None:
+        self.k = k
+        self.prev = prev
+
+    def to_list(self) -> list[int]:
+        out = []
+        node: _Cons | None = self
+        while node is not None:
+            out.append(node.k)
+            node = node.prev
+        return out[::-1]
+
+
+def _replay(
+    sent: list[tuple[int, bytes]], bound: list[int], ticks: list, cfg: FwConfig
+) -> list[int]:
+    """Feed the Python FirmwareNode the sent frames, in order, choosing per tick how many
+    had reached the target (at most bound[t]); keep every choice under which the model's
+    frames of that tick equal the target's. Returns, for one consistent history, the number
+    of frames consumed by each tick; fails if no history reproduces every frame."""
+    start = FirmwareNode(smc_init_q15(SmcParams()), cfg)
+    cands: list[tuple[int, FirmwareNode, _Cons | None]] = [(0, start, None)]
+    for t, (b, want) in enumerate(zip(bound, ticks, strict=True)):
+        nxt: dict[tuple[int, str], tuple[int, FirmwareNode, _Cons]] = {}
+        for k, node, hist in cands:
+            for k2 in range(k, b + 1):
+                n2 = copy.deepcopy(node)
+                for can_id, data in sent[k:k2]:
+                    n2.on_frame(can_id, False, False, False, data)
+                if n2.tick() == want:
+                    nxt.setdefault((k2, repr(n2.fw)), (k2, n2, _Cons(k2, hist)))
+        assert nxt, f"tick {t + 1}: no feeding of the sent frames gives the target's {want}"
+        cands = list(nxt.values())
+    hist = cands[0][2]
+    assert hist is not None
+    return hist.to_list()
+
+
+def test_fault_reaction_on_target_matches_the_python_model(wide_image: Path) -> None:
+    cfg = FwConfig(watchdog_ticks=WIDE_WATCHDOG)
+    with pil.qemu_target(wide_image) as q:
+        bus = open_bus("slcan", pil.slcan_channel(q.port), 1_000_000)
+        try:
+            sent, bound, ticks = _drive_realtime_outage(bus)
+        finally:
+            bus.shutdown()
+    assert len(ticks) == END_AT
+    consumed = _replay(sent, bound, ticks, cfg)  # every TorqueCmd and FwStatus, exactly
+
+    faults = [codec.decode_torque(tk[0][1])[5] for tk in ticks]
+    status = {
+        t + 1: codec.decode_status(f[1]) for t, tk in enumerate(ticks) for f in tk[1:]
+    }  # tick -> (state, fault_code, rx_ok, rx_rejected, ticks, sat_count)
+    run, fault = codec.FwState.RUN, codec.FwState.FAULT
+    assert status[OUTAGE_START][0] == run, "the target was not in RUN before the outage"
+    assert not any(faults[:OUTAGE_START])
+    # The last link-1 frame before the outage, and the tick that consumed it.
+    last_l1 = max(i for i, (cid, _) in enumerate(sent[: bound[OUTAGE_START]])
+                  if cid == codec.SENSOR1_ID)  # fmt: skip
+    fed_at = next(t + 1 for t, k in enumerate(consumed) if k > last_l1)
+    trip = next(t + 1 for t, f in enumerate(faults) if f)
+    assert trip - fed_at == WIDE_WATCHDOG  # safe state exactly when the watchdog runs out
+    assert trip < OUTAGE_START + OUTAGE_TICKS
+    after = [s for t, s in status.items() if trip <= t < RESET_AT]
+    assert after and all(s[:2] == (fault, codec.FaultCode.SENSOR_TIMEOUT) for s in after)
+    assert all(faults[trip - 1 : RESET_AT])  # latched through the resumed frames
+    back = [s for t, s in status.items() if t > RESET_AT + WIDE_WATCHDOG]
+    assert back and all(s[:2] == (run, codec.FaultCode.NONE) for s in back)
+    l1_index = [i for i, (cid, _) in enumerate(sent[: last_l1 + 1]) if cid == codec.SENSOR1_ID]
+    l1_fed = [next(t + 1 for t, k in enumerate(consumed) if k > i) for i in l1_index]
+    gaps = np.diff(l1_fed)
+    print(
+        f"real time: {len(l1_fed)} sensor pairs in {fed_at} ticks, largest gap {gaps.max()} "
+        f"ticks (a 3-tick watchdog trips on a gap of 3)"
+    )
+    print(
+        f"outage: link 1 last fed at tick {fed_at}, safe state at {trip} "
+        f"({trip - fed_at} ticks, watchdog {WIDE_WATCHDOG}); {len(status)} FwStatus frames "
+        f"equal to the Python model's"
+    )
+
+
+# -- cycle profile --------------------------------------------------------------------------
+
+
+def test_profile_frames_under_icount(image: Path) -> None:
+    log = pil.FrameLog()
+    n = 1050  # the reports after ticks 100..1000 arrive before the plant's last tick ends
+    with pil.qemu_target(image, icount=True) as q:
+        rec, missing = pil.run_lockstep(q.port, PlantNode(PlantSim()), n, log)
+    assert missing == 0 and len(rec.x) == n
+    prof = pil.profile_summary(log.frames)
+    assert set(prof) == {"step", "frame"}
+    windows = n // 100
+    assert prof["step"]["windows"] == windows and prof["step"]["samples"] == 100 * windows
+    assert prof["frame"]["samples"] == 200 * windows  # two sensor frames a tick, START not fed
+    for p in prof.values():
+        assert 0 < p["min"] <= p["mean"] <= p["max"] < 25_000  # within one 1 ms SysTick period
+    print(f"FwProfile under -icount shift=0 (SysTick counts; x40 = instructions): {prof}")

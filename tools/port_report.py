@@ -2,7 +2,7 @@
 
 Usage::
 
-    python tools/port_report.py [--build DIR] [--check] [--json FILE]
+    python tools/port_report.py [--build DIR] [--check] [--json FILE] [--pil [--pil-ticks N]]
 
 Compiles ``firmware_model/c`` with ``arm-none-eabi-gcc -mcpu=cortex-m4
 -mthumb -O2 -ffunction-sections -fdata-sections -fstack-usage
@@ -21,6 +21,14 @@ into a temporary directory (or ``--build DIR``), then reports
 * the worst-case stack of each entry point: the largest sum of static frame
   sizes (``.su``) along a call-graph path (``.ci``), library calls counted 0
   and named.
+
+``--pil`` adds the firmware image (``make target``: its sizes and stack
+reservation) and its measured cycle profile: the image runs under QEMU
+mps2-an386 with ``-icount shift=0`` in a lock-step run of ``--pil-ticks``
+ticks (default 2050) and reports FwProfile frames; one SysTick count there is
+40 guest instructions. The report turns the instructions per 1 ms tick into
+cycles on a real Cortex-M4 with the CPI bounds of `CPI_BOUNDS` (flash wait
+states, no cache) and prints the headroom at 168 MHz and 16 MHz.
 
 ``--check`` exits 1 when a budget is exceeded (it never judges timing). If
 arm-none-eabi-gcc is missing, says how to install it and exits 2.
@@ -64,6 +72,16 @@ STEP_ROOT = "smc_step_q15"
 STACK_ROOTS = ("smc_step_q15", "fw_tick", "fw_node_tick", "fw_rx", "fw_node_on_frame")
 FIRMWARE_ROOTS = ("fw_init", "fw_reset", "fw_node_on_frame", "fw_node_tick", "fw_node_both_fresh")
 STEP_FLASH_BUDGET = 1024  # bytes
+QEMU = "qemu-system-arm"
+INSN_PER_COUNT = 40  # QEMU -icount shift=0: 1 instruction per ns; SysTick at 25 MHz: 40 ns
+TICK_S = 1e-3
+FRAMES_PER_TICK = 2  # the two sensor frames each tick handles
+# Cycles per instruction, upper bounds for this code on a real Cortex-M4 running from flash
+# without a cache: (clock Hz, flash wait states, CPI). The M4 retires most Thumb-2 ALU and
+# multiply-accumulate instructions (SMLAL, UMULL) in 1 cycle, loads in 2, taken branches in
+# 2-4; with wait states each taken branch also refills the fetch line from flash (128-bit
+# lines, ~4-8 Thumb instructions each, on an STM32F4 without its ART cache).
+CPI_BOUNDS = ((168_000_000, 5, 3.0), (16_000_000, 0, 1.5))
 SMC_RAM_BUDGET = 64  # bytes
 
 # A translation unit that calls every firmware entry point, so --gc-sections keeps exactly
@@ -327,11 +345,107 @@ def within_budget(r: dict) -> bool:
     )
 
 
+def _load_pil():  # type: ignore[no-untyped-def]
+    # tools/pil.py, which imports the rig (numpy, python-can): only for --pil.
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("tlfm_pil", REPO / "tools" / "pil.py")
+    if spec is None or spec.loader is None:
+        raise ReportError("cannot load tools/pil.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def pil_report(build: Path, ticks: int) -> dict:
+    """Build the image, size it, run it under QEMU -icount for ``ticks`` lock-step ticks."""
+    if shutil.which(QEMU) is None:
+        raise ReportError(f"{QEMU} not found (apt-get install qemu-system-arm)")
+    pil = _load_pil()
+    from rig.nodes import PlantNode
+    from rig.plant_sim import PlantSim
+
+    try:
+        elf = pil.build_image(build)
+    except pil.PilError as e:
+        raise ReportError(str(e)) from None
+    text, data, _ = sizes([elf])[elf.name]  # size's bss includes the NOLOAD .stack
+    syms = {}
+    for line in _run([NM, str(elf)]).splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            syms[parts[2]] = int(parts[0], 16)
+    log = pil.FrameLog()
+    with pil.qemu_target(elf, icount=True) as q:
+        _, missing = pil.run_lockstep(q.port, PlantNode(PlantSim()), ticks, log)
+    if missing:
+        raise ReportError(f"{missing} of {ticks} lock-step ticks went unanswered")
+    prof = pil.profile_summary(log.frames)
+    if set(prof) != {"step", "frame"}:
+        raise ReportError(f"expected FwProfile frames for step and frame, got {sorted(prof)}")
+    step, frame = prof["step"], prof["frame"]
+    per_tick_max = (step["max"] + FRAMES_PER_TICK * frame["max"]) * INSN_PER_COUNT
+    per_tick_mean = (step["mean"] + FRAMES_PER_TICK * frame["mean"]) * INSN_PER_COUNT
+    headroom = []
+    for hz, ws, cpi in CPI_BOUNDS:
+        budget = hz * TICK_S
+        cycles = per_tick_max * cpi
+        headroom.append(
+            {"hz": hz, "wait_states": ws, "cpi": cpi, "cycles_per_tick": cycles,
+             "budget_cycles": budget, "load_percent": 100.0 * cycles / budget,
+             "headroom_factor": budget / cycles}
+        )  # fmt: skip
+    return {
+        "image": {"path": elf.name, "text": text, "data": data,
+                  "bss": syms["__bss_end"] - syms["__bss_start"],
+                  "stack_reserved": syms["__stack_top"] - syms["__stack_bottom"]},
+        "ticks": ticks,
+        "insn_per_count": INSN_PER_COUNT,
+        "profile_counts": prof,
+        "instructions_per_tick": {"max": per_tick_max, "mean": per_tick_mean},
+        "headroom": headroom,
+    }  # fmt: skip
+
+
+def format_pil(r: dict) -> str:
+    img = r["image"]
+    k = r["insn_per_count"]
+    lines = [
+        "",
+        f"firmware image ({img['path']}, make target): .text {img['text']} B, .data "
+        f"{img['data']} B, .bss {img['bss']} B, stack reserved {img['stack_reserved']} B",
+        f"cycle profile: QEMU mps2-an386 -icount shift=0, {r['ticks']} lock-step ticks; "
+        f"1 SysTick count = {k} instructions",
+        f"  {'section':<8} {'windows':>7} {'samples':>8} {'min':>7} {'mean':>8} {'max':>7}"
+        "   (instructions)",
+    ]
+    what = {"step": "fw_node_tick", "frame": "fw_node_on_frame"}
+    for name, p in r["profile_counts"].items():
+        lines.append(
+            f"  {name:<8} {p['windows']:>7} {p['samples']:>8} {p['min'] * k:>7} "
+            f"{p['mean'] * k:>8.1f} {p['max'] * k:>7}   {what[name]}"
+        )
+    ipt = r["instructions_per_tick"]
+    lines.append(
+        f"per 1 ms tick (step + {FRAMES_PER_TICK} frames): mean {ipt['mean']:.0f}, "
+        f"max {ipt['max']} instructions"
+    )
+    for h in r["headroom"]:
+        lines.append(
+            f"  {h['hz'] / 1e6:g} MHz, {h['wait_states']} flash wait states, no cache, "
+            f"CPI <= {h['cpi']:g}: <= {h['cycles_per_tick']:.0f} of {h['budget_cycles']:.0f} "
+            f"cycles ({h['load_percent']:.2f} %), headroom x{h['headroom_factor']:.0f}"
+        )
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--build", type=Path, help="keep the objects here (default: a temp dir)")
     p.add_argument("--check", action="store_true", help="exit 1 if a budget is exceeded")
     p.add_argument("--json", type=Path, help="also write the figures as JSON")
+    p.add_argument("--pil", action="store_true", help="also build and profile the target image")
+    p.add_argument("--pil-ticks", type=int, default=2050, help="lock-step ticks (2050)")
     return p
 
 
@@ -350,13 +464,19 @@ def main(argv: list[str] | None = None) -> int:
         if args.build is not None:
             args.build.mkdir(parents=True, exist_ok=True)
             r = report(args.build.resolve())
+            if args.pil:
+                r["pil"] = pil_report(args.build.resolve() / "target", args.pil_ticks)
         else:
             with tempfile.TemporaryDirectory(prefix="tlfm-port-") as tmp:
                 r = report(Path(tmp))
+                if args.pil:
+                    r["pil"] = pil_report(Path(tmp) / "target", args.pil_ticks)
     except ReportError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     print(format_report(r))
+    if "pil" in r:
+        print(format_pil(r["pil"]))
     if args.json is not None:
         args.json.write_text(json.dumps(r, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     if args.check and not within_budget(r):

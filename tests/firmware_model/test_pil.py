@@ -502,3 +502,30 @@ def test_profile_frames_under_icount(image: Path) -> None:
     for p in prof.values():
         assert 0 < p["min"] <= p["mean"] <= p["max"] < 25_000  # within one 1 ms SysTick period
     print(f"FwProfile under -icount shift=0 (SysTick counts; x40 = instructions): {prof}")
+
+
+def test_port_report_prints_the_measured_instructions(tmp_path: Path) -> None:
+    _need_tools()
+    out = tmp_path / "report.json"
+    r = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "port_report.py"), "--pil", "--pil-ticks", "250",
+         "--json", str(out), "--build", str(tmp_path / "build")],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+        env=pil.rig_env(),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads(out.read_text())["pil"]
+    assert rep["image"]["data"] == 0 and 0 < rep["image"]["bss"] < rep["image"]["stack_reserved"]
+    assert rep["profile_counts"]["step"]["windows"] == 2
+    ipt = rep["instructions_per_tick"]
+    assert 0 < ipt["mean"] <= ipt["max"]
+    assert [h["hz"] for h in rep["headroom"]] == [168_000_000, 16_000_000]
+    for h in rep["headroom"]:
+        assert h["cycles_per_tick"] == ipt["max"] * h["cpi"]
+        assert h["headroom_factor"] == h["budget_cycles"] / h["cycles_per_tick"]
+    assert "cycle profile: QEMU mps2-an386 -icount shift=0" in r.stdout
+    assert "headroom x" in r.stdout

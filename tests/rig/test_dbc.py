@@ -35,7 +35,7 @@ MESSAGES = {
     "SensorLink2": (0x111, "PLANT", {"FW"}, 1),
     "FwStatus": (0x300, "FW", {"RIG"}, 100),
     "RigControl": (0x010, "RIG", {"PLANT", "FW"}, None),
-    "FwProfile": (0x301, "FW", {"RIG"}, 100),
+    "FwProfile": (0x301, "FW", {"RIG"}, None),  # on event: two frames after each FwStatus
 }
 
 

@@ -64,6 +64,7 @@ def test_bus_load_of_the_1khz_set():
         "SensorLink1",
         "SensorLink2",
         "FwStatus",
+        "FwProfile",
     ]
 
 

@@ -35,7 +35,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import ModuleType
 
@@ -264,8 +263,9 @@ def test_pil_stops_qemu_on_sigint(image: Path, tmp_path: Path) -> None:
     trace = tmp_path / "t.csv"
     proc = subprocess.Popen(
         [sys.executable, str(PIL_SCRIPT), "--elf", str(image), "--role", "plant", "--mode",
-         "lockstep", "--duration", "600", "--quiet", "--trace", str(trace)],
+         "lockstep", "--duration", "600", "--trace", str(trace)],
         cwd=REPO,
+        stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )  # fmt: skip
@@ -273,14 +273,18 @@ def test_pil_stops_qemu_on_sigint(image: Path, tmp_path: Path) -> None:
     try:
         pid = _qemu_pid(proc.stderr.readline())
         assert not _gone(pid)
-        time.sleep(3)  # let the rig connect and run some ticks (an event would be better)
+        # Wait for the rig's status line (stderr, once a second) to show simulated time.
+        for line in proc.stderr:
+            m = re.search(r"\| sim\s+([\d.]+) s", line)
+            if m and float(m.group(1)) > 0:
+                break
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(120)
+        _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert rc == 128 + signal.SIGINT, proc.stderr.read()
+    assert proc.returncode == 128 + signal.SIGINT, err
     assert _gone(pid)
     assert trace.read_text().count("\n") > 1  # the interrupted run still wrote what it ran
 

@@ -652,6 +652,11 @@ def _bus_kwargs(interface: str, channel: str | None, bitrate: int | None) -> dic
     kwargs: dict[str, Any] = {"receive_own_messages": False}
     if bitrate is not None and interface not in ("virtual", "socketcan"):
         kwargs["bitrate"] = bitrate  # socketcan takes its bitrate from `ip link`
+    if interface == "slcan":
+        # python-can sleeps 2 s after opening the port by default (for boards that reset on
+        # open); an SLCAN device that is ready when its port is (a USB CDC adapter, the
+        # emulated target's TCP socket) needs none.
+        kwargs["sleep_after_open"] = 0.0
     if interface == "socketcan":
         _socketcan_precheck(str(channel))
     _driver_precheck(interface)

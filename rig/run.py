@@ -17,6 +17,7 @@ from pathlib import Path
 
 from rig import cli
 from rig.analysis.trace import write_trace_csv
+from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
 from rig.hil.roles import (
@@ -146,6 +147,8 @@ def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = configure(args)
+    if args.child_config is not None:
+        tie_to_parent()
     stopper = Stopper()
     stopper.install()
     try:

@@ -449,7 +449,8 @@ def lockstep_firmware(
             if time.monotonic() - last > idle_timeout:
                 return "idle"
             continue
-        last = time.monotonic()
+        if _from_plant(msg):
+            last = time.monotonic()  # the firmware's own echoes and other traffic do not count
         if _is_stop(msg):
             return "stop"
         _feed_fw(fw, msg)
@@ -457,6 +458,14 @@ def lockstep_firmware(
             for can_id, data in fw.tick():
                 port.send(can_id, data)
     return "interrupted"
+
+
+def _from_plant(msg: can.Message) -> bool:
+    """A frame a plant sends (sensors, RigControl): what keeps an idle firmware alive."""
+    i = msg.arbitration_id
+    return not msg.is_extended_id and (
+        i == codec.SENSOR1_ID or i == codec.SENSOR2_ID or i == codec.CONTROL_ID
+    )
 
 
 def _is_stop(msg: can.Message) -> bool:
@@ -483,14 +492,14 @@ def _plant_deadline(
 def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
     """One firmware deadline: drain the bus, tick, send.
 
-    Returns the number of frames received, or -1 on a RigControl STOP.
+    Returns the number of plant frames received, or -1 on a RigControl STOP.
     """
     n = 0
     while (msg := port.recv(0)) is not None:
         if _is_stop(msg):
             return -1
         _feed_fw(fw, msg)
-        n += 1
+        n += _from_plant(msg)
     for can_id, data in fw.tick():
         port.send(can_id, data)
     return n

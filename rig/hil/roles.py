@@ -21,8 +21,6 @@ import contextlib
 import json
 import os
 import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -37,6 +35,7 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from rig.analysis.trace import Trace
+from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
 from rig.hil.loop import (
@@ -270,7 +269,7 @@ class _PlantRun:
     rec: Recorder = field(default_factory=Recorder)
     fw: FirmwareNode | None = None
     fport: Port | None = None
-    child: subprocess.Popen[bytes] | None = None
+    child: FirmwareChild | None = None
     child_metrics: Path | None = None
     psched: Schedule | None = None
     fsched: Schedule | None = None
@@ -292,14 +291,11 @@ def _start_child(run: _PlantRun) -> None:
     mfile = tempfile.mkstemp(prefix="tlfm-fw-", suffix=".json")[1]
     run.child_metrics = Path(mfile)
     child_cfg = run.cfg.for_child(run.child_metrics)
-    r, w = os.pipe()
-    cmd = [sys.executable, "-m", "rig.run", "--child-config", child_cfg.to_json()]
-    run.child = subprocess.Popen([*cmd, "--ready-fd", str(w)], pass_fds=(w,))
-    os.close(w)
-    with os.fdopen(r, "rb") as ready:
-        if ready.readline() != b"ready\n":
-            run.child.wait(10)
-            raise RunError("the firmware process did not start (see its error above)")
+    run.child = FirmwareChild(child_cfg.to_json(), run.stopper.event)
+    if not run.child.ready:
+        run.child.finish(10)
+        end = (run.child.describe_end() or "").removeprefix("the firmware process ")
+        raise RunError(f"the firmware process did not start: {end or 'no ready line'}")
 
 
 def _send_control(port: Port, command: codec.RigCommand, mode: str) -> None:
@@ -390,14 +386,13 @@ def _loops(run: _PlantRun, status: StatusLine) -> None:
 
 
 def _close(run: _PlantRun) -> None:
+    if run.child is not None:
+        run.child.expect_end()
     with contextlib.suppress(can.CanError):
         if run.external_firmware:
             _send_control(run.pport, codec.RigCommand.STOP, run.cfg.mode)
     if run.child is not None:
-        try:
-            run.child.wait(10)
-        except subprocess.TimeoutExpired:
-            run.child.kill()
+        run.child.finish(10)
     run.buses.shutdown()
     if run.logger is not None:
         run.logger.stop()
@@ -464,15 +459,8 @@ def _run_failure(run: _PlantRun, m: dict[str, Any]) -> str | None:
     """Why a run that was not interrupted did not complete: the peer died or never was."""
     if run.stopper.signum:
         return None
-    rc = None if run.child is None else run.child.poll()
-    if run.child is not None and rc != 0:
-        if rc is None:
-            how = "did not stop and was killed"
-        elif rc < 0:
-            how = f"was killed by {signal.Signals(-rc).name}"
-        else:
-            how = f"exited with code {rc}"
-        return f"the firmware process {how} (see its error above)"
+    if run.child is not None:
+        return run.child.describe_end()
     if run.external_firmware and m["plant_rx"]["ok"] == 0 and m["ticks"] > 0:
         where = f"{run.cfg.interface} {run.cfg.channel}"
         return f"no firmware answered on {where}; start it on the same bus and channel"

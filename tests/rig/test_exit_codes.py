@@ -128,8 +128,25 @@ def test_a_firmware_child_that_does_not_start_is_exit_3(
     monkeypatch.setattr(sys, "executable", "/bin/false")  # the child exits at once
     code, err = _main(["-i", "udp_multicast", "-c", "239.74.163.61", "--duration", "0.05"], capsys)
     assert code == cli.EXIT_RUN_FAILED
-    assert err == [f"{rig_run.PROG}: error: the firmware process did not start (see its error "
-                   "above)"]  # fmt: skip
+    assert err == [f"{rig_run.PROG}: error: the firmware process did not start: exited with "
+                   "code 1"]  # fmt: skip
+
+
+@needs_msgpack
+@pytest.mark.usefixtures("no_signal_handlers")
+def test_the_report_of_a_dead_child_carries_its_last_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    fake = tmp_path / "python"
+    fake.write_text("#!/bin/sh\necho 'first line' >&2\necho 'fw: the last word' >&2\nexit 4\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(sys, "executable", str(fake))
+    code, err = _main(["-i", "udp_multicast", "-c", "239.74.163.66", "--duration", "0.05"], capsys)
+    assert code == cli.EXIT_RUN_FAILED
+    assert err[-1] == (
+        f"{rig_run.PROG}: error: the firmware process did not start: exited with code 4: "
+        "fw: the last word"
+    )
 
 
 @needs_msgpack
@@ -193,7 +210,7 @@ def test_a_firmware_child_that_dies_is_exit_3() -> None:
         p.kill()
     assert p.returncode == cli.EXIT_RUN_FAILED, err
     assert err.splitlines() == [
-        "python -m rig.run: error: the firmware process was killed by SIGKILL (see its error above)"
+        "python -m rig.run: error: the firmware process was killed by SIGKILL"
     ]
 
 

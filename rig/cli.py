@@ -12,9 +12,7 @@ __all__ = [
 ]
 
 import argparse
-import json
 import math
-import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -22,6 +20,7 @@ from typing import NoReturn
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from rig.hil import outputs
 
 
 class CliError(Exception):
@@ -69,39 +68,20 @@ def smc_params_from_args(args: argparse.Namespace) -> SmcParams:
 
 
 def check_output(path: Path | None, force: bool, what: str) -> None:
-    """Refuse an output path that exists (without --force) or cannot be written.
-
-    Writability is tried, not guessed: root passes every permission check, yet
-    cannot create files in /proc or on a read-only mount.
-    """
+    """Refuse an output path that exists (without --force), is a directory or cannot be
+    created (`rig.hil.outputs.check_path`); creates nothing."""
     if path is None:
         return
-    if path.is_dir():
-        raise CliError(f"{what} {path}: is a directory; give a file name")
-    if path.exists() and not force:
-        raise CliError(f"{what} {path}: already exists; choose another name or pass --force")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise CliError(f"{what} {path}: folder {parent} does not exist; create it first")
     try:
-        if path.exists():
-            with open(path, "ab"):
-                pass
-        else:
-            with open(path, "xb"):
-                pass
-            path.unlink()
-    except OSError as e:
-        raise CliError(
-            f"{what} {path}: cannot be written ({e.strerror or e}); choose a writable location"
-        ) from None
+        outputs.check_path(path, force, what)
+    except outputs.OutputPathError as e:
+        raise CliError(str(e)) from None
 
 
 def write_json(path: Path, obj: object) -> None:
-    """Write JSON atomically: a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    """Write JSON: a regular file atomically (a reader never sees half a file), a FIFO or
+    device by writing into it, never replacing it; a failure is an `OutputError`."""
+    outputs.write_json(path, obj)
 
 
 def run_main(prog: str, main: Callable[[list[str] | None], int], argv: list[str] | None) -> int:

@@ -14,13 +14,14 @@ import sys
 from pathlib import Path
 
 from rig import cli
-from rig.analysis.trace import write_trace_csv
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
+from rig.hil.outputs import EXIT_WRITE_ERROR, OutputError, OutputPathError, check_paths
 from rig.hil.roles import PlantResult, RoleError, Stopper, run_firmware_role, run_plant_role
 from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
+_OUTPUTS = ("log", "trace", "metrics", "plot")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -74,8 +75,10 @@ def configure(args: argparse.Namespace) -> RunConfig:
         cfg = RunConfig.from_args(args)
     except ConfigError as e:
         raise cli.CliError(str(e)) from None
-    for opt in ("log", "trace", "metrics", "plot"):
-        cli.check_output(getattr(cfg, opt), cfg.force, f"--{opt}")
+    try:
+        check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS], cfg.force)
+    except OutputPathError as e:
+        raise cli.CliError(str(e)) from None
     try:
         check_dbc(load_dbc(cfg.dbc))
     except DbcError as e:
@@ -84,38 +87,49 @@ def configure(args: argparse.Namespace) -> RunConfig:
 
 
 def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
-    if cfg.trace and r.trace.ticks:
-        write_trace_csv(r.trace, cfg.trace)
-    if cfg.metrics:
-        cli.write_json(cfg.metrics, r.metrics)
-    if cfg.plot and r.trace.ticks:
+    # The trace, the log and the metrics were written as the run went (rig.hil.outputs).
+    if cfg.plot and r.trace is not None:
         from rig.analysis.plot import plot_run
 
         title = f"rig.run {cfg.mode} on {cfg.interface}"
-        plot_run({"q15 over CAN": r.trace}, cfg.plot, title=title)
+        try:
+            plot_run({"q15 over CAN": r.trace}, cfg.plot, title=title)
+        except OSError as e:
+            raise OutputError("--plot", cfg.plot, e) from None
     if not cfg.quiet:
         print_summary(r.metrics)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run; a failed output is one line and exit 3, after every other output is written."""
+    try:
+        return _main(argv)
+    except OutputError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return EXIT_WRITE_ERROR
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     cfg = configure(args)
     stopper = Stopper()
     stopper.install()
     try:
         if cfg.role == "firmware":
-            m = run_firmware_role(cfg, stopper, args.ready_fd)
+            m, write_error = run_firmware_role(cfg, stopper, args.ready_fd)
         else:
             result = run_plant_role(cfg, stopper)
     except RoleError as e:
         raise cli.CliError(str(e)) from None
     if cfg.role == "firmware":
-        if cfg.metrics:
-            cli.write_json(cfg.metrics, m)
         if not cfg.quiet:
             print_summary(m)
+        if write_error is not None:
+            raise write_error
         return stopper.exit_code or (0 if m["ended"] != "no plant" else 1)
     _report_plant(cfg, result)
+    if result.write_error is not None:
+        raise result.write_error
     if result.error:
         print(f"{PROG}: error: {result.error}", file=sys.stderr)
         return 1

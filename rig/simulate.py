@@ -15,16 +15,22 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.ranges import format_ranges, law_ranges
-from rig.analysis.trace import metrics, write_trace_csv
+from rig.analysis.trace import Trace, metrics
 from rig.cli import (
     CliError,
     Parser,
     add_param_args,
-    check_output,
     positive_float,
     run_main,
     smc_params_from_args,
     write_json,
+)
+from rig.hil.outputs import (
+    EXIT_WRITE_ERROR,
+    OutputError,
+    OutputPathError,
+    check_paths,
+    write_trace,
 )
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
@@ -102,9 +108,34 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Simulate; a failed output is one line and exit 3."""
+    try:
+        return _main(argv)
+    except OutputError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return EXIT_WRITE_ERROR
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    try:
+        check_paths([("--trace", args.trace), ("--metrics", args.metrics)], args.force)
+    except OutputPathError as e:
+        raise CliError(str(e)) from None
+
+
+def _write(args: argparse.Namespace, trace: Trace, m: dict[str, Any]) -> None:
+    if args.trace:
+        try:
+            write_trace(trace, args.trace)  # the rig's trace writer: the same bytes
+        except OutputPathError as e:
+            raise CliError(str(e)) from None
+    if args.metrics:
+        write_json(args.metrics, m)
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    check_output(args.trace, args.force, "--trace")
-    check_output(args.metrics, args.force, "--metrics")
+    _check_outputs(args)
     if args.batch < 0:
         raise CliError(f"--batch {args.batch}: must be >= 1")
     if args.batch:
@@ -113,10 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     run = run_q15 if args.controller == "q15" else run_f64
     trace = run(args.duration, smc)
     m = metrics(trace)
-    if args.trace:
-        write_trace_csv(trace, args.trace)
-    if args.metrics:
-        write_json(args.metrics, m)
+    _write(args, trace, m)
     if args.ranges:
         if trace.raw is None:
             raise CliError("--ranges instruments the q15 step; drop --controller f64")

@@ -4,11 +4,24 @@ Every loop (``rig.offline``, ``rig.hil``) produces a `Trace`; row n holds the
 state at t_{n+1} and the torque applied during the step from t_n.
 """
 
-__all__ = ["RAW_COLUMNS", "TRACE_COLUMNS", "Trace", "metrics", "write_trace_csv"]
+__all__ = [
+    "MEAN_COLUMNS",
+    "RAW_COLUMNS",
+    "TRACE_COLUMNS",
+    "RunningMetrics",
+    "Trace",
+    "csv_header",
+    "csv_row",
+    "metrics",
+    "write_trace_csv",
+    "write_trace_rows",
+]
 
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -90,15 +103,144 @@ def _fmt(v: float) -> str:
     return repr(float(v)) if math.isfinite(v) else str(v)
 
 
+def csv_header(raw: bool) -> str:
+    """The CSV's first line: TRACE_COLUMNS, plus RAW_COLUMNS for q15."""
+    return ",".join(TRACE_COLUMNS + (RAW_COLUMNS if raw else ())) + "\n"
+
+
+def csv_row(
+    n: int, dt: float, x: Sequence[float], u: Sequence[float], raw: Sequence[int] | None
+) -> str:
+    """Row n of the CSV (the state at t_{n+1}); one formatter for every writer, so a
+    trace streamed by the rig and one written whole by rig.simulate are the same bytes."""
+    row = [str(n), _fmt((n + 1) * dt)]
+    row += [_fmt(v) for v in x]
+    row += [_fmt(v) for v in u]
+    if raw is not None:
+        row += [str(v) for v in raw]
+    return ",".join(row) + "\n"
+
+
+def write_trace_rows(trace: Trace, f: TextIO) -> None:
+    """Write the whole trace, header first, onto an open text file."""
+    f.write(csv_header(trace.raw is not None))
+    for n in range(trace.ticks):
+        raw = trace.raw[n].tolist() if trace.raw is not None else None
+        f.write(csv_row(n, trace.dt, trace.x[n].tolist(), trace.u[n].tolist(), raw))
+
+
 def write_trace_csv(trace: Trace, path: Path) -> None:
     """Write the trace: TRACE_COLUMNS, plus RAW_COLUMNS for q15."""
-    header = list(TRACE_COLUMNS) + (list(RAW_COLUMNS) if trace.raw is not None else [])
     with open(path, "w", encoding="ascii", newline="") as f:
-        f.write(",".join(header) + "\n")
-        for n in range(trace.ticks):
-            row = [str(n), _fmt((n + 1) * trace.dt)]
-            row += [_fmt(v) for v in trace.x[n].tolist()]
-            row += [_fmt(v) for v in trace.u[n].tolist()]
-            if trace.raw is not None:
-                row += [str(v) for v in trace.raw[n].tolist()]
-            f.write(",".join(row) + "\n")
+        write_trace_rows(trace, f)
+
+
+# -- the same metrics, a row at a time ----------------------------------------------------
+
+# The columns `metrics` averages, as (name, index into the row's x + u, 10 values).
+MEAN_COLUMNS = (
+    ("theta1_mean", 0), ("theta2_mean", 4), ("u1_mean", 8), ("u2_mean", 9),
+    ("phi1_mean", 2), ("phi2_mean", 6),
+)  # fmt: skip
+_PW_BLOCK = 128  # numpy's PW_BLOCKSIZE: pairwise_sum adds blocks this long with 8 lanes
+
+
+def _pairwise_plan(n: int) -> Iterator[int]:
+    """numpy's pairwise summation tree of n values, in post-order: each leaf's length
+    (a block numpy sums in one go), then 0 for each sum of two subtrees.
+
+    numpy (``pairwise_sum`` in ``loops_utils.h``) splits a run longer than 128 values at
+    n2 = n // 2 rounded down to a multiple of 8; the generator holds one frame per
+    level, O(log n), so the tree of an hour's run costs nothing to walk.
+    """
+    if n <= _PW_BLOCK:
+        yield n
+        return
+    n2 = n // 2
+    n2 -= n2 % 8
+    yield from _pairwise_plan(n2)
+    yield from _pairwise_plan(n - n2)
+    yield 0
+
+
+class RunningMetrics:
+    """The metrics a rig run reports of its trace (`metrics`' finals, means and |phi|
+    max), fed a row at a time, in memory that does not grow with the run.
+
+    Finals and the maximum are exact. The means of a run that reaches ``planned`` rows
+    are bit-identical to `metrics` on the whole trace: numpy's ``mean`` sums by pairwise
+    summation, whose tree depends on the row count only, so the rows are summed along
+    that tree as they come (one block of at most 128 rows held, one partial sum per
+    level). Before then (a snapshot while the run goes, a run stopped by a signal or
+    an error) the mean adds up the partial sums so far: as accurate as pairwise
+    summation, but not numpy's tree for that count, so it can differ from
+    `metrics` on those rows in the last bits.
+
+    Parameters
+    ----------
+    planned : int
+        The rows the run will have if it completes.
+    """
+
+    def __init__(self, planned: int) -> None:
+        self.planned = planned
+        self.ticks = 0
+        self.last_x: Sequence[float] = ()
+        self.phi_abs_max = 0.0
+        self._plan = _pairwise_plan(planned) if planned > 0 else iter(())
+        self._leaf_len = next(self._plan, -1)
+        self._leaf: list[tuple[float, ...]] = []
+        self._partial: list[list[float]] = []  # one per open level of the tree
+
+    def add(self, x: Sequence[float], u: Sequence[float]) -> None:
+        """One trace row: the state (8 values) and the torque (2 values)."""
+        self.ticks += 1
+        self.last_x = x
+        p1, p2 = abs(x[2]), abs(x[6])
+        m = self.phi_abs_max
+        if not (p1 <= m and p2 <= m) and m == m:  # larger, or nan: np.max keeps a nan
+            self.phi_abs_max = math.nan if p1 != p1 or p2 != p2 else max(m, p1, p2)
+        self._leaf.append((x[0], x[4], u[0], u[1], x[2], x[6]))  # MEAN_COLUMNS' order
+        if len(self._leaf) == self._leaf_len:
+            self._close_leaf()
+
+    def _close_leaf(self) -> None:
+        self._partial.append(_column_sums(self._leaf))
+        self._leaf.clear()
+        while (nxt := next(self._plan, -1)) == 0:
+            right = self._partial.pop()
+            left = self._partial.pop()
+            self._partial.append([a + b for a, b in zip(left, right, strict=True)])
+        self._leaf_len = nxt
+
+    def means(self) -> dict[str, float]:
+        """The mean of each of MEAN_COLUMNS over the rows so far."""
+        if self.ticks == self.planned and len(self._partial) == 1 and not self._leaf:
+            sums = self._partial[0]
+        else:
+            parts = [*self._partial, _column_sums(self._leaf)] if self._leaf else self._partial
+            sums = [0.0] * len(MEAN_COLUMNS)
+            for part in reversed(parts):  # the smallest, latest partial sums first
+                sums = [a + b for a, b in zip(sums, part, strict=True)]
+        n = max(self.ticks, 1)
+        return {name: s / n for (name, _), s in zip(MEAN_COLUMNS, sums, strict=True)}
+
+    def values(self) -> dict[str, float]:
+        """`metrics`' finals, means and |phi| max (the rig's TRACE_KEYS); {} before a row."""
+        if not self.ticks:
+            return {}
+        x = self.last_x
+        return {
+            "theta1_final": x[0],
+            "theta2_final": x[4],
+            "theta1_dot_final": x[1],
+            "theta2_dot_final": x[5],
+            "phi_abs_max": self.phi_abs_max,
+            **self.means(),
+        }
+
+
+def _column_sums(rows: list[tuple[float, ...]]) -> list[float]:
+    """numpy's own sum of each column of a block of <= 128 rows (its 8-lane leaf)."""
+    block = np.array(rows, dtype=float)
+    return [float(np.add.reduce(block[:, j])) for j in range(block.shape[1])]

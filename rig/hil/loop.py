@@ -26,6 +26,7 @@ __all__ = [
     "Clock",
     "Port",
     "Recorder",
+    "RowSink",
     "Schedule",
     "TickClock",
     "TxMessage",
@@ -45,16 +46,16 @@ import ctypes
 import gc
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
 import can
-import numpy as np
 
 from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import control_valid
+from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.plant_node import PlantNode
 from rig.plant.physics import DT
 
@@ -200,6 +201,15 @@ class Port:
             self.logger.on_message_received(msg)
         return msg
 
+    def drain(self) -> int:
+        """Receive (count and log) every frame already waiting, feeding no node: at the
+        end of a run the log then holds the last frames the other side sent. Returns how
+        many."""
+        n = 0
+        while self.recv(0) is not None:
+            n += 1
+        return n
+
 
 class Schedule:
     """Absolute 1 kHz deadlines on ``perf_counter_ns``.
@@ -230,7 +240,8 @@ class Schedule:
         self.period = period_ns
         self.spin_ns = spin_ns
         self.catch_up = catch_up
-        self.lateness: list[int] = []
+        # ns late each deadline woke, in 1 us bins: bounded however long the run
+        self.lateness = UsHistogram(over_ns=DEADLINE_MISS_NS)
         self.overruns = 0  # deadlines that had passed a full period before the tick began
         self.skipped = 0  # deadlines dropped (catch_up=False)
 
@@ -249,36 +260,52 @@ class Schedule:
         while now < self.due and not stop.is_set():
             now = time.perf_counter_ns()  # the last spin_ns: poll, the CPU stays awake
         late = now - self.due
-        self.lateness.append(late)
+        self.lateness.add_ns(late)
         self.due += self.period
         return late
 
     def stats(self) -> dict[str, float | int]:
-        lat = np.asarray(self.lateness, dtype=float) / 1000.0
-        if lat.size == 0:
-            lat = np.zeros(1)
+        lat = self.lateness
         return {
-            "lateness_us_p50": float(np.percentile(lat, 50)),
-            "lateness_us_p99": float(np.percentile(lat, 99)),
-            "lateness_us_max": float(lat.max()),
-            "deadline_misses": int((lat > DEADLINE_MISS_NS / 1000.0).sum()),
+            "lateness_us_p50": lat.percentile_us(50),
+            "lateness_us_p99": lat.percentile_us(99),
+            "lateness_us_max": lat.max_us,
+            "deadline_misses": lat.over,
             "overruns": self.overruns,
             "skipped_ticks": self.skipped,
         }
 
 
-class Recorder:
-    """Per-tick trace rows of the plant, in rig.analysis.trace.Trace's layout."""
+class RowSink(Protocol):
+    """Takes each trace row as the run makes it (rig.hil.outputs: the CSV, the metrics)."""
 
-    def __init__(self) -> None:
+    def row(self, x: Sequence[float], raw: Sequence[int]) -> None: ...
+
+
+class Recorder:
+    """Per-tick trace rows of the plant, in rig.analysis.trace.Trace's layout.
+
+    Each row goes to every sink as it is made; ``keep`` also holds them all in
+    ``x`` and ``raw`` (the memory then grows with the run: tests, ``--plot``).
+    """
+
+    def __init__(self, *sinks: RowSink, keep: bool = True) -> None:
+        self.sinks = sinks
+        self.keep = keep
+        self.ticks = 0
         self.x: list[tuple[float, ...]] = []
         self.raw: list[tuple[int, ...]] = []
-        self.latency_s: list[float] = []
+        self.latency = UsHistogram()  # sensor frames out -> torque in, 1 us bins
         self.sent_s: dict[int, float] = {}  # time.time() each tick's sensor frames went out
 
     def row(self, plant: PlantNode, x: tuple[float, ...], sensed: tuple[int, ...]) -> None:
-        self.x.append(x)
-        self.raw.append((*sensed, *plant.applied))
+        raw = (*sensed, *plant.applied)
+        self.ticks += 1
+        if self.keep:
+            self.x.append(x)
+            self.raw.append(raw)
+        for sink in self.sinks:
+            sink.row(x, raw)
 
 
 def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
@@ -288,7 +315,7 @@ def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
         if sent is not None:
             # The bus's receive timestamp (the kernel's, on SocketCAN): when the answer
             # arrived, not when the plant's next deadline got round to reading it.
-            rec.latency_s.append(msg.timestamp - sent)
+            rec.latency.add_s(msg.timestamp - sent)
     return r
 
 
@@ -444,7 +471,7 @@ def realtime_plant(
     stop: threading.Event,
     rec: Recorder,
     sched: Schedule,
-    cpu_ns: list[int],
+    cpu_ns: Tally,
 ) -> int:
     """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
     tick with the latest valid torque and publishes the new state's sensors."""
@@ -465,7 +492,7 @@ def realtime_firmware(
     n_ticks: int | None,
     stop: threading.Event,
     sched: Schedule,
-    cpu_ns: list[int],
+    cpu_ns: Tally,
     idle_ticks: int | None = None,
 ) -> str:
     """The firmware on its own 1 kHz schedule: drain the bus, tick, send the torque.
@@ -503,8 +530,8 @@ def realtime_both(
     rec: Recorder,
     psched: Schedule,
     fsched: Schedule,
-    cpu_plant: list[int],
-    cpu_fw: list[int],
+    cpu_plant: Tally,
+    cpu_fw: Tally,
 ) -> int:
     """Both nodes in this process, each on its own schedule, served by one thread.
 
@@ -586,8 +613,7 @@ def _os_error(e: OSError, interface: str, channel: str | None) -> BusOpenError:
         )
     if e.errno == 1 or e.errno == 13:  # EPERM, EACCES
         return BusOpenError(
-            f"{channel}: permission denied opening the CAN socket; run as root or grant "
-            "CAP_NET_RAW"
+            f"{channel}: permission denied opening the CAN socket; run as root or grant CAP_NET_RAW"
         )
     return BusOpenError(f"{interface} {channel}: {e.strerror or e}")
 

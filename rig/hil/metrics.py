@@ -24,18 +24,12 @@ from firmware_model import codec
 from firmware_model.formats import U_LSB_NM
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
-from rig.analysis.trace import Trace, metrics
+from rig.analysis.trace import RunningMetrics, Trace
 from rig.hil.config import RunConfig
+from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.loop import Port, Recorder, Schedule
 from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.plant.physics import DT
-
-
-def _percentiles(seconds: list[float]) -> tuple[float, float]:
-    if not seconds:
-        return 0.0, 0.0
-    a = np.asarray(seconds, dtype=float) * 1e6
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
 def firmware_metrics(fw: FirmwareNode) -> dict[str, Any]:
@@ -91,6 +85,7 @@ def outage_windows(
 
 
 def trace_of(rec: Recorder) -> Trace:
+    """The rows a ``Recorder(keep=True)`` held, as a Trace (for --plot)."""
     n = len(rec.x)
     raw = np.array(rec.raw, dtype=np.int64).reshape(n, 8)
     return Trace(
@@ -130,23 +125,23 @@ def plant_metrics(
     cfg: RunConfig,
     plant: PlantNode,
     rec: Recorder,
-    trace: Trace,
+    stats: RunningMetrics,
     dbc_load_percent: float,
     pport: Port,
     fport: Port | None,
     fw: FirmwareNode | None,
     psched: Schedule | None,
     fsched: Schedule | None,
-    cpu_plant: list[int],
-    cpu_fw: list[int],
+    cpu_plant: Tally,
+    cpu_fw: Tally,
     wall: float,
     missing: int,
     interface: str,
     channel: str | None,
 ) -> dict[str, Any]:
-    ticks = len(rec.x)
+    ticks = rec.ticks
     sim_s = ticks * DT
-    lat50, lat99 = _percentiles(rec.latency_s)
+    lat50, lat99 = rec.latency.percentile_us(50), rec.latency.percentile_us(99)
     m: dict[str, Any] = {
         "mode": cfg.mode,
         "role": cfg.role,
@@ -182,27 +177,25 @@ def plant_metrics(
         rej = fw.rejects()
         m["e2e_errors"] += rej["bad_crc"] + rej["stale_counter"]
         m["lost_frames"] += fw.fw.lost_frames
-    lat = []
-    for s in (psched, fsched):
-        if s is not None:
-            st = s.stats()
-            m["deadline_misses"] += st["deadline_misses"]
-            m["overruns"] += st["overruns"]
-            lat += s.lateness
-    if lat:
-        a = np.asarray(lat, dtype=float) / 1000.0
-        m["lateness_us_p50"] = float(np.percentile(a, 50))
-        m["lateness_us_p99"] = float(np.percentile(a, 99))
-        m["lateness_us_max"] = float(a.max())
+    scheds = [s for s in (psched, fsched) if s is not None]
+    for s in scheds:
+        st = s.stats()
+        m["deadline_misses"] += st["deadline_misses"]
+        m["overruns"] += st["overruns"]
+    lat = UsHistogram.merged(s.lateness for s in scheds)
+    if lat.count:
+        m["lateness_us_p50"] = lat.percentile_us(50)
+        m["lateness_us_p99"] = lat.percentile_us(99)
+        m["lateness_us_max"] = lat.max_us
     if psched is not None:
         m["plant_schedule"] = psched.stats()
-        m["cpu_us_per_tick_plant"] = float(np.mean(cpu_plant)) / 1000 if cpu_plant else 0.0
+        m["cpu_us_per_tick_plant"] = cpu_plant.mean() / 1000
     if fsched is not None:
         m["firmware_schedule"] = fsched.stats()
-        m["cpu_us_per_tick_firmware"] = float(np.mean(cpu_fw)) / 1000 if cpu_fw else 0.0
-    if ticks:
-        tm = metrics(trace)
-        for k in TRACE_KEYS:
+        m["cpu_us_per_tick_firmware"] = cpu_fw.mean() / 1000
+    tm = stats.values()
+    for k in TRACE_KEYS:
+        if k in tm:
             m[k] = tm[k]
     return m
 

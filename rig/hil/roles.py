@@ -37,6 +37,7 @@ from firmware_model.supervisor import FwConfig
 from rig.analysis.trace import Trace
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
+from rig.hil.histogram import Tally
 from rig.hil.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
@@ -65,6 +66,7 @@ from rig.hil.metrics import (
     schedule_cost,
     trace_of,
 )
+from rig.hil.outputs import OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
@@ -135,13 +137,14 @@ class _Buses:
             b.shutdown()
 
 
-def open_logger(path: Path | None) -> can.Listener | None:
-    if path is None:
-        return None
+def _open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
+    """Create the output files once the run can start (its bus is up): a refused run
+    creates or truncates nothing."""
     try:
-        return can.Logger(str(path))
-    except (OSError, ValueError) as e:
-        raise RoleError(f"--log {path}: {e}") from None
+        outs.open()
+    except OutputPathError as e:
+        raise RoleError(str(e)) from None
+    outs.begin(first)
 
 
 def _fw_config(cfg: RunConfig) -> FwConfig:
@@ -175,7 +178,7 @@ def _wait_start(port: Port, fw: FirmwareNode, stop: threading.Event, timeout: fl
 
 
 def _firmware_loops(
-    cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, cpu: list[int]
+    cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, cpu: Tally
 ) -> tuple[str, Schedule | None]:
     if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6):
         return ("interrupted" if stopper.event.is_set() else "no plant"), None
@@ -200,7 +203,7 @@ def _firmware_run(
         os.close(ready_fd)
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    cpu: list[int] = []
+    cpu = Tally()
     ended, sched = _firmware_loops(cfg, port, fw, stopper, cpu)
     wall = time.perf_counter() - t0
     m: dict[str, Any] = {
@@ -214,28 +217,37 @@ def _firmware_run(
     }
     if sched is not None:
         m["firmware_schedule"] = sched.stats()
-        m["cpu_us_per_tick_firmware"] = sum(cpu) / len(cpu) / 1000 if cpu else 0.0
+        m["cpu_us_per_tick_firmware"] = cpu.mean() / 1000
         m.update(schedule_cost(cfg, time.process_time() - cpu0, wall))
     return m
 
 
-def run_firmware_role(cfg: RunConfig, stopper: Stopper, ready_fd: int | None) -> dict[str, Any]:
-    """The firmware model alone on the bus, against a plant elsewhere. Returns its metrics."""
+def run_firmware_role(
+    cfg: RunConfig, stopper: Stopper, ready_fd: int | None
+) -> tuple[dict[str, Any], OutputError | None]:
+    """The firmware model alone on the bus, against a plant elsewhere.
+
+    Returns its metrics (already written to --metrics) and the output that failed, if any.
+    """
     fw = FirmwareNode(smc_init_q15(cfg.smc), _fw_config(cfg))
     buses = _Buses(cfg, WallClock())
-    logger = open_logger(cfg.log)
+    outs = Outputs(cfg.log, None, cfg.metrics)
+    m: dict[str, Any] = {"role": "firmware", "ended": "error"}
     try:
-        port = buses.port(cfg.fault_stream, logger)
+        port = buses.port(cfg.fault_stream, None)
+        _open_outputs(outs, {"role": "firmware"})
+        port.logger = outs.log
         m = _firmware_run(cfg, port, fw, stopper, ready_fd)
         m["stop_latency_ms"] = stopper.stop_ms()
+    except OutputError:
+        pass  # in outs.errors; the metrics say so
     finally:
         buses.shutdown()
-        if logger is not None:
-            logger.stop()
+        outs.close_log()
     m["interrupted"] = bool(stopper.signum)
     if buses.spec is not None:
         m["faults"] = fault_report(buses.spec, buses.faulty, {})
-    return m
+    return m, outs.finish(m)
 
 
 # -- the plant role (and both) ---------------------------------------------------------------
@@ -243,11 +255,13 @@ def run_firmware_role(cfg: RunConfig, stopper: Stopper, ready_fd: int | None) ->
 
 @dataclass
 class PlantResult:
-    """What a plant run produced: its metrics, its trace and the error that ended it."""
+    """What a plant run produced: its metrics (already written to --metrics), its trace
+    (held only for --plot), the error that ended it and the output that failed."""
 
     metrics: dict[str, Any]
-    trace: Trace
+    trace: Trace | None
     error: str | None = None
+    write_error: OutputError | None = None
 
 
 @dataclass
@@ -259,17 +273,19 @@ class _PlantRun:
     plant: PlantNode
     buses: _Buses
     pport: Port
-    logger: can.Listener | None
-    rec: Recorder = field(default_factory=Recorder)
+    outs: Outputs
+    rec: Recorder
     fw: FirmwareNode | None = None
     fport: Port | None = None
     child: subprocess.Popen[bytes] | None = None
     child_metrics: Path | None = None
     psched: Schedule | None = None
     fsched: Schedule | None = None
-    cpu_plant: list[int] = field(default_factory=list)
-    cpu_fw: list[int] = field(default_factory=list)
+    cpu_plant: Tally = field(default_factory=Tally)
+    cpu_fw: Tally = field(default_factory=Tally)
     missing: int = 0
+    t0: float = 0.0  # perf_counter() at the start
+    dbc_load: float = 0.0  # the DBC's bus load at --bitrate, %
 
     @property
     def n_ticks(self) -> int:
@@ -350,6 +366,9 @@ def _realtime(run: _PlantRun) -> None:
 
 def _loops(run: _PlantRun, status: StatusLine) -> None:
     _start_firmware(run)
+    _open_outputs(run.outs, _snapshot(run))
+    run.pport.logger = run.outs.log
+    run.outs.snapshot = lambda: _snapshot(run)
     status.start()
     if run.cfg.role != "plant" and run.fw is None:
         time.sleep(0.05)  # the child's socket is bound; give it a moment to poll
@@ -370,9 +389,10 @@ def _close(run: _PlantRun) -> None:
             run.child.wait(10)
         except subprocess.TimeoutExpired:
             run.child.kill()
+    with contextlib.suppress(can.CanError, OutputError):
+        run.pport.drain()  # the firmware's last frames: sent, so they belong in the log
     run.buses.shutdown()
-    if run.logger is not None:
-        run.logger.stop()
+    run.outs.close_log()
 
 
 def _child_results(run: _PlantRun, m: dict[str, Any]) -> None:
@@ -403,16 +423,19 @@ def _fault_results(run: _PlantRun, m: dict[str, Any]) -> None:
                 m["faults"][kind]["injected_e2e"] += v["injected_e2e"]
 
 
-def _results(run: _PlantRun, wall: float, cpu_s: float) -> tuple[dict[str, Any], Trace]:
+def _snapshot(run: _PlantRun) -> dict[str, Any]:
+    """The metrics so far, while the run goes (rewritten every FLUSH_TICKS ticks)."""
+    return _plant_metrics(run, time.perf_counter() - run.t0)
+
+
+def _plant_metrics(run: _PlantRun, wall: float) -> dict[str, Any]:
     cfg = run.cfg
-    trace = trace_of(run.rec)
-    load = bus_load(load_dbc(cfg.dbc), cfg.bitrate)["total_percent"]
-    m = plant_metrics(
+    return plant_metrics(
         cfg,
         run.plant,
         run.rec,
-        trace,
-        load,
+        run.outs.stats,
+        run.dbc_load,
         run.pport,
         run.fport,
         run.fw,
@@ -425,11 +448,15 @@ def _results(run: _PlantRun, wall: float, cpu_s: float) -> tuple[dict[str, Any],
         cfg.interface,
         cfg.channel,
     )
-    if cfg.mode == "realtime":
-        m.update(schedule_cost(cfg, cpu_s, wall))
+
+
+def _results(run: _PlantRun, wall: float, cpu_s: float) -> dict[str, Any]:
+    m = _plant_metrics(run, wall)
+    if run.cfg.mode == "realtime":
+        m.update(schedule_cost(run.cfg, cpu_s, wall))
     _child_results(run, m)
     _fault_results(run, m)
-    return m, trace
+    return m
 
 
 def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
@@ -438,24 +465,31 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     pbus = buses.open()
-    logger = open_logger(cfg.log)
-    pport = Port(pbus, logger, cfg.channel or VIRTUAL_CHANNEL)
-    run = _PlantRun(cfg, stopper, plant, buses, pport, logger)
+    pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL)
+    n_ticks = round(cfg.duration / DT)
+    outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
+    rec = Recorder(outs, keep=cfg.plot is not None)  # --plot holds the whole trace
+    run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
+    run.dbc_load = bus_load(load_dbc(cfg.dbc), cfg.bitrate)["total_percent"]
     status = StatusLine(enabled=not cfg.quiet, plant=plant, port=pport, bitrate=cfg.bitrate)
-    t0 = time.perf_counter()
+    run.t0 = time.perf_counter()
     cpu0 = time.process_time()
     error: str | None = None
     try:
         _loops(run, status)
     except can.CanError as e:
         error = f"bus error during the run: {e}"
+    except OutputError:
+        pass  # in outs.errors: the run stops, the other outputs are finished
     finally:
         stop_ms = stopper.stop_ms()
         status.stop()
         _close(run)
-    m, trace = _results(run, time.perf_counter() - t0, time.process_time() - cpu0)
+    m = _results(run, time.perf_counter() - run.t0, time.process_time() - cpu0)
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms
     if error:
         m["error"] = error
-    return PlantResult(m, trace, error)
+    write_error = outs.finish(m)
+    trace = trace_of(rec) if rec.keep and rec.ticks else None
+    return PlantResult(m, trace, error, write_error)

@@ -1,0 +1,584 @@
+"""A run's output files, written as the run goes: the trace CSV, the CAN log, the metrics.
+
+Three steps, so that a refused run leaves every path as it found it:
+
+1. `check_paths` (at start-up, no side effects): no two outputs on one file, no
+   directory, an existing regular file only with ``--force``, a FIFO or character
+   device (``/dev/stdout``) is written into, never replaced.
+2. `Outputs.open` (once the bus is up): create the new files, open the existing
+   ones without truncating; if any fails, remove what this run created.
+3. `Outputs.begin`: truncate, write the headers; then every `FLUSH_TICKS` rows the
+   trace and the log are flushed and the metrics JSON rewritten (atomically, for a
+   regular file) with ``"complete": false``; the last write says ``true``.
+
+A write that fails (ENOSPC, EIO) is an `OutputError` naming the option, the file
+and the cause: the run stops, the other outputs are still closed and the metrics
+say ``"error"``; the entry points exit `EXIT_WRITE_ERROR`.
+"""
+
+__all__ = [
+    "EXIT_WRITE_ERROR",
+    "FLUSH_TICKS",
+    "LogSink",
+    "OutputError",
+    "OutputPathError",
+    "Outputs",
+    "TraceSink",
+    "check_path",
+    "check_paths",
+    "write_json",
+    "write_trace",
+]
+
+import contextlib
+import json
+import os
+import stat
+import tempfile
+import threading
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import IO, Any, TypeVar, cast
+
+import can
+from can.io.generic import BinaryIOMessageWriter, MessageWriter
+
+from firmware_model.formats import U_LSB_NM
+from rig.analysis.trace import RunningMetrics, Trace, csv_header, csv_row
+
+FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ticks (100 ms)
+FLUSH_FRAMES = 300  # a log without a trace to pace it (the firmware role): 3 frames a tick
+EXIT_WRITE_ERROR = 3  # the run could not complete: an output could not be written
+_T = TypeVar("_T")
+
+
+class OutputPathError(ValueError):
+    """A path that cannot be an output (bad input: exit 2); nothing was created."""
+
+
+class OutputError(Exception):
+    """Writing an output failed during the run (exit 3).
+
+    Attributes
+    ----------
+    option : str
+        The option that named the file (``--trace``).
+    path : Path
+    """
+
+    def __init__(self, option: str, path: Path, err: OSError) -> None:
+        self.option = option
+        self.path = path
+        super().__init__(f"{option} {path}: write failed: {err.strerror or err}")
+
+
+# -- 1. checks ------------------------------------------------------------------------------
+
+
+def _kind(mode: int) -> str | None:
+    """What an existing path is, if it is not something an output may be written into."""
+    if stat.S_ISDIR(mode):
+        return "is a directory; give a file name"
+    if stat.S_ISREG(mode) or stat.S_ISFIFO(mode) or stat.S_ISCHR(mode):
+        return None
+    return "is neither a file, a FIFO nor a character device; give a file name"
+
+
+def check_path(path: Path, force: bool, option: str) -> None:
+    """Refuse an output path that exists (a regular file, without --force), is a
+    directory, or cannot be created. Touches nothing: root passes every permission
+    check, so what cannot be created (in /proc) is found by `Outputs.open`."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as e:
+        raise OutputPathError(f"{option} {path}: {e.strerror or e}") from None
+    if st is not None:
+        why = _kind(st.st_mode)
+        if why is not None:
+            raise OutputPathError(f"{option} {path}: {why}")
+        if stat.S_ISREG(st.st_mode) and not force:
+            raise OutputPathError(
+                f"{option} {path}: already exists; choose another name or pass --force"
+            )
+        if not os.access(path, os.W_OK):
+            raise OutputPathError(f"{option} {path}: cannot be written (permission denied)")
+        return
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OutputPathError(f"{option} {path}: folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputPathError(
+            f"{option} {path}: cannot be written (permission denied); choose a writable location"
+        )
+    if os.statvfs(parent).f_flag & os.ST_RDONLY:
+        raise OutputPathError(
+            f"{option} {path}: cannot be written (read-only file system); "
+            "choose a writable location"
+        )
+
+
+def _identity(path: Path) -> tuple[int, int] | str:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return os.path.realpath(path)
+    return st.st_dev, st.st_ino
+
+
+def check_paths(outputs: Sequence[tuple[str, Path | None]], force: bool) -> None:
+    """`check_path` each (option, path) given, and refuse two options naming one file."""
+    seen: dict[tuple[int, int] | str, str] = {}
+    for option, path in outputs:
+        if path is None:
+            continue
+        check_path(path, force, option)
+        key = _identity(path)
+        if key in seen:
+            raise OutputPathError(
+                f"{seen[key]} and {option} both name {path}; give each output its own file"
+            )
+        seen[key] = option
+
+
+# -- 2. open without truncating ----------------------------------------------------------
+
+
+class _File:
+    """One output path, opened (or created) but not yet truncated."""
+
+    def __init__(self, option: str, path: Path) -> None:
+        self.option = option
+        self.path = path
+        self.fd = -1
+        self.created = False
+        self.regular = True
+
+    def open(self) -> None:
+        flags = os.O_WRONLY | os.O_CLOEXEC
+        try:
+            try:
+                self.fd = os.open(self.path, flags | os.O_CREAT | os.O_EXCL, 0o666)
+                self.created = True
+            except FileExistsError:
+                self.fd = os.open(self.path, flags)  # a FIFO blocks here for its reader
+            self.regular = stat.S_ISREG(os.fstat(self.fd).st_mode)
+        except OSError as e:
+            raise OutputPathError(
+                f"{self.option} {self.path}: cannot be written ({e.strerror or e}); "
+                "choose a writable location"
+            ) from None
+
+    def discard(self) -> None:
+        """Undo `open`: close, and remove the file if this run created it."""
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+        if self.created:
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+
+    def begin(self) -> None:
+        if self.regular and not self.created:
+            os.ftruncate(self.fd, 0)
+
+    def error(self, e: OSError) -> OutputError:
+        return OutputError(self.option, self.path, e)
+
+
+# -- 3. the writers ----------------------------------------------------------------------
+
+
+def _log_writer_class(path: Path) -> type[MessageWriter]:
+    cls = can.io.MESSAGE_WRITERS.get(path.suffix.lower())
+    if cls is None or (cls is can.MF4Writer and getattr(can.io.mf4, "asammdf", None) is None):
+        raise OutputPathError(
+            f"--log {path}: python-can cannot write {path.suffix!r} here "
+            "(.mf4 needs asammdf); use .asc .blf .log or .csv"
+        )
+    return cls
+
+
+class LogSink(can.Listener):
+    """A python-can writer (chosen by the log's suffix) on an opened file, flushed every
+    `FLUSH_FRAMES` frames and whenever `flush` is called; a write error is an
+    `OutputError`, after which the log takes no more frames.
+
+    ``.asc``, ``.log``, ``.csv`` and ``.trc`` are text: a flush puts every line on the
+    file. ``.blf`` keeps frames in a compressed container; a flush closes the
+    container (python-can's ``BLFWriter._flush``) and writes it, so the file holds
+    every flushed frame, though its header's counts are only written by `stop`
+    (python-can's reader does not need them).
+    """
+
+    def __init__(self, file: _File) -> None:
+        self.file = file
+        self.failed = False
+        self._frames = 0
+        cls = _log_writer_class(file.path)
+        io: IO[Any]
+        if issubclass(cls, BinaryIOMessageWriter):
+            io = os.fdopen(file.fd, "wb")
+        else:
+            io = os.fdopen(file.fd, "w", encoding="utf-8")
+        file.fd = -1  # the file object owns it now
+        self.io = io
+        # Every file writer takes an open file as well as a path (python-can's docs).
+        self.writer = cast(Callable[[IO[Any]], MessageWriter], cls)(io)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.failed:
+            return
+        try:
+            self.writer.on_message_received(msg)
+            self._frames += 1
+            if self._frames % FLUSH_FRAMES == 0:
+                self._flush()
+        except OSError as e:
+            self.failed = True
+            raise self.file.error(e) from None
+
+    def _flush(self) -> None:
+        container = getattr(self.writer, "_flush", None)  # BLF: close the open container
+        if callable(container):
+            container()
+        self.io.flush()
+
+    def flush(self) -> None:
+        if self.failed:
+            return
+        try:
+            self._flush()
+        except OSError as e:
+            self.failed = True
+            raise self.file.error(e) from None
+
+    def stop(self) -> None:
+        """Finish the file (BLF: its header); after a failure, only close it."""
+        if self.failed:
+            with contextlib.suppress(OSError, ValueError):
+                self.io.close()
+            return
+        try:
+            self.writer.stop()
+        except OSError as e:
+            self.failed = True
+            with contextlib.suppress(OSError, ValueError):
+                self.io.close()
+            raise self.file.error(e) from None
+
+
+class TraceSink:
+    """The trace CSV, a row at a time, in the bytes of `rig.analysis.trace.write_trace_csv`."""
+
+    def __init__(self, file: _File, dt: float, raw: bool = True) -> None:
+        self.file = file
+        self.dt = dt
+        self.raw = raw
+        self.ticks = 0
+        self.failed = False
+        self.io = os.fdopen(file.fd, "w", encoding="ascii", newline="")
+        file.fd = -1
+
+    def _do(self, fn: Callable[[], object]) -> None:
+        if self.failed:
+            return
+        try:
+            fn()
+        except OSError as e:
+            self.failed = True
+            raise self.file.error(e) from None
+
+    def header(self) -> None:
+        self._do(lambda: self.io.write(csv_header(self.raw)))
+
+    def write(self, x: Sequence[float], u: Sequence[float], raw: Sequence[int] | None) -> None:
+        if self.failed:
+            return
+        n = self.ticks
+        self.ticks += 1
+        self._do(lambda: self.io.write(csv_row(n, self.dt, x, u, raw)))
+
+    def flush(self) -> None:
+        self._do(self.io.flush)
+
+    def close(self) -> None:
+        if self.failed:
+            with contextlib.suppress(OSError, ValueError):
+                self.io.close()
+            return
+        self._do(self.io.close)
+
+
+def write_trace(trace: Trace, path: Path, option: str = "--trace") -> None:
+    """A whole trace (rig.simulate) through `TraceSink`: the rig's bytes, its errors."""
+    f = _File(option, path)
+    f.open()
+    try:
+        f.begin()
+    except OSError as e:
+        f.discard()
+        raise f.error(e) from None
+    sink = TraceSink(f, trace.dt, raw=trace.raw is not None)
+    try:
+        sink.header()
+        for n in range(trace.ticks):
+            raw = trace.raw[n].tolist() if trace.raw is not None else None
+            sink.write(trace.x[n].tolist(), trace.u[n].tolist(), raw)
+    finally:
+        sink.close()
+
+
+def _dumps(obj: object) -> str:
+    return json.dumps(obj, indent=2, sort_keys=True) + "\n"
+
+
+def _replace_atomically(path: Path, text: str) -> None:
+    """Write beside ``path`` and rename over it: a reader never sees half a file."""
+    target = Path(os.path.realpath(path))  # a symlink's target, not the link, is replaced
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: Path, obj: object, option: str = "--metrics") -> None:
+    """Write JSON: a regular file (or a new one) atomically, anything else (a FIFO,
+    /dev/stdout) by writing into it. A failure is an `OutputError`."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as e:
+        raise OutputError(option, path, e) from None
+    try:
+        if st is None or stat.S_ISREG(st.st_mode):
+            _replace_atomically(path, _dumps(obj))
+        else:
+            with open(path, "w", encoding="utf-8") as f:
+                f.write(_dumps(obj))
+    except OSError as e:
+        raise OutputError(option, path, e) from None
+
+
+class _MetricsFile:
+    """The metrics JSON: rewritten atomically while the run goes (a regular file), or
+    written into once at the end (a FIFO or device: one document, not many).
+
+    A rename over a file can wait for the disk (ext4 flushes the new data first:
+    ~10 ms here), so the rewrites while the run goes are a thread's: the loop hands
+    over the text and goes on; a newer text replaces one not yet written. The first
+    and the final writes are made in the caller's thread.
+    """
+
+    def __init__(self, file: _File) -> None:
+        self.file = file
+        self.failed = False
+        self._cond = threading.Condition()
+        self._pending: str | None = None
+        self._error: OSError | None = None
+        self._stop = False
+        self._thread: threading.Thread | None = None
+
+    def write(self, obj: dict[str, Any], final: bool, wait: bool = True) -> None:
+        """Write ``obj``: now (``wait``, or ``final``), or soon, by the writer thread."""
+        if self.failed or not (final or self.file.regular):
+            return
+        text = _dumps(obj)
+        if not wait and not final:
+            self._hand_over(text)
+            return
+        self._join()
+        self._check()
+        try:
+            if self.file.regular:
+                _replace_atomically(self.file.path, text)
+            else:
+                os.write(self.file.fd, text.encode())
+        except OSError as e:
+            self.failed = True
+            raise self.file.error(e) from None
+
+    def _hand_over(self, text: str) -> None:
+        self._check()
+        with self._cond:
+            self._pending = text
+            self._cond.notify()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="metrics", daemon=True)
+            self._thread.start()
+
+    def _check(self) -> None:
+        if self._error is not None:
+            self.failed = True
+            raise self.file.error(self._error)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait()
+                text, self._pending = self._pending, None
+            if text is None:
+                return
+            try:
+                _replace_atomically(self.file.path, text)
+            except OSError as e:
+                self._error = e
+                return
+
+    def _join(self) -> None:
+        if self._thread is not None:
+            with self._cond:
+                self._stop = True
+                self._cond.notify()
+            self._thread.join()
+            self._thread = None
+            self._stop = False
+
+    def close(self) -> None:
+        self._join()
+        if self.file.fd >= 0:
+            os.close(self.file.fd)
+            self.file.fd = -1
+
+
+class Outputs:
+    """The plant's or the firmware's outputs for one run, and the trace's running metrics.
+
+    `row` is a `rig.hil.loop.RowSink`: each trace row goes to the CSV and the running
+    metrics; every `FLUSH_TICKS` rows the trace and the log are flushed and the
+    metrics rewritten from ``snapshot``. A failing output raises `OutputError` once
+    (the run stops) and is written no more; `errors` keeps what failed.
+
+    Parameters
+    ----------
+    log, trace, metrics : Path or None
+        The files (``--log``, ``--trace``, ``--metrics``).
+    planned_ticks : int
+        The rows a complete run has (the running means are numpy's exactly then).
+    dt : float
+        Tick, s.
+    """
+
+    def __init__(
+        self,
+        log: Path | None,
+        trace: Path | None,
+        metrics: Path | None,
+        planned_ticks: int = 0,
+        dt: float = 1e-3,
+    ) -> None:
+        self._files = {
+            opt: _File(opt, p)
+            for opt, p in (("--log", log), ("--trace", trace), ("--metrics", metrics))
+            if p is not None
+        }
+        self.dt = dt
+        self.stats = RunningMetrics(planned_ticks)
+        self.log: LogSink | None = None
+        self.trace: TraceSink | None = None
+        self.metrics: _MetricsFile | None = None
+        self.snapshot: Callable[[], dict[str, Any]] | None = None
+        self.errors: list[OutputError] = []
+
+    def open(self) -> None:
+        """Create or open every file, truncating and writing nothing; on a failure
+        remove what this call created and raise `OutputPathError`."""
+        if "--log" in self._files:
+            _log_writer_class(self._files["--log"].path)
+        try:
+            for f in self._files.values():
+                f.open()
+        except BaseException:
+            for f in self._files.values():
+                f.discard()
+            raise
+        m = self._files.get("--metrics")
+        if m is not None and m.regular:
+            os.close(m.fd)  # rewritten by rename; the descriptor was only the check
+            m.fd = -1
+
+    def begin(self, first: dict[str, Any]) -> None:
+        """Truncate what existed, start the writers (the log's and trace's headers) and
+        write a first metrics file."""
+        for opt in ("--log", "--trace"):
+            f = self._files.get(opt)
+            if f is not None:
+                self._guard(f, f.begin)
+        if "--log" in self._files:
+            f = self._files["--log"]
+            self.log = self._guard(f, lambda: LogSink(f))
+        if "--trace" in self._files:
+            self.trace = TraceSink(self._files["--trace"], self.dt)
+            self._guard(self.trace.file, self.trace.header)
+        if "--metrics" in self._files:
+            self.metrics = _MetricsFile(self._files["--metrics"])
+        self.write_metrics({**first, "complete": False}, final=False)
+
+    def _guard(self, f: _File, fn: Callable[[], _T]) -> _T:
+        try:
+            return fn()
+        except OutputError as e:
+            self.errors.append(e)
+            raise
+        except OSError as e:
+            err = f.error(e)
+            self.errors.append(err)
+            raise err from None
+
+    def row(self, x: Sequence[float], raw: Sequence[int]) -> None:
+        u = (raw[6] * U_LSB_NM, raw[7] * U_LSB_NM)  # as Trace.u: raw * LSB, in float64
+        self.stats.add(x, u)
+        trace = self.trace
+        if trace is not None:
+            self._guard(trace.file, lambda: trace.write(x, u, raw))
+        if self.stats.ticks % FLUSH_TICKS == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        """Put what the run has so far on every file (the metrics from ``snapshot``)."""
+        if self.trace is not None:
+            self._guard(self.trace.file, self.trace.flush)
+        if self.log is not None:
+            self._guard(self.log.file, self.log.flush)
+        if self.snapshot is not None and self.metrics is not None and self.metrics.file.regular:
+            self.write_metrics({**self.snapshot(), "complete": False}, final=False, wait=False)
+
+    def write_metrics(self, m: dict[str, Any], final: bool, wait: bool = True) -> None:
+        metrics = self.metrics
+        if metrics is not None:
+            self._guard(metrics.file, lambda: metrics.write(m, final, wait))
+
+    def close_log(self) -> None:
+        """Finish the log (call after the last frame); a failure goes to `errors`."""
+        if self.log is not None:
+            with contextlib.suppress(OutputError):
+                self._guard(self.log.file, self.log.stop)
+
+    def close_streams(self) -> None:
+        """Finish the trace and the log; failures go to `errors`, nothing raises."""
+        self.close_log()
+        if self.trace is not None:
+            with contextlib.suppress(OutputError):
+                self._guard(self.trace.file, self.trace.close)
+
+    def finish(self, m: dict[str, Any]) -> OutputError | None:
+        """Close the streams, write the final metrics (``complete``, and ``error`` if an
+        output failed); return the first failure, if any."""
+        self.close_streams()
+        if self.errors:
+            m.setdefault("error", str(self.errors[0]))
+        m["complete"] = True
+        with contextlib.suppress(OutputError):
+            self.write_metrics(m, final=True)
+        if self.metrics is not None:
+            self.metrics.close()
+        return self.errors[0] if self.errors else None

@@ -136,7 +136,7 @@ def bare_loop_lateness(seconds: float, spin_ns: int) -> dict[str, float]:
         "p50": st["lateness_us_p50"],
         "p99": st["lateness_us_p99"],
         "max": st["lateness_us_max"],
-        "miss_percent": 100.0 * st["deadline_misses"] / len(sched.lateness),
+        "miss_percent": 100.0 * st["deadline_misses"] / sched.lateness.count,
     }
 
 

@@ -50,6 +50,9 @@ FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ti
 FLUSH_FRAMES = 300  # a log without a trace to pace it (the firmware role): 3 frames a tick
 EXIT_WRITE_ERROR = 3  # the run could not complete: an output could not be written
 _T = TypeVar("_T")
+# Larger than what comes between two flushes (100 ticks: ~43 KB of trace, ~12 KB of log),
+# so the file only ever receives whole lines, at a flush: a killed run leaves whole lines.
+_BUFFER = 1 << 20
 
 
 class OutputPathError(ValueError):
@@ -215,13 +218,14 @@ class LogSink(can.Listener):
     def __init__(self, file: _File) -> None:
         self.file = file
         self.failed = False
+        self.stopped = False
         self._frames = 0
         cls = _log_writer_class(file.path)
         io: IO[Any]
         if issubclass(cls, BinaryIOMessageWriter):
-            io = os.fdopen(file.fd, "wb")
+            io = os.fdopen(file.fd, "wb", buffering=_BUFFER)
         else:
-            io = os.fdopen(file.fd, "w", encoding="utf-8")
+            io = os.fdopen(file.fd, "w", encoding="utf-8", buffering=_BUFFER)
         file.fd = -1  # the file object owns it now
         self.io = io
         # Every file writer takes an open file as well as a path (python-can's docs).
@@ -255,7 +259,10 @@ class LogSink(can.Listener):
             raise self.file.error(e) from None
 
     def stop(self) -> None:
-        """Finish the file (BLF: its header); after a failure, only close it."""
+        """Finish the file (BLF: its header); after a failure, only close it. Once."""
+        if self.stopped:
+            return
+        self.stopped = True
         if self.failed:
             with contextlib.suppress(OSError, ValueError):
                 self.io.close()
@@ -278,7 +285,7 @@ class TraceSink:
         self.raw = raw
         self.ticks = 0
         self.failed = False
-        self.io = os.fdopen(file.fd, "w", encoding="ascii", newline="")
+        self.io = os.fdopen(file.fd, "w", encoding="ascii", newline="", buffering=_BUFFER)
         file.fd = -1
 
     def _do(self, fn: Callable[[], object]) -> None:
@@ -299,6 +306,8 @@ class TraceSink:
         n = self.ticks
         self.ticks += 1
         self._do(lambda: self.io.write(csv_row(n, self.dt, x, u, raw)))
+        if self.ticks % FLUSH_TICKS == 0:
+            self.flush()
 
     def flush(self) -> None:
         self._do(self.io.flush)
@@ -443,6 +452,10 @@ class _MetricsFile:
             self._thread = None
             self._stop = False
 
+    def settle(self) -> None:
+        self._join()
+        self._check()
+
     def close(self) -> None:
         self._join()
         if self.file.fd >= 0:
@@ -544,9 +557,8 @@ class Outputs:
             self.flush()
 
     def flush(self) -> None:
-        """Put what the run has so far on every file (the metrics from ``snapshot``)."""
-        if self.trace is not None:
-            self._guard(self.trace.file, self.trace.flush)
+        """Put what the run has so far on every file (the trace flushes itself, every
+        FLUSH_TICKS rows; the metrics come from ``snapshot``)."""
         if self.log is not None:
             self._guard(self.log.file, self.log.flush)
         if self.snapshot is not None and self.metrics is not None and self.metrics.file.regular:
@@ -556,6 +568,11 @@ class Outputs:
         metrics = self.metrics
         if metrics is not None:
             self._guard(metrics.file, lambda: metrics.write(m, final, wait))
+
+    def settle(self) -> None:
+        """Wait until the metrics handed to the writer thread are on the file."""
+        if self.metrics is not None:
+            self.metrics.settle()
 
     def close_log(self) -> None:
         """Finish the log (call after the last frame); a failure goes to `errors`."""

@@ -162,8 +162,7 @@ def _checked_outages(
     for start, length in outages:
         if not (_is_real(start) and _is_real(length) and start >= 0 and length > 0):
             raise FaultSpecError(
-                f"FaultSpec.outages has ({start!r}, {length!r}): "
-                "needs start >= 0 and length > 0, s"
+                f"FaultSpec.outages has ({start!r}, {length!r}): needs start >= 0 and length > 0, s"
             )
     return outages
 

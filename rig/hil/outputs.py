@@ -31,6 +31,7 @@ __all__ = [
 ]
 
 import contextlib
+import itertools
 import json
 import os
 import stat
@@ -50,6 +51,7 @@ FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ti
 FLUSH_FRAMES = 300  # a log without a trace to pace it (the firmware role): 3 frames a tick
 EXIT_WRITE_ERROR = 3  # the run could not complete: an output could not be written
 _T = TypeVar("_T")
+_FAILURES = itertools.count(1)
 # Larger than what comes between two flushes (100 ticks: ~43 KB of trace, ~12 KB of log),
 # so the file only ever receives whole lines, at a flush: a killed run leaves whole lines.
 _BUFFER = 1 << 20
@@ -157,6 +159,8 @@ class _File:
         self.fd = -1
         self.created = False
         self.regular = True
+        self.failure: OutputError | None = None
+        self.failed_at = 0
 
     def open(self) -> None:
         flags = os.O_WRONLY | os.O_CLOEXEC
@@ -187,7 +191,12 @@ class _File:
             os.ftruncate(self.fd, 0)
 
     def error(self, e: OSError) -> OutputError:
-        return OutputError(self.option, self.path, e)
+        """The OutputError of this file; the first is kept, in the order files fail."""
+        err = OutputError(self.option, self.path, e)
+        if self.failure is None:
+            self.failure = err
+            self.failed_at = next(_FAILURES)
+        return err
 
 
 # -- 3. the writers ----------------------------------------------------------------------
@@ -500,7 +509,6 @@ class Outputs:
         self.trace: TraceSink | None = None
         self.metrics: _MetricsFile | None = None
         self.snapshot: Callable[[], dict[str, Any]] | None = None
-        self.errors: list[OutputError] = []
 
     def open(self) -> None:
         """Create or open every file, truncating and writing nothing; on a failure
@@ -522,6 +530,8 @@ class Outputs:
     def begin(self, first: dict[str, Any]) -> None:
         """Truncate what existed, start the writers (the log's and trace's headers) and
         write a first metrics file."""
+        if "--metrics" in self._files:  # first: a failure below still gets its metrics
+            self.metrics = _MetricsFile(self._files["--metrics"])
         for opt in ("--log", "--trace"):
             f = self._files.get(opt)
             if f is not None:
@@ -531,21 +541,22 @@ class Outputs:
             self.log = self._guard(f, lambda: LogSink(f))
         if "--trace" in self._files:
             self.trace = TraceSink(self._files["--trace"], self.dt)
-            self._guard(self.trace.file, self.trace.header)
-        if "--metrics" in self._files:
-            self.metrics = _MetricsFile(self._files["--metrics"])
         self.write_metrics({**first, "complete": False}, final=False)
+        if self.trace is not None:
+            self._guard(self.trace.file, self.trace.header)
+            self._guard(self.trace.file, self.trace.flush)  # a header from the start
 
     def _guard(self, f: _File, fn: Callable[[], _T]) -> _T:
         try:
             return fn()
-        except OutputError as e:
-            self.errors.append(e)
-            raise
         except OSError as e:
-            err = f.error(e)
-            self.errors.append(err)
-            raise err from None
+            raise f.error(e) from None
+
+    @property
+    def errors(self) -> list[OutputError]:
+        """The outputs that failed, first failure first."""
+        failed = sorted((f for f in self._files.values() if f.failure), key=lambda f: f.failed_at)
+        return [f.failure for f in failed if f.failure is not None]
 
     def row(self, x: Sequence[float], raw: Sequence[int]) -> None:
         u = (raw[6] * U_LSB_NM, raw[7] * U_LSB_NM)  # as Trace.u: raw * LSB, in float64

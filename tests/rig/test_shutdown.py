@@ -39,6 +39,8 @@ def test_signal_stops_cleanly_and_keeps_every_frame(tmp_path, sig, code, mode):
     assert m["interrupted"] is True and 0 < m["ticks"] < 60000
     msgs = list(can.LogReader(str(log)))  # the log parses to the end
     assert len(msgs) == m["logged_frames"] > 0
+    # Every frame either node sent is in the plant's log: the firmware's last torque too.
+    assert len(msgs) == m["frames_tx"]
     # From the signal to every loop having returned (the nodes poll it every tick, or
     # every 50 ms while waiting on the bus).
     assert m["stop_latency_ms"] <= 100.0

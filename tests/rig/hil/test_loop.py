@@ -5,6 +5,7 @@ import copy
 import gc
 import threading
 
+import numpy as np
 import can
 import pytest
 
@@ -161,3 +162,20 @@ def test_realtime_firmware_ends_when_the_plant_goes_quiet():
         ended = loop.realtime_firmware(fw, port, None, threading.Event(), sched, cpu, 20)
     assert ended == "idle"
     assert len(cpu) == 20  # exactly idle_ticks deadlines with nothing received
+
+
+def test_lateness_histogram_is_bounded_and_exact_at_the_max():
+    from rig.hil.histogram import HIST_BINS_US, UsHistogram
+
+    h = UsHistogram(over_ns=500_000)
+    values = [i * 997 for i in range(5000)] + [123_456_789]
+    for v in values:
+        h.add_ns(v)
+    a = np.asarray(values, dtype=float) / 1000.0
+    assert len(h.bins) == HIST_BINS_US + 1  # however many values
+    assert h.count == len(values) and h.max_ns == 123_456_789
+    assert h.over == int((a > 500.0).sum())
+    for q in (50, 99):
+        assert abs(h.percentile_us(q) - np.percentile(a, q)) <= 1.0
+    both = UsHistogram.merged([h, h])
+    assert both.count == 2 * h.count and both.percentile_us(50) == h.percentile_us(50)

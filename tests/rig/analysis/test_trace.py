@@ -1,0 +1,72 @@
+"""rig.analysis.trace: the running metrics equal the whole-trace metrics, the CSV rows."""
+
+import io
+import math
+
+import numpy as np
+import pytest
+
+from firmware_model.formats import U_LSB_NM
+from rig.analysis.trace import (
+    RunningMetrics,
+    Trace,
+    csv_header,
+    csv_row,
+    metrics,
+    write_trace_rows,
+)
+from rig.hil.metrics import TRACE_KEYS
+from rig.offline.closed_loop import run_q15
+
+
+def _random_trace(n: int, seed: int) -> Trace:
+    rng = np.random.default_rng(seed)
+    # values over many magnitudes, where the order of the additions shows
+    x = rng.standard_normal((n, 8)) * np.exp(rng.standard_normal((n, 8)) * 4)
+    raw = rng.integers(-32768, 32768, (n, 8))
+    return Trace("q15", 1e-3, x, raw[:, 6:8] * U_LSB_NM, raw)
+
+
+def _feed(t: Trace, planned: int) -> RunningMetrics:
+    rm = RunningMetrics(planned)
+    for n in range(t.ticks):
+        rm.add(t.x[n].tolist(), t.u[n].tolist())
+    return rm
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 127, 128, 129, 136, 255, 1000, 4097, 33333])
+def test_complete_run_metrics_are_bit_identical_to_numpy(n):
+    t = _random_trace(n, seed=n)
+    got, want = _feed(t, n).values(), metrics(t)
+    assert {k: got[k] for k in TRACE_KEYS} == {k: want[k] for k in TRACE_KEYS}
+
+
+def test_closed_loop_metrics_are_bit_identical():
+    t = run_q15(15.0)
+    got, want = _feed(t, t.ticks).values(), metrics(t)
+    assert {k: got[k] for k in TRACE_KEYS} == {k: want[k] for k in TRACE_KEYS}
+
+
+@pytest.mark.parametrize("n", [50, 1000, 33333])
+def test_early_end_means_are_within_a_few_ulp(n):
+    t = _random_trace(n, seed=7)
+    got, want = _feed(t, n + 77).values(), metrics(t)
+    for k in TRACE_KEYS:
+        assert abs(got[k] - want[k]) <= 64 * math.ulp(want[k]), k
+
+
+def test_nan_phi_propagates_as_in_numpy():
+    t = _random_trace(20, seed=1)
+    t.x[5, 2] = math.nan
+    assert math.isnan(_feed(t, 20).values()["phi_abs_max"])
+    assert math.isnan(metrics(t)["phi_abs_max"])
+
+
+def test_rows_are_the_bytes_of_the_whole_trace_writer():
+    t = _random_trace(30, seed=2)
+    f = io.StringIO()
+    write_trace_rows(t, f)
+    rows = [csv_header(True)]
+    rows += [csv_row(n, t.dt, t.x[n].tolist(), t.u[n].tolist(), t.raw[n].tolist())
+             for n in range(t.ticks)]  # fmt: skip
+    assert f.getvalue() == "".join(rows)

@@ -1,0 +1,283 @@
+"""rig.hil.outputs: path checks without side effects, files written as the run goes, write
+errors as one line and exit 3, and what a SIGKILL leaves behind."""
+
+import contextlib
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from firmware_model import codec
+from rig.analysis.trace import RAW_COLUMNS, TRACE_COLUMNS
+from rig.hil import roles
+from rig.hil.config import RunConfig
+from rig.hil.loop import Port, Recorder, TickClock
+from rig.hil.outputs import (
+    FLUSH_TICKS,
+    OutputPathError,
+    Outputs,
+    check_paths,
+)
+from rig.hil.plant_node import PlantNode
+from rig.plant.simulator import PlantSim
+
+REPO = Path(__file__).resolve().parents[3]
+N_COLUMNS = len(TRACE_COLUMNS) + len(RAW_COLUMNS)
+
+
+def rig(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rig.run", *args], capture_output=True, text=True,
+        timeout=timeout, cwd=REPO,
+    )  # fmt: skip
+
+
+def one_error_line(r: subprocess.CompletedProcess[str]) -> str:
+    assert "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    return lines[0]
+
+
+# -- refusals: exit 2, nothing created or truncated ---------------------------------------
+
+
+def test_two_outputs_on_one_path_are_refused(tmp_path):
+    x = tmp_path / "x.csv"
+    r = rig("--mode", "lockstep", "--duration", "0.1", "--log", str(x), "--trace", str(x))
+    assert r.returncode == 2
+    line = one_error_line(r)
+    assert "--log" in line and "--trace" in line
+    assert not x.exists()
+
+
+def test_two_outputs_on_one_file_by_another_name_are_refused(tmp_path):
+    (tmp_path / "d").mkdir()
+    a = tmp_path / "m.json"
+    with pytest.raises(OutputPathError, match="--metrics and --trace"):
+        check_paths([("--metrics", a), ("--trace", tmp_path / "d" / ".." / "m.json")], False)
+    a.write_text("{}")
+    os.link(a, tmp_path / "hard.json")
+    with pytest.raises(OutputPathError, match="--metrics and --trace"):
+        check_paths([("--metrics", a), ("--trace", tmp_path / "hard.json")], True)
+
+
+def test_refused_run_creates_and_truncates_nothing(tmp_path):
+    """The firmware role's bus does not open: no log appears, a forced one keeps its bytes."""
+    new_log, old_log = tmp_path / "new.log", tmp_path / "old.log"
+    old_log.write_text("precious\n")
+    for log in (new_log, old_log):
+        r = rig("--role", "firmware", "-i", "socketcan", "-c", "tlfmnosuch0", "--force",
+                "--log", str(log), "--metrics", str(tmp_path / "m.json"))  # fmt: skip
+        assert r.returncode == 2, r.stderr
+        one_error_line(r)
+    assert not new_log.exists() and not (tmp_path / "m.json").exists()
+    assert old_log.read_text() == "precious\n"
+
+
+def test_output_that_cannot_be_created_removes_what_the_run_created(tmp_path):
+    """Outputs are created together once the bus is up; one that fails (in /proc, which
+    root's permission checks pass) undoes the others: no file left, none truncated."""
+    log, trace = tmp_path / "run.log", tmp_path / "t.csv"
+    trace.write_text("precious\n")
+    r = rig("--mode", "lockstep", "--duration", "0.1", "--force", "--log", str(log),
+            "--trace", str(trace), "--metrics", "/proc/tlfm-outputs-test.json")  # fmt: skip
+    assert r.returncode == 2
+    assert "cannot be written" in one_error_line(r)
+    assert not log.exists() and trace.read_text() == "precious\n"
+
+
+def test_fifo_is_written_into_never_replaced(tmp_path):
+    fifo = tmp_path / "m.fifo"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    r = rig("--mode", "lockstep", "--duration", "0.2", "--quiet", "--force", "--metrics", str(fifo))
+    reader.join(30)
+    assert r.returncode == 0, r.stderr
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)  # still the FIFO
+    m = json.loads(got[0])  # one document: the final metrics, not the snapshots
+    assert m["complete"] is True and m["ticks"] == 200
+
+
+# -- streaming: flushed every FLUSH_TICKS ticks, whole lines -------------------------------
+
+
+def _outputs(tmp_path: Path, planned: int) -> Outputs:
+    outs = Outputs(tmp_path / "run.log", tmp_path / "t.csv", tmp_path / "m.json", planned)
+    outs.open()
+    outs.snapshot = lambda: {"ticks": outs.stats.ticks}
+    outs.begin({"ticks": 0})
+    return outs
+
+
+def test_files_hold_every_row_up_to_the_last_flush(tmp_path):
+    outs = _outputs(tmp_path, 1000)
+    msg = can.Message(arbitration_id=codec.TORQUE_ID, data=bytes(8), is_extended_id=False)
+    x = tuple(float(i) for i in range(8))
+    raw = tuple(range(8))
+    for n in range(1, 351):
+        outs.log.on_message_received(msg)  # type: ignore[union-attr]
+        outs.row(x, raw)
+        if n in (99, 100, 150, 300, 350):
+            outs.settle()
+            lines = (tmp_path / "t.csv").read_text().splitlines(keepends=True)
+            flushed = n // FLUSH_TICKS * FLUSH_TICKS
+            assert len(lines) == 1 + flushed and all(ln.endswith("\n") for ln in lines)
+            assert len(list(can.LogReader(str(tmp_path / "run.log")))) == flushed
+            m = json.loads((tmp_path / "m.json").read_text())
+            assert m["complete"] is False and m["ticks"] == flushed
+    err = outs.finish({"ticks": 350})
+    assert err is None
+    assert json.loads((tmp_path / "m.json").read_text()) == {"ticks": 350, "complete": True}
+    assert len((tmp_path / "t.csv").read_text().splitlines()) == 351
+
+
+def test_recorder_without_keep_holds_no_rows():
+    class Count:
+        rows = 0
+
+        def row(self, x, raw):
+            self.rows += 1
+
+    sink = Count()
+    rec = Recorder(sink, keep=False)
+    plant = PlantNode(PlantSim())
+    for _ in range(10):
+        sensed = plant.sensor_frames() and plant.sensed
+        rec.row(plant, plant.step(), sensed)
+    assert rec.ticks == sink.rows == 10 and rec.x == [] and rec.raw == []
+
+
+# -- every sent frame is in the log ------------------------------------------------------
+
+
+def test_close_logs_the_frames_the_firmware_sent_last():
+    """A run that stops between the firmware's send and the plant's next read (SIGINT, in
+    real time) still logs that torque frame: the plant's port is drained at close."""
+    cfg = RunConfig(mode="lockstep", channel="test-outputs-drain")
+    plant = PlantNode(PlantSim())
+    buses = roles._Buses(cfg, TickClock(plant))
+    logged: list[can.Message] = []
+
+    class Log(can.Listener):
+        def on_message_received(self, msg: can.Message) -> None:
+            logged.append(msg)
+
+    pport = Port(buses.open(), Log(), "test-outputs-drain")
+    run = roles._PlantRun(
+        cfg, roles.Stopper(), plant, buses, pport, Outputs(None, None, None), Recorder()
+    )
+    with can.Bus(interface="virtual", channel="test-outputs-drain") as fw_bus:
+        Port(fw_bus).send(codec.TORQUE_ID, bytes(8))
+        roles._close(run)
+    assert [m.arbitration_id for m in logged] == [codec.TORQUE_ID]
+    assert pport.frames_rx == 1
+
+
+# -- write errors: one line, exit 3, the other outputs written ------------------------------
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A 256 KiB tmpfs (root only): a disk that fills during the run."""
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)  # fmt: skip
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({r.stderr.strip() or 'not root'})")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def test_disk_full_stops_the_run_with_one_line_exit_3(tmp_path, small_tmpfs):
+    trace, log, met = small_tmpfs / "t.csv", tmp_path / "run.log", tmp_path / "m.json"
+    r = rig("--mode", "lockstep", "--duration", "15", "--quiet", "--trace", str(trace),
+            "--log", str(log), "--metrics", str(met))  # fmt: skip
+    assert r.returncode == 3
+    line = one_error_line(r)
+    assert "--trace" in line and str(trace) in line and "No space left on device" in line
+    m = json.loads(met.read_text())
+    assert m["complete"] is True and "--trace" in m["error"] and "No space" in m["error"]
+    assert 0 < m["ticks"] < 15000  # the run stopped
+    msgs = list(can.LogReader(str(log)))  # the log is whole
+    assert len(msgs) == m["logged_frames"] == m["frames_tx"]
+
+
+@pytest.mark.parametrize("option", ["--trace", "--metrics", "--log"])
+def test_dev_full_is_one_line_exit_3(tmp_path, option):
+    target = "/dev/full" if option != "--log" else str(tmp_path / "full.log")
+    if option == "--log":
+        os.symlink("/dev/full", target)
+    met = ["--metrics", str(tmp_path / "m.json")] if option != "--metrics" else []
+    r = rig("--mode", "lockstep", "--duration", "2", "--quiet", "--force", option, target, *met)
+    assert r.returncode == 3
+    line = one_error_line(r)
+    assert option in line and "No space left on device" in line
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+    if met:
+        m = json.loads((tmp_path / "m.json").read_text())
+        assert option in m["error"]
+
+
+def test_simulate_dev_full_is_one_line_exit_3():
+    r = subprocess.run([sys.executable, "-m", "rig.simulate", "--force", "--trace", "/dev/full",
+                        "--quiet", "--duration", "1"], capture_output=True, text=True,
+                       cwd=REPO, timeout=120)  # fmt: skip
+    assert r.returncode == 3
+    assert "--trace /dev/full" in one_error_line(r)
+
+
+# -- SIGKILL: every file parses and holds all but the last second ---------------------------
+
+
+def _wait_for_ticks(met: Path, ticks: int, p: subprocess.Popen[str]) -> None:
+    # Waits on the run's own progress (the metrics it writes), not on a time.
+    while p.poll() is None:
+        with contextlib.suppress(OSError, ValueError):
+            if json.loads(met.read_text())["ticks"] >= ticks:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"the run ended first: {p.communicate()}")
+
+
+@pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".blf"])
+def test_sigkill_leaves_every_file_parseable(tmp_path, ext):
+    trace, log, met = tmp_path / "t.csv", tmp_path / f"run{ext}", tmp_path / "m.json"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "30", "--quiet",
+         "--trace", str(trace), "--log", str(log), "--metrics", str(met)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        _wait_for_ticks(met, 3000, p)
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.communicate(timeout=30)
+    m = json.loads(met.read_text())  # whole JSON: written by rename
+    assert m["complete"] is False and m["ticks"] >= 3000
+    text = trace.read_text()
+    assert text.endswith("\n")
+    rows = text.splitlines()[1:]
+    assert all(len(r.split(",")) == N_COLUMNS for r in rows)
+    assert [int(r.split(",", 1)[0]) for r in rows] == list(range(len(rows)))
+    assert len(rows) % FLUSH_TICKS == 0  # whole flushes: whole lines
+    # the metrics lag the trace by less than a second of run (1000 ticks)
+    assert 0 <= len(rows) - m["ticks"] < 1000
+    msgs = list(can.LogReader(str(log)))
+    # the plant's 2 sensor frames and the torque of every row reached the log
+    assert len(msgs) >= 3 * len(rows) - 3 * FLUSH_TICKS
+    ids = {msg.arbitration_id for msg in msgs}
+    assert codec.SENSOR1_ID in ids and codec.TORQUE_ID in ids

@@ -5,8 +5,8 @@ import copy
 import gc
 import threading
 
-import numpy as np
 import can
+import numpy as np
 import pytest
 
 from rig.hil import loop

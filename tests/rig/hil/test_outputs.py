@@ -253,6 +253,24 @@ def _wait_for_ticks(met: Path, ticks: int, p: subprocess.Popen[str]) -> None:
     raise AssertionError(f"the run ended first: {p.communicate()}")
 
 
+def _whole_lines(path: Path) -> str:
+    """The file up to its last newline (see the write(2) note in the SIGKILL test)."""
+    text = path.read_text()
+    return text[: text.rfind("\n") + 1]
+
+
+def _read_log(log: Path) -> list[can.Message]:
+    if log.suffix == ".blf":
+        got = []
+        with contextlib.suppress(Exception):  # a container cut by the kill ends the read
+            for msg in can.BLFReader(str(log)):
+                got.append(msg)
+        return got
+    whole = log.with_name("whole" + log.suffix)
+    whole.write_text(_whole_lines(log))
+    return list(can.LogReader(str(whole)))
+
+
 @pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".blf"])
 def test_sigkill_leaves_every_file_parseable(tmp_path, ext):
     trace, log, met = tmp_path / "t.csv", tmp_path / f"run{ext}", tmp_path / "m.json"
@@ -268,15 +286,18 @@ def test_sigkill_leaves_every_file_parseable(tmp_path, ext):
         p.communicate(timeout=30)
     m = json.loads(met.read_text())  # whole JSON: written by rename
     assert m["complete"] is False and m["ticks"] >= 3000
-    text = trace.read_text()
-    assert text.endswith("\n")
+    # Whole lines, but for one case: a kill that lands inside a flush's write(2) stops
+    # the copy at a page boundary (the kernel checks for a fatal signal per page), which
+    # can cut the last line. Every line before it is whole.
+    text = _whole_lines(trace)
     rows = text.splitlines()[1:]
     assert all(len(r.split(",")) == N_COLUMNS for r in rows)
     assert [int(r.split(",", 1)[0]) for r in rows] == list(range(len(rows)))
-    assert len(rows) % FLUSH_TICKS == 0  # whole flushes: whole lines
+    if trace.read_text() == text:  # not cut: whole flushes of FLUSH_TICKS rows
+        assert len(rows) % FLUSH_TICKS == 0
     # the metrics lag the trace by less than a second of run (1000 ticks)
     assert 0 <= len(rows) - m["ticks"] < 1000
-    msgs = list(can.LogReader(str(log)))
+    msgs = _read_log(log)
     # the plant's 2 sensor frames and the torque of every row reached the log
     assert len(msgs) >= 3 * len(rows) - 3 * FLUSH_TICKS
     ids = {msg.arbitration_id for msg in msgs}

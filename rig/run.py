@@ -14,12 +14,13 @@ import importlib
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from rig import cli
-from rig.analysis.trace import write_trace_csv
 from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
+from rig.hil.outputs import EXIT_WRITE_ERROR, OutputError, OutputPathError, check_paths
 from rig.hil.roles import (
     PlantResult,
     RoleError,
@@ -31,6 +32,7 @@ from rig.hil.roles import (
 from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
+_OUTPUTS = ("log", "trace", "metrics", "plot")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,8 +123,10 @@ def configure(args: argparse.Namespace) -> RunConfig:
     except (ValueError, KeyError, TypeError) as e:  # a --child-config that is not one
         raise cli.CliError(f"--child-config: not a run configuration ({e!r})") from None
     _check_log_writer(cfg.log)
-    for opt in ("log", "trace", "metrics", "plot"):
-        cli.check_output(getattr(cfg, opt), cfg.force, f"--{opt}")
+    try:
+        check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS], cfg.force)
+    except OutputPathError as e:
+        raise cli.CliError(str(e)) from None
     try:
         check_dbc(load_dbc(cfg.dbc))
     except DbcError as e:
@@ -131,20 +135,44 @@ def configure(args: argparse.Namespace) -> RunConfig:
 
 
 def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
-    if cfg.trace and r.trace.ticks:
-        write_trace_csv(r.trace, cfg.trace)
-    if cfg.metrics:
-        cli.write_json(cfg.metrics, r.metrics)
-    if cfg.plot and r.trace.ticks:
+    # The trace, the log and the metrics were written as the run went (rig.hil.outputs).
+    if cfg.plot and r.trace is not None:
         from rig.analysis.plot import plot_run
 
         title = f"rig.run {cfg.mode} on {cfg.interface}"
-        plot_run({"q15 over CAN": r.trace}, cfg.plot, title=title)
+        try:
+            plot_run({"q15 over CAN": r.trace}, cfg.plot, title=title)
+        except OSError as e:
+            raise OutputError("--plot", cfg.plot, e) from None
     if not cfg.quiet:
         print_summary(r.metrics)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run; a failed output is one line and exit 3, after every other output is written."""
+    try:
+        return _main(argv)
+    except OutputError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return EXIT_WRITE_ERROR
+
+
+def _end_firmware(
+    cfg: RunConfig, m: dict[str, Any], write_error: OutputError | None, stopper: Stopper
+) -> int:
+    if not cfg.quiet:
+        print_summary(m)
+    if write_error is not None:
+        raise write_error
+    if m["ended"] == "no plant" and not stopper.exit_code:
+        raise cli.RunFailed(
+            f"no plant started a run on {cfg.interface} {cfg.channel}; start one on the "
+            "same bus (python -m rig.run --role plant ...)"
+        )
+    return stopper.exit_code
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     cfg = configure(args)
     if args.child_config is not None:
@@ -153,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     stopper.install()
     try:
         if cfg.role == "firmware":
-            m = run_firmware_role(cfg, stopper, args.ready_fd)
+            m, write_error = run_firmware_role(cfg, stopper, args.ready_fd)
         else:
             result = run_plant_role(cfg, stopper)
     except RoleError as e:  # a refused set-up: exit 2
@@ -161,17 +189,10 @@ def main(argv: list[str] | None = None) -> int:
     except RunError as e:  # started, could not complete: exit 3
         raise cli.RunFailed(str(e)) from None
     if cfg.role == "firmware":
-        if cfg.metrics:
-            cli.write_json(cfg.metrics, m)
-        if not cfg.quiet:
-            print_summary(m)
-        if m["ended"] == "no plant" and not stopper.exit_code:
-            raise cli.RunFailed(
-                f"no plant started a run on {cfg.interface} {cfg.channel}; start one on the "
-                "same bus (python -m rig.run --role plant ...)"
-            )
-        return stopper.exit_code
+        return _end_firmware(cfg, m, write_error, stopper)
     _report_plant(cfg, result)
+    if result.write_error is not None:
+        raise result.write_error
     if result.error:
         raise cli.RunFailed(result.error)
     return stopper.exit_code

@@ -104,10 +104,6 @@ def test_bad_input_is_one_line_and_its_exit_code(
     assert list(tmp_path.iterdir()) == [], "a refused run wrote something"
 
 
-@pytest.mark.xfail(
-    reason="the output writers are being rewritten (write errors -> one line, exit 3)",
-    strict=False,
-)
 def test_a_write_error_is_one_line_not_a_traceback() -> None:
     r = _run("rig.run", ["--force", "--trace", "/dev/full", "--duration", "0.05"])
     assert r.returncode != 0

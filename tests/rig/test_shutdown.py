@@ -44,6 +44,8 @@ def test_signal_stops_cleanly_and_keeps_every_frame(tmp_path, sig, code, mode):
     assert m["interrupted"] is True and 0 < m["ticks"] < 60000
     msgs = list(can.LogReader(str(log)))  # the log parses to the end
     assert len(msgs) == m["logged_frames"] > 0
+    # Every frame either node sent is in the plant's log: the firmware's last torque too.
+    assert len(msgs) == m["frames_tx"]
     # The metrics say how long the loops took to notice. How long that is depends on the
     # machine; that every loop checks the stop between two ticks is proved without a
     # clock in tests/rig/hil/test_loop.py (test_*_stops_between_ticks).

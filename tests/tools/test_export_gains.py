@@ -119,4 +119,4 @@ def test_existing_header_is_refused_without_force_then_overwritten_with_it(
 
 
 def test_unwritable_out_is_one_line_exit_2(run, one_line_error):
-    one_line_error(run("--out", "/sys/smc_gains_x.h"), "/sys/smc_gains_x.h", "cannot be written")
+    one_line_error(run("--out", "/sys/smc_gains_x.h"), "/sys/smc_gains_x.h", "Permission denied")

@@ -9,6 +9,7 @@ list, so an option cannot be forgotten on its way to the child.
 __all__ = [
     "LOG_SUFFIXES",
     "MODES",
+    "RIG_FRAMES_PER_S",
     "ROLES",
     "SPIN_US_DEFAULT",
     "ConfigError",
@@ -24,8 +25,9 @@ from typing import Any
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from rig.hil.faults import FaultSpec, FaultSpecError, parse_fault_spec
+from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
 from rig.hil.loop import PERIOD_NS
+from rig.wire.busload import frame_bits
 from rig.wire.dbc import DBC_PATH
 
 LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
@@ -33,6 +35,8 @@ MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
 _PATHS = ("dbc", "log", "trace", "metrics", "plot")
+RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
+_BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 111 bits
 # Fields that are the rig.run option of the same name, as given.
 _SAME_AS_OPTION = (
     "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
@@ -155,13 +159,26 @@ class RunConfig:
         if self.fault is None:
             return
         try:
-            parse_fault_spec(self.fault)
+            spec = parse_fault_spec(self.fault)
         except FaultSpecError as e:
             raise ConfigError(f"--fault: {e}") from None
+        self._check_babble_rate(spec)
         if self.mode == "lockstep" and self.cross_process:
             raise ConfigError(
                 "--fault in lock-step needs both nodes in one process (the virtual bus); "
                 "across processes use --mode realtime"
+            )
+
+    def _check_babble_rate(self, spec: FaultSpec) -> None:
+        # Physics: a babbler shares the wire with the rig; at best (no stuff bits) a frame
+        # takes BABBLE_BITS, so the bus carries at most bitrate / BABBLE_BITS frames a second.
+        room = self.bitrate // _BABBLE_BITS - RIG_FRAMES_PER_S
+        if spec.babble_id is not None and spec.babble_hz > room:
+            raise ConfigError(
+                f"--fault babble at {spec.babble_hz:g} frames/s: a {self.bitrate} bit/s bus "
+                f"carries at most {max(room, 0)} frames/s beside the rig's {RIG_FRAMES_PER_S} "
+                f"({_BABBLE_BITS}-bit frames at best); give @{max(room, 0)} or less, or a "
+                "higher --bitrate"
             )
 
     @classmethod

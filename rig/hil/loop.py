@@ -167,14 +167,25 @@ class Port:
         Receives every frame sent and received through this port.
     channel : str or None
         Channel name written into the log for the frames this port sends.
+    clock : callable or None
+        Simulated time (lock-step: `TickClock.now`): every frame through the port, sent or
+        received, is stamped with it, so the log, the status line and the latency are in
+        tick time and a lock-step log replays at the real rate. None: wall time
+        (``time.time``; a received frame keeps the bus's own stamp).
     """
 
     def __init__(
-        self, bus: can.BusABC, logger: can.Listener | None = None, channel: str | None = None
+        self,
+        bus: can.BusABC,
+        logger: can.Listener | None = None,
+        channel: str | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self.bus = bus
         self.logger = logger
         self.channel = channel
+        self.clock = clock
+        self.now: Callable[[], float] = clock or time.time
         self.frames_tx = 0
         self.frames_rx = 0
         self.bits = 0  # worst-case stuffed bits of every frame through this port
@@ -185,7 +196,7 @@ class Port:
             data=data,
             is_extended_id=False,
             check=False,
-            timestamp=time.time(),
+            timestamp=self.now(),
             channel=self.channel,
             is_rx=False,
         )
@@ -201,6 +212,8 @@ class Port:
             return None
         self.frames_rx += 1
         self.bits += (80 if msg.is_extended_id else 55) + 10 * len(msg.data)
+        if self.clock is not None:
+            msg.timestamp = self.clock()
         if self.logger is not None:
             self.logger.on_message_received(msg)
         return msg
@@ -300,7 +313,7 @@ class Recorder:
         self.x: list[tuple[float, ...]] = []
         self.raw: list[tuple[int, ...]] = []
         self.latency = UsHistogram()  # sensor frames out -> torque in, 1 us bins
-        self.sent_s: dict[int, float] = {}  # time.time() each tick's sensor frames went out
+        self.sent_s: dict[int, float] = {}  # Port.now() each tick's sensor frames went out
 
     def row(self, plant: PlantNode, x: tuple[float, ...], sensed: tuple[int, ...]) -> None:
         raw = (*sensed, *plant.applied)
@@ -337,7 +350,7 @@ def _feed_fw(fw: FirmwareNode, msg: can.Message) -> int:
 
 def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
     frames = plant.sensor_frames()
-    rec.sent_s[plant.tick & 0xFFFF] = time.time()
+    rec.sent_s[plant.tick & 0xFFFF] = port.now()
     for can_id, data in frames:
         port.send(can_id, data)
     return plant.sensed
@@ -404,7 +417,7 @@ def start_handshake(
             return False
         if now >= due:
             port.send(codec.CONTROL_ID, start)
-            rec.sent_s[0] = time.time()
+            rec.sent_s[0] = port.now()
             for can_id, data in frames:
                 port.send(can_id, data)
             due = now + resend

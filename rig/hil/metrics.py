@@ -159,6 +159,13 @@ def plant_metrics(
         "unanswered_ticks": missing,
         "logged_frames": pport.frames_tx + pport.frames_rx if pport.logger is not None else 0,
         "driver_off_ticks": plant.driver_off_ticks,
+        # The plant's defences and the firmware's timeliness (README, "The plant defends
+        # itself"): torque clamped to the actuator limit, zeroed by the fault flag, and
+        # ticks whose torque answered an older tick than the last one.
+        "torque_clamped_ticks": plant.clamped_ticks,
+        "fault_flag_ticks": plant.fault_flag_ticks,
+        "late_answer_ticks": plant.late_ticks,
+        "late_answer_run_max": plant.late_run_max,
         "sensor_saturated_frames": plant.sensor_sat_frames,
         "deadline_misses": 0,
         "overruns": 0,

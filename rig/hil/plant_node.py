@@ -64,6 +64,9 @@ class PlantNode:
         self.expect_tick: int | None = None  # lock-step: the Tick a torque frame must carry
         self.clamped_ticks = 0  # ticks whose commanded torque exceeded the limit
         self.fault_flag_ticks = 0  # ticks driven at zero because the frame's fault flag was set
+        self.late_ticks = 0  # ticks whose torque answered an older tick than the last one
+        self.late_run = 0  # ... in a row, now
+        self.late_run_max = 0  # the longest such run
         self.u1 = 0  # latest valid torque command, raw
         self.u2 = 0
         self.cmd_tick = -1  # Tick field of the latest valid torque frame
@@ -134,6 +137,8 @@ class PlantNode:
 
     def step(self) -> tuple[float, ...]:
         """Integrate one tick with the latest valid torque (or zero, by the watchdog)."""
+        if self.fresh:
+            self._count_lag()
         self.age = 0 if self.fresh else self.age + 1
         self.fresh = False
         if self.age >= self.watchdog_ticks:
@@ -147,6 +152,17 @@ class PlantNode:
             if self.applied != (self.u1, self.u2):
                 self.clamped_ticks += 1
         return self.sim.apply_raw(*self.applied)
+
+    def _count_lag(self) -> None:
+        # The torque integrated over tick n answers the sensors of tick n (in-process and
+        # lock-step) or n - 1 (real time: it arrived after the sensors went out); older is late.
+        lag = (self.sim.tick - self.cmd_tick) & 0xFFFF
+        if lag > 1:
+            self.late_ticks += 1
+            self.late_run += 1
+            self.late_run_max = max(self.late_run_max, self.late_run)
+        else:
+            self.late_run = 0
 
     def _clamp(self, u: int) -> int:
         return max(-self.limit, min(self.limit, u))

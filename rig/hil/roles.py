@@ -24,6 +24,7 @@ import signal
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -136,7 +137,12 @@ class _Buses:
         return b
 
     def port(self, stream: int, logger: can.Listener | None) -> Port:
-        return Port(self.open(stream), logger, self.cfg.channel or VIRTUAL_CHANNEL)
+        return Port(self.open(stream), logger, self.cfg.channel or VIRTUAL_CHANNEL, self.stamp)
+
+    @property
+    def stamp(self) -> Callable[[], float] | None:
+        """Lock-step: every frame is stamped with tick time (log, latency, status line)."""
+        return self.clock.now if isinstance(self.clock, TickClock) else None
 
     def shutdown(self) -> None:
         for b in self.opened:
@@ -500,13 +506,19 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     pbus = buses.open()
-    pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL)
+    pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
     n_ticks = round(cfg.duration / DT)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
     rec = Recorder(outs, keep=cfg.plot is not None)  # --plot holds the whole trace
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
     run.dbc_load = bus_load(load_dbc(cfg.dbc), cfg.bitrate)["total_percent"]
-    status = StatusLine(enabled=not cfg.quiet, plant=plant, port=pport, bitrate=cfg.bitrate)
+    status = StatusLine(
+        enabled=not cfg.quiet,
+        plant=plant,
+        port=pport,
+        bitrate=cfg.bitrate,
+        sim_time=cfg.mode == "lockstep",
+    )
     run.t0 = time.perf_counter()
     cpu0 = time.process_time()
     error: str | None = None

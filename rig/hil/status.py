@@ -21,8 +21,11 @@ UPDATE_S = 0.1  # 10 updates/s at most
 class StatusLine:
     """Elapsed time, ticks/s, bus load, lateness and fault counts, while a run goes."""
 
-    def __init__(self, enabled: bool, plant: PlantNode, port: Port, bitrate: int) -> None:
+    def __init__(
+        self, enabled: bool, plant: PlantNode, port: Port, bitrate: int, sim_time: bool = False
+    ) -> None:
         self.enabled = enabled
+        self.sim_time = sim_time  # lock-step: bus load per simulated second (tick n at n ms)
         self.plant = plant
         self.port = port
         self.bitrate = bitrate
@@ -51,7 +54,10 @@ class StatusLine:
         t_prev, ticks_prev, bits_prev = last
         dt = max(now - t_prev, 1e-9)
         rate = (ticks - ticks_prev) / dt
-        load = 100.0 * (bits - bits_prev) / dt / self.bitrate
+        # The bus's load is per second of the time the frames live in: simulated in
+        # lock-step (a lock-step run goes faster than real time, the wire would not).
+        span = (ticks - ticks_prev) / 1000 if self.sim_time else dt
+        load = 100.0 * (bits - bits_prev) / span / self.bitrate if span > 0 else 0.0
         p = self.plant
         faults = p.e2e_errors + p.lost_frames + p.driver_off_ticks
         text = (

@@ -114,6 +114,8 @@ def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
         ({"spin_us": 1001}, "--spin-us 1001"),
         ({"mode": "fast"}, "mode 'fast'"),
         ({"fault": "drop=2"}, "--fault"),
+        ({"fault": "babble=0x100@300000"}, "at most 5999 frames/s beside the rig's 3010"),
+        ({"fault": "babble=0x100@2000", "bitrate": 500_000}, "at most 1494 frames/s"),
         ({"log": Path("x.zip")}, "--log x.zip"),
         ({"smc": SmcParams(k_sw=-1.0)}, "controller parameters"),
         ({"role": "plant"}, "--role plant needs a peer in another process"),

@@ -1,0 +1,127 @@
+"""Plant and firmware as separate processes over python-can's udp_multicast (it works on
+this kernel, which has no SocketCAN): both start orders, a late firmware, a parent that
+dies, in the normal pytest run. The vcan0 versions are in test_socketcan.py (guest suite).
+
+Each test uses its own multicast group, never python-can's default one. No test asserts a
+wall-clock figure: the delays only make the start order real.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
+
+REPO = Path(__file__).resolve().parents[3]
+LATE_S = 3.0  # the second process starts this much later (the issue's reproduction)
+
+
+def _rig(*args: str, cwd: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rig.run", *args],
+        cwd=cwd,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _simulated(tmp_path: Path, duration: str) -> bytes:
+    out = tmp_path / "sim.csv"
+    subprocess.run(
+        [sys.executable, "-m", "rig.simulate", "--controller", "q15", "--duration", duration,
+         "--trace", str(out), "--quiet"],
+        cwd=REPO, check=True, timeout=120,
+    )  # fmt: skip
+    return out.read_bytes()
+
+
+def _finish(p: subprocess.Popen[str], timeout: float = 120) -> tuple[int, str]:
+    _out, err = p.communicate(timeout=timeout)
+    return p.returncode, err
+
+
+@pytest.mark.parametrize("first", ["plant", "firmware"])
+def test_lockstep_any_start_order_gives_the_offline_trace(tmp_path: Path, first: str) -> None:
+    group = "239.74.163.31" if first == "plant" else "239.74.163.32"
+    bus = ["-i", "udp_multicast", "-c", group, "--mode", "lockstep"]
+    plant_args = [*bus, "--role", "plant", "--duration", "0.5", "--trace", "p.csv", "--quiet",
+                  "--metrics", "p.json"]  # fmt: skip
+    fw_args = [*bus, "--role", "firmware", "--quiet"]
+    a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
+    time.sleep(LATE_S)
+    b = _rig(*(fw_args if first == "plant" else plant_args), cwd=tmp_path)
+    plant, fw = (a, b) if first == "plant" else (b, a)
+    rc, err = _finish(plant)
+    assert rc == 0, err
+    rc_fw, err_fw = _finish(fw)
+    assert rc_fw == 0, err_fw
+    m = json.loads((tmp_path / "p.json").read_text())
+    assert m["unanswered_ticks"] == 0 and m["lost_frames"] == 0
+    # Before the handshake, a plant started first lost its START and first ticks.
+    assert (tmp_path / "p.csv").read_bytes() == _simulated(tmp_path, "0.5")
+
+
+def test_realtime_late_firmware_never_trips_its_watchdog_at_start(tmp_path: Path) -> None:
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.33", "--mode", "realtime", "--spin-us", "0"]
+    plant = _rig(*bus, "--role", "plant", "--duration", "1", "--watchdog", "2", "--quiet",
+                 "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
+    time.sleep(LATE_S)
+    fw = _rig(*bus, "--role", "firmware", "--watchdog", "2", "--quiet", "--metrics", "f.json",
+              cwd=tmp_path)  # fmt: skip
+    rc, err = _finish(plant)
+    assert rc == 0, err
+    rc_fw, err_fw = _finish(fw)
+    assert rc_fw == 0, err_fw
+    f = json.loads((tmp_path / "f.json").read_text())["firmware"]
+    m = json.loads((tmp_path / "p.json").read_text())
+    # Before the handshake the plant ran its whole second before the firmware existed:
+    # every tick driver-off, and the firmware then found no plant. Now the run starts at the
+    # firmware's first answer, so the plant's ticks have torques (a stall on a loaded
+    # machine can still cost a few) and the firmware took every one of them.
+    assert m["driver_off_ticks"] < m["ticks"] // 2, m["driver_off_ticks"]
+    assert f["rx_ok"] >= m["ticks"], f
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True,
+                         text=True, check=False)  # fmt: skip
+    return [int(x) for x in out.stdout.split()]
+
+
+def test_a_firmware_child_ends_when_its_parent_dies(tmp_path: Path) -> None:
+    parent = _rig("-i", "udp_multicast", "-c", "239.74.163.34", "--duration", "60",
+                  "--spin-us", "0", "--quiet", cwd=tmp_path)  # fmt: skip
+    try:
+        children: list[int] = []
+        for _ in range(600):  # until the child is up
+            children = _children(parent.pid)
+            if children:
+                break
+            time.sleep(0.05)
+        assert children, "the firmware child never started"
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(30)
+        child = children[0]
+        # PR_SET_PDEATHSIG: the kernel sends the child SIGTERM; it stops like an interrupt.
+        for _ in range(600):
+            if not Path(f"/proc/{child}").exists() or _is_zombie(child):
+                break
+            time.sleep(0.05)
+        assert not Path(f"/proc/{child}").exists() or _is_zombie(child), "orphan child"
+    finally:
+        parent.kill()
+
+
+def _is_zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+    except OSError:
+        return True

@@ -164,9 +164,12 @@ class RunConfig:
             raise ConfigError(f"--fault: {e}") from None
         self._check_babble_rate(spec)
         if self.mode == "lockstep" and self.cross_process:
+            # A lock-step firmware ticks when both links are fresh: a frame the plant drops
+            # leaves it silent, and the plant could only wait out its answer timeout (wall
+            # time, so not reproducible). In real time the plant injects both ways.
             raise ConfigError(
                 "--fault in lock-step needs both nodes in one process (the virtual bus); "
-                "across processes use --mode realtime"
+                "against a firmware in another process or on a board use --mode realtime"
             )
 
     def _check_babble_rate(self, spec: FaultSpec) -> None:
@@ -193,11 +196,12 @@ class RunConfig:
         """The firmware child's configuration: this one, as the firmware role.
 
         The parent owns the plant's outputs and the log; the child writes only its
-        metrics, and draws its faults from stream 1 (the parent's plant uses 0).
+        metrics. The parent's plant injects the faults both ways (as against any external
+        firmware), so the child runs clean.
         """
         return dataclasses.replace(
             self, role="firmware", log=None, trace=None, plot=None, metrics=metrics,
-            force=True, quiet=True, fault_stream=1,
+            force=True, quiet=True, fault=None, fault_stream=1,
         )  # fmt: skip
 
     def to_json(self) -> str:

@@ -63,7 +63,7 @@ import re
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
 from typing import Any
 
@@ -342,9 +342,9 @@ def parse_fault_spec(text: str) -> FaultSpec:
 def format_fault_spec(spec: FaultSpec) -> str:
     """The spec as ``parse_fault_spec`` text (defaults left out): parse(format(s)) == s."""
     items = []
-    for key, field in (("drop", "drop"), ("dup", "duplicate"), ("corrupt", "corrupt")):
-        if getattr(spec, field):
-            items.append(f"{key}={getattr(spec, field)!r}")
+    for key, name in (("drop", "drop"), ("dup", "duplicate"), ("corrupt", "corrupt")):
+        if getattr(spec, name):
+            items.append(f"{key}={getattr(spec, name)!r}")
     if spec.delay_s:
         items.append(f"delay={float(spec.delay_s)!r}s")
     if spec.jitter_s:
@@ -387,6 +387,16 @@ def _copy(msg: can.Message, data: bytes | bytearray) -> can.Message:
     )
 
 
+@dataclass
+class _Lane:
+    """One direction through a FaultyBus: its random stream, its held frames, where they go."""
+
+    rng: random.Random
+    deliver: Callable[[can.Message, float | None], None]
+    heap: list[tuple[float, int, can.Message]] = field(default_factory=list)  # (due s, order)
+    held: can.Message | None = None  # reordered: waits for the next frame
+
+
 class FaultyBus(can.BusABC):
     """A python-can bus that damages the frames sent through it (see the module docstring).
 
@@ -418,7 +428,12 @@ class FaultyBus(can.BusABC):
     """
 
     def __init__(
-        self, inner: can.BusABC, spec: FaultSpec, clock: Callable[[], float], stream: int = 0
+        self,
+        inner: can.BusABC,
+        spec: FaultSpec,
+        clock: Callable[[], float],
+        stream: int = 0,
+        rx_stream: int | None = None,
     ) -> None:
         self.inner = inner
         self.spec = spec
@@ -430,13 +445,18 @@ class FaultyBus(can.BusABC):
         self.injected_e2e: dict[str, int] = dict.fromkeys(FAULT_KINDS, 0)
         self.corrupted: list[tuple[int, bytes, bytes]] = []
         self.frames_offered = 0
-        self._rng = random.Random(_stream_seed(spec.seed, stream, "send"))
+        self._rx: deque[can.Message] = deque()  # frames ready to be received
+        self._tx_lane = _Lane(random.Random(_stream_seed(spec.seed, stream, "send")), self._out)
+        # A peer elsewhere (another process, a board): its frames are damaged on receipt,
+        # drawing from the stream its own FaultyBus would have used in one process.
+        self._rx_lane = (
+            None
+            if rx_stream is None
+            else _Lane(random.Random(_stream_seed(spec.seed, rx_stream, "send")), self._in)
+        )
         self._babble_rng = random.Random(_stream_seed(spec.seed, stream, "babble"))
         self._windows = tuple((start, start + length) for start, length in spec.outages)
-        self._heap: list[tuple[float, int, can.Message]] = []  # (due s, order, frame)
         self._order = 0
-        self._reordered: can.Message | None = None  # waiting for the next frame
-        self._rx: deque[can.Message] = deque()  # babble frames not yet received
         self._babble_t0 = clock()
         self._babble_k = 1  # frame k is due at t0 + k / babble_hz
         self._babble_due = (
@@ -445,10 +465,19 @@ class FaultyBus(can.BusABC):
         self.channel_info = f"faulty({inner.channel_info})"
         super().__init__(channel=inner.channel_info, can_filters=None)
 
+    def _out(self, msg: can.Message, timeout: float | None) -> None:
+        self.inner.send(msg, timeout)
+
+    def _in(self, msg: can.Message, _timeout: float | None) -> None:
+        self._rx.append(msg)
+
+    def _lanes(self) -> tuple["_Lane", ...]:
+        return (self._tx_lane,) if self._rx_lane is None else (self._tx_lane, self._rx_lane)
+
     @property
     def pending(self) -> int:
-        """Frames held for delay or reorder, not yet on the inner bus."""
-        return len(self._heap) + (self._reordered is not None)
+        """Frames held for delay or reorder, not yet delivered."""
+        return sum(len(lane.heap) + (lane.held is not None) for lane in self._lanes())
 
     def _in_outage(self, t: float) -> bool:
         return any(start - CLOCK_EPS_S <= t < end - CLOCK_EPS_S for start, end in self._windows)
@@ -458,13 +487,17 @@ class FaultyBus(can.BusABC):
         self._pump(self.clock(), None)
 
     def _pump(self, now: float, timeout: float | None) -> None:
-        heap = self._heap
-        while heap and heap[0][0] <= now + CLOCK_EPS_S:
-            due, _, msg = heapq.heappop(heap)
-            if self._windows and self._in_outage(due):
-                self.injected["outage"] += 1
-            else:
-                self.inner.send(msg, timeout)
+        for lane in self._lanes():
+            heap = lane.heap
+            while heap and heap[0][0] <= now + CLOCK_EPS_S:
+                due, _, msg = heapq.heappop(heap)
+                if self._windows and self._in_outage(due):
+                    self.injected["outage"] += 1
+                else:
+                    lane.deliver(msg, timeout)
+        self._babble(now)
+
+    def _babble(self, now: float) -> None:
         babble_id = self.spec.babble_id
         while babble_id is not None and self._babble_due <= now + CLOCK_EPS_S:
             t = self._babble_due
@@ -491,8 +524,14 @@ class FaultyBus(can.BusABC):
         if self._windows and self._in_outage(now):
             self.injected["outage"] += 1
             return
+        self._damage(self._tx_lane, msg, now, timeout)
+
+    def _damage(
+        self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None
+    ) -> None:
+        """Drop, corrupt, duplicate, then reorder and delay one frame on its way."""
         spec = self.spec
-        rng = self._rng
+        rng = lane.rng
         e2e = msg.arbitration_id in _E2E_IDS and not msg.is_extended_id
         if spec.drop and rng.random() < spec.drop:
             self.injected["drop"] += 1
@@ -507,35 +546,43 @@ class FaultyBus(can.BusABC):
             self.injected["corrupt"] += 1
             self.injected_e2e["corrupt"] += e2e
             data = bad
-        self._reorder_stage(_copy(msg, data), now, timeout)
+        self._reorder_stage(lane, _copy(msg, data), now, timeout)
         if spec.duplicate and rng.random() < spec.duplicate:
             self.injected["duplicate"] += 1
             self.injected_e2e["duplicate"] += e2e
-            self._reorder_stage(_copy(msg, data), now, timeout)
+            self._reorder_stage(lane, _copy(msg, data), now, timeout)
 
-    def _reorder_stage(self, msg: can.Message, now: float, timeout: float | None) -> None:
-        held = self._reordered
+    def _reorder_stage(
+        self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None
+    ) -> None:
+        held = lane.held
         if held is not None:
-            self._reordered = None
-            self._delay_stage(msg, now, timeout)
-            self._delay_stage(held, now, timeout)
+            lane.held = None
+            self._delay_stage(lane, msg, now, timeout)
+            self._delay_stage(lane, held, now, timeout)
             return
-        if self.spec.reorder and self._rng.random() < self.spec.reorder:
-            self._reordered = msg
+        if self.spec.reorder and lane.rng.random() < self.spec.reorder:
+            lane.held = msg
             self.injected["reorder"] += 1
             return
-        self._delay_stage(msg, now, timeout)
+        self._delay_stage(lane, msg, now, timeout)
 
-    def _delay_stage(self, msg: can.Message, now: float, timeout: float | None) -> None:
+    def _delay_stage(
+        self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None
+    ) -> None:
         due = now + self.spec.delay_s
         if self.spec.jitter_s:
-            due += self._rng.uniform(0, self.spec.jitter_s)
+            due += lane.rng.uniform(0, self.spec.jitter_s)
         if due > now + CLOCK_EPS_S:
-            heapq.heappush(self._heap, (due, self._order, msg))
+            heapq.heappush(lane.heap, (due, self._order, msg))
             self._order += 1
             self.injected["delay"] += 1
         else:
-            self.inner.send(msg, timeout)
+            lane.deliver(msg, timeout)
+
+    def _next_due(self) -> float:
+        heads = [lane.heap[0][0] for lane in self._lanes() if lane.heap]
+        return min([*heads, self._babble_due])
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         now = self.clock()
@@ -544,7 +591,7 @@ class FaultyBus(can.BusABC):
             return self._rx.popleft(), False
         # Wait no longer than the next due frame or babble, so a blocking recv still pumps;
         # BusABC.recv calls again with the time left.
-        due = min(self._heap[0][0] if self._heap else math.inf, self._babble_due)
+        due = self._next_due()
         wait = timeout
         if due != math.inf:
             left = max(due - now, 0.0)
@@ -553,6 +600,9 @@ class FaultyBus(can.BusABC):
         while msg is not None and self._windows and self._in_outage(self.clock()):
             self.injected["outage"] += 1
             msg = self.inner.recv(0)
+        if msg is not None and self._rx_lane is not None:
+            self._damage(self._rx_lane, msg, self.clock(), None)
+            msg = self._rx.popleft() if self._rx else None
         return msg, False
 
     def shutdown(self) -> None:

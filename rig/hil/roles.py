@@ -125,13 +125,16 @@ class _Buses:
         self.faulty: list[FaultyBus] = []
         self.opened: list[can.BusABC] = []
 
-    def open(self, stream: int = 0) -> can.BusABC:
+    def open(self, stream: int = 0, rx_stream: int | None = None) -> can.BusABC:
+        """Open the bus; with faults on, wrap it. ``rx_stream``: the peer is in another
+        process or on a board, so this side also damages what it receives (the peer's
+        frames), from the stream the peer's own wrapper would draw in one process."""
         try:
             b = open_bus(self.cfg.interface, self.cfg.channel, self.cfg.bitrate)
         except BusOpenError as e:
             raise RoleError(str(e)) from None
         if self.spec is not None:
-            b = FaultyBus(b, self.spec, self.clock.now, stream)
+            b = FaultyBus(b, self.spec, self.clock.now, stream, rx_stream)
             self.faulty.append(b)
         self.opened.append(b)
         return b
@@ -505,7 +508,10 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     plant = PlantNode(PlantSim(), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
-    pbus = buses.open()
+    # The firmware elsewhere (a child, another process, a board): the plant injects the
+    # faults both ways, on simulated time in lock-step, so a campaign against an external
+    # firmware is reproducible too.
+    pbus = buses.open(0, rx_stream=1 if cfg.cross_process else None)
     pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
     n_ticks = round(cfg.duration / DT)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)

@@ -125,3 +125,18 @@ def _is_zombie(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
     except OSError:
         return True
+
+
+def test_faults_against_a_firmware_in_another_process(tmp_path: Path) -> None:
+    # Before, --fault needed both nodes in one process' wrappers; now the plant damages what
+    # it sends and what it receives, so the firmware can be a child, a process or a board.
+    p = _rig("-i", "udp_multicast", "-c", "239.74.163.35", "--duration", "1", "--spin-us", "0",
+             "--no-latch", "--fault", "corrupt=0.05,seed=3", "--quiet", "--metrics", "m.json",
+             cwd=tmp_path)  # fmt: skip
+    rc, err = _finish(p)
+    assert rc == 0, err
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["faults"]["corrupt"]["injected"] > 0
+    assert m["firmware"]["rejected"]["bad_crc"] > 0  # sensor frames damaged on the way out
+    assert m["plant_rx"]["bad_crc"] > 0  # torque frames damaged on the way in
+    assert "faults" not in m["firmware_process"]  # the child ran clean

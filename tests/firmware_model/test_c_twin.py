@@ -1,7 +1,9 @@
 """The C twin (firmware_model/c) against the Python firmware model, through ctypes.
 
 Builds ``libtlfm_fw_ubsan.so`` (the C twin under -fsanitize=undefined) into a
-temporary directory with ``make -C firmware_model/c lib``, then compares, on
+temporary directory with ``make -C firmware_model/c lib``, binds it with
+``rig.analysis.c_twin`` (the struct mirrors, signatures and ``CNode`` that
+``rig.replay`` uses too), then compares, on
 hypothesis-generated inputs, every output and intermediate of
 
 * the Q15 primitives (``q15.h`` vs ``firmware_model.q15``),
@@ -30,19 +32,7 @@ import functools
 import re
 import shutil
 import subprocess
-from ctypes import (
-    POINTER,
-    Structure,
-    byref,
-    c_bool,
-    c_int8,
-    c_int16,
-    c_int32,
-    c_int64,
-    c_uint8,
-    c_uint16,
-    c_uint32,
-)
+from ctypes import byref, c_uint8
 from dataclasses import astuple, fields
 from pathlib import Path
 
@@ -63,6 +53,22 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from firmware_model.supervisor import FwConfig, fw_status
+from rig.analysis import c_twin
+from rig.analysis.c_twin import (
+    ABI_STRUCTS,
+    C_DIR,
+    CNode,
+    FwC,
+    FwConfigC,
+    FwLinkC,
+    FwStatusC,
+    LawOutC,
+    SmcC,
+    StepOutC,
+    link_c,
+    smc_c,
+    u8_array,
+)
 from rig.analysis.trace import Trace, write_trace_csv
 from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
@@ -70,7 +76,6 @@ from rig.plant.simulator import PlantSim
 from tools.corners import param_sets
 
 REPO = Path(__file__).resolve().parents[2]
-C_DIR = REPO / "firmware_model" / "c"
 PAPER_S = 15.0
 
 INT16 = st.integers(-32768, 32767)
@@ -79,149 +84,6 @@ INT64 = st.integers(-(2**63), 2**63 - 1)
 
 # Supported parameter ranges, as tests/firmware_model/test_smc_q15.py draws them, plus phi.
 PARAMS = param_sets(phi=True)
-
-
-# -- ctypes mirrors of the C structs (sizes and offsets checked against test/abi.c) --------
-
-
-class SmcLinkC(Structure):
-    _fields_ = [
-        ("thd_fract", c_int16),
-        ("thd_rshift", c_uint8),
-        ("ph_fract", c_int16),
-        ("ph_rshift", c_uint8),
-        ("zeta_fract", c_int16),
-        ("zeta_lshift", c_uint8),
-        ("zeta_rshift", c_uint8),
-        ("k_sw", c_int16),
-        ("u_lim", c_int16),
-        ("bl_fract", c_int16),
-        ("bl_rshift", c_uint8),
-    ]
-
-
-class SmcC(Structure):
-    _fields_ = [
-        ("link1", SmcLinkC),
-        ("link2", SmcLinkC),
-        ("boundary", c_bool),
-        ("ticks", c_uint32),
-        ("sat_count", c_uint16),
-    ]
-
-
-class LawOutC(Structure):
-    _fields_ = [
-        ("u", c_int16),
-        ("sgn_s", c_int32),
-        ("s_zeta", c_int64),
-        ("s_acc", c_int64),
-        ("sw", c_int32),
-        ("k_term", c_int32),
-        ("t_thd", c_int32),
-        ("t_ph", c_int32),
-        ("acc", c_int32),
-    ]
-
-
-class StepOutC(Structure):
-    _fields_ = [
-        ("u1", c_int16),
-        ("u2", c_int16),
-        ("sat1", c_uint8),
-        ("sat2", c_uint8),
-        ("sgn1", c_int8),
-        ("sgn2", c_int8),
-    ]
-
-
-class FwConfigC(Structure):
-    _fields_ = [("watchdog_ticks", c_uint8), ("latch", c_bool), ("clear_ticks", c_uint16)]
-
-
-class FwLinkC(Structure):
-    _fields_ = [
-        ("counter", c_int8),
-        ("th", c_int16),
-        ("thd", c_int16),
-        ("ph", c_int16),
-        ("valid", c_uint8),
-        ("fresh", c_uint8),
-        ("age", c_uint16),
-        ("last_reject", c_uint8),
-    ]
-
-
-class FwC(Structure):
-    _fields_ = [
-        ("cfg", FwConfigC),
-        ("smc", SmcC),
-        ("state", c_uint8),
-        ("fault_code", c_uint8),
-        ("link1", FwLinkC),
-        ("link2", FwLinkC),
-        ("seq", c_uint16),
-        ("tx_counter", c_uint8),
-        ("good_ticks", c_uint16),
-        ("ticks", c_uint32),
-        ("rx_ok", c_uint32),
-        ("rx_rejected", c_uint32),
-        ("rejects", c_uint32 * supervisor.N_REASONS),
-        ("lost_frames", c_uint32),
-        ("trips", c_uint32),
-        ("trip_tick", c_uint32),
-    ]
-
-
-class FwOutC(Structure):
-    _fields_ = [
-        ("u1", c_int16),
-        ("u2", c_int16),
-        ("sat1", c_uint8),
-        ("sat2", c_uint8),
-        ("fault", c_uint8),
-    ]
-
-
-class FwStatusC(Structure):
-    _fields_ = [
-        ("state", c_uint8),
-        ("fault_code", c_uint8),
-        ("rx_ok", c_uint16),
-        ("rx_rejected", c_uint16),
-        ("ticks", c_uint16),
-        ("sat_count", c_uint8),
-    ]
-
-
-class FwFrameC(Structure):
-    _fields_ = [("id", c_uint32), ("len", c_uint8), ("data", c_uint8 * 8)]
-
-
-ABI_STRUCTS = {
-    "smc_link_q15_t": SmcLinkC,
-    "smc_q15_t": SmcC,
-    "smc_law_out_q15_t": LawOutC,
-    "smc_out_q15_t": StepOutC,
-    "fw_config_t": FwConfigC,
-    "fw_link_t": FwLinkC,
-    "fw_t": FwC,
-    "fw_out_t": FwOutC,
-    "fw_status_t": FwStatusC,
-    "fw_frame_t": FwFrameC,
-}
-ABI_OFFSETS = {
-    ("smc_q15_t", "ticks"): SmcC.ticks,
-    ("smc_q15_t", "sat_count"): SmcC.sat_count,
-    ("smc_law_out_q15_t", "acc"): LawOutC.acc,
-    ("fw_t", "smc"): FwC.smc,
-    ("fw_t", "link1"): FwC.link1,
-    ("fw_t", "link2"): FwC.link2,
-    ("fw_t", "ticks"): FwC.ticks,
-    ("fw_t", "rejects"): FwC.rejects,
-    ("fw_t", "trip_tick"): FwC.trip_tick,
-}
-LINK_FIELDS = tuple(f.name for f in fields(SmcLinkQ15))
 
 
 # -- building and loading ----------------------------------------------------------------
@@ -244,38 +106,7 @@ def _build(target: str, out: Path) -> None:
 def lib(tmp_path_factory):
     out = tmp_path_factory.mktemp("c_twin")
     _build("lib", out)
-    so = ctypes.CDLL(str(out / "libtlfm_fw_ubsan.so"))
-    i16, i32, i64, u8, u32 = c_int16, c_int32, c_int64, c_uint8, c_uint32
-    sigs = {
-        "ssat": (i32, [i32, u32]),
-        "clip": (i32, [i32, i32, i32]),
-        "clip_q63": (i64, [i64, i64, i64]),
-        "add_q15": (i16, [i16, i16]),
-        "sub_q15": (i16, [i16, i16]),
-        "mult_q15": (i16, [i16, i16]),
-        "scale_q15": (i16, [i16, i16, i32]),
-        "shift_q15": (i16, [i16, i32]),
-        "negate_q15": (i16, [i16]),
-        "abs_q15": (i16, [i16]),
-        "sign": (i32, [i64]),
-        "e2e_p2_crc": (u8, [POINTER(u8), POINTER(u8)]),
-        "smc_reset_q15": (None, [POINTER(SmcC)]),
-        "smc_law_q15": (None, [POINTER(SmcLinkC), c_bool, i16, i16, i16, POINTER(LawOutC)]),
-        "smc_step_q15": (None, [POINTER(SmcC), *([i16] * 6), POINTER(StepOutC)]),
-        "fw_init": (c_int32, [POINTER(FwC), POINTER(FwConfigC), POINTER(SmcC)]),
-        "fw_reset": (None, [POINTER(FwC)]),
-        "fw_rx": (u8, [POINTER(FwC), u32, c_bool, c_bool, c_bool, POINTER(u8), u8]),
-        "fw_tick": (None, [POINTER(FwC), POINTER(FwOutC)]),
-        "fw_status": (None, [POINTER(FwC), POINTER(FwStatusC)]),
-        "fw_node_on_frame": (u8, [POINTER(FwC), u32, c_bool, c_bool, c_bool, POINTER(u8), u8]),
-        "fw_node_both_fresh": (c_bool, [POINTER(FwC)]),
-        "fw_node_tick": (u32, [POINTER(FwC), POINTER(FwOutC), POINTER(FwFrameC)]),
-    }
-    for name, (restype, argtypes) in sigs.items():
-        fn = getattr(so, name)
-        fn.restype = restype
-        fn.argtypes = argtypes
-    return so
+    return c_twin.bind(ctypes.CDLL(str(out / "libtlfm_fw_ubsan.so")))
 
 
 def counting(fn):
@@ -307,14 +138,6 @@ def no_ub(capfd):
 # -- conversions ---------------------------------------------------------------------------
 
 
-def link_c(c: SmcLinkQ15) -> SmcLinkC:
-    return SmcLinkC(*(int(getattr(c, f)) for f in LINK_FIELDS))
-
-
-def smc_c(s: SmcQ15) -> SmcC:
-    return SmcC(link_c(s.link1), link_c(s.link2), bool(s.boundary), s.ticks, s.sat_count)
-
-
 def law_c(lib, c: SmcLinkQ15, boundary: bool, th: int, thd: int, ph: int) -> tuple[int, ...]:
     out = LawOutC()
     cc = link_c(c)
@@ -325,10 +148,6 @@ def law_c(lib, c: SmcLinkQ15, boundary: bool, th: int, thd: int, ph: int) -> tup
 def law_py(c: SmcLinkQ15, boundary: bool, th: int, thd: int, ph: int) -> tuple[int, ...]:
     r = smc_law_q15(c, boundary, th, thd, ph)
     return tuple(getattr(r, name) for name in LAW_INTERMEDIATES)
-
-
-def u8_array(data: bytes):
-    return (c_uint8 * max(len(data), 1)).from_buffer_copy(data.ljust(1, b"\0"))
 
 
 def fw_state(fw: "supervisor.Firmware | FwC") -> dict:
@@ -356,52 +175,22 @@ def fw_state(fw: "supervisor.Firmware | FwC") -> dict:
     }
 
 
-class CNode:
-    """The C firmware node (fw.c + fw_node.c) with FirmwareNode's interface."""
-
-    def __init__(self, lib, smc: SmcQ15, cfg: FwConfig) -> None:
-        self.lib = lib
-        self.fw = FwC()
-        self.cfg = FwConfigC(cfg.watchdog_ticks, cfg.latch, cfg.clear_ticks)
-        s = smc_c(smc)
-        assert lib.fw_init(byref(self.fw), byref(self.cfg), byref(s)) == 0
-        self.last = (0, 0, 0, 0, 0)
-
-    def on_frame(self, can_id, is_extended, is_remote, is_error, data: bytes) -> int:
-        return self.lib.fw_node_on_frame(
-            byref(self.fw), can_id, is_extended, is_remote, is_error, u8_array(data), len(data)
-        )
-
-    def rx(self, can_id, is_extended, is_remote, is_error, data: bytes) -> int:
-        return self.lib.fw_rx(
-            byref(self.fw), can_id, is_extended, is_remote, is_error, u8_array(data), len(data)
-        )
-
-    def both_fresh(self) -> bool:
-        return bool(self.lib.fw_node_both_fresh(byref(self.fw)))
-
-    def tick(self) -> list[tuple[int, bytes]]:
-        out = FwOutC()
-        frames = (FwFrameC * 2)()
-        n = self.lib.fw_node_tick(byref(self.fw), byref(out), frames)
-        self.last = (out.u1, out.u2, out.sat1, out.sat2, out.fault)
-        return [(f.id, bytes(f.data[: f.len])) for f in frames[:n]]
-
-    def status(self) -> tuple[int, ...]:
-        st = FwStatusC()
-        self.lib.fw_status(byref(self.fw), byref(st))
-        return (st.state, st.fault_code, st.rx_ok, st.rx_rejected, st.ticks, st.sat_count)
-
-
 # -- ABI and constants -------------------------------------------------------------------
 
 
 def test_struct_layouts_match_the_c_compiler(lib):
-    for name, struct in ABI_STRUCTS.items():
-        assert c_uint32.in_dll(lib, f"abi_sizeof_{name}").value == ctypes.sizeof(struct), name
-    for (name, field), desc in ABI_OFFSETS.items():
-        assert c_uint32.in_dll(lib, f"abi_offsetof_{name}_{field}").value == desc.offset, field
+    assert c_twin.check_abi(lib) == []  # rig.analysis.c_twin's mirrors: sizes and offsets
     assert ctypes.sizeof(SmcC) <= 64  # the budget: controller state in at most 64 B
+
+
+def test_abi_check_sees_a_wrong_mirror(lib, monkeypatch):
+    """check_abi is not vacuous: a mirror one field short is named."""
+
+    class Short(ctypes.Structure):
+        _fields_ = FwStatusC._fields_[:-1]
+
+    monkeypatch.setitem(c_twin.ABI_STRUCTS, "fw_status_t", Short)
+    assert c_twin.check_abi(lib) == ["sizeof(fw_status_t)"]
 
 
 def test_crc_table_and_data_id_lists_are_pythons(lib):

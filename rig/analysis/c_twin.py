@@ -41,6 +41,7 @@ __all__ = [
     "cached_library",
     "check_abi",
     "find_compiler",
+    "library_path",
     "link_c",
     "load",
     "smc_c",
@@ -389,6 +390,11 @@ def cache_dir() -> Path:
     return Path(base) / "tlfm-hil" / "c-twin"
 
 
+def library_path(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
+    """Where the cached ``libtlfm_fw.so`` of these sources is (or will be)."""
+    return (root or cache_dir()) / source_digest(c_dir) / LIBRARY
+
+
 def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
     """The path of ``libtlfm_fw.so`` for these sources, built first if it is not cached.
 
@@ -397,8 +403,8 @@ def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
     CTwinError
         If the cache cannot be written or ``make`` fails (its last lines in the message).
     """
-    final = (root or cache_dir()) / source_digest(c_dir)
-    lib = final / LIBRARY
+    lib = library_path(c_dir, root)
+    final = lib.parent
     if lib.is_file():
         return lib
     try:

@@ -128,7 +128,8 @@ def _check_readable(path: Path) -> None:
     suffix = path.suffix.lower() if path.suffix.lower() != ".gz" else Path(path.stem).suffix
     if suffix not in READ_SUFFIXES:
         known = " ".join(READ_SUFFIXES)
-        raise cli.CliError(f"{path}: unknown log format {suffix or '(none)'!r}; use one of {known}")
+        what = repr(suffix) if suffix else "(no suffix)"
+        raise cli.CliError(f"{path}: unknown log format {what}; use one of {known}")
     if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
         raise cli.CliError(
             f"{path}: reading MF4 needs the asammdf package; install it "
@@ -227,7 +228,10 @@ def frame_diffs(
     if len(a) != codec.DLC:
         return [(f"{what} DLC", str(len(a)), str(len(b)))]
     pairs = zip(names, values(a), values(b), strict=True)
-    return [(name, _show(name, x), _show(name, y)) for name, x, y in pairs if x != y]
+    diffs = [(name, _show(name, x), _show(name, y)) for name, x, y in pairs if x != y]
+    if what == "TorqueCmd" and not codec.check_e2e(codec.TORQUE_ID, a):
+        diffs.append(("TorqueCmd E2E check", "fails", "passes"))
+    return diffs
 
 
 def _compare_stream(

@@ -20,7 +20,11 @@ where every recorded torque follows a fresh pair of sensor frames. Where the
 timer ticked without one (a lost or late frame, the watchdog counting down, the
 ticks after START before the first sensor frame), the replay reports a
 difference from that tick on: replay a real-time log to find where it stopped
-being lock-step, not to prove it equal. A log of a run with ``--fault`` is
+being lock-step, not to prove it equal (a ``rig.run`` real-time log of one
+process without deadline misses does replay exactly). A ``--role plant`` log
+holds the handshake's repeated START and tick-0 frames: the replay counts each
+repeat as a stale frame, which a firmware that was not yet listening never saw,
+so ``FwStatus_RxRejected`` can differ there. A log of a run with ``--fault`` is
 recorded on the plant's side of the faulty bus, so it holds what the plant sent,
 not what the firmware received: it does not replay.
 

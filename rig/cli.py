@@ -157,7 +157,7 @@ def run_main(prog: str, main: Callable[[list[str] | None], int], argv: list[str]
     except CliError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
-    except RunFailed as e:
+    except (RunFailed, outputs.OutputError) as e:  # a write error stops the run: exit 3
         print(f"{prog}: error: {e}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except BrokenPipeError:  # `... | head`: the reader left, nothing to report

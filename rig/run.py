@@ -20,7 +20,7 @@ from rig import cli
 from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
-from rig.hil.outputs import EXIT_WRITE_ERROR, OutputError, OutputPathError, check_paths
+from rig.hil.outputs import OutputError, OutputPathError, check_paths
 from rig.hil.roles import (
     PlantResult,
     RoleError,
@@ -148,15 +148,6 @@ def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
         print_summary(r.metrics)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run; a failed output is one line and exit 3, after every other output is written."""
-    try:
-        return _main(argv)
-    except OutputError as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return EXIT_WRITE_ERROR
-
-
 def _end_firmware(
     cfg: RunConfig, m: dict[str, Any], write_error: OutputError | None, stopper: Stopper
 ) -> int:
@@ -172,7 +163,7 @@ def _end_firmware(
     return stopper.exit_code
 
 
-def _main(argv: list[str] | None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = configure(args)
     if args.child_config is not None:

@@ -27,8 +27,6 @@ from rig.cli import (
     write_json,
 )
 from rig.hil.outputs import (
-    EXIT_WRITE_ERROR,
-    OutputError,
     OutputPathError,
     check_paths,
     write_trace,
@@ -110,15 +108,6 @@ def _batch(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Simulate; a failed output is one line and exit 3."""
-    try:
-        return _main(argv)
-    except OutputError as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return EXIT_WRITE_ERROR
-
-
 def _check_outputs(args: argparse.Namespace) -> None:
     try:
         check_paths([("--trace", args.trace), ("--metrics", args.metrics)], args.force)
@@ -136,7 +125,7 @@ def _write(args: argparse.Namespace, trace: Trace, m: dict[str, Any]) -> None:
         write_json(args.metrics, m)
 
 
-def _main(argv: list[str] | None) -> int:
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _check_outputs(args)
     if args.ranges and args.controller != "q15":

@@ -7,15 +7,30 @@ torque applied during the step.
 
 __all__ = ["n_ticks", "run_f64", "run_q15"]
 
+from collections.abc import Callable
+from typing import Protocol
+
 import numpy as np
 
 from firmware_model.formats import U_LSB_NM
 from firmware_model.params import SmcParams
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
-from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
+from firmware_model.smc_q15 import SmcQ15, smc_init_q15, smc_step_q15
 from rig.analysis.trace import Trace
 from rig.plant.physics import DT, PlantParams
 from rig.plant.simulator import PAPER_X0, PlantSim
+
+
+class StepOut(Protocol):
+    """What a step returns that the loop reads (``SmcOutQ15``, or a C twin's struct)."""
+
+    u1: int
+    u2: int
+    sat1: int
+    sat2: int
+
+
+Step = Callable[[SmcQ15, int, int, int, int, int, int], StepOut]
 
 
 def n_ticks(duration: float, dt: float = DT) -> int:
@@ -29,8 +44,12 @@ def run_q15(
     plant_params: PlantParams | None = None,
     x0: tuple[float, ...] = PAPER_X0,
     dt: float = DT,
+    step: Step = smc_step_q15,
 ) -> Trace:
-    """The Q15 firmware step on quantised sensors (exactly what the CAN rig exchanges)."""
+    """The Q15 firmware step on quantised sensors (exactly what the CAN rig exchanges).
+
+    ``step`` is the firmware's ``smc_step_q15``; a test passes the C twin's in its place.
+    """
     s = smc_init_q15(smc_params or SmcParams())
     plant = PlantSim(plant_params, x0, dt)
     n = n_ticks(duration, dt)
@@ -39,7 +58,7 @@ def run_q15(
     sats: list[tuple[int, int]] = []
     for _ in range(n):
         th1, thd1, ph1, th2, thd2, ph2, _s1, _s2 = plant.sense()
-        out = smc_step_q15(s, th1, thd1, ph1, th2, thd2, ph2)
+        out = step(s, th1, thd1, ph1, th2, thd2, ph2)
         xs.append(plant.apply_raw(out.u1, out.u2))
         raws.append((th1, thd1, ph1, th2, thd2, ph2, out.u1, out.u2))
         sats.append((out.sat1, out.sat2))

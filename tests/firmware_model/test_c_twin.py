@@ -636,25 +636,12 @@ def _c_step_loop(lib, duration: float) -> Trace:
     """rig.offline.closed_loop.run_q15 with the C smc_step_q15 in place of the Python one."""
     sc = smc_c(smc_init_q15(SmcParams()))
     out = StepOutC()
-    plant = PlantSim()
-    n = round(duration / plant.dt)
-    xs, raws, sats = [], [], []
-    for _ in range(n):
-        th1, thd1, ph1, th2, thd2, ph2, _s1, _s2 = plant.sense()
+
+    def c_step(_s, th1, thd1, ph1, th2, thd2, ph2):  # the C instance, not the Python one
         lib.smc_step_q15(byref(sc), th1, thd1, ph1, th2, thd2, ph2, byref(out))
-        xs.append(plant.apply_raw(out.u1, out.u2))
-        raws.append((th1, thd1, ph1, th2, thd2, ph2, out.u1, out.u2))
-        sats.append((out.sat1, out.sat2))
-    raw = np.array(raws, dtype=np.int64).reshape(n, 8)
-    return Trace(
-        controller="q15",
-        dt=plant.dt,
-        x=np.array(xs, dtype=float).reshape(n, 8),
-        u=raw[:, 6:8] * 2.0**-15,
-        raw=raw,
-        sat=np.array(sats, dtype=np.int64).reshape(n, 2),
-        sensor_sat=plant.sat_count,
-    )
+        return out
+
+    return run_q15(duration, step=c_step)
 
 
 def _c_node_loop(lib, duration: float) -> tuple[Trace, CNode]:

@@ -404,23 +404,11 @@ def _fig2_tick(ax_tick: Any, f: _Run, q: _Run, link: int, i_sw: int | None) -> N
     t0 = 0.0 if i_sw is None else max(0.0, float(f.t[i_sw]) - ZOOM_LEAD_S)
     t1 = t0 + ZOOM_WINDOW_S
     sel = (f.t > t0 - f.dt) & (f.t <= t1 + f.dt)
-    ax_tick.plot(
-        f.t[sel],
-        f.u[sel, ucol],
-        color=colour,
-        lw=1.2,
-        drawstyle="steps-pre",
-        label=f"{usym} f64",
-    )
-    ax_tick.plot(
-        q.t[sel],
-        q.u[sel, ucol],
-        color=light,
-        lw=1.2,
-        ls="--",
-        drawstyle="steps-pre",
-        label=f"{usym} q15",
-    )
+    for r, c, ls in ((f, colour, "-"), (q, light, "--")):  # single ticks, as held steps
+        ax_tick.plot(
+            r.t[sel], r.u[sel, ucol], color=c, lw=1.2, ls=ls, drawstyle="steps-pre",
+            label=f"{usym} {r.label}",
+        )  # fmt: skip
     if i_sw is not None:
         ax_tick.axvline(
             float(f.t[i_sw]),

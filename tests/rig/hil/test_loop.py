@@ -270,3 +270,34 @@ def test_lateness_histogram_is_bounded_and_exact_at_the_max():
         assert abs(h.percentile_us(q) - np.percentile(a, q)) <= 1.0
     both = UsHistogram.merged([h, h])
     assert both.count == 2 * h.count and both.percentile_us(50) == h.percentile_us(50)
+
+
+class _EchoPort:
+    """A port whose bus hands back every frame the firmware sent (its own echoes, as some
+    interfaces do), plus a stranger's frame: nothing a plant sends."""
+
+    def __init__(self) -> None:
+        self.queue: list[can.Message] = []
+        self.frames_tx = 0
+
+    def send(self, can_id: int, data: bytes) -> None:
+        self.frames_tx += 1
+        self.queue.append(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        self.queue.append(can.Message(arbitration_id=0x7FF, data=b"\0", is_extended_id=False))
+
+    def recv(self, timeout: float) -> can.Message | None:
+        return self.queue.pop(0) if self.queue else None
+
+
+def test_realtime_firmware_idles_out_on_its_own_echoes():
+    # Before, any received frame reset the idle count: a firmware that hears its own
+    # torque frames (or other traffic) never noticed that its plant had died.
+    from firmware_model.fw_node import FirmwareNode
+    from firmware_model.params import PAPER_PARAMS
+    from firmware_model.smc_q15 import smc_init_q15
+
+    sched = StopDuringWait()  # never stops before the idle rule does: STOP_AT > idle
+    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
+    cpu: list[int] = []
+    ended = loop.realtime_firmware(fw, _EchoPort(), None, threading.Event(), sched, cpu, 3)
+    assert ended == "idle" and len(cpu) == 3

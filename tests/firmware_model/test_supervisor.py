@@ -3,7 +3,7 @@
 from dataclasses import astuple
 
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from firmware_model import codec
@@ -235,8 +235,15 @@ def test_seq_follows_the_plant_after_any_outage(gap: int, drift: int) -> None:
 
     Before the fix, a gap of 16 ticks or more left seq behind by a multiple of 16 for the
     rest of the run: a real-time firmware answered "old" ticks forever.
+
+    A counter jump beyond the reorder window (MAX_DELTA_COUNTER) is taken only from a link
+    the firmware has counted as starved (age >= N ticks), by design: otherwise it is an
+    old frame, late or reordered. So the gap is either within the window, or the firmware
+    counted at least N ticks of it.
     """
-    fw = sv.fw_init(sv.FwConfig(watchdog_ticks=3, latch=False), smc_init_q15(PAPER_PARAMS))
+    n = 3
+    assume(gap + 1 <= sv.MAX_DELTA_COUNTER or gap + drift >= n)
+    fw = sv.fw_init(sv.FwConfig(watchdog_ticks=n, latch=False), smc_init_q15(PAPER_PARAMS))
     for t in range(5):
         _sensor_pair(fw, t)
         sv.fw_tick(fw)

@@ -3,7 +3,7 @@
 `FaultyBus` wraps any python-can bus and damages the frames sent through it:
 drops, duplicates, single-bit corruption, fixed and jittered latency,
 reordering and outages; a babbling node adds frames to its receive path.
-`parse_fault_spec` reads the ``--faults`` text (``drop=0.05,delay=2ms,...``)
+`parse_fault_spec` reads the ``--fault`` text (``drop=0.05,delay=2ms,...``)
 into a `FaultSpec`, and `fault_report` builds the metrics section that sets
 what was injected beside what the nodes' checks detected.
 
@@ -279,7 +279,7 @@ _KNOWN = "drop, dup (or duplicate), corrupt, delay, jitter, reorder, outage, bab
 
 
 def parse_fault_spec(text: str) -> FaultSpec:
-    """Read a ``--faults`` spec such as ``drop=0.05,delay=2ms,outage=5s+0.2s,seed=7``.
+    """Read a ``--fault`` spec such as ``drop=0.05,delay=2ms,outage=5s+0.2s,seed=7``.
 
     Parameters
     ----------

@@ -1,11 +1,13 @@
 """Shared test set-up: hypothesis profiles, the socketcan marker's skip rule, and the
-fixtures that run an entry point as a subprocess and check its one-line errors.
+fixtures that run an entry point as a subprocess and check its one-line errors, and that
+compile C with the project's warning set.
 
 Profiles: ``default`` (quick, for every run) and ``ci`` (many more examples,
 selected with ``HYPOTHESIS_PROFILE=ci``, as ``.ci/run`` does).
 """
 
 import os
+import shutil
 import subprocess
 import sys
 from collections.abc import Callable
@@ -88,3 +90,20 @@ def one_line_error() -> Callable[..., str]:
         return lines[0]
 
     return check
+
+
+@pytest.fixture(scope="session")
+def gcc_strict() -> Callable[..., subprocess.CompletedProcess[str]]:
+    """``gcc_strict(*args)``: ``gcc`` with the project's C warning set (the port build's
+    ``tools.port_report.WARN_FLAGS``, ``-Werror`` among them) and ``args``; asserts it
+    succeeds. Skips the test where there is no gcc."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not found")
+    from tools.port_report import WARN_FLAGS
+
+    def compile_c(*args: str) -> subprocess.CompletedProcess[str]:
+        r = subprocess.run(["gcc", *WARN_FLAGS, *args], capture_output=True, text=True, check=False)
+        assert r.returncode == 0, r.stderr
+        return r
+
+    return compile_c

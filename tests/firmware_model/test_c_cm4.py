@@ -9,7 +9,6 @@ bit for bit. Skipped where arm-none-eabi-gcc or qemu-system-arm is missing.
 
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -18,18 +17,12 @@ REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
 
 
-def test_vectors_bit_exact_on_cortex_m4(tmp_path):
+def test_vectors_bit_exact_on_cortex_m4(make_c, tmp_path):
     for tool in ("make", "arm-none-eabi-gcc", "qemu-system-arm"):
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} not found (apt-get install gcc-arm-none-eabi "
                         "libnewlib-arm-none-eabi qemu-system-arm)")  # fmt: skip
-    r = subprocess.run(
-        ["make", "-C", str(C_DIR), "test-cm4", f"BUILD={tmp_path}"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
+    r = make_c("test-cm4", tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     m = re.search(r"^total: (\d+) records in (\d+) files, 0 mismatches: PASS", r.stdout, re.M)
     assert m is not None, r.stdout

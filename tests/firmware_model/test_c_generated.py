@@ -8,15 +8,12 @@
 """
 
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import cantools
 import pytest
-
-from tools.port_report import WARN_FLAGS
 
 REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
@@ -95,18 +92,5 @@ def test_generated_codec_has_no_floating_point_in_pack_and_unpack():
             assert name.endswith("_is_in_phys_range"), name
 
 
-def test_generated_codec_compiles_warning_free():
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc not found")
-    r = subprocess.run(
-        [
-            "gcc",
-            *WARN_FLAGS,  # the project's C warning set, as the port build uses
-            "-fsyntax-only",
-            str(GENERATED / "tlfm.c"),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert r.returncode == 0, r.stderr
+def test_generated_codec_compiles_warning_free(gcc_strict):
+    gcc_strict("-fsyntax-only", str(GENERATED / "tlfm.c"))

@@ -11,11 +11,9 @@ Runs only where vcan0 exists (the socketcan marker), e.g. in the guest::
     tools/vcan-vm -- python3 -m pytest -q -m socketcan tests/firmware_model/test_c_sil.py
 """
 
-import json
 import select
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -32,19 +30,13 @@ START_TIMEOUT_S = "600"
 
 
 @pytest.fixture(scope="module")
-def sil_node(tmp_path_factory):
+def sil_node(tmp_path_factory, make_c):
     if not Path(f"/sys/class/net/{IFACE}").exists():
         pytest.skip(f"no {IFACE} here: run in the guest, tools/vcan-vm -- pytest -m socketcan")
     if shutil.which("gcc") is None or shutil.which("make") is None:
         pytest.skip("gcc or make not found: sil_node cannot be built here")
     build = tmp_path_factory.mktemp("sil")
-    r = subprocess.run(
-        ["make", "-C", str(C_DIR), "sil", f"BUILD={build}"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
+    r = make_c("sil", build)
     assert r.returncode == 0, r.stdout + r.stderr
     return build / "sil_node"
 
@@ -68,23 +60,17 @@ def _start(sil: Path) -> subprocess.Popen:
     return proc
 
 
-def test_sil_lockstep_trace_is_byte_identical_to_simulate(sil_node, tmp_path):
+def test_sil_lockstep_trace_is_byte_identical_to_simulate(
+    sil_node, run_module, check_lockstep_run, tmp_path
+):
     trace = tmp_path / "sil.csv"
     metrics = tmp_path / "sil.json"
-    reference = tmp_path / "simulate.csv"
     proc = _start(sil_node)
     t0 = time.monotonic()
     try:
-        plant = subprocess.run(
-            [sys.executable, "-m", "rig.run", "--iface", IFACE, "--role", "plant",
-             "--mode", "lockstep", "--duration", DURATION_S, "--trace", str(trace),
-             "--metrics", str(metrics), "--quiet"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            timeout=1800,
-            check=False,
-        )  # fmt: skip
+        plant = run_module("rig.run", "--iface", IFACE, "--role", "plant", "--mode", "lockstep",
+                           "--duration", DURATION_S, "--trace", str(trace),
+                           "--metrics", str(metrics), "--quiet", timeout=1800)  # fmt: skip
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -95,20 +81,7 @@ def test_sil_lockstep_trace_is_byte_identical_to_simulate(sil_node, tmp_path):
     assert proc.returncode == 0, out + err
     assert "ended stop" in out, out  # the plant's RigControl STOP ended it
     assert f"ticks {TICKS}," in out, out
-    m = json.loads(metrics.read_text())
-    assert m["ticks"] == TICKS and m["unanswered_ticks"] == 0, m
-    assert m["e2e_errors"] == 0 and m["driver_off_ticks"] == 0, m
-    sim = subprocess.run(
-        [sys.executable, "-m", "rig.simulate", "--controller", "q15", "--duration", DURATION_S,
-         "--trace", str(reference), "--quiet"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )  # fmt: skip
-    assert sim.returncode == 0, sim.stderr
-    assert trace.read_bytes() == reference.read_bytes()
+    assert check_lockstep_run(metrics, trace, DURATION_S)["ticks"] == TICKS
     print(f"SIL lock-step {TICKS} ticks in {wall:.1f} s wall; sil_node: {out.strip()}")
 
 

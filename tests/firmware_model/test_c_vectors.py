@@ -18,16 +18,12 @@ C_DIR = REPO / "firmware_model" / "c"
 VECTORS = C_DIR / "vectors"
 
 
-def make(target: str, build: Path, *extra: str) -> subprocess.CompletedProcess:
+@pytest.fixture
+def make(make_c):
+    """``make(target, build, *vars)``: the conftest's make_c, skipped without gcc or make."""
     if shutil.which("gcc") is None or shutil.which("make") is None:
         pytest.skip("gcc or make not found: the C twin cannot be built here")
-    return subprocess.run(
-        ["make", "-C", str(C_DIR), target, f"BUILD={build}", *extra],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
+    return make_c
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +31,7 @@ def build(tmp_path_factory):
     return tmp_path_factory.mktemp("c_build")
 
 
-def test_make_test_is_bit_exact_plain_and_sanitized(build):
+def test_make_test_is_bit_exact_plain_and_sanitized(build, make):
     r = make("test", build)
     assert r.returncode == 0, r.stdout + r.stderr
     totals = re.findall(
@@ -49,7 +45,7 @@ def test_make_test_is_bit_exact_plain_and_sanitized(build):
     assert "runtime error" not in r.stderr and "AddressSanitizer" not in r.stderr
 
 
-def test_runner_fails_on_a_wrong_output(build, tmp_path):
+def test_runner_fails_on_a_wrong_output(build, make, tmp_path):
     r = make(str(build / "vector_runner"), build)
     assert r.returncode == 0, r.stderr
     lines = (VECTORS / "edge_smc.txt").read_text().splitlines()
@@ -64,7 +60,7 @@ def test_runner_fails_on_a_wrong_output(build, tmp_path):
     assert "1 mismatches" in r.stdout and "step u1: expected" in r.stderr
 
 
-def test_runner_fails_on_a_malformed_file(build, tmp_path):
+def test_runner_fails_on_a_malformed_file(build, make, tmp_path):
     r = make(str(build / "vector_runner"), build)
     assert r.returncode == 0, r.stderr
     bad = tmp_path / "bad.txt"
@@ -73,7 +69,7 @@ def test_runner_fails_on_a_malformed_file(build, tmp_path):
     assert r.returncode == 1 and "malformed" in r.stderr
 
 
-def test_sil_node_compiles_warning_free(build):
+def test_sil_node_compiles_warning_free(build, make):
     if not Path("/usr/include/linux/can.h").exists():
         pytest.skip("no Linux CAN headers (linux-libc-dev)")
     r = make("sil", build)

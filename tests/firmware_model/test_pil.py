@@ -34,7 +34,9 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -59,6 +61,7 @@ LONG = os.environ.get("HYPOTHESIS_PROFILE") == "ci"
 DURATION_S = "15" if LONG else "2"
 WIDE_WATCHDOG = 50  # ticks: the test image's watchdog for the real-time run (see below)
 RUN_TIMEOUT_S = 1800  # against hangs only
+Run = Callable[..., subprocess.CompletedProcess[str]]  # the run_module and make_c fixtures
 
 
 def _need_tools() -> None:
@@ -73,14 +76,8 @@ def _need_tools() -> None:
 from tools import pil  # noqa: E402  (after the skip helpers, as the module's own imports)
 
 
-def _build(build: Path, defs: str = "") -> Path:
-    r = subprocess.run(
-        ["make", "-C", str(C_DIR), "target", f"BUILD={build}", f"TARGET_DEFS={defs}"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
+def _build(make_c: Run, build: Path, defs: str = "") -> Path:
+    r = make_c("target", build, f"TARGET_DEFS={defs}")
     assert r.returncode == 0, r.stdout + r.stderr
     elf = build / "tlfm_fw_cm4.elf"
     assert elf.is_file()
@@ -88,19 +85,19 @@ def _build(build: Path, defs: str = "") -> Path:
 
 
 @pytest.fixture(scope="module")
-def image(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def image(tmp_path_factory: pytest.TempPathFactory, make_c: Run) -> Path:
     _need_tools()
-    return _build(tmp_path_factory.mktemp("target"))
+    return _build(make_c, tmp_path_factory.mktemp("target"))
 
 
 @pytest.fixture(scope="module")
-def wide_image(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def wide_image(tmp_path_factory: pytest.TempPathFactory, make_c: Run) -> Path:
     """The image with a 50-tick watchdog. The emulated UART carries a few hundred sensor
     pairs a second (README: not the 1,000 a real-time run needs), so with the default
     3 ticks a real-time run starves and trips by itself; the fault test needs RUN first."""
     _need_tools()
     return _build(
-        tmp_path_factory.mktemp("target_wide"), f"-DTARGET_WATCHDOG_TICKS={WIDE_WATCHDOG}u"
+        make_c, tmp_path_factory.mktemp("target_wide"), f"-DTARGET_WATCHDOG_TICKS={WIDE_WATCHDOG}u"
     )
 
 
@@ -182,38 +179,20 @@ def test_slcan_commands_as_an_slcan_adapter_answers(image: Path) -> None:
 # -- lock-step closed loop -------------------------------------------------------------------
 
 
-def test_pil_lockstep_trace_is_byte_identical_to_simulate(image: Path, tmp_path: Path) -> None:
+def test_pil_lockstep_trace_is_byte_identical_to_simulate(
+    image: Path,
+    run_module: Run,
+    check_lockstep_run: Callable[..., dict[str, Any]],
+    tmp_path: Path,
+) -> None:
     trace = tmp_path / "pil.csv"
     metrics = tmp_path / "pil.json"
-    reference = tmp_path / "simulate.csv"
-    r = subprocess.run(
-        [sys.executable, "-m", "tools.pil", "--elf", str(image), "--role", "plant", "--mode",
-         "lockstep", "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
-         "--quiet"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=RUN_TIMEOUT_S,
-        check=False,
-    )  # fmt: skip
+    r = run_module("tools.pil", "--elf", str(image), "--role", "plant", "--mode", "lockstep",
+                   "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
+                   "--quiet", timeout=RUN_TIMEOUT_S)  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
-    m = json.loads(metrics.read_text())
-    ticks = round(float(DURATION_S) * 1000)
-    assert m["ticks"] == ticks and m["unanswered_ticks"] == 0, m
-    assert m["e2e_errors"] == 0 and m["driver_off_ticks"] == 0, m
-    sim = subprocess.run(
-        [sys.executable, "-m", "rig.simulate", "--controller", "q15", "--duration", DURATION_S,
-         "--trace", str(reference), "--quiet"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-        env=pil.rig_env(),
-    )  # fmt: skip
-    assert sim.returncode == 0, sim.stderr
-    assert trace.read_bytes() == reference.read_bytes()
-    print(f"PIL lock-step {ticks} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
+    m = check_lockstep_run(metrics, trace, DURATION_S)
+    print(f"PIL lock-step {m['ticks']} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
 
 
 def test_pil_other_plant_and_initial_state_compute_the_offline_run(image: Path) -> None:
@@ -279,30 +258,16 @@ def test_pil_stops_qemu_on_sigint(image: Path, tmp_path: Path) -> None:
     assert trace.read_text().count("\n") > 1  # the interrupted run still wrote what it ran
 
 
-def test_pil_stops_qemu_when_the_rig_fails(image: Path) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "tools.pil", "--elf", str(image), "--role", "plant",
-         "--watchdog", "0"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )  # fmt: skip
+def test_pil_stops_qemu_when_the_rig_fails(image: Path, run_module: Run) -> None:
+    r = run_module("tools.pil", "--elf", str(image), "--role", "plant", "--watchdog", "0",
+                   timeout=300)  # fmt: skip
     assert r.returncode == 2, r.stderr  # rig.run refused --watchdog 0
     assert "--watchdog 0" in r.stderr
     assert _gone(_qemu_pid(r.stderr))
 
 
-def test_pil_reports_a_missing_image(tmp_path: Path) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "tools.pil", "--elf", str(tmp_path / "none.elf"), "--role", "plant"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+def test_pil_reports_a_missing_image(tmp_path: Path, run_module: Run) -> None:
+    r = run_module("tools.pil", "--elf", str(tmp_path / "none.elf"), "--role", "plant")
     assert r.returncode == 2 and "no such image" in r.stderr, r.stderr
 
 
@@ -498,19 +463,11 @@ def test_profile_frames_under_icount(image: Path) -> None:
     print(f"FwProfile under -icount shift=0 (SysTick counts; x40 = instructions): {prof}")
 
 
-def test_port_report_prints_the_measured_instructions(tmp_path: Path) -> None:
+def test_port_report_prints_the_measured_instructions(tmp_path: Path, run_module: Run) -> None:
     _need_tools()
     out = tmp_path / "report.json"
-    r = subprocess.run(
-        [sys.executable, "-m", "tools.port_report", "--pil", "--pil-ticks", "250",
-         "--json", str(out), "--build", str(tmp_path / "build")],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        check=False,
-        env=pil.rig_env(),
-    )  # fmt: skip
+    r = run_module("tools.port_report", "--pil", "--pil-ticks", "250", "--json", str(out),
+                   "--build", str(tmp_path / "build"), timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(out.read_text())["pil"]
     assert rep["image"]["data"] == 0 and 0 < rep["image"]["bss"] < rep["image"]["stack_reserved"]

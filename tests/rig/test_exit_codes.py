@@ -149,17 +149,22 @@ def test_the_report_of_a_dead_child_carries_its_last_line(
     )
 
 
+def _exit_3_stderr(*args: str) -> list[str]:
+    """Run ``python ARGS`` in the repo; it must exit 3 (EXIT_RUN_FAILED): its stderr lines."""
+    r = subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, timeout=60, cwd=REPO
+    )
+    assert r.returncode == cli.EXIT_RUN_FAILED, r.stderr
+    return r.stderr.splitlines()
+
+
 @needs_msgpack
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_a_plant_with_no_firmware_on_the_bus_is_exit_3(mode: str) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.62",
-         "--role", "plant", "--mode", mode, "--duration", "0.003", "--quiet",
-         "--start-timeout", "0.3"],
-        capture_output=True, text=True, timeout=60, cwd=REPO,
-    )  # fmt: skip
-    assert r.returncode == cli.EXIT_RUN_FAILED, r.stderr
-    assert r.stderr.splitlines() == [
+    stderr = _exit_3_stderr("-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.62",
+                            "--role", "plant", "--mode", mode, "--duration", "0.003", "--quiet",
+                            "--start-timeout", "0.3")  # fmt: skip
+    assert stderr == [
         "python -m rig.run: error: no firmware answered on udp_multicast channel "
         "239.74.163.62 within 0.3 s (--start-timeout); start the firmware on that bus, "
         "or check the bus"
@@ -173,13 +178,9 @@ def test_a_firmware_with_no_plant_on_the_bus_is_exit_3() -> None:
         "import sys; from rig.hil import roles; roles.IDLE_TIMEOUT_S = 0.05; "
         "from rig import cli, run; sys.exit(cli.run_main(run.PROG, run.main, sys.argv[1:]))"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code, "-i", "udp_multicast", "-c", "239.74.163.63",
-         "--role", "firmware", "--quiet"],
-        capture_output=True, text=True, timeout=60, cwd=REPO,
-    )  # fmt: skip
-    assert r.returncode == cli.EXIT_RUN_FAILED, r.stderr
-    assert r.stderr.splitlines() == [
+    stderr = _exit_3_stderr("-c", code, "-i", "udp_multicast", "-c", "239.74.163.63",
+                            "--role", "firmware", "--quiet")  # fmt: skip
+    assert stderr == [
         "python -m rig.run: error: no plant started a run on udp_multicast 239.74.163.63; "
         "start one on the same bus (python -m rig.run --role plant ...)"
     ]

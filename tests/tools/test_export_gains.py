@@ -2,15 +2,12 @@
 compiles."""
 
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
 
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from tools.port_report import WARN_FLAGS
 
 REPO = Path(__file__).resolve().parents[2]
 C_DIR = REPO / "firmware_model" / "c"
@@ -77,10 +74,8 @@ def test_bad_input_is_one_line_and_exit_2(run, one_line_error, args, words):
     one_line_error(run(*args), words)
 
 
-def test_generated_headers_compile_into_an_instance(run, tmp_path):
+def test_generated_headers_compile_into_an_instance(run, gcc_strict, tmp_path):
     """Both flavours compile as C99 with the strict flags and initialise an smc_q15_t."""
-    if shutil.which("gcc") is None:
-        pytest.skip("gcc not found")
     bl = tmp_path / "smc_gains_bl.h"
     assert run("--phi", "0.05", "--out", str(bl)).returncode == 0
     src = tmp_path / "use.c"
@@ -88,22 +83,7 @@ def test_generated_headers_compile_into_an_instance(run, tmp_path):
         '#include "smc_gains_paper.h"\n#include "smc_gains_bl.h"\n'
         "const smc_q15_t paper = SMC_GAINS_PAPER;\nconst smc_q15_t bl = SMC_GAINS_BL;\n"
     )
-    r = subprocess.run(
-        [
-            "gcc",
-            *WARN_FLAGS,  # the project's C warning set, as the port build uses
-            f"-I{C_DIR}",
-            f"-I{tmp_path}",
-            "-c",
-            str(src),
-            "-o",
-            str(tmp_path / "use.o"),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert r.returncode == 0, r.stderr
+    gcc_strict(f"-I{C_DIR}", f"-I{tmp_path}", "-c", str(src), "-o", str(tmp_path / "use.o"))
 
 
 def test_existing_header_is_refused_without_force_then_overwritten_with_it(

@@ -203,33 +203,20 @@ times = st.one_of(st.just(0.0), st.floats(0, 1e3))
 
 
 @given(
-    drop=probabilities,
-    dup=probabilities,
-    corrupt=probabilities,
-    delay=times,
-    jitter=times,
-    reorder=probabilities,
-    outages=st.lists(
-        st.tuples(st.floats(0, 1e3), st.floats(1e-6, 1e3, exclude_min=False)), max_size=3
+    spec=st.builds(
+        FaultSpec,
+        **dict.fromkeys(("drop", "duplicate", "corrupt", "reorder"), probabilities),
+        **dict.fromkeys(("delay_s", "jitter_s"), times),
+        outages=st.lists(
+            st.tuples(st.floats(0, 1e3), st.floats(1e-6, 1e3, exclude_min=False)), max_size=3
+        ).map(tuple),
+        seed=st.integers(0, 2**64),
     ),
     babble=st.one_of(st.none(), st.tuples(st.integers(0, 0x7FF), st.floats(1e-3, 1e6))),
-    seed=st.integers(0, 2**64),
 )
-def test_format_then_parse_is_the_identity(
-    drop, dup, corrupt, delay, jitter, reorder, outages, babble, seed
-):
-    spec = FaultSpec(
-        drop=drop,
-        duplicate=dup,
-        corrupt=corrupt,
-        delay_s=delay,
-        jitter_s=jitter,
-        reorder=reorder,
-        outages=tuple(outages),
-        babble_id=babble[0] if babble else None,
-        babble_hz=babble[1] if babble else 0,
-        seed=seed,
-    )
+def test_format_then_parse_is_the_identity(spec, babble):
+    if babble:  # the ID and its rate come together or not at all
+        spec = dataclasses.replace(spec, babble_id=babble[0], babble_hz=babble[1])
     assert parse_fault_spec(format_fault_spec(spec)) == spec
 
 
@@ -463,17 +450,9 @@ def test_no_babble_inside_an_outage(rig):
 
 
 EVERYTHING = FaultSpec(
-    drop=0.05,
-    duplicate=0.05,
-    corrupt=0.05,
-    delay_s=0.002,
-    jitter_s=0.0005,
-    reorder=0.05,
-    outages=((0.5, 0.1),),
-    babble_id=0x123,
-    babble_hz=500.0,
-    seed=11,
-)
+    drop=0.05, duplicate=0.05, corrupt=0.05, reorder=0.05, delay_s=0.002, jitter_s=0.0005,
+    outages=((0.5, 0.1),), babble_id=0x123, babble_hz=500.0, seed=11,
+)  # fmt: skip
 
 
 def _run_sequence(rig, spec: FaultSpec, stream: int) -> list[tuple[int, int, bytes]]:

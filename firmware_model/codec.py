@@ -223,6 +223,9 @@ def encode_torque(
 ) -> bytes:
     """Encode a ``TorqueCmd`` frame with its E2E CRC.
 
+    Byte 0 is the profile 2 CRC over bytes 1..7 and the DataID that ``counter`` picks
+    from ``TORQUE_DATA_IDS`` (C: ``fw_node_tick`` packs it with the generated codec).
+
     Parameters
     ----------
     counter : int

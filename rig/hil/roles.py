@@ -78,6 +78,7 @@ from rig.wire.busload import bus_load
 from rig.wire.dbc import load_dbc
 
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
+SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
 IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
 
 
@@ -129,15 +130,26 @@ class _Buses:
         """Open the bus; with faults on, wrap it. ``rx_stream``: the peer is in another
         process or on a board, so this side also damages what it receives (the peer's
         frames), from the stream the peer's own wrapper would draw in one process."""
-        try:
-            b = open_bus(self.cfg.interface, self.cfg.channel, self.cfg.bitrate)
-        except BusOpenError as e:
-            raise RoleError(str(e)) from None
+        b = self._open_bus()
         if self.spec is not None:
             b = FaultyBus(b, self.spec, self.clock.now, stream, rx_stream)
             self.faulty.append(b)
         self.opened.append(b)
         return b
+
+    def _open_bus(self) -> can.BusABC:
+        cfg = self.cfg
+        # An SLCAN device behind a TCP socket (an emulated target, a network adapter) may
+        # come up after the rig: keep trying for the handshake's --start-timeout.
+        retry = cfg.interface == "slcan" and (cfg.channel or "").startswith("socket://")
+        end = time.monotonic() + (cfg.start_timeout if retry else 0.0)
+        while True:
+            try:
+                return open_bus(cfg.interface, cfg.channel, cfg.bitrate)
+            except BusOpenError as e:
+                if time.monotonic() >= end:
+                    raise RoleError(str(e)) from None
+            time.sleep(SOCKET_RETRY_S)
 
     def port(self, stream: int, logger: can.Listener | None) -> Port:
         return Port(self.open(stream), logger, self.cfg.channel or VIRTUAL_CHANNEL, self.stamp)

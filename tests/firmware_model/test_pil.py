@@ -34,6 +34,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -193,6 +194,32 @@ def test_pil_lockstep_trace_is_byte_identical_to_simulate(
     assert r.returncode == 0, r.stdout + r.stderr
     m = check_lockstep_run(metrics, trace, DURATION_S)
     print(f"PIL lock-step {m['ticks']} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
+
+
+def test_pil_rig_started_before_the_target_gives_the_same_trace(
+    image: Path, check_lockstep_run: Callable[..., dict[str, Any]], tmp_path: Path
+) -> None:
+    # Whichever starts first: the rig retries the target's socket and repeats START.
+    port = pil.free_port()
+    trace = tmp_path / "pil.csv"
+    metrics = tmp_path / "pil.json"
+    rig = subprocess.Popen(
+        [*pil.rig_command(port, ["--role", "plant", "--mode", "lockstep", "--duration",
+                                 DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
+                                 "--quiet"])],
+        cwd=REPO, env=pil.rig_env(), stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        time.sleep(2.0)  # the rig is up and retrying before QEMU exists
+        q = pil.start_qemu(image, port)
+        try:
+            _out, err = rig.communicate(timeout=RUN_TIMEOUT_S)
+        finally:
+            pil.stop_qemu(q)
+    finally:
+        rig.kill()
+    assert rig.returncode == 0, err
+    check_lockstep_run(metrics, trace, DURATION_S)
 
 
 def test_pil_other_plant_and_initial_state_compute_the_offline_run(image: Path) -> None:

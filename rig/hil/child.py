@@ -2,9 +2,11 @@
 while the run goes, and tied to its parent's life.
 
 The parent (`FirmwareChild`) starts ``python -m rig.run --child-config JSON``, waits for
-its "ready" line on a pipe, forwards its stderr line by line (keeping the last one for
-the report), and a watcher thread sets the run's stop event the moment the child dies,
-so a lock-step plant does not wait out its answer timeout tick after tick.
+its "ready" line on a pipe, and a watcher thread sets the run's stop event the moment the
+child dies, so a lock-step plant does not wait out its answer timeout tick after tick.
+The child's stderr goes to a file, never a pipe (a pipe whose reader falls behind would
+block the child mid-run); the parent copies it to its own stderr when the child ends and
+keeps its last line for the report.
 
 The child (`tie_to_parent`) asks the kernel for SIGTERM when its parent dies
 (``PR_SET_PDEATHSIG``), and checks that the parent it was started by is still its
@@ -19,6 +21,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from typing import IO
 
@@ -43,17 +46,15 @@ class FirmwareChild:
         r, w = os.pipe()
         cmd = [sys.executable, "-m", "rig.run", "--child-config", config_json]
         env = {**os.environ, PARENT_PID_ENV: str(os.getpid())}
+        self._err: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 (closed by finish)
         self.proc = subprocess.Popen(
-            [*cmd, "--ready-fd", str(w)], pass_fds=(w,), stderr=subprocess.PIPE, env=env
+            [*cmd, "--ready-fd", str(w)], pass_fds=(w,), stderr=self._err, env=env
         )
         os.close(w)
         self.last_line = ""
         self.died = False  # the child ended before the parent asked it to
         self._stop = stop
         self._done = threading.Event()
-        assert self.proc.stderr is not None
-        self._pump = threading.Thread(target=self._forward, args=(self.proc.stderr,), daemon=True)
-        self._pump.start()
         self._ready = self._read_ready(r)
         self._watch = threading.Thread(target=self._watcher, daemon=True)
         self._watch.start()
@@ -67,12 +68,17 @@ class FirmwareChild:
     def ready(self) -> bool:
         return self._ready
 
-    def _forward(self, stream: IO[bytes]) -> None:
-        for raw in stream:
-            line = raw.decode(errors="replace").rstrip()
-            if line:
-                self.last_line = line
-            sys.stderr.write(raw.decode(errors="replace"))
+    def _forward(self) -> None:
+        """Copy what the child wrote to stderr to ours, once, keeping its last line."""
+        if self._err.closed:
+            return
+        self._err.seek(0)
+        text = self._err.read().decode(errors="replace")
+        self._err.close()
+        lines = [line for line in text.splitlines() if line.strip()]
+        if lines:
+            self.last_line = lines[-1].rstrip()
+            sys.stderr.write(text if text.endswith("\n") else text + "\n")
             sys.stderr.flush()
 
     def _watcher(self) -> None:
@@ -94,7 +100,7 @@ class FirmwareChild:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        self._pump.join(1.0)
+        self._forward()
         return self.proc.returncode
 
     def describe_end(self) -> str | None:

@@ -10,6 +10,8 @@ __all__ = ["HIST_BINS_US", "Tally", "UsHistogram"]
 from array import array
 from collections.abc import Iterable
 
+import numpy as np
+
 HIST_BINS_US = 100_000  # 1 us bins up to 100 ms; later values share the last bin
 
 
@@ -22,13 +24,14 @@ class UsHistogram:
         Also count the values above this many ns exactly (the deadline misses).
     """
 
-    def __init__(self, over_ns: int | None = None) -> None:
-        self.bins = array("q", bytes(8 * (HIST_BINS_US + 1)))
+    def __init__(self, over_ns: int | None = None, n_bins: int = HIST_BINS_US + 1) -> None:
+        self.bins = array("q", bytes(8 * n_bins))
         self.count = 0
         self.max_ns = 0
         self.over_ns = over_ns
         self.over = 0
         self._top = 0  # highest bin in use: a percentile scans no further
+        self._seen: tuple[int, np.ndarray] | None = None  # (count, running counts) cached
 
     def add_ns(self, ns: int) -> None:
         """One duration, ns; a negative one (woken early by a stop) counts as 0."""
@@ -52,12 +55,18 @@ class UsHistogram:
         if self.count == 0:
             return 0.0
         rank = max(1, -(-q * self.count // 100))
-        seen = 0
-        for b in range(self._top + 1):
-            seen += self.bins[b]
-            if seen >= rank:
-                return float(min(b, max(self.max_ns, 0) / 1000.0))
-        return self.max_us
+        # Vectorised: the metrics are snapshot every 100 ticks from the timed loop, and a
+        # Python scan of tens of thousands of bins there stalled it for milliseconds.
+        if self._seen is None or self._seen[0] != self.count:
+            self._seen = (self.count, np.cumsum(self._view(self._top + 1)))
+        b = int(np.searchsorted(self._seen[1], rank))  # first bin whose running count >= rank
+        if b > self._top:
+            return self.max_us
+        return float(min(b, max(self.max_ns, 0) / 1000.0))
+
+    def _view(self, n: int) -> np.ndarray:
+        """The first ``n`` bins as an int64 array sharing this histogram's memory."""
+        return np.frombuffer(self.bins, dtype=np.int64, count=n)
 
     @property
     def max_us(self) -> float:
@@ -66,15 +75,16 @@ class UsHistogram:
     @classmethod
     def merged(cls, hists: Iterable["UsHistogram"]) -> "UsHistogram":
         """One histogram of the values of all of ``hists``."""
-        out = cls()
+        hists = list(hists)
+        out = cls(n_bins=max((h._top for h in hists), default=0) + 1)  # no add_ns on it
         for h in hists:
             if h.count == 0:
                 continue
             out.max_ns = h.max_ns if out.count == 0 else max(out.max_ns, h.max_ns)
             out.count += h.count
             out.over += h.over
-            for b in range(h._top + 1):
-                out.bins[b] += h.bins[b]
+            n = h._top + 1
+            out._view(n)[:] += h._view(n)
             out._top = max(out._top, h._top)
         return out
 

@@ -138,10 +138,15 @@ def plant_metrics(
     missing: int,
     interface: str,
     channel: str | None,
+    percentiles: bool = True,
 ) -> dict[str, Any]:
+    """The plant-side metrics. ``percentiles=False`` is the cheap snapshot taken from the
+    timed loop every 100 ticks: counters and trace metrics, no lateness or latency
+    percentiles (their histograms cost a deadline; the final metrics have them)."""
     ticks = rec.ticks
     sim_s = ticks * DT
-    lat50, lat99 = rec.latency.percentile_us(50), rec.latency.percentile_us(99)
+    lat50 = rec.latency.percentile_us(50) if percentiles else 0.0
+    lat99 = rec.latency.percentile_us(99) if percentiles else 0.0
     m: dict[str, Any] = {
         "mode": cfg.mode,
         "role": cfg.role,
@@ -186,9 +191,13 @@ def plant_metrics(
         m["lost_frames"] += fw.fw.lost_frames
     scheds = [s for s in (psched, fsched) if s is not None]
     for s in scheds:
-        st = s.stats()
-        m["deadline_misses"] += st["deadline_misses"]
-        m["overruns"] += st["overruns"]
+        m["deadline_misses"] += s.lateness.over
+        m["overruns"] += s.overruns
+    if not percentiles:
+        for k in ("lateness_us_p50", "lateness_us_p99", "latency_us_p50", "latency_us_p99"):
+            del m[k]
+        _add_trace_metrics(m, stats)
+        return m
     lat = UsHistogram.merged(s.lateness for s in scheds)
     if lat.count:
         m["lateness_us_p50"] = lat.percentile_us(50)
@@ -200,11 +209,15 @@ def plant_metrics(
     if fsched is not None:
         m["firmware_schedule"] = fsched.stats()
         m["cpu_us_per_tick_firmware"] = cpu_fw.mean() / 1000
+    _add_trace_metrics(m, stats)
+    return m
+
+
+def _add_trace_metrics(m: dict[str, Any], stats: RunningMetrics) -> None:
     tm = stats.values()
     for k in TRACE_KEYS:
         if k in tm:
             m[k] = tm[k]
-    return m
 
 
 SUMMARY_KEYS = (

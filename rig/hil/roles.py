@@ -469,10 +469,10 @@ def _fault_results(run: _PlantRun, m: dict[str, Any]) -> None:
 
 def _snapshot(run: _PlantRun) -> dict[str, Any]:
     """The metrics so far, while the run goes (rewritten every FLUSH_TICKS ticks)."""
-    return _plant_metrics(run, time.perf_counter() - run.t0)
+    return _plant_metrics(run, time.perf_counter() - run.t0, percentiles=False)
 
 
-def _plant_metrics(run: _PlantRun, wall: float) -> dict[str, Any]:
+def _plant_metrics(run: _PlantRun, wall: float, percentiles: bool = True) -> dict[str, Any]:
     cfg = run.cfg
     return plant_metrics(
         cfg,
@@ -491,6 +491,7 @@ def _plant_metrics(run: _PlantRun, wall: float) -> dict[str, Any]:
         run.missing,
         cfg.interface,
         cfg.channel,
+        percentiles,
     )
 
 

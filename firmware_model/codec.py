@@ -50,7 +50,7 @@ __all__ = [
 import operator
 import struct
 from enum import IntEnum
-from typing import NoReturn
+from typing import NoReturn, SupportsIndex, cast
 
 from firmware_model.e2e_p2 import (
     DATA_ID_LISTS,
@@ -140,7 +140,7 @@ def _raise_range(fields: tuple[tuple[str, object, int, int], ...], cause: Except
     """
     for name, value, lo, hi in fields:
         try:
-            number = operator.index(value)  # type: ignore[arg-type]
+            number = operator.index(cast(SupportsIndex, value))  # not one: TypeError below
         except TypeError:
             raise TypeError(
                 f"{name} must be an integer in {lo}..{hi}, got {type(value).__name__}"

@@ -29,6 +29,7 @@ from rig.hil.roles import (
     run_firmware_role,
     run_plant_role,
 )
+from rig.wire.busload import bus_load
 from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
@@ -127,11 +128,18 @@ def configure(args: argparse.Namespace) -> RunConfig:
         check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS], cfg.force)
     except OutputPathError as e:
         raise cli.CliError(str(e)) from None
+    return cfg
+
+
+def wire_load(cfg: RunConfig) -> float:
+    """Load the DBC once: check it against the codec, and return its worst-case bus load
+    at the run's bitrate, % (the plant's metrics report it)."""
     try:
-        check_dbc(load_dbc(cfg.dbc))
+        db = load_dbc(cfg.dbc)
+        check_dbc(db)
     except DbcError as e:
         raise cli.CliError(f"--dbc: {e}") from None
-    return cfg
+    return float(bus_load(db, cfg.bitrate)["total_percent"])
 
 
 def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
@@ -167,14 +175,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = configure(args)
     if args.child_config is not None:
-        tie_to_parent()
+        tie_to_parent()  # the parent checked the DBC
+    else:
+        dbc_load = wire_load(cfg)
     stopper = Stopper()
     stopper.install()
     try:
         if cfg.role == "firmware":
             m, write_error = run_firmware_role(cfg, stopper, args.ready_fd)
         else:
-            result = run_plant_role(cfg, stopper)
+            result = run_plant_role(cfg, stopper, dbc_load)
     except RoleError as e:  # a refused set-up: exit 2
         raise cli.CliError(str(e)) from None
     except RunError as e:  # started, could not complete: exit 3

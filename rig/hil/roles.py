@@ -74,8 +74,6 @@ from rig.hil.plant_node import PlantNode
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
-from rig.wire.busload import bus_load
-from rig.wire.dbc import load_dbc
 
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
@@ -504,20 +502,21 @@ def _results(run: _PlantRun, wall: float, cpu_s: float) -> dict[str, Any]:
     return m
 
 
-def _run_failure(run: _PlantRun, m: dict[str, Any]) -> str | None:
-    """Why a run that was not interrupted did not complete: the peer died or never was."""
+def _run_failure(run: _PlantRun) -> str | None:
+    """Why a run that was not interrupted did not complete: its firmware child died."""
     if run.stopper.signum:
         return None
-    if run.child is not None:
-        return run.child.describe_end()
-    if run.external_firmware and m["plant_rx"]["ok"] == 0 and m["ticks"] > 0:
-        where = f"{run.cfg.interface} {run.cfg.channel}"
-        return f"no firmware answered on {where}; start it on the same bus and channel"
-    return None
+    # An external firmware that never answered is refused by the handshake, before the
+    # run; a child that died is the one failure left to report here.
+    return None if run.child is None else run.child.describe_end()
 
 
-def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
-    """The plant, with the firmware in this process, in a child, or outside (``plant``)."""
+def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) -> PlantResult:
+    """The plant, with the firmware in this process, in a child, or outside (``plant``).
+
+    ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
+    loaded and checked the DBC once, at start-up).
+    """
     plant = PlantNode(PlantSim(), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
@@ -530,7 +529,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
     rec = Recorder(outs, keep=cfg.plot is not None)  # --plot holds the whole trace
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
-    run.dbc_load = bus_load(load_dbc(cfg.dbc), cfg.bitrate)["total_percent"]
+    run.dbc_load = dbc_load_percent
     status = StatusLine(
         enabled=not cfg.quiet,
         plant=plant,
@@ -554,7 +553,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper) -> PlantResult:
     m = _results(run, time.perf_counter() - run.t0, time.process_time() - cpu0)
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms
-    error = error or _run_failure(run, m)
+    error = error or _run_failure(run)
     if error:
         m["error"] = error
     write_error = outs.finish(m)

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.ranges import format_ranges, law_ranges
-from rig.analysis.trace import Trace, metrics
+from rig.analysis.trace import ControlSpec, Trace, metrics
 from rig.cli import (
     CliError,
     Parser,
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     smc = smc_params_from_args(args)
     run = run_q15 if args.controller == "q15" else run_f64
     trace = run(args.duration, smc)
-    m = metrics(trace)
+    m = metrics(trace, ControlSpec(zeta=smc.zeta, u_max=smc.u_max))
     _write(args, trace, m)
     if args.ranges and trace.raw is not None:
         print(format_ranges(law_ranges(trace, smc)))

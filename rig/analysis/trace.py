@@ -5,9 +5,11 @@ state at t_{n+1} and the torque applied during the step from t_n.
 """
 
 __all__ = [
+    "CONTROL_KEYS",
     "MEAN_COLUMNS",
     "RAW_COLUMNS",
     "TRACE_COLUMNS",
+    "ControlSpec",
     "RunningMetrics",
     "Trace",
     "csv_header",
@@ -24,6 +26,8 @@ from pathlib import Path
 from typing import TextIO
 
 import numpy as np
+
+from rig.analysis.control_metrics import CONTROL_KEYS, ControlSpec, LinkRunning, control_metrics
 
 TRACE_COLUMNS = (
     "tick", "t", "th1", "th1_dot", "ph1", "ph1_dot", "th2", "th2_dot", "ph2", "ph2_dot", "u1", "u2",
@@ -68,10 +72,14 @@ class Trace:
         return len(self.x)
 
 
-def metrics(trace: Trace) -> dict[str, float | int | str]:
-    """Means over the run's ticks (the paper's figures) and final values."""
+def metrics(
+    trace: Trace, control: ControlSpec | None = None
+) -> dict[str, float | int | str | None]:
+    """Means over the run's ticks (the paper's figures), final values and the controller
+    metrics of `rig.analysis.control_metrics` (``control``: the controller's zeta, u_max
+    and the settling band; default the paper's, 2 % of the peak)."""
     x, u = trace.x, trace.u
-    out: dict[str, float | int | str] = {
+    out: dict[str, float | int | str | None] = {
         "controller": trace.controller,
         "ticks": trace.ticks,
         "duration_s": trace.ticks * trace.dt,
@@ -95,6 +103,7 @@ def metrics(trace: Trace) -> dict[str, float | int | str]:
     if trace.sat is not None:
         out["output_saturations"] = int(trace.sat.any(axis=1).sum())
         out["sensor_saturations"] = int(trace.sensor_sat)
+    out.update(control_metrics(x, u, trace.dt, control or ControlSpec()))
     return out
 
 
@@ -164,10 +173,12 @@ def _pairwise_plan(n: int) -> Iterator[int]:
 
 
 class RunningMetrics:
-    """The metrics a rig run reports of its trace (`metrics`' finals, means and |phi|
-    max), fed a row at a time, in memory that does not grow with the run.
+    """The metrics a rig run reports of its trace (`metrics`' finals, means, |phi|
+    max and controller metrics), fed a row at a time, in memory that does not grow
+    with the run.
 
-    Finals and the maximum are exact. The means of a run that reaches ``planned`` rows
+    Finals, the maximum and the controller metrics (`CONTROL_KEYS`) are exact, for a
+    complete run and for any prefix of one. The means of a run that reaches ``planned`` rows
     are bit-identical to `metrics` on the whole trace: numpy's ``mean`` sums by pairwise
     summation, whose tree depends on the row count only, so the rows are summed along
     that tree as they come (one block of at most 128 rows held, one partial sum per
@@ -180,10 +191,17 @@ class RunningMetrics:
     ----------
     planned : int
         The rows the run will have if it completes.
+    control : ControlSpec or None
+        The controller's zeta, u_max and settling band (default: the paper's).
+    dt : float
+        Tick, s.
     """
 
-    def __init__(self, planned: int) -> None:
+    def __init__(self, planned: int, control: ControlSpec | None = None, dt: float = 1e-3) -> None:
         self.planned = planned
+        self.dt = dt
+        control = control or ControlSpec()
+        self.links = (LinkRunning(1, control), LinkRunning(2, control))
         self.ticks = 0
         self.last_x: Sequence[float] = ()
         self.phi_abs_max = 0.0
@@ -200,6 +218,8 @@ class RunningMetrics:
         m = self.phi_abs_max
         if not (p1 <= m and p2 <= m) and m == m:  # larger, or nan: np.max keeps a nan
             self.phi_abs_max = math.nan if p1 != p1 or p2 != p2 else max(m, p1, p2)
+        self.links[0].add(x[0], x[1], u[0])
+        self.links[1].add(x[4], x[5], u[1])
         self._leaf.append((x[0], x[4], u[0], u[1], x[2], x[6]))  # MEAN_COLUMNS' order
         if len(self._leaf) == self._leaf_len:
             self._close_leaf()
@@ -225,8 +245,9 @@ class RunningMetrics:
         n = max(self.ticks, 1)
         return {name: s / n for (name, _), s in zip(MEAN_COLUMNS, sums, strict=True)}
 
-    def values(self) -> dict[str, float]:
-        """`metrics`' finals, means and |phi| max (the rig's TRACE_KEYS); {} before a row."""
+    def values(self) -> dict[str, float | int | None]:
+        """`metrics`' finals, means, |phi| max and controller metrics (the rig's
+        TRACE_KEYS); {} before a row."""
         if not self.ticks:
             return {}
         x = self.last_x
@@ -237,6 +258,8 @@ class RunningMetrics:
             "theta2_dot_final": x[5],
             "phi_abs_max": self.phi_abs_max,
             **self.means(),
+            **self.links[0].values(self.dt),
+            **self.links[1].values(self.dt),
         }
 
 

@@ -24,7 +24,7 @@ from firmware_model import codec
 from firmware_model.formats import U_LSB_NM
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
-from rig.analysis.trace import RunningMetrics, Trace
+from rig.analysis.trace import CONTROL_KEYS, RunningMetrics, Trace
 from rig.hil.config import RunConfig
 from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.loop import Port, Recorder, Schedule
@@ -118,6 +118,7 @@ def merge_child(m: dict[str, Any], cm: dict[str, Any]) -> None:
 TRACE_KEYS = (
     "theta1_final", "theta2_final", "phi_abs_max", "theta1_mean", "theta2_mean", "u1_mean",
     "u2_mean", "phi1_mean", "phi2_mean", "theta1_dot_final", "theta2_dot_final",
+    *CONTROL_KEYS,
 )  # fmt: skip
 
 

@@ -45,7 +45,7 @@ import can
 from can.io.generic import BinaryIOMessageWriter, MessageWriter
 
 from firmware_model.formats import U_LSB_NM
-from rig.analysis.trace import RunningMetrics, Trace, csv_header, csv_row
+from rig.analysis.trace import ControlSpec, RunningMetrics, Trace, csv_header, csv_row
 
 FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ticks (100 ms)
 FLUSH_FRAMES = 300  # a log without a trace to pace it (the firmware role): 3 frames a tick
@@ -488,6 +488,8 @@ class Outputs:
         The rows a complete run has (the running means are numpy's exactly then).
     dt : float
         Tick, s.
+    control : ControlSpec or None
+        The controller the running controller metrics assume (default: the paper's).
     """
 
     def __init__(
@@ -497,6 +499,7 @@ class Outputs:
         metrics: Path | None,
         planned_ticks: int = 0,
         dt: float = 1e-3,
+        control: ControlSpec | None = None,
     ) -> None:
         self._files = {
             opt: _File(opt, p)
@@ -504,7 +507,7 @@ class Outputs:
             if p is not None
         }
         self.dt = dt
-        self.stats = RunningMetrics(planned_ticks)
+        self.stats = RunningMetrics(planned_ticks, control, dt)
         self.log: LogSink | None = None
         self.trace: TraceSink | None = None
         self.metrics: _MetricsFile | None = None

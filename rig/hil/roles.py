@@ -35,7 +35,7 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
-from rig.analysis.trace import Trace
+from rig.analysis.trace import ControlSpec, Trace
 from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
@@ -526,7 +526,8 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
     pbus = buses.open(0, rx_stream=1 if cfg.cross_process else None)
     pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
     n_ticks = round(cfg.duration / DT)
-    outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
+    control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
+    outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
     rec = Recorder(outs, keep=cfg.plot is not None)  # --plot holds the whole trace
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
     run.dbc_load = dbc_load_percent

@@ -8,6 +8,8 @@ import pytest
 
 from firmware_model.formats import U_LSB_NM
 from rig.analysis.trace import (
+    CONTROL_KEYS,
+    MEAN_COLUMNS,
     RunningMetrics,
     Trace,
     csv_header,
@@ -51,8 +53,16 @@ def test_closed_loop_metrics_are_bit_identical():
 def test_early_end_means_are_within_a_few_ulp(n):
     t = _random_trace(n, seed=7)
     got, want = _feed(t, n + 77).values(), metrics(t)
+    means = {name for name, _ in MEAN_COLUMNS}
     for k in TRACE_KEYS:
-        assert abs(got[k] - want[k]) <= 64 * math.ulp(want[k]), k
+        if k in means:
+            assert abs(got[k] - want[k]) <= 64 * math.ulp(want[k]), k
+        else:  # finals, maxima and the controller metrics are exact for any prefix
+            assert got[k] == want[k], k
+
+
+def test_the_rig_reports_every_controller_metric():
+    assert set(CONTROL_KEYS) <= set(TRACE_KEYS)
 
 
 def test_nan_phi_propagates_as_in_numpy():

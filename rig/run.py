@@ -21,6 +21,7 @@ from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
 from rig.hil.metrics import print_summary
 from rig.hil.outputs import OutputError, OutputPathError, check_paths
+from rig.hil.report import ReportData, check_report, report_outputs, write_report
 from rig.hil.roles import (
     PlantResult,
     RoleError,
@@ -77,6 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--trace", type=Path, help="per-tick CSV, the columns of rig.simulate")
     out.add_argument("--metrics", type=Path, help="metrics JSON")
     out.add_argument("--plot", type=Path, help="PNG like the paper's figures 1 and 2")
+    out.add_argument(
+        "--report",
+        type=Path,
+        metavar="DIR",
+        help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
+    )
     out.add_argument("--force", action="store_true", help="overwrite existing output files")
     out.add_argument("--quiet", action="store_true", help="no status line and no summary")
     # A firmware child: its whole configuration (RunConfig JSON), and the pipe to report on.
@@ -125,7 +132,9 @@ def configure(args: argparse.Namespace) -> RunConfig:
         raise cli.CliError(f"--child-config: not a run configuration ({e!r})") from None
     _check_log_writer(cfg.log)
     try:
-        check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS], cfg.force)
+        check_report(cfg.report, cfg.force)
+        outputs = [(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS]
+        check_paths(outputs + report_outputs(cfg.report), cfg.force)
     except OutputPathError as e:
         raise cli.CliError(str(e)) from None
     return cfg
@@ -152,8 +161,34 @@ def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
             plot_run({"q15 over CAN": r.trace}, cfg.plot, title=title)
         except OSError as e:
             raise OutputError("--plot", cfg.plot, e) from None
+    if cfg.report is not None:
+        write_run_report(cfg.report, cfg, r)  # the scenario code adds verdict and scenario
     if not cfg.quiet:
         print_summary(r.metrics)
+
+
+def write_run_report(
+    report: Path,
+    cfg: RunConfig,
+    r: PlantResult,
+    verdict: dict[str, Any] | None = None,
+    scenario: dict[str, Any] | None = None,
+) -> None:
+    """--report DIR: the plots and the metrics; ``verdict`` and ``scenario`` (the
+    expectations' verdict and the effective scenario, from the scenario code) are
+    written beside them when given."""
+    spec = cfg.faults
+    data = ReportData(
+        metrics=r.metrics,
+        trace=r.trace,
+        zeta=cfg.smc.zeta,
+        phi=cfg.smc.phi,
+        outages=spec.outages if spec is not None else (),
+        transitions=r.transitions,
+        timing=r.timing,
+        title=f"rig.run {cfg.mode} on {cfg.interface}",
+    )
+    write_report(report, data, verdict=verdict, scenario=scenario)
 
 
 def _end_firmware(

@@ -34,13 +34,13 @@ LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
 MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
-_PATHS = ("dbc", "log", "trace", "metrics", "plot")
+_PATHS = ("dbc", "log", "trace", "metrics", "plot", "report")
 RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
 _BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 111 bits
 # Fields that are the rig.run option of the same name, as given.
 _SAME_AS_OPTION = (
     "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
-    "log", "trace", "metrics", "plot", "force", "quiet",
+    "log", "trace", "metrics", "plot", "force", "quiet", "report",
 )  # fmt: skip
 
 
@@ -78,6 +78,8 @@ class RunConfig:
         The supervisor latches FAULT (``--no-latch`` clears it).
     log, trace, metrics, plot : Path or None
         Outputs.
+    report : Path or None
+        The report folder (``--report``: plots, metrics, verdict, scenario).
     force, quiet : bool
         Overwrite outputs; print nothing but errors.
     smc : SmcParams
@@ -101,6 +103,7 @@ class RunConfig:
     trace: Path | None = None
     metrics: Path | None = None
     plot: Path | None = None
+    report: Path | None = None
     force: bool = False
     quiet: bool = False
     smc: SmcParams = field(default_factory=SmcParams)
@@ -152,8 +155,10 @@ class RunConfig:
             )
         if self.plot is not None and self.plot.suffix.lower() != ".png":
             raise ConfigError(f"--plot {self.plot}: must end in .png")
-        if self.role == "firmware" and (self.trace or self.plot):
-            raise ConfigError("--trace and --plot record the plant; a firmware-only run has none")
+        if self.role == "firmware" and (self.trace or self.plot or self.report):
+            raise ConfigError(
+                "--trace, --plot and --report record the plant; a firmware-only run has none"
+            )
 
     def _check_faults(self) -> None:
         if self.fault is None:
@@ -200,7 +205,7 @@ class RunConfig:
         firmware), so the child runs clean.
         """
         return dataclasses.replace(
-            self, role="firmware", log=None, trace=None, plot=None, metrics=metrics,
+            self, role="firmware", log=None, trace=None, plot=None, report=None, metrics=metrics,
             force=True, quiet=True, fault=None, fault_stream=1,
         )  # fmt: skip
 

@@ -39,7 +39,7 @@ from rig.analysis.trace import ControlSpec, Trace
 from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
-from rig.hil.histogram import Tally
+from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
@@ -287,6 +287,10 @@ class PlantResult:
     trace: Trace | None
     error: str | None = None
     write_error: OutputError | None = None
+    # For --report: the lateness histograms of this process's schedules (real time) and
+    # the in-process firmware's state transitions (its FAULT intervals).
+    timing: dict[str, UsHistogram] = field(default_factory=dict)
+    transitions: list[tuple[int, int]] | None = None
 
 
 @dataclass
@@ -528,7 +532,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
     n_ticks = round(cfg.duration / DT)
     control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
-    rec = Recorder(outs, keep=cfg.plot is not None)  # --plot holds the whole trace
+    rec = Recorder(outs, keep=cfg.plot is not None or cfg.report is not None)  # whole trace
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
@@ -559,4 +563,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
         m["error"] = error
     write_error = outs.finish(m)
     trace = trace_of(rec) if rec.keep and rec.ticks else None
-    return PlantResult(m, trace, error, write_error)
+    timing = {name: s.lateness for name, s in (("plant", run.psched), ("firmware", run.fsched))
+              if s is not None}  # fmt: skip
+    transitions = list(run.fw.transitions) if run.fw is not None else None
+    return PlantResult(m, trace, error, write_error, timing, transitions)

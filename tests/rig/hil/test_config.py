@@ -34,6 +34,7 @@ NON_DEFAULT = {
     "trace": ["--trace", "run.csv"],
     "metrics": ["--metrics", "run.json"],
     "plot": ["--plot", "run.png"],
+    "report": ["--report", "report"],
     "force": ["--force"],
     "quiet": ["--quiet"],
     "zeta": ["--zeta", "0.2"],
@@ -81,7 +82,8 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     assert configure(child_args) == want
     # What the child changes is only what makes it the firmware role.
     same = {f.name for f in dataclasses.fields(RunConfig)} - {
-        "role", "log", "trace", "plot", "metrics", "force", "quiet", "fault", "fault_stream"
+        "role", "log", "trace", "plot", "report", "metrics", "force", "quiet", "fault",
+        "fault_stream",
     }  # fmt: skip
     for name in same:
         assert getattr(want, name) == getattr(parent, name), name

@@ -19,6 +19,7 @@ from typing import Any
 from rig import cli
 from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
+from rig.hil.live import LIVE_DEFAULT_GROUP, LIVE_PORT
 from rig.hil.metrics import print_summary
 from rig.hil.outputs import OutputError, OutputPathError, check_paths
 from rig.hil.report import ReportData, check_report, report_outputs, write_report
@@ -83,6 +84,21 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="DIR",
         help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
+    )
+    view = p.add_argument_group("live view")
+    view.add_argument(
+        "--live",
+        nargs="?",
+        const=LIVE_DEFAULT_GROUP,
+        metavar="GROUP",
+        help="publish every frame on python-can's udp_multicast (default group: python-can's, "
+        "which `python -m can.viewer -i udp_multicast` watches)",
+    )
+    view.add_argument(
+        "--live-port", type=int, default=LIVE_PORT, help=f"the live view's UDP port ({LIVE_PORT})"
+    )
+    view.add_argument(
+        "--plotjuggler", metavar="HOST:PORT", help="send each trace row as JSON over UDP"
     )
     out.add_argument("--force", action="store_true", help="overwrite existing output files")
     out.add_argument("--quiet", action="store_true", help="no status line and no summary")

@@ -26,6 +26,7 @@ from typing import Any
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
+from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
 from rig.hil.loop import PERIOD_NS
 from rig.wire.busload import frame_bits
 from rig.wire.dbc import DBC_PATH
@@ -40,7 +41,8 @@ _BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 
 # Fields that are the rig.run option of the same name, as given.
 _SAME_AS_OPTION = (
     "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
-    "log", "trace", "metrics", "plot", "force", "quiet", "report",
+    "log", "trace", "metrics", "plot", "force", "quiet", "report", "live", "live_port",
+    "plotjuggler",
 )  # fmt: skip
 
 
@@ -80,6 +82,12 @@ class RunConfig:
         Outputs.
     report : Path or None
         The report folder (``--report``: plots, metrics, verdict, scenario).
+    live : str or None
+        The live view's udp_multicast group (``--live``), None: no live view.
+    live_port : int
+        Its UDP port (``--live-port``).
+    plotjuggler : str or None
+        ``HOST:PORT`` that receives the trace rows as JSON over UDP.
     force, quiet : bool
         Overwrite outputs; print nothing but errors.
     smc : SmcParams
@@ -104,6 +112,9 @@ class RunConfig:
     metrics: Path | None = None
     plot: Path | None = None
     report: Path | None = None
+    live: str | None = None
+    live_port: int = LIVE_PORT
+    plotjuggler: str | None = None
     force: bool = False
     quiet: bool = False
     smc: SmcParams = field(default_factory=SmcParams)
@@ -141,6 +152,7 @@ class RunConfig:
         if not self.start_timeout > 0:
             raise ConfigError(f"--start-timeout {self.start_timeout}: must be > 0 s")
         self._check_outputs()
+        self._check_live()
         self._check_faults()
         try:
             smc_init_q15(self.smc)
@@ -158,6 +170,28 @@ class RunConfig:
         if self.role == "firmware" and (self.trace or self.plot or self.report):
             raise ConfigError(
                 "--trace, --plot and --report record the plant; a firmware-only run has none"
+            )
+
+    def _check_live(self) -> None:
+        if not 0 < self.live_port < 65536:
+            raise ConfigError(f"--live-port {self.live_port}: must be in 1..65535")
+        if self.plotjuggler is not None:
+            try:
+                parse_host_port(self.plotjuggler)
+            except ValueError as e:
+                raise ConfigError(f"--plotjuggler {e}") from None
+        if self.live is None:
+            return
+        try:
+            check_group(self.live)
+        except LiveError as e:
+            raise ConfigError(str(e)) from None
+        if self.interface == "udp_multicast" and self.live_port == LIVE_PORT:
+            # Linux hands a socket bound to a port the datagrams of every group joined on
+            # that port: the rig's own bus would receive the view's copies of its frames.
+            raise ConfigError(
+                f"--live: the rig's bus is udp_multicast on port {LIVE_PORT}, which the live "
+                "view would echo into; give the view another port (--live-port 43114)"
             )
 
     def _check_faults(self) -> None:
@@ -206,6 +240,7 @@ class RunConfig:
         """
         return dataclasses.replace(
             self, role="firmware", log=None, trace=None, plot=None, report=None, metrics=metrics,
+            live=None, plotjuggler=None,
             force=True, quiet=True, fault=None, fault_stream=1,
         )  # fmt: skip
 

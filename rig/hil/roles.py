@@ -40,6 +40,7 @@ from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
 from rig.hil.histogram import Tally, UsHistogram
+from rig.hil.live import LiveError, LiveView, tee
 from rig.hil.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
@@ -172,6 +173,22 @@ def _open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
     outs.begin(first)
 
 
+def _open_view(cfg: RunConfig) -> LiveView | None:
+    """--live and --plotjuggler (rig.hil.live): None without either."""
+    if cfg.live is None and cfg.plotjuggler is None:
+        return None
+    try:
+        return LiveView.open(cfg.live, cfg.live_port, cfg.plotjuggler, DT)
+    except LiveError as e:
+        raise RoleError(str(e)) from None
+
+
+def _close_view(view: LiveView | None, m: dict[str, Any]) -> None:
+    if view is not None:
+        view.stop()
+        m["live"] = view.stats()
+
+
 def _fw_config(cfg: RunConfig) -> FwConfig:
     return FwConfig(watchdog_ticks=cfg.watchdog, latch=cfg.latch)
 
@@ -258,10 +275,11 @@ def run_firmware_role(
     buses = _Buses(cfg, WallClock())
     outs = Outputs(cfg.log, None, cfg.metrics)
     m: dict[str, Any] = {"role": "firmware", "ended": "error"}
+    view = _open_view(cfg)
     try:
         port = buses.port(cfg.fault_stream, None)
         _open_outputs(outs, {"role": "firmware"})
-        port.logger = outs.log
+        port.logger = tee(outs.log, view.listener if view else None)
         m = _firmware_run(cfg, port, fw, stopper, ready_fd)
         m["stop_latency_ms"] = stopper.stop_ms()
     except OutputError:
@@ -269,6 +287,7 @@ def run_firmware_role(
     finally:
         buses.shutdown()
         outs.close_log()
+        _close_view(view, m)
     m["interrupted"] = bool(stopper.signum)
     if buses.spec is not None:
         m["faults"] = fault_report(buses.spec, buses.faulty, {})
@@ -315,6 +334,7 @@ class _PlantRun:
     missing: int = 0
     t0: float = 0.0  # perf_counter() at the start
     dbc_load: float = 0.0  # the DBC's bus load at --bitrate, %
+    view: LiveView | None = None  # --live, --plotjuggler
 
     @property
     def n_ticks(self) -> int:
@@ -414,7 +434,7 @@ def _realtime(run: _PlantRun) -> None:
 def _loops(run: _PlantRun, status: StatusLine) -> None:
     _start_firmware(run)
     _open_outputs(run.outs, _snapshot(run))
-    run.pport.logger = run.outs.log
+    run.pport.logger = tee(run.outs.log, run.view.listener if run.view else None)
     run.outs.snapshot = lambda: _snapshot(run)
     status.start()
     if run.external_firmware:
@@ -528,12 +548,18 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
     # faults both ways, on simulated time in lock-step, so a campaign against an external
     # firmware is reproducible too.
     pbus = buses.open(0, rx_stream=1 if cfg.cross_process else None)
+    try:
+        view = _open_view(cfg)
+    except RoleError:
+        buses.shutdown()
+        raise
     pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
     n_ticks = round(cfg.duration / DT)
     control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
-    rec = Recorder(outs, keep=cfg.plot is not None or cfg.report is not None)  # whole trace
-    run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
+    sinks = view.sinks if view else ()
+    rec = Recorder(outs, *sinks, keep=cfg.plot is not None or cfg.report is not None)
+    run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
         enabled=not cfg.quiet,
@@ -555,7 +581,10 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
         stop_ms = stopper.stop_ms()
         status.stop()
         _close(run)
+        if view is not None:
+            view.stop()  # also when the run raised (a child that did not start)
     m = _results(run, time.perf_counter() - run.t0, time.process_time() - cpu0)
+    _close_view(view, m)
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms
     error = error or _run_failure(run)

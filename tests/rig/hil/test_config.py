@@ -35,6 +35,9 @@ NON_DEFAULT = {
     "metrics": ["--metrics", "run.json"],
     "plot": ["--plot", "run.png"],
     "report": ["--report", "report"],
+    "live": ["--live", "239.74.163.77"],
+    "live_port": ["--live-port", "43999"],
+    "plotjuggler": ["--plotjuggler", "127.0.0.1:9870"],
     "force": ["--force"],
     "quiet": ["--quiet"],
     "zeta": ["--zeta", "0.2"],
@@ -48,6 +51,8 @@ INTERNAL = {"help", "child_config", "ready_fd"}  # not a user's option
 PREREQUISITE = {
     "channel": NON_DEFAULT["interface"],
     "role": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"]],
+    # A live view beside a udp_multicast bus needs a port of its own.
+    "live": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"], *NON_DEFAULT["live_port"]],
 }
 
 
@@ -83,7 +88,7 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     # What the child changes is only what makes it the firmware role.
     same = {f.name for f in dataclasses.fields(RunConfig)} - {
         "role", "log", "trace", "plot", "report", "metrics", "force", "quiet", "fault",
-        "fault_stream",
+        "fault_stream", "live", "plotjuggler",
     }  # fmt: skip
     for name in same:
         assert getattr(want, name) == getattr(parent, name), name

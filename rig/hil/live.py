@@ -1,0 +1,270 @@
+"""The live view: every frame of the rig's bus republished on python-can's ``udp_multicast``
+(``rig.run --live``), and optionally the trace rows as JSON over UDP for PlotJuggler
+(``--plotjuggler HOST:PORT``).
+
+Watch from another terminal with ``python -m can.viewer -i udp_multicast`` or
+``cantools monitor -b udp_multicast dbc/tlfm.dbc`` (``-c GROUP`` and ``port=``
+as given to ``--live`` and ``--live-port``).
+
+The rig never waits for the view: `LiveTee` is a ``can.Listener`` beside the run's log
+on the plant's (or the firmware's) `Port`, which sees every frame sent and received on
+the bus once; it puts each frame in a bounded queue (``put_nowait``) and a thread of its
+own sends them. A full queue drops the frame and counts it; a send that fails is counted
+and the view goes on. Nothing here touches a frame, a node or the trace.
+"""
+
+__all__ = [
+    "LIVE_DEFAULT_GROUP",
+    "LIVE_PORT",
+    "QUEUE_FRAMES",
+    "LiveError",
+    "LiveTee",
+    "LiveView",
+    "PlotJugglerSink",
+    "Tee",
+    "check_group",
+    "parse_host_port",
+    "tee",
+]
+
+import contextlib
+import ipaddress
+import json
+import queue
+import socket
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any, Generic, TypeVar
+
+import can
+
+from firmware_model.formats import U_LSB_NM
+from rig.analysis.trace import TRACE_COLUMNS
+
+# python-can's udp_multicast defaults (UdpMulticastBus): what can.viewer listens on.
+LIVE_DEFAULT_GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
+LIVE_PORT = 43113
+QUEUE_FRAMES = 4096  # ~1.4 s of the rig's 3,010 frames/s at 1 kHz
+_STOP = object()
+_T = TypeVar("_T")
+
+
+class LiveError(Exception):
+    """The live view cannot start (a bad group, msgpack missing): exit 2."""
+
+
+class _Sender(Generic[_T]):
+    """A bounded queue and the daemon thread that empties it through ``send``.
+
+    `offer` never blocks: a full queue drops the item and counts it. ``send`` runs in
+    the thread only; what it raises (OSError, can.CanError) is counted, never raised.
+    """
+
+    def __init__(self, name: str, send: Callable[[_T], None], size: int) -> None:
+        self._send = send
+        self._q: queue.Queue[Any] = queue.Queue(maxsize=size)
+        self.sent = 0
+        self.dropped = 0
+        self.errors = 0
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def offer(self, item: _T) -> None:
+        try:
+            self._q.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while (item := self._q.get()) is not _STOP:
+            try:
+                self._send(item)
+                self.sent += 1
+            except (OSError, can.CanError):
+                self.errors += 1
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Send what is queued (for at most ``timeout`` s), then end the thread."""
+        while self._thread.is_alive():
+            try:
+                self._q.put(_STOP, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join(timeout)
+
+    def stats(self) -> dict[str, int]:
+        return {"sent": self.sent, "dropped": self.dropped, "errors": self.errors}
+
+
+def check_group(group: str) -> None:
+    """Refuse a group that is not a multicast address (`LiveError`)."""
+    try:
+        ok = ipaddress.ip_address(group).is_multicast
+    except ValueError:
+        ok = False
+    if not ok:
+        raise LiveError(
+            f"--live {group}: not a multicast group; give an IPv4 address in 224.0.0.0/4 "
+            "(e.g. 239.74.163.2) or an IPv6 one in ff00::/8, or no GROUP for python-can's default"
+        )
+
+
+class LiveTee(can.Listener):
+    """Republishes every frame it is given on a ``udp_multicast`` bus, never blocking.
+
+    Parameters
+    ----------
+    group : str
+        The multicast group (python-can's ``channel``; `LIVE_DEFAULT_GROUP` is its default).
+    port : int
+        The UDP port.
+    """
+
+    def __init__(self, group: str = LIVE_DEFAULT_GROUP, port: int = LIVE_PORT) -> None:
+        check_group(group)
+        try:
+            self.bus = can.Bus(interface="udp_multicast", channel=group, port=port)
+        except ImportError as e:
+            raise LiveError(
+                f"--live: python-can's udp_multicast needs msgpack ({e}); pip install msgpack"
+            ) from None
+        except (OSError, can.CanError, ValueError) as e:
+            raise LiveError(f"--live {group} --live-port {port}: {e}") from None
+        self.group = group
+        self.port = port
+        self._sender = _Sender[can.Message]("live-tee", self._send, QUEUE_FRAMES)
+
+    def _send(self, msg: can.Message) -> None:
+        self.bus.send(msg, timeout=0.1)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        # The rig's frames are not changed after they are sent or received: a reference
+        # is enough, and costs the timed loop one put_nowait.
+        self._sender.offer(msg)
+
+    def stop(self) -> None:
+        self._sender.stop()
+        self.bus.shutdown()
+
+    def stats(self) -> dict[str, Any]:
+        """What the view sent, dropped (queue full) and failed to send, frames."""
+        return {"group": self.group, "port": self.port, **self._sender.stats()}
+
+
+class Tee(can.Listener):
+    """Hands each frame to several listeners, in order (the log first: its write errors
+    stop the run as before)."""
+
+    def __init__(self, listeners: Sequence[can.Listener]) -> None:
+        self.listeners = tuple(listeners)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        for listener in self.listeners:
+            listener.on_message_received(msg)
+
+
+def tee(*listeners: can.Listener | None) -> can.Listener | None:
+    """One listener for a Port from those given (None when none is)."""
+    present = [x for x in listeners if x is not None]
+    if len(present) <= 1:
+        return present[0] if present else None
+    return Tee(present)
+
+
+def parse_host_port(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6]:PORT`` for IPv6) as (host, port); ValueError naming the form."""
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"{text!r}: give HOST:PORT, e.g. 127.0.0.1:9870")
+    return host, int(port)
+
+
+class PlotJugglerSink:
+    """A `rig.hil.loop.RowSink`: each trace row as one JSON object in a UDP datagram, for
+    PlotJuggler's UDP server with its JSON parser (timestamp field ``t``, s).
+
+    The row is queued (never blocking; dropped when the queue is full) and a thread
+    formats and sends it; the keys are `rig.analysis.trace.TRACE_COLUMNS` plus the raw
+    sensor and torque values under ``raw``.
+    """
+
+    def __init__(self, host: str, port: int, dt: float) -> None:
+        try:
+            info = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+        except OSError as e:
+            raise LiveError(f"--plotjuggler {host}:{port}: {e.strerror or e}") from None
+        self.sock = socket.socket(info[0], socket.SOCK_DGRAM)
+        self.dest = info[4]
+        self.host, self.port = host, port
+        self.dt = dt
+        self.ticks = 0
+        self._sender = _Sender[tuple[int, Sequence[float], Sequence[int]]](
+            "plotjuggler", self._send, QUEUE_FRAMES
+        )
+
+    def row(self, x: Sequence[float], raw: Sequence[int]) -> None:
+        self._sender.offer((self.ticks, x, raw))
+        self.ticks += 1
+
+    def _send(self, item: tuple[int, Sequence[float], Sequence[int]]) -> None:
+        n, x, raw = item
+        values = [n, (n + 1) * self.dt, *x, raw[6] * U_LSB_NM, raw[7] * U_LSB_NM]
+        doc: dict[str, Any] = dict(zip(TRACE_COLUMNS, values, strict=True))
+        doc["raw"] = list(raw)
+        self.sock.sendto(json.dumps(doc).encode(), self.dest)
+
+    def stop(self) -> None:
+        self._sender.stop()
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+    def stats(self) -> dict[str, Any]:
+        return {"to": f"{self.host}:{self.port}", **self._sender.stats()}
+
+
+class LiveView:
+    """The run's live outputs: the frame tee (``--live``) and the row stream
+    (``--plotjuggler``), either or both; `listener` and `sinks` plug into the run's
+    `Port` and `Recorder`."""
+
+    def __init__(self, tee_: LiveTee | None, plotjuggler: PlotJugglerSink | None) -> None:
+        self.tee = tee_
+        self.plotjuggler = plotjuggler
+
+    @classmethod
+    def open(cls, group: str | None, port: int, plotjuggler: str | None, dt: float) -> "LiveView":
+        """Open what is asked for; a `LiveError` (nothing left open) names the problem."""
+        pj = None
+        if plotjuggler is not None:
+            host, pj_port = parse_host_port(plotjuggler)
+            pj = PlotJugglerSink(host, pj_port, dt)
+        try:
+            return cls(None if group is None else LiveTee(group, port), pj)
+        except LiveError:
+            if pj is not None:
+                pj.stop()
+            raise
+
+    @property
+    def listener(self) -> can.Listener | None:
+        return self.tee
+
+    @property
+    def sinks(self) -> tuple[PlotJugglerSink, ...]:
+        return () if self.plotjuggler is None else (self.plotjuggler,)
+
+    def stop(self) -> None:
+        for part in (self.tee, self.plotjuggler):
+            if part is not None:
+                part.stop()
+
+    def stats(self) -> dict[str, Any]:
+        """The metrics' ``live`` section: frames and rows sent, dropped and failed."""
+        out: dict[str, Any] = {}
+        if self.tee is not None:
+            out["udp_multicast"] = self.tee.stats()
+        if self.plotjuggler is not None:
+            out["plotjuggler"] = self.plotjuggler.stats()
+        return out

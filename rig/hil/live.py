@@ -8,15 +8,18 @@ as given to ``--live`` and ``--live-port``).
 
 The rig never waits for the view: `LiveTee` is a ``can.Listener`` beside the run's log
 on the plant's (or the firmware's) `Port`, which sees every frame sent and received on
-the bus once; it puts each frame in a bounded queue (``put_nowait``) and a thread of its
-own sends them. A full queue drops the frame and counts it; a send that fails is counted
-and the view goes on. Nothing here touches a frame, a node or the trace.
+the bus once; it packs each frame into a record and writes the records, 32 at a time,
+into a non-blocking pipe to a process of its own that sends them. A full pipe drops the
+records and counts them; a send that fails is counted and the view goes on. The
+PlotJuggler rows (1 kHz, small) go through a bounded queue to a thread. Nothing here
+touches a frame, a node or the trace.
 """
 
 __all__ = [
     "LIVE_DEFAULT_GROUP",
     "LIVE_PORT",
     "QUEUE_FRAMES",
+    "FramePipe",
     "LiveError",
     "LiveTee",
     "LiveView",
@@ -28,13 +31,20 @@ __all__ = [
 ]
 
 import contextlib
+import importlib.util
 import ipaddress
 import json
+import os
 import queue
+import select
 import socket
+import struct
+import subprocess
+import sys
+import tempfile
 import threading
 from collections.abc import Callable, Sequence
-from typing import Any, Generic, TypeVar
+from typing import IO, Any, Generic, TypeVar, cast
 
 import can
 
@@ -44,7 +54,7 @@ from rig.analysis.trace import TRACE_COLUMNS
 # python-can's udp_multicast defaults (UdpMulticastBus): what can.viewer listens on.
 LIVE_DEFAULT_GROUP = "ff15:7079:7468:6f6e:6465:6d6f:6d63:6173"
 LIVE_PORT = 43113
-QUEUE_FRAMES = 4096  # ~1.4 s of the rig's 3,010 frames/s at 1 kHz
+QUEUE_FRAMES = 4096  # PlotJuggler rows waiting for its thread: 4 s of the 1 kHz trace
 _STOP = object()
 _T = TypeVar("_T")
 
@@ -110,8 +120,93 @@ def check_group(group: str) -> None:
         )
 
 
+_RECORD = struct.Struct("<dIBB8s")  # timestamp s, ID, flags, DLC, data (zero-padded)
+_FLUSH_FRAMES = 32  # 32 records (704 B) a write: below PIPE_BUF, so a write is all or nothing
+_EXT, _REMOTE, _ERROR, _RX = 1, 2, 4, 8
+READY_TIMEOUT_S = 10.0  # how long the view process may take to open its bus
+
+
+class FramePipe:
+    """The rig's side of the view: frames packed into records and written, a few at a
+    time, into a non-blocking pipe. A full pipe (the view fell behind) or a closed one
+    drops the records of that write; nothing waits."""
+
+    def __init__(self, fd: int) -> None:
+        os.set_blocking(fd, False)
+        self.fd = fd
+        self.buf = bytearray()
+        self.pending = 0
+        self.frames = 0  # every frame offered
+        self.written = 0
+        self.dropped = 0
+        self.skipped = 0  # frames a record cannot carry (CAN FD, more than 8 bytes)
+        self.broken = False
+
+    def put(self, msg: can.Message) -> None:
+        self.frames += 1
+        data = msg.data
+        if msg.is_fd or len(data) > 8:
+            self.skipped += 1
+            return
+        flags = (
+            _EXT * msg.is_extended_id
+            | _REMOTE * msg.is_remote_frame
+            | _ERROR * msg.is_error_frame
+            | _RX * msg.is_rx
+        )
+        self.buf += _RECORD.pack(msg.timestamp, msg.arbitration_id, flags, msg.dlc, bytes(data))
+        self.pending += 1
+        if self.pending >= _FLUSH_FRAMES:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        ok = False
+        if not self.broken:
+            try:
+                ok = os.write(self.fd, self.buf) == len(self.buf)
+            except BlockingIOError:
+                pass
+            except OSError:  # EPIPE: the view process is gone
+                self.broken = True
+        if ok:
+            self.written += self.pending
+        else:
+            self.dropped += self.pending
+        self.buf.clear()
+        self.pending = 0
+
+
+def _records(chunk: bytes) -> tuple[list[can.Message], bytes]:
+    """The whole records at the start of ``chunk`` as messages, and what is left over."""
+    n = len(chunk) // _RECORD.size * _RECORD.size
+    out = []
+    for ts, can_id, flags, dlc, data in _RECORD.iter_unpack(chunk[:n]):
+        out.append(
+            can.Message(
+                timestamp=ts,
+                arbitration_id=can_id,
+                is_extended_id=bool(flags & _EXT),
+                is_remote_frame=bool(flags & _REMOTE),
+                is_error_frame=bool(flags & _ERROR),
+                is_rx=bool(flags & _RX),
+                dlc=dlc,
+                data=data[: min(dlc, 8)],
+                check=False,
+            )
+        )
+    return out, chunk[n:]
+
+
 class LiveTee(can.Listener):
     """Republishes every frame it is given on a ``udp_multicast`` bus, never blocking.
+
+    The sending is another process's (``python -m rig.hil.live GROUP PORT``): packing and
+    sending 3,000 frames a second (45,000 in lock-step) in a thread of the rig's would
+    take the GIL from its loop. The rig writes records into a non-blocking pipe
+    (`FramePipe`, about a microsecond a frame); the view process reads them, sends each
+    on its bus and, at the end of its input, reports what it sent.
 
     Parameters
     ----------
@@ -123,33 +218,91 @@ class LiveTee(can.Listener):
 
     def __init__(self, group: str = LIVE_DEFAULT_GROUP, port: int = LIVE_PORT) -> None:
         check_group(group)
-        try:
-            self.bus = can.Bus(interface="udp_multicast", channel=group, port=port)
-        except ImportError as e:
-            raise LiveError(
-                f"--live: python-can's udp_multicast needs msgpack ({e}); pip install msgpack"
-            ) from None
-        except (OSError, can.CanError, ValueError) as e:
-            raise LiveError(f"--live {group} --live-port {port}: {e}") from None
+        if importlib.util.find_spec("msgpack") is None:
+            raise LiveError("--live: python-can's udp_multicast needs msgpack; pip install msgpack")
         self.group = group
         self.port = port
-        self._sender = _Sender[can.Message]("live-tee", self._send, QUEUE_FRAMES)
+        self._err: IO[bytes] = tempfile.TemporaryFile()  # noqa: SIM115 (closed by stop)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "rig.hil.live", group, str(port)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._err,
+        )
+        self._out = cast(IO[bytes], self.proc.stdout)  # both pipes, as asked
+        if self._line(READY_TIMEOUT_S) != "ready":
+            why = self._stop_process() or "no ready line"
+            raise LiveError(f"--live {group} --live-port {port}: the view did not start: {why}")
+        self.pipe = FramePipe(cast(IO[bytes], self.proc.stdin).fileno())
+        self.child: dict[str, int] = {}
 
-    def _send(self, msg: can.Message) -> None:
-        self.bus.send(msg, timeout=0.1)
+    def _line(self, timeout: float) -> str:
+        ready, _, _ = select.select([self._out], [], [], timeout)
+        return self._out.readline().decode(errors="replace").strip() if ready else ""
 
     def on_message_received(self, msg: can.Message) -> None:
-        # The rig's frames are not changed after they are sent or received: a reference
-        # is enough, and costs the timed loop one put_nowait.
-        self._sender.offer(msg)
+        # The rig's frames are not changed after they are sent or received.
+        self.pipe.put(msg)
+
+    def _stop_process(self) -> str:
+        """End the view process (EOF on its input); return its last stderr line."""
+        with contextlib.suppress(OSError):
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+        try:
+            self.proc.wait(READY_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self._err.seek(0)
+        lines = self._err.read().decode(errors="replace").strip().splitlines()
+        self._err.close()
+        return lines[-1] if lines else ""
 
     def stop(self) -> None:
-        self._sender.stop()
-        self.bus.shutdown()
+        """Send what is left, let the view process finish and collect its counts. Once."""
+        if self._err.closed:
+            return
+        self.pipe.flush()
+        self._stop_process()
+        with contextlib.suppress(ValueError):
+            self.child = json.loads(self._out.read().decode() or "{}")
+        self._out.close()
 
     def stats(self) -> dict[str, Any]:
-        """What the view sent, dropped (queue full) and failed to send, frames."""
-        return {"group": self.group, "port": self.port, **self._sender.stats()}
+        """Frames offered, dropped by the rig (the view fell behind), sent by the view,
+        and failed (not sendable, or a send that failed)."""
+        p = self.pipe
+        return {
+            "group": self.group,
+            "port": self.port,
+            "frames": p.frames,
+            "dropped": p.dropped,
+            "sent": self.child.get("sent", 0),
+            "errors": p.skipped + self.child.get("errors", 0),
+        }
+
+
+def _view_main(argv: Sequence[str]) -> int:
+    """The view process: records on stdin, frames on the bus, counts on stdout."""
+    group, port = argv[0], int(argv[1])
+    bus = can.Bus(interface="udp_multicast", channel=group, port=port)
+    print("ready", flush=True)
+    sent = errors = 0
+    rest = b""
+    try:
+        while chunk := os.read(sys.stdin.fileno(), 65536):
+            msgs, rest = _records(rest + chunk)
+            for msg in msgs:
+                try:
+                    bus.send(msg)
+                    sent += 1
+                except can.CanError:
+                    errors += 1
+    finally:
+        bus.shutdown()
+    print(json.dumps({"sent": sent, "errors": errors}), flush=True)
+    return 0
 
 
 class Tee(can.Listener):
@@ -268,3 +421,7 @@ class LiveView:
         if self.plotjuggler is not None:
             out["plotjuggler"] = self.plotjuggler.stats()
         return out
+
+
+if __name__ == "__main__":
+    sys.exit(_view_main(sys.argv[1:]))

@@ -581,9 +581,10 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
         stop_ms = stopper.stop_ms()
         status.stop()
         _close(run)
+        ended, cpu_end = time.perf_counter(), time.process_time()  # before the view drains
         if view is not None:
             view.stop()  # also when the run raised (a child that did not start)
-    m = _results(run, time.perf_counter() - run.t0, time.process_time() - cpu0)
+    m = _results(run, ended - run.t0, cpu_end - cpu0)
     _close_view(view, m)
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms

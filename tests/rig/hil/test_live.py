@@ -6,16 +6,26 @@ Every test here uses its own multicast group and a free UDP port, never python-c
 defaults (other runs on this machine use them)."""
 
 import json
+import os
 import socket
 import subprocess
 import sys
 import threading
-import time
 
 import can
 import pytest
 
-from rig.hil.live import QUEUE_FRAMES, LiveTee, PlotJugglerSink, Tee, _Sender, tee
+from rig.hil.live import (
+    _RECORD,
+    QUEUE_FRAMES,
+    FramePipe,
+    LiveTee,
+    PlotJugglerSink,
+    Tee,
+    _records,
+    _Sender,
+    tee,
+)
 from rig.run import main as run_main
 
 pytest.importorskip("msgpack")  # python-can's udp_multicast packs frames with it
@@ -73,6 +83,7 @@ def test_another_process_receives_every_frame_of_the_run(tmp_path):
     got = [tuple(f) for f in json.loads(out.strip().splitlines()[-1])]
     logged = _log_frames(log)
     live = json.loads(m.read_text())["live"]["udp_multicast"]
+    assert live["frames"] == len(logged)
     assert live["sent"] + live["dropped"] + live["errors"] == len(logged)
     assert live["errors"] == 0
     # UDP may lose a datagram; what arrives are the run's frames, in the run's order.
@@ -103,14 +114,66 @@ def test_the_tee_never_waits_for_its_sender():
     s = _Sender[int]("test", stuck, size=8)
     s.offer(0)
     assert inside.wait(5)
-    t0 = time.monotonic()
     for i in range(1, 8 + 5 + 1):
         s.offer(i)
     assert s.dropped == 5  # 8 queued behind the stuck one, 5 dropped
     release.set()
     s.stop()
     assert s.sent == 1 + 8 and s.errors == 0
-    assert time.monotonic() - t0 < 10  # the stop did not hang either
+
+
+def test_the_frame_pipe_never_waits_for_its_reader():
+    """Nobody reads the pipe: every put returns (a blocking write would hang here), the
+    pipe takes what fits and the rest is dropped and counted, a write at a time."""
+    r, w = os.pipe()
+    try:
+        p = FramePipe(w)
+        msg = can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False)
+        for _ in range(20_000):  # 440 kB of records into a 64 kB pipe
+            p.put(msg)
+        p.flush()
+        assert p.frames == 20_000 and p.dropped > 0 and p.written > 0
+        assert p.written + p.dropped == p.frames
+        assert p.written * _RECORD.size <= 1 << 20
+    finally:
+        os.close(r)
+        os.close(w)
+
+
+def test_records_carry_the_frames_whole():
+    r, w = os.pipe()
+    sent = [
+        can.Message(timestamp=1.25, arbitration_id=0x100, data=b"\x01\x02", is_extended_id=False),
+        can.Message(timestamp=2.5, arbitration_id=0x1ABCDE, data=bytes(8), is_rx=True),
+        can.Message(arbitration_id=0x155, is_remote_frame=True, dlc=3, is_extended_id=False),
+        can.Message(arbitration_id=0x7FF, is_error_frame=True, is_extended_id=False),
+    ]
+    try:
+        p = FramePipe(w)
+        for m in sent:
+            p.put(m)
+        p.flush()
+        got, rest = _records(os.read(r, 65536))
+    finally:
+        os.close(r)
+        os.close(w)
+    assert rest == b""
+    for a, b in zip(got, sent, strict=True):
+        assert a.equals(b, timestamp_delta=None, check_direction=True), (a, b)
+        assert a.timestamp == b.timestamp
+    assert p.skipped == 0 and p.written == len(sent)
+
+
+def test_a_frame_a_record_cannot_carry_is_counted():
+    r, w = os.pipe()
+    try:
+        p = FramePipe(w)
+        p.put(can.Message(arbitration_id=0x100, data=bytes(12), is_fd=True))
+        p.flush()
+    finally:
+        os.close(r)
+        os.close(w)
+    assert (p.frames, p.skipped, p.written) == (1, 1, 0)
 
 
 def test_send_errors_are_counted_not_raised():
@@ -150,8 +213,8 @@ def test_live_tee_on_a_free_port_and_its_queue():
     finally:
         t.stop()
     st = t.stats()
-    assert st["sent"] + st["dropped"] == 10 and st["errors"] == 0
-    assert QUEUE_FRAMES >= 3010  # a second of the rig's frames fits
+    assert st["frames"] == 10 and st["sent"] + st["dropped"] == 10 and st["errors"] == 0
+    assert QUEUE_FRAMES >= 1000  # a second of PlotJuggler's rows fits
 
 
 def test_plotjuggler_rows_are_the_trace_rows(tmp_path):

@@ -37,6 +37,7 @@ import json
 import os
 import queue
 import select
+import signal
 import socket
 import struct
 import subprocess
@@ -285,6 +286,9 @@ class LiveTee(can.Listener):
 
 def _view_main(argv: Sequence[str]) -> int:
     """The view process: records on stdin, frames on the bus, counts on stdout."""
+    # Ctrl-C reaches the whole process group: the rig stops, then closes our input, and
+    # we end there, having sent what it wrote.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     group, port = argv[0], int(argv[1])
     bus = can.Bus(interface="udp_multicast", channel=group, port=port)
     print("ready", flush=True)

@@ -7,10 +7,13 @@ defaults (other runs on this machine use them)."""
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 import threading
+import time
+from pathlib import Path
 
 import can
 import pytest
@@ -28,7 +31,9 @@ from rig.hil.live import (
 )
 from rig.run import main as run_main
 
-pytest.importorskip("msgpack")  # python-can's udp_multicast packs frames with it
+pytest.importorskip("msgpack")
+
+REPO = Path(__file__).resolve().parents[3]  # python-can's udp_multicast packs frames with it
 
 # Receives frames on (group, port) until 2 s of silence after the first one; prints them.
 RECEIVER = """
@@ -264,3 +269,28 @@ def test_bad_live_options_are_one_line_exit_2(rig, one_line_error, tmp_path, arg
     m = tmp_path / "m.json"
     one_line_error(rig("--mode", "lockstep", "--metrics", str(m), *args), *words)
     assert not m.exists()
+
+
+def test_ctrl_c_to_the_process_group_lets_the_view_send_what_it_has(tmp_path):
+    """Ctrl-C reaches the view process too: it ignores it and ends when the rig, having
+    stopped, closes its input."""
+    m = tmp_path / "m.json"
+    argv = ["--duration", "30", "--spin-us", "0", "--quiet", "--metrics", str(m)]
+    argv += ["--live", _group(4), "--live-port", str(_free_port())]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    p = subprocess.Popen(
+        [sys.executable, "-m", "rig.run", *argv], start_new_session=True, env=env, cwd=REPO
+    )
+    try:
+        while not (m.exists() and json.loads(m.read_text() or "{}").get("ticks", 0) >= 200):
+            assert p.poll() is None
+            time.sleep(0.05)
+        os.killpg(p.pid, signal.SIGINT)
+        assert p.wait(60) == 130
+    finally:
+        if p.poll() is None:
+            p.kill()
+    met = json.loads(m.read_text())
+    live = met["live"]["udp_multicast"]
+    assert met["interrupted"] and live["frames"] > 0
+    assert live["sent"] == live["frames"] - live["dropped"] and live["errors"] == 0

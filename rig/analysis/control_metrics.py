@@ -153,8 +153,9 @@ def link_metrics(
     band = spec.settling_band if spec.settling_band is not None else SETTLING_FRACTION * peak
     outside = np.flatnonzero(~(a <= band))
     last_out = int(outside[-1]) if outside.size else -1
-    s_abs = np.abs(thd + spec.zeta * th)
-    s_sum = float(np.add.accumulate(s_abs)[-1])
+    with np.errstate(over="ignore", invalid="ignore"):  # inf and nan, as Python's floats
+        s_abs = np.abs(thd + spec.zeta * th)
+        s_sum = float(np.add.accumulate(s_abs)[-1])
     signs = np.sign(u[(u > 0) | (u < 0)])
     changes = int(np.count_nonzero(signs[1:] != signs[:-1]))
     saturated = int(np.count_nonzero(np.abs(u) >= spec.saturated_at))

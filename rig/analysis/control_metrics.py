@@ -183,6 +183,8 @@ class LinkRunning:
     def __init__(self, i: int, spec: ControlSpec) -> None:
         self.i = i
         self.spec = spec
+        self.zeta = spec.zeta
+        self.band = spec.settling_band
         self.sat_at = spec.saturated_at
         self.n = 0
         self.peak = 0.0
@@ -196,31 +198,35 @@ class LinkRunning:
         self.saturated = 0
 
     def add(self, th: float, thd: float, u: float) -> None:
+        # Every row of the rig's timed loop comes here: plain comparisons, one call.
         n = self.n
-        self.n += 1
+        self.n = n + 1
         self._angle(n, th)
-        self.s_sum += abs(thd + self.spec.zeta * th)
-        sign = 1 if u > 0 else -1 if u < 0 else 0
-        if sign:
-            if self.u_sign and sign != self.u_sign:
-                self.changes += 1
-            self.u_sign = sign
+        self.s_sum += abs(thd + self.zeta * th)
+        if u > 0 or u < 0:
+            sign = 1 if u > 0 else -1
+            if sign != self.u_sign:
+                if self.u_sign:
+                    self.changes += 1
+                self.u_sign = sign
         if abs(u) >= self.sat_at:
             self.saturated += 1
 
     def _angle(self, n: int, th: float) -> None:
         a = abs(th)
-        if th > 0:
-            self.up = max(self.up, th)
-            self.first_sign = self.first_sign or 1
-        elif th < 0:
-            self.down = max(self.down, -th)
-            self.first_sign = self.first_sign or -1
         if a > self.peak:
             self.peak = a
-        band = self.spec.settling_band
-        if band is None:
-            band = SETTLING_FRACTION * self.peak
+        if th > 0:
+            if th > self.up:
+                self.up = th
+            if not self.first_sign:
+                self.first_sign = 1
+        elif th < 0:
+            if a > self.down:
+                self.down = a
+            if not self.first_sign:
+                self.first_sign = -1
+        band = SETTLING_FRACTION * self.peak if self.band is None else self.band
         if not a <= band:
             self.last_out = n
 

@@ -95,7 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
         "which `python -m can.viewer -i udp_multicast` watches)",
     )
     view.add_argument(
-        "--live-port", type=int, default=LIVE_PORT, help=f"the live view's UDP port ({LIVE_PORT})"
+        "--live-port",
+        type=int,
+        default=LIVE_PORT,
+        metavar="PORT",
+        help=f"the live view's UDP port ({LIVE_PORT})",
     )
     view.add_argument(
         "--plotjuggler", metavar="HOST:PORT", help="send each trace row as JSON over UDP"

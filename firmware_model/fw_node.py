@@ -101,6 +101,16 @@ class FirmwareNode:
             )
         return frames
 
+    def status_frame(self) -> tuple[int, bytes]:
+        """The FwStatus frame of now (lock-step: the answer to a RigControl START)."""
+        st = fw_status(self.fw)
+        return (
+            codec.STATUS_ID,
+            codec.encode_status(
+                st.state, st.fault_code, st.rx_ok, st.rx_rejected, st.ticks, st.sat_count
+            ),
+        )
+
     def rejects(self) -> dict[str, int]:
         """Rejected frames by reason."""
         return {REASON_NAMES[i]: self.fw.rejects[i] for i in range(1, N_REASONS)}

@@ -22,11 +22,11 @@ ticks after START before the first sensor frame), the replay reports a
 difference from that tick on: replay a real-time log to find where it stopped
 being lock-step, not to prove it equal (a ``rig.run`` real-time log of one
 process without deadline misses does replay exactly). A ``--role plant`` log
-holds the handshake's repeated START and tick-0 frames: the replay counts each
-repeat as a stale frame, which a firmware that was not yet listening never saw,
-so ``FwStatus_RxRejected`` can differ there. A log of a run with ``--fault`` is
-recorded on the plant's side of the faulty bus, so it holds what the plant sent,
-not what the firmware received: it does not replay.
+holds the lock-step protocol: the handshake's repeated START with the FwStatus
+answers (counted, not compared: a firmware answers only the STARTs it heard) and
+an end-of-tick marker per tick, on which the replay ticks the firmware. A log of
+a run with ``--fault`` is recorded on the plant's side of the faulty bus, so it
+holds what the plant sent, not what the firmware received: it does not replay.
 
 The C twin is built on first use with ``make -C firmware_model/c`` into
 ``$XDG_CACHE_HOME/tlfm-hil/c-twin/<digest of the C sources>/`` (default
@@ -53,6 +53,7 @@ from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig, fw_config_check
 from rig import cli
 from rig.analysis import c_twin
+from rig.hil.loop import is_start_answer, marker_seq
 
 PROG = "python -m rig.replay"
 READ_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")  # also with .gz
@@ -101,6 +102,7 @@ class Recorded:
     sensors: int = 0
     commands: int = 0
     frames: int = 0
+    start_answers: int = 0  # FwStatus answers to START (lock-step protocol): not compared
 
 
 Diff = tuple[str, str, str]  # field, recorded value, replayed value
@@ -175,6 +177,8 @@ def split_log(msgs: Iterable[can.Message]) -> Recorded:
             rec.commands += plain and cid == codec.CONTROL_ID
         elif cid == codec.TORQUE_ID:
             rec.sent.torque.append((len(rec.sent.torque), n, bytes(msg.data)))
+        elif cid == codec.STATUS_ID and not rec.sent.torque and is_start_answer(msg):
+            rec.start_answers += 1  # the lock-step handshake's, one per START heard
         elif cid == codec.STATUS_ID:
             rec.sent.status.append((len(rec.sent.torque) - 1, n, bytes(msg.data)))
     return rec
@@ -184,7 +188,12 @@ def split_log(msgs: Iterable[can.Message]) -> Recorded:
 
 
 def replay(node: Node, inputs: Sequence[tuple[int, can.Message]]) -> Frames:
-    """Feed ``inputs`` to ``node`` in order; tick it whenever both links are fresh."""
+    """Feed ``inputs`` to ``node`` in order and tick it as the firmware was ticked: by the
+    lock-step protocol when the log holds end-of-tick markers (a ``--role plant`` or child
+    lock-step run: one tick per new marker, markers not fed), else whenever both links
+    are fresh."""
+    if any(marker_seq(msg) is not None for _, msg in inputs):
+        return _replay_marked(node, inputs)
     sent = Frames()
     tick = 0
     for n, msg in inputs:
@@ -200,6 +209,30 @@ def replay(node: Node, inputs: Sequence[tuple[int, can.Message]]) -> Frames:
         for can_id, data in node.tick():
             (sent.torque if can_id == codec.TORQUE_ID else sent.status).append((tick, n, data))
         tick += 1
+    return sent
+
+
+def _replay_marked(node: Node, inputs: Sequence[tuple[int, can.Message]]) -> Frames:
+    sent = Frames()
+    tick = 0
+    last: int | None = None
+    for n, msg in inputs:
+        seq = marker_seq(msg)
+        if seq is not None:
+            if seq != last:
+                for can_id, data in node.tick():
+                    frames = sent.torque if can_id == codec.TORQUE_ID else sent.status
+                    frames.append((tick, n, data))
+                tick += 1
+            last = seq
+            continue
+        node.on_frame(
+            msg.arbitration_id,
+            msg.is_extended_id,
+            msg.is_remote_frame,
+            msg.is_error_frame,
+            bytes(msg.data),
+        )
     return sent
 
 

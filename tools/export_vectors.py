@@ -658,9 +658,7 @@ def _fw_bad_frames(vf: VectorFile) -> None:
 
 def _fw_recovery(vf: VectorFile) -> None:
     """Cases: RESET and un-latched recovery."""
-    vf.comment(
-        "case RESET: from FAULT and from RUN; acts at once in fw_rx; NOP/START/STOP no-ops"
-    )
+    vf.comment("case RESET: from FAULT and from RUN; acts at once in fw_rx; NOP/START/STOP no-ops")
     vf.firmware()
     c = _run(vf, 0, 2)
     for _ in range(3):

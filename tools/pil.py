@@ -42,7 +42,7 @@ from typing import IO
 import can
 
 from firmware_model import codec
-from rig.hil.loop import Port, Recorder, lockstep_plant, open_bus
+from rig.hil.loop import Port, Recorder, lockstep_plant, open_bus, start_handshake
 from rig.hil.plant_node import PlantNode
 from rig.hil.roles import ANSWER_TIMEOUT_S
 
@@ -202,16 +202,18 @@ def run_lockstep(
     port: int, plant: PlantNode, n_ticks: int, log: can.Listener | None = None
 ) -> tuple[Recorder, int]:
     """In-process lock-step plant against the target on ``port``, as ``rig.run --role plant
-    --mode lockstep`` runs it: START, ``lockstep_plant``, STOP.
+    --mode lockstep`` runs it: ``start_handshake``, ``lockstep_plant``, STOP.
 
     Returns the recorder (trace rows) and the ticks left unanswered.
     """
     bus = open_bus("slcan", slcan_channel(port), 1_000_000)
     pport = Port(bus, log)
     rec = Recorder()
+    stop = threading.Event()
     try:
-        pport.send(codec.CONTROL_ID, _control(codec.RigCommand.START))
-        _, missing = lockstep_plant(plant, pport, n_ticks, threading.Event(), rec, ANSWER_TIMEOUT_S)
+        if not start_handshake(plant, pport, rec, stop, 30.0, lockstep=True):
+            raise PilError(f"the target on port {port} did not answer START within 30 s")
+        _, missing = lockstep_plant(plant, pport, n_ticks, stop, rec, ANSWER_TIMEOUT_S)
         pport.send(codec.CONTROL_ID, _control(codec.RigCommand.STOP))
     finally:
         bus.shutdown()

@@ -81,3 +81,12 @@ uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRA
     }
     return n;
 }
+
+uint32_t fw_node_status_frame(const fw_t *fw, fw_frame_t *frame)
+{
+    fw_status_t st;
+
+    fw_status(fw, &st);
+    encode_status(&st, frame);
+    return 1u;
+}

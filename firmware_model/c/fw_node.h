@@ -56,6 +56,13 @@ bool fw_node_both_fresh(const fw_t *fw);
  */
 uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRAMES]);
 
+/**
+ * @brief Build the FwStatus frame of now (lock-step: the answer to a RigControl START).
+ * @param[out] frame  one slot
+ * @return number of frames written (1)
+ */
+uint32_t fw_node_status_frame(const fw_t *fw, fw_frame_t *frame);
+
 #ifdef __cplusplus
 }
 #endif

@@ -12,10 +12,11 @@
  * are bus-free.
  *
  * 1. Open a raw CAN socket on IFACE, print "ready" on stdout.
- * 2. Wait (at most --start-timeout s, default 30) for RigControl START or a
- *    first sensor frame (fed to fw_rx); other frames are ignored meanwhile.
- * 3. Event-driven lock-step: feed every frame to fw_rx (our own TorqueCmd and
- *    FwStatus IDs excluded); when both links have a fresh sample, run
+ * 2. Wait (at most --start-timeout s, default 30) for RigControl START;
+ *    other frames are ignored meanwhile. Answer each START with one FwStatus.
+ * 3. Event-driven lock-step (the README's lock-step protocol): feed every
+ *    frame but the markers to fw_rx (our own TorqueCmd and FwStatus IDs
+ *    excluded); on each end-of-tick marker (RigControl NOP, Mode LOCKSTEP) with a new Seq, run
  *    fw_tick and send the torque frame (counter = tx_counter, Tick = seq),
  *    and FwStatus every 100 ticks.
  * 4. Exit 0 on RigControl STOP (ID 0x010, byte 0 == 2) or after --idle s
@@ -174,12 +175,13 @@ static int port_send(port_t *port, const fw_frame_t *fr)
     return -1;
 }
 
-/* RigControl with the given command, decoded by the generated codec (rig.hil.loop._is_stop). */
+/* RigControl with the given command, decoded by the generated codec (rig.hil.loop._control). */
 static bool is_control(const rx_frame_t *f, uint8_t command)
 {
     struct tlfm_rig_control_t m;
 
-    if (f->id != TLFM_RIG_CONTROL_FRAME_ID || f->is_extended || f->len != TLFM_RIG_CONTROL_LENGTH) {
+    if (f->id != TLFM_RIG_CONTROL_FRAME_ID || f->is_extended || f->is_remote ||
+        f->len != TLFM_RIG_CONTROL_LENGTH) {
         return false;
     }
     if (!control_valid(f->data)) { /* the firmware's rule for unprotected commands */
@@ -189,6 +191,22 @@ static bool is_control(const rx_frame_t *f, uint8_t command)
         return false;
     }
     return m.rig_control_command == command;
+}
+
+/* rig.hil.loop._marker_seq: an end-of-tick marker (NOP, Mode LOCKSTEP) and its Seq. */
+static bool marker_seq(const rx_frame_t *f, uint16_t *seq)
+{
+    struct tlfm_rig_control_t m;
+
+    if (!is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_NOP_CHOICE)) {
+        return false;
+    }
+    (void)tlfm_rig_control_unpack(&m, f->data, f->len);
+    if (m.rig_control_mode != TLFM_RIG_CONTROL_RIG_CONTROL_MODE_LOCKSTEP_CHOICE) {
+        return false;
+    }
+    *seq = m.rig_control_seq;
+    return true;
 }
 
 static uint8_t feed(fw_t *fw, const rx_frame_t *f)
@@ -213,7 +231,16 @@ static int tick_and_send(fw_t *fw, port_t *port, uint32_t *ticks)
     return 0;
 }
 
-/* rig.run _wait_start: RigControl START, or a first sensor frame (fed to fw). 1 started. */
+/* The answer to a RigControl START: one FwStatus (lockstep_firmware's fw.status()). */
+static int answer_start(const fw_t *fw, port_t *port)
+{
+    fw_frame_t frame;
+
+    (void)fw_node_status_frame(fw, &frame);
+    return port_send(port, &frame);
+}
+
+/* rig.run _wait_start: RigControl START (answered). 1 started. */
 static int wait_start(fw_t *fw, port_t *port, double timeout_s)
 {
     const double end = now_s() + timeout_s;
@@ -225,27 +252,20 @@ static int wait_start(fw_t *fw, port_t *port, double timeout_s)
         if (rc < 0) {
             return -1;
         }
-        if (rc == 0) {
-            continue;
-        }
-        if (f.id == CONTROL_ID && f.len == 8u) {
-            if (is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
-                return 1;
-            }
-            continue;
-        }
-        if (f.id == SENSOR1_ID || f.id == SENSOR2_ID) {
-            (void)feed(fw, &f);
-            return 1;
+        if (rc == 1 && is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
+            return answer_start(fw, port) == 0 ? 1 : -1;
         }
     }
     return 0;
 }
 
-/* rig.hil.loop lockstep_firmware: tick once both links have a fresh sample. */
+/* rig.hil.loop lockstep_firmware: one tick per new end-of-tick marker; START answered. */
 static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *ticks)
 {
     double last = now_s();
+    bool ticked = false;
+    uint16_t ticked_seq = 0u; /* Seq of the marker of the latest tick */
+    uint16_t seq;
     rx_frame_t f;
     int rc;
 
@@ -264,11 +284,18 @@ static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *tic
         if (is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_STOP_CHOICE)) {
             return "stop";
         }
-        (void)feed(fw, &f);
-        if (fw_node_both_fresh(fw)) {
-            if (tick_and_send(fw, port, ticks) != 0) {
+        if (marker_seq(&f, &seq)) { /* the clock, not input for fw_rx */
+            if ((!ticked || seq != ticked_seq) && tick_and_send(fw, port, ticks) != 0) {
                 return "socket error";
             }
+            ticked = true;
+            ticked_seq = seq;
+            continue;
+        }
+        (void)feed(fw, &f);
+        if (is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE) &&
+            answer_start(fw, port) != 0) {
+            return "socket error";
         }
     }
     return "interrupted";
@@ -340,13 +367,7 @@ int main(int argc, char **argv)
     } else if (rc == 0) {
         ended = g_signal ? "interrupted" : "no plant";
     } else {
-        ended = NULL;
-        if (fw_node_both_fresh(&fw) && tick_and_send(&fw, &port, &ticks) != 0) {
-            ended = "socket error";
-        }
-        if (ended == NULL) {
-            ended = lockstep(&fw, &port, idle_s, &ticks);
-        }
+        ended = lockstep(&fw, &port, idle_s, &ticks);
     }
     close(port.fd);
     printf("sil_node: ended %s; ticks %u, frames rx %u tx %u; state %u fault %u; rx_ok %u, "

@@ -271,7 +271,6 @@ def plot_figures(
     return p1, p2
 
 
-
 def _bound_arrays(bounds: Sequence[Any] | None, n: int) -> list[np.ndarray] | None:
     if bounds is None:
         return None
@@ -342,10 +341,7 @@ def _figure1(
         plt.close(fig)
 
 
-
-def _figure2(
-    plt: Any, f: _Run, q: _Run, paper: Mapping[str, float], suffix: str, p2: Path
-) -> None:
+def _figure2(plt: Any, f: _Run, q: _Run, paper: Mapping[str, float], suffix: str, p2: Path) -> None:
     fig, axes = plt.subplots(5, 2, figsize=(13, 16), layout="constrained")
     try:
         t_end = float(f.t[-1])
@@ -396,7 +392,6 @@ def _fig2_torque(
     _finish(ax_reach, "torque (N m)", f"{usym}, first {t_reach:g} s: reaching", 2)
 
 
-
 def _fig2_tick(ax_tick: Any, f: _Run, q: _Run, link: int, i_sw: int | None) -> None:
     ucol, usym = _U[link]
     colour = LINK_COLOURS[link]
@@ -425,7 +420,6 @@ def _fig2_tick(ax_tick: Any, f: _Run, q: _Run, link: int, i_sw: int | None) -> N
     _finish(ax_tick, "torque (N m)", f"{usym}, {ZOOM_WINDOW_S * 1e3:g} ms {where}", 3)
 
 
-
 def _fig2_deflection(
     ax_ph: Any, f: _Run, q: _Run, link: int, paper: Mapping[str, float], t_end: float
 ) -> None:
@@ -441,7 +435,6 @@ def _fig2_deflection(
     ax_ph.set_xlim(0.0, t_end)
     _sci(ax_ph)
     _finish(ax_ph, "deflection (rad)", f"link {link + 1}: deflection {psym}", 3)
-
 
 
 def _fig2_deflection_zoom(

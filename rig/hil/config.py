@@ -163,14 +163,6 @@ class RunConfig:
         except FaultSpecError as e:
             raise ConfigError(f"--fault: {e}") from None
         self._check_babble_rate(spec)
-        if self.mode == "lockstep" and self.cross_process:
-            # A lock-step firmware ticks when both links are fresh: a frame the plant drops
-            # leaves it silent, and the plant could only wait out its answer timeout (wall
-            # time, so not reproducible). In real time the plant injects both ways.
-            raise ConfigError(
-                "--fault in lock-step needs both nodes in one process (the virtual bus); "
-                "against a firmware in another process or on a board use --mode realtime"
-            )
 
     def _check_babble_rate(self, spec: FaultSpec) -> None:
         # Physics: a babbler shares the wire with the rig; at best (no stuff bits) a frame

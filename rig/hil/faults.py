@@ -61,7 +61,7 @@ import math
 import random
 import re
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
@@ -77,6 +77,8 @@ BABBLE_HZ_MAX = 1_000_000  # one frame per microsecond: far beyond any CAN bus; 
 STD_ID_MAX = 0x7FF
 BABBLE_DLC = 8
 
+
+_wait_clock: Callable[[], float] = time.monotonic  # recv's timeout arithmetic (tests: a fake)
 
 _E2E_IDS = frozenset((codec.TORQUE_ID, codec.SENSOR1_ID, codec.SENSOR2_ID))
 
@@ -412,6 +414,15 @@ class FaultyBus(can.BusABC):
     stream : int
         Selects this wrapper's random streams: give each wrapped node its own
         (plant 0, firmware 1).
+    rx_stream : int or None
+        The peer is elsewhere (another process, a board): its frames are damaged on
+        receipt too, from the stream its own wrapper would draw in one process.
+    rx_ids : frozenset of int or None
+        With ``rx_stream``: the standard IDs the peer sends, the only received frames the
+        receive lane damages or an outage cuts. None: every received frame.
+    simulated : bool
+        The clock is simulated (lock-step): it does not move while a receive waits, so
+        a wait is never cut short to release held frames.
 
     Attributes
     ----------
@@ -425,6 +436,16 @@ class FaultyBus(can.BusABC):
         corrupted frame, in order.
     frames_offered : int
         Frames passed to ``send``.
+    raw_rx_ids : collections.Counter of int
+        Frames the inner bus delivered, by arbitration ID, before any fault touched
+        them (outage losses included): what the peer actually sent.
+    exempt : callable or None
+        Frames for which it returns True pass both ways untouched, draw nothing and
+        ignore outages: the rig's own protocol (the lock-step end-of-tick marker, the
+        answer to START), which is not the traffic under test.
+    paused : bool
+        While True, every frame passes untouched (the start-up handshake: the faults
+        begin with tick 0, whenever the peer joins).
     """
 
     def __init__(
@@ -434,8 +455,11 @@ class FaultyBus(can.BusABC):
         clock: Callable[[], float],
         stream: int = 0,
         rx_stream: int | None = None,
+        rx_ids: frozenset[int] | None = None,
+        simulated: bool = False,
     ) -> None:
         self.inner = inner
+        self.simulated = simulated
         self.spec = spec
         self.clock = clock
         self.stream = stream
@@ -445,6 +469,10 @@ class FaultyBus(can.BusABC):
         self.injected_e2e: dict[str, int] = dict.fromkeys(FAULT_KINDS, 0)
         self.corrupted: list[tuple[int, bytes, bytes]] = []
         self.frames_offered = 0
+        self.raw_rx_ids: Counter[int] = Counter()
+        self.exempt: Callable[[can.Message], bool] | None = None
+        self.rx_ids = rx_ids if rx_stream is not None else None
+        self.paused = False
         self._rx: deque[can.Message] = deque()  # frames ready to be received
         self._tx_lane = _Lane(random.Random(_stream_seed(spec.seed, stream, "send")), self._out)
         # A peer elsewhere (another process, a board): its frames are damaged on receipt,
@@ -517,7 +545,18 @@ class FaultyBus(can.BusABC):
             )
             self.injected["babble"] += 1
 
+    def _from_peer(self, msg: can.Message) -> bool:
+        # With a receive lane, only the peer's frames are the traffic under test; our own
+        # echoes (udp_multicast loops them back) and other nodes' frames pass as they are.
+        return self.rx_ids is None or (msg.arbitration_id in self.rx_ids and not msg.is_extended_id)
+
+    def _passes(self, msg: can.Message) -> bool:
+        return self.paused or (self.exempt is not None and self.exempt(msg))
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._passes(msg):
+            self.inner.send(msg, timeout)
+            return
         now = self.clock()
         self._pump(now, timeout)
         self.frames_offered += 1
@@ -526,9 +565,7 @@ class FaultyBus(can.BusABC):
             return
         self._damage(self._tx_lane, msg, now, timeout)
 
-    def _damage(
-        self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None
-    ) -> None:
+    def _damage(self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None) -> None:
         """Drop, corrupt, duplicate, then reorder and delay one frame on its way."""
         spec = self.spec
         rng = lane.rng
@@ -590,20 +627,42 @@ class FaultyBus(can.BusABC):
         if self._rx:
             return self._rx.popleft(), False
         # Wait no longer than the next due frame or babble, so a blocking recv still pumps;
-        # BusABC.recv calls again with the time left.
-        due = self._next_due()
+        # BusABC.recv calls again with the time left. Simulated time stands still meanwhile.
+        due = math.inf if self.simulated else self._next_due()
         wait = timeout
         if due != math.inf:
             left = max(due - now, 0.0)
             wait = left if wait is None else min(wait, left)
         msg = self.inner.recv(wait)
-        while msg is not None and self._windows and self._in_outage(self.clock()):
+        while msg is not None:
+            self.raw_rx_ids[msg.arbitration_id] += 1
+            if self._passes(msg) or not self._from_peer(msg):
+                return msg, False
+            if not (self._windows and self._in_outage(self.clock())):
+                break
             self.injected["outage"] += 1
             msg = self.inner.recv(0)
         if msg is not None and self._rx_lane is not None:
             self._damage(self._rx_lane, msg, self.clock(), None)
             msg = self._rx.popleft() if self._rx else None
         return msg, False
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """As ``BusABC.recv``, but a frame the faults consumed (dropped, held, lost to an
+        outage) also ends the wait, with None: a caller waiting for the peer's answer
+        sees at once that it came (``raw_rx_ids``) instead of waiting out ``timeout``."""
+        # BusABC.recv's loop (no filters here).
+        start = _wait_clock()
+        left = timeout
+        while True:
+            seen = self.raw_rx_ids.total()
+            msg, _ = self._recv_internal(left)
+            if msg is not None or self.raw_rx_ids.total() != seen:
+                return msg
+            if timeout is not None:
+                left = timeout - (_wait_clock() - start)
+                if left <= 0:
+                    return None
 
     def shutdown(self) -> None:
         super().shutdown()

@@ -6,8 +6,16 @@ clock; this module never computes physics or control.
 
 Lock-step (deterministic): the plant publishes tick n, the firmware answers
 it, the plant integrates with that answer. In one process the loop drives
-both nodes in turn; across processes the plant waits for the torque frame
-whose Tick field is n.
+both nodes in turn. Across processes (the lock-step protocol, README "The
+lock-step protocol"): the plant repeats RigControl START until the firmware
+answers it with one FwStatus; then each tick it sends the sensor frames of tick
+n and an end-of-tick marker (RigControl NOP, Mode LOCKSTEP, Seq n mod 65536),
+the firmware ticks once per new marker whatever arrived (as in one process: a
+lost sensor frame is a stale link, not a missing tick), and the plant waits
+until the firmware's one TorqueCmd for that marker has come off the wire. The
+marker and the START answer are the rig's clock, not traffic under test: faults
+never touch them, so fault injection against a firmware in another process or
+on a board gives the trace of the same faults in one process.
 
 Real-time: each node runs its own 1 kHz schedule on absolute deadlines
 (``due += period``, sleep until ``due``, as python-can's cyclic tasks do),
@@ -24,6 +32,7 @@ __all__ = [
     "VIRTUAL_CHANNEL",
     "BusOpenError",
     "Clock",
+    "NoEchoBus",
     "Port",
     "Recorder",
     "RowSink",
@@ -31,9 +40,14 @@ __all__ = [
     "TickClock",
     "TxMessage",
     "WallClock",
+    "is_rig_protocol",
+    "is_start",
+    "is_start_answer",
     "lockstep_both",
     "lockstep_firmware",
     "lockstep_plant",
+    "marker_frame",
+    "marker_seq",
     "no_gc_pauses",
     "open_bus",
     "realtime_both",
@@ -49,6 +63,7 @@ import importlib
 import logging
 import threading
 import time
+from collections import Counter, deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -57,7 +72,8 @@ import can
 
 from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
-from firmware_model.supervisor import control_valid
+from firmware_model.supervisor import FW_INIT, control_valid
+from rig.hil.faults import FaultyBus
 from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.plant_node import PlantNode
 from rig.plant.physics import DT
@@ -65,7 +81,7 @@ from rig.plant.physics import DT
 PERIOD_NS = 1_000_000  # the 1 kHz tick
 DEADLINE_MISS_NS = 500_000  # a tick that starts more than half a period late is a miss
 FW_PHASE_NS = PERIOD_NS // 2  # firmware deadlines sit between the plant's
-HANDSHAKE_RESEND_S = 0.1  # the plant repeats START (and tick 0) this often until answered
+HANDSHAKE_RESEND_S = 0.1  # the plant repeats START this often until answered
 _PR_SET_TIMERSLACK = 29
 
 
@@ -396,19 +412,38 @@ def start_handshake(
     lockstep: bool,
     resend: float = HANDSHAKE_RESEND_S,
 ) -> bool:
-    """Repeat RigControl START (and, in lock-step, tick 0's sensor frames) until a
-    firmware answers: with the torque of tick 0 in lock-step, with any valid torque
-    frame in real time (a real-time firmware ticks on its own timer once started).
+    """Repeat RigControl START until a firmware answers: with a FwStatus in lock-step
+    (the run then begins at tick 0), with a valid torque frame in real time (a
+    real-time firmware ticks on its own timer once started; the plant's first
+    deadline follows at once, so the firmware sees no gap in its samples).
 
     Whichever side starts first, and however late the other joins within
-    ``timeout`` s, the run proper begins at the first answer, so the lock-step trace
-    is the same and a real-time firmware sees no gap in its samples. Returns False
-    if no firmware answered (or ``stop`` was set).
+    ``timeout`` s, the lock-step trace is the same. Faults on the plant's bus are
+    paused meanwhile: they begin with the run. Returns False if no firmware
+    answered (or ``stop`` was set).
     """
     mode = codec.RigMode.LOCKSTEP if lockstep else codec.RigMode.REALTIME
     start = codec.encode_control(codec.RigCommand.START, mode, 0)
-    frames = plant.sensor_frames() if lockstep else ()
-    plant.expect_tick = 0 if lockstep else None
+    faulty = port.bus if isinstance(port.bus, FaultyBus) else None
+    if faulty is not None:
+        faulty.paused = True
+    try:
+        return _repeat_start(plant, port, rec, stop, timeout, lockstep, start, resend)
+    finally:
+        if faulty is not None:
+            faulty.paused = False
+
+
+def _repeat_start(
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    stop: threading.Event,
+    timeout: float,
+    lockstep: bool,
+    start: bytes,
+    resend: float,
+) -> bool:
     end = time.monotonic() + timeout
     due = 0.0
     while not stop.is_set():
@@ -417,28 +452,65 @@ def start_handshake(
             return False
         if now >= due:
             port.send(codec.CONTROL_ID, start)
-            rec.sent_s[0] = port.now()
-            for can_id, data in frames:
-                port.send(can_id, data)
+            if not lockstep:
+                rec.sent_s[0] = port.now()
             due = now + resend
         msg = port.recv(min(due, end) - now)
-        if msg is not None and _feed_plant(plant, msg, rec) == 0:
+        if msg is None:
+            continue
+        if lockstep and is_start_answer(msg):
+            return True
+        if not lockstep and _feed_plant(plant, msg, rec) == 0:
             return True
     return False
 
 
+class _Answers:
+    """TorqueCmd frames the firmware put on the wire: one answers each marker.
+
+    Counted before any fault touched them (a FaultyBus's ``raw_rx_ids``), so the plant
+    stops waiting when the answer came, whether the faults then delivered, dropped or
+    held it; on a bus without faults, as the frames arrive.
+    """
+
+    def __init__(self, port: Port) -> None:
+        self.faulty = port.bus if isinstance(port.bus, FaultyBus) else None
+        self.arrived = 0
+
+    def seen(self, msg: can.Message) -> None:
+        if self.faulty is None and msg.arbitration_id == codec.TORQUE_ID:
+            self.arrived += 1
+
+    @property
+    def count(self) -> int:
+        if self.faulty is not None:
+            return self.faulty.raw_rx_ids[codec.TORQUE_ID]
+        return self.arrived
+
+
 def _await_answer(
-    plant: PlantNode, port: Port, rec: Recorder, stop: threading.Event, timeout: float
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    stop: threading.Event,
+    timeout: float,
+    answers: _Answers,
+    want: int,
 ) -> bool:
-    want = plant.expect_tick
+    """Feed the plant until ``want`` answers have come (True), then every frame the bus
+    already holds; False after ``timeout`` s."""
     deadline = time.monotonic() + timeout
-    while not stop.is_set():
+    while answers.count < want and not stop.is_set():
         left = deadline - time.monotonic()
         if left <= 0:
             return False
         msg = port.recv(min(left, 0.05))
-        if msg is not None and _feed_plant(plant, msg, rec) == 0 and plant.cmd_tick == want:
-            return True
+        if msg is not None:
+            answers.seen(msg)
+            _feed_plant(plant, msg, rec)
+    while (msg := port.recv(0)) is not None:
+        answers.seen(msg)
+        _feed_plant(plant, msg, rec)
     return True
 
 
@@ -450,39 +522,84 @@ def lockstep_plant(
     rec: Recorder,
     answer_timeout: float,
     progress: Callable[[int], None] | None = None,
-    first_answered: bool = False,
 ) -> tuple[int, int]:
-    """The plant alone, against a firmware elsewhere: publish, wait for the answer, step.
+    """The plant alone, against a firmware elsewhere: publish, mark, wait for the answer,
+    step (the lock-step protocol of the module docstring).
 
-    ``first_answered``: tick 0 was published and answered by `start_handshake`.
     Returns (ticks run, ticks whose answer did not come within answer_timeout s).
     """
     missing = 0
+    answers = _Answers(port)
     for n in range(n_ticks):
         if stop.is_set():
             return n, missing
-        if n == 0 and first_answered:
-            sensed = plant.sensed
-        else:
-            sensed = _publish(plant, port, rec)
-            plant.expect_tick = n & 0xFFFF
-            if not _await_answer(plant, port, rec, stop, answer_timeout):
-                missing += 1
+        sensed = _publish(plant, port, rec)
+        plant.expect_tick = n & 0xFFFF
+        port.send(codec.CONTROL_ID, marker_frame(n))
+        if not _await_answer(plant, port, rec, stop, answer_timeout, answers, n + 1):
+            missing += 1
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
     return n_ticks, missing
 
 
+def marker_frame(n: int) -> bytes:
+    """The end-of-tick marker of tick n: RigControl NOP, Mode LOCKSTEP, Seq n mod 65536."""
+    return codec.encode_control(codec.RigCommand.NOP, codec.RigMode.LOCKSTEP, n & 0xFFFF)
+
+
+def _control(msg: can.Message, command: int) -> bool:
+    # The firmware's own rule for taking a command from an unprotected RigControl frame.
+    return (
+        msg.arbitration_id == codec.CONTROL_ID
+        and not msg.is_extended_id
+        and not msg.is_remote_frame
+        and len(msg.data) == codec.DLC
+        and bool(control_valid(bytes(msg.data)))
+        and msg.data[0] == command
+    )
+
+
+def marker_seq(msg: can.Message) -> int | None:
+    """The Seq of an end-of-tick marker, None for any other frame."""
+    if _control(msg, codec.RigCommand.NOP) and msg.data[1] == codec.RigMode.LOCKSTEP:
+        return msg.data[2] | msg.data[3] << 8
+    return None
+
+
+def is_start_answer(msg: can.Message) -> bool:
+    """A FwStatus from a firmware that has not ticked yet (state INIT, Ticks 0): what a
+    lock-step firmware sends for each START."""
+    if msg.arbitration_id != codec.STATUS_ID or msg.is_extended_id or len(msg.data) != 8:
+        return False
+    state, _fault, _ok, _rej, ticks, _sat = codec.decode_status(bytes(msg.data))
+    return state == FW_INIT and ticks == 0
+
+
+def is_rig_protocol(msg: can.Message) -> bool:
+    """The rig's own frames, which faults never touch: RigControl (START, STOP, the
+    end-of-tick marker), the lock-step answer to START (a late one may come after the
+    run began) and a target's FwProfile (instrumentation, which a firmware in this
+    process does not send)."""
+    i = msg.arbitration_id
+    if msg.is_extended_id:
+        return False
+    return i == codec.CONTROL_ID or i == codec.PROFILE_ID or is_start_answer(msg)
+
+
 def lockstep_firmware(
     fw: FirmwareNode, port: Port, stop: threading.Event, idle_timeout: float
 ) -> str:
-    """The firmware alone, event-driven: it ticks once both links have a fresh sample.
+    """The firmware alone, event-driven, by the lock-step protocol: every frame but the
+    markers to the firmware's checks; a START answered with one FwStatus; one tick per
+    new end-of-tick marker, whatever arrived before it.
 
     Runs until a RigControl STOP, ``stop``, or ``idle_timeout`` s without a frame.
     Returns why it ended: "stop", "interrupted" or "idle".
     """
     last = time.monotonic()
+    ticked: int | None = None  # Seq of the marker of the latest tick
     while not stop.is_set():
         msg = port.recv(0.05)
         if msg is None:
@@ -491,12 +608,18 @@ def lockstep_firmware(
             continue
         if _from_plant(msg):
             last = time.monotonic()  # the firmware's own echoes and other traffic do not count
-        if _is_stop(msg):
+        if _control(msg, codec.RigCommand.STOP):
             return "stop"
+        seq = marker_seq(msg)
+        if seq is not None:  # the clock, not input for the firmware's checks
+            if seq != ticked:
+                for can_id, data in fw.tick():
+                    port.send(can_id, data)
+            ticked = seq
+            continue
         _feed_fw(fw, msg)
-        if fw.both_fresh():
-            for can_id, data in fw.tick():
-                port.send(can_id, data)
+        if _control(msg, codec.RigCommand.START):
+            port.send(*fw.status_frame())
     return "interrupted"
 
 
@@ -509,14 +632,12 @@ def _from_plant(msg: can.Message) -> bool:
 
 
 def _is_stop(msg: can.Message) -> bool:
-    # The firmware's own rule for taking a command from an unprotected RigControl frame.
-    return (
-        msg.arbitration_id == codec.CONTROL_ID
-        and not msg.is_extended_id
-        and len(msg.data) == codec.DLC
-        and bool(control_valid(bytes(msg.data)))
-        and msg.data[0] == codec.RigCommand.STOP
-    )
+    return _control(msg, codec.RigCommand.STOP)
+
+
+def is_start(msg: can.Message) -> bool:
+    """RigControl START, by the firmware's rule for unprotected commands."""
+    return _control(msg, codec.RigCommand.START)
 
 
 def _plant_deadline(
@@ -761,7 +882,8 @@ def _open(interface: str, channel: str | None, bitrate: int | None) -> can.BusAB
         channel = channel or VIRTUAL_CHANNEL
     err: BusOpenError
     try:
-        return can.Bus(interface=interface, channel=channel, **kwargs)
+        bus = can.Bus(interface=interface, channel=channel, **kwargs)
+        return NoEchoBus(bus) if interface == "udp_multicast" else bus
     except OSError as e:
         err = _os_error(e, interface, channel)
     except ImportError as e:  # neovi: python-ics
@@ -774,6 +896,57 @@ def _open(interface: str, channel: str | None, bitrate: int | None) -> can.BusAB
     # failed constructor's frames is freed here, while its warnings are still held.
     gc.collect()
     raise err
+
+
+class NoEchoBus(can.BusABC):
+    """A bus that does not hear its own frames, as SocketCAN and python-can's virtual bus
+    do not by default.
+
+    python-can's ``udp_multicast`` loops every frame back to its sender (its
+    ``receive_own_messages=False`` is not implemented), so a node would log each frame it
+    sent twice and take its own sensor or torque frames for another node's. Each frame
+    sent is remembered until it comes back (at most ``ECHO_WINDOW`` of them), and the
+    first received frame equal to a remembered one is dropped as its echo.
+    """
+
+    ECHO_WINDOW = 4096
+
+    def __init__(self, inner: can.BusABC) -> None:
+        self.inner = inner
+        self._pending: Counter[tuple[int, bool, bytes]] = Counter()
+        self._order: deque[tuple[int, bool, bytes]] = deque()
+        self.echoes = 0  # own frames dropped on receipt
+        self.channel_info = inner.channel_info
+        super().__init__(channel=inner.channel_info, can_filters=None)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+        key = (msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+        self._pending[key] += 1
+        self._order.append(key)
+        if len(self._order) > self.ECHO_WINDOW:  # never came back: forget the oldest
+            self._forget(self._order.popleft())
+
+    def _forget(self, key: tuple[int, bool, bytes]) -> None:
+        self._pending[key] -= 1
+        if self._pending[key] <= 0:
+            del self._pending[key]
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self.inner.recv(timeout)
+        if msg is None:
+            return None, False
+        key = (msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+        if key in self._pending:
+            self._forget(key)
+            self._order.remove(key)  # the oldest equal one: echoes come back in order
+            self.echoes += 1
+            return None, False
+        return msg, False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
 
 
 def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:

@@ -51,6 +51,8 @@ from rig.hil.loop import (
     Schedule,
     TickClock,
     WallClock,
+    is_rig_protocol,
+    is_start,
     lockstep_both,
     lockstep_firmware,
     lockstep_plant,
@@ -75,6 +77,7 @@ from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
 
+FIRMWARE_IDS = frozenset((codec.TORQUE_ID, codec.STATUS_ID))  # what a firmware sends
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
 IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
@@ -130,8 +133,14 @@ class _Buses:
         frames), from the stream the peer's own wrapper would draw in one process."""
         b = self._open_bus()
         if self.spec is not None:
-            b = FaultyBus(b, self.spec, self.clock.now, stream, rx_stream)
-            self.faulty.append(b)
+            fb = FaultyBus(
+                b, self.spec, self.clock.now, stream, rx_stream, FIRMWARE_IDS,
+                simulated=isinstance(self.clock, TickClock),
+            )  # fmt: skip
+            if rx_stream is not None:
+                fb.exempt = is_rig_protocol  # the rig's own frames are not traffic under test
+            self.faulty.append(fb)
+            b = fb
         self.opened.append(b)
         return b
 
@@ -179,25 +188,17 @@ def _fw_config(cfg: RunConfig) -> FwConfig:
 # -- the firmware role -----------------------------------------------------------------------
 
 
-def _wait_start(port: Port, fw: FirmwareNode, stop: threading.Event, timeout: float) -> bool:
-    """Firmware role: wait for RigControl START (or a first sensor frame, fed to fw)."""
+def _wait_start(
+    port: Port, fw: FirmwareNode, stop: threading.Event, timeout: float, lockstep: bool
+) -> bool:
+    """Firmware role: wait for RigControl START (in lock-step answered with a FwStatus,
+    by the lock-step protocol); other frames are ignored meanwhile."""
     end = time.monotonic() + timeout
     while not stop.is_set() and time.monotonic() < end:
         msg = port.recv(0.05)
-        if msg is None:
-            continue
-        if msg.arbitration_id == codec.CONTROL_ID and len(msg.data) == 8:
-            if msg.data[0] == codec.RigCommand.START:
-                return True
-            continue
-        if msg.arbitration_id == codec.SENSOR1_ID or msg.arbitration_id == codec.SENSOR2_ID:
-            fw.on_frame(
-                msg.arbitration_id,
-                msg.is_extended_id,
-                msg.is_remote_frame,
-                msg.is_error_frame,
-                bytes(msg.data),
-            )
+        if msg is not None and is_start(msg):
+            if lockstep:
+                port.send(*fw.status_frame())
             return True
     return False
 
@@ -205,12 +206,10 @@ def _wait_start(port: Port, fw: FirmwareNode, stop: threading.Event, timeout: fl
 def _firmware_loops(
     cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, cpu: Tally
 ) -> tuple[str, Schedule | None]:
-    if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6):
+    lockstep = cfg.mode == "lockstep"
+    if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6, lockstep):
         return ("interrupted" if stopper.event.is_set() else "no plant"), None
-    if cfg.mode == "lockstep":
-        if fw.both_fresh():
-            for can_id, data in fw.tick():
-                port.send(can_id, data)
+    if lockstep:
         return lockstep_firmware(fw, port, stopper.event, IDLE_TIMEOUT_S), None
     with no_gc_pauses():
         sched = Schedule(
@@ -368,13 +367,7 @@ def _lockstep(run: _PlantRun) -> None:
         lockstep_both(run.plant, run.fw, run.pport, run.fport, run.n_ticks, stop, run.rec)
     else:
         _, run.missing = lockstep_plant(
-            run.plant,
-            run.pport,
-            run.n_ticks,
-            stop,
-            run.rec,
-            ANSWER_TIMEOUT_S,
-            first_answered=True,
+            run.plant, run.pport, run.n_ticks, stop, run.rec, ANSWER_TIMEOUT_S
         )
 
 

@@ -5,6 +5,7 @@ Interrupts (130, 143) are tested in ``tests/rig/test_shutdown.py``; bad input (2
 by row in ``tests/rig/test_bad_input.py``.
 """
 
+import contextlib
 import importlib.util
 import itertools
 import os
@@ -191,6 +192,15 @@ def _children(pid: int) -> list[int]:
     return [int(c) for c in text.split()]
 
 
+def _has_socket(pids: list[int]) -> bool:
+    for pid in pids:
+        fds = Path(f"/proc/{pid}/fd")
+        with contextlib.suppress(OSError):
+            if any(os.readlink(fd).startswith("socket:") for fd in fds.iterdir()):
+                return True
+    return False
+
+
 @needs_msgpack
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
 def test_a_firmware_child_that_dies_is_exit_3() -> None:
@@ -203,6 +213,8 @@ def test_a_firmware_child_that_dies_is_exit_3() -> None:
         end = time.monotonic() + 30
         while not _children(p.pid) and time.monotonic() < end:
             time.sleep(0.05)
+        while not _has_socket(_children(p.pid)) and time.monotonic() < end:
+            time.sleep(0.05)  # the child has imported and opened its bus
         time.sleep(1.0)  # the child is running the firmware
         for child in _children(p.pid):
             os.kill(child, signal.SIGKILL)

@@ -13,11 +13,12 @@
  *
  * Runs, as sil_node.c (and rig.run --role firmware):
  *
- * - Idle: wait for RigControl START or a first sensor frame (which is fed
- *   to fw_rx and starts a lock-step run); other frames are ignored.
- * - START with Mode LOCKSTEP, or a first sensor frame: event-driven
- *   lock-step, every frame to fw_node_on_frame, and fw_node_tick once both
- *   links have a fresh sample (rig.hil.loop lockstep_firmware).
+ * - Idle: wait for RigControl START; other frames are ignored.
+ * - START with Mode LOCKSTEP: event-driven lock-step by the README's
+ *   lock-step protocol (rig.hil.loop lockstep_firmware): each START is
+ *   answered with one FwStatus, every other frame but the markers goes to
+ *   fw_node_on_frame, and fw_node_tick runs once per end-of-tick marker
+ *   (RigControl NOP, Mode LOCKSTEP) with a new Seq, whatever arrived before it.
  * - START with Mode REALTIME: fw_node_tick on every SysTick millisecond,
  *   after the frames received before it (rig.hil.loop realtime_firmware); a
  *   late main loop skips ticks as a timer interrupt would.
@@ -68,6 +69,8 @@ static profile_t prof_frame;
 static uint8_t run_mode;
 static volatile uint32_t ms; /* SysTick interrupts since reset */
 static uint32_t ms_done;     /* real time: the last millisecond that ran a tick */
+static bool marker_seen;     /* lock-step: a marker has ticked since the start */
+static uint16_t marker_last; /* ... and its Seq */
 
 int main(void);
 
@@ -156,32 +159,53 @@ static bool is_control(const slcan_frame_t *f, uint8_t command)
     return m.rig_control_command == command;
 }
 
+/* sil_node.c marker_seq: an end-of-tick marker (NOP, Mode LOCKSTEP) and its Seq. */
+static bool marker_seq(const slcan_frame_t *f, uint16_t *seq)
+{
+    struct tlfm_rig_control_t m;
+
+    if (!is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_NOP_CHOICE)) {
+        return false;
+    }
+    (void)tlfm_rig_control_unpack(&m, f->data, f->len);
+    if (m.rig_control_mode != TLFM_RIG_CONTROL_RIG_CONTROL_MODE_LOCKSTEP_CHOICE) {
+        return false;
+    }
+    *seq = m.rig_control_seq;
+    return true;
+}
+
+/* The answer to a lock-step START: one FwStatus (sil_node.c answer_start). */
+static void answer_start(void)
+{
+    fw_frame_t frame;
+
+    (void)fw_node_status_frame(&fw, &frame);
+    send_frame(&frame);
+}
+
 static void restart(void)
 {
     (void)fw_init(&fw, &cfg, &gains);
     profile_reset(&prof_step);
     profile_reset(&prof_frame);
     run_mode = RUN_IDLE;
+    marker_seen = false;
 }
 
 /* A frame from the host, i.e. from the bus. */
 static void on_bus_frame(const slcan_frame_t *f)
 {
+    uint16_t seq;
+
     if (run_mode == RUN_IDLE) { /* sil_node.c wait_start */
-        if (f->id == CONTROL_ID && f->len == FRAME_LEN) {
-            if (is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
-                run_mode = (f->data[1] == TLFM_RIG_CONTROL_RIG_CONTROL_MODE_REALTIME_CHOICE)
-                               ? RUN_REALTIME
-                               : RUN_LOCKSTEP;
-                ms_done = ms;
-            }
-            return;
-        }
-        if (f->id == SENSOR1_ID || f->id == SENSOR2_ID) {
-            feed(f);
-            run_mode = RUN_LOCKSTEP;
-            if (fw_node_both_fresh(&fw)) {
-                tick_and_send();
+        if (is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
+            run_mode = (f->data[1] == TLFM_RIG_CONTROL_RIG_CONTROL_MODE_REALTIME_CHOICE)
+                           ? RUN_REALTIME
+                           : RUN_LOCKSTEP;
+            ms_done = ms;
+            if (run_mode == RUN_LOCKSTEP) {
+                answer_start();
             }
         }
         return;
@@ -190,9 +214,17 @@ static void on_bus_frame(const slcan_frame_t *f)
         restart();
         return;
     }
+    if (run_mode == RUN_LOCKSTEP && marker_seq(f, &seq)) { /* the clock, not input */
+        if (!marker_seen || seq != marker_last) {
+            marker_seen = true;
+            marker_last = seq;
+            tick_and_send();
+        }
+        return;
+    }
     feed(f);
-    if (run_mode == RUN_LOCKSTEP && fw_node_both_fresh(&fw)) {
-        tick_and_send();
+    if (run_mode == RUN_LOCKSTEP && is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
+        answer_start();
     }
 }
 

@@ -140,3 +140,56 @@ def test_faults_against_a_firmware_in_another_process(tmp_path: Path) -> None:
     assert m["firmware"]["rejected"]["bad_crc"] > 0  # sensor frames damaged on the way out
     assert m["plant_rx"]["bad_crc"] > 0  # torque frames damaged on the way in
     assert "faults" not in m["firmware_process"]  # the child ran clean
+
+
+LOCKSTEP_FAULTS = "drop=0.05,corrupt=0.02,delay=2ms,outage=0.3s+0.05s,seed=7"
+
+
+def _one_process_fault_trace(tmp_path: Path) -> bytes:
+    out = tmp_path / "one.csv"
+    subprocess.run(
+        [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "1",
+         "--fault", LOCKSTEP_FAULTS, "--trace", str(out), "--quiet"],
+        cwd=REPO, check=True, timeout=120,
+    )  # fmt: skip
+    return out.read_bytes()
+
+
+@pytest.mark.parametrize("first", ["plant", "firmware"])
+def test_lockstep_faults_against_another_process_give_the_one_process_trace(
+    tmp_path: Path, first: str
+) -> None:
+    # Before, --fault in lock-step was refused across processes: a lock-step firmware ticked
+    # when both links were fresh, so a dropped sensor frame left it silent. Now the plant
+    # ends each tick with a marker the faults never touch, and the firmware ticks on it.
+    group = "239.74.163.36" if first == "plant" else "239.74.163.37"
+    bus = ["-i", "udp_multicast", "-c", group, "--mode", "lockstep"]
+    plant_args = [*bus, "--role", "plant", "--duration", "1", "--fault", LOCKSTEP_FAULTS,
+                  "--trace", "p.csv", "--metrics", "p.json", "--quiet"]  # fmt: skip
+    fw_args = [*bus, "--role", "firmware", "--quiet"]
+    a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
+    time.sleep(LATE_S)
+    b = _rig(*(fw_args if first == "plant" else plant_args), cwd=tmp_path)
+    plant, fw = (a, b) if first == "plant" else (b, a)
+    rc, err = _finish(plant)
+    assert rc == 0, err
+    rc_fw, err_fw = _finish(fw)
+    assert rc_fw == 0, err_fw
+    m = json.loads((tmp_path / "p.json").read_text())
+    assert m["unanswered_ticks"] == 0
+    assert m["faults"]["drop"]["injected"] > 0 and m["faults"]["outage"]["injected"] > 0
+    assert (tmp_path / "p.csv").read_bytes() == _one_process_fault_trace(tmp_path)
+
+
+def test_a_two_process_lockstep_log_replays_exactly(tmp_path: Path) -> None:
+    # The log holds the lock-step protocol (START, its answers, a marker per tick): the
+    # replay ticks on the markers and leaves the START answers out of the comparison.
+    p = _rig("-i", "udp_multicast", "-c", "239.74.163.38", "--mode", "lockstep",
+             "--duration", "0.5", "--log", "run.log", "--quiet", cwd=tmp_path)  # fmt: skip
+    rc, err = _finish(p)
+    assert rc == 0, err
+    r = subprocess.run(
+        [sys.executable, "-m", "rig.replay", "run.log"], cwd=tmp_path, capture_output=True,
+        text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -14,6 +14,7 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
+from rig.hil import faults
 from rig.hil.faults import (
     FAULT_KINDS,
     FaultSpec,
@@ -539,7 +540,7 @@ class SleepyBus:
 
 def test_blocking_recv_still_releases_held_frames_on_time(monkeypatch):
     clock = Clock()
-    monkeypatch.setattr(can.bus, "time", clock)  # BusABC.recv's own timeout arithmetic
+    monkeypatch.setattr(faults, "_wait_clock", clock)  # FaultyBus.recv's timeout arithmetic
     inner = SleepyBus(clock)
     tx = FaultyBus(inner, FaultSpec(delay_s=0.02), clock)  # type: ignore[arg-type]
     try:

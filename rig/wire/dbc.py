@@ -4,11 +4,15 @@
 scales; the DBC repeats both for tools (cantools, bus monitors). `check_dbc`
 is run on a user-supplied ``--dbc`` at rig start-up so that a DBC that
 disagrees with the firmware fails loudly instead of mis-scaling a log. The
-firmware itself never parses the DBC.
+DBC's E2E attributes (``E2EDataIDList``, ``E2EProfile`` and the profile's
+parameters, `E2E_ATTRIBUTES`) are checked against `firmware_model.e2e_p2` and
+the codec's layout the same way, so the DBC cannot drift from what the firmware
+computes. The firmware itself never parses the DBC.
 """
 
 __all__ = [
     "DBC_PATH",
+    "E2E_ATTRIBUTES",
     "EXPECTED_MESSAGES",
     "DbcError",
     "MessageSpec",
@@ -34,8 +38,9 @@ from firmware_model.codec import (
     STATUS_ID,
     TORQUE_ID,
 )
-from firmware_model.e2e_p2 import DATA_ID_LISTS
+from firmware_model.e2e_p2 import CRC8H2F_INIT, CRC8H2F_POLY, CRC8H2F_XOR_OUT, DATA_ID_LISTS
 from firmware_model.formats import Q15_MAX, Q15_MIN, SIGNALS, SignalFormat
+from firmware_model.supervisor import MAX_DELTA_COUNTER
 
 # rig/ sits beside dbc/ in the source tree (editable install or checkout).
 DBC_PATH: Path = Path(__file__).resolve().parents[2] / "dbc" / "tlfm.dbc"
@@ -82,8 +87,16 @@ def _mean_x16(name: str, start: int) -> SignalSpec:
     return SignalSpec(name, start, 16, False, 1 / 16, 0, 65535 / 16, "firmware_model.codec layout")
 
 
+# Profile 2's header in every protected frame: CRC in byte 0, alive counter in bits 8..11.
+_CRC_START, _CRC_BITS = 0, 8
+_COUNTER_START, _COUNTER_BITS = 8, 4
+
+
 def _e2e_header(prefix: str) -> tuple[SignalSpec, ...]:
-    return (_uint(f"{prefix}_CRC", 0, 8), _uint(f"{prefix}_Counter", 8, 4))
+    return (
+        _uint(f"{prefix}_CRC", _CRC_START, _CRC_BITS),
+        _uint(f"{prefix}_Counter", _COUNTER_START, _COUNTER_BITS),
+    )
 
 
 def _sensor(prefix: str) -> tuple[SignalSpec, ...]:
@@ -150,6 +163,28 @@ EXPECTED_MESSAGES: dict[str, MessageSpec] = {
         ),
     ),
 }
+
+
+# The E2E message attributes of a protected frame, as the firmware does profile 2; a frame
+# without protection has E2EProfile NONE. A DBC that does not define one is not checked on it.
+E2E_ATTRIBUTES: dict[str, int | str] = {
+    "E2EProfile": "P02",
+    "E2EDataLength": 8 * DLC,  # bits protected: the whole frame
+    "E2ECRCOffset": _CRC_START,
+    "E2ECounterOffset": _COUNTER_START,
+    "E2ECounterLength": _COUNTER_BITS,
+    "E2EMaxDeltaCounter": MAX_DELTA_COUNTER,
+    "E2ECRCPolynomial": CRC8H2F_POLY,
+    "E2ECRCInit": CRC8H2F_INIT,
+    "E2ECRCXorOut": CRC8H2F_XOR_OUT,
+}
+_E2E_SOURCES = {
+    "E2EMaxDeltaCounter": "firmware_model.supervisor",
+    "E2ECRCPolynomial": "firmware_model.e2e_p2",
+    "E2ECRCInit": "firmware_model.e2e_p2",
+    "E2ECRCXorOut": "firmware_model.e2e_p2",
+}
+_NO_E2E = "NONE"
 
 
 def _one_line(text: str, limit: int = 160) -> str:
@@ -235,6 +270,42 @@ def _check_data_ids(msg: Message) -> None:
         )
 
 
+def _attribute(db: Database, msg: Message, name: str) -> object | None:
+    """A message attribute's value (its default where the message sets none), an ENUM's
+    as its name; None if the DBC does not define the attribute."""
+    definition = db.dbc.attribute_definitions.get(name) if db.dbc is not None else None
+    if definition is None:
+        return None
+    attr = msg.dbc.attributes.get(name) if msg.dbc is not None else None
+    value = definition.default_value if attr is None else attr.value
+    choices = definition.choices or []
+    if definition.type_name == "ENUM" and isinstance(value, int) and 0 <= value < len(choices):
+        return choices[value]
+    return value
+
+
+def _check_e2e_attributes(db: Database, msg: Message) -> None:
+    """The E2E attributes the DBC defines must say what `E2E_ATTRIBUTES` says (protected
+    frames) or ``E2EProfile`` NONE (the others)."""
+    if msg.frame_id not in DATA_ID_LISTS:
+        profile = _attribute(db, msg, "E2EProfile")
+        if profile is not None and profile != _NO_E2E:
+            raise DbcError(
+                f"message {msg.name} has E2EProfile {profile!r}, but the firmware sends and "
+                f"checks it unprotected; set it to {_NO_E2E!r}"
+            )
+        return
+    for name, want in E2E_ATTRIBUTES.items():
+        got = _attribute(db, msg, name)
+        if got is not None and got != want:
+            source = _E2E_SOURCES.get(name, "firmware_model.codec layout")
+            shown = _one_line(repr(got), 60)
+            raise DbcError(
+                f"message {msg.name} has {name} {shown}, the firmware uses {want!r} "
+                f"({source}); fix the attribute"
+            )
+
+
 def check_dbc(db: Database) -> None:
     """Check that ``db`` describes exactly the frames `firmware_model.codec` sends and receives.
 
@@ -243,7 +314,9 @@ def check_dbc(db: Database) -> None:
     byte order, signedness, factor (exactly ``FS / 32768`` for Q15 signals, as
     in `firmware_model.formats`), offset 0 and min/max (the physical values of
     the raw range ends, within half an LSB). Extra messages or signals are
-    allowed; an ``E2EDataIDList`` attribute, if present, must match `firmware_model.e2e_p2`.
+    allowed; an ``E2EDataIDList`` attribute, if present, must match `firmware_model.e2e_p2`,
+    and every E2E attribute of `E2E_ATTRIBUTES` the DBC defines must hold its value on the
+    protected frames (``E2EProfile`` NONE on the others).
 
     Raises
     ------
@@ -278,3 +351,4 @@ def check_dbc(db: Database) -> None:
             _check_signal(msg, sig, sig_spec)
         if spec.frame_id in DATA_ID_LISTS:
             _check_data_ids(msg)
+        _check_e2e_attributes(db, msg)

@@ -3,10 +3,20 @@
 import re
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from firmware_model import codec, formats
+from firmware_model import codec, e2e_p2, formats
 from firmware_model.e2e_p2 import DATA_ID_LISTS
-from rig.wire.dbc import DBC_PATH, EXPECTED_MESSAGES, DbcError, check_dbc, load_dbc
+from firmware_model.supervisor import MAX_DELTA_COUNTER
+from rig.wire.dbc import (
+    DBC_PATH,
+    E2E_ATTRIBUTES,
+    EXPECTED_MESSAGES,
+    DbcError,
+    check_dbc,
+    load_dbc,
+)
 
 DB = load_dbc()
 DBC_TEXT = DBC_PATH.read_text(encoding="cp1252")  # cantools' default DBC encoding
@@ -230,6 +240,36 @@ MUTATIONS = [
         '"0x00,0x10,0x23',
         ("TorqueCmd", "E2EDataIDList"),
     ),
+    (
+        "CRC polynomial",
+        'BA_ "E2ECRCPolynomial" BO_ 272 47;',
+        'BA_ "E2ECRCPolynomial" BO_ 272 29;',
+        ("SensorLink1", "E2ECRCPolynomial", "29", "47", "e2e_p2"),
+    ),
+    (
+        "counter length",
+        'BA_ "E2ECounterLength" BO_ 273 4;',
+        'BA_ "E2ECounterLength" BO_ 273 8;',
+        ("SensorLink2", "E2ECounterLength", "4"),
+    ),
+    (
+        "max delta counter left to its default",
+        'BA_ "E2EMaxDeltaCounter" BO_ 256 7;\n',
+        "",
+        ("TorqueCmd", "E2EMaxDeltaCounter", "0", "7", "supervisor"),
+    ),
+    (
+        "unprotected frame marked P02",
+        'BA_ "GenMsgCycleTime" BO_ 768 100;',
+        'BA_ "GenMsgCycleTime" BO_ 768 100;\nBA_ "E2EProfile" BO_ 768 1;',
+        ("FwStatus", "E2EProfile", "P02", "NONE"),
+    ),
+    (
+        "profile of a protected frame",
+        'BA_ "E2EProfile" BO_ 256 1;',
+        'BA_ "E2EProfile" BO_ 256 0;',
+        ("TorqueCmd", "E2EProfile", "NONE", "P02"),
+    ),
 ]
 
 
@@ -301,3 +341,147 @@ def test_profile_is_multiplexed_by_section():
     for field in ("Min", "Mean", "Max"):
         assert mux[f"FwProfile_Step{field}"] == [codec.ProfileSection.STEP]
         assert mux[f"FwProfile_Frame{field}"] == [codec.ProfileSection.FRAME]
+
+
+def test_check_dbc_accepts_a_dbc_without_e2e_attributes(tmp_path):
+    # A user's DBC need not carry them; only the ones it defines are checked.
+    lines = [line for line in DBC_TEXT.splitlines() if not re.match(r'BA_\w* +(BO_ +)?"E2E', line)]
+    text = "\n".join(lines)
+    assert not re.search(r'^BA_.*"E2E', text, flags=re.M)
+    check_dbc(load_dbc(_write(tmp_path, text)))
+
+
+# -- value tables, start values and E2E attributes ---------------------------------------
+
+FLAGS = {
+    "TorqueCmd_Sat1": {0: "IN_RANGE", 1: "SATURATED"},
+    "TorqueCmd_Sat2": {0: "IN_RANGE", 1: "SATURATED"},
+    "TorqueCmd_Fault": {0: "NO_FAULT", 1: "FAULT"},
+    "SensorLink1_Sat": {0: "IN_RANGE", 1: "SATURATED"},
+    "SensorLink2_Sat": {0: "IN_RANGE", 1: "SATURATED"},
+}
+
+
+@pytest.mark.parametrize("name", sorted(FLAGS))
+def test_flag_signals_have_value_tables(name):
+    sig = _signal(name)
+    assert sig.length == 1
+    assert {int(k): str(v) for k, v in sig.choices.items()} == FLAGS[name]
+
+
+def test_every_signal_has_a_raw_start_value_in_range():
+    for msg in DB.messages:
+        for sig in msg.signals:
+            span = 1 << sig.length
+            lo, hi = (-span // 2, span // 2 - 1) if sig.is_signed else (0, span - 1)
+            assert sig.raw_initial is not None, sig.name
+            assert lo <= sig.raw_initial <= hi, sig.name
+
+
+def _start_frame(name: str) -> bytes:
+    """The frame cantools packs from the DBC's start values."""
+    msg = DB.get_message_by_name(name)
+    return msg.encode({s.name: s.raw_initial for s in msg.signals}, scaling=False)
+
+
+def test_sensor_start_values_are_the_plants_first_frames():
+    from rig.hil.plant_node import PlantNode
+    from rig.plant.simulator import PlantSim
+
+    (id1, frame1), (id2, frame2) = PlantNode(PlantSim()).sensor_frames()  # tick 0
+    assert (id1, id2) == (codec.SENSOR1_ID, codec.SENSOR2_ID)
+    assert _start_frame("SensorLink1") == frame1
+    assert _start_frame("SensorLink2") == frame2
+    assert _signal("SensorLink1_ThetaDot").raw_initial == 819  # 0.1 rad/s in 2**-13 rad/s
+
+
+def test_torque_and_status_start_values_are_the_firmwares_state_before_its_first_tick():
+    from firmware_model.fw_node import FirmwareNode
+    from firmware_model.params import PAPER_PARAMS
+    from firmware_model.smc_q15 import smc_init_q15
+    from firmware_model.supervisor import fw_status
+
+    node = FirmwareNode(smc_init_q15(PAPER_PARAMS))
+    fw, out = node.fw, node.last
+    torque = codec.encode_torque(
+        fw.tx_counter, out.u1, out.u2, bool(out.sat1), bool(out.sat2), bool(out.fault), fw.seq
+    )
+    st = fw_status(fw)
+    status = codec.encode_status(
+        st.state, st.fault_code, st.rx_ok, st.rx_rejected, st.ticks, st.sat_count
+    )
+    assert _start_frame("TorqueCmd") == torque
+    assert _start_frame("FwStatus") == status
+    assert _signal("FwStatus_State").initial == "INIT"
+
+
+def test_start_frames_pass_the_e2e_check():
+    for frame_id in DATA_ID_LISTS:
+        assert codec.check_e2e(frame_id, _start_frame(DB.get_message_by_frame_id(frame_id).name))
+
+
+def test_rig_control_and_profile_start_at_zero():
+    for name in ("RigControl", "FwProfile"):
+        assert {s.raw_initial for s in DB.get_message_by_name(name).signals} == {0}
+
+
+def _attr(msg_name: str, name: str):
+    """A message attribute as a DBC tool resolves it: the message's value, else the default,
+    an ENUM by its name."""
+    definition = DB.dbc.attribute_definitions[name]
+    attr = DB.get_message_by_name(msg_name).dbc.attributes.get(name)
+    value = definition.default_value if attr is None else attr.value
+    return definition.choices[value] if definition.type_name == "ENUM" and attr else value
+
+
+@pytest.mark.parametrize("frame_id", sorted(DATA_ID_LISTS))
+def test_protected_frames_carry_every_e2e_attribute(frame_id):
+    name = DB.get_message_by_frame_id(frame_id).name
+    attrs = DB.get_message_by_frame_id(frame_id).dbc.attributes
+    assert set(E2E_ATTRIBUTES) <= set(attrs), name  # set on the message, not by default
+    assert {key: _attr(name, key) for key in E2E_ATTRIBUTES} == E2E_ATTRIBUTES
+
+
+def test_unprotected_frames_say_no_e2e():
+    for msg in DB.messages:
+        if msg.frame_id not in DATA_ID_LISTS:
+            assert _attr(msg.name, "E2EProfile") == "NONE", msg.name
+            assert _attr(msg.name, "E2EDataIDList") == "", msg.name
+
+
+def test_e2e_attributes_name_the_firmwares_constants():
+    assert E2E_ATTRIBUTES["E2ECRCPolynomial"] == e2e_p2.CRC8H2F_POLY == 0x2F
+    assert E2E_ATTRIBUTES["E2ECRCInit"] == e2e_p2.CRC8H2F_INIT == 0xFF
+    assert E2E_ATTRIBUTES["E2ECRCXorOut"] == e2e_p2.CRC8H2F_XOR_OUT == 0xFF
+    assert E2E_ATTRIBUTES["E2EMaxDeltaCounter"] == MAX_DELTA_COUNTER == 7
+    assert E2E_ATTRIBUTES["E2EDataLength"] == 8 * codec.DLC
+
+
+def _crc_from_the_dbc(msg_name: str, data: bytes) -> int:
+    """Profile 2's CRC computed bit by bit from the DBC's attributes alone."""
+    poly, crc = _attr(msg_name, "E2ECRCPolynomial"), _attr(msg_name, "E2ECRCInit")
+    crc_byte = _attr(msg_name, "E2ECRCOffset") // 8
+    shift, bits = _attr(msg_name, "E2ECounterOffset"), _attr(msg_name, "E2ECounterLength")
+    counter = (int.from_bytes(data, "little") >> shift) & ((1 << bits) - 1)
+    ids = [int(x, 16) for x in _attr(msg_name, "E2EDataIDList").split(",")]
+    covered = data[: _attr(msg_name, "E2EDataLength") // 8]
+    for byte in [b for i, b in enumerate(covered) if i != crc_byte] + [ids[counter]]:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ _attr(msg_name, "E2ECRCXorOut")
+
+
+@given(
+    st.sampled_from((1, 2)),
+    st.integers(0, 15),
+    st.integers(-32768, 32767),
+    st.integers(-32768, 32767),
+    st.booleans(),
+    st.integers(0, 0xFFFF),
+)
+def test_the_dbcs_e2e_attributes_reproduce_the_firmwares_crc(link, counter, a, b, flag, tick):
+    sensor = codec.encode_sensor(link, counter, a, b, a ^ b, flag)
+    assert _crc_from_the_dbc(f"SensorLink{link}", sensor) == sensor[0]
+    torque = codec.encode_torque(counter, a, b, flag, not flag, flag, tick)
+    assert _crc_from_the_dbc("TorqueCmd", torque) == torque[0]

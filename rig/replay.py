@@ -1,9 +1,9 @@
 """``python -m rig.replay LOG``: replay a recorded CAN log through the firmware and compare.
 
-Reads any log python-can reads (``can.LogReader``: .asc .blf .csv .log .trc,
-.mf4 with asammdf), feeds the frames the firmware receives (SensorLink1 0x110,
-SensorLink2 0x111, RigControl 0x010, and any other frame on the bus, which the
-firmware rejects and counts) in the log's order to the Python firmware model
+Reads any log python-can reads (``can.LogReader``: .asc .blf .csv .log .trc, the
+text ones gzipped too, .mf4 with asammdf), feeds the frames the firmware receives
+(SensorLink1 0x110, SensorLink2 0x111, RigControl 0x010, and any other frame on the
+bus, which the firmware rejects and counts) in the log's order to the Python firmware model
 (`FirmwareNode`) and to its C twin (``libtlfm_fw.so`` through
 `rig.analysis.c_twin`), and compares the frames they send (TorqueCmd 0x100,
 FwStatus 0x300 when the log holds any) with the recorded ones, field by field.
@@ -37,9 +37,8 @@ and says so; ``--python-only`` does that on purpose.
 
 import argparse
 import ctypes
-import importlib.util
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -53,9 +52,9 @@ from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig, fw_config_check
 from rig import cli
 from rig.analysis import c_twin
+from rig.hil.logformats import READ_SUFFIXES, LogFormat, LogFormatError, log_format, require_support
 
 PROG = "python -m rig.replay"
-READ_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")  # also with .gz
 FW_OUTPUT_IDS = (codec.TORQUE_ID, codec.STATUS_ID, codec.PROFILE_ID)  # sent, not received
 SENSOR_IDS = (codec.SENSOR1_ID, codec.SENSOR2_ID)
 # The DBC's signal names, in the order a difference is reported.
@@ -124,35 +123,41 @@ class SideResult:
 # -- reading ---------------------------------------------------------------------------------
 
 
-def _check_readable(path: Path) -> None:
+def _check_readable(path: Path) -> LogFormat:
     if not path.exists():
         raise cli.CliError(f"{path}: no such file; give a CAN log recorded with --log")
     if path.is_dir():
         raise cli.CliError(f"{path}: is a directory; give a CAN log file")
-    suffix = path.suffix.lower() if path.suffix.lower() != ".gz" else Path(path.stem).suffix
-    if suffix not in READ_SUFFIXES:
-        known = " ".join(READ_SUFFIXES)
-        what = repr(suffix) if suffix else "(no suffix)"
-        raise cli.CliError(f"{path}: unknown log format {what}; use one of {known}")
-    if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
-        raise cli.CliError(
-            f"{path}: reading MF4 needs the asammdf package; install it "
-            "(pip install 'python-can[mf4]') or record to .blf or .asc"
-        )
+    try:
+        fmt = log_format(path, READ_SUFFIXES)
+        require_support(fmt, "read")
+    except LogFormatError as e:
+        raise cli.CliError(f"{path}: {e}") from None
+    return fmt
+
+
+def _until_cut(reader: Iterable[can.Message], gzipped: bool) -> Iterator[can.Message]:
+    """The reader's frames; for a gzipped log, a stream without its end (the log of a run
+    killed before it closed the file) ends them where it was cut."""
+    try:
+        yield from reader
+    except EOFError:
+        if not gzipped:
+            raise
 
 
 def read_log(path: Path) -> list[can.Message]:
-    """Every frame of the log, in file order.
+    """Every frame of the log, in file order (a gzipped log cut short: up to the cut).
 
     Raises
     ------
     rig.cli.CliError
         If the file is missing, of an unknown format or unreadable as its format.
     """
-    _check_readable(path)
+    fmt = _check_readable(path)
     try:
         with can.LogReader(str(path)) as reader:
-            return list(reader)
+            return list(_until_cut(reader, fmt.gzip))
     except Exception as e:  # every reader fails its own way on a bad file: all are bad input
         why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
         raise cli.CliError(f"{path}: not a readable {path.suffix} CAN log ({why})") from None
@@ -281,7 +286,9 @@ def compare(name: str, sent: Frames, rec: Recorded) -> SideResult:
 
 def build_parser() -> argparse.ArgumentParser:
     p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])  # epilog: the exit codes
-    p.add_argument("log", type=Path, metavar="LOG", help="CAN log: .asc .blf .csv .log .trc .mf4")
+    p.add_argument(
+        "log", type=Path, metavar="LOG", help="CAN log: .asc .blf .csv .log .trc .mf4, .asc.gz etc."
+    )
     fw = p.add_argument_group("firmware configuration (as rig.run's; defaults: the paper's)")
     fw.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks, 1..255 (3)")
     fw.add_argument(

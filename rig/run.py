@@ -10,7 +10,6 @@ Parse, configure (one `RunConfig`), open and run (`rig.hil.roles`), report.
 """
 
 import argparse
-import importlib
 import os
 import sys
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 from rig import cli
 from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
+from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.metrics import print_summary
 from rig.hil.outputs import OutputError, OutputPathError, check_paths
 from rig.hil.roles import (
@@ -73,7 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-latch", action="store_true", help="a fault clears after good frames (default: latch)"
     )
     out = p.add_argument_group("output")
-    out.add_argument("--log", type=Path, help="CAN log, by extension: .asc .blf .log .csv")
+    out.add_argument(
+        "--log",
+        type=Path,
+        help="CAN log, by extension: .asc .blf .csv .log .trc .mf4 (asammdf); .asc.gz etc.",
+    )
     out.add_argument("--trace", type=Path, help="per-tick CSV, the columns of rig.simulate")
     out.add_argument("--metrics", type=Path, help="metrics JSON")
     out.add_argument("--plot", type=Path, help="PNG like the paper's figures 1 and 2")
@@ -101,15 +105,12 @@ def _check_ready_fd(fd: int | None) -> None:
 
 def _check_log_writer(log: Path | None) -> None:
     """python-can writes .mf4 only with asammdf installed; say so before anything opens."""
-    if log is None or log.suffix.lower() != ".mf4":
+    if log is None:
         return
     try:
-        importlib.import_module("asammdf")
-    except ImportError:
-        raise cli.CliError(
-            f"--log {log}: the MF4 format needs the asammdf package; install it "
-            "(pip install 'python-can[mf4]') or log to .blf or .asc"
-        ) from None
+        require_support(log_format(log), "write")
+    except LogFormatError as e:
+        raise cli.CliError(f"--log {log}: {e}") from None
 
 
 def configure(args: argparse.Namespace) -> RunConfig:

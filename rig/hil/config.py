@@ -26,11 +26,12 @@ from typing import Any
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
+from rig.hil.logformats import WRITE_SUFFIXES, LogFormatError, log_format
 from rig.hil.loop import PERIOD_NS
 from rig.wire.busload import frame_bits
 from rig.wire.dbc import DBC_PATH
 
-LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
+LOG_SUFFIXES = WRITE_SUFFIXES  # and the text ones gzipped (rig.hil.logformats)
 MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
@@ -145,11 +146,11 @@ class RunConfig:
             raise ConfigError(f"controller parameters: {e}") from None
 
     def _check_outputs(self) -> None:
-        if self.log is not None and self.log.suffix.lower() not in LOG_SUFFIXES:
-            raise ConfigError(
-                f"--log {self.log}: unknown log format {self.log.suffix!r}; "
-                f"use one of {' '.join(LOG_SUFFIXES)}"
-            )
+        if self.log is not None:
+            try:
+                log_format(self.log)
+            except LogFormatError as e:
+                raise ConfigError(f"--log {self.log}: {e}") from None
         if self.plot is not None and self.plot.suffix.lower() != ".png":
             raise ConfigError(f"--plot {self.plot}: must end in .png")
         if self.role == "firmware" and (self.trace or self.plot):

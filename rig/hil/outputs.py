@@ -31,6 +31,8 @@ __all__ = [
 ]
 
 import contextlib
+import gzip
+import io
 import itertools
 import json
 import os
@@ -42,10 +44,11 @@ from pathlib import Path
 from typing import IO, Any, TypeVar, cast
 
 import can
-from can.io.generic import BinaryIOMessageWriter, MessageWriter
+from can.io.generic import MessageWriter
 
 from firmware_model.formats import U_LSB_NM
 from rig.analysis.trace import RunningMetrics, Trace, csv_header, csv_row
+from rig.hil.logformats import LogFormatError, log_format, writer_class
 
 FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ticks (100 ms)
 FLUSH_FRAMES = 300  # a log without a trace to pace it (the firmware role): 3 frames a tick
@@ -55,6 +58,9 @@ _FAILURES = itertools.count(1)
 # Larger than what comes between two flushes (100 ticks: ~43 KB of trace, ~12 KB of log),
 # so the file only ever receives whole lines, at a flush: a killed run leaves whole lines.
 _BUFFER = 1 << 20
+# zlib's default, not gzip's 9: files within 5 % of 9's, written up to twice as fast
+# (python -m tools.bench_logs); a real-time tick logs 3 frames.
+_GZIP_LEVEL = 6
 
 
 class OutputPathError(ValueError):
@@ -203,13 +209,31 @@ class _File:
 
 
 def _log_writer_class(path: Path) -> type[MessageWriter]:
-    cls = can.io.MESSAGE_WRITERS.get(path.suffix.lower())
-    if cls is None or (cls is can.MF4Writer and getattr(can.io.mf4, "asammdf", None) is None):
-        raise OutputPathError(
-            f"--log {path}: python-can cannot write {path.suffix!r} here "
-            "(.mf4 needs asammdf); use .asc .blf .log or .csv"
-        )
-    return cls
+    try:
+        return writer_class(log_format(path))
+    except LogFormatError as e:
+        raise OutputPathError(f"--log {path}: {e}") from None
+
+
+def _log_streams(file: _File) -> tuple[IO[Any], IO[bytes]]:
+    """The stream a log writer writes to, and the buffered file under it.
+
+    Text goes through a `TextIOWrapper`, gzipped text through a `GzipFile` (no time
+    stamp, so the same frames give the same bytes) between the two. The file object is
+    named after the path: writers that record it (TRC's header) or reopen by name
+    (asammdf's save) need a name, not a descriptor.
+    """
+    fmt = log_format(file.path)
+    raw = os.fdopen(file.fd, "wb", buffering=_BUFFER)
+    file.fd = -1  # the file object owns it now
+    cast(Any, raw).raw.name = os.fspath(file.path)
+    if fmt.binary:
+        return raw, raw
+    inner: IO[bytes] = raw
+    if fmt.gzip:
+        gz = gzip.GzipFile(os.fspath(file.path), "wb", _GZIP_LEVEL, fileobj=raw, mtime=0)
+        inner = cast(IO[bytes], gz)
+    return io.TextIOWrapper(cast(Any, inner), encoding="utf-8"), raw
 
 
 class LogSink(can.Listener):
@@ -218,10 +242,15 @@ class LogSink(can.Listener):
     `OutputError`, after which the log takes no more frames.
 
     ``.asc``, ``.log``, ``.csv`` and ``.trc`` are text: a flush puts every line on the
-    file. ``.blf`` keeps frames in a compressed container; a flush closes the
+    file. Gzipped (``.asc.gz``), a flush is a zlib sync flush: the file ends on a
+    whole deflate block holding every line so far, but its gzip trailer is only
+    written by `stop` (``zcat`` reads a killed run's file and then says "unexpected
+    end of file"). ``.blf`` keeps frames in a compressed container; a flush closes the
     container (python-can's ``BLFWriter._flush``) and writes it, so the file holds
     every flushed frame, though its header's counts are only written by `stop`
-    (python-can's reader does not need them).
+    (python-can's reader does not need them). ``.mf4``: asammdf keeps the frames in
+    a temporary file of its own and writes the log only at `stop`, so until then
+    (and after a SIGKILL) the file is empty.
     """
 
     def __init__(self, file: _File) -> None:
@@ -230,15 +259,9 @@ class LogSink(can.Listener):
         self.stopped = False
         self._frames = 0
         cls = _log_writer_class(file.path)
-        io: IO[Any]
-        if issubclass(cls, BinaryIOMessageWriter):
-            io = os.fdopen(file.fd, "wb", buffering=_BUFFER)
-        else:
-            io = os.fdopen(file.fd, "w", encoding="utf-8", buffering=_BUFFER)
-        file.fd = -1  # the file object owns it now
-        self.io = io
+        self.io, self._raw = _log_streams(file)
         # Every file writer takes an open file as well as a path (python-can's docs).
-        self.writer = cast(Callable[[IO[Any]], MessageWriter], cls)(io)
+        self.writer = cast(Callable[[IO[Any]], MessageWriter], cls)(self.io)
 
     def on_message_received(self, msg: can.Message) -> None:
         if self.failed:
@@ -267,21 +290,27 @@ class LogSink(can.Listener):
             self.failed = True
             raise self.file.error(e) from None
 
+    def _close(self) -> None:
+        # A GzipFile leaves the file it was given open: close both.
+        for stream in (self.io, self._raw):
+            with contextlib.suppress(OSError, ValueError):
+                stream.close()
+
     def stop(self) -> None:
-        """Finish the file (BLF: its header); after a failure, only close it. Once."""
+        """Finish the file (BLF: its header; gzip: its trailer; MF4: all of it); after a
+        failure, only close it. Once."""
         if self.stopped:
             return
         self.stopped = True
         if self.failed:
-            with contextlib.suppress(OSError, ValueError):
-                self.io.close()
+            self._close()
             return
         try:
             self.writer.stop()
+            self._raw.close()  # flushes what the writer left in the buffer (gzip's trailer)
         except OSError as e:
             self.failed = True
-            with contextlib.suppress(OSError, ValueError):
-                self.io.close()
+            self._close()
             raise self.file.error(e) from None
 
 

@@ -1,0 +1,113 @@
+"""MF4 logs in batches: python-can's `can.MF4Writer`, handed its frames 100 ticks at a time.
+
+python-can's writer passes each frame to asammdf on its own (``MDF4.extend`` with one
+record): 73 µs a frame here, pauses of 100 ms, and asammdf's bookkeeping grows with
+every call, so a long run's memory would too. `BatchedMF4Writer` keeps the frames until
+the log is flushed (`rig.hil.outputs.LogSink` flushes every 100 ticks, as it closes a
+BLF container) and extends each channel group once, with the records python-can's
+writer would have made one by one: 6 µs a frame (``python -m tools.bench_logs``).
+
+Times count from the first frame (its time is the file's start time), where python-can
+counts from the wall clock at open: a lock-step log's tick times (0, 1 ms, ...) would
+otherwise be stored as offsets of -1.8e9 s, which MDF tools show as such and which
+lose the sub-microsecond bits in float64.
+
+asammdf writes the file only at `stop`; until then the frames sit in its temporary
+file (unlinked, in ``$TMPDIR``), so a killed run leaves an empty ``.mf4``.
+"""
+
+__all__ = ["BatchedMF4Writer"]
+
+from collections.abc import Sequence
+from datetime import datetime
+from typing import Any
+
+import can
+import numpy as np
+from can.io import mf4
+from can.util import channel2int, len2dlc
+
+# python-can's MF4 channel groups, in the order its writer appends them.
+_GROUPS = (("CAN_DataFrame", 0), ("CAN_ErrorFrame", 1), ("CAN_RemoteFrame", 2))
+
+
+def _group(msg: can.Message) -> int:
+    return 2 if msg.is_remote_frame else 1 if msg.is_error_frame else 0
+
+
+def _records(msgs: Sequence[can.Message], name: str, dtype: np.dtype[Any]) -> np.ndarray:
+    """The records `can.MF4Writer.on_message_received` writes, for many frames at once."""
+    rec = np.zeros(len(msgs), dtype=dtype)
+    fields = set(dtype.names or ())
+    rec[f"{name}.ID"] = [m.arbitration_id for m in msgs]
+    rec[f"{name}.IDE"] = [int(m.is_extended_id) for m in msgs]
+    rec[f"{name}.Dir"] = [0 if m.is_rx else 1 for m in msgs]
+    rec[f"{name}.DLC"] = [len2dlc(m.dlc) if m.is_fd else m.dlc for m in msgs]
+    for i, m in enumerate(msgs):
+        channel = channel2int(m.channel)
+        if channel is not None:
+            rec[f"{name}.BusChannel"][i] = channel
+    if f"{name}.DataBytes" not in fields:  # remote frames carry no data
+        return rec
+    rec[f"{name}.DataLength"] = [len(m.data) for m in msgs]
+    rec[f"{name}.EDL"] = [int(m.is_fd) for m in msgs]
+    rec[f"{name}.BRS"] = [int(m.is_fd and m.bitrate_switch) for m in msgs]
+    rec[f"{name}.ESI"] = [int(m.is_fd and m.error_state_indicator) for m in msgs]
+    data = rec[f"{name}.DataBytes"]
+    for i, m in enumerate(msgs):
+        data[i, : len(m.data)] = m.data
+    return rec
+
+
+class BatchedMF4Writer(can.MF4Writer):
+    """`can.MF4Writer` that hands asammdf a batch of frames at each `_flush` (and `stop`).
+
+    Parameters
+    ----------
+    file : binary file object or path
+        As `can.MF4Writer`'s; a file object must carry the path as its ``name``.
+    """
+
+    def __init__(self, file: Any, **kwargs: Any) -> None:
+        super().__init__(file, **kwargs)
+        self._pending: list[can.Message] = []
+        self._started = False
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._pending.append(msg)
+
+    def _start(self, first: float) -> None:
+        """Count the file's times from the first frame's."""
+        self._start_time = self.last_timestamp = first
+        self._mdf.header.start_time = datetime.fromtimestamp(first)
+        self._started = True
+
+    def _times(self, msgs: Sequence[can.Message]) -> np.ndarray:
+        # As python-can's writer: a frame without a time takes the latest time so far.
+        times = np.empty(len(msgs))
+        for i, m in enumerate(msgs):
+            if m.timestamp is None:
+                times[i] = self.last_timestamp
+            else:
+                times[i] = m.timestamp
+                self.last_timestamp = max(self.last_timestamp, m.timestamp)
+        return times - self._start_time
+
+    def _flush(self) -> None:
+        """Extend each channel group with the frames received since the last flush."""
+        msgs, self._pending = self._pending, []
+        if not msgs:
+            return
+        if not self._started:
+            first = msgs[0].timestamp
+            self._start(first if first is not None else 0.0)
+        dtypes = (mf4.STD_DTYPE, mf4.ERR_DTYPE, mf4.RTR_DTYPE)
+        for (name, index), dtype in zip(_GROUPS, dtypes, strict=True):
+            batch = [m for m in msgs if _group(m) == index]
+            if batch:
+                sigs = [(self._times(batch), None), (_records(batch, name, dtype), None)]
+                self._mdf.extend(index, sigs)
+
+    def stop(self) -> None:
+        self._flush()
+        super().stop()

@@ -85,7 +85,8 @@ def log_format(path: Path, suffixes: tuple[str, ...] = WRITE_SUFFIXES) -> LogFor
     if gzip:
         suffix = Path(path.stem).suffix.lower()
     if suffix not in suffixes:
-        what = repr(suffix + (GZIP_SUFFIX if gzip else "")) if suffix else "(no suffix)"
+        shown = suffix + (GZIP_SUFFIX if gzip else "")
+        what = repr(shown) if shown else "(no suffix)"
         raise LogFormatError(f"unknown log format {what}; use one of {_known(suffixes)}")
     if gzip and suffix in BINARY_SUFFIXES:
         raise LogFormatError(

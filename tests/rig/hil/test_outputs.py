@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import can
@@ -28,6 +29,7 @@ from rig.hil.outputs import (
 )
 from rig.hil.plant_node import PlantNode
 from rig.plant.simulator import PlantSim
+from rig.replay import read_log
 
 REPO = Path(__file__).resolve().parents[3]
 N_COLUMNS = len(TRACE_COLUMNS) + len(RAW_COLUMNS)
@@ -259,6 +261,19 @@ def _whole_lines(path: Path) -> str:
     return text[: text.rfind("\n") + 1]
 
 
+def _read_gzipped(log: Path) -> list[can.Message]:
+    """A killed run's gzipped log: a deflate stream that stops at a sync flush, without
+    the gzip trailer; decompressed, every line up to it is whole."""
+    stream = zlib.decompressobj(wbits=31)  # gzip framing
+    text = stream.decompress(log.read_bytes())
+    assert not stream.eof  # the trailer is written by a clean close only
+    whole = log.with_name("whole" + Path(log.stem).suffix)
+    whole.write_bytes(text[: text.rfind(b"\n") + 1])
+    got = list(can.LogReader(str(whole)))
+    assert len(read_log(log)) == len(got)  # rig.replay reads the cut file up to the cut
+    return got
+
+
 def _read_log(log: Path) -> list[can.Message]:
     if log.suffix == ".blf":
         got = []
@@ -266,24 +281,44 @@ def _read_log(log: Path) -> list[can.Message]:
             for msg in can.BLFReader(str(log)):
                 got.append(msg)
         return got
+    if log.suffix == ".gz":
+        return _read_gzipped(log)
     whole = log.with_name("whole" + log.suffix)
     whole.write_text(_whole_lines(log))
     return list(can.LogReader(str(whole)))
 
 
-@pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".blf"])
-def test_sigkill_leaves_every_file_parseable(tmp_path, ext):
-    trace, log, met = tmp_path / "t.csv", tmp_path / f"run{ext}", tmp_path / "m.json"
+def _kill_after(ticks: int, *outputs: str) -> None:
+    """A 30 s lock-step run with these outputs (--metrics first), SIGKILLed once the
+    metrics count ``ticks``."""
     p = subprocess.Popen(
         [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "30", "--quiet",
-         "--trace", str(trace), "--log", str(log), "--metrics", str(met)],
+         *outputs],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        _wait_for_ticks(met, 3000, p)
+        _wait_for_ticks(Path(outputs[1]), ticks, p)
     finally:
         p.send_signal(signal.SIGKILL)
         p.communicate(timeout=30)
+
+
+@pytest.mark.skipif(
+    getattr(can.io.mf4, "asammdf", None) is None, reason="asammdf (the mf4 extra) is missing"
+)
+def test_sigkill_leaves_an_empty_mf4(tmp_path):
+    # asammdf keeps the frames in its own (unlinked) temporary file and writes the log
+    # when the run closes it: a killed run's .mf4 is empty, as the README says.
+    log, met = tmp_path / "run.mf4", tmp_path / "m.json"
+    _kill_after(1000, "--metrics", str(met), "--log", str(log))
+    assert json.loads(met.read_text())["ticks"] >= 1000
+    assert log.stat().st_size == 0
+
+
+@pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".blf", ".log.gz", ".csv.gz"])
+def test_sigkill_leaves_every_file_parseable(tmp_path, ext):
+    trace, log, met = tmp_path / "t.csv", tmp_path / f"run{ext}", tmp_path / "m.json"
+    _kill_after(3000, "--metrics", str(met), "--trace", str(trace), "--log", str(log))
     m = json.loads(met.read_text())  # whole JSON: written by rename
     assert m["complete"] is False and m["ticks"] >= 3000
     # Whole lines, but for one case: a kill that lands inside a flush's write(2) stops

@@ -13,7 +13,8 @@ otherwise be stored as offsets of -1.8e9 s, which MDF tools show as such and whi
 lose the sub-microsecond bits in float64.
 
 asammdf writes the file only at `stop`; until then the frames sit in its temporary
-file (unlinked, in ``$TMPDIR``), so a killed run leaves an empty ``.mf4``.
+file (``tmp*`` in ``$TMPDIR``, deleted when it closes), so a killed run leaves an empty
+``.mf4`` and that temporary file (asammdf's records, not an MF4 file).
 """
 
 __all__ = ["BatchedMF4Writer"]

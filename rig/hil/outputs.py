@@ -250,7 +250,7 @@ class LogSink(can.Listener):
     every flushed frame, though its header's counts are only written by `stop`
     (python-can's reader does not need them). ``.mf4``: asammdf keeps the frames in
     a temporary file of its own and writes the log only at `stop`, so until then
-    (and after a SIGKILL) the file is empty.
+    the file is empty (a SIGKILL leaves it empty, and asammdf's file in ``$TMPDIR``).
     """
 
     def __init__(self, file: _File) -> None:

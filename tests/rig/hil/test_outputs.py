@@ -288,13 +288,13 @@ def _read_log(log: Path) -> list[can.Message]:
     return list(can.LogReader(str(whole)))
 
 
-def _kill_after(ticks: int, *outputs: str) -> None:
+def _kill_after(ticks: int, *outputs: str, env: dict[str, str] | None = None) -> None:
     """A 30 s lock-step run with these outputs (--metrics first), SIGKILLed once the
     metrics count ``ticks``."""
     p = subprocess.Popen(
         [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "30", "--quiet",
          *outputs],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     try:
         _wait_for_ticks(Path(outputs[1]), ticks, p)
@@ -306,13 +306,18 @@ def _kill_after(ticks: int, *outputs: str) -> None:
 @pytest.mark.skipif(
     getattr(can.io.mf4, "asammdf", None) is None, reason="asammdf (the mf4 extra) is missing"
 )
-def test_sigkill_leaves_an_empty_mf4(tmp_path):
-    # asammdf keeps the frames in its own (unlinked) temporary file and writes the log
-    # when the run closes it: a killed run's .mf4 is empty, as the README says.
-    log, met = tmp_path / "run.mf4", tmp_path / "m.json"
-    _kill_after(1000, "--metrics", str(met), "--log", str(log))
+def test_sigkill_leaves_an_empty_mf4_and_asammdfs_temporary_file(tmp_path):
+    # asammdf keeps the frames in a temporary file of its own and writes the log when
+    # the run closes it: a killed run's .mf4 is empty and that file stays in $TMPDIR,
+    # as the README says.
+    log, met, tmp = tmp_path / "run.mf4", tmp_path / "m.json", tmp_path / "tmp"
+    tmp.mkdir()
+    env = {**os.environ, "TMPDIR": str(tmp)}
+    _kill_after(1000, "--metrics", str(met), "--log", str(log), env=env)
     assert json.loads(met.read_text())["ticks"] >= 1000
     assert log.stat().st_size == 0
+    left = list(tmp.iterdir())
+    assert len(left) == 1 and left[0].name.startswith("tmp") and left[0].stat().st_size > 0
 
 
 @pytest.mark.parametrize("ext", [".log", ".asc", ".csv", ".blf", ".log.gz", ".csv.gz"])

@@ -61,8 +61,11 @@ BAD_INPUT = [
     ("rig.run", ["--ready-fd", "99"], "--ready-fd 99: not an open file descriptor", EXIT_USAGE),
     ("rig.run", ["--child-config", "{{"], "--child-config: not a run configuration",
      EXIT_USAGE),
+    ("rig.run", ["--log", "{tmp}/x.pcap"], "unknown log format '.pcap'", EXIT_USAGE),
+    ("rig.run", ["--log", "{tmp}/x.blf.gz"], ".blf compresses its own data", EXIT_USAGE),
     pytest.param(
-        "rig.run", ["--log", "{tmp}/x.mf4"], "needs the asammdf package", EXIT_USAGE,
+        "rig.run", ["--log", "{tmp}/x.mf4"], "needs the asammdf package (the mf4 extra); "
+        "install it (pip install '.[mf4]')", EXIT_USAGE,
         marks=_skip_if(_has_module("asammdf"), "asammdf is installed"),
     ),
     pytest.param(

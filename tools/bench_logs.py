@@ -14,7 +14,6 @@ ticks) once per format, and prints per format:
 is printed only with asammdf installed.
 """
 
-import argparse
 import sys
 import tempfile
 import time
@@ -25,7 +24,9 @@ sys.path.insert(0, str(REPO))
 
 import can  # noqa: E402
 
-from rig.cli import EXIT_CODES_HELP, EXIT_OK  # noqa: E402
+from rig.cli import EXIT_OK, Parser, run_main, run_seconds  # noqa: E402
+
+PROG = "python -m tools.bench_logs"
 
 FORMATS = (".log", ".log.gz", ".asc", ".asc.gz", ".csv", ".csv.gz", ".trc", ".trc.gz", ".blf")
 FLUSH_EVERY = 300  # frames: 100 ticks of the rig's 3 frames
@@ -75,13 +76,8 @@ def bench(suffix: str, msgs: list[can.Message], folder: Path) -> dict[str, float
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m tools.bench_logs",
-        description=__doc__.splitlines()[0],
-        epilog=EXIT_CODES_HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--seconds", type=float, default=60.0, help="run time fed (60)")
+    p = Parser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=run_seconds, default=60.0, help="run time fed (60)")
     args = p.parse_args(argv)
     formats = FORMATS + ((".mf4",) if getattr(can.io.mf4, "asammdf", None) else ())
     with tempfile.TemporaryDirectory() as tmp:
@@ -101,4 +97,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main(PROG, main, None))

@@ -47,6 +47,7 @@ def test_the_table() -> None:
         ["-m", "tools.export_vectors"],
         ["-m", "tools.reproduce_paper"],
         ["-m", "tools.bench"],
+        ["-m", "tools.bench_logs"],
         ["-m", "tools.busload"],
         ["-m", "tools.fuzz"],
         ["-m", "tools.port_report"],

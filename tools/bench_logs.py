@@ -10,8 +10,9 @@ ticks) once per format, and prints per format:
 * the file's size per frame (B);
 * how much the process's resident memory grew while the frames were written (MB).
 
-``--seconds`` sets how much run is fed (default 60 s: 180,600 frames); the ``.mf4`` row
-is printed only with asammdf installed.
+``--seconds`` sets how much run is fed (default 60 s: 180,600 frames); the ``.mf4`` rows
+(the rig's batched writer, and python-can's own for comparison) are printed only with
+asammdf installed.
 """
 
 import sys
@@ -47,14 +48,23 @@ def run_frames(seconds: float, folder: Path) -> list[can.Message]:
     return list(can.LogReader(str(log)))
 
 
-def bench(suffix: str, msgs: list[can.Message], folder: Path) -> dict[str, float]:
-    """Write ``msgs`` to a log of ``suffix`` through `LogSink`; its figures."""
+def bench(
+    suffix: str, msgs: list[can.Message], folder: Path, python_cans_mf4: bool = False
+) -> dict[str, float]:
+    """Write ``msgs`` to a log of ``suffix`` through `LogSink`; its figures.
+    ``python_cans_mf4``: with python-can's own MF4 writer, not the rig's batched one."""
     from rig.hil import outputs
 
-    f = outputs._File("--log", folder / f"bench{suffix}")
+    f = outputs._File("--log", folder / f"bench{'-pc' if python_cans_mf4 else ''}{suffix}")
     f.open()
     f.begin()
-    sink = outputs.LogSink(f)
+    if python_cans_mf4:
+        original, outputs.writer_class = outputs.writer_class, lambda fmt: can.MF4Writer
+    try:
+        sink = outputs.LogSink(f)
+    finally:
+        if python_cans_mf4:
+            outputs.writer_class = original
     rss0, worst = _rss_mb(), 0.0
     t0 = time.perf_counter()
     for i, msg in enumerate(msgs, start=1):
@@ -87,10 +97,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{FLUSH_EVERY}")  # fmt: skip
         print(f"{'format':8} {'µs/frame':>9} {'longest µs':>11} {'stop ms':>8} "
               f"{'B/frame':>8} {'RSS +MB':>8}")  # fmt: skip
-        for suffix in formats:
-            r = bench(suffix, msgs, folder)
+        rows = [(suffix, suffix, False) for suffix in formats]
+        if ".mf4" in formats:
+            rows.append((".mf4 (python-can's writer)", ".mf4", True))
+        for label, suffix, python_cans in rows:
+            r = bench(suffix, msgs, folder, python_cans)
             print(
-                f"{suffix:8} {r['us_per_frame']:9.1f} {r['worst_us']:11.0f} {r['stop_ms']:8.1f} "
+                f"{label:8} {r['us_per_frame']:9.1f} {r['worst_us']:11.0f} {r['stop_ms']:8.1f} "
                 f"{r['bytes_per_frame']:8.1f} {r['rss_growth_mb']:8.1f}"
             )
     return EXIT_OK

@@ -443,6 +443,9 @@ class FaultyBus(can.BusABC):
         Frames for which it returns True pass both ways untouched, draw nothing and
         ignore outages: the rig's own protocol (the lock-step end-of-tick marker, the
         answer to START), which is not the traffic under test.
+    rx_clock : callable returning float
+        The time a received frame counts as sent at, for outages and the receive lane:
+        ``clock`` unless set (lock-step across processes: the tick the firmware answered).
     paused : bool
         While True, every frame passes untouched (the start-up handshake: the faults
         begin with tick 0, whenever the peer joins).
@@ -471,6 +474,7 @@ class FaultyBus(can.BusABC):
         self.frames_offered = 0
         self.raw_rx_ids: Counter[int] = Counter()
         self.exempt: Callable[[can.Message], bool] | None = None
+        self.rx_clock = clock
         self.rx_ids = rx_ids if rx_stream is not None else None
         self.paused = False
         self._rx: deque[can.Message] = deque()  # frames ready to be received
@@ -638,12 +642,12 @@ class FaultyBus(can.BusABC):
             self.raw_rx_ids[msg.arbitration_id] += 1
             if self._passes(msg) or not self._from_peer(msg):
                 return msg, False
-            if not (self._windows and self._in_outage(self.clock())):
+            if not (self._windows and self._in_outage(self.rx_clock())):
                 break
             self.injected["outage"] += 1
             msg = self.inner.recv(0)
         if msg is not None and self._rx_lane is not None:
-            self._damage(self._rx_lane, msg, self.clock(), None)
+            self._damage(self._rx_lane, msg, self.rx_clock(), None)
             msg = self._rx.popleft() if self._rx else None
         return msg, False
 

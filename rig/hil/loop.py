@@ -40,6 +40,7 @@ __all__ = [
     "TickClock",
     "TxMessage",
     "WallClock",
+    "answer_clock",
     "is_rig_protocol",
     "is_start",
     "is_start_answer",
@@ -234,12 +235,12 @@ class Port:
             self.logger.on_message_received(msg)
         return msg
 
-    def drain(self) -> int:
-        """Receive (count and log) every frame already waiting, feeding no node: at the
-        end of a run the log then holds the last frames the other side sent. Returns how
-        many."""
+    def drain(self, quiet_s: float = 0.0) -> int:
+        """Receive (count and log) every frame already waiting, and any that follows within
+        ``quiet_s`` s of the last, feeding no node: at the end of a run the log then holds
+        the last frames the other side sent. Returns how many."""
         n = 0
-        while self.recv(0) is not None:
+        while self.recv(quiet_s) is not None:
             n += 1
         return n
 
@@ -542,6 +543,13 @@ def lockstep_plant(
         if progress is not None and n % 100 == 0:
             progress(n)
     return n_ticks, missing
+
+
+def answer_clock(bus: FaultyBus) -> Callable[[], float]:
+    """Lock-step, firmware elsewhere: the time of a frame received from it is the tick it
+    answered (that of its latest TorqueCmd), whenever the frame came off the wire; in one
+    process the firmware sends all of a tick's frames at that tick."""
+    return lambda: max(bus.raw_rx_ids[codec.TORQUE_ID] - 1, 0) * DT
 
 
 def marker_frame(n: int) -> bytes:

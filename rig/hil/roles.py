@@ -51,6 +51,7 @@ from rig.hil.loop import (
     Schedule,
     TickClock,
     WallClock,
+    answer_clock,
     is_rig_protocol,
     is_start,
     lockstep_both,
@@ -78,6 +79,7 @@ from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
 
 FIRMWARE_IDS = frozenset((codec.TORQUE_ID, codec.STATUS_ID))  # what a firmware sends
+DRAIN_QUIET_S = 0.2  # a firmware elsewhere: the run's log waits this long for its last frames
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
 IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
@@ -139,6 +141,8 @@ class _Buses:
             )  # fmt: skip
             if rx_stream is not None:
                 fb.exempt = is_rig_protocol  # the rig's own frames are not traffic under test
+            if rx_stream is not None and self.cfg.mode == "lockstep":
+                fb.rx_clock = answer_clock(fb)
             self.faulty.append(fb)
             b = fb
         self.opened.append(b)
@@ -424,8 +428,11 @@ def _close(run: _PlantRun) -> None:
             _send_control(run.pport, codec.RigCommand.STOP, run.cfg.mode)
     if run.child is not None:
         run.child.finish(10)
+    # The firmware's last frames: sent, so they belong in the log. A child has ended by
+    # now; a firmware elsewhere may still be sending what followed its last torque.
+    quiet = 0.0 if run.child is not None or not run.external_firmware else DRAIN_QUIET_S
     with contextlib.suppress(can.CanError, OutputError):
-        run.pport.drain()  # the firmware's last frames: sent, so they belong in the log
+        run.pport.drain(quiet)
     run.buses.shutdown()
     run.outs.close_log()
 

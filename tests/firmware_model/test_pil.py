@@ -47,8 +47,8 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from firmware_model.supervisor import FwConfig
-from rig.hil.loop import open_bus
+from firmware_model.supervisor import FAULT_SENSOR_TIMEOUT, FW_FAULT, FwConfig
+from rig.hil.loop import is_start_answer, open_bus
 from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import PlantParams
@@ -507,3 +507,55 @@ def test_port_report_prints_the_measured_instructions(tmp_path: Path, run_module
         assert h["headroom_factor"] == h["budget_cycles"] / h["cycles_per_tick"]
     assert "cycle profile: QEMU mps2-an386 -icount shift=0" in r.stdout
     assert "headroom x" in r.stdout
+
+
+# -- the fault reaction through the rig's own fault injection, in lock-step -------------------
+
+RIG_OUTAGE = "outage=1.0s+0.05s"  # 50 ticks of silence both ways from tick 1000
+RIG_OUTAGE_TICK = 1000
+
+
+def _status_frames(log: Path) -> list[tuple[int, ...]]:
+    """The FwStatus frames of a run's log, decoded, the lock-step START answers left out."""
+    with can.LogReader(str(log)) as reader:
+        return [
+            codec.decode_status(bytes(m.data))
+            for m in reader
+            if m.arbitration_id == codec.STATUS_ID and not is_start_answer(m)
+        ]
+
+
+def test_rig_outage_puts_the_target_in_the_safe_state_as_the_python_model(
+    image: Path, run_module: Run, tmp_path: Path
+) -> None:
+    """``--fault outage=...`` of ``rig.run`` itself, against the unchanged image (3-tick
+    watchdog) in lock-step: the plant injects the outage on its side of the bus, as against
+    any external firmware. The target's trace and FwStatus sequence equal those of the same
+    run with the Python firmware in the rig's process."""
+    run = ["--mode", "lockstep", "--duration", "2", "--fault", RIG_OUTAGE, "--quiet"]
+    pil_out = [f"--{k}={tmp_path / ('pil.' + e)}" for k, e in (("trace", "csv"), ("log", "log"))]
+    one_out = [f"--{k}={tmp_path / ('one.' + e)}" for k, e in (("trace", "csv"), ("log", "log"))]
+    r = run_module("tools.pil", "--elf", str(image), "--role", "plant", *run, *pil_out,
+                   "--metrics", str(tmp_path / "pil.json"), timeout=RUN_TIMEOUT_S)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run_module("rig.run", *run, *one_out, timeout=RUN_TIMEOUT_S)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (tmp_path / "pil.csv").read_bytes() == (tmp_path / "one.csv").read_bytes()
+    target, model = _status_frames(tmp_path / "pil.log"), _status_frames(tmp_path / "one.log")
+    assert target == model
+    # The safe state: FAULT (latched) with SENSOR_TIMEOUT from the first FwStatus after the
+    # outage on; zero torque applied from the watchdog's tick on.
+    states = [(s[0], s[1]) for s in target]
+    fault = (FW_FAULT, FAULT_SENSOR_TIMEOUT)
+    assert fault not in states[: RIG_OUTAGE_TICK // 100] and states[-1] == fault
+    rows = (tmp_path / "pil.csv").read_text().splitlines()[1:]
+    u = [tuple(float(v) for v in row.split(",")[-2:]) for row in rows]
+    trip = next(n for n in range(RIG_OUTAGE_TICK, len(u)) if u[n] == (0.0, 0.0))
+    assert trip - RIG_OUTAGE_TICK <= FwConfig().watchdog_ticks + 1
+    assert all(x == (0.0, 0.0) for x in u[trip:])
+    m = json.loads((tmp_path / "pil.json").read_text())
+    assert m["unanswered_ticks"] == 0
+    print(
+        f"PIL outage: trace and {len(target)} FwStatus frames equal the Python model's; "
+        f"zero torque from tick {trip} ({trip - RIG_OUTAGE_TICK} after the outage began)"
+    )

@@ -25,6 +25,7 @@ from rig.hil.loop import (
     Port,
     Recorder,
     TickClock,
+    answer_clock,
     is_rig_protocol,
     lockstep_both,
     lockstep_firmware,
@@ -66,6 +67,7 @@ def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
         rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True,
     )  # fmt: skip
     pbus.exempt = is_rig_protocol
+    pbus.rx_clock = answer_clock(pbus)
     fbus = can.Bus(interface="virtual", channel=channel)
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     ended: list[str] = []

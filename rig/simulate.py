@@ -31,8 +31,9 @@ from rig.hil.outputs import (
     check_paths,
     write_trace,
 )
-from rig.offline.batch import run_batch_q15, sample_instances
+from rig.offline.batch import sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
+from rig.sweep.engine import EngineError, open_client, run_batch
 
 PROG = "python -m rig.simulate"
 # Per-instance results of a batch that the summary gives as distributions.
@@ -55,7 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
     )
     p.add_argument("--seed", type=int_at_least(0), default=1, help="batch random seed >= 0 (1)")
-    p.add_argument("--workers", type=int_at_least(1), default=1, help="batch processes (1)")
+    p.add_argument(
+        "--workers", type=int_at_least(1), help="batch: local Dask worker processes (the cores)"
+    )
+    p.add_argument(
+        "--scheduler", metavar="ADDRESS", help="batch: a running Dask scheduler (tcp://host:8786)"
+    )
+    p.add_argument(
+        "--chunk", type=int_at_least(1), metavar="N", help="batch: instances per task (N/workers)"
+    )
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -73,7 +82,13 @@ def _batch(args: argparse.Namespace) -> int:
     smc = smc_params_from_args(args)
     smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
     smcs = [smc] * len(smcs)
-    r = run_batch_q15(args.duration, smcs, plants, x0s, workers=args.workers)
+    if args.scheduler is not None and args.workers is not None:
+        raise CliError("--workers sizes a local cluster; drop it with --scheduler")
+    try:
+        with open_client(args.workers, args.scheduler) as client:
+            r = run_batch(client, args.duration, smcs, plants, x0s, args.chunk)
+    except EngineError as e:
+        raise CliError(str(e)) from None
     summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,

@@ -7,16 +7,15 @@ unchanged on numpy arrays of shape (2, N) (link, instance), with numpy's
 intermediate of the law (the widest, the boundary-layer product, is below
 2**60), float64 operations are the same IEEE operations in the same order,
 so each instance is bit-identical to a scalar
-``rig.offline.closed_loop.run_q15`` with the same parameters (tested).
+``rig.offline.closed_loop.run_q15`` with the same parameters (tested), and to
+itself in any other batch: chunking the instances changes no bit. Spreading the
+chunks over processes or machines is ``rig.sweep.engine``'s (Dask).
 """
 
-__all__ = ["BatchResult", "NumpyOps", "run_batch_q15", "sample_instances"]
+__all__ = ["BatchResult", "NumpyOps", "concat_results", "run_batch_q15", "sample_instances"]
 
 import ctypes
-import itertools
-import multiprocessing
 from dataclasses import dataclass, fields
-from typing import Any
 
 import numpy as np
 
@@ -122,19 +121,15 @@ def run_batch_q15(
     x0s: list[tuple[float, ...]],
     dt: float = DT,
     record: bool = False,
-    workers: int = 1,
 ) -> BatchResult:
     """Run N = len(smcs) Q15 closed loops in lock-step on arrays of shape (2, N).
 
-    ``workers`` > 1 splits the instances over that many processes (each
-    instance is independent, so the results are the same bit for bit); the
-    arithmetic is memory-bound, so a second core nearly doubles the rate.
+    Each instance is independent of the others in the arrays, so any split into
+    chunks gives the same results bit for bit (`concat_results` joins them).
     """
     n_inst = len(smcs)
     if not (len(plants) == len(x0s) == n_inst):
         raise ValueError("smcs, plants and x0s must have the same length")
-    if workers > 1 and n_inst >= 2 * workers:
-        return _run_parallel(duration, smcs, plants, x0s, dt, record, workers)
     _keep_freed_memory_in_heap()
     c, boundary = _stack_links(smcs)
     arr = np.array
@@ -181,27 +176,9 @@ def run_batch_q15(
     )
 
 
-def _run_chunk(job: tuple[Any, ...]) -> BatchResult:
-    return run_batch_q15(*job)
-
-
-def _run_parallel(
-    duration: float,
-    smcs: list[SmcParams],
-    plants: list[PlantParams],
-    x0s: list[tuple[float, ...]],
-    dt: float,
-    record: bool,
-    workers: int,
-) -> BatchResult:
-    bounds = np.linspace(0, len(smcs), workers + 1).astype(int)
-    jobs = [
-        (duration, smcs[a:b], plants[a:b], x0s[a:b], dt, record)
-        for a, b in itertools.pairwise(bounds)
-    ]
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
-        parts = pool.map(_run_chunk, jobs)
-    merged: dict[str, Any] = {}
+def concat_results(parts: list[BatchResult]) -> BatchResult:
+    """The results of consecutive chunks as one batch, in order."""
+    merged: dict[str, np.ndarray | None] = {}
     for f in fields(BatchResult):
         vals = [getattr(r, f.name) for r in parts]
         if vals[0] is None:

@@ -511,13 +511,16 @@ def _run_failure(run: _PlantRun) -> str | None:
     return None if run.child is None else run.child.describe_end()
 
 
-def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) -> PlantResult:
+def run_plant_role(
+    cfg: RunConfig, stopper: Stopper, dbc_load_percent: float, sim: PlantSim | None = None
+) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
     ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
-    loaded and checked the DBC once, at start-up).
+    loaded and checked the DBC once, at start-up). ``sim``: the plant to run (a
+    campaign's instance; default the paper's).
     """
-    plant = PlantNode(PlantSim(), cfg.watchdog)
+    plant = PlantNode(sim or PlantSim(), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the

@@ -345,7 +345,7 @@ def _path(path: str, fields: list[str], base: dict[str, Any], source: str, where
     if path not in PATHS:
         raise SpecError(f"{source}: {where}: path {path!r}: use one of {', '.join(PATHS)}")
     rig = [f for f in fields if f.startswith(RIG_ONLY)]
-    faulty = bool(base["faults"]) or any(base[k] for k in _FAULT_FIELDS)
+    faulty = bool(base["faults"]) or any(base[f"faults.{k}"] for k in FAULT_ITEMS[:-1])
     if path == "auto":
         return "lockstep" if rig or faulty else "batch"
     if path == "batch" and (rig or faulty):

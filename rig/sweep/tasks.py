@@ -11,17 +11,23 @@ parts run one instance through `rig.hil.roles.run_plant_role`, the code of
 ``rig.run --mode lockstep`` (both nodes on a private virtual bus, no files).
 """
 
-__all__ = ["error_rows", "run_chunk"]
+__all__ = ["error_rows", "instance_trace", "run_chunk", "run_config"]
 
+import dataclasses
 import functools
 import uuid
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from firmware_model.params import SmcParamError, SmcParams
+from rig.analysis.trace import Trace
 from rig.hil.config import ConfigError, RunConfig
 from rig.hil.roles import Stopper, run_plant_role
 from rig.offline.batch import BatchResult, run_batch_q15
-from rig.plant.physics import STATE_NAMES, PlantParams
+from rig.offline.closed_loop import run_q15
+from rig.plant.physics import DT, STATE_NAMES, PlantParams
 from rig.plant.simulator import PlantSim
 from rig.sweep.spec import Spec, fault_text, instance_inputs
 from rig.sweep.verdict import METRICS, verdict
@@ -162,3 +168,15 @@ def run_chunk(spec: Spec, a: int, b: int) -> list[Row]:
     if spec.part_of(a).path == "batch":
         return _run_batch(spec, a, b)
     return [_run_lockstep(spec, i) for i in range(a, b)]
+
+
+def instance_trace(inputs: dict[str, Any], path: str, csv: Path) -> Trace:
+    """Rerun one instance with its per-tick trace (a report's worst cases): the scalar
+    loop for a batch instance (bit-identical to the batch), the rig writing ``csv`` for a
+    lock-step one."""
+    if path == "batch":
+        return run_q15(inputs["run.duration"], smc_of(inputs), plant_of(inputs), x0_of(inputs))
+    cfg = dataclasses.replace(run_config(inputs), trace=csv, force=True)
+    run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate), PlantSim(plant_of(inputs), x0_of(inputs)))
+    cols = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+    return Trace(controller="q15", dt=DT, x=cols[:, 2:10], u=cols[:, 10:12])

@@ -1,0 +1,160 @@
+"""``python -m rig.campaign SPEC``: a robustness campaign on Dask, from a laptop to a cluster.
+
+SPEC is a shipped spec (``--list``) or a TOML file: a base set-up and the
+fields to vary (README, "Campaigns"). Instances without faults run on the
+numpy batch path, many a task; those with bus faults, E2E or supervisor
+settings on the lock-step rig, one a task. Results go to ``DIR/results/``
+(Parquet, one file per chunk) beside ``DIR/manifest.json``; ``--resume``
+runs only the missing chunks; ``--report DIR`` writes the summary, figures
+and worst cases. Exit 0: every instance ran and held; 1: some verdict
+failed; 3: instances could not run; 2: a bad spec or option.
+"""
+
+import argparse
+import signal
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from rig import cli
+from rig.sweep.engine import EngineError, default_workers, open_client
+from rig.sweep.report import write_report
+from rig.sweep.results import ResultsError, ResultStore
+from rig.sweep.runner import Counts, run_pending
+from rig.sweep.spec import Spec, SpecError, load_spec, shipped_specs
+
+PROG = "python -m rig.campaign"
+SHOWN_FAILURES = 10
+
+
+class Interrupted(Exception):
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("spec", nargs="?", metavar="SPEC", help="a shipped spec's name or a TOML file")
+    p.add_argument("--list", action="store_true", help="print the shipped specs, one a line")
+    p.add_argument("--out", type=Path, metavar="DIR", help="results directory (campaign-NAME)")
+    p.add_argument("--workers", type=cli.int_at_least(1), help="local worker processes (cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://...)")
+    p.add_argument("--chunk", type=cli.int_at_least(1), metavar="N", help="batch instances a task")
+    p.add_argument("--resume", action="store_true", help="finish the chunks DIR lacks")
+    p.add_argument("--force", action="store_true", help="replace the results DIR holds")
+    p.add_argument("--report", type=Path, metavar="DIR", help="write summary, figures, worst cases")
+    p.add_argument("--worst", type=cli.int_at_least(1), default=5, metavar="N", help="(5)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    return p
+
+
+def _store(args: argparse.Namespace) -> ResultStore:
+    try:
+        spec = load_spec(args.spec)
+    except SpecError as e:
+        raise cli.CliError(str(e)) from None
+    out = args.out or Path(f"campaign-{spec.name}")
+    store = ResultStore(out, spec, args.chunk or spec.chunk)
+    if args.scheduler is not None and args.workers is not None:
+        raise cli.CliError("--workers sizes a local cluster; drop it with --scheduler")
+    if args.report is not None and args.report.exists() and not args.report.is_dir():
+        raise cli.CliError(f"--report {args.report}: not a directory; give a directory")
+    try:
+        store.check(args.resume, args.force)
+    except ResultsError as e:
+        raise cli.CliError(str(e)) from None
+    return store
+
+
+def _progress(total: int, done: int, quiet: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, unit="inst", disable=quiet, smoothing=0.1)
+
+
+def _on_signal(signum: int, _frame: FrameType | None) -> None:
+    raise Interrupted(signum)
+
+
+def _run(args: argparse.Namespace, store: ResultStore) -> Counts:
+    spec = store.spec
+    pending = store.pending()
+    left = sum(b - a for a, b in (store.plan[k] for k in pending))
+    with open_client(args.workers, args.scheduler) as client:
+        nw = len(client.scheduler_info()["workers"])
+        if not args.quiet:
+            print(
+                f"{spec.name}: {spec.instances} instances, {len(store.plan)} tasks "
+                f"({left} instances to run) on {nw} workers; dashboard {client.dashboard_link}",
+                flush=True,
+            )
+        store.begin(args.force)
+        info = {"status": "running", "scheduler": args.scheduler or "local", "workers": nw}
+        store.write_manifest(info)
+        with _progress(spec.instances, spec.instances - left, args.quiet) as bar:
+            counts = run_pending(client, store, pending, bar)
+    tasks = counts.task_s
+    store.write_manifest({
+        **info, "status": "complete", "wall_s": counts.wall_s, "tasks_run": counts.chunks,
+        "instances_run": counts.instances, "task_s_total": sum(tasks),
+        "task_s_mean": sum(tasks) / len(tasks) if tasks else 0.0,
+        "tasks_per_worker": dict(counts.workers),
+    })  # fmt: skip
+    return counts
+
+
+def _verdicts(store: ResultStore, quiet: bool) -> tuple[int, int, int]:
+    table = store.read()
+    rows = table.select(["instance", "verdict", "failed", "error"]).to_pylist()
+    bad = [r for r in rows if r["verdict"] != "pass"]
+    n_fail = sum(r["verdict"] == "fail" for r in rows)
+    n_err = sum(r["verdict"] == "error" for r in rows)
+    if not quiet:
+        print(f"{len(rows) - len(bad)} of {len(rows)} held, {n_fail} failed, {n_err} could not run")
+        for r in bad[:SHOWN_FAILURES]:
+            print(f"  instance {r['instance']} {r['verdict']}: {r['failed'] or r['error']}")
+        if len(bad) > SHOWN_FAILURES:
+            print(f"  ... {len(bad) - SHOWN_FAILURES} more (--report DIR lists them)")
+    return len(rows), n_fail, n_err
+
+
+def _exit_code(spec: Spec, rows: int, n_fail: int, n_err: int) -> int:
+    if n_err or rows < spec.instances:
+        return cli.EXIT_RUN_FAILED
+    return cli.EXIT_FAILED_EXPECTATION if n_fail else cli.EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.list:
+        print("\n".join(shipped_specs()))
+        return cli.EXIT_OK
+    if args.spec is None:
+        raise cli.CliError("give a SPEC (a shipped name, see --list, or a TOML file)")
+    store = _store(args)
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.perf_counter()
+    try:
+        _run(args, store)
+    except EngineError as e:
+        raise cli.CliError(str(e)) from None
+    except Interrupted as e:
+        print(f"{PROG}: interrupted; {store.out} keeps the chunks written: --resume finishes it",
+              file=sys.stderr)  # fmt: skip
+        return 128 + e.signum
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    rows, n_fail, n_err = _verdicts(store, args.quiet)
+    if args.report is not None:
+        write_report(store.read(), store.spec, args.report, args.worst)
+        if not args.quiet:
+            print(f"report in {args.report} ({time.perf_counter() - t0:.1f} s in all)")
+    return _exit_code(store.spec, rows, n_fail, n_err)
+
+
+if __name__ == "__main__":
+    sys.exit(cli.run_main(PROG, main, None))

@@ -1,0 +1,96 @@
+"""A campaign report's figures (matplotlib, Agg): histograms of the metrics, each judged
+metric against each varied input, and the traces of the worst cases."""
+
+__all__ = ["write_figures"]
+
+import math
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from rig.analysis.plot import plot_run
+from rig.sweep.spec import Spec, instance_inputs
+from rig.sweep.tasks import instance_trace
+from rig.sweep.verdict import METRICS
+
+DPI = 100
+COLS = 4
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _measured(table: pa.Table) -> dict[str, np.ndarray]:
+    out = {}
+    for k in METRICS:
+        v = np.array([x for x in table.column(k).to_pylist() if x is not None], dtype=float)
+        if v.size and np.isfinite(v).any():
+            out[k] = v[np.isfinite(v)]
+    return out
+
+
+def _histograms(table: pa.Table, path: Path) -> None:
+    plt = _pyplot()
+    data = _measured(table)
+    rows = max(1, math.ceil(len(data) / COLS))
+    fig, axes = plt.subplots(rows, COLS, figsize=(4 * COLS, 2.6 * rows), squeeze=False)
+    for ax, (k, v) in zip(axes.flat, data.items(), strict=False):
+        ax.hist(v, bins=40, color="#1f4e9c")
+        ax.set_title(k, fontsize=9)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(data) :]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def _against_inputs(table: pa.Table, spec: Spec, judged: list[str], out: Path) -> None:
+    plt = _pyplot()
+    numeric = [k for k in spec.varied if isinstance(spec.base[k], int | float)]
+    names = [k for k in judged if k in table.column_names]
+    for inp in numeric:
+        fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3), squeeze=False)
+        x = np.array(table.column(inp).to_pylist(), dtype=float)
+        ok = np.array([v == "pass" for v in table.column("verdict").to_pylist()])
+        for ax, k in zip(axes.flat, names, strict=True):
+            y = np.array([np.nan if v is None else v for v in table.column(k).to_pylist()], float)
+            ax.scatter(x[ok], y[ok], s=4, color="#1f4e9c", label="pass")
+            ax.scatter(x[~ok], y[~ok], s=8, color="#c0392b", label="fail")
+            ax.set_xlabel(inp, fontsize=8)
+            ax.set_ylabel(k, fontsize=8)
+            ax.tick_params(labelsize=7)
+        axes.flat[0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / f"vs-{inp}.png", dpi=DPI)
+        plt.close(fig)
+
+
+def _worst_traces(spec: Spec, worst: list[int], path: Path) -> None:
+    traces = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in worst:
+            csv = Path(tmp) / f"{i}.csv"
+            traces[f"instance {i}"] = instance_trace(
+                instance_inputs(spec, i), spec.part_of(i).path, csv
+            )
+    plot_run(traces, path, title=f"campaign {spec.name}: worst cases")
+
+
+def write_figures(
+    table: pa.Table, spec: Spec, out: Path, judged: list[str], worst: list[int]
+) -> None:
+    """histograms.png, vs-INPUT.png for each numeric varied input, worst-traces.png."""
+    _histograms(table, out / "histograms.png")
+    _against_inputs(table, spec, judged, out)
+    if worst:
+        _worst_traces(spec, worst[:4], out / "worst-traces.png")

@@ -1,0 +1,156 @@
+"""A campaign's report: the summary, each metric's distribution, the worst cases.
+
+``--report DIR`` writes ``summary.json`` and ``summary.md`` (pass rate, the
+failed instances and what failed, each metric's distribution, the worst N
+instances per metric), the figures of `rig.sweep.figures`, and each worst
+case of the judged metrics as ``worst/*.toml``: a one-instance spec holding
+the instance's effective inputs, which ``python -m rig.campaign FILE`` reruns
+to the same numbers.
+"""
+
+__all__ = ["worst_cases", "write_report", "write_worst_spec"]
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from rig.sweep.figures import write_figures
+from rig.sweep.spec import Spec, instance_inputs
+from rig.sweep.verdict import METRICS, parse_expect
+
+QUANTILES = (5, 50, 95)
+FAILED_LISTED = 100  # failed instances named in the summary
+
+
+def _column(table: pa.Table, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(instances, values) where the metric was measured."""
+    vals = table.column(name).to_pylist()
+    inst = table.column("instance").to_pylist()
+    keep = [(i, v) for i, v in zip(inst, vals, strict=True) if v is not None]
+    return np.array([i for i, _ in keep], dtype=np.int64), np.array([v for _, v in keep], float)
+
+
+def judged_metrics(spec: Spec) -> dict[str, str]:
+    """Metric -> the direction that is worse ("max" or "min"), from the expectations;
+    phi_abs_max is always judged (the paper's vibration figure)."""
+    worse = {"phi_abs_max": "max"}
+    for text in (*spec.expect, *(e for p in spec.parts for e in p.expect)):
+        name, op, _ = parse_expect(text)
+        worse[name] = "min" if op in (">", ">=") else "max"
+    return worse
+
+
+def worst_cases(table: pa.Table, name: str, worse: str, n: int) -> list[tuple[int, float]]:
+    """The n worst (instance, value) of a metric: largest (``max``), smallest (``min``) or
+    largest in magnitude (``abs``); ties by instance."""
+    inst, v = _column(table, name)
+    key = {"max": -v, "min": v, "abs": -np.abs(v)}[worse]
+    order = np.lexsort((inst, key))[:n]
+    return [(int(inst[k]), float(v[k])) for k in order]
+
+
+def _distribution(v: np.ndarray) -> dict[str, float]:
+    if not len(v):
+        return {}
+    d = {"count": float(len(v)), "mean": float(v.mean()), "std": float(v.std())}
+    d["min"] = float(v.min())
+    d.update({f"p{q}": float(np.percentile(v, q)) for q in QUANTILES})
+    d["max"] = float(v.max())
+    return d
+
+
+def summarise(table: pa.Table, spec: Spec, n_worst: int) -> dict[str, Any]:
+    verdicts = table.column("verdict").to_pylist()
+    judged = judged_metrics(spec)
+    rows = table.to_pylist()
+    bad = [r for r in rows if r["verdict"] != "pass"][:FAILED_LISTED]
+    n_pass = verdicts.count("pass")
+    return {
+        "spec": spec.name,
+        "instances": spec.instances,
+        "rows": len(rows),
+        "pass": n_pass,
+        "fail": verdicts.count("fail"),
+        "error": verdicts.count("error"),
+        "pass_rate": n_pass / len(rows) if rows else 0.0,
+        "not_passed": [
+            {"instance": r["instance"], "verdict": r["verdict"], "why": r["failed"] or r["error"]}
+            for r in bad
+        ],
+        "metrics": {k: _distribution(_column(table, k)[1]) for k in METRICS},
+        "worst": {
+            k: [{"instance": i, "value": v} for i, v in worst_cases(table, k, judged.get(k, "abs"), n_worst)]
+            for k in METRICS
+            if _column(table, k)[1].size
+        },
+    }
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string for what a spec holds
+    return str(v)
+
+
+def write_worst_spec(spec: Spec, index: int, path: Path) -> None:
+    """Instance ``index`` as a one-instance spec: every input fixed in [set]."""
+    part = spec.part_of(index)
+    inputs = instance_inputs(spec, index)
+    lines = [
+        f"# instance {index} of campaign {spec.name!r} ({spec.source}), part {part.name!r}",
+        f"name = {_toml_value(f'{spec.name}-instance-{index}')}",
+        f"base = {_toml_value(spec.base_name)}",
+        f"expect = [{', '.join(_toml_value(e) for e in (*spec.expect, *part.expect))}]",
+        f"path = {_toml_value(part.path)}",
+        "",
+        "[set]",
+        *(f"{_toml_value(k)} = {_toml_value(v)}" for k, v in inputs.items()),
+    ]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _markdown(s: dict[str, Any]) -> str:
+    out = [
+        f"# Campaign {s['spec']}",
+        "",
+        f"{s['rows']} of {s['instances']} instances: {s['pass']} passed, {s['fail']} failed, "
+        f"{s['error']} could not run (pass rate {100 * s['pass_rate']:.2f} %).",
+        "",
+        "| metric | count | mean | std | min | p5 | p50 | p95 | max | worst instances |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k, d in s["metrics"].items():
+        if d:
+            worst = ", ".join(str(w["instance"]) for w in s["worst"].get(k, []))
+            cells = " | ".join(f"{d[c]:.4g}" for c in ("mean", "std", "min", "p5", "p50", "p95", "max"))
+            out.append(f"| {k} | {int(d['count'])} | {cells} | {worst} |")
+    if s["not_passed"]:
+        out += ["", "Not passed:", ""]
+        out += [f"- instance {r['instance']} ({r['verdict']}): {r['why']}" for r in s["not_passed"]]
+    return "\n".join(out) + "\n"
+
+
+def write_report(table: pa.Table, spec: Spec, out: Path, n_worst: int) -> dict[str, Any]:
+    """Write the summary, the worst cases' specs and the figures; return the summary."""
+    out.mkdir(parents=True, exist_ok=True)
+    s = summarise(table, spec, n_worst)
+    (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n", encoding="utf-8")
+    (out / "summary.md").write_text(_markdown(s), encoding="utf-8")
+    worst_dir = out / "worst"
+    worst_dir.mkdir(exist_ok=True)
+    worst: list[int] = []
+    for k in judged_metrics(spec):
+        for rank, w in enumerate(s["worst"].get(k, []), 1):
+            write_worst_spec(spec, w["instance"], worst_dir / f"{k}-{rank}.toml")
+            if rank == 1 and w["instance"] not in worst:
+                worst.append(w["instance"])
+    write_figures(table, spec, out, list(judged_metrics(spec)), worst)
+    return s

@@ -11,7 +11,7 @@ A spec is TOML (a shipped name, `shipped_specs`, or a file)::
     "run.duration" = 5.0
     [[part]]                  # one or more parts; without any, the top level is one part
     name = "spread"
-    count = 100               # random draws per grid point
+    count = 100               # instances per grid point (random draws, fault seeds)
     [part.grid]
     "controller.K" = [0.01, 0.02]
     "x0.th1_dot" = { linspace = [0.05, 0.15, 3] }
@@ -229,10 +229,7 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
     expect = tuple(_typed(doc, "expect", list, [], source))
     parts_doc = _typed(doc, "part", list, [], source)
     if not parts_doc:
-        parts_doc = [{k: doc[k] for k in _PART_KEYS if k in doc and k != "expect"}]
-        extra = set(doc) - _TOP_KEYS
-        if extra:
-            raise SpecError(f"{source}: unknown key {sorted(extra)[0]!r}")
+        parts_doc = [{k: doc[k] for k in _PART_KEYS - {"expect", "name"} if k in doc}]
     parts = _parts(parts_doc, base, source)
     _check_expect(expect, source)
     spec = Spec(
@@ -330,8 +327,8 @@ def _part(d: dict[str, Any], base: dict[str, Any], source: str, offset: int, i: 
         for k, v in _typed(d, "random", dict, {}, source).items()
     )
     count = _typed(d, "count", int, 1, source)
-    if count < 1 or (count > 1 and not rand):
-        raise SpecError(f"{source}: {where}: count {count}: must be >= 1, and 1 without [random]")
+    if count < 1:  # without [random], lock-step repeats differ in their fault seeds
+        raise SpecError(f"{source}: {where}: count {count}: must be >= 1")
     fields = [x.field for x in (*grid, *rand)]
     if len(set(fields)) != len(fields):
         raise SpecError(f"{source}: {where}: a field is varied twice")

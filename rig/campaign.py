@@ -19,7 +19,7 @@ from types import FrameType
 from typing import Any
 
 from rig import cli
-from rig.sweep.engine import EngineError, default_workers, open_client
+from rig.sweep.engine import EngineError, open_client
 from rig.sweep.report import write_report
 from rig.sweep.results import ResultsError, ResultStore
 from rig.sweep.runner import Counts, run_pending

@@ -31,7 +31,7 @@ from rig.hil.outputs import (
     check_paths,
     write_trace,
 )
-from rig.offline.batch import sample_instances
+from rig.offline.batch import BatchResult, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.sweep.engine import EngineError, open_client, run_batch
 
@@ -72,6 +72,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _run_on_engine(
+    args: argparse.Namespace,
+    smcs: list[Any],
+    plants: list[Any],
+    x0s: list[tuple[float, ...]],
+) -> BatchResult:
+    """The batch on Dask: a LocalCluster (--workers) or a running cluster (--scheduler)."""
+    if args.scheduler is not None and args.workers is not None:
+        raise CliError("--workers sizes a local cluster; drop it with --scheduler")
+    try:
+        with open_client(args.workers, args.scheduler) as client:
+            return run_batch(client, args.duration, smcs, plants, x0s, args.chunk)
+    except EngineError as e:
+        raise CliError(str(e)) from None
+
+
 def _batch(args: argparse.Namespace) -> int:
     if args.controller != "q15":
         raise CliError("--batch runs the q15 controller; drop --controller f64")
@@ -82,13 +98,7 @@ def _batch(args: argparse.Namespace) -> int:
     smc = smc_params_from_args(args)
     smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
     smcs = [smc] * len(smcs)
-    if args.scheduler is not None and args.workers is not None:
-        raise CliError("--workers sizes a local cluster; drop it with --scheduler")
-    try:
-        with open_client(args.workers, args.scheduler) as client:
-            r = run_batch(client, args.duration, smcs, plants, x0s, args.chunk)
-    except EngineError as e:
-        raise CliError(str(e)) from None
+    r = _run_on_engine(args, smcs, plants, x0s)
     summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,

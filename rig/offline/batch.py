@@ -16,6 +16,7 @@ __all__ = ["BatchResult", "NumpyOps", "concat_results", "run_batch_q15", "sample
 
 import ctypes
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -178,7 +179,7 @@ def run_batch_q15(
 
 def concat_results(parts: list[BatchResult]) -> BatchResult:
     """The results of consecutive chunks as one batch, in order."""
-    merged: dict[str, np.ndarray | None] = {}
+    merged: dict[str, Any] = {}
     for f in fields(BatchResult):
         vals = [getattr(r, f.name) for r in parts]
         if vals[0] is None:

@@ -101,9 +101,15 @@ def run_batch(
         chunk = -(-n // nw)
     futures = [
         client.submit(
-            _batch_task, duration, smcs[a:b], plants[a:b], x0s[a:b], dt,
-            pure=False, retries=RETRIES,
-        )  # fmt: skip
+            _batch_task,
+            duration,
+            smcs[a:b],
+            plants[a:b],
+            x0s[a:b],
+            dt,
+            pure=False,
+            retries=RETRIES,
+        )
         for a, b in chunk_bounds(n, chunk)
     ]
     return concat_results(client.gather(futures))

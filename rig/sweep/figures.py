@@ -56,7 +56,9 @@ def _histograms(table: pa.Table, path: Path) -> None:
 
 def _against_inputs(table: pa.Table, spec: Spec, judged: list[str], out: Path) -> None:
     plt = _pyplot()
-    numeric = [k for k in spec.varied if isinstance(spec.base[k], int | float) and k != "faults.seed"]
+    numeric = [
+        k for k in spec.varied if isinstance(spec.base[k], int | float) and k != "faults.seed"
+    ]
     names = [k for k in judged if k in table.column_names]
     for inp in numeric:
         fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3), squeeze=False)

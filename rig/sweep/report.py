@@ -83,7 +83,10 @@ def summarise(table: pa.Table, spec: Spec, n_worst: int) -> dict[str, Any]:
         ],
         "metrics": {k: _distribution(_column(table, k)[1]) for k in METRICS},
         "worst": {
-            k: [{"instance": i, "value": v} for i, v in worst_cases(table, k, judged.get(k, "abs"), n_worst)]
+            k: [
+                {"instance": i, "value": v}
+                for i, v in worst_cases(table, k, judged.get(k, "abs"), n_worst)
+            ]
             for k in METRICS
             if _column(table, k)[1].size
         },
@@ -130,7 +133,9 @@ def _markdown(s: dict[str, Any]) -> str:
     for k, d in s["metrics"].items():
         if d:
             worst = ", ".join(str(w["instance"]) for w in s["worst"].get(k, []))
-            cells = " | ".join(f"{d[c]:.4g}" for c in ("mean", "std", "min", "p5", "p50", "p95", "max"))
+            cells = " | ".join(
+                f"{d[c]:.4g}" for c in ("mean", "std", "min", "p5", "p50", "p95", "max")
+            )
             out.append(f"| {k} | {int(d['count'])} | {cells} | {worst} |")
     if s["not_passed"]:
         out += ["", "Not passed:", ""]

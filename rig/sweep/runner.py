@@ -35,9 +35,7 @@ def _timed_chunk(spec: Any, a: int, b: int) -> tuple[list[dict[str, Any]], float
     return rows, time.perf_counter() - t0, get_worker().address
 
 
-def run_pending(
-    client: "Client", store: ResultStore, pending: list[int], progress: Any
-) -> Counts:
+def run_pending(client: "Client", store: ResultStore, pending: list[int], progress: Any) -> Counts:
     """Submit every pending chunk (retried once by Dask), write each one's rows as it
     completes; a chunk that failed twice is written as error rows, never dropped."""
     from distributed import as_completed
@@ -47,9 +45,12 @@ def run_pending(
     t0 = time.perf_counter()
     futures = {
         client.submit(
-            _timed_chunk, spec, *store.plan[k],
-            key=f"campaign-{spec.digest}-{store.chunk}-{k}", retries=RETRIES,
-        ): k  # fmt: skip
+            _timed_chunk,
+            spec,
+            *store.plan[k],
+            key=f"campaign-{spec.digest}-{store.chunk}-{k}",
+            retries=RETRIES,
+        ): k
         for k in pending
     }
     for fut in as_completed(futures):

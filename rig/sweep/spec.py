@@ -27,10 +27,10 @@ seed. So any worker count, chunking or resume gives the same instances.
 __all__ = [
     "BASE_PAPER",
     "Dimension",
-    "fault_text",
     "Part",
     "Spec",
     "SpecError",
+    "fault_text",
     "instance_inputs",
     "load_spec",
     "parse_spec",
@@ -206,7 +206,7 @@ def load_spec(name: str) -> Spec:
 def load_base(name: str, source: str) -> dict[str, Any]:
     """The set-up a spec's ``base`` names (the one hook a scenario loader replaces)."""
     if name != "paper":
-        raise SpecError(f"{source}: base = {name!r}: unknown; use base = \"paper\"")
+        raise SpecError(f'{source}: base = {name!r}: unknown; use base = "paper"')
     return dict(BASE_PAPER)
 
 
@@ -294,8 +294,7 @@ def _check_value(name: str, v: Any, base: Any, source: str, where: str) -> Any:
         ok = type(v) is type(base)
     if not ok:
         raise SpecError(
-            f"{source}: {where} {name!r} = {v!r}: must be a {type(base).__name__} "
-            f"like {base!r}"
+            f"{source}: {where} {name!r} = {v!r}: must be a {type(base).__name__} like {base!r}"
         )
     return v
 
@@ -348,8 +347,8 @@ def _path(path: str, fields: list[str], base: dict[str, Any], source: str, where
     if path == "batch" and (rig or faulty):
         what = rig[0] if rig else "faults"
         raise SpecError(
-            f"{source}: {where}: path = \"batch\" has no bus or supervisor, but {what} is "
-            "set or varied; use path = \"lockstep\" (or \"auto\")"
+            f'{source}: {where}: path = "batch" has no bus or supervisor, but {what} is '
+            'set or varied; use path = "lockstep" (or "auto")'
         )
     if "run.duration" in fields:
         raise SpecError(f"{source}: {where}: run.duration cannot vary; set it in [set]")
@@ -412,9 +411,9 @@ def instance_inputs(spec: Spec, index: int) -> dict[str, Any]:
     inputs.update(_grid_point(part, (index - part.offset) // part.count))
     for d in part.random:
         inputs[d.field] = d.draw(rng, spec.base[d.field])
-    if part.path == "lockstep" and "faults.seed" not in spec.set_fields:
-        if "faults.seed" not in part.varied:
-            inputs["faults.seed"] = int(ss.generate_state(1)[0] % 2**31)
+    fixed = "faults.seed" in spec.set_fields or "faults.seed" in part.varied
+    if part.path == "lockstep" and not fixed:
+        inputs["faults.seed"] = int(ss.generate_state(1)[0] % 2**31)
     return inputs
 
 

@@ -177,6 +177,8 @@ def instance_trace(inputs: dict[str, Any], path: str, csv: Path) -> Trace:
     if path == "batch":
         return run_q15(inputs["run.duration"], smc_of(inputs), plant_of(inputs), x0_of(inputs))
     cfg = dataclasses.replace(run_config(inputs), trace=csv, force=True)
-    run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate), PlantSim(plant_of(inputs), x0_of(inputs)))
+    run_plant_role(
+        cfg, Stopper(), _dbc_load(cfg.bitrate), PlantSim(plant_of(inputs), x0_of(inputs))
+    )
     cols = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     return Trace(controller="q15", dt=DT, x=cols[:, 2:10], u=cols[:, 10:12])

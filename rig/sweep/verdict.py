@@ -5,7 +5,7 @@ Until scenarios carry their own expectations, a spec lists them as strings
 scenario's evaluator can take its place.
 """
 
-__all__ = ["METRICS", "OPS", "parse_expect", "verdict"]
+__all__ = ["METRICS", "OPS", "RIG_METRICS", "parse_expect", "verdict"]
 
 import math
 import operator
@@ -17,19 +17,20 @@ OPS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, ">=": operator.ge, "==": operator.eq, "!=": operator.ne,
     "<": operator.lt, ">": operator.gt,
 }  # fmt: skip
+_FLOAT_METRICS = (
+    "theta1_final", "theta2_final", "theta1_dot_final", "theta2_dot_final", "theta1_mean",
+    "theta2_mean", "u1_mean", "u2_mean", "phi1_mean", "phi2_mean", "phi_abs_max",
+)  # fmt: skip
+# Lock-step only: what the rig's checks counted.
+RIG_METRICS = (
+    "e2e_errors", "lost_frames", "driver_off_ticks", "torque_clamped_ticks", "fault_flag_ticks",
+    "late_answer_ticks", "late_answer_run_max", "watchdog_trips", "faults_injected", "fw_fault",
+)  # fmt: skip
 # Every deterministic metric a row can carry, and its type (README, Campaigns).
 METRICS: dict[str, type] = {
-    **{k: float for k in (
-        "theta1_final", "theta2_final", "theta1_dot_final", "theta2_dot_final", "theta1_mean",
-        "theta2_mean", "u1_mean", "u2_mean", "phi1_mean", "phi2_mean", "phi_abs_max",
-    )},  # fmt: skip
+    **dict.fromkeys(_FLOAT_METRICS, float),
     "output_saturations": int,
-    # lock-step only: what the rig's checks counted
-    **{k: int for k in (
-        "e2e_errors", "lost_frames", "driver_off_ticks", "torque_clamped_ticks",
-        "fault_flag_ticks", "late_answer_ticks", "late_answer_run_max", "watchdog_trips",
-        "faults_injected", "fw_fault",
-    )},  # fmt: skip
+    **dict.fromkeys(RIG_METRICS, int),
 }
 _EXPECT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|==|!=|<|>)\s*(\S+)\s*$")
 
@@ -39,7 +40,7 @@ def parse_expect(text: Any) -> tuple[str, str, float]:
     m = _EXPECT.match(text) if isinstance(text, str) else None
     if m is None:
         raise ValueError(
-            f"expect {text!r}: write NAME OP NUMBER, e.g. \"phi_abs_max < 2e-4\" "
+            f'expect {text!r}: write NAME OP NUMBER, e.g. "phi_abs_max < 2e-4" '
             f"(OP one of {' '.join(OPS)})"
         )
     name, op, num = m.groups()

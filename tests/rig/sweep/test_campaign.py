@@ -143,21 +143,30 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _spawn(args: list[str], cwd: Path) -> subprocess.Popen[bytes]:
+    """``python -m ARGS`` importing this checkout, quiet."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen(
+        [sys.executable, "-m", *args],
+        env=env,
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
 @pytest.mark.slow
 def test_smoke_through_a_separate_scheduler_and_two_workers(smoke_2w, tmp_path) -> None:
+    """The README's three commands: ``dask scheduler``, ``dask worker ADDRESS`` (twice),
+    and the campaign with ``--scheduler``."""
     _, ref = smoke_2w
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
-    procs = [subprocess.Popen([*dask, "--host", "127.0.0.1", "--port", str(port),
-                               "--dashboard-address", ":0"], env=env, cwd=tmp_path,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
+    sched = ["distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", str(port)]
+    procs = [_spawn([*sched, "--dashboard-address", ":0"], tmp_path)]
     try:
-        worker = [sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1"]
-        for _ in range(2):
-            procs.append(subprocess.Popen(worker + ["--no-dashboard"], env=env, cwd=tmp_path,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
+        worker = ["distributed.cli.dask_worker", addr, "--nthreads", "1", "--no-dashboard"]
+        procs += [_spawn(worker, tmp_path) for _ in range(2)]
         _wait_workers(addr, 2)
         out = tmp_path / "remote"
         assert main(["smoke", "--out", str(out), "--scheduler", addr, "--quiet"]) == EXIT_OK

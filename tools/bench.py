@@ -5,7 +5,10 @@
 * one scalar Q15 step (both links), one f64 step, one plant RK4 step;
 * a 15 s closed loop (Q15 and f64) against a plain-Python float loop of the
   same system written inline (the yardstick);
-* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s;
+* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s,
+  in this process and on Dask LocalClusters of 1 and 2 workers, with the
+  engine's scaling, overhead per task and lock-step runs per second
+  (`tools.bench_campaign`);
 * the CAN rig on python-can's virtual bus: a 15 s lock-step run (x real
   time), real-time runs polling (the default) and sleeping (lateness,
   deadline misses, CPU per tick) next to a bare 1 kHz loop that does nothing
@@ -39,6 +42,7 @@ from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.simulator import PlantSim
 from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
+from tools.bench_campaign import campaign_rows
 from tools.codec_bench import codec_bench
 
 PROG = "python -m tools.bench"
@@ -188,14 +192,14 @@ def main(argv: list[str] | None = None) -> int:
     run_batch_q15(1e-3, smcs, plants, x0s)  # set-up cost alone (init of 10,000 instances)
     setup = time.perf_counter() - t0
     res["batch_setup_s"] = setup
-    for workers in (1, 2):
-        t0 = time.perf_counter()
-        run_batch_q15(ticks * 1e-3, smcs, plants, x0s, workers=workers)
-        el = time.perf_counter() - t0 - setup
-        res[f"batch_instance_ticks_per_s_{workers}w"] = n_inst * ticks / el
-        rate = n_inst * ticks / el / 1e6
-        label = f"batch, N={n_inst}, {ticks} ticks, {workers} process{'es' * (workers > 1)}"
-        print(f"{label:<44} {rate:>12.2f}  M instance-ticks/s")
+    t0 = time.perf_counter()
+    run_batch_q15(ticks * 1e-3, smcs, plants, x0s)
+    res["batch_instance_ticks_per_s_process"] = n_inst * ticks / (time.perf_counter() - t0 - setup)
+    label = f"batch, N={n_inst}, {ticks} ticks, this process"
+    print(
+        f"{label:<44} {res['batch_instance_ticks_per_s_process'] / 1e6:>12.2f}  M instance-ticks/s"
+    )
+    res.update(campaign_rows(a.quick))  # the same on Dask, 1 and 2 workers; the engine's rows
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
 
     if not a.skip_rig:

@@ -52,6 +52,11 @@ def test_model_rows_print_and_write_json(run_module, tmp_path):
     for workers in (1, 2):
         rate = res[f"batch_instance_ticks_per_s_{workers}w"]
         assert _positive_finite(rate)
+    # The engine's rows (tools.bench_campaign): figures, whatever they are on this host.
+    for key in ("batch_instance_ticks_per_s_process", "scaling_efficiency_2w_percent",
+                "task_overhead_ms", "lockstep_runs_per_s_per_worker"):  # fmt: skip
+        assert math.isfinite(res[key]), key
+    assert _positive_finite(res["lockstep_runs_per_s_per_worker"])
     # Units agree: 15,000 Q15 steps (us each) fit inside the 15 s Q15 loop (s) they are part of.
     assert res["loop_q15_15s_s"] > 15_000 * res["q15_step_us"] * 1e-6
 

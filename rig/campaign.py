@@ -81,7 +81,9 @@ def _on_signal(signum: int, _frame: FrameType | None) -> None:
 
 def _run(args: argparse.Namespace, store: ResultStore) -> Counts:
     spec = store.spec
-    pending = store.pending()
+    pending = list(range(len(store.plan))) if args.force else store.pending()
+    if not pending:  # complete already (a --resume to add a --report): no cluster needed
+        return Counts()
     left = sum(b - a for a, b in (store.plan[k] for k in pending))
     with open_client(args.workers, args.scheduler) as client:
         nw = len(client.scheduler_info()["workers"])

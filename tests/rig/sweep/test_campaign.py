@@ -3,6 +3,7 @@ started scheduler with two workers; the same table for 1 and 2 workers, another 
 size and after a resume; failures recorded, never dropped; bad input is one line."""
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -67,6 +68,30 @@ def test_resume_finishes_missing_chunks_to_the_same_table(smoke_2w, tmp_path) ->
     assert refused == 2  # results there, no --resume: refused
     assert main(["smoke", "--out", str(out), "--resume", "--workers", "1", "--quiet"]) == 0
     assert _table(out).equals(ref)
+
+
+@pytest.mark.slow
+def test_interrupted_mid_run_then_resumed_equals_an_uninterrupted_run(smoke_2w, tmp_path):
+    _, ref = smoke_2w
+    out = tmp_path / "k"
+    args = ["rig.campaign", "smoke", "--out", str(out), "--workers", "1", "--chunk", "10"]
+    p = _spawn([*args, "--quiet"], tmp_path)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "results").glob("chunk-*.parquet")):
+            assert p.poll() is None and time.monotonic() < deadline, "no chunk written"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        code = p.wait(60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    written = len(list((out / "results").glob("chunk-*.parquet")))
+    assert code == 130 and written < 16, (code, written)  # 12 batch + 4 lock-step tasks
+    resumed = ["smoke", "--out", str(out), "--resume", "--chunk", "10", "--workers", "1"]
+    assert main([*resumed, "--quiet"]) == EXIT_OK
+    assert ResultStore(out, load_spec("smoke"), 10).read().equals(ref)
 
 
 @pytest.mark.slow

@@ -43,10 +43,11 @@ def run_pending(client: "Client", store: ResultStore, pending: list[int], progre
     spec = store.spec
     counts = Counts()
     t0 = time.perf_counter()
+    shared = client.scatter(spec, broadcast=True)  # once to each worker, not once a task
     futures = {
         client.submit(
             _timed_chunk,
-            spec,
+            shared,
             *store.plan[k],
             key=f"campaign-{spec.digest}-{store.chunk}-{k}",
             retries=RETRIES,

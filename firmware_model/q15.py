@@ -160,8 +160,12 @@ def sign(x: int) -> int:
 
 
 def round_to_int(x: float) -> int:
-    """Round half away from zero (offline quantisation only, never in a step)."""
-    return int(math.copysign(math.floor(abs(x) + 0.5), x))
+    """Round half away from zero (offline quantisation only, never in a step).
+
+    ``x + copysign(0.5, x)`` is ``+-(|x| + 0.5)`` exactly (float negation is exact), and
+    ``int`` truncates toward zero: ``+-floor(|x| + 0.5)``, one float operation fewer.
+    """
+    return int(x + math.copysign(0.5, x))
 
 
 def float_to_q15(x: float) -> int:

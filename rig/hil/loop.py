@@ -106,10 +106,10 @@ class TickClock:
     """Simulated time: plant tick n is n ms, so lock-step faults land on whole ticks."""
 
     def __init__(self, plant: PlantNode) -> None:
-        self.plant = plant
+        self.sim = plant.sim  # read on every frame: one attribute, no property
 
     def now(self) -> float:
-        return self.plant.tick * DT
+        return self.sim.tick * DT
 
 
 def _tight_timer_slack() -> None:

@@ -446,6 +446,8 @@ class FaultyBus(can.BusABC):
     rx_clock : callable returning float
         The time a received frame counts as sent at, for outages and the receive lane:
         ``clock`` unless set (lock-step across processes: the tick the firmware answered).
+    rx_tap : callable or None
+        Called with every frame the inner bus delivers, before any fault touches it.
     paused : bool
         While True, every frame passes untouched (the start-up handshake: the faults
         begin with tick 0, whenever the peer joins).
@@ -475,6 +477,7 @@ class FaultyBus(can.BusABC):
         self.raw_rx_ids: Counter[int] = Counter()
         self.exempt: Callable[[can.Message], bool] | None = None
         self.rx_clock = clock
+        self.rx_tap: Callable[[can.Message], None] | None = None
         self.rx_ids = rx_ids if rx_stream is not None else None
         self.paused = False
         self._rx: deque[can.Message] = deque()  # frames ready to be received
@@ -640,6 +643,8 @@ class FaultyBus(can.BusABC):
         msg = self.inner.recv(wait)
         while msg is not None:
             self.raw_rx_ids[msg.arbitration_id] += 1
+            if self.rx_tap is not None:
+                self.rx_tap(msg)
             if self._passes(msg) or not self._from_peer(msg):
                 return msg, False
             if not (self._windows and self._in_outage(self.rx_clock())):

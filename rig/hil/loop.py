@@ -12,7 +12,8 @@ answers it with one FwStatus; then each tick it sends the sensor frames of tick
 n and an end-of-tick marker (RigControl NOP, Mode LOCKSTEP, Seq n mod 65536),
 the firmware ticks once per new marker whatever arrived (as in one process: a
 lost sensor frame is a stale link, not a missing tick), and the plant waits
-until the firmware's one TorqueCmd for that marker has come off the wire. The
+until the firmware's TorqueCmd for that marker (valid CRC, alive counter n mod
+16) has come off the wire. The
 marker and the START answer are the rig's clock, not traffic under test: faults
 never touch them, so fault injection against a firmware in another process or
 on a board gives the trace of the same faults in one process.
@@ -40,7 +41,6 @@ __all__ = [
     "TickClock",
     "TxMessage",
     "WallClock",
-    "answer_clock",
     "is_rig_protocol",
     "is_start",
     "is_start_answer",
@@ -467,26 +467,44 @@ def _repeat_start(
 
 
 class _Answers:
-    """TorqueCmd frames the firmware put on the wire: one answers each marker.
+    """The firmware's answers to the end-of-tick markers, seen as they come off the wire.
 
-    Counted before any fault touched them (a FaultyBus's ``raw_rx_ids``), so the plant
-    stops waiting when the answer came, whether the faults then delivered, dropped or
-    held it; on a bus without faults, as the frames arrive.
+    The firmware's alive counter steps once per tick, so the answer to tick n is the
+    TorqueCmd with a valid CRC and counter n mod 16. It is seen before any fault touches
+    it (a FaultyBus's ``rx_tap``), so the plant stops waiting when the answer came,
+    whether the faults then delivered, dropped or held it; on a bus without faults, as
+    the frames arrive. Other traffic on the torque's ID (a flood, a babbler, a late
+    answer) does not count, however much of it there is.
     """
 
     def __init__(self, port: Port) -> None:
+        self.want = 0  # the tick whose answer the plant waits for
+        self.tick = -1  # the latest tick answered
         self.faulty = port.bus if isinstance(port.bus, FaultyBus) else None
-        self.arrived = 0
+        if self.faulty is not None:
+            self.faulty.rx_tap = self.see
+            # A received frame counts as sent at the tick its firmware answered, however
+            # late the link delivers it: in one process a tick's frames leave at that tick.
+            self.faulty.rx_clock = lambda: max(self.tick, 0) * DT
 
-    def seen(self, msg: can.Message) -> None:
-        if self.faulty is None and msg.arbitration_id == codec.TORQUE_ID:
-            self.arrived += 1
+    def see(self, msg: can.Message) -> None:
+        if msg.arbitration_id != codec.TORQUE_ID or msg.is_extended_id:
+            return
+        data = bytes(msg.data)
+        if (
+            len(data) == codec.DLC
+            and data[1] & 0x0F == self.want & 0x0F
+            and codec.check_e2e(codec.TORQUE_ID, data)
+        ):
+            self.tick = self.want
+
+    def delivered(self, msg: can.Message) -> None:
+        if self.faulty is None:
+            self.see(msg)
 
     @property
-    def count(self) -> int:
-        if self.faulty is not None:
-            return self.faulty.raw_rx_ids[codec.TORQUE_ID]
-        return self.arrived
+    def answered(self) -> bool:
+        return self.tick == self.want
 
 
 def _await_answer(
@@ -496,21 +514,20 @@ def _await_answer(
     stop: threading.Event,
     timeout: float,
     answers: _Answers,
-    want: int,
 ) -> bool:
-    """Feed the plant until ``want`` answers have come (True), then every frame the bus
+    """Feed the plant until the current tick is answered (True), then every frame the bus
     already holds; False after ``timeout`` s."""
     deadline = time.monotonic() + timeout
-    while answers.count < want and not stop.is_set():
+    while not answers.answered and not stop.is_set():
         left = deadline - time.monotonic()
         if left <= 0:
             return False
         msg = port.recv(min(left, 0.05))
         if msg is not None:
-            answers.seen(msg)
+            answers.delivered(msg)
             _feed_plant(plant, msg, rec)
     while (msg := port.recv(0)) is not None:
-        answers.seen(msg)
+        answers.delivered(msg)
         _feed_plant(plant, msg, rec)
     return True
 
@@ -536,20 +553,14 @@ def lockstep_plant(
             return n, missing
         sensed = _publish(plant, port, rec)
         plant.expect_tick = n & 0xFFFF
+        answers.want = n
         port.send(codec.CONTROL_ID, marker_frame(n))
-        if not _await_answer(plant, port, rec, stop, answer_timeout, answers, n + 1):
+        if not _await_answer(plant, port, rec, stop, answer_timeout, answers):
             missing += 1
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
     return n_ticks, missing
-
-
-def answer_clock(bus: FaultyBus) -> Callable[[], float]:
-    """Lock-step, firmware elsewhere: the time of a frame received from it is the tick it
-    answered (that of its latest TorqueCmd), whenever the frame came off the wire; in one
-    process the firmware sends all of a tick's frames at that tick."""
-    return lambda: max(bus.raw_rx_ids[codec.TORQUE_ID] - 1, 0) * DT
 
 
 def marker_frame(n: int) -> bytes:

@@ -52,7 +52,6 @@ from rig.hil.loop import (
     Schedule,
     TickClock,
     WallClock,
-    answer_clock,
     is_rig_protocol,
     is_start,
     lockstep_both,
@@ -142,8 +141,6 @@ class _Buses:
             )  # fmt: skip
             if rx_stream is not None:
                 fb.exempt = is_rig_protocol  # the rig's own frames are not traffic under test
-            if rx_stream is not None and self.cfg.mode == "lockstep":
-                fb.rx_clock = answer_clock(fb)
             self.faulty.append(fb)
             b = fb
         self.opened.append(b)

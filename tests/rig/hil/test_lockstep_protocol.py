@@ -25,7 +25,6 @@ from rig.hil.loop import (
     Port,
     Recorder,
     TickClock,
-    answer_clock,
     is_rig_protocol,
     lockstep_both,
     lockstep_firmware,
@@ -67,7 +66,6 @@ def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
         rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True,
     )  # fmt: skip
     pbus.exempt = is_rig_protocol
-    pbus.rx_clock = answer_clock(pbus)
     fbus = can.Bus(interface="virtual", channel=channel)
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     ended: list[str] = []
@@ -170,3 +168,38 @@ def test_the_firmware_answers_start_and_ticks_once_per_new_marker() -> None:
         t.join(30)
         plant_bus.shutdown()
         fw_bus.shutdown()
+
+
+def test_other_traffic_on_the_torque_id_is_not_an_answer() -> None:
+    """Frames on 0x100 that fail the E2E check (a flood, a babbler) or carry another tick's
+    counter arrive before each real answer: the plant keeps waiting for the real one."""
+    plant = PlantNode(PlantSim())
+    channel = f"test-protocol-{next(_channels)}"
+    pbus = can.Bus(interface="virtual", channel=channel)
+    fbus = can.Bus(interface="virtual", channel=channel)
+    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
+    stop = threading.Event()
+
+    class Flooding(Port):
+        def send(self, can_id: int, data: bytes) -> None:
+            if can_id == codec.TORQUE_ID:  # junk first: a bad CRC, then a stale counter
+                super().send(codec.TORQUE_ID, bytes([data[0] ^ 0xFF, *data[1:]]))
+                super().send(codec.TORQUE_ID, codec.encode_torque((data[1] + 5) & 0x0F, 0, 0))
+            super().send(can_id, data)
+
+    t = threading.Thread(target=lambda: lockstep_firmware(fw, Flooding(fbus), stop, 30))
+    t.start()
+    port = Port(pbus)
+    rec = Recorder()
+    try:
+        assert start_handshake(plant, port, rec, stop, 30, lockstep=True)
+        _, missing = lockstep_plant(plant, port, N_TICKS, stop, rec, ANSWER_TIMEOUT_S)
+    finally:
+        stop.set()
+        t.join(30)
+        pbus.shutdown()
+        fbus.shutdown()
+    assert missing == 0
+    ref = _one_process(FaultSpec())
+    # Before, any frame on 0x100 counted as the answer: the plant stepped on the junk.
+    assert rec.x == ref.x

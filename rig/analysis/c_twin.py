@@ -372,8 +372,12 @@ def find_compiler() -> str | None:
     return None
 
 
-def source_digest(c_dir: Path = C_DIR) -> str:
-    """A digest of the library's sources: every ``.c``, ``.h`` and the Makefile."""
+def source_digest(c_dir: Path = C_DIR, also: tuple[Path, ...] = ()) -> str:
+    """A digest of the library's sources: every ``.c``, ``.h`` and the Makefile.
+
+    ``also`` names further folders whose ``.c`` and ``.h`` the Makefile compiles
+    (the batch backend's builds on the C twin's and the plant's).
+    """
     h = hashlib.sha256()
     files = [c_dir / "Makefile", *sorted(c_dir.rglob("*.c")), *sorted(c_dir.rglob("*.h"))]
     for path in files:
@@ -381,6 +385,11 @@ def source_digest(c_dir: Path = C_DIR) -> str:
             continue
         h.update(path.relative_to(c_dir).as_posix().encode() + b"\0")
         h.update(path.read_bytes() + b"\0")
+    for d in also:
+        for path in [*sorted(d.rglob("*.c")), *sorted(d.rglob("*.h"))]:
+            if "build" not in path.relative_to(d).parts:
+                h.update(f"{d.name}/{path.relative_to(d).as_posix()}".encode() + b"\0")
+                h.update(path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
@@ -390,20 +399,33 @@ def cache_dir() -> Path:
     return Path(base) / "tlfm-hil" / "c-twin"
 
 
-def library_path(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
-    """Where the cached ``libtlfm_fw.so`` of these sources is (or will be)."""
-    return (root or cache_dir()) / source_digest(c_dir) / LIBRARY
+def library_path(
+    c_dir: Path = C_DIR,
+    root: Path | None = None,
+    library: str = LIBRARY,
+    also: tuple[Path, ...] = (),
+) -> Path:
+    """Where the cached ``libtlfm_fw.so`` (or ``library``) of these sources is (or will be)."""
+    return (root or cache_dir()) / source_digest(c_dir, also) / library
 
 
-def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
+def cached_library(
+    c_dir: Path = C_DIR,
+    root: Path | None = None,
+    library: str = LIBRARY,
+    also: tuple[Path, ...] = (),
+) -> Path:
     """The path of ``libtlfm_fw.so`` for these sources, built first if it is not cached.
+
+    ``library`` is another target of ``c_dir``'s Makefile (built the same way),
+    ``also`` the further source folders it compiles (see `source_digest`).
 
     Raises
     ------
     CTwinError
         If the cache cannot be written or ``make`` fails (its last lines in the message).
     """
-    lib = library_path(c_dir, root)
+    lib = library_path(c_dir, root, library, also)
     final = lib.parent
     if lib.is_file():
         return lib
@@ -413,7 +435,7 @@ def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
     except OSError as e:
         raise CTwinError(f"cannot create the build cache {final}: {e.strerror or e}") from None
     try:
-        target = tmp / LIBRARY
+        target = tmp / library
         r = subprocess.run(
             ["make", "-C", str(c_dir), f"BUILD={tmp}", str(target)],
             capture_output=True,
@@ -423,10 +445,10 @@ def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
         )
         if r.returncode != 0:
             tail = " | ".join((r.stderr or r.stdout).strip().splitlines()[-3:])
-            raise CTwinError(f"make {LIBRARY} failed in {c_dir}: {tail}")
+            raise CTwinError(f"make {library} failed in {c_dir}: {tail}")
         os.replace(target, lib)
     except (OSError, subprocess.TimeoutExpired) as e:
-        raise CTwinError(f"building {LIBRARY} into {final} failed: {e}") from None
+        raise CTwinError(f"building {library} into {final} failed: {e}") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return lib

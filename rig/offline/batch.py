@@ -10,7 +10,7 @@ so each instance is bit-identical to a scalar
 ``rig.offline.closed_loop.run_q15`` with the same parameters (tested).
 """
 
-__all__ = ["BatchResult", "NumpyOps", "run_batch_q15", "sample_instances"]
+__all__ = ["BACKENDS", "BatchResult", "LoopSums", "NumpyOps", "run_batch_q15", "sample_instances"]
 
 import ctypes
 import itertools
@@ -23,7 +23,7 @@ import numpy as np
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import SmcLinkQ15, smc_init_q15, smc_law_q15
-from rig.plant.physics import DT, PlantParams, link_coeffs, rk4_link
+from rig.plant.physics import DT, LinkCoeffs, PlantParams, link_coeffs, rk4_link
 from rig.plant.sensors import quantise_array
 from rig.plant.simulator import PAPER_X0
 
@@ -115,6 +115,22 @@ def _keep_freed_memory_in_heap() -> None:
     libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20)
 
 
+BACKENDS = ("numpy", "c")
+
+
+@dataclass
+class LoopSums:
+    """What a backend's loop hands back: running sums over the ticks, shapes as in numpy."""
+
+    th: np.ndarray  # (2, N): sum of th after each step, rad
+    ph: np.ndarray  # (2, N): sum of ph, rad
+    u: np.ndarray  # (2, N): sum of the applied torque, N m
+    phi_abs_max: np.ndarray  # (N,)
+    sats: np.ndarray  # (N,) int64
+    x_final: np.ndarray  # (N, 8)
+    hist: np.ndarray | None  # (n, 8, N) or None
+
+
 def run_batch_q15(
     duration: float,
     smcs: list[SmcParams],
@@ -123,30 +139,71 @@ def run_batch_q15(
     dt: float = DT,
     record: bool = False,
     workers: int = 1,
+    backend: str = "numpy",
 ) -> BatchResult:
     """Run N = len(smcs) Q15 closed loops in lock-step on arrays of shape (2, N).
 
     ``workers`` > 1 splits the instances over that many processes (each
     instance is independent, so the results are the same bit for bit); the
     arithmetic is memory-bound, so a second core nearly doubles the rate.
+    ``backend`` "c" runs the C twin against the C plant (``rig.offline.c_batch``,
+    built on first use; needs a C compiler) instead of numpy: the same
+    BatchResult bit for bit, several times faster.
     """
     n_inst = len(smcs)
     if not (len(plants) == len(x0s) == n_inst):
         raise ValueError("smcs, plants and x0s must have the same length")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r}: must be one of {', '.join(BACKENDS)}")
     if workers > 1 and n_inst >= 2 * workers:
-        return _run_parallel(duration, smcs, plants, x0s, dt, record, workers)
-    _keep_freed_memory_in_heap()
+        return _run_parallel(duration, smcs, plants, x0s, dt, record, workers, backend)
     c, boundary = _stack_links(smcs)
+    pc = _plant_coeffs(plants)
+    x0 = np.array(x0s, dtype=float).T  # (8, N)
+    n = round(duration / dt)
+    if backend == "c":
+        from rig.offline import c_batch  # builds a library: only when asked
+
+        sums = c_batch.run_loop(c, boundary, pc, x0, n, dt, record)
+    else:
+        sums = _numpy_loop(c, boundary, pc, x0, n, dt, record)
+    return BatchResult(
+        theta1_mean=sums.th[0] / n,
+        theta2_mean=sums.th[1] / n,
+        u1_mean=sums.u[0] / n,
+        u2_mean=sums.u[1] / n,
+        phi1_mean=sums.ph[0] / n,
+        phi2_mean=sums.ph[1] / n,
+        x_final=sums.x_final,
+        phi_abs_max=sums.phi_abs_max,
+        output_saturations=sums.sats,
+        x_history=sums.hist,
+    )
+
+
+def _plant_coeffs(plants: list[PlantParams]) -> LinkCoeffs:
+    n_inst = len(plants)
     arr = np.array
-    pc = link_coeffs(
+    return link_coeffs(
         arr([p.b_eq for p in plants] * 2).reshape(2, n_inst),
         arr([p.k_stiff for p in plants] * 2).reshape(2, n_inst),
         arr([[p.j_eq[0] for p in plants], [p.j_eq[1] for p in plants]]),
         arr([[p.j_link[0] for p in plants], [p.j_link[1] for p in plants]]),
     )
-    x0 = arr(x0s, dtype=float).T  # (8, N)
+
+
+def _numpy_loop(
+    c: SmcLinkQ15,
+    boundary: bool,
+    pc: LinkCoeffs,
+    x0: np.ndarray,
+    n: int,
+    dt: float,
+    record: bool,
+) -> LoopSums:
+    _keep_freed_memory_in_heap()
+    n_inst = x0.shape[1]
     th, thd, ph, phd = x0[[0, 4]], x0[[1, 5]], x0[[2, 6]], x0[[3, 7]]  # each (2, N)
-    n = round(duration / dt)
     acc = {k: np.zeros((2, n_inst)) for k in ("th", "ph", "u")}
     phi_abs_max = np.zeros(n_inst)
     sats = np.zeros(n_inst, dtype=np.int64)
@@ -167,18 +224,7 @@ def run_batch_q15(
         if hist is not None:
             hist[i] = (th[0], thd[0], ph[0], phd[0], th[1], thd[1], ph[1], phd[1])
     x_final = np.stack([th[0], thd[0], ph[0], phd[0], th[1], thd[1], ph[1], phd[1]], axis=1)
-    return BatchResult(
-        theta1_mean=acc["th"][0] / n,
-        theta2_mean=acc["th"][1] / n,
-        u1_mean=acc["u"][0] / n,
-        u2_mean=acc["u"][1] / n,
-        phi1_mean=acc["ph"][0] / n,
-        phi2_mean=acc["ph"][1] / n,
-        x_final=x_final,
-        phi_abs_max=phi_abs_max,
-        output_saturations=sats,
-        x_history=hist,
-    )
+    return LoopSums(acc["th"], acc["ph"], acc["u"], phi_abs_max, sats, x_final, hist)
 
 
 def _run_chunk(job: tuple[Any, ...]) -> BatchResult:
@@ -193,10 +239,15 @@ def _run_parallel(
     dt: float,
     record: bool,
     workers: int,
+    backend: str,
 ) -> BatchResult:
+    if backend == "c":
+        from rig.offline import c_batch
+
+        c_batch.library()  # build once here, not in every worker
     bounds = np.linspace(0, len(smcs), workers + 1).astype(int)
     jobs = [
-        (duration, smcs[a:b], plants[a:b], x0s[a:b], dt, record)
+        (duration, smcs[a:b], plants[a:b], x0s[a:b], dt, record, 1, backend)
         for a, b in itertools.pairwise(bounds)
     ]
     with multiprocessing.get_context("fork").Pool(workers) as pool:

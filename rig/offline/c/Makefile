@@ -1,0 +1,42 @@
+# The C batch backend of rig/offline/batch.py: the C twin (firmware_model/c) against the C
+# plant (rig/plant/c), N instances tick-major; and the bare C loop that is its yardstick.
+#
+#   make -C rig/offline/c          build/libtlfm_batch.so (ctypes) and build/bench_bare
+#   make -C rig/offline/c clean
+#
+# -ffp-contract=off is what makes the doubles bit-identical to numpy's: without it gcc fuses
+# a * b + c into an FMA wherever the target has one (-march=native), one rounding instead of
+# two, and the states drift by an ulp. Never add -ffast-math. Outputs go to build/ (BUILD=dir
+# puts them elsewhere; rig.offline.c_batch builds into its cache that way).
+
+ifeq ($(origin CC),default)
+CC := gcc
+endif
+BUILD ?= build
+
+FW := ../../../firmware_model/c
+PLANT := ../../plant/c
+STD := -std=c99
+WARN := -Wall -Wextra -Wconversion -Wsign-conversion -Werror
+CFLAGS ?= -O2 -g
+FPFLAGS := -ffp-contract=off -fno-fast-math
+ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS) $(FPFLAGS)
+
+SRC := batch_q15.c $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c $(FW)/smc_q15.c
+HDR := batch_q15.h $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h $(FW)/smc_q15.h
+
+.PHONY: all clean
+
+all: $(BUILD)/libtlfm_batch.so $(BUILD)/bench_bare
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/libtlfm_batch.so: $(SRC) $(HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $(SRC) -lm
+
+$(BUILD)/bench_bare: bench_bare.c $(SRC) $(HDR) $(FW)/smc_gains_paper.h | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -o $@ bench_bare.c $(filter-out batch_q15.c,$(SRC)) -lm
+
+clean:
+	rm -rf $(BUILD)

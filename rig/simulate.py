@@ -3,8 +3,10 @@
 ``--controller f64`` is the paper's set-up (float law on exact states);
 ``--controller q15`` is the firmware step on sensors quantised exactly as the
 CAN rig quantises them, so a lock-step CAN run reproduces its trace bit for
-bit. ``--batch N`` runs N Monte Carlo instances vectorised; ``--ranges``
-prints the range instrumentation of the Q15 step.
+bit. ``--batch N`` runs N Monte Carlo instances vectorised (``--backend c``:
+the C twin against the C plant, the same results bit for bit, several times
+faster; needs a C compiler); ``--ranges`` prints the range instrumentation of
+the Q15 step.
 """
 
 import argparse
@@ -14,11 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from rig.analysis.c_twin import CTwinError
 from rig.analysis.ranges import format_ranges, law_ranges
 from rig.analysis.trace import Trace, metrics
 from rig.cli import (
     CliError,
     Parser,
+    RunFailed,
     add_param_args,
     int_at_least,
     run_main,
@@ -31,7 +35,8 @@ from rig.hil.outputs import (
     check_paths,
     write_trace,
 )
-from rig.offline.batch import run_batch_q15, sample_instances
+from rig.offline import c_batch
+from rig.offline.batch import BACKENDS, BatchResult, run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
 
 PROG = "python -m rig.simulate"
@@ -56,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int_at_least(0), default=1, help="batch random seed >= 0 (1)")
     p.add_argument("--workers", type=int_at_least(1), default=1, help="batch processes (1)")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="numpy",
+        help="batch backend: numpy, or c (the C twin and a C plant, built on first use) (numpy)",
+    )
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -70,10 +81,7 @@ def _batch(args: argparse.Namespace) -> int:
         raise CliError("--trace writes one run; drop it with --batch")
     if not 0 <= args.spread < 100:
         raise CliError(f"--spread {args.spread}: must be in [0, 100)")
-    smc = smc_params_from_args(args)
-    smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
-    smcs = [smc] * len(smcs)
-    r = run_batch_q15(args.duration, smcs, plants, x0s, workers=args.workers)
+    r = _run_batch(args)
     summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,
@@ -106,6 +114,23 @@ def _batch(args: argparse.Namespace) -> int:
                 )
         print(f"largest |theta_dot| at the end: {summary['theta_dot_final_abs_max']:.3e} rad/s")
     return 0
+
+
+def _run_batch(args: argparse.Namespace) -> BatchResult:
+    smc = smc_params_from_args(args)
+    if args.backend == "c" and (why := c_batch.unavailable()) is not None:
+        raise CliError(
+            f"--backend c: {why}; install gcc and make (or set CC), or drop --backend c "
+            "for the numpy backend"
+        )
+    smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
+    smcs = [smc] * len(smcs)
+    try:
+        return run_batch_q15(
+            args.duration, smcs, plants, x0s, workers=args.workers, backend=args.backend
+        )
+    except CTwinError as e:  # a compiler is there, but the build or the load failed
+        raise RunFailed(f"--backend c: {e}; or run the numpy backend (drop --backend c)") from None
 
 
 def _check_outputs(args: argparse.Namespace) -> None:

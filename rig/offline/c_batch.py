@@ -148,9 +148,7 @@ def _inverse_lsb(lsb: float) -> float:
     return 1.0 / lsb
 
 
-def instance_array(
-    c: SmcLinkQ15, boundary: bool, pc: LinkCoeffs, x0: np.ndarray
-) -> np.ndarray:
+def instance_array(c: SmcLinkQ15, boundary: bool, pc: LinkCoeffs, x0: np.ndarray) -> np.ndarray:
     """The ``batch_q15_instance_t`` array of N instances (numpy, the C layout), sums zero.
 
     ``c`` and ``pc`` are the batch path's stacked coefficients (fields of shape
@@ -205,7 +203,7 @@ def run_loop(
         h = None if hist is None else hist.ctypes.data + a * hist.itemsize
         lib.batch_q15_run(ctypes.byref(cfg), base + a * size, b - a, h, n_inst)
     x = inst["x"]
-    x_final = np.stack([x[name][:, l] for l in (0, 1) for name in _STATE], axis=1)
+    x_final = np.stack([x[name][:, link] for link in (0, 1) for name in _STATE], axis=1)
     return LoopSums(
         th=np.ascontiguousarray(inst["th_sum"].T),
         ph=np.ascontiguousarray(inst["ph_sum"].T),

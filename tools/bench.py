@@ -5,7 +5,11 @@
 * one scalar Q15 step (both links), one f64 step, one plant RK4 step;
 * a 15 s closed loop (Q15 and f64) against a plain-Python float loop of the
   same system written inline (the yardstick);
-* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s;
+* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s:
+  numpy (one and two processes), the C backend through ``run_batch_q15`` (one
+  process, set-up included) and the bare C loop it is measured against
+  (``rig/offline/c/bench_bare.c``, the same C sources, timed inside C), with
+  their ratio;
 * the CAN rig on python-can's virtual bus: a 15 s lock-step run (x real
   time), real-time runs polling (the default) and sleeping (lateness,
   deadline misses, CPU per tick) next to a bare 1 kHz loop that does nothing
@@ -20,6 +24,7 @@ stderr and exit 2).
 
 import json
 import math
+import subprocess
 import sys
 import threading
 import time
@@ -29,13 +34,15 @@ from pathlib import Path
 import can
 import numpy as np
 
-from firmware_model.params import PAPER_PARAMS
+from firmware_model.params import PAPER_PARAMS, SmcParams
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
-from rig.cli import Parser, check_output, run_main
+from rig.cli import Parser, RunFailed, check_output, run_main
 from rig.hil.loop import Schedule, no_gc_pauses
+from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
+from rig.plant.physics import PlantParams
 from rig.plant.simulator import PlantSim
 from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
@@ -142,6 +149,47 @@ def bare_loop_lateness(seconds: float, spin_ns: int) -> dict[str, float]:
     }
 
 
+def bare_c_loop(n_inst: int, ticks: int) -> dict[str, float]:
+    """The bare C loop (``rig/offline/c/bench_bare.c``), timed inside C: its JSON line."""
+    exe = c_batch.bare_loop_path()
+    r = subprocess.run([str(exe), str(n_inst), str(ticks)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RunFailed(f"{exe} failed: {r.stderr.strip()}")
+    out: dict[str, float] = json.loads(r.stdout)
+    return out
+
+
+def c_rows(
+    res: dict[str, object],
+    smcs: list[SmcParams],
+    plants: list[PlantParams],
+    x0s: list[tuple[float, ...]],
+    ticks: int,
+    numpy_rate: float,
+) -> None:
+    """C backend through the Python API (set-up included) beside the bare C loop, one core."""
+    why = c_batch.unavailable()
+    if why is not None:
+        print(f"{'batch, C backend and bare C loop':<44} {'skipped':>12}  ({why})")
+        return
+    n_inst = len(smcs)
+    c_batch.library()  # the first call builds: not part of the figure
+    t0 = time.perf_counter()
+    run_batch_q15(ticks * 1e-3, smcs, plants, x0s, backend="c")
+    backend = n_inst * ticks / (time.perf_counter() - t0)
+    bare = bare_c_loop(n_inst, ticks)["instance_ticks_per_s"]
+    res["batch_c_instance_ticks_per_s_1w"] = backend
+    res["bare_c_loop_instance_ticks_per_s"] = bare
+    res["c_backend_time_over_bare_c"] = bare / backend
+    label = f"batch, N={n_inst}, {ticks} ticks, C backend"
+    print(f"{label:<44} {backend / 1e6:>12.2f}  M instance-ticks/s")
+    print(
+        f"{f'bare C loop, N={n_inst}, {ticks} ticks':<44} {bare / 1e6:>12.2f}  M instance-ticks/s"
+    )
+    print(f"{'  C backend / bare C loop (time)':<44} {bare / backend:>12.2f}  x")
+    print(f"{'  numpy / C backend (time)':<44} {backend / numpy_rate:>12.2f}  x")
+
+
 def rig_row(args: list[str]) -> dict:
     out = Path("/tmp") / f"tlfm-bench-{time.time_ns()}.json"
     rig_main([*args, "--metrics", str(out), "--quiet"])
@@ -188,15 +236,17 @@ def main(argv: list[str] | None = None) -> int:
     run_batch_q15(1e-3, smcs, plants, x0s)  # set-up cost alone (init of 10,000 instances)
     setup = time.perf_counter() - t0
     res["batch_setup_s"] = setup
+    rates: dict[int, float] = {}
     for workers in (1, 2):
         t0 = time.perf_counter()
         run_batch_q15(ticks * 1e-3, smcs, plants, x0s, workers=workers)
         el = time.perf_counter() - t0 - setup
-        res[f"batch_instance_ticks_per_s_{workers}w"] = n_inst * ticks / el
+        rates[workers] = res[f"batch_instance_ticks_per_s_{workers}w"] = n_inst * ticks / el
         rate = n_inst * ticks / el / 1e6
         label = f"batch, N={n_inst}, {ticks} ticks, {workers} process{'es' * (workers > 1)}"
         print(f"{label:<44} {rate:>12.2f}  M instance-ticks/s")
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
+    c_rows(res, smcs, plants, x0s, ticks, rates[1])
 
     if not a.skip_rig:
         c = codec_bench()

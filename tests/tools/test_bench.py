@@ -5,6 +5,9 @@ checks only that each figure is produced, finite, positive and in the unit it cl
 import json
 import math
 
+import pytest
+
+from rig.offline import c_batch
 from tools import bench
 
 MODEL_ROWS = {  # json key -> (the unit the table prints it in, the row's label)
@@ -52,6 +55,14 @@ def test_model_rows_print_and_write_json(run_module, tmp_path):
     for workers in (1, 2):
         rate = res[f"batch_instance_ticks_per_s_{workers}w"]
         assert _positive_finite(rate)
+    if c_batch.unavailable() is None:
+        backend, bare = (
+            res["batch_c_instance_ticks_per_s_1w"],
+            res["bare_c_loop_instance_ticks_per_s"],
+        )
+        assert _positive_finite(backend) and _positive_finite(bare)
+        assert res["c_backend_time_over_bare_c"] == pytest.approx(bare / backend)
+        assert "bare C loop, N=10000, 3000 ticks" in r.stdout
     # Units agree: 15,000 Q15 steps (us each) fit inside the 15 s Q15 loop (s) they are part of.
     assert res["loop_q15_15s_s"] > 15_000 * res["q15_step_us"] * 1e-6
 

@@ -15,6 +15,7 @@ __all__ = ["BACKENDS", "BatchResult", "LoopSums", "NumpyOps", "run_batch_q15", "
 import ctypes
 import itertools
 import multiprocessing
+import signal
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -227,6 +228,13 @@ def _numpy_loop(
     return LoopSums(acc["th"], acc["ph"], acc["u"], phi_abs_max, sats, x_final, hist)
 
 
+def _default_sigterm() -> None:
+    # A forked worker inherits its parent's handlers; after a rig run in this process that
+    # is rig.hil.roles.Stopper's, which only sets an event: a SIGTERM (the pool's terminate,
+    # or a user's) would leave the worker alive and the pool's exit waiting for it for ever.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _run_chunk(job: tuple[Any, ...]) -> BatchResult:
     return run_batch_q15(*job)
 
@@ -250,8 +258,10 @@ def _run_parallel(
         (duration, smcs[a:b], plants[a:b], x0s[a:b], dt, record, 1, backend)
         for a, b in itertools.pairwise(bounds)
     ]
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
+    with multiprocessing.get_context("fork").Pool(workers, _default_sigterm) as pool:
         parts = pool.map(_run_chunk, jobs)
+        pool.close()  # the workers end on their own; terminate's SIGTERM finds none left
+        pool.join()
     merged: dict[str, Any] = {}
     for f in fields(BatchResult):
         vals = [getattr(r, f.name) for r in parts]

@@ -4,9 +4,9 @@
 ``--controller q15`` is the firmware step on sensors quantised exactly as the
 CAN rig quantises them, so a lock-step CAN run reproduces its trace bit for
 bit. ``--batch N`` runs N Monte Carlo instances vectorised (``--backend c``:
-the C twin against the C plant, the same results bit for bit, several times
-faster; needs a C compiler); ``--ranges`` prints the range instrumentation of
-the Q15 step.
+the C twin against a C plant, the same results bit for bit, about 3x faster;
+needs a C compiler); ``--ranges`` prints the range instrumentation of the Q15
+step.
 """
 
 import argparse
@@ -36,8 +36,9 @@ from rig.hil.outputs import (
     write_trace,
 )
 from rig.offline import c_batch
-from rig.offline.batch import BACKENDS, BatchResult, run_batch_q15, sample_instances
+from rig.offline.batch import BACKENDS, BatchResult, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
+from rig.sweep.engine import EngineError, open_client, run_batch
 
 PROG = "python -m rig.simulate"
 # Per-instance results of a batch that the summary gives as distributions.
@@ -60,18 +61,59 @@ def build_parser() -> argparse.ArgumentParser:
         "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
     )
     p.add_argument("--seed", type=int_at_least(0), default=1, help="batch random seed >= 0 (1)")
-    p.add_argument("--workers", type=int_at_least(1), default=1, help="batch processes (1)")
+    p.add_argument(
+        "--workers", type=int_at_least(1), help="batch: local Dask worker processes (the cores)"
+    )
+    p.add_argument(
+        "--scheduler", metavar="ADDRESS", help="batch: a running Dask scheduler (tcp://host:8786)"
+    )
+    p.add_argument(
+        "--chunk", type=int_at_least(1), metavar="N", help="batch: instances per task (N/workers)"
+    )
     p.add_argument(
         "--backend",
         choices=BACKENDS,
         default="numpy",
-        help="batch backend: numpy, or c (the C twin and a C plant, built on first use) (numpy)",
+        help="batch: numpy, or c (the C twin and a C plant, built on first use) (numpy)",
     )
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     add_param_args(p)
     return p
+
+
+def _run_on_engine(
+    args: argparse.Namespace,
+    smcs: list[Any],
+    plants: list[Any],
+    x0s: list[tuple[float, ...]],
+) -> BatchResult:
+    """The batch on Dask: a LocalCluster (--workers) or a running cluster (--scheduler)."""
+    if args.scheduler is not None and args.workers is not None:
+        raise CliError("--workers sizes a local cluster; drop it with --scheduler")
+    try:
+        if args.backend == "c":
+            _check_c_backend()
+        with open_client(args.workers, args.scheduler) as client:
+            return run_batch(
+                client, args.duration, smcs, plants, x0s, args.chunk, backend=args.backend
+            )
+    except EngineError as e:
+        raise CliError(str(e)) from None
+    except CTwinError as e:  # a compiler is there, but the build or the load failed
+        raise RunFailed(f"--backend c: {e}; or run the numpy backend (drop --backend c)") from None
+
+
+def _check_c_backend() -> None:
+    """Refuse --backend c in one line where the library cannot be built (exit 2)."""
+    why = c_batch.unavailable()
+    if why is not None:
+        raise CliError(
+            f"--backend c: {why}; install gcc and make (or set CC), or drop --backend c "
+            "for the numpy backend"
+        )
+    c_batch.library()  # built here once, not by every worker at the same time
 
 
 def _batch(args: argparse.Namespace) -> int:
@@ -81,7 +123,10 @@ def _batch(args: argparse.Namespace) -> int:
         raise CliError("--trace writes one run; drop it with --batch")
     if not 0 <= args.spread < 100:
         raise CliError(f"--spread {args.spread}: must be in [0, 100)")
-    r = _run_batch(args)
+    smc = smc_params_from_args(args)
+    smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
+    smcs = [smc] * len(smcs)
+    r = _run_on_engine(args, smcs, plants, x0s)
     summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,
@@ -114,23 +159,6 @@ def _batch(args: argparse.Namespace) -> int:
                 )
         print(f"largest |theta_dot| at the end: {summary['theta_dot_final_abs_max']:.3e} rad/s")
     return 0
-
-
-def _run_batch(args: argparse.Namespace) -> BatchResult:
-    smc = smc_params_from_args(args)
-    if args.backend == "c" and (why := c_batch.unavailable()) is not None:
-        raise CliError(
-            f"--backend c: {why}; install gcc and make (or set CC), or drop --backend c "
-            "for the numpy backend"
-        )
-    smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
-    smcs = [smc] * len(smcs)
-    try:
-        return run_batch_q15(
-            args.duration, smcs, plants, x0s, workers=args.workers, backend=args.backend
-        )
-    except CTwinError as e:  # a compiler is there, but the build or the load failed
-        raise RunFailed(f"--backend c: {e}; or run the numpy backend (drop --backend c)") from None
 
 
 def _check_outputs(args: argparse.Namespace) -> None:

@@ -5,11 +5,13 @@
 * one scalar Q15 step (both links), one f64 step, one plant RK4 step;
 * a 15 s closed loop (Q15 and f64) against a plain-Python float loop of the
   same system written inline (the yardstick);
-* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s:
-  numpy (one and two processes), the C backend through ``run_batch_q15`` (one
-  process, set-up included) and the bare C loop it is measured against
-  (``rig/offline/c/bench_bare.c``, the same C sources, timed inside C), with
-  their ratio;
+* the batch path, N = 10,000 instances over 15,000 ticks, in instance-ticks/s,
+  in this process and on Dask LocalClusters of 1 and 2 workers, with the
+  engine's scaling, overhead per task and lock-step runs per second
+  (`tools.bench_campaign`); beside the numpy row in this process, the C
+  backend through ``run_batch_q15`` (one process, set-up included) and the
+  bare C loop it is measured against (``rig/offline/c/bench_bare.c``, the same
+  C sources, timed inside C), with their ratio;
 * the CAN rig on python-can's virtual bus: a 15 s lock-step run (x real
   time), real-time runs polling (the default) and sleeping (lateness,
   deadline misses, CPU per tick) next to a bare 1 kHz loop that does nothing
@@ -46,6 +48,7 @@ from rig.plant.physics import PlantParams
 from rig.plant.simulator import PlantSim
 from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
+from tools.bench_campaign import campaign_rows
 from tools.codec_bench import codec_bench
 
 PROG = "python -m tools.bench"
@@ -178,7 +181,7 @@ def c_rows(
     run_batch_q15(ticks * 1e-3, smcs, plants, x0s, backend="c")
     backend = n_inst * ticks / (time.perf_counter() - t0)
     bare = bare_c_loop(n_inst, ticks)["instance_ticks_per_s"]
-    res["batch_c_instance_ticks_per_s_1w"] = backend
+    res["batch_c_instance_ticks_per_s"] = backend
     res["bare_c_loop_instance_ticks_per_s"] = bare
     res["c_backend_time_over_bare_c"] = bare / backend
     label = f"batch, N={n_inst}, {ticks} ticks, C backend"
@@ -236,17 +239,16 @@ def main(argv: list[str] | None = None) -> int:
     run_batch_q15(1e-3, smcs, plants, x0s)  # set-up cost alone (init of 10,000 instances)
     setup = time.perf_counter() - t0
     res["batch_setup_s"] = setup
-    rates: dict[int, float] = {}
-    for workers in (1, 2):
-        t0 = time.perf_counter()
-        run_batch_q15(ticks * 1e-3, smcs, plants, x0s, workers=workers)
-        el = time.perf_counter() - t0 - setup
-        rates[workers] = res[f"batch_instance_ticks_per_s_{workers}w"] = n_inst * ticks / el
-        rate = n_inst * ticks / el / 1e6
-        label = f"batch, N={n_inst}, {ticks} ticks, {workers} process{'es' * (workers > 1)}"
-        print(f"{label:<44} {rate:>12.2f}  M instance-ticks/s")
+    t0 = time.perf_counter()
+    run_batch_q15(ticks * 1e-3, smcs, plants, x0s)
+    res["batch_instance_ticks_per_s_process"] = n_inst * ticks / (time.perf_counter() - t0 - setup)
+    label = f"batch, N={n_inst}, {ticks} ticks, this process"
+    print(
+        f"{label:<44} {res['batch_instance_ticks_per_s_process'] / 1e6:>12.2f}  M instance-ticks/s"
+    )
+    c_rows(res, smcs, plants, x0s, ticks, res["batch_instance_ticks_per_s_process"])
+    res.update(campaign_rows(a.quick))  # the same on Dask, 1 and 2 workers; the engine's rows
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
-    c_rows(res, smcs, plants, x0s, ticks, rates[1])
 
     if not a.skip_rig:
         c = codec_bench()

@@ -7,15 +7,22 @@ unchanged on numpy arrays of shape (2, N) (link, instance), with numpy's
 intermediate of the law (the widest, the boundary-layer product, is below
 2**60), float64 operations are the same IEEE operations in the same order,
 so each instance is bit-identical to a scalar
-``rig.offline.closed_loop.run_q15`` with the same parameters (tested).
+``rig.offline.closed_loop.run_q15`` with the same parameters (tested), and to
+itself in any other batch: chunking the instances changes no bit. Spreading the
+chunks over processes or machines is ``rig.sweep.engine``'s (Dask).
 """
 
-__all__ = ["BACKENDS", "BatchResult", "LoopSums", "NumpyOps", "run_batch_q15", "sample_instances"]
+__all__ = [
+    "BACKENDS",
+    "BatchResult",
+    "LoopSums",
+    "NumpyOps",
+    "concat_results",
+    "run_batch_q15",
+    "sample_instances",
+]
 
 import ctypes
-import itertools
-import multiprocessing
-import signal
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -139,25 +146,21 @@ def run_batch_q15(
     x0s: list[tuple[float, ...]],
     dt: float = DT,
     record: bool = False,
-    workers: int = 1,
     backend: str = "numpy",
 ) -> BatchResult:
     """Run N = len(smcs) Q15 closed loops in lock-step on arrays of shape (2, N).
 
-    ``workers`` > 1 splits the instances over that many processes (each
-    instance is independent, so the results are the same bit for bit); the
-    arithmetic is memory-bound, so a second core nearly doubles the rate.
+    Each instance is independent of the others in the arrays, so any split into
+    chunks gives the same results bit for bit (`concat_results` joins them).
     ``backend`` "c" runs the C twin against the C plant (``rig.offline.c_batch``,
     built on first use; needs a C compiler) instead of numpy: the same
-    BatchResult bit for bit, several times faster.
+    BatchResult bit for bit, about 3x faster.
     """
     n_inst = len(smcs)
     if not (len(plants) == len(x0s) == n_inst):
         raise ValueError("smcs, plants and x0s must have the same length")
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r}: must be one of {', '.join(BACKENDS)}")
-    if workers > 1 and n_inst >= 2 * workers:
-        return _run_parallel(duration, smcs, plants, x0s, dt, record, workers, backend)
     c, boundary = _stack_links(smcs)
     pc = _plant_coeffs(plants)
     x0 = np.array(x0s, dtype=float).T  # (8, N)
@@ -228,40 +231,8 @@ def _numpy_loop(
     return LoopSums(acc["th"], acc["ph"], acc["u"], phi_abs_max, sats, x_final, hist)
 
 
-def _default_sigterm() -> None:
-    # A forked worker inherits its parent's handlers; after a rig run in this process that
-    # is rig.hil.roles.Stopper's, which only sets an event: a SIGTERM (the pool's terminate,
-    # or a user's) would leave the worker alive and the pool's exit waiting for it for ever.
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _run_chunk(job: tuple[Any, ...]) -> BatchResult:
-    return run_batch_q15(*job)
-
-
-def _run_parallel(
-    duration: float,
-    smcs: list[SmcParams],
-    plants: list[PlantParams],
-    x0s: list[tuple[float, ...]],
-    dt: float,
-    record: bool,
-    workers: int,
-    backend: str,
-) -> BatchResult:
-    if backend == "c":
-        from rig.offline import c_batch
-
-        c_batch.library()  # build once here, not in every worker
-    bounds = np.linspace(0, len(smcs), workers + 1).astype(int)
-    jobs = [
-        (duration, smcs[a:b], plants[a:b], x0s[a:b], dt, record, 1, backend)
-        for a, b in itertools.pairwise(bounds)
-    ]
-    with multiprocessing.get_context("fork").Pool(workers, _default_sigterm) as pool:
-        parts = pool.map(_run_chunk, jobs)
-        pool.close()  # the workers end on their own; terminate's SIGTERM finds none left
-        pool.join()
+def concat_results(parts: list[BatchResult]) -> BatchResult:
+    """The results of consecutive chunks as one batch, in order."""
     merged: dict[str, Any] = {}
     for f in fields(BatchResult):
         vals = [getattr(r, f.name) for r in parts]

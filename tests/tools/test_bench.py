@@ -55,9 +55,14 @@ def test_model_rows_print_and_write_json(run_module, tmp_path):
     for workers in (1, 2):
         rate = res[f"batch_instance_ticks_per_s_{workers}w"]
         assert _positive_finite(rate)
+    # The engine's rows (tools.bench_campaign): figures, whatever they are on this host.
+    for key in ("batch_instance_ticks_per_s_process", "scaling_efficiency_2w_percent",
+                "task_overhead_ms", "lockstep_runs_per_s_per_worker"):  # fmt: skip
+        assert math.isfinite(res[key]), key
+    assert _positive_finite(res["lockstep_runs_per_s_per_worker"])
     if c_batch.unavailable() is None:
         backend, bare = (
-            res["batch_c_instance_ticks_per_s_1w"],
+            res["batch_c_instance_ticks_per_s"],
             res["bare_c_loop_instance_ticks_per_s"],
         )
         assert _positive_finite(backend) and _positive_finite(bare)

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S
 from firmware_model.params import SmcParams
 from rig.offline import c_batch
-from rig.offline.batch import BatchResult, run_batch_q15, sample_instances
+from rig.offline.batch import BatchResult, concat_results, run_batch_q15, sample_instances
 from rig.plant.physics import PlantParams, link_coeffs, rk4_link
 from rig.plant.sensors import quantise, quantise_array
 
@@ -75,11 +75,14 @@ def test_history_is_bit_identical():
     assert_same(a, b)
 
 
-def test_workers_split_the_same_way():
+def test_chunks_of_any_size_give_the_same_bits():
     smcs, plants, x0s = _instances(seed=9)
-    a = run_batch_q15(0.2, smcs, plants, x0s, backend="c")
-    b = run_batch_q15(0.2, smcs, plants, x0s, backend="c", workers=2)
-    assert_same(a, b)
+    whole = run_batch_q15(0.2, smcs, plants, x0s, backend="c")
+    parts = [
+        run_batch_q15(0.2, smcs[a:b], plants[a:b], x0s[a:b], backend="c")
+        for a, b in ((0, 1), (1, 130), (130, N_INST))
+    ]
+    assert_same(whole, concat_results(parts))
 
 
 def test_a_diverging_instance_stays_its_own():

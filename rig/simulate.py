@@ -3,8 +3,10 @@
 ``--controller f64`` is the paper's set-up (float law on exact states);
 ``--controller q15`` is the firmware step on sensors quantised exactly as the
 CAN rig quantises them, so a lock-step CAN run reproduces its trace bit for
-bit. ``--batch N`` runs N Monte Carlo instances vectorised; ``--ranges``
-prints the range instrumentation of the Q15 step.
+bit. ``--batch N`` runs N Monte Carlo instances vectorised (``--backend c``:
+the C twin against a C plant, the same results bit for bit, about 3x faster;
+needs a C compiler); ``--ranges`` prints the range instrumentation of the Q15
+step.
 """
 
 import argparse
@@ -14,11 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from rig.analysis.c_twin import CTwinError
 from rig.analysis.ranges import format_ranges, law_ranges
 from rig.analysis.trace import ControlSpec, Trace, metrics
 from rig.cli import (
     CliError,
     Parser,
+    RunFailed,
     add_param_args,
     int_at_least,
     run_main,
@@ -31,7 +35,8 @@ from rig.hil.outputs import (
     check_paths,
     write_trace,
 )
-from rig.offline.batch import BatchResult, sample_instances
+from rig.offline import c_batch
+from rig.offline.batch import BACKENDS, BatchResult, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.sweep.engine import EngineError, open_client, run_batch
 
@@ -65,6 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--chunk", type=int_at_least(1), metavar="N", help="batch: instances per task (N/workers)"
     )
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="numpy",
+        help="batch: numpy, or c (the C twin and a C plant, built on first use) (numpy)",
+    )
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -82,10 +93,27 @@ def _run_on_engine(
     if args.scheduler is not None and args.workers is not None:
         raise CliError("--workers sizes a local cluster; drop it with --scheduler")
     try:
+        if args.backend == "c":
+            _check_c_backend()
         with open_client(args.workers, args.scheduler) as client:
-            return run_batch(client, args.duration, smcs, plants, x0s, args.chunk)
+            return run_batch(
+                client, args.duration, smcs, plants, x0s, args.chunk, backend=args.backend
+            )
     except EngineError as e:
         raise CliError(str(e)) from None
+    except CTwinError as e:  # a compiler is there, but the build or the load failed
+        raise RunFailed(f"--backend c: {e}; or run the numpy backend (drop --backend c)") from None
+
+
+def _check_c_backend() -> None:
+    """Refuse --backend c in one line where the library cannot be built (exit 2)."""
+    why = c_batch.unavailable()
+    if why is not None:
+        raise CliError(
+            f"--backend c: {why}; install gcc and make (or set CC), or drop --backend c "
+            "for the numpy backend"
+        )
+    c_batch.library()  # built here once, not by every worker at the same time
 
 
 def _batch(args: argparse.Namespace) -> int:

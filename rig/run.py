@@ -245,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         raise cli.CliError(str(e)) from None
     except RunError as e:  # started, could not complete: exit 3
         raise cli.RunFailed(str(e)) from None
+    finally:
+        stopper.uninstall()
     if cfg.role == "firmware":
         return _end_firmware(cfg, m, write_error, stopper)
     _report_plant(cfg, result)

@@ -100,10 +100,18 @@ class Stopper:
         self.event = threading.Event()
         self.signum = 0
         self.at = 0.0  # perf_counter() when the signal came
+        self._before: dict[int, Any] = {}
 
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
+            self._before[sig] = signal.signal(sig, self._handler)
+
+    def uninstall(self) -> None:
+        """Give the signals back their handlers from before ``install``: a process that
+        goes on after a run (a test, a bench, a worker that forks) gets its own back."""
+        for sig, handler in self._before.items():
+            signal.signal(sig, handler)
+        self._before.clear()
 
     def _handler(self, signum: int, _frame: object) -> None:
         self.signum = signum

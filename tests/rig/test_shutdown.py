@@ -62,3 +62,15 @@ def test_stop_latency_is_measured_from_the_signal(monkeypatch):
     assert stopper.event.is_set() and stopper.exit_code == 143
     now[0] += 0.0375
     assert stopper.stop_ms() == pytest.approx(37.5)
+
+
+def test_rig_run_gives_the_signal_handlers_back() -> None:
+    # Before, rig.run.main left its SIGTERM handler installed: a pool worker forked after an
+    # in-process run ignored the pool's SIGTERM and the pool hung.
+    import signal
+
+    from rig import run as rig_run
+
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    assert rig_run.main(["--mode", "lockstep", "--duration", "0.05", "--quiet"]) == 0
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before

@@ -43,6 +43,13 @@ def build_parser() -> argparse.ArgumentParser:
     bus.add_argument("-i", "--interface", help="python-can interface (default: virtual)")
     bus.add_argument("-c", "--channel", help="interface channel (virtual: tlfm)")
     bus.add_argument("-b", "--bitrate", type=int, default=1_000_000, help="bit/s (1000000)")
+    bus.add_argument(
+        "--bus-kwargs",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="more can.Bus arguments for the driver, e.g. port=43114 fd=True "
+        "(numbers and True/False are converted, as python-can's tools do)",
+    )
     bus.add_argument("--dbc", type=Path, default=DBC_PATH, help="check this DBC at start-up")
     run = p.add_argument_group("run")
     run.add_argument("--duration", type=cli.run_seconds, default=15.0, help="seconds (15)")

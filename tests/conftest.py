@@ -8,6 +8,7 @@ selected with ``HYPOTHESIS_PROFILE=ci``, as ``.ci/run`` does).
 
 import os
 import shutil
+import socket
 import subprocess
 import sys
 from collections.abc import Callable
@@ -107,3 +108,13 @@ def gcc_strict() -> Callable[..., subprocess.CompletedProcess[str]]:
         return r
 
     return compile_c
+
+
+@pytest.fixture
+def udp_port() -> str:
+    """A UDP port no one holds right now, for a test's udp_multicast bus
+    (``--bus-kwargs port=N``): suites running side by side never share python-can's
+    default port 43113. The port is free when picked; the test binds it moments later."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("", 0))
+        return str(s.getsockname()[1])

@@ -7,6 +7,7 @@ list, so an option cannot be forgotten on its way to the child.
 """
 
 __all__ = [
+    "BUS_KWARG_RESERVED",
     "LOG_SUFFIXES",
     "MODES",
     "RIG_FRAMES_PER_S",
@@ -14,11 +15,13 @@ __all__ = [
     "SPIN_US_DEFAULT",
     "ConfigError",
     "RunConfig",
+    "parse_bus_kwargs",
 ]
 
 import argparse
 import dataclasses
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +39,9 @@ ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
 _PATHS = ("dbc", "log", "trace", "metrics", "plot")
 RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
+BUS_KWARG_RESERVED = ("interface", "channel", "bitrate", "bustype")  # options of their own
+_BUS_KWARG_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+BusValue = int | float | bool | str
 _BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 111 bits
 # Fields that are the rig.run option of the same name, as given.
 _SAME_AS_OPTION = (
@@ -58,6 +64,8 @@ class RunConfig:
         python-can interface and channel (``--iface X`` is socketcan, channel X).
     bitrate : int
         Bus bit rate, bit/s.
+    bus_kwargs : tuple of (str, int, float, bool or str)
+        Further ``can.Bus`` keyword arguments (``--bus-kwargs port=43114``), sorted by key.
     dbc : Path
         The DBC checked against the codec at start-up.
     duration : float
@@ -87,6 +95,7 @@ class RunConfig:
     interface: str = "virtual"
     channel: str | None = None
     bitrate: int = 1_000_000
+    bus_kwargs: tuple[tuple[str, BusValue], ...] = ()
     dbc: Path = DBC_PATH
     duration: float = 15.0
     mode: str = "realtime"
@@ -131,6 +140,7 @@ class RunConfig:
             )
         if self.bitrate <= 0:
             raise ConfigError(f"--bitrate {self.bitrate}: must be > 0")
+        _check_bus_kwargs(self.bus_kwargs)
         if not 1 <= self.watchdog <= 255:
             raise ConfigError(f"--watchdog {self.watchdog}: must be in 1..255")
         if not 0 <= self.spin_us <= PERIOD_NS // 1000:
@@ -190,7 +200,11 @@ class RunConfig:
         interface, channel = _resolve_bus(args.iface, args.interface, args.channel)
         smc = SmcParams(zeta=args.zeta, k_sw=args.k_sw, u_max=args.u_max, phi=args.phi)
         same: dict[str, Any] = {name: getattr(args, name) for name in _SAME_AS_OPTION}
-        return cls(interface=interface, channel=channel, latch=not args.no_latch, smc=smc, **same)
+        bus_kwargs = parse_bus_kwargs(args.bus_kwargs)
+        return cls(
+            interface=interface, channel=channel, bus_kwargs=bus_kwargs,
+            latch=not args.no_latch, smc=smc, **same,
+        )  # fmt: skip
 
     def for_child(self, metrics: Path) -> "RunConfig":
         """The firmware child's configuration: this one, as the firmware role.
@@ -217,7 +231,38 @@ class RunConfig:
             d[k] = None if d[k] is None else Path(d[k])
         smc = d.pop("smc")
         smc["j_eq"] = tuple(smc["j_eq"])
+        d["bus_kwargs"] = tuple((k, v) for k, v in d["bus_kwargs"])
         return cls(smc=SmcParams(**smc), **d)
+
+
+def _check_bus_kwargs(items: tuple[tuple[str, BusValue], ...]) -> None:
+    keys = [k for k, _ in items]
+    for key, value in items:
+        if not isinstance(key, str) or not _BUS_KWARG_KEY.fullmatch(key):
+            raise ConfigError(f"--bus-kwargs {key!r}: a key is a Python name, e.g. port=43114")
+        if key in BUS_KWARG_RESERVED:
+            raise ConfigError(f"--bus-kwargs {key}=...: {key} has its own option; use -i, -c or -b")
+        if not isinstance(value, int | float | str):  # bool is an int
+            raise ConfigError(f"--bus-kwargs {key}: {value!r} is not a number, bool or text")
+    if keys != sorted(set(keys)):
+        raise ConfigError(f"--bus-kwargs: each key once, sorted (got {', '.join(keys)})")
+
+
+def parse_bus_kwargs(words: list[str] | None) -> tuple[tuple[str, BusValue], ...]:
+    """``key=value`` words as python-can's own tools read them: a value that looks like an
+    int, a float or True/False becomes one (``can.util.cast_from_string``). Sorted by key;
+    a key given twice is refused."""
+    from can.util import cast_from_string
+
+    out: dict[str, BusValue] = {}
+    for word in words or ():
+        key, eq, value = word.partition("=")
+        if not eq or not key:
+            raise ConfigError(f"--bus-kwargs {word!r}: give key=value, e.g. port=43114")
+        if key in out:
+            raise ConfigError(f"--bus-kwargs: {key} given twice")
+        out[key] = cast_from_string(value)
+    return tuple(sorted(out.items()))
 
 
 def _resolve_bus(

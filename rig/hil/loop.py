@@ -49,7 +49,7 @@ import importlib
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -690,7 +690,9 @@ def _driver_precheck(interface: str) -> None:
             raise _missing_driver(interface, "libcanlib.so did not load")
 
 
-def _bus_kwargs(interface: str, channel: str | None, bitrate: int | None) -> dict[str, Any]:
+def _bus_kwargs(
+    interface: str, channel: str | None, bitrate: int | None, extra: Mapping[str, Any]
+) -> dict[str, Any]:
     if interface not in can.interfaces.VALID_INTERFACES:
         known = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
         raise BusOpenError(f"unknown interface {interface!r}; python-can knows: {known}")
@@ -709,6 +711,7 @@ def _bus_kwargs(interface: str, channel: str | None, bitrate: int | None) -> dic
     if interface == "socketcan":
         _socketcan_precheck(str(channel))
     _driver_precheck(interface)
+    kwargs.update(extra)  # --bus-kwargs: the driver's own options, as given
     return kwargs
 
 
@@ -755,8 +758,10 @@ def _hold_can_logs() -> Iterator[_HeldLogs]:
         log.propagate = propagate
 
 
-def _open(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
-    kwargs = _bus_kwargs(interface, channel, bitrate)
+def _open(
+    interface: str, channel: str | None, bitrate: int | None, extra: Mapping[str, Any]
+) -> can.BusABC:
+    kwargs = _bus_kwargs(interface, channel, bitrate, extra)
     if interface == "virtual":
         channel = channel or VIRTUAL_CHANNEL
     err: BusOpenError
@@ -776,15 +781,23 @@ def _open(interface: str, channel: str | None, bitrate: int | None) -> can.BusAB
     raise err
 
 
-def open_bus(interface: str, channel: str | None, bitrate: int | None) -> can.BusABC:
+def open_bus(
+    interface: str,
+    channel: str | None,
+    bitrate: int | None,
+    extra: Mapping[str, Any] | None = None,
+) -> can.BusABC:
     """Open a python-can bus, turning every failure into one clear BusOpenError line.
+
+    ``extra``: further keyword arguments for ``can.Bus`` (``--bus-kwargs``), such as
+    udp_multicast's ``port`` or a driver's ``fd``.
 
     python-can's log records during the open (import-time warnings about missing
     driver libraries, "was not properly shut down" from a half-built bus) are held:
     replayed if the bus opens, dropped if it does not, so a failure is one line.
     """
     with _hold_can_logs() as held:
-        bus = _open(interface, channel, bitrate)
+        bus = _open(interface, channel, bitrate, extra or {})
     for record in held.records:
         logging.getLogger(record.name).handle(record)
     return bus

@@ -153,6 +153,7 @@ def plant_metrics(
         "interface": interface,
         "channel": channel or "tlfm",
         "bitrate": cfg.bitrate,
+        "bus_kwargs": dict(cfg.bus_kwargs),
         "duration_s": cfg.duration,
         "ticks": ticks,
         "wall_s": wall,

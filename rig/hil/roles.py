@@ -143,7 +143,7 @@ class _Buses:
         end = time.monotonic() + (cfg.start_timeout if retry else 0.0)
         while True:
             try:
-                return open_bus(cfg.interface, cfg.channel, cfg.bitrate)
+                return open_bus(cfg.interface, cfg.channel, cfg.bitrate, dict(cfg.bus_kwargs))
             except BusOpenError as e:
                 if time.monotonic() >= end:
                     raise RoleError(str(e)) from None
@@ -236,6 +236,7 @@ def _firmware_run(
         "ended": ended,
         "wall_s": wall,
         "bitrate": cfg.bitrate,
+        "bus_kwargs": dict(cfg.bus_kwargs),
         "frames_tx": port.frames_tx,
         "frames_rx": port.frames_rx,
         "firmware": firmware_metrics(fw),

@@ -58,6 +58,13 @@ BAD_INPUT = [
      EXIT_USAGE),
     ("rig.run", ["--role", "plant"], "use -i udp_multicast", EXIT_USAGE),
     ("rig.run", ["--role", "firmware"], "use -i udp_multicast", EXIT_USAGE),
+    ("rig.run", ["--bus-kwargs", "port"], "--bus-kwargs 'port': give key=value", EXIT_USAGE),
+    ("rig.run", ["--bus-kwargs", "bitrate=5"], "bitrate has its own option", EXIT_USAGE),
+    pytest.param(
+        "rig.run", ["-i", "udp_multicast", "-c", "239.74.163.98", "--bus-kwargs", "port=70000"],
+        "Port config must be inside 0-65535 range", EXIT_USAGE,
+        marks=_skip_if(not _has_module("msgpack"), "udp_multicast needs msgpack"),
+    ),
     ("rig.run", ["--ready-fd", "99"], "--ready-fd 99: not an open file descriptor", EXIT_USAGE),
     ("rig.run", ["--child-config", "{{"], "--child-config: not a run configuration",
      EXIT_USAGE),

@@ -123,10 +123,11 @@ def test_a_bus_error_during_the_run_is_exit_3(
 @needs_msgpack
 @pytest.mark.usefixtures("no_signal_handlers")
 def test_a_firmware_child_that_does_not_start_is_exit_3(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], udp_port: str
 ) -> None:
     monkeypatch.setattr(sys, "executable", "/bin/false")  # the child exits at once
-    code, err = _main(["-i", "udp_multicast", "-c", "239.74.163.61", "--duration", "0.05"], capsys)
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.61", "--bus-kwargs", f"port={udp_port}"]
+    code, err = _main([*bus, "--duration", "0.05"], capsys)
     assert code == cli.EXIT_RUN_FAILED
     assert err == [f"{rig_run.PROG}: error: the firmware process did not start: exited with "
                    "code 1"]  # fmt: skip
@@ -135,13 +136,17 @@ def test_a_firmware_child_that_does_not_start_is_exit_3(
 @needs_msgpack
 @pytest.mark.usefixtures("no_signal_handlers")
 def test_the_report_of_a_dead_child_carries_its_last_line(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    udp_port: str,
 ) -> None:
     fake = tmp_path / "python"
     fake.write_text("#!/bin/sh\necho 'first line' >&2\necho 'fw: the last word' >&2\nexit 4\n")
     fake.chmod(0o755)
     monkeypatch.setattr(sys, "executable", str(fake))
-    code, err = _main(["-i", "udp_multicast", "-c", "239.74.163.66", "--duration", "0.05"], capsys)
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.66", "--bus-kwargs", f"port={udp_port}"]
+    code, err = _main([*bus, "--duration", "0.05"], capsys)
     assert code == cli.EXIT_RUN_FAILED
     assert err[-1] == (
         f"{rig_run.PROG}: error: the firmware process did not start: exited with code 4: "
@@ -160,8 +165,9 @@ def _exit_3_stderr(*args: str) -> list[str]:
 
 @needs_msgpack
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
-def test_a_plant_with_no_firmware_on_the_bus_is_exit_3(mode: str) -> None:
+def test_a_plant_with_no_firmware_on_the_bus_is_exit_3(mode: str, udp_port: str) -> None:
     stderr = _exit_3_stderr("-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.62",
+                            "--bus-kwargs", f"port={udp_port}",
                             "--role", "plant", "--mode", mode, "--duration", "0.003", "--quiet",
                             "--start-timeout", "0.3")  # fmt: skip
     assert stderr == [
@@ -172,13 +178,14 @@ def test_a_plant_with_no_firmware_on_the_bus_is_exit_3(mode: str) -> None:
 
 
 @needs_msgpack
-def test_a_firmware_with_no_plant_on_the_bus_is_exit_3() -> None:
+def test_a_firmware_with_no_plant_on_the_bus_is_exit_3(udp_port: str) -> None:
     # The firmware waits 6 idle timeouts for a plant; shorten them for the test.
     code = (
         "import sys; from rig.hil import roles; roles.IDLE_TIMEOUT_S = 0.05; "
         "from rig import cli, run; sys.exit(cli.run_main(run.PROG, run.main, sys.argv[1:]))"
     )
     stderr = _exit_3_stderr("-c", code, "-i", "udp_multicast", "-c", "239.74.163.63",
+                            "--bus-kwargs", f"port={udp_port}",
                             "--role", "firmware", "--quiet")  # fmt: skip
     assert stderr == [
         "python -m rig.run: error: no plant started a run on udp_multicast 239.74.163.63; "
@@ -193,9 +200,10 @@ def _children(pid: int) -> list[int]:
 
 @needs_msgpack
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
-def test_a_firmware_child_that_dies_is_exit_3() -> None:
+def test_a_firmware_child_that_dies_is_exit_3(udp_port: str) -> None:
     p = subprocess.Popen(
         [sys.executable, "-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.64",
+         "--bus-kwargs", f"port={udp_port}",
          "--duration", "4", "--spin-us", "0", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
     )  # fmt: skip

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from firmware_model.params import SmcParams
-from rig.hil.config import ConfigError, RunConfig
+from rig.hil.config import ConfigError, RunConfig, parse_bus_kwargs
 from rig.run import build_parser, configure
 
 REPO = Path(__file__).resolve().parents[3]
@@ -21,6 +21,7 @@ NON_DEFAULT = {
     "interface": ["-i", "udp_multicast"],
     "channel": ["-c", "239.74.163.9"],
     "bitrate": ["-b", "500000"],
+    "bus_kwargs": ["--bus-kwargs", "port=43999", "hop_limit=2"],
     "dbc": ["--dbc", str(REPO / "dbc" / ".." / "dbc" / "tlfm.dbc")],
     "duration": ["--duration", "2.5"],
     "mode": ["--mode", "lockstep"],
@@ -92,6 +93,7 @@ def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
         interface="udp_multicast",
         channel="239.74.163.9",
         bitrate=250_000,
+        bus_kwargs=(("fd", True), ("hop_limit", 2), ("port", 43999)),
         duration=3.0,
         mode="realtime",
         role="both",
@@ -104,12 +106,15 @@ def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
     child = cfg.for_child(tmp_path / "m.json")
     assert RunConfig.from_json(child.to_json()) == child
     assert json.loads(child.to_json())["bitrate"] == 250_000
+    assert child.bus_kwargs == cfg.bus_kwargs
 
 
 @pytest.mark.parametrize(
     ("changes", "needle"),
     [
         ({"bitrate": 0}, "--bitrate 0"),
+        ({"bus_kwargs": (("channel", "x"),)}, "--bus-kwargs channel=...: channel has its own"),
+        ({"bus_kwargs": (("port", None),)}, "--bus-kwargs port: None is not a number"),
         ({"watchdog": 0}, "--watchdog 0"),
         ({"spin_us": 1001}, "--spin-us 1001"),
         ({"mode": "fast"}, "mode 'fast'"),
@@ -129,15 +134,19 @@ def test_invalid_config_is_refused_with_the_option_named(
         RunConfig(**changes)  # type: ignore[arg-type]
 
 
-def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(tmp_path: Path) -> None:
+def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(
+    tmp_path: Path, udp_port: str
+) -> None:
     # Before the run configuration, -b never reached the child (it opened at 1 Mbit/s).
+    # The bus kwargs reach it too: on another port than the parent's it would never answer.
     pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
     import subprocess
 
     metrics = tmp_path / "m.json"
     cmd = [
         sys.executable, "-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.21",
-        "--mode", "lockstep", "--duration", "0.2", "-b", "500000", "--quiet",
+        "--bus-kwargs", f"port={udp_port}", "--mode", "lockstep", "--duration", "0.2",
+        "-b", "500000", "--quiet",
         "--metrics", str(metrics),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -147,3 +156,22 @@ def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(tmp_path: P
     assert m["bitrate"] == 500_000
     assert m["firmware_process"]["role"] == "firmware"
     assert m["firmware_process"]["bitrate"] == 500_000
+    assert m["bus_kwargs"] == {"port": int(udp_port)}
+    assert m["firmware_process"]["bus_kwargs"] == {"port": int(udp_port)}
+
+
+def test_bus_kwargs_are_typed_as_python_can_types_them() -> None:
+    words = ["port=43114", "fd=True", "gain=0.5", "name=can-x", "off=false", "neg=-3"]
+    assert parse_bus_kwargs(words) == (
+        ("fd", True), ("gain", 0.5), ("name", "can-x"), ("neg", -3), ("off", False),
+        ("port", 43114),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("words", "needle"),
+    [(["port"], "give key=value"), (["=3"], "give key=value"), (["a=1", "a=2"], "a given twice")],
+)
+def test_bad_bus_kwargs_are_refused(words: list[str], needle: str) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        parse_bus_kwargs(words)

@@ -49,9 +49,12 @@ def _finish(p: subprocess.Popen[str], timeout: float = 120) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("first", ["plant", "firmware"])
-def test_lockstep_any_start_order_gives_the_offline_trace(tmp_path: Path, first: str) -> None:
+def test_lockstep_any_start_order_gives_the_offline_trace(
+    tmp_path: Path, first: str, udp_port: str
+) -> None:
     group = "239.74.163.31" if first == "plant" else "239.74.163.32"
-    bus = ["-i", "udp_multicast", "-c", group, "--mode", "lockstep"]
+    bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
+           "--mode", "lockstep"]  # fmt: skip
     plant_args = [*bus, "--role", "plant", "--duration", "0.5", "--trace", "p.csv", "--quiet",
                   "--metrics", "p.json"]  # fmt: skip
     fw_args = [*bus, "--role", "firmware", "--quiet"]
@@ -69,8 +72,11 @@ def test_lockstep_any_start_order_gives_the_offline_trace(tmp_path: Path, first:
     assert (tmp_path / "p.csv").read_bytes() == _simulated(tmp_path, "0.5")
 
 
-def test_realtime_late_firmware_never_trips_its_watchdog_at_start(tmp_path: Path) -> None:
-    bus = ["-i", "udp_multicast", "-c", "239.74.163.33", "--mode", "realtime", "--spin-us", "0"]
+def test_realtime_late_firmware_never_trips_its_watchdog_at_start(
+    tmp_path: Path, udp_port: str
+) -> None:
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.33", "--bus-kwargs", f"port={udp_port}",
+           "--mode", "realtime", "--spin-us", "0"]  # fmt: skip
     plant = _rig(*bus, "--role", "plant", "--duration", "1", "--watchdog", "2", "--quiet",
                  "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
     time.sleep(LATE_S)
@@ -96,8 +102,9 @@ def _children(pid: int) -> list[int]:
     return [int(x) for x in out.stdout.split()]
 
 
-def test_a_firmware_child_ends_when_its_parent_dies(tmp_path: Path) -> None:
-    parent = _rig("-i", "udp_multicast", "-c", "239.74.163.34", "--duration", "60",
+def test_a_firmware_child_ends_when_its_parent_dies(tmp_path: Path, udp_port: str) -> None:
+    parent = _rig("-i", "udp_multicast", "-c", "239.74.163.34", "--bus-kwargs",
+                  f"port={udp_port}", "--duration", "60",
                   "--spin-us", "0", "--quiet", cwd=tmp_path)  # fmt: skip
     try:
         children: list[int] = []
@@ -127,10 +134,11 @@ def _is_zombie(pid: int) -> bool:
         return True
 
 
-def test_faults_against_a_firmware_in_another_process(tmp_path: Path) -> None:
+def test_faults_against_a_firmware_in_another_process(tmp_path: Path, udp_port: str) -> None:
     # Before, --fault needed both nodes in one process' wrappers; now the plant damages what
     # it sends and what it receives, so the firmware can be a child, a process or a board.
-    p = _rig("-i", "udp_multicast", "-c", "239.74.163.35", "--duration", "1", "--spin-us", "0",
+    p = _rig("-i", "udp_multicast", "-c", "239.74.163.35", "--bus-kwargs", f"port={udp_port}",
+             "--duration", "1", "--spin-us", "0",
              "--no-latch", "--fault", "corrupt=0.05,seed=3", "--quiet", "--metrics", "m.json",
              cwd=tmp_path)  # fmt: skip
     rc, err = _finish(p)

@@ -12,16 +12,20 @@ __all__ = [
     "Parser",
     "RunFailed",
     "add_param_args",
+    "add_scenario_arg",
     "check_output",
     "int_at_least",
     "positive_float",
     "run_main",
     "run_seconds",
+    "scenario_config",
+    "scenario_targets",
     "smc_params_from_args",
     "write_json",
 ]
 
 import argparse
+import dataclasses
 import math
 import sys
 from collections.abc import Callable
@@ -35,7 +39,7 @@ from rig.plant.physics import DT
 
 # The exit codes of every command (rig.run, rig.simulate, tools/*): one table, here.
 EXIT_OK = 0  # the run completed (and every expectation held)
-EXIT_FAILED_EXPECTATION = 1  # reserved: the run completed, an expectation did not hold
+EXIT_FAILED_EXPECTATION = 1  # the run completed, an expectation did not hold
 EXIT_USAGE = 2  # bad input or a refused set-up; nothing was written
 EXIT_RUN_FAILED = 3  # the run could not complete: no peer, a peer died, a write or bus error
 EXIT_SIGINT = 128 + 2  # interrupted by SIGINT (Ctrl-C); outputs hold what ran
@@ -43,7 +47,7 @@ EXIT_SIGTERM = 128 + 15  # interrupted by SIGTERM
 EXIT_CODES_HELP = f"""\
 exit codes:
   {EXIT_OK}    the run completed (and every expectation held)
-  {EXIT_FAILED_EXPECTATION}    reserved: an expectation did not hold
+  {EXIT_FAILED_EXPECTATION}    an expectation did not hold (the summary names each failure)
   {EXIT_USAGE}    bad input or a refused set-up (nothing written)
   {EXIT_RUN_FAILED}    the run could not complete (no peer, a peer or child died,
        a write error, a bus error during the run)
@@ -111,25 +115,64 @@ def run_seconds(text: str) -> float:
 
 
 def add_param_args(p: argparse.ArgumentParser) -> None:
-    """Controller parameter overrides (defaults: the paper's)."""
-    d = SmcParams()
-    g = p.add_argument_group("controller parameters (defaults: the paper's)")
-    g.add_argument("--zeta", type=float, default=d.zeta, help="surface slope, 1/s (0.1)")
-    g.add_argument("--k-sw", type=float, default=d.k_sw, help="switching gain K, N m (0.01)")
-    g.add_argument("--u-max", type=float, default=d.u_max, help="actuator limit, N m (0.5)")
-    g.add_argument(
-        "--phi", type=float, default=None, help="boundary-layer width, rad/s (off: sgn(S))"
-    )
+    """Controller parameter overrides (defaults: the scenario's, else the paper's; None
+    when not given, so a scenario's value stands)."""
+    g = p.add_argument_group("controller parameters (defaults: the scenario's, or the paper's)")
+    g.add_argument("--zeta", type=float, help="surface slope, 1/s (0.1)")
+    g.add_argument("--k-sw", type=float, help="switching gain K, N m (0.01)")
+    g.add_argument("--u-max", type=float, help="actuator limit, N m (0.5)")
+    g.add_argument("--phi", type=float, help="boundary-layer width, rad/s (off: sgn(S))")
 
 
-def smc_params_from_args(args: argparse.Namespace) -> SmcParams:
-    """Build and validate SmcParams; a bad set is a CliError naming the fix."""
-    p = SmcParams(zeta=args.zeta, k_sw=args.k_sw, u_max=args.u_max, phi=args.phi)
+def smc_params_from_args(args: argparse.Namespace, base: SmcParams | None = None) -> SmcParams:
+    """Build and validate SmcParams: the options given over ``base`` (a scenario's, or
+    the paper's); a bad set is a CliError naming the fix."""
+    given = {k: getattr(args, k) for k in ("zeta", "k_sw", "u_max", "phi")}
+    given = {k: v for k, v in given.items() if v is not None}
+    p = dataclasses.replace(base or SmcParams(), **given)
     try:
         smc_init_q15(p)
     except SmcParamError as e:
         raise CliError(f"controller parameters: {e}") from None
     return p
+
+
+def add_scenario_arg(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--scenario NAME|FILE``: a shipped scenario or a TOML file (options override it)."""
+    p.add_argument(
+        "--scenario",
+        metavar="NAME|FILE",
+        help="a shipped scenario (python -m rig.run --list-scenarios) or a TOML file; "
+        "options on the command line override it",
+    )
+
+
+def scenario_targets(name_or_file: str | None) -> dict[str, Any]:
+    """The scenario's `RunConfig` targets ({} without one); a bad one is a CliError."""
+    from rig.hil.scenario import ScenarioError, load_scenario, resolve_scenario
+
+    if name_or_file is None:
+        return {}
+    try:
+        return load_scenario(resolve_scenario(name_or_file))
+    except ScenarioError as e:
+        raise CliError(str(e)) from None
+
+
+def scenario_config(args: argparse.Namespace) -> Any:
+    """The `rig.hil.config.RunConfig` of ``--scenario`` with the controller options laid
+    over it (the offline tools: no bus, so python-can's configuration is not asked)."""
+    from rig.hil.config import ConfigError, RunConfig
+
+    targets = scenario_targets(args.scenario)
+    try:
+        return RunConfig.from_args(args, targets, source=args.scenario or "")
+    except (ConfigError, ValueError) as e:
+        raise CliError(f"{e}{_in_scenario(args.scenario)}") from None
+
+
+def _in_scenario(name: str | None) -> str:
+    return f" (scenario {name} and the command line)" if name else ""
 
 
 def check_output(path: Path | None, force: bool, what: str) -> None:

@@ -16,10 +16,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rig import cli
+from rig import cli, scenarios
+from rig.analysis.verdict import RUN_METRICS, ExpectationError, failures, junit_xml
+from rig.hil import toml_writer
 from rig.hil.child import tie_to_parent
-from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig
-from rig.hil.metrics import print_summary
+from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig, python_can_bus
+from rig.hil.metrics import print_summary, print_verdict
 from rig.hil.outputs import OutputError, OutputPathError, check_paths
 from rig.hil.roles import (
     PlantResult,
@@ -29,20 +31,24 @@ from rig.hil.roles import (
     run_firmware_role,
     run_plant_role,
 )
+from rig.hil.scenario import scenario_document
 from rig.wire.busload import bus_load
 from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
 
 PROG = "python -m rig.run"
-_OUTPUTS = ("log", "trace", "metrics", "plot")
+_OUTPUTS = ("log", "trace", "metrics", "plot", "junit")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])  # epilog: the exit codes
     bus = p.add_argument_group("bus")
     bus.add_argument("--iface", metavar="CHANNEL", help="SocketCAN device (vcan0, can0)")
-    bus.add_argument("-i", "--interface", help="python-can interface (default: virtual)")
+    bus.add_argument(
+        "-i", "--interface", help="python-can interface (default: the scenario's, python-can's "
+        "configuration, else virtual)",
+    )  # fmt: skip
     bus.add_argument("-c", "--channel", help="interface channel (virtual: tlfm)")
-    bus.add_argument("-b", "--bitrate", type=int, default=1_000_000, help="bit/s (1000000)")
+    bus.add_argument("-b", "--bitrate", type=int, help="bit/s (1000000)")
     bus.add_argument(
         "--bus-kwargs",
         nargs="+",
@@ -50,16 +56,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="more can.Bus arguments for the driver, e.g. port=43114 fd=True "
         "(numbers and True/False are converted, as python-can's tools do)",
     )
-    bus.add_argument("--dbc", type=Path, default=DBC_PATH, help="check this DBC at start-up")
+    bus.add_argument("--dbc", type=Path, help=f"check this DBC at start-up ({DBC_PATH.name})")
     run = p.add_argument_group("run")
-    run.add_argument("--duration", type=cli.run_seconds, default=15.0, help="seconds (15)")
-    run.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
-    run.add_argument("--role", choices=("both", "plant", "firmware"), default="both")
-    run.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks (3)")
+    cli.add_scenario_arg(run)
+    run.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the effective scenario as TOML and exit (nothing runs)",
+    )
+    run.add_argument(
+        "--list-scenarios", action="store_true", help="print the shipped scenarios, one a line"
+    )
+    run.add_argument("--duration", type=cli.run_seconds, help="seconds (15)")
+    run.add_argument("--mode", choices=("realtime", "lockstep"), help="(realtime)")
+    run.add_argument("--role", choices=("both", "plant", "firmware"), help="(both)")
+    run.add_argument("--watchdog", type=int, metavar="N", help="ticks (3)")
+    run.add_argument(
+        "--seed", type=int, help="seed of the fault injection when --fault gives none (0)"
+    )
     run.add_argument(
         "--spin-us",
         type=int,
-        default=SPIN_US_DEFAULT,
         metavar="US",
         help=f"real time only: poll the clock for the last US before each deadline "
         f"({SPIN_US_DEFAULT}: the whole period; 0: sleep)",
@@ -67,7 +84,6 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--start-timeout",
         type=cli.positive_float,
-        default=30.0,
         metavar="SECONDS",
         help="plant: repeat START until a firmware answers, this long at most (30)",
     )
@@ -77,15 +93,30 @@ def build_parser() -> argparse.ArgumentParser:
         help="inject bus faults, e.g. drop=0.05,corrupt=0.01,delay=2ms,outage=5.0s+0.2s,seed=7",
     )
     run.add_argument(
-        "--no-latch", action="store_true", help="a fault clears after good frames (default: latch)"
+        "--latch",
+        action=argparse.BooleanOptionalAction,
+        help="FAULT holds until reset; --no-latch: it clears after good frames (latch)",
     )
+    verdict = p.add_argument_group("verdict")
+    verdict.add_argument(
+        "--expect",
+        action="append",
+        metavar="'NAME OP NUMBER'",
+        help="an expectation on a metric, e.g. 'theta1_final < 0.02' (OP: < <= > >= == !=; "
+        "repeatable; adds to the scenario's); a failed one exits 1",
+    )
+    verdict.add_argument("--junit", type=Path, help="JUnit XML of the verdict, a case a check")
     out = p.add_argument_group("output")
     out.add_argument("--log", type=Path, help="CAN log, by extension: .asc .blf .log .csv")
     out.add_argument("--trace", type=Path, help="per-tick CSV, the columns of rig.simulate")
     out.add_argument("--metrics", type=Path, help="metrics JSON")
     out.add_argument("--plot", type=Path, help="PNG like the paper's figures 1 and 2")
-    out.add_argument("--force", action="store_true", help="overwrite existing output files")
-    out.add_argument("--quiet", action="store_true", help="no status line and no summary")
+    out.add_argument(
+        "--force", action="store_true", default=None, help="overwrite existing output files"
+    )
+    out.add_argument(
+        "--quiet", action="store_true", default=None, help="no status line and no summary"
+    )
     # A firmware child: its whole configuration (RunConfig JSON), and the pipe to report on.
     p.add_argument("--child-config", help=argparse.SUPPRESS)
     p.add_argument("--ready-fd", type=int, help=argparse.SUPPRESS)
@@ -119,17 +150,38 @@ def _check_log_writer(log: Path | None) -> None:
         ) from None
 
 
+def _user_config(args: argparse.Namespace) -> RunConfig:
+    """Command line over scenario over python-can's configuration over the defaults."""
+    targets = cli.scenario_targets(args.scenario)
+    try:
+        named = args.interface or args.iface or targets.get("interface")
+        pycan = {} if named else python_can_bus()
+        expect = (*targets.get("expect", ()), *(args.expect or ()))  # --expect adds
+        if expect:
+            targets = {**targets, "expect": expect}
+            args = argparse.Namespace(**{**vars(args), "expect": None})
+        return RunConfig.from_args(args, targets, pycan, source=args.scenario or "")
+    except (ConfigError, ValueError) as e:
+        where = f" (scenario {args.scenario} and the command line)" if args.scenario else ""
+        raise cli.CliError(f"{e}{where}") from None
+
+
 def configure(args: argparse.Namespace) -> RunConfig:
     """The run's configuration: a child's is given whole, a user's is built and checked."""
     _check_ready_fd(args.ready_fd)
+    if args.child_config is None:
+        cfg = _user_config(args)
+    else:
+        try:
+            cfg = RunConfig.from_json(args.child_config)
+        except (ValueError, KeyError, TypeError) as e:  # a --child-config that is not one
+            raise cli.CliError(f"--child-config: not a run configuration ({e!r})") from None
+    if args.print_config:
+        return cfg  # prints, runs nothing: its outputs are not checked
     try:
-        if args.child_config is not None:
-            return RunConfig.from_json(args.child_config)
-        cfg = RunConfig.from_args(args)
-    except ConfigError as e:
+        cfg.expectations(RUN_METRICS)
+    except ExpectationError as e:
         raise cli.CliError(str(e)) from None
-    except (ValueError, KeyError, TypeError) as e:  # a --child-config that is not one
-        raise cli.CliError(f"--child-config: not a run configuration ({e!r})") from None
     _check_log_writer(cfg.log)
     try:
         check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS], cfg.force)
@@ -161,6 +213,25 @@ def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
             raise OutputError("--plot", cfg.plot, e) from None
     if not cfg.quiet:
         print_summary(r.metrics)
+        print_verdict(r.metrics["verdict"])
+    if cfg.junit is not None:
+        text = junit_xml(r.metrics["verdict"], _suite(cfg), r.metrics.get("wall_s", 0.0))
+        try:
+            cfg.junit.write_text(text, encoding="utf-8")
+        except OSError as e:
+            raise OutputError("--junit", cfg.junit, e) from None
+
+
+def _suite(cfg: RunConfig) -> str:
+    return f"rig.run.{Path(cfg.source).stem or 'run'}"
+
+
+def _expectation_exit(m: dict[str, Any]) -> int:
+    """Exit 1 when a check failed: each failure on stderr, measured and wanted."""
+    failed = failures(m["verdict"])
+    for line in failed:
+        print(f"{PROG}: expectation failed: {line}", file=sys.stderr)
+    return cli.EXIT_FAILED_EXPECTATION if failed else cli.EXIT_OK
 
 
 def _end_firmware(
@@ -180,7 +251,13 @@ def _end_firmware(
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.list_scenarios:
+        print("\n".join(scenarios.names()))
+        return cli.EXIT_OK
     cfg = configure(args)
+    if args.print_config:
+        sys.stdout.write(toml_writer.dumps(scenario_document(cfg)))
+        return cli.EXIT_OK
     if args.child_config is not None:
         tie_to_parent()  # the parent checked the DBC
     else:
@@ -203,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         raise result.write_error
     if result.error:
         raise cli.RunFailed(result.error)
-    return stopper.exit_code
+    return stopper.exit_code or _expectation_exit(result.metrics)
 
 
 if __name__ == "__main__":

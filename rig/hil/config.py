@@ -16,20 +16,34 @@ __all__ = [
     "ConfigError",
     "RunConfig",
     "parse_bus_kwargs",
+    "python_can_bus",
 ]
 
 import argparse
 import dataclasses
 import json
+import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from rig.analysis.verdict import (
+    RUN_METRICS,
+    SIMULATE_METRICS,
+    Checks,
+    Expectation,
+    ExpectationError,
+    parse_expectation,
+)
 from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
 from rig.hil.loop import PERIOD_NS
+from rig.hil.scenario import fields_of
+from rig.plant.physics import STATE_NAMES, PlantParams
+from rig.plant.simulator import PAPER_X0
 from rig.wire.busload import frame_bits
 from rig.wire.dbc import DBC_PATH
 
@@ -37,17 +51,19 @@ LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt")
 MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
-_PATHS = ("dbc", "log", "trace", "metrics", "plot")
+_PATHS = ("dbc", "log", "trace", "metrics", "plot", "junit")
+_KNOWN_METRICS = tuple(dict.fromkeys(RUN_METRICS + SIMULATE_METRICS))
 RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
 BUS_KWARG_RESERVED = ("interface", "channel", "bitrate", "bustype")  # options of their own
 _BUS_KWARG_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 BusValue = int | float | bool | str
 _BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 111 bits
-# Fields that are the rig.run option of the same name, as given.
+# Fields that are the rig.run option of the same name, as given (None: not given).
 _SAME_AS_OPTION = (
     "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
-    "log", "trace", "metrics", "plot", "force", "quiet",
+    "log", "trace", "metrics", "plot", "junit", "force", "quiet", "latch", "seed",
 )  # fmt: skip
+_SMC_OPTIONS = ("zeta", "k_sw", "u_max", "phi")
 
 
 class ConfigError(ValueError):
@@ -78,6 +94,8 @@ class RunConfig:
         Real time: poll the clock for this long before each deadline, us.
     start_timeout : float
         How long the plant repeats START until a firmware answers, s.
+    seed : int
+        Seed of the fault injection when the fault spec gives none (``seed=``).
     fault : str or None
         The ``--fault`` spec as given (parsed once by `faults`).
     fault_stream : int
@@ -90,6 +108,22 @@ class RunConfig:
         Overwrite outputs; print nothing but errors.
     smc : SmcParams
         Controller parameters.
+    plant : PlantParams
+        The plant's Table 1 parameters.
+    payload : tuple of 2 floats
+        Payload inertia at each link's tip, kg m^2, added to J_link (the controller's
+        model does not know it).
+    x0 : tuple of 8 floats
+        Initial state, order ``rig.plant.physics.STATE_NAMES``.
+    expect : tuple of str
+        Expectations ``NAME OP NUMBER`` on the metrics (``--expect``, ``[expect] checks``).
+    checks : Checks
+        The built-in checks the scenario turns on.
+    junit : Path or None
+        JUnit XML of the verdict.
+    source : str
+        The scenario it came from (a name or a file; not compared: a printed config is
+        the same configuration).
     """
 
     interface: str = "virtual"
@@ -113,9 +147,29 @@ class RunConfig:
     force: bool = False
     quiet: bool = False
     smc: SmcParams = field(default_factory=SmcParams)
+    seed: int = 0
+    plant: PlantParams = field(default_factory=PlantParams)
+    payload: tuple[float, float] = (0.0, 0.0)
+    x0: tuple[float, ...] = PAPER_X0
+    expect: tuple[str, ...] = ()
+    checks: Checks = field(default_factory=Checks)
+    junit: Path | None = None
+    source: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
         self._check()
+
+    @property
+    def plant_params(self) -> PlantParams:
+        """The plant as simulated: Table 1 with the payloads added to the link inertias."""
+        j = self.plant.j_link
+        pay = self.payload
+        return dataclasses.replace(self.plant, j_link=(j[0] + pay[0], j[1] + pay[1]))
+
+    def expectations(self, known: tuple[str, ...] = RUN_METRICS) -> list[Expectation]:
+        """The built-in checks that are on, then the expectations, parsed against the
+        metrics of the entry that judges them (ExpectationError names an unknown one)."""
+        return self.checks.expectations() + [parse_expectation(e, known) for e in self.expect]
 
     @property
     def cross_process(self) -> bool:
@@ -124,8 +178,12 @@ class RunConfig:
 
     @property
     def faults(self) -> FaultSpec | None:
-        """The parsed fault spec (validated at construction)."""
-        return None if self.fault is None else parse_fault_spec(self.fault)
+        """The parsed fault spec (validated at construction); without its own ``seed=``,
+        it draws from the run's seed."""
+        if self.fault is None:
+            return None
+        spec = parse_fault_spec(self.fault)
+        return spec if "seed=" in self.fault else dataclasses.replace(spec, seed=self.seed)
 
     def _check(self) -> None:
         if self.mode not in MODES:
@@ -153,6 +211,19 @@ class RunConfig:
             smc_init_q15(self.smc)
         except SmcParamError as e:
             raise ConfigError(f"controller parameters: {e}") from None
+        _check_plant(self.plant, self.payload, self.x0)
+        self._check_verdict()
+
+    def _check_verdict(self) -> None:
+        try:
+            self.expectations(_KNOWN_METRICS)
+        except ExpectationError as e:
+            raise ConfigError(str(e)) from None
+        if self.role == "firmware" and (self.expect or self.checks != Checks() or self.junit):
+            raise ConfigError(
+                "expectations judge the plant's run; a firmware-only run has none "
+                "(give them to the plant)"
+            )
 
     def _check_outputs(self) -> None:
         if self.log is not None and self.log.suffix.lower() not in LOG_SUFFIXES:
@@ -166,6 +237,8 @@ class RunConfig:
             raise ConfigError("--trace and --plot record the plant; a firmware-only run has none")
 
     def _check_faults(self) -> None:
+        if self.seed < 0:
+            raise ConfigError(f"--seed {self.seed}: must be an integer >= 0")
         if self.fault is None:
             return
         try:
@@ -195,16 +268,31 @@ class RunConfig:
             )
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> "RunConfig":
-        """The configuration of a parsed ``rig.run`` command line."""
-        interface, channel = _resolve_bus(args.iface, args.interface, args.channel)
-        smc = SmcParams(zeta=args.zeta, k_sw=args.k_sw, u_max=args.u_max, phi=args.phi)
-        same: dict[str, Any] = {name: getattr(args, name) for name in _SAME_AS_OPTION}
-        bus_kwargs = parse_bus_kwargs(args.bus_kwargs)
+    def from_args(
+        cls,
+        args: argparse.Namespace,
+        scenario: Mapping[str, Any] | None = None,
+        bus_defaults: Mapping[str, Any] | None = None,
+        source: str = "",
+    ) -> "RunConfig":
+        """The configuration of a parsed command line (``rig.run``'s options, None where
+        not given) over a scenario's targets (`rig.hil.scenario.load_scenario`) over
+        python-can's own configuration (``bus_defaults``: interface, channel, bitrate)."""
+        sc = dict(scenario or {})
+        cli = _cli_targets(args)
+        over = {**sc, **cli}
+        layers = [cli, sc, dict(bus_defaults or {})]
+        over.update(_pick_bus(layers))
+        smc = SmcParams(**fields_of(over, "smc"))
+        plant = PlantParams(**fields_of(over, "plant"))
+        checks = Checks(**fields_of(over, "checks"))
+        x0 = dict(zip(STATE_NAMES, PAPER_X0, strict=True)) | over.pop("x0", {})
+        fields = {k: v for k, v in over.items() if "." not in k}
+        if "bus_kwargs" in fields:
+            fields["bus_kwargs"] = tuple(sorted(fields["bus_kwargs"].items()))
         return cls(
-            interface=interface, channel=channel, bus_kwargs=bus_kwargs,
-            latch=not args.no_latch, smc=smc, **same,
-        )  # fmt: skip
+            smc=smc, plant=plant, checks=checks, x0=tuple(x0.values()), source=source, **fields
+        )
 
     def for_child(self, metrics: Path) -> "RunConfig":
         """The firmware child's configuration: this one, as the firmware role.
@@ -215,7 +303,8 @@ class RunConfig:
         """
         return dataclasses.replace(
             self, role="firmware", log=None, trace=None, plot=None, metrics=metrics,
-            force=True, quiet=True, fault=None, fault_stream=1,
+            force=True, quiet=True, fault=None, fault_stream=1, expect=(), checks=Checks(),
+            junit=None,
         )  # fmt: skip
 
     def to_json(self) -> str:
@@ -231,8 +320,14 @@ class RunConfig:
             d[k] = None if d[k] is None else Path(d[k])
         smc = d.pop("smc")
         smc["j_eq"] = tuple(smc["j_eq"])
+        plant: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("plant").items()
+        }
         d["bus_kwargs"] = tuple((k, v) for k, v in d["bus_kwargs"])
-        return cls(smc=SmcParams(**smc), **d)
+        for k in ("payload", "x0", "expect"):
+            d[k] = tuple(d[k])
+        checks = Checks(**d.pop("checks"))
+        return cls(smc=SmcParams(**smc), plant=PlantParams(**plant), checks=checks, **d)
 
 
 def _check_bus_kwargs(items: tuple[tuple[str, BusValue], ...]) -> None:
@@ -246,6 +341,33 @@ def _check_bus_kwargs(items: tuple[tuple[str, BusValue], ...]) -> None:
             raise ConfigError(f"--bus-kwargs {key}: {value!r} is not a number, bool or text")
     if keys != sorted(set(keys)):
         raise ConfigError(f"--bus-kwargs: each key once, sorted (got {', '.join(keys)})")
+
+
+def python_can_bus() -> dict[str, Any]:
+    """python-can's own configuration (``~/.canrc``, ``can.ini``, ``CAN_INTERFACE`` /
+    ``CAN_CHANNEL`` / ``CAN_BITRATE``, through ``can.util.load_config``): its interface,
+    channel and bitrate; {} when it names no interface."""
+    import can
+
+    try:
+        c = can.util.load_config()
+    except can.CanInterfaceNotImplementedError as e:
+        if '"None"' in str(e):  # no source names an interface: nothing configured
+            return {}
+        raise ConfigError(
+            f"python-can's configuration (~/.canrc, CAN_INTERFACE): {e}; fix it, or give -i"
+        ) from None
+    out: dict[str, Any] = {"interface": str(c["interface"])}
+    if c.get("channel") is not None:
+        out["channel"] = str(c["channel"])
+    if c.get("bitrate") is not None:
+        try:
+            out["bitrate"] = int(c["bitrate"])
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"python-can's configuration: bitrate {c['bitrate']!r} is not an integer"
+            ) from None
+    return out
 
 
 def parse_bus_kwargs(words: list[str] | None) -> tuple[tuple[str, BusValue], ...]:
@@ -265,13 +387,61 @@ def parse_bus_kwargs(words: list[str] | None) -> tuple[tuple[str, BusValue], ...
     return tuple(sorted(out.items()))
 
 
-def _resolve_bus(
-    iface: str | None, interface: str | None, channel: str | None
-) -> tuple[str, str | None]:
+def _check_plant(p: PlantParams, payload: tuple[float, float], x0: tuple[float, ...]) -> None:
+    values = {
+        "b_eq": p.b_eq, "k_stiff": p.k_stiff, "j_eq[0]": p.j_eq[0], "j_eq[1]": p.j_eq[1],
+        "j_link[0]": p.j_link[0], "j_link[1]": p.j_link[1],
+        "payload[0]": payload[0], "payload[1]": payload[1],
+    }  # fmt: skip
+    for name, v in values.items():
+        positive = name.startswith("j_")
+        if not math.isfinite(v) or v < 0 or (positive and v == 0):
+            need = "> 0" if positive else ">= 0"
+            raise ConfigError(f"plant {name} = {v!r}: must be a finite number {need}")
+    if len(x0) != len(STATE_NAMES) or not all(math.isfinite(v) for v in x0):
+        raise ConfigError(f"plant x0 = {x0!r}: needs {len(STATE_NAMES)} finite numbers")
+
+
+def _cli_targets(args: argparse.Namespace) -> dict[str, Any]:
+    """The options given on the command line, as scenario targets (None: not given)."""
+    out: dict[str, Any] = {
+        name: getattr(args, name)
+        for name in _SAME_AS_OPTION
+        if getattr(args, name, None) is not None
+    }
+    for name in _SMC_OPTIONS:
+        if getattr(args, name, None) is not None:
+            out[f"smc.{name}"] = getattr(args, name)
+    if getattr(args, "bus_kwargs", None):
+        out["bus_kwargs"] = dict(parse_bus_kwargs(args.bus_kwargs))
+    if getattr(args, "expect", None):
+        out["expect"] = tuple(args.expect)
+    iface = getattr(args, "iface", None)
+    interface, channel = getattr(args, "interface", None), getattr(args, "channel", None)
     if iface:
         if interface and interface != "socketcan":
             raise ConfigError(f"--iface implies socketcan; drop -i {interface} or --iface")
         if channel and channel != iface:
             raise ConfigError("--iface is the channel; drop -c/--channel")
-        return "socketcan", iface
-    return interface or "virtual", channel
+        interface, channel = "socketcan", iface
+    out.update({k: v for k, v in (("interface", interface), ("channel", channel)) if v})
+    return out
+
+
+def _pick_bus(layers: list[dict[str, Any]]) -> dict[str, Any]:
+    """Interface, channel and bitrate from the first layer (command line, scenario,
+    python-can's configuration) that names an interface; a channel or bitrate given
+    above it still wins. No interface anywhere: the in-process virtual bus."""
+    picked: dict[str, Any] = {"interface": "virtual", "channel": None}
+    for i, layer in enumerate(layers):
+        if layer.get("interface"):
+            picked["interface"] = layer["interface"]
+            above = layers[: i + 1]
+            break
+    else:
+        above = layers[:-1]  # python-can's bitrate or channel alone picks no bus
+    for key in ("channel", "bitrate"):
+        given = [layer[key] for layer in above if layer.get(key) is not None]
+        if given:
+            picked[key] = given[0]
+    return picked

@@ -11,6 +11,7 @@ __all__ = [
     "outage_windows",
     "plant_metrics",
     "print_summary",
+    "print_verdict",
     "schedule_cost",
     "trace_of",
 ]
@@ -265,4 +266,19 @@ def print_summary(m: dict[str, Any]) -> None:
         )
         rej = ", ".join(f"{k} {v}" for k, v in fw["rejected"].items() if v) or "none"
         print(f"  {'rejected frames':<22} {rej}")
+    sys.stdout.flush()
+
+
+def print_verdict(verdict: dict[str, Any]) -> None:
+    """The verdict under the summary: each check, measured against wanted."""
+    from rig.analysis.verdict import describe
+
+    checks = verdict["checks"]
+    if not checks:
+        return
+    word = "PASS" if verdict["passed"] else "FAIL"
+    failed = sum(not c["passed"] for c in checks)
+    print(f"verdict: {word} ({len(checks) - failed} of {len(checks)} checks hold)")
+    for c in checks:
+        print(f"  {'ok  ' if c['passed'] else 'FAIL'} {describe(c)}")
     sys.stdout.flush()

@@ -36,6 +36,7 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from rig.analysis.trace import Trace
+from rig.analysis.verdict import SettleWatch, evaluate, fault_reaction_ticks
 from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
@@ -71,6 +72,7 @@ from rig.hil.metrics import (
 )
 from rig.hil.outputs import OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
+from rig.hil.scenario import scenario_document
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
@@ -512,13 +514,21 @@ def _run_failure(run: _PlantRun) -> str | None:
     return None if run.child is None else run.child.describe_end()
 
 
+def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
+    """The verdict's own measurements, the effective scenario and the verdict itself."""
+    m.update(watch.values())
+    m["fault_reaction_ticks"] = fault_reaction_ticks(m)
+    m["scenario"] = scenario_document(cfg)
+    m["verdict"] = evaluate(cfg.expectations(), m)
+
+
 def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
     ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
     loaded and checked the DBC once, at start-up).
     """
-    plant = PlantNode(PlantSim(), cfg.watchdog)
+    plant = PlantNode(PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the
@@ -528,7 +538,8 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
     pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
     n_ticks = round(cfg.duration / DT)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
-    rec = Recorder(outs, keep=cfg.plot is not None)  # --plot holds the whole trace
+    watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
+    rec = Recorder(outs, watch, keep=cfg.plot is not None)  # --plot holds the whole trace
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
@@ -557,6 +568,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
     error = error or _run_failure(run)
     if error:
         m["error"] = error
+    _judge(cfg, m, watch)
     write_error = outs.finish(m)
     trace = trace_of(rec) if rec.keep and rec.ticks else None
     return PlantResult(m, trace, error, write_error)

@@ -30,12 +30,15 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from rig.hil import outputs
 from rig.plant.physics import DT
+
+if TYPE_CHECKING:
+    from rig.hil.config import RunConfig
 
 # The exit codes of every command (rig.run, rig.simulate, tools/*): one table, here.
 EXIT_OK = 0  # the run completed (and every expectation held)
@@ -159,7 +162,7 @@ def scenario_targets(name_or_file: str | None) -> dict[str, Any]:
         raise CliError(str(e)) from None
 
 
-def scenario_config(args: argparse.Namespace) -> Any:
+def scenario_config(args: argparse.Namespace) -> "RunConfig":
     """The `rig.hil.config.RunConfig` of ``--scenario`` with the controller options laid
     over it (the offline tools: no bus, so python-can's configuration is not asked)."""
     from rig.hil.config import ConfigError, RunConfig

@@ -16,21 +16,38 @@ import numpy as np
 
 from rig.analysis.ranges import format_ranges, law_ranges
 from rig.analysis.trace import Trace, metrics
+from rig.analysis.verdict import (
+    SIMULATE_METRICS,
+    ExpectationError,
+    SettleWatch,
+    evaluate,
+    failures,
+    junit_xml,
+    parse_expectation,
+)
 from rig.cli import (
+    EXIT_FAILED_EXPECTATION,
     CliError,
     Parser,
     add_param_args,
+    add_scenario_arg,
     int_at_least,
     run_main,
     run_seconds,
+    scenario_config,
     smc_params_from_args,
     write_json,
 )
+from rig.hil import toml_writer
+from rig.hil.config import RunConfig
+from rig.hil.metrics import print_verdict
 from rig.hil.outputs import (
+    OutputError,
     OutputPathError,
     check_paths,
     write_trace,
 )
+from rig.hil.scenario import scenario_document
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
 
@@ -44,8 +61,12 @@ BATCH_KEYS = (
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
+    add_scenario_arg(p)
+    p.add_argument(
+        "--print-config", action="store_true", help="print the effective scenario and exit"
+    )
     p.add_argument("--controller", choices=("q15", "f64"), default="q15")
-    p.add_argument("--duration", type=run_seconds, default=15.0, help="seconds (15)")
+    p.add_argument("--duration", type=run_seconds, help="seconds (15)")
     p.add_argument("--trace", type=Path, help="write a per-tick CSV trace")
     p.add_argument("--metrics", type=Path, help="write metrics JSON")
     p.add_argument(
@@ -54,16 +75,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
     )
-    p.add_argument("--seed", type=int_at_least(0), default=1, help="batch random seed >= 0 (1)")
+    p.add_argument("--seed", type=int_at_least(0), help="batch random seed >= 0 (1)")
     p.add_argument("--workers", type=int_at_least(1), default=1, help="batch processes (1)")
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument(
+        "--expect",
+        action="append",
+        metavar="'NAME OP NUMBER'",
+        help="an expectation on a metric, e.g. 'theta1_final < 0.02' (repeatable); "
+        "a failed one exits 1",
+    )
+    p.add_argument("--junit", type=Path, help="JUnit XML of the verdict")
+    p.add_argument(
+        "--force", action="store_true", default=None, help="overwrite existing output files"
+    )
+    p.add_argument("--quiet", action="store_true", default=None, help="print nothing but errors")
     add_param_args(p)
     return p
 
 
+def _batch_args(args: argparse.Namespace) -> None:
+    if args.scenario or args.expect or args.junit:
+        raise CliError(
+            "--batch samples the paper's plant and reports distributions; drop --scenario, "
+            "--expect and --junit"
+        )
+    args.duration = 15.0 if args.duration is None else args.duration
+    args.seed = 1 if args.seed is None else args.seed
+    try:
+        check_paths([("--metrics", args.metrics)], bool(args.force))
+    except OutputPathError as e:
+        raise CliError(str(e)) from None
+
+
 def _batch(args: argparse.Namespace) -> int:
+    _batch_args(args)
     if args.controller != "q15":
         raise CliError("--batch runs the q15 controller; drop --controller f64")
     if args.trace is not None:
@@ -108,41 +154,85 @@ def _batch(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_outputs(args: argparse.Namespace) -> None:
+def _check_outputs(cfg: RunConfig) -> None:
+    outs = [("--trace", cfg.trace), ("--metrics", cfg.metrics), ("--junit", cfg.junit)]
     try:
-        check_paths([("--trace", args.trace), ("--metrics", args.metrics)], args.force)
+        check_paths(outs, cfg.force)
     except OutputPathError as e:
         raise CliError(str(e)) from None
 
 
-def _write(args: argparse.Namespace, trace: Trace, m: dict[str, Any]) -> None:
-    if args.trace:
+def _write(cfg: RunConfig, trace: Trace, m: dict[str, Any]) -> None:
+    if cfg.trace:
         try:
-            write_trace(trace, args.trace)  # the rig's trace writer: the same bytes
+            write_trace(trace, cfg.trace)  # the rig's trace writer: the same bytes
         except OutputPathError as e:
             raise CliError(str(e)) from None
-    if args.metrics:
-        write_json(args.metrics, m)
+    if cfg.metrics:
+        write_json(cfg.metrics, m)
+    if cfg.junit:
+        text = junit_xml(m["verdict"], f"rig.simulate.{Path(cfg.source).stem or 'run'}")
+        try:
+            cfg.junit.write_text(text, encoding="utf-8")
+        except OSError as e:
+            raise OutputError("--junit", cfg.junit, e) from None
+
+
+def _config(args: argparse.Namespace) -> RunConfig:
+    """The scenario under the options; an --expect must name a metric of rig.simulate."""
+    for text in args.expect or ():
+        try:
+            parse_expectation(text, SIMULATE_METRICS)
+        except ExpectationError as e:
+            raise CliError(f"--expect: {e}") from None
+    return scenario_config(args)
+
+
+def _judge(cfg: RunConfig, trace: Trace, m: dict[str, Any]) -> None:
+    """With a scenario or expectations: the verdict's measurements, the scenario and the
+    verdict (checks on what only the rig measures are skipped offline)."""
+    watch = SettleWatch(cfg.checks.band_rad, trace.dt)
+    for x, u in zip(trace.x.tolist(), trace.u.tolist(), strict=True):
+        watch.add(x, u)
+    m.update(watch.values())
+    m["scenario"] = scenario_document(cfg)
+    m["verdict"] = evaluate(cfg.expectations(), m, SIMULATE_METRICS)
+
+
+def _print(m: dict[str, Any]) -> None:
+    for k, v in m.items():
+        if k not in ("scenario", "verdict"):
+            print(f"{k:<22} {v:.6e}" if isinstance(v, float) else f"{k:<22} {v}")
+    if "verdict" in m:
+        print_verdict(m["verdict"])
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    _check_outputs(args)
-    if args.ranges and args.controller != "q15":
-        raise CliError("--ranges instruments the q15 step; drop --controller f64")
     if args.batch is not None:
         return _batch(args)
-    smc = smc_params_from_args(args)
+    cfg = _config(args)
+    if args.print_config:
+        sys.stdout.write(toml_writer.dumps(scenario_document(cfg)))
+        return 0
+    _check_outputs(cfg)
+    if args.ranges and args.controller != "q15":
+        raise CliError("--ranges instruments the q15 step; drop --controller f64")
     run = run_q15 if args.controller == "q15" else run_f64
-    trace = run(args.duration, smc)
-    m = metrics(trace)
-    _write(args, trace, m)
+    trace = run(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
+    m: dict[str, Any] = dict(metrics(trace))
+    judged = bool(args.scenario or cfg.expect or cfg.junit)
+    if judged:
+        _judge(cfg, trace, m)
+    _write(cfg, trace, m)
     if args.ranges and trace.raw is not None:
-        print(format_ranges(law_ranges(trace, smc)))
-    if not args.quiet:
-        for k, v in m.items():
-            print(f"{k:<22} {v:.6e}" if isinstance(v, float) else f"{k:<22} {v}")
-    return 0
+        print(format_ranges(law_ranges(trace, cfg.smc)))
+    if not cfg.quiet:
+        _print(m)
+    failed = failures(m["verdict"]) if judged else []
+    for line in failed:
+        print(f"{PROG}: expectation failed: {line}", file=sys.stderr)
+    return EXIT_FAILED_EXPECTATION if failed else 0
 
 
 if __name__ == "__main__":

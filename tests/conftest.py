@@ -11,7 +11,7 @@ import shutil
 import socket
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -46,6 +46,30 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 REPO = Path(__file__).resolve().parents[1]
+# python-can's own configuration: what can.util.load_config reads besides ~/.canrc,
+# ~/.can and ~/can.conf (under HOME).
+CAN_ENV = ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG")
+
+
+@pytest.fixture(autouse=True, scope="session")
+def no_python_can_config(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """A developer's python-can configuration (~/.canrc, CAN_INTERFACE, ...) must not
+    change a test's bus: rig.run takes its interface from there when nothing else names
+    one. HOME is an empty folder and the CAN_* variables are unset, for this process and
+    the entry points it starts; the caches stay where they were (XDG_CACHE_HOME).
+    /etc/can.conf cannot be moved aside; there is none on the project's machines."""
+    saved = {k: os.environ.get(k) for k in ("HOME", "XDG_CACHE_HOME", *CAN_ENV)}
+    os.environ.setdefault("XDG_CACHE_HOME", str(Path.home() / ".cache"))
+    home = tmp_path_factory.mktemp("home")
+    os.environ["HOME"] = str(home)
+    for k in CAN_ENV:
+        os.environ.pop(k, None)
+    yield home
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 RunModule = Callable[..., subprocess.CompletedProcess[str]]
 

@@ -32,8 +32,10 @@ from rig.cli import (
     CliError,
     Parser,
     add_param_args,
+    add_scenario_arg,
     check_output,
     run_main,
+    scenario_config,
     smc_params_from_args,
 )
 
@@ -67,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--name",
         help="file stem for the include guard and macro (default: --out's stem, or smc_gains)",
     )
+    add_scenario_arg(p)  # its [controller]; the options below override it
     add_param_args(p)
     return p
 
@@ -197,7 +200,8 @@ def render_header(p: SmcParams, stem: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    p = smc_params_from_args(args)
+    base = scenario_config(args).smc if args.scenario else None  # options override it
+    p = smc_params_from_args(args, base)
     stem = args.name or (args.out.stem if args.out is not None else DEFAULT_NAME)
     if not re.fullmatch(r"[A-Za-z_][0-9A-Za-z_]*", stem):
         raise CliError(f"file stem {stem!r} is not a C identifier; pass --name")

@@ -32,7 +32,7 @@ from firmware_model.params import SmcParams
 from rig.analysis.bounds import trajectory_bound
 from rig.analysis.plot import plot_figures
 from rig.analysis.trace import metrics
-from rig.cli import CliError, Parser, run_main, write_json
+from rig.cli import CliError, Parser, add_scenario_arg, run_main, scenario_config, write_json
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0
@@ -65,7 +65,8 @@ LINKS = (("link1", 0), ("link2", 4))  # name, th column of the state
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--force", action="store_true", default=None, help="overwrite existing files")
+    add_scenario_arg(p)  # its plant, x0, controller and duration instead of the paper's
     return p
 
 
@@ -74,10 +75,10 @@ def deviation_pct(run: dict, paper: dict) -> dict[str, float]:
     return {k: 100.0 * (float(run[k]) - v) / v for k, v in paper.items()}
 
 
-def format_table(result: dict) -> str:
+def format_table(result: dict, name: str = "Paper set-up") -> str:
     f_dev, q_dev = result["deviation_pct"]["f64"], result["deviation_pct"]["q15"]
     lines = [
-        f"Paper set-up: {DURATION_S:g} s, dt = {result['setup']['dt_s'] * 1e3:g} ms, "
+        f"{name}: {result['setup']['duration_s']:g} s, dt = {result['setup']['dt_s'] * 1e3:g} ms, "
         f"x0 = {tuple(result['setup']['x0'])}, zeta = {result['setup']['zeta']:g} 1/s, "
         f"K = {result['setup']['k_sw']:g} N m",
         "",
@@ -95,17 +96,23 @@ def format_table(result: dict) -> str:
         holds = "holds at every tick" if c["within_bound"] else "VIOLATED"
         lines.append(
             f"{name}: max |th_q15 - th_f64| = {c['dth_abs_max_rad']:.3e} rad; derived bound "
-            f"at {DURATION_S:g} s = {c['bound_th_final_rad']:.3e} rad ({holds})"
+            f"at {result['setup']['duration_s']:g} s = {c['bound_th_final_rad']:.3e} rad ({holds})"
         )
     return "\n".join(lines)
 
 
-def reproduce() -> tuple[dict, object, object, tuple]:
-    """Run both controllers on the paper's set-up; the metrics.json object and the runs."""
-    smc, plant = SmcParams(), PlantParams()
-    f = run_f64(DURATION_S, smc, plant, PAPER_X0)
-    q = run_q15(DURATION_S, smc, plant, PAPER_X0)
-    bounds = trajectory_bound(smc, plant, PAPER_X0, q, f)
+def reproduce(
+    smc: SmcParams | None = None,
+    plant: PlantParams | None = None,
+    x0: tuple[float, ...] = PAPER_X0,
+    duration: float = DURATION_S,
+) -> tuple[dict, object, object, tuple]:
+    """Run both controllers on the paper's set-up (or a scenario's); the metrics.json
+    object and the runs."""
+    smc, plant = smc or SmcParams(), plant or PlantParams()
+    f = run_f64(duration, smc, plant, x0)
+    q = run_q15(duration, smc, plant, x0)
+    bounds = trajectory_bound(smc, plant, x0, q, f)
     mf, mq = metrics(f), metrics(q)
     vs: dict[str, dict] = {}
     for (name, col), b in zip(LINKS, bounds, strict=True):
@@ -128,9 +135,9 @@ def reproduce() -> tuple[dict, object, object, tuple]:
         },
         "q15_vs_f64": vs,
         "setup": {
-            "duration_s": DURATION_S,
+            "duration_s": duration,
             "dt_s": f.dt,
-            "x0": list(PAPER_X0),
+            "x0": list(x0),
             "zeta": smc.zeta,
             "k_sw": smc.k_sw,
             "u_max": smc.u_max,
@@ -147,13 +154,17 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CliError(f"--out {out}: cannot create the folder: {e.strerror}") from None
-    result, f, q, bounds = reproduce()
+    if args.scenario:
+        cfg = scenario_config(args)
+        result, f, q, bounds = reproduce(cfg.smc, cfg.plant_params, cfg.x0, cfg.duration)
+    else:
+        result, f, q, bounds = reproduce()
     try:
         write_json(out / "metrics.json", result)
         plot_figures(f, q, out, bounds=bounds, paper=PAPER_MEANS)
     except OSError as e:
         raise CliError(f"--out {out}: cannot write: {e.strerror}") from None
-    print(format_table(result))
+    print(format_table(result, f"Scenario {args.scenario}" if args.scenario else "Paper set-up"))
     print("")
     print(f"wrote {', '.join(str(out / name) for name in OUTPUTS)}")
     return 0

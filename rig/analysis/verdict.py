@@ -36,7 +36,7 @@ import operator
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from firmware_model.formats import U_LSB_NM
@@ -63,8 +63,12 @@ _PLANT_RX = (
     "bad_crc", "error_frame", "not_for_plant", "ok", "remote_frame", "stale", "wrong_length",
     "wrong_tick",
 )  # fmt: skip
-_SCHEDULE = ("deadline_misses", "overruns", "lateness_us_max", "lateness_us_p50")
+_SCHEDULE = (
+    "deadline_misses", "overruns", "lateness_us_max", "lateness_us_p50", "lateness_us_p99",
+    "skipped_ticks",
+)  # fmt: skip
 _FAULT_KINDS = ("drop", "duplicate", "corrupt", "delay", "reorder", "outage", "babble")
+_DETECTED = ("drop", "duplicate", "corrupt", "outage", "babble")  # delay, reorder: no counter
 # The numeric metrics of a rig.run (plant side) metrics JSON; tests/rig/analysis/
 # test_verdict.py checks this list against the metrics of real runs.
 RUN_METRICS = (
@@ -81,7 +85,7 @@ RUN_METRICS = (
     *(f"plant_schedule.{k}" for k in _SCHEDULE), *(f"firmware_schedule.{k}" for k in _SCHEDULE),
     *(f"firmware.{k}" for k in _FIRMWARE), *(f"plant_rx.{k}" for k in _PLANT_RX),
     *(f"faults.{k}.injected" for k in _FAULT_KINDS),
-    *(f"faults.{k}.detected" for k in _FAULT_KINDS),
+    *(f"faults.{k}.detected" for k in _DETECTED),
     *VERDICT_METRICS,
 )  # fmt: skip
 # rig.simulate's (rig.analysis.trace.metrics, one run).
@@ -99,14 +103,17 @@ class ExpectationError(ValueError):
 
 @dataclass(frozen=True)
 class Expectation:
-    """``metric op wanted``, as parsed from its text."""
+    """``metric op wanted``, as parsed from its text (``written``, kept for the reports)."""
 
     metric: str
     op: str
     wanted: float
+    written: str = field(default="", compare=False)
 
     @property
     def text(self) -> str:
+        if self.written:
+            return self.written
         w = self.wanted
         number = str(int(w)) if w.is_integer() and abs(w) < 1e15 else repr(w)
         return f"{self.metric} {self.op} {number}"
@@ -135,7 +142,7 @@ def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
         close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
         hint = f"close names: {', '.join(close)}" if close else "see README, Metrics"
         raise ExpectationError(f"expectation {text!r}: unknown metric {name!r}; {hint}")
-    return Expectation(name, op, wanted)
+    return Expectation(name, op, wanted, " ".join(text.split()))
 
 
 @dataclass(frozen=True)
@@ -272,6 +279,13 @@ def _lookup(m: Mapping[str, Any], path: str) -> tuple[bool, Any]:
     return True, node
 
 
+def _skipped(e: Expectation) -> dict[str, Any]:
+    return {
+        "check": e.text, "metric": e.metric, "op": e.op, "wanted": e.wanted, "measured": None,
+        "measured_in_run": False, "passed": True, "skipped": "this entry does not measure it",
+    }  # fmt: skip
+
+
 def _check(e: Expectation, m: Mapping[str, Any]) -> dict[str, Any]:
     found, measured = _lookup(m, e.metric)
     ok = (
@@ -291,18 +305,26 @@ def _check(e: Expectation, m: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def evaluate(expectations: Iterable[Expectation], m: Mapping[str, Any]) -> dict[str, Any]:
+def evaluate(
+    expectations: Iterable[Expectation],
+    m: Mapping[str, Any],
+    measures: Sequence[str] = RUN_METRICS,
+) -> dict[str, Any]:
     """The verdict: every check with its measured and wanted values, and whether all held.
 
     A metric this run did not measure (a real-time figure in lock-step, a settling time
-    never reached) fails its check: the verdict says so rather than pass it unseen.
+    never reached) fails its check: the verdict says so rather than pass it unseen. A
+    metric the entry never measures (``measures``: rig.simulate has no bus, no
+    supervisor) is a skipped check, listed as such.
     """
-    checks = [_check(e, m) for e in expectations]
+    checks = [_check(e, m) if e.metric in measures else _skipped(e) for e in expectations]
     return {"passed": all(c["passed"] for c in checks), "checks": checks}
 
 
 def describe(c: Mapping[str, Any]) -> str:
     """One check as one line: ``theta1_final < 0.001: measured 0.0116, wanted < 0.001``."""
+    if c.get("skipped"):
+        return f"{c['check']}: skipped ({c['skipped']})"
     if not c["measured_in_run"]:
         measured = "not measured in this run"
     elif c["measured"] is None:
@@ -323,14 +345,17 @@ def junit_xml(verdict: Mapping[str, Any], suite: str, time_s: float = 0.0) -> st
     is a ``<failure>`` whose message gives the measured and wanted values."""
     checks = verdict["checks"]
     failed = [c for c in checks if not c["passed"]]
+    skipped = sum(bool(c.get("skipped")) for c in checks)
     root = ET.Element("testsuites", tests=str(len(checks)), failures=str(len(failed)))
     ts = ET.SubElement(
         root, "testsuite", name=suite, tests=str(len(checks)), failures=str(len(failed)),
-        errors="0", time=f"{time_s:.3f}",
+        errors="0", skipped=str(skipped), time=f"{time_s:.3f}",
     )  # fmt: skip
     for c in checks:
         tc = ET.SubElement(ts, "testcase", classname=suite, name=c["check"], time="0")
-        if not c["passed"]:
+        if c.get("skipped"):
+            ET.SubElement(tc, "skipped", message=c["skipped"])
+        elif not c["passed"]:
             ET.SubElement(tc, "failure", message=describe(c), type="expectation").text = describe(c)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n"

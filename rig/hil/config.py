@@ -429,19 +429,22 @@ def _cli_targets(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _pick_bus(layers: list[dict[str, Any]]) -> dict[str, Any]:
-    """Interface, channel and bitrate from the first layer (command line, scenario,
-    python-can's configuration) that names an interface; a channel or bitrate given
-    above it still wins. No interface anywhere: the in-process virtual bus."""
+    """Interface, channel and bitrate from the layers: the command line, the scenario,
+    python-can's configuration. The first layer that names an interface picks it (none:
+    the in-process virtual bus); the channel comes from that layer or one above it (a
+    channel belongs to its interface); the bitrate from the command line, else the
+    scenario (the bus it describes, whichever adapter runs it), else python-can's
+    configuration when its interface was picked."""
     picked: dict[str, Any] = {"interface": "virtual", "channel": None}
-    for i, layer in enumerate(layers):
-        if layer.get("interface"):
-            picked["interface"] = layer["interface"]
-            above = layers[: i + 1]
-            break
-    else:
-        above = layers[:-1]  # python-can's bitrate or channel alone picks no bus
-    for key in ("channel", "bitrate"):
-        given = [layer[key] for layer in above if layer.get(key) is not None]
-        if given:
-            picked[key] = given[0]
+    chosen = next((i for i, layer in enumerate(layers) if layer.get("interface")), None)
+    if chosen is not None:
+        picked["interface"] = layers[chosen]["interface"]
+    upto = layers[: chosen + 1] if chosen is not None else layers[:-1]
+    channels = [layer["channel"] for layer in upto if layer.get("channel") is not None]
+    if channels:
+        picked["channel"] = channels[0]
+    bitrate_from = layers[:-1] + ([layers[-1]] if chosen == len(layers) - 1 else [])
+    bitrates = [layer["bitrate"] for layer in bitrate_from if layer.get("bitrate") is not None]
+    if bitrates:
+        picked["bitrate"] = bitrates[0]
     return picked

@@ -278,7 +278,10 @@ def print_verdict(verdict: dict[str, Any]) -> None:
         return
     word = "PASS" if verdict["passed"] else "FAIL"
     failed = sum(not c["passed"] for c in checks)
-    print(f"verdict: {word} ({len(checks) - failed} of {len(checks)} checks hold)")
+    skipped = sum(bool(c.get("skipped")) for c in checks)
+    skip = f", {skipped} skipped" if skipped else ""
+    print(f"verdict: {word} ({failed} of {len(checks)} checks failed{skip})")
     for c in checks:
-        print(f"  {'ok  ' if c['passed'] else 'FAIL'} {describe(c)}")
+        mark = "skip" if c.get("skipped") else "ok  " if c["passed"] else "FAIL"
+        print(f"  {mark} {describe(c)}")
     sys.stdout.flush()

@@ -7,10 +7,33 @@ of the text gives the document back (tests/rig/hil/test_scenario.py).
 
 __all__ = ["dumps"]
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+_ESCAPES = {
+    '"': '\\"',
+    "\\": "\\\\",
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def _string(v: str) -> str:
+    """A TOML basic string: quotes, backslashes and control characters escaped, the
+    rest as it is (TOML takes any other Unicode scalar value raw)."""
+    out = []
+    for ch in v:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ch < " " or ch == "\x7f":
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def _scalar(v: Any) -> str:
@@ -25,7 +48,7 @@ def _scalar(v: Any) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string: JSON's escapes are TOML's
+        return _string(v)
     if isinstance(v, Sequence):
         return "[" + ", ".join(_scalar(x) for x in v) + "]"
     raise TypeError(f"TOML writer: {type(v).__name__} {v!r} is not a scenario value")

@@ -30,7 +30,11 @@ NON_DEFAULT = {
     "spin_us": ["--spin-us", "250"],
     "start_timeout": ["--start-timeout", "4.5"],
     "fault": ["--fault", "drop=0.05,seed=3"],
-    "no_latch": ["--no-latch"],
+    "latch": ["--no-latch"],
+    "seed": ["--seed", "5"],
+    "scenario": ["--scenario", "bus_500k"],
+    "expect": ["--expect", "theta1_final < 0.02"],
+    "junit": ["--junit", "run.xml"],
     "log": ["--log", "run.asc"],
     "trace": ["--trace", "run.csv"],
     "metrics": ["--metrics", "run.json"],
@@ -42,7 +46,8 @@ NON_DEFAULT = {
     "u_max": ["--u-max", "0.4"],
     "phi": ["--phi", "0.05"],
 }
-INTERNAL = {"help", "child_config", "ready_fd"}  # not a user's option
+# Not a user's option, or an action that runs nothing.
+INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"}
 # Options that need others to be valid: a channel needs its interface; a plant or a
 # firmware alone needs a bus that reaches another process (never the virtual bus).
 PREREQUISITE = {
@@ -62,7 +67,7 @@ def test_the_table_covers_every_option() -> None:
 
 def _config(words: list[str]) -> RunConfig:
     # --fault in lock-step across processes is refused; give each option its own run.
-    return RunConfig.from_args(build_parser().parse_args(words))
+    return configure(build_parser().parse_args(words))
 
 
 @pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
@@ -82,7 +87,8 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     assert configure(child_args) == want
     # What the child changes is only what makes it the firmware role.
     same = {f.name for f in dataclasses.fields(RunConfig)} - {
-        "role", "log", "trace", "plot", "metrics", "force", "quiet", "fault", "fault_stream"
+        "role", "log", "trace", "plot", "metrics", "force", "quiet", "fault", "fault_stream",
+        "expect", "checks", "junit",
     }  # fmt: skip
     for name in same:
         assert getattr(want, name) == getattr(parent, name), name

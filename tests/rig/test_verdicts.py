@@ -1,0 +1,127 @@
+"""Verdicts from the command line: every shipped scenario's expectations hold, a failed
+expectation exits 1 naming measured and wanted values, the metrics JSON carries the
+verdict and the scenario, and --junit writes XML that parses."""
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from rig import scenarios
+from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK
+from tests.conftest import RunModule
+
+LOCKSTEP = [n for n in scenarios.names() if n != "paper"]  # the paper's runs in real time
+
+
+def _verdict(run_module: RunModule, tmp_path: Path, *args: str) -> tuple[int, dict[str, Any]]:
+    m = tmp_path / "m.json"
+    r = run_module("rig.run", *args, "--quiet", "--metrics", str(m), timeout=300)
+    assert "Traceback" not in r.stderr, r.stderr
+    return r.returncode, json.loads(m.read_text())
+
+
+@pytest.mark.parametrize("name", LOCKSTEP)
+def test_a_shipped_scenarios_expectations_hold(
+    run_module: RunModule, tmp_path: Path, name: str
+) -> None:
+    code, m = _verdict(run_module, tmp_path, "--scenario", name)
+    failed = [c for c in m["verdict"]["checks"] if not c["passed"]]
+    assert code == EXIT_OK, failed
+    assert m["verdict"]["passed"] and len(m["verdict"]["checks"]) >= 4
+    assert m["scenario"]["run"]["mode"] == "lockstep"
+
+
+def test_the_paper_scenarios_control_checks_hold_in_lockstep(
+    run_module: RunModule, tmp_path: Path
+) -> None:
+    code, m = _verdict(run_module, tmp_path, "--scenario", "paper", "--mode", "lockstep")
+    assert code == EXIT_OK, m["verdict"]
+    assert m["theta_settle_s"] == 9.536
+
+
+@pytest.mark.slow
+def test_the_paper_scenario_holds_in_real_time(run_module: RunModule, tmp_path: Path) -> None:
+    # Its deadline and latency checks are the README's real-time targets: on a host busy
+    # with other work they fail, and the failure names the misses (that is the point).
+    code, m = _verdict(run_module, tmp_path, "--scenario", "paper")
+    assert code == EXIT_OK, [c for c in m["verdict"]["checks"] if not c["passed"]]
+
+
+def test_a_failed_expectation_exits_1_naming_measured_and_wanted(
+    run_module: RunModule, tmp_path: Path
+) -> None:
+    junit = tmp_path / "j.xml"
+    m = tmp_path / "m.json"
+    r = run_module(
+        "rig.run", "--mode", "lockstep", "--duration", "2", "--quiet", "--metrics", str(m),
+        "--expect", "theta1_final < 0.001", "--expect", "e2e_errors == 0",
+        "--junit", str(junit),
+    )  # fmt: skip
+    assert r.returncode == EXIT_FAILED_EXPECTATION, r.stderr
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith(
+        "python -m rig.run: expectation failed: theta1_final < 0.001: measured 0.0"
+    )
+    assert lines[0].endswith(", wanted < 0.001")
+    v = json.loads(m.read_text())["verdict"]
+    assert [(c["check"], c["passed"]) for c in v["checks"]] == [
+        ("theta1_final < 0.001", False),
+        ("e2e_errors == 0", True),
+    ]
+    suite = ET.parse(junit).getroot().find("testsuite")
+    assert suite is not None and suite.get("failures") == "1"
+    failure = suite.findall("testcase")[0].find("failure")
+    assert failure is not None and "wanted < 0.001" in (failure.get("message") or "")
+
+
+def test_expect_adds_to_the_scenarios_checks(run_module: RunModule, tmp_path: Path) -> None:
+    code, m = _verdict(run_module, tmp_path, "--scenario", "bus_500k", "--duration", "12",
+                       "--expect", "bitrate == 500000")  # fmt: skip
+    assert code == EXIT_OK, m["verdict"]
+    checks = [c["check"] for c in m["verdict"]["checks"]]
+    assert checks[-2:] == ["bus_load_percent < 90", "bitrate == 500000"]
+
+
+def test_a_run_without_expectations_still_records_its_verdict(
+    run_module: RunModule, tmp_path: Path
+) -> None:
+    code, m = _verdict(run_module, tmp_path, "--mode", "lockstep", "--duration", "0.5")
+    assert code == EXIT_OK
+    assert m["verdict"] == {"passed": True, "checks": []}
+    assert m["scenario"]["bus"] == {"interface": "virtual", "bitrate": 1000000}
+
+
+def test_simulate_judges_what_it_measures_and_skips_the_rest(
+    run_module: RunModule, tmp_path: Path
+) -> None:
+    junit = tmp_path / "j.xml"
+    r = run_module("rig.simulate", "--scenario", "heavy_payload", "--quiet",
+                   "--junit", str(junit))  # fmt: skip
+    assert r.returncode == EXIT_OK, r.stderr
+    suite = ET.parse(junit).getroot().find("testsuite")
+    assert suite is not None
+    assert (suite.get("tests"), suite.get("failures"), suite.get("skipped")) == ("5", "0", "2")
+    r = run_module("rig.simulate", "--scenario", "heavy_payload", "--quiet",
+                   "--expect", "phi_abs_max < 1e-4")  # fmt: skip
+    assert r.returncode == EXIT_FAILED_EXPECTATION
+    assert "phi_abs_max < 1e-4: measured 0.000340" in r.stderr
+
+
+def test_the_tools_take_a_scenario(run_module: RunModule, tmp_path: Path) -> None:
+    sc = tmp_path / "s.toml"
+    sc.write_text("[controller]\nzeta = 0.2\nphi = 0.05\n")
+    a = run_module("tools.export_gains", "--scenario", str(sc), "--name", "g")
+    b = run_module("tools.export_gains", "--zeta", "0.2", "--phi", "0.05", "--name", "g")
+    assert a.returncode == 0 and a.stdout == b.stdout
+    c = run_module("tools.export_gains", "--scenario", str(sc), "--zeta", "0.3", "--name", "g")
+    assert c.stdout != a.stdout  # the option overrides the file
+    out = tmp_path / "paper"
+    d = run_module("tools.reproduce_paper", "--scenario", "heavy_payload", "--out", str(out),
+                   timeout=300)  # fmt: skip
+    assert d.returncode == 0, d.stderr
+    assert d.stdout.startswith("Scenario heavy_payload: 15 s")
+    assert json.loads((out / "metrics.json").read_text())["q15"]["phi_abs_max"] > 3e-4

@@ -58,6 +58,17 @@ BAD_INPUT = [
      EXIT_USAGE),
     ("rig.run", ["--role", "plant"], "use -i udp_multicast", EXIT_USAGE),
     ("rig.run", ["--role", "firmware"], "use -i udp_multicast", EXIT_USAGE),
+    ("rig.run", ["--scenario", "{scen}/typo.toml"],
+     "typo.toml: [bus] unknown key 'bitrte'; known: interface, channel, bitrate", EXIT_USAGE),
+    ("rig.run", ["--scenario", "{scen}/type.toml"],
+     "type.toml: [run] duration = 'long' must be a finite number", EXIT_USAGE),
+    ("rig.run", ["--scenario", "nosuch"], "--scenario nosuch: no such file or shipped scenario",
+     EXIT_USAGE),
+    ("rig.simulate", ["--scenario", "nosuch"], "no such file or shipped scenario", EXIT_USAGE),
+    ("rig.run", ["--expect", "theta_final < 0.02"],
+     "unknown metric 'theta_final'; close names: theta2_final, theta1_final", EXIT_USAGE),
+    ("rig.run", ["--expect", "theta1_final < abc"], "'abc' is not a number", EXIT_USAGE),
+    ("rig.simulate", ["--expect", "e2e_errors == 0"], "unknown metric 'e2e_errors'", EXIT_USAGE),
     ("rig.run", ["--bus-kwargs", "port"], "--bus-kwargs 'port': give key=value", EXIT_USAGE),
     ("rig.run", ["--bus-kwargs", "bitrate=5"], "bitrate has its own option", EXIT_USAGE),
     pytest.param(
@@ -94,11 +105,20 @@ def _run(module: str, args: list[str]) -> subprocess.CompletedProcess[str]:
     )  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def bad_scenarios(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """{scen}: scenario files with an unknown key and a value of the wrong type."""
+    d = tmp_path_factory.mktemp("scen")
+    (d / "typo.toml").write_text("[bus]\nbitrte = 500000\n")
+    (d / "type.toml").write_text('[run]\nduration = "long"\n')
+    return d
+
+
 @pytest.mark.parametrize(("module", "args", "words", "code"), BAD_INPUT)
 def test_bad_input_is_one_line_and_its_exit_code(
-    tmp_path: Path, module: str, args: list[str], words: str, code: int
+    tmp_path: Path, bad_scenarios: Path, module: str, args: list[str], words: str, code: int
 ) -> None:
-    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    argv = [a.replace("{tmp}", str(tmp_path)).replace("{scen}", str(bad_scenarios)) for a in args]
     if module == "rig.run" and "--duration" not in argv:
         argv += ["--duration", "0.1"]
     r = _run(module, argv)

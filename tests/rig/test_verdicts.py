@@ -13,6 +13,7 @@ from rig import scenarios
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK
 from tests.conftest import RunModule
 
+REPO = Path(__file__).resolve().parents[2]
 LOCKSTEP = [n for n in scenarios.names() if n != "paper"]  # the paper's runs in real time
 
 
@@ -125,3 +126,15 @@ def test_the_tools_take_a_scenario(run_module: RunModule, tmp_path: Path) -> Non
     assert d.returncode == 0, d.stderr
     assert d.stdout.startswith("Scenario heavy_payload: 15 s")
     assert json.loads((out / "metrics.json").read_text())["q15"]["phi_abs_max"] > 3e-4
+
+
+def test_the_readme_scenario_runs_and_holds(run_module: RunModule, tmp_path: Path) -> None:
+    text = (REPO / "README.md").read_text()
+    section = text[text.index("## Scenarios and verdicts") :]
+    example = section[section.index("```toml\n") + 8 : section.index("```\n", 10)]
+    (tmp_path / "heavy.toml").write_text(example)
+    r = run_module("rig.run", "--scenario", "heavy.toml", "--quiet", cwd=tmp_path, timeout=300)
+    assert r.returncode == EXIT_OK, r.stderr
+    m = json.loads((tmp_path / "heavy.json").read_text())  # its [outputs] metrics
+    assert m["verdict"]["passed"] and len(m["verdict"]["checks"]) == 4
+    assert m["bitrate"] == 500_000 and m["faults"]["drop"]["injected"] > 0

@@ -288,8 +288,7 @@ class RunConfig:
         checks = Checks(**fields_of(over, "checks"))
         x0 = dict(zip(STATE_NAMES, PAPER_X0, strict=True)) | over.pop("x0", {})
         fields = {k: v for k, v in over.items() if "." not in k}
-        if "bus_kwargs" in fields:
-            fields["bus_kwargs"] = tuple(sorted(fields["bus_kwargs"].items()))
+        fields["bus_kwargs"] = tuple(sorted(fields["bus_kwargs"].items()))
         return cls(
             smc=smc, plant=plant, checks=checks, x0=tuple(x0.values()), source=source, **fields
         )
@@ -431,10 +430,10 @@ def _cli_targets(args: argparse.Namespace) -> dict[str, Any]:
 def _pick_bus(layers: list[dict[str, Any]]) -> dict[str, Any]:
     """Interface, channel and bitrate from the layers: the command line, the scenario,
     python-can's configuration. The first layer that names an interface picks it (none:
-    the in-process virtual bus); the channel comes from that layer or one above it (a
-    channel belongs to its interface); the bitrate from the command line, else the
-    scenario (the bus it describes, whichever adapter runs it), else python-can's
-    configuration when its interface was picked."""
+    the in-process virtual bus); the channel and the bus kwargs (merged key by key) come
+    from that layer or one above it (they belong to the interface); the bitrate from the
+    command line, else the scenario (the bus it describes, whichever adapter runs it),
+    else python-can's configuration when its interface was picked."""
     picked: dict[str, Any] = {"interface": "virtual", "channel": None}
     chosen = next((i for i, layer in enumerate(layers) if layer.get("interface")), None)
     if chosen is not None:
@@ -443,6 +442,10 @@ def _pick_bus(layers: list[dict[str, Any]]) -> dict[str, Any]:
     channels = [layer["channel"] for layer in upto if layer.get("channel") is not None]
     if channels:
         picked["channel"] = channels[0]
+    kwargs: dict[str, Any] = {}  # driver options belong to their interface too, key by key
+    for layer in reversed(upto):
+        kwargs.update(layer.get("bus_kwargs", {}))
+    picked["bus_kwargs"] = kwargs
     bitrate_from = layers[:-1] + ([layers[-1]] if chosen == len(layers) - 1 else [])
     bitrates = [layer["bitrate"] for layer in bitrate_from if layer.get("bitrate") is not None]
     if bitrates:

@@ -194,6 +194,15 @@ def test_bus_precedence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None
     assert _bus(cli) == ("udp_multicast", "239.74.163.52", 500_000)
 
 
+def test_bus_kwargs_merge_key_by_key_and_belong_to_their_interface(tmp_path: Path) -> None:
+    sc = _file(tmp_path, '[bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.53"\n'
+                         "kwargs = {port = 43990, hop_limit = 2}\n")  # fmt: skip
+    cfg = _config("--scenario", str(sc), "--bus-kwargs", "port=43991")
+    assert cfg.bus_kwargs == (("hop_limit", 2), ("port", 43991))
+    other = _config("--scenario", str(sc), "-i", "virtual", "--bus-kwargs", "x=1")
+    assert other.bus_kwargs == (("x", 1),) and other.channel is None
+
+
 def test_a_bad_python_can_configuration_is_one_line(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, run_module: RunModule, one_line_error: Any
 ) -> None:

@@ -156,10 +156,6 @@ def _user_config(args: argparse.Namespace) -> RunConfig:
     try:
         named = args.interface or args.iface or targets.get("interface")
         pycan = {} if named else python_can_bus()
-        expect = (*targets.get("expect", ()), *(args.expect or ()))  # --expect adds
-        if expect:
-            targets = {**targets, "expect": expect}
-            args = argparse.Namespace(**{**vars(args), "expect": None})
         return RunConfig.from_args(args, targets, pycan, source=args.scenario or "")
     except (ConfigError, ValueError) as e:
         where = f" (scenario {args.scenario} and the command line)" if args.scenario else ""

@@ -281,6 +281,7 @@ class RunConfig:
         sc = dict(scenario or {})
         cli = _cli_targets(args)
         over = {**sc, **cli}
+        over["expect"] = (*sc.get("expect", ()), *cli.get("expect", ()))  # --expect adds
         layers = [cli, sc, dict(bus_defaults or {})]
         over.update(_pick_bus(layers))
         smc = SmcParams(**fields_of(over, "smc"))

@@ -274,12 +274,14 @@ class RunConfig:
         scenario: Mapping[str, Any] | None = None,
         bus_defaults: Mapping[str, Any] | None = None,
         source: str = "",
+        overrides: Mapping[str, Any] | None = None,
     ) -> "RunConfig":
         """The configuration of a parsed command line (``rig.run``'s options, None where
-        not given) over a scenario's targets (`rig.hil.scenario.load_scenario`) over
-        python-can's own configuration (``bus_defaults``: interface, channel, bitrate)."""
+        not given; ``overrides``: more of them, keyed as scenario targets) over a
+        scenario's targets (`rig.hil.scenario.load_scenario`) over python-can's own
+        configuration (``bus_defaults``: interface, channel, bitrate)."""
         sc = dict(scenario or {})
-        cli = _cli_targets(args)
+        cli = {**_cli_targets(args), **(overrides or {})}
         over = {**sc, **cli}
         over["expect"] = (*sc.get("expect", ()), *cli.get("expect", ()))  # --expect adds
         layers = [cli, sc, dict(bus_defaults or {})]
@@ -293,6 +295,22 @@ class RunConfig:
         return cls(
             smc=smc, plant=plant, checks=checks, x0=tuple(x0.values()), source=source, **fields
         )
+
+    @classmethod
+    def from_scenario(
+        cls, name_or_file: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+    ) -> "RunConfig":
+        """A shipped scenario's or a file's configuration (None: the defaults), with
+        ``overrides`` keyed as `rig.hil.scenario.SCHEMA`'s targets (``{"duration": 1.0,
+        "smc.zeta": 0.2}``) laid over it, as options are. The bus is the scenario's or the
+        virtual one (python-can's configuration is the command line's business).
+
+        Raises ScenarioError (the file) or ConfigError / ValueError (the values)."""
+        from rig.hil.scenario import load_scenario, resolve_scenario
+
+        source = "" if name_or_file is None else str(name_or_file)
+        targets = load_scenario(resolve_scenario(source)) if source else {}
+        return cls.from_args(argparse.Namespace(), targets, None, source, overrides)
 
     def for_child(self, metrics: Path) -> "RunConfig":
         """The firmware child's configuration: this one, as the firmware role.

@@ -267,3 +267,9 @@ def test_the_scenarios_are_package_data() -> None:
     cfg = tomllib.loads(text)["tool"]["setuptools"]
     assert "rig.scenarios" in cfg["packages"]
     assert cfg["package-data"]["rig.scenarios"] == ["*.toml"]
+
+
+def test_a_config_from_python_is_the_command_lines() -> None:
+    cfg = RunConfig.from_scenario("bus_500k", {"duration": 1.0, "smc.zeta": 0.2})
+    assert cfg == _config("--scenario", "bus_500k", "--duration", "1", "--zeta", "0.2")
+    assert cfg.bitrate == 500_000 and RunConfig.from_scenario() == RunConfig()

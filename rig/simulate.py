@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.ranges import format_ranges, law_ranges
-from rig.analysis.trace import Trace, metrics
+from rig.analysis.trace import ControlSpec, Trace, metrics
 from rig.analysis.verdict import (
     SIMULATE_METRICS,
     ExpectationError,
@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         raise CliError("--ranges instruments the q15 step; drop --controller f64")
     run = run_q15 if args.controller == "q15" else run_f64
     trace = run(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
-    m: dict[str, Any] = dict(metrics(trace))
+    m: dict[str, Any] = dict(metrics(trace, ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)))
     judged = bool(args.scenario or cfg.expect or cfg.junit)
     if judged:
         _judge(cfg, trace, m)

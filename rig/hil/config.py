@@ -40,6 +40,7 @@ from rig.analysis.verdict import (
     parse_expectation,
 )
 from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
+from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
 from rig.hil.logformats import WRITE_SUFFIXES, LogFormatError, log_format
 from rig.hil.loop import PERIOD_NS
 from rig.hil.scenario import fields_of
@@ -52,7 +53,7 @@ LOG_SUFFIXES = WRITE_SUFFIXES  # and the text ones gzipped (rig.hil.logformats)
 MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
-_PATHS = ("dbc", "log", "trace", "metrics", "plot", "junit")
+_PATHS = ("dbc", "log", "trace", "metrics", "plot", "report", "junit")
 _KNOWN_METRICS = tuple(dict.fromkeys(RUN_METRICS + SIMULATE_METRICS))
 RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
 BUS_KWARG_RESERVED = ("interface", "channel", "bitrate", "bustype")  # options of their own
@@ -62,7 +63,8 @@ _BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 
 # Fields that are the rig.run option of the same name, as given (None: not given).
 _SAME_AS_OPTION = (
     "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
-    "log", "trace", "metrics", "plot", "junit", "force", "quiet", "latch", "seed",
+    "log", "trace", "metrics", "plot", "junit", "force", "quiet", "latch", "seed", "report",
+    "live", "live_port", "plotjuggler",
 )  # fmt: skip
 _SMC_OPTIONS = ("zeta", "k_sw", "u_max", "phi")
 
@@ -105,6 +107,14 @@ class RunConfig:
         The supervisor latches FAULT (``--no-latch`` clears it).
     log, trace, metrics, plot : Path or None
         Outputs.
+    report : Path or None
+        The report folder (``--report``: plots, metrics, verdict, scenario).
+    live : str or None
+        The live view's udp_multicast group (``--live``), None: no live view.
+    live_port : int
+        Its UDP port (``--live-port``).
+    plotjuggler : str or None
+        ``HOST:PORT`` that receives the trace rows as JSON over UDP.
     force, quiet : bool
         Overwrite outputs; print nothing but errors.
     smc : SmcParams
@@ -145,6 +155,10 @@ class RunConfig:
     trace: Path | None = None
     metrics: Path | None = None
     plot: Path | None = None
+    report: Path | None = None
+    live: str | None = None
+    live_port: int = LIVE_PORT
+    plotjuggler: str | None = None
     force: bool = False
     quiet: bool = False
     smc: SmcParams = field(default_factory=SmcParams)
@@ -207,6 +221,7 @@ class RunConfig:
         if not self.start_timeout > 0:
             raise ConfigError(f"--start-timeout {self.start_timeout}: must be > 0 s")
         self._check_outputs()
+        self._check_live()
         self._check_faults()
         try:
             smc_init_q15(self.smc)
@@ -234,8 +249,32 @@ class RunConfig:
                 raise ConfigError(f"--log {self.log}: {e}") from None
         if self.plot is not None and self.plot.suffix.lower() != ".png":
             raise ConfigError(f"--plot {self.plot}: must end in .png")
-        if self.role == "firmware" and (self.trace or self.plot):
-            raise ConfigError("--trace and --plot record the plant; a firmware-only run has none")
+        if self.role == "firmware" and (self.trace or self.plot or self.report):
+            raise ConfigError(
+                "--trace, --plot and --report record the plant; a firmware-only run has none"
+            )
+
+    def _check_live(self) -> None:
+        if not 0 < self.live_port < 65536:
+            raise ConfigError(f"--live-port {self.live_port}: must be in 1..65535")
+        if self.plotjuggler is not None:
+            try:
+                parse_host_port(self.plotjuggler)
+            except ValueError as e:
+                raise ConfigError(f"--plotjuggler {e}") from None
+        if self.live is None:
+            return
+        try:
+            check_group(self.live)
+        except LiveError as e:
+            raise ConfigError(str(e)) from None
+        if self.interface == "udp_multicast" and self.live_port == LIVE_PORT:
+            # Linux hands a socket bound to a port the datagrams of every group joined on
+            # that port: the rig's own bus would receive the view's copies of its frames.
+            raise ConfigError(
+                f"--live: the rig's bus is udp_multicast on port {LIVE_PORT}, which the live "
+                "view would echo into; give the view another port (--live-port 43114)"
+            )
 
     def _check_faults(self) -> None:
         if self.seed < 0:
@@ -313,7 +352,8 @@ class RunConfig:
         firmware), so the child runs clean.
         """
         return dataclasses.replace(
-            self, role="firmware", log=None, trace=None, plot=None, metrics=metrics,
+            self, role="firmware", log=None, trace=None, plot=None, report=None, metrics=metrics,
+            live=None, plotjuggler=None,
             force=True, quiet=True, fault=None, fault_stream=1, expect=(), checks=Checks(),
             junit=None,
         )  # fmt: skip

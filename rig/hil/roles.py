@@ -35,12 +35,13 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
-from rig.analysis.trace import Trace
+from rig.analysis.trace import ControlSpec, Trace
 from rig.analysis.verdict import SettleWatch, evaluate, fault_reaction_ticks
 from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
-from rig.hil.histogram import Tally
+from rig.hil.histogram import Tally, UsHistogram
+from rig.hil.live import LiveError, LiveView, tee
 from rig.hil.loop import (
     FW_PHASE_NS,
     PERIOD_NS,
@@ -187,6 +188,22 @@ def _open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
     outs.begin(first)
 
 
+def _open_view(cfg: RunConfig) -> LiveView | None:
+    """--live and --plotjuggler (rig.hil.live): None without either."""
+    if cfg.live is None and cfg.plotjuggler is None:
+        return None
+    try:
+        return LiveView.open(cfg.live, cfg.live_port, cfg.plotjuggler, DT)
+    except LiveError as e:
+        raise RoleError(str(e)) from None
+
+
+def _close_view(view: LiveView | None, m: dict[str, Any]) -> None:
+    if view is not None:
+        view.stop()
+        m["live"] = view.stats()
+
+
 def _fw_config(cfg: RunConfig) -> FwConfig:
     return FwConfig(watchdog_ticks=cfg.watchdog, latch=cfg.latch)
 
@@ -264,10 +281,11 @@ def run_firmware_role(
     buses = _Buses(cfg, WallClock())
     outs = Outputs(cfg.log, None, cfg.metrics)
     m: dict[str, Any] = {"role": "firmware", "ended": "error"}
+    view = _open_view(cfg)
     try:
         port = buses.port(cfg.fault_stream, None)
         _open_outputs(outs, {"role": "firmware"})
-        port.logger = outs.log
+        port.logger = tee(outs.log, view.listener if view else None)
         m = _firmware_run(cfg, port, fw, stopper, ready_fd)
         m["stop_latency_ms"] = stopper.stop_ms()
     except OutputError:
@@ -275,6 +293,7 @@ def run_firmware_role(
     finally:
         buses.shutdown()
         outs.close_log()
+        _close_view(view, m)
     m["interrupted"] = bool(stopper.signum)
     if buses.spec is not None:
         m["faults"] = fault_report(buses.spec, buses.faulty, {})
@@ -293,6 +312,10 @@ class PlantResult:
     trace: Trace | None
     error: str | None = None
     write_error: OutputError | None = None
+    # For --report: the lateness histograms of this process's schedules (real time) and
+    # the in-process firmware's state transitions (its FAULT intervals).
+    timing: dict[str, UsHistogram] = field(default_factory=dict)
+    transitions: list[tuple[int, int]] | None = None
 
 
 @dataclass
@@ -317,6 +340,7 @@ class _PlantRun:
     missing: int = 0
     t0: float = 0.0  # perf_counter() at the start
     dbc_load: float = 0.0  # the DBC's bus load at --bitrate, %
+    view: LiveView | None = None  # --live, --plotjuggler
 
     @property
     def n_ticks(self) -> int:
@@ -410,7 +434,7 @@ def _realtime(run: _PlantRun) -> None:
 def _loops(run: _PlantRun, status: StatusLine) -> None:
     _start_firmware(run)
     _open_outputs(run.outs, _snapshot(run))
-    run.pport.logger = run.outs.log
+    run.pport.logger = tee(run.outs.log, run.view.listener if run.view else None)
     run.outs.snapshot = lambda: _snapshot(run)
     status.start()
     if run.external_firmware:
@@ -538,12 +562,19 @@ def run_plant_role(
     # faults both ways, on simulated time in lock-step, so a campaign against an external
     # firmware is reproducible too.
     pbus = buses.open(0, rx_stream=1 if cfg.cross_process else None)
+    try:
+        view = _open_view(cfg)
+    except RoleError:
+        buses.shutdown()
+        raise
     pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
     n_ticks = round(cfg.duration / DT)
-    outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
+    control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
+    outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
-    rec = Recorder(outs, watch, keep=cfg.plot is not None)  # --plot holds the whole trace
-    run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
+    sinks = view.sinks if view else ()
+    rec = Recorder(outs, watch, *sinks, keep=cfg.plot is not None or cfg.report is not None)
+    run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
         enabled=not cfg.quiet,
@@ -565,7 +596,11 @@ def run_plant_role(
         stop_ms = stopper.stop_ms()
         status.stop()
         _close(run)
-    m = _results(run, time.perf_counter() - run.t0, time.process_time() - cpu0)
+        ended, cpu_end = time.perf_counter(), time.process_time()  # before the view drains
+        if view is not None:
+            view.stop()  # also when the run raised (a child that did not start)
+    m = _results(run, ended - run.t0, cpu_end - cpu0)
+    _close_view(view, m)
     m["interrupted"] = bool(stopper.signum)
     m["stop_latency_ms"] = stop_ms
     error = error or _run_failure(run)
@@ -574,4 +609,7 @@ def run_plant_role(
     _judge(cfg, m, watch)
     write_error = outs.finish(m)
     trace = trace_of(rec) if rec.keep and rec.ticks else None
-    return PlantResult(m, trace, error, write_error)
+    timing = {name: s.lateness for name, s in (("plant", run.psched), ("firmware", run.fsched))
+              if s is not None}  # fmt: skip
+    transitions = list(run.fw.transitions) if run.fw is not None else None
+    return PlantResult(m, trace, error, write_error, timing, transitions)

@@ -39,6 +39,10 @@ NON_DEFAULT = {
     "trace": ["--trace", "run.csv"],
     "metrics": ["--metrics", "run.json"],
     "plot": ["--plot", "run.png"],
+    "report": ["--report", "report"],
+    "live": ["--live", "239.74.163.77"],
+    "live_port": ["--live-port", "43999"],
+    "plotjuggler": ["--plotjuggler", "127.0.0.1:9870"],
     "force": ["--force"],
     "quiet": ["--quiet"],
     "zeta": ["--zeta", "0.2"],
@@ -53,6 +57,8 @@ INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"
 PREREQUISITE = {
     "channel": NON_DEFAULT["interface"],
     "role": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"]],
+    # A live view beside a udp_multicast bus needs a port of its own.
+    "live": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"], *NON_DEFAULT["live_port"]],
 }
 
 
@@ -87,8 +93,8 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     assert configure(child_args) == want
     # What the child changes is only what makes it the firmware role.
     same = {f.name for f in dataclasses.fields(RunConfig)} - {
-        "role", "log", "trace", "plot", "metrics", "force", "quiet", "fault", "fault_stream",
-        "expect", "checks", "junit",
+        "role", "log", "trace", "plot", "report", "metrics", "force", "quiet", "fault",
+        "fault_stream", "live", "plotjuggler", "expect", "checks", "junit",
     }  # fmt: skip
     for name in same:
         assert getattr(want, name) == getattr(parent, name), name

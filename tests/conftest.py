@@ -71,6 +71,7 @@ def no_python_can_config(tmp_path_factory: pytest.TempPathFactory) -> Iterator[P
         else:
             os.environ[k] = v
 
+
 RunModule = Callable[..., subprocess.CompletedProcess[str]]
 
 

@@ -11,6 +11,7 @@ __all__ = [
     "outage_windows",
     "plant_metrics",
     "print_summary",
+    "print_verdict",
     "schedule_cost",
     "trace_of",
 ]
@@ -154,6 +155,7 @@ def plant_metrics(
         "interface": interface,
         "channel": channel or "tlfm",
         "bitrate": cfg.bitrate,
+        "bus_kwargs": dict(cfg.bus_kwargs),
         "duration_s": cfg.duration,
         "ticks": ticks,
         "wall_s": wall,
@@ -265,4 +267,22 @@ def print_summary(m: dict[str, Any]) -> None:
         )
         rej = ", ".join(f"{k} {v}" for k, v in fw["rejected"].items() if v) or "none"
         print(f"  {'rejected frames':<22} {rej}")
+    sys.stdout.flush()
+
+
+def print_verdict(verdict: dict[str, Any]) -> None:
+    """The verdict under the summary: each check, measured against wanted."""
+    from rig.analysis.verdict import describe
+
+    checks = verdict["checks"]
+    if not checks:
+        return
+    word = "PASS" if verdict["passed"] else "FAIL"
+    failed = sum(not c["passed"] for c in checks)
+    skipped = sum(bool(c.get("skipped")) for c in checks)
+    skip = f", {skipped} skipped" if skipped else ""
+    print(f"verdict: {word} ({failed} of {len(checks)} checks failed{skip})")
+    for c in checks:
+        mark = "skip" if c.get("skipped") else "ok  " if c["passed"] else "FAIL"
+        print(f"  {mark} {describe(c)}")
     sys.stdout.flush()

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from firmware_model.params import SmcParams
-from rig.hil.config import ConfigError, RunConfig
+from rig.hil.config import ConfigError, RunConfig, parse_bus_kwargs
 from rig.run import build_parser, configure
 
 REPO = Path(__file__).resolve().parents[3]
@@ -21,6 +21,7 @@ NON_DEFAULT = {
     "interface": ["-i", "udp_multicast"],
     "channel": ["-c", "239.74.163.9"],
     "bitrate": ["-b", "500000"],
+    "bus_kwargs": ["--bus-kwargs", "port=43999", "hop_limit=2"],
     "dbc": ["--dbc", str(REPO / "dbc" / ".." / "dbc" / "tlfm.dbc")],
     "duration": ["--duration", "2.5"],
     "mode": ["--mode", "lockstep"],
@@ -29,7 +30,11 @@ NON_DEFAULT = {
     "spin_us": ["--spin-us", "250"],
     "start_timeout": ["--start-timeout", "4.5"],
     "fault": ["--fault", "drop=0.05,seed=3"],
-    "no_latch": ["--no-latch"],
+    "latch": ["--no-latch"],
+    "seed": ["--seed", "5"],
+    "scenario": ["--scenario", "bus_500k"],
+    "expect": ["--expect", "theta1_final < 0.02"],
+    "junit": ["--junit", "run.xml"],
     "log": ["--log", "run.asc"],
     "trace": ["--trace", "run.csv"],
     "metrics": ["--metrics", "run.json"],
@@ -45,7 +50,8 @@ NON_DEFAULT = {
     "u_max": ["--u-max", "0.4"],
     "phi": ["--phi", "0.05"],
 }
-INTERNAL = {"help", "child_config", "ready_fd"}  # not a user's option
+# Not a user's option, or an action that runs nothing.
+INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"}
 # Options that need others to be valid: a channel needs its interface; a plant or a
 # firmware alone needs a bus that reaches another process (never the virtual bus).
 PREREQUISITE = {
@@ -67,7 +73,7 @@ def test_the_table_covers_every_option() -> None:
 
 def _config(words: list[str]) -> RunConfig:
     # --fault in lock-step across processes is refused; give each option its own run.
-    return RunConfig.from_args(build_parser().parse_args(words))
+    return configure(build_parser().parse_args(words))
 
 
 @pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
@@ -88,7 +94,7 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     # What the child changes is only what makes it the firmware role.
     same = {f.name for f in dataclasses.fields(RunConfig)} - {
         "role", "log", "trace", "plot", "report", "metrics", "force", "quiet", "fault",
-        "fault_stream", "live", "plotjuggler",
+        "fault_stream", "live", "plotjuggler", "expect", "checks", "junit",
     }  # fmt: skip
     for name in same:
         assert getattr(want, name) == getattr(parent, name), name
@@ -99,6 +105,7 @@ def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
         interface="udp_multicast",
         channel="239.74.163.9",
         bitrate=250_000,
+        bus_kwargs=(("fd", True), ("hop_limit", 2), ("port", 43999)),
         duration=3.0,
         mode="realtime",
         role="both",
@@ -111,12 +118,15 @@ def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
     child = cfg.for_child(tmp_path / "m.json")
     assert RunConfig.from_json(child.to_json()) == child
     assert json.loads(child.to_json())["bitrate"] == 250_000
+    assert child.bus_kwargs == cfg.bus_kwargs
 
 
 @pytest.mark.parametrize(
     ("changes", "needle"),
     [
         ({"bitrate": 0}, "--bitrate 0"),
+        ({"bus_kwargs": (("channel", "x"),)}, "--bus-kwargs channel=...: channel has its own"),
+        ({"bus_kwargs": (("port", None),)}, "--bus-kwargs port: None is not a number"),
         ({"watchdog": 0}, "--watchdog 0"),
         ({"spin_us": 1001}, "--spin-us 1001"),
         ({"mode": "fast"}, "mode 'fast'"),
@@ -136,15 +146,19 @@ def test_invalid_config_is_refused_with_the_option_named(
         RunConfig(**changes)  # type: ignore[arg-type]
 
 
-def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(tmp_path: Path) -> None:
+def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(
+    tmp_path: Path, udp_port: str
+) -> None:
     # Before the run configuration, -b never reached the child (it opened at 1 Mbit/s).
+    # The bus kwargs reach it too: on another port than the parent's it would never answer.
     pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
     import subprocess
 
     metrics = tmp_path / "m.json"
     cmd = [
         sys.executable, "-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.21",
-        "--mode", "lockstep", "--duration", "0.2", "-b", "500000", "--quiet",
+        "--bus-kwargs", f"port={udp_port}", "--mode", "lockstep", "--duration", "0.2",
+        "-b", "500000", "--quiet",
         "--metrics", str(metrics),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -154,3 +168,22 @@ def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(tmp_path: P
     assert m["bitrate"] == 500_000
     assert m["firmware_process"]["role"] == "firmware"
     assert m["firmware_process"]["bitrate"] == 500_000
+    assert m["bus_kwargs"] == {"port": int(udp_port)}
+    assert m["firmware_process"]["bus_kwargs"] == {"port": int(udp_port)}
+
+
+def test_bus_kwargs_are_typed_as_python_can_types_them() -> None:
+    words = ["port=43114", "fd=True", "gain=0.5", "name=can-x", "off=false", "neg=-3"]
+    assert parse_bus_kwargs(words) == (
+        ("fd", True), ("gain", 0.5), ("name", "can-x"), ("neg", -3), ("off", False),
+        ("port", 43114),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("words", "needle"),
+    [(["port"], "give key=value"), (["=3"], "give key=value"), (["a=1", "a=2"], "a given twice")],
+)
+def test_bad_bus_kwargs_are_refused(words: list[str], needle: str) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        parse_bus_kwargs(words)

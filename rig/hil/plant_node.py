@@ -118,12 +118,7 @@ class PlantNode:
             self.rx[PlantRxReason.BAD_CRC] += 1
             return PlantRxReason.BAD_CRC
         counter, u1, u2, _s1, _s2, fault, tick = codec.decode_torque(data)
-        if self.expect_tick is not None and tick != self.expect_tick:
-            # Before the counter window: a frame that answers no current tick (a late one,
-            # or an impostor that passed the 8-bit CRC) must not move the window, or the
-            # genuine frames after it would count as stale.
-            self.rx[PlantRxReason.WRONG_TICK] += 1
-            return PlantRxReason.WRONG_TICK
+        delta = 1
         if self.cmd_counter >= 0:
             # The firmware's sequence window: a repeat, or an older (late, reordered) frame.
             delta = (counter - self.cmd_counter) & 0x0F
@@ -131,7 +126,15 @@ class PlantNode:
             if delta == 0 or late:
                 self.rx[PlantRxReason.STALE] += 1
                 return PlantRxReason.STALE
-            self.lost_frames += delta - 1
+        if self.expect_tick is not None and tick != self.expect_tick:
+            # Refused, and it moves the window only as the firmware's very next frame (a
+            # late answer): an impostor through the 8-bit CRC with some other counter
+            # would otherwise make the genuine frames after it stale.
+            if delta == 1:
+                self.cmd_counter = counter
+            self.rx[PlantRxReason.WRONG_TICK] += 1
+            return PlantRxReason.WRONG_TICK
+        self.lost_frames += delta - 1
         self.cmd_counter = counter
         self.u1, self.u2, self.cmd_tick, self.cmd_fault = u1, u2, tick, fault
         self.fresh = True

@@ -63,14 +63,15 @@ def test_lockstep_refuses_a_torque_for_another_tick() -> None:
 
 
 def test_a_frame_for_another_tick_does_not_move_the_counter_window() -> None:
-    # An impostor that passes the 8-bit CRC (1 in 256 babbled frames do) with the next
-    # counter but no current tick: before, it moved the window first, so the genuine
-    # frame with that counter was then refused as stale (the babbling_node scenario).
+    # An impostor that passes the 8-bit CRC (1 in 256 babbled frames do) with a random
+    # counter and no current tick: before, it moved the window, so the genuine frames
+    # after it were refused as stale (the babbling_node scenario). Only a refused frame
+    # with the very next counter (a late answer) moves it now.
     plant = PlantNode(PlantSim())
     plant.expect_tick = 5
     assert plant.on_frame(codec.TORQUE_ID, False, False, _torque(0, 0, 0, tick=5)) == 0
     plant.expect_tick = 6
-    impostor = _torque(1, 999, 999, tick=40000)
+    impostor = _torque(4, 999, 999, tick=40000)
     assert plant.on_frame(codec.TORQUE_ID, False, False, impostor) == PlantRxReason.WRONG_TICK
     genuine = _torque(1, 7, 7, tick=6)
     assert plant.on_frame(codec.TORQUE_ID, False, False, genuine) == PlantRxReason.OK

@@ -39,6 +39,7 @@ __all__ = [
     "bind",
     "cache_dir",
     "cached_library",
+    "cached_target",
     "check_abi",
     "find_compiler",
     "library_path",
@@ -403,7 +404,13 @@ def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
     CTwinError
         If the cache cannot be written or ``make`` fails (its last lines in the message).
     """
-    lib = library_path(c_dir, root)
+    return cached_target(LIBRARY, c_dir, root)
+
+
+def cached_target(name: str, c_dir: Path = C_DIR, root: Path | None = None) -> Path:
+    """The path of the Makefile's target ``name`` (``libtlfm_fw.so``, ``sil_node``) for
+    these sources, built into the cache first if it is not there; CTwinError otherwise."""
+    lib = library_path(c_dir, root).with_name(name)
     final = lib.parent
     if lib.is_file():
         return lib
@@ -413,7 +420,7 @@ def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
     except OSError as e:
         raise CTwinError(f"cannot create the build cache {final}: {e.strerror or e}") from None
     try:
-        target = tmp / LIBRARY
+        target = tmp / name
         r = subprocess.run(
             ["make", "-C", str(c_dir), f"BUILD={tmp}", str(target)],
             capture_output=True,
@@ -423,10 +430,10 @@ def cached_library(c_dir: Path = C_DIR, root: Path | None = None) -> Path:
         )
         if r.returncode != 0:
             tail = " | ".join((r.stderr or r.stdout).strip().splitlines()[-3:])
-            raise CTwinError(f"make {LIBRARY} failed in {c_dir}: {tail}")
+            raise CTwinError(f"make {name} failed in {c_dir}: {tail}")
         os.replace(target, lib)
     except (OSError, subprocess.TimeoutExpired) as e:
-        raise CTwinError(f"building {LIBRARY} into {final} failed: {e}") from None
+        raise CTwinError(f"building {name} into {final} failed: {e}") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return lib

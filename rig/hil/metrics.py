@@ -12,6 +12,7 @@ __all__ = [
     "plant_metrics",
     "print_summary",
     "print_verdict",
+    "verdict_lines",
     "schedule_cost",
     "trace_of",
 ]
@@ -269,19 +270,29 @@ def print_summary(m: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
-def print_verdict(verdict: dict[str, Any]) -> None:
-    """The verdict under the summary: each check, measured against wanted."""
+def verdict_lines(verdict: dict[str, Any]) -> list[str]:
+    """The verdict as lines: a heading, then each check, measured against wanted
+    (none without checks)."""
     from rig.analysis.verdict import describe
 
     checks = verdict["checks"]
     if not checks:
-        return
+        return []
     word = "PASS" if verdict["passed"] else "FAIL"
     failed = sum(not c["passed"] for c in checks)
     skipped = sum(bool(c.get("skipped")) for c in checks)
     skip = f", {skipped} skipped" if skipped else ""
-    print(f"verdict: {word} ({failed} of {len(checks)} checks failed{skip})")
+    lines = [f"verdict: {word} ({failed} of {len(checks)} checks failed{skip})"]
     for c in checks:
         mark = "skip" if c.get("skipped") else "ok  " if c["passed"] else "FAIL"
-        print(f"  {mark} {describe(c)}")
+        lines.append(f"  {mark} {describe(c)}")
+    return lines
+
+
+def print_verdict(verdict: dict[str, Any]) -> None:
+    """The verdict under the summary: each check, measured against wanted."""
+    lines = verdict_lines(verdict)
+    if not lines:
+        return
+    print("\n".join(lines))
     sys.stdout.flush()

@@ -283,7 +283,7 @@ def run_firmware_role(
 @dataclass
 class PlantResult:
     """What a plant run produced: its metrics (already written to --metrics), its trace
-    (held only for --plot), the error that ended it and the output that failed."""
+    (held for --plot and the API), the error that ended it and the output that failed."""
 
     metrics: dict[str, Any]
     trace: Trace | None
@@ -515,11 +515,14 @@ def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
     m["verdict"] = evaluate(cfg.expectations(), m)
 
 
-def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) -> PlantResult:
+def run_plant_role(
+    cfg: RunConfig, stopper: Stopper, dbc_load_percent: float, keep_trace: bool = False
+) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
     ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
-    loaded and checked the DBC once, at start-up).
+    loaded and checked the DBC once, at start-up). ``keep_trace``: hold the whole trace
+    for the result (``rig.api``; ``--plot`` holds it too).
     """
     plant = PlantNode(PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
@@ -532,7 +535,7 @@ def run_plant_role(cfg: RunConfig, stopper: Stopper, dbc_load_percent: float) ->
     n_ticks = round(cfg.duration / DT)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT)
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
-    rec = Recorder(outs, watch, keep=cfg.plot is not None)  # --plot holds the whole trace
+    rec = Recorder(outs, watch, keep=keep_trace or cfg.plot is not None)
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec)
     run.dbc_load = dbc_load_percent
     status = StatusLine(

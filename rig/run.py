@@ -6,7 +6,7 @@ for real adapters. ``--role plant`` makes this a HIL plant for an external
 controller (such as the ported firmware on a board); ``--role firmware`` puts
 the model against an external plant.
 
-Parse, configure (one `RunConfig`), open and run (`rig.hil.roles`), report.
+Parse, configure (one `RunConfig`), run (`rig.api.runner.run_config`), report.
 """
 
 import argparse
@@ -15,28 +15,19 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rig import cli, scenarios
-from rig.analysis.verdict import RUN_METRICS, ExpectationError, failures, junit_xml
+from rig import api, cli, scenarios
+from rig.analysis.verdict import failures
+from rig.api import runner
 from rig.hil import toml_writer
 from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig, python_can_bus
-from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.metrics import print_summary, print_verdict
-from rig.hil.outputs import OutputError, OutputPathError, check_paths
-from rig.hil.roles import (
-    PlantResult,
-    RoleError,
-    RunError,
-    Stopper,
-    run_firmware_role,
-    run_plant_role,
-)
+from rig.hil.outputs import OutputError
+from rig.hil.roles import Stopper
 from rig.hil.scenario import scenario_document
-from rig.wire.busload import bus_load
-from rig.wire.dbc import DBC_PATH, DbcError, check_dbc, load_dbc
+from rig.wire.dbc import DBC_PATH, DbcError
 
 PROG = "python -m rig.run"
-_OUTPUTS = ("log", "trace", "metrics", "plot", "junit")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -141,16 +132,6 @@ def _check_ready_fd(fd: int | None) -> None:
         ) from None
 
 
-def _check_log_writer(log: Path | None) -> None:
-    """python-can writes .mf4 only with asammdf installed; say so before anything opens."""
-    if log is None:
-        return
-    try:
-        require_support(log_format(log), "write")
-    except LogFormatError as e:
-        raise cli.CliError(f"--log {log}: {e}") from None
-
-
 def _user_config(args: argparse.Namespace) -> RunConfig:
     """Command line over scenario over python-can's configuration over the defaults."""
     targets = cli.scenario_targets(args.scenario)
@@ -176,13 +157,8 @@ def configure(args: argparse.Namespace) -> RunConfig:
     if args.print_config:
         return cfg  # prints, runs nothing: its outputs are not checked
     try:
-        cfg.expectations(RUN_METRICS)
-    except ExpectationError as e:
-        raise cli.CliError(str(e)) from None
-    _check_log_writer(cfg.log)
-    try:
-        check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _OUTPUTS], cfg.force)
-    except OutputPathError as e:
+        runner.check_run(cfg)
+    except api.SetupError as e:
         raise cli.CliError(str(e)) from None
     return cfg
 
@@ -191,36 +167,18 @@ def wire_load(cfg: RunConfig) -> float:
     """Load the DBC once: check it against the codec, and return its worst-case bus load
     at the run's bitrate, % (the plant's metrics report it)."""
     try:
-        db = load_dbc(cfg.dbc)
-        check_dbc(db)
+        return runner.dbc_load(cfg)
     except DbcError as e:
         raise cli.CliError(f"--dbc: {e}") from None
-    return float(bus_load(db, cfg.bitrate)["total_percent"])
 
 
-def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
+def _report_plant(cfg: RunConfig, r: api.RunResult) -> None:
     # The trace, the log and the metrics were written as the run went (rig.hil.outputs).
-    if cfg.plot and r.trace is not None:
-        from rig.analysis.plot import plot_run
-
-        title = f"rig.run {cfg.mode} on {cfg.interface}"
-        try:
-            plot_run({"q15 over CAN": r.trace}, cfg.plot, title=title)
-        except OSError as e:
-            raise OutputError("--plot", cfg.plot, e) from None
+    runner.write_plot(cfg, r)
     if not cfg.quiet:
         print_summary(r.metrics)
-        print_verdict(r.metrics["verdict"])
-    if cfg.junit is not None:
-        text = junit_xml(r.metrics["verdict"], _suite(cfg), r.metrics.get("wall_s", 0.0))
-        try:
-            cfg.junit.write_text(text, encoding="utf-8")
-        except OSError as e:
-            raise OutputError("--junit", cfg.junit, e) from None
-
-
-def _suite(cfg: RunConfig) -> str:
-    return f"rig.run.{Path(cfg.source).stem or 'run'}"
+        print_verdict(r.verdict)
+    runner.write_junit(cfg, r, f"rig.run.{Path(cfg.source).stem or 'run'}")
 
 
 def _expectation_exit(m: dict[str, Any]) -> int:
@@ -257,21 +215,19 @@ def main(argv: list[str] | None = None) -> int:
         return cli.EXIT_OK
     if args.child_config is not None:
         tie_to_parent()  # the parent checked the DBC
+        dbc_load = 0.0  # a firmware alone reports no bus load
     else:
         dbc_load = wire_load(cfg)
     stopper = Stopper()
     stopper.install()
     try:
-        if cfg.role == "firmware":
-            m, write_error = run_firmware_role(cfg, stopper, args.ready_fd)
-        else:
-            result = run_plant_role(cfg, stopper, dbc_load)
-    except RoleError as e:  # a refused set-up: exit 2
+        result = runner.run_config(cfg, stopper, dbc_load, args.ready_fd, keep_trace=False)
+    except api.SetupError as e:  # a refused set-up: exit 2
         raise cli.CliError(str(e)) from None
-    except RunError as e:  # started, could not complete: exit 3
+    except api.RunFailedError as e:  # started, could not complete: exit 3
         raise cli.RunFailed(str(e)) from None
     if cfg.role == "firmware":
-        return _end_firmware(cfg, m, write_error, stopper)
+        return _end_firmware(cfg, result.metrics, result.write_error, stopper)
     _report_plant(cfg, result)
     if result.write_error is not None:
         raise result.write_error

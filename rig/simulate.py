@@ -15,16 +15,8 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.ranges import format_ranges, law_ranges
-from rig.analysis.trace import Trace, metrics
-from rig.analysis.verdict import (
-    SIMULATE_METRICS,
-    ExpectationError,
-    SettleWatch,
-    evaluate,
-    failures,
-    junit_xml,
-    parse_expectation,
-)
+from rig.analysis.verdict import SIMULATE_METRICS, ExpectationError, parse_expectation
+from rig.api import RunResult, SetupError, runner
 from rig.cli import (
     EXIT_FAILED_EXPECTATION,
     CliError,
@@ -41,15 +33,9 @@ from rig.cli import (
 from rig.hil import toml_writer
 from rig.hil.config import RunConfig
 from rig.hil.metrics import print_verdict
-from rig.hil.outputs import (
-    OutputError,
-    OutputPathError,
-    check_paths,
-    write_trace,
-)
+from rig.hil.outputs import OutputPathError, check_paths
 from rig.hil.scenario import scenario_document
 from rig.offline.batch import run_batch_q15, sample_instances
-from rig.offline.closed_loop import run_f64, run_q15
 
 PROG = "python -m rig.simulate"
 # Per-instance results of a batch that the summary gives as distributions.
@@ -162,20 +148,11 @@ def _check_outputs(cfg: RunConfig) -> None:
         raise CliError(str(e)) from None
 
 
-def _write(cfg: RunConfig, trace: Trace, m: dict[str, Any]) -> None:
-    if cfg.trace:
-        try:
-            write_trace(trace, cfg.trace)  # the rig's trace writer: the same bytes
-        except OutputPathError as e:
-            raise CliError(str(e)) from None
-    if cfg.metrics:
-        write_json(cfg.metrics, m)
-    if cfg.junit:
-        text = junit_xml(m["verdict"], f"rig.simulate.{Path(cfg.source).stem or 'run'}")
-        try:
-            cfg.junit.write_text(text, encoding="utf-8")
-        except OSError as e:
-            raise OutputError("--junit", cfg.junit, e) from None
+def _write(cfg: RunConfig, result: RunResult) -> None:
+    try:
+        runner.write_offline(cfg, result, f"rig.simulate.{Path(cfg.source).stem or 'run'}")
+    except OutputPathError as e:
+        raise CliError(str(e)) from None
 
 
 def _config(args: argparse.Namespace) -> RunConfig:
@@ -186,17 +163,6 @@ def _config(args: argparse.Namespace) -> RunConfig:
         except ExpectationError as e:
             raise CliError(f"--expect: {e}") from None
     return scenario_config(args)
-
-
-def _judge(cfg: RunConfig, trace: Trace, m: dict[str, Any]) -> None:
-    """With a scenario or expectations: the verdict's measurements, the scenario and the
-    verdict (checks on what only the rig measures are skipped offline)."""
-    watch = SettleWatch(cfg.checks.band_rad, trace.dt)
-    for x, u in zip(trace.x.tolist(), trace.u.tolist(), strict=True):
-        watch.add(x, u)
-    m.update(watch.values())
-    m["scenario"] = scenario_document(cfg)
-    m["verdict"] = evaluate(cfg.expectations(), m, SIMULATE_METRICS)
 
 
 def _print(m: dict[str, Any]) -> None:
@@ -218,18 +184,18 @@ def main(argv: list[str] | None = None) -> int:
     _check_outputs(cfg)
     if args.ranges and args.controller != "q15":
         raise CliError("--ranges instruments the q15 step; drop --controller f64")
-    run = run_q15 if args.controller == "q15" else run_f64
-    trace = run(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
-    m: dict[str, Any] = dict(metrics(trace))
     judged = bool(args.scenario or cfg.expect or cfg.junit)
-    if judged:
-        _judge(cfg, trace, m)
-    _write(cfg, trace, m)
-    if args.ranges and trace.raw is not None:
+    try:
+        result = runner.run_offline(cfg, args.controller, judged)
+    except SetupError as e:
+        raise CliError(str(e)) from None
+    _write(cfg, result)
+    trace = result.trace
+    if args.ranges and trace is not None and trace.raw is not None:
         print(format_ranges(law_ranges(trace, cfg.smc)))
     if not cfg.quiet:
-        _print(m)
-    failed = failures(m["verdict"]) if judged else []
+        _print(result.metrics)
+    failed = result.failures if judged else []
     for line in failed:
         print(f"{PROG}: expectation failed: {line}", file=sys.stderr)
     return EXIT_FAILED_EXPECTATION if failed else 0

@@ -90,7 +90,7 @@ class FirmwareCommand:
             )
         except OSError as e:
             raise SetupError(f"firmware command {self.argv[0]}: cannot start it ({e})") from None
-        p = _Process(proc, self.stop_timeout)
+        p = _Process(proc, self.argv[0], self.stop_timeout)
         if self.ready_line is not None:
             p.wait_ready(self.ready_line, self.ready_timeout)
         p.drain()
@@ -100,8 +100,9 @@ class FirmwareCommand:
 class _Process:
     """A started firmware process: its output read in the background, ended at the end."""
 
-    def __init__(self, proc: subprocess.Popen[str], stop_timeout: float) -> None:
+    def __init__(self, proc: subprocess.Popen[str], name: str, stop_timeout: float) -> None:
         self.proc = proc
+        self.name = name
         self.stop_timeout = stop_timeout
         self.out: list[str] = []
         self.err: list[str] = []
@@ -114,7 +115,7 @@ class _Process:
         if first.strip() != line:
             end = self.end(kill=True)
             raise SetupError(
-                f"firmware command {self.proc.args[0]}: no {line!r} line within {timeout:g} s "
+                f"firmware command {self.name}: no {line!r} line within {timeout:g} s "
                 f"(it printed {first.strip()!r}, exit {end.returncode}: {end.stderr.strip()})"
             )
         self.out.append(first)

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.trace import Trace
-from rig.api.firmware import FirmwareEnd
 from rig.analysis.verdict import failures
+from rig.api.firmware import FirmwareEnd
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED
 from rig.hil.config import RunConfig
 from rig.hil.metrics import verdict_lines

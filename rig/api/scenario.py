@@ -15,7 +15,9 @@ from rig.hil.scenario import SCHEMA, ScenarioError, scenario_document
 
 # "controller.zeta" (a TOML section and key) -> "smc.zeta" (the RunConfig target).
 _BY_SECTION_KEY = {f"{s}.{k}": t for s, keys in SCHEMA.items() for k, (t, _) in keys.items()}
-_PARSERS = {t: (f"[{s}] {k}", parse) for s, keys in SCHEMA.items() for k, (t, parse) in keys.items()}
+_PARSERS = {
+    t: (f"[{s}] {k}", parse) for s, keys in SCHEMA.items() for k, (t, parse) in keys.items()
+}
 _TARGETS = frozenset(_PARSERS)
 
 

@@ -12,9 +12,9 @@ __all__ = [
     "plant_metrics",
     "print_summary",
     "print_verdict",
-    "verdict_lines",
     "schedule_cost",
     "trace_of",
+    "verdict_lines",
 ]
 
 import sys

@@ -17,6 +17,10 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
+# The tlfm_rig fixture: its pytest11 entry point loads it where the package is installed
+# with this checkout's metadata; this line where it is not (same name: loaded once).
+pytest_plugins = ["rig.api.pytest_plugin"]
+
 settings.register_profile("default", max_examples=200, deadline=None)
 settings.register_profile(
     "ci", max_examples=10_000, deadline=None, suppress_health_check=[HealthCheck.too_slow]

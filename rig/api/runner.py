@@ -209,6 +209,7 @@ def run(
     mode: str | None = None,
     firmware: Target | None = None,
     controller: str = "q15",
+    quiet: bool = True,
 ) -> RunResult:
     """Run a scenario and return its result (metrics, verdict, trace as numpy arrays).
 
@@ -227,6 +228,8 @@ def run(
         ``result.firmware_end``.
     controller : {"q15", "f64"}
         Offline only: the firmware step or the float law.
+    quiet : bool
+        No status line on stderr while the run goes (``rig.run --quiet``).
 
     Returns
     -------
@@ -241,7 +244,7 @@ def run(
     RunFailedError
         The run could not complete (``rig.run`` exit 3).
     """
-    cfg = _effective(scenario, mode)
+    cfg = dataclasses.replace(_effective(scenario, mode), quiet=quiet)
     firmware = firmware or PythonFirmware()
     if mode == "offline":
         if not isinstance(firmware, PythonFirmware):

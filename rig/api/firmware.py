@@ -113,7 +113,7 @@ class _Process:
         ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
         first = self.proc.stdout.readline() if ready else ""
         if first.strip() != line:
-            end = self.end(kill=True)
+            end = self.end(grace_s=2.0)
             raise SetupError(
                 f"firmware command {self.name}: no {line!r} line within {timeout:g} s "
                 f"(it printed {first.strip()!r}, exit {end.returncode}: {end.stderr.strip()})"
@@ -126,10 +126,11 @@ class _Process:
             t.start()
             self._readers.append(t)
 
-    def end(self, kill: bool = False) -> FirmwareEnd:
-        """Wait for the process to end (the plant's STOP ends it), else stop it."""
+    def end(self, grace_s: float | None = None) -> FirmwareEnd:
+        """Wait for the process to end (the plant's STOP ends it; ``grace_s``, default
+        the stop timeout), else kill it."""
         try:
-            self.proc.wait(0 if kill else self.stop_timeout)
+            self.proc.wait(self.stop_timeout if grace_s is None else grace_s)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()

@@ -145,7 +145,7 @@ def run_config(
         if cfg.role == "firmware":
             m, write_error = run_firmware_role(cfg, stopper, ready_fd)
             return RunResult(cfg, cfg.mode, m, None, None, write_error)
-        r = run_plant_role(cfg, stopper, dbc_load_percent, keep_trace)
+        r = run_plant_role(cfg, stopper, dbc_load_percent, keep_trace=keep_trace)
     except RoleError as e:
         raise SetupError(str(e)) from None
     except RunError as e:

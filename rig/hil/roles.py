@@ -52,6 +52,7 @@ from rig.hil.loop import (
     Schedule,
     TickClock,
     WallClock,
+    answer_clock,
     is_rig_protocol,
     is_start,
     lockstep_both,
@@ -80,6 +81,7 @@ from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
 
 FIRMWARE_IDS = frozenset((codec.TORQUE_ID, codec.STATUS_ID))  # what a firmware sends
+DRAIN_QUIET_S = 0.2  # a firmware elsewhere: the run's log waits this long for its last frames
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
 IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
@@ -141,6 +143,8 @@ class _Buses:
             )  # fmt: skip
             if rx_stream is not None:
                 fb.exempt = is_rig_protocol  # the rig's own frames are not traffic under test
+            if rx_stream is not None and self.cfg.mode == "lockstep":
+                fb.rx_clock = answer_clock(fb)
             self.faulty.append(fb)
             b = fb
         self.opened.append(b)
@@ -427,8 +431,11 @@ def _close(run: _PlantRun) -> None:
             _send_control(run.pport, codec.RigCommand.STOP, run.cfg.mode)
     if run.child is not None:
         run.child.finish(10)
+    # The firmware's last frames: sent, so they belong in the log. A child has ended by
+    # now; a firmware elsewhere may still be sending what followed its last torque.
+    quiet = 0.0 if run.child is not None or not run.external_firmware else DRAIN_QUIET_S
     with contextlib.suppress(can.CanError, OutputError):
-        run.pport.drain()  # the firmware's last frames: sent, so they belong in the log
+        run.pport.drain(quiet)
     run.buses.shutdown()
     run.outs.close_log()
 
@@ -516,15 +523,20 @@ def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
 
 
 def run_plant_role(
-    cfg: RunConfig, stopper: Stopper, dbc_load_percent: float, keep_trace: bool = False
+    cfg: RunConfig,
+    stopper: Stopper,
+    dbc_load_percent: float,
+    sim: PlantSim | None = None,
+    keep_trace: bool = False,
 ) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
     ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
-    loaded and checked the DBC once, at start-up). ``keep_trace``: hold the whole trace
+    loaded and checked the DBC once, at start-up). ``sim``: the plant to run (a
+    campaign's instance; default the scenario's). ``keep_trace``: hold the whole trace
     for the result (``rig.api``; ``--plot`` holds it too).
     """
-    plant = PlantNode(PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
+    plant = PlantNode(sim or PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the

@@ -32,7 +32,7 @@ from rig.analysis.verdict import (
     evaluate,
     junit_xml,
 )
-from rig.api.firmware import FirmwareCommand, FirmwareEnd, PythonFirmware, Target
+from rig.api.firmware import FirmwareCommand, PythonFirmware, Target
 from rig.api.result import RunResult
 from rig.api.scenario import Scenario, SetupError
 from rig.hil.config import ConfigError, RunConfig
@@ -274,13 +274,14 @@ def _on_bus(cfg: RunConfig, firmware: Target) -> RunResult:
     except DbcError as e:
         raise SetupError(f"--dbc: {e}") from None
     proc = firmware.start() if isinstance(firmware, FirmwareCommand) else None
-    end: FirmwareEnd | None = None
     try:
         result = run_config(cfg, Stopper(), load)
-    finally:
+    except BaseException:
         if proc is not None:
-            end = proc.end()
-    result.firmware_end = end
+            proc.end(grace_s=1.0)  # no STOP will come: do not wait the stop timeout
+        raise
+    if proc is not None:
+        result.firmware_end = proc.end()
     try:
         write_plot(cfg, result)
         write_junit(cfg, result, _suite(cfg, "rig.run"))

@@ -124,7 +124,9 @@ def test_a_firmware_command_that_never_answers_is_a_failed_run():
     sc = Scenario(None, {"bus.interface": "udp_multicast", "bus.channel": group,
                          "bus.kwargs": {"port": _free_port()}, "run.start_timeout": 0.5,
                          "run.duration": 0.1})  # fmt: skip
-    mute = FirmwareCommand((sys.executable, "-c", "print('ready', flush=True)"))
+    # Says ready, then sleeps without a bus: no STOP will end it, so the run kills it.
+    script = "import time; print('ready', flush=True); time.sleep(600)"
+    mute = FirmwareCommand((sys.executable, "-c", script), stop_timeout=600)
     with pytest.raises(RunFailedError, match="no firmware answered on udp_multicast"):
         run(sc, mode="lockstep", firmware=mute)
 

@@ -21,6 +21,7 @@ from rig.api import runner
 from rig.hil import toml_writer
 from rig.hil.child import tie_to_parent
 from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig, python_can_bus
+from rig.hil.live import LIVE_DEFAULT_GROUP, LIVE_PORT
 from rig.hil.metrics import print_summary, print_verdict
 from rig.hil.outputs import OutputError
 from rig.hil.roles import Stopper
@@ -107,6 +108,31 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--metrics", type=Path, help="metrics JSON")
     out.add_argument("--plot", type=Path, help="PNG like the paper's figures 1 and 2")
     out.add_argument(
+        "--report",
+        type=Path,
+        metavar="DIR",
+        help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
+    )
+    view = p.add_argument_group("live view")
+    view.add_argument(
+        "--live",
+        nargs="?",
+        const=LIVE_DEFAULT_GROUP,
+        metavar="GROUP",
+        help="publish every frame on python-can's udp_multicast (default group: python-can's, "
+        "which `python -m can.viewer -i udp_multicast` watches)",
+    )
+    view.add_argument(
+        "--live-port",
+        type=int,
+        default=LIVE_PORT,
+        metavar="PORT",
+        help=f"the live view's UDP port ({LIVE_PORT})",
+    )
+    view.add_argument(
+        "--plotjuggler", metavar="HOST:PORT", help="send each trace row as JSON over UDP"
+    )
+    out.add_argument(
         "--force", action="store_true", default=None, help="overwrite existing output files"
     )
     out.add_argument(
@@ -175,6 +201,7 @@ def wire_load(cfg: RunConfig) -> float:
 def _report_plant(cfg: RunConfig, r: api.RunResult) -> None:
     # The trace, the log and the metrics were written as the run went (rig.hil.outputs).
     runner.write_plot(cfg, r)
+    runner.write_report(cfg, r)
     if not cfg.quiet:
         print_summary(r.metrics)
         print_verdict(r.verdict)

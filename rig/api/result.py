@@ -2,7 +2,7 @@
 
 __all__ = ["RunResult"]
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -12,6 +12,7 @@ from rig.analysis.verdict import failures
 from rig.api.firmware import FirmwareEnd
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED
 from rig.hil.config import RunConfig
+from rig.hil.histogram import UsHistogram
 from rig.hil.metrics import verdict_lines
 from rig.hil.outputs import OutputError
 
@@ -37,6 +38,10 @@ class RunResult:
         The output file that could not be written, if any.
     firmware_end : FirmwareEnd or None
         How a firmware process the run started (`FirmwareCommand`) ended.
+    timing : dict of str to UsHistogram
+        Real time: each schedule's lateness, us (``plant``, ``firmware``).
+    transitions : list of (int, int) or None
+        The in-process firmware's state changes, (tick, state).
     """
 
     config: RunConfig
@@ -46,6 +51,8 @@ class RunResult:
     error: str | None = None
     write_error: OutputError | None = None
     firmware_end: FirmwareEnd | None = None
+    timing: dict[str, UsHistogram] = field(default_factory=dict)
+    transitions: list[tuple[int, int]] | None = None
 
     @property
     def verdict(self) -> dict[str, Any]:

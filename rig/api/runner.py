@@ -17,12 +17,14 @@ __all__ = [
     "write_junit",
     "write_offline",
     "write_plot",
+    "write_report",
 ]
 
 import dataclasses
 from pathlib import Path
 from typing import Any
 
+from rig.analysis.trace import ControlSpec
 from rig.analysis.trace import metrics as trace_metrics
 from rig.analysis.verdict import (
     RUN_METRICS,
@@ -38,6 +40,8 @@ from rig.api.scenario import Scenario, SetupError
 from rig.hil.config import ConfigError, RunConfig
 from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.outputs import OutputError, OutputPathError, check_paths, write_json, write_trace
+from rig.hil.report import ReportData, check_report, report_outputs
+from rig.hil.report import write_report as write_report_folder
 from rig.hil.roles import RoleError, RunError, Stopper, run_firmware_role, run_plant_role
 from rig.hil.scenario import scenario_document
 from rig.offline.closed_loop import run_f64, run_q15
@@ -73,7 +77,8 @@ def run_offline(cfg: RunConfig, controller: str = "q15", judged: bool = True) ->
         raise SetupError(f"controller {controller!r}: use q15 or f64")
     loop = run_q15 if controller == "q15" else run_f64
     trace = loop(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
-    m: dict[str, Any] = dict(trace_metrics(trace))
+    control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
+    m: dict[str, Any] = dict(trace_metrics(trace, control))
     if judged:
         watch = SettleWatch(cfg.checks.band_rad, trace.dt)
         for x, u in zip(trace.x.tolist(), trace.u.tolist(), strict=True):
@@ -114,7 +119,9 @@ def check_run(cfg: RunConfig) -> None:
         except LogFormatError as e:
             raise SetupError(f"--log {cfg.log}: {e}") from None
     try:
-        check_paths([(f"--{opt}", getattr(cfg, opt)) for opt in _RUN_OUTPUTS], cfg.force)
+        check_report(cfg.report, cfg.force)
+        outputs = [(f"--{opt}", getattr(cfg, opt)) for opt in _RUN_OUTPUTS]
+        check_paths(outputs + report_outputs(cfg.report), cfg.force)
     except OutputPathError as e:
         raise SetupError(str(e)) from None
 
@@ -150,7 +157,9 @@ def run_config(
         raise SetupError(str(e)) from None
     except RunError as e:
         raise RunFailedError(str(e)) from None
-    return RunResult(cfg, cfg.mode, r.metrics, r.trace, r.error, r.write_error)
+    result = RunResult(cfg, cfg.mode, r.metrics, r.trace, r.error, r.write_error)
+    result.timing, result.transitions = r.timing, r.transitions
+    return result
 
 
 def write_plot(cfg: RunConfig, result: RunResult) -> None:
@@ -164,6 +173,26 @@ def write_plot(cfg: RunConfig, result: RunResult) -> None:
         plot_run({"q15 over CAN": result.trace}, cfg.plot, title=title)
     except OSError as e:
         raise OutputError("--plot", cfg.plot, e) from None
+
+
+def write_report(cfg: RunConfig, result: RunResult) -> None:
+    """``--report DIR``: the plots, the metrics, the verdict and the effective scenario
+    together (`rig.hil.report`). Raises OutputError."""
+    if cfg.report is None:
+        return
+    spec = cfg.faults
+    data = ReportData(
+        metrics=result.metrics,
+        trace=result.trace,
+        zeta=cfg.smc.zeta,
+        phi=cfg.smc.phi,
+        outages=spec.outages if spec is not None else (),
+        transitions=result.transitions,
+        timing=result.timing,
+        title=f"rig.run {cfg.mode} on {cfg.interface}",
+    )
+    m = result.metrics
+    write_report_folder(cfg.report, data, verdict=m["verdict"], scenario=m["scenario"])
 
 
 def write_junit(cfg: RunConfig, result: RunResult, suite: str) -> None:
@@ -284,6 +313,7 @@ def _on_bus(cfg: RunConfig, firmware: Target) -> RunResult:
         result.firmware_end = proc.end()
     try:
         write_plot(cfg, result)
+        write_report(cfg, result)
         write_junit(cfg, result, _suite(cfg, "rig.run"))
     except OutputError as e:
         result.write_error = result.write_error or e

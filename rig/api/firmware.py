@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from rig.analysis.c_twin import C_DIR, CTwinError, cached_target
+from rig.analysis.c_twin import C_DIR, CTwinError, cached_library
 from rig.api.scenario import SetupError
 
 SIL_NODE = "sil_node"  # firmware_model/c/sil_node.c: the C twin behind a SocketCAN socket
@@ -161,7 +161,7 @@ def sil_node(channel: str = "vcan0", start_timeout: float = 600.0) -> FirmwareCo
     if shutil.which("make") is None or shutil.which("gcc") is None:
         raise SetupError("the SIL node needs gcc and make to build; install them")
     try:
-        exe: Path = cached_target(SIL_NODE, C_DIR)
+        exe: Path = cached_library(C_DIR, library=SIL_NODE)
     except CTwinError as e:
         raise SetupError(str(e)) from None
     argv = (str(exe), channel, "--start-timeout", f"{start_timeout:g}")

@@ -311,7 +311,7 @@ def run_firmware_role(
 @dataclass
 class PlantResult:
     """What a plant run produced: its metrics (already written to --metrics), its trace
-    (held only for --plot), the error that ended it and the output that failed."""
+    (held for --plot and the API), the error that ended it and the output that failed."""
 
     metrics: dict[str, Any]
     trace: Trace | None
@@ -552,13 +552,18 @@ def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
 
 
 def run_plant_role(
-    cfg: RunConfig, stopper: Stopper, dbc_load_percent: float, sim: PlantSim | None = None
+    cfg: RunConfig,
+    stopper: Stopper,
+    dbc_load_percent: float,
+    sim: PlantSim | None = None,
+    keep_trace: bool = False,
 ) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
     ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
     loaded and checked the DBC once, at start-up). ``sim``: the plant to run (a
-    campaign's instance; default the paper's).
+    campaign's instance; default the scenario's). ``keep_trace``: hold the whole trace
+    for the result (``rig.api``; ``--plot`` holds it too).
     """
     plant = PlantNode(sim or PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
@@ -578,7 +583,8 @@ def run_plant_role(
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
-    rec = Recorder(outs, watch, *sinks, keep=cfg.plot is not None or cfg.report is not None)
+    keep = keep_trace or cfg.plot is not None or cfg.report is not None
+    rec = Recorder(outs, watch, *sinks, keep=keep)
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(

@@ -130,7 +130,7 @@ class PlantNode:
             # Refused, and it moves the window only as the firmware's very next frame (a
             # late answer): an impostor through the 8-bit CRC with some other counter
             # would otherwise make the genuine frames after it stale.
-            if delta == 1:
+            if self.cmd_counter >= 0 and delta == 1:
                 self.cmd_counter = counter
             self.rx[PlantRxReason.WRONG_TICK] += 1
             return PlantRxReason.WRONG_TICK

@@ -57,6 +57,17 @@ def _one_process(spec: FaultSpec) -> Recorder:
     return rec
 
 
+def _firmware(fw: FirmwareNode, port: Port, stop: threading.Event, ended: list[str]) -> None:
+    """The firmware's thread: a failure in it stops the plant at once, not after a timeout
+    per tick."""
+    try:
+        ended.append(lockstep_firmware(fw, port, stop, 30))
+    except BaseException as e:
+        ended.append(f"raised {e!r}")
+        stop.set()
+        raise
+
+
 def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
     """The plant here, the firmware in a thread on a clean bus: as against another process."""
     plant = PlantNode(PlantSim())
@@ -70,7 +81,7 @@ def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     ended: list[str] = []
     stop = threading.Event()
-    t = threading.Thread(target=lambda: ended.append(lockstep_firmware(fw, Port(fbus), stop, 30)))
+    t = threading.Thread(target=_firmware, args=(fw, Port(fbus), stop, ended))
     t.start()
     port = Port(pbus)
     rec = Recorder()
@@ -137,7 +148,7 @@ def test_the_firmware_answers_start_and_ticks_once_per_new_marker() -> None:
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     stop = threading.Event()
     ended: list[str] = []
-    t = threading.Thread(target=lambda: ended.append(lockstep_firmware(fw, Port(fw_bus), stop, 30)))
+    t = threading.Thread(target=_firmware, args=(fw, Port(fw_bus), stop, ended))
     t.start()
     plant = PlantNode(PlantSim())
 
@@ -182,12 +193,17 @@ def test_other_traffic_on_the_torque_id_is_not_an_answer() -> None:
 
     class Flooding(Port):
         def send(self, can_id: int, data: bytes) -> None:
-            if can_id == codec.TORQUE_ID:  # junk first: a bad CRC, then a stale counter
+            if can_id == codec.TORQUE_ID:  # junk first: a bad CRC, then another tick's
                 super().send(codec.TORQUE_ID, bytes([data[0] ^ 0xFF, *data[1:]]))
-                super().send(codec.TORQUE_ID, codec.encode_torque((data[1] + 5) & 0x0F, 0, 0))
+                tick = codec.decode_torque(data)[6]
+                stale = codec.encode_torque(
+                    (data[1] + 5) & 0x0F, 0, 0, False, False, False, (tick + 1000) & 0xFFFF
+                )
+                super().send(codec.TORQUE_ID, stale)
             super().send(can_id, data)
 
-    t = threading.Thread(target=lambda: lockstep_firmware(fw, Flooding(fbus), stop, 30))
+    ended: list[str] = []
+    t = threading.Thread(target=_firmware, args=(fw, Flooding(fbus), stop, ended))
     t.start()
     port = Port(pbus)
     rec = Recorder()
@@ -199,6 +215,7 @@ def test_other_traffic_on_the_torque_id_is_not_an_answer() -> None:
         t.join(30)
         pbus.shutdown()
         fbus.shutdown()
+    assert ended == ["interrupted"], ended  # the firmware ran until the plant stopped it
     assert missing == 0
     ref = _one_process(FaultSpec())
     # Before, any frame on 0x100 counted as the answer: the plant stepped on the junk.

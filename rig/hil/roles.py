@@ -36,6 +36,7 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from rig.analysis.trace import ControlSpec, Trace
+from rig.analysis.verdict import SettleWatch, evaluate, fault_reaction_ticks
 from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
 from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
@@ -75,6 +76,7 @@ from rig.hil.metrics import (
 )
 from rig.hil.outputs import OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
+from rig.hil.scenario import scenario_document
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
@@ -157,7 +159,7 @@ class _Buses:
         end = time.monotonic() + (cfg.start_timeout if retry else 0.0)
         while True:
             try:
-                return open_bus(cfg.interface, cfg.channel, cfg.bitrate)
+                return open_bus(cfg.interface, cfg.channel, cfg.bitrate, dict(cfg.bus_kwargs))
             except BusOpenError as e:
                 if time.monotonic() >= end:
                     raise RoleError(str(e)) from None
@@ -256,6 +258,7 @@ def _firmware_run(
         "ended": ended,
         "wall_s": wall,
         "bitrate": cfg.bitrate,
+        "bus_kwargs": dict(cfg.bus_kwargs),
         "frames_tx": port.frames_tx,
         "frames_rx": port.frames_rx,
         "firmware": firmware_metrics(fw),
@@ -535,6 +538,14 @@ def _run_failure(run: _PlantRun) -> str | None:
     return None if run.child is None else run.child.describe_end()
 
 
+def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
+    """The verdict's own measurements, the effective scenario and the verdict itself."""
+    m.update(watch.values())
+    m["fault_reaction_ticks"] = fault_reaction_ticks(m)
+    m["scenario"] = scenario_document(cfg)
+    m["verdict"] = evaluate(cfg.expectations(), m)
+
+
 def run_plant_role(
     cfg: RunConfig, stopper: Stopper, dbc_load_percent: float, sim: PlantSim | None = None
 ) -> PlantResult:
@@ -544,7 +555,7 @@ def run_plant_role(
     loaded and checked the DBC once, at start-up). ``sim``: the plant to run (a
     campaign's instance; default the paper's).
     """
-    plant = PlantNode(sim or PlantSim(), cfg.watchdog)
+    plant = PlantNode(sim or PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
     clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the
@@ -560,8 +571,10 @@ def run_plant_role(
     n_ticks = round(cfg.duration / DT)
     control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
+    watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
-    rec = Recorder(outs, *sinks, keep=cfg.plot is not None or cfg.report is not None)
+    # --plot and --report hold the whole trace
+    rec = Recorder(outs, watch, *sinks, keep=cfg.plot is not None or cfg.report is not None)
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
@@ -594,6 +607,7 @@ def run_plant_role(
     error = error or _run_failure(run)
     if error:
         m["error"] = error
+    _judge(cfg, m, watch)
     write_error = outs.finish(m)
     trace = trace_of(rec) if rec.keep and rec.ticks else None
     timing = {name: s.lateness for name, s in (("plant", run.psched), ("firmware", run.fsched))

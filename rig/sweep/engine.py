@@ -75,8 +75,9 @@ def _batch_task(
     plants: list[PlantParams],
     x0s: list[tuple[float, ...]],
     dt: float,
+    backend: str = "numpy",
 ) -> BatchResult:
-    return run_batch_q15(duration, smcs, plants, x0s, dt)
+    return run_batch_q15(duration, smcs, plants, x0s, dt, backend=backend)
 
 
 def run_batch(
@@ -87,11 +88,12 @@ def run_batch(
     x0s: list[tuple[float, ...]],
     chunk: int | None = None,
     dt: float = DT,
+    backend: str = "numpy",
 ) -> BatchResult:
     """`run_batch_q15` over the client's workers, ``chunk`` instances a task.
 
     The default chunk gives each worker one task (fewest array set-ups); any chunk gives
-    the same results bit for bit.
+    the same results bit for bit, and so does either ``backend`` (numpy or c).
     """
     n = len(smcs)
     if not (len(plants) == len(x0s) == n):
@@ -107,6 +109,7 @@ def run_batch(
             plants[a:b],
             x0s[a:b],
             dt,
+            backend,
             pure=False,
             retries=RETRIES,
         )

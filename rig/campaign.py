@@ -11,6 +11,7 @@ failed; 3: instances could not run; 2: a bad spec or option.
 """
 
 import argparse
+import dataclasses
 import signal
 import sys
 import time
@@ -19,6 +20,9 @@ from types import FrameType
 from typing import Any
 
 from rig import cli
+from rig.analysis.c_twin import CTwinError
+from rig.offline import c_batch
+from rig.offline.batch import BACKENDS
 from rig.sweep.engine import EngineError, open_client
 from rig.sweep.report import write_report
 from rig.sweep.results import ResultsError, ResultStore
@@ -47,6 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace the results DIR holds")
     p.add_argument("--report", type=Path, metavar="DIR", help="write summary, figures, worst cases")
     p.add_argument("--worst", type=cli.int_at_least(1), default=5, metavar="N", help="(5)")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        help="the batch path's: numpy, or c (the C twin and a C plant, built on first use; "
+        "the same results); default the spec's [run] backend, else numpy",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return p
 
@@ -56,6 +66,10 @@ def _store(args: argparse.Namespace) -> ResultStore:
         spec = load_spec(args.spec)
     except SpecError as e:
         raise cli.CliError(str(e)) from None
+    if args.backend is not None:  # the results are the same: the spec's digest stays
+        spec = dataclasses.replace(spec, backend=args.backend)
+    if spec.backend == "c" and any(p.path == "batch" for p in spec.parts):
+        _check_c_backend()
     out = args.out or Path(f"campaign-{spec.name}")
     store = ResultStore(out, spec, args.chunk or spec.chunk)
     if args.scheduler is not None and args.workers is not None:
@@ -67,6 +81,20 @@ def _store(args: argparse.Namespace) -> ResultStore:
     except ResultsError as e:
         raise cli.CliError(str(e)) from None
     return store
+
+
+def _check_c_backend() -> None:
+    """The C backend where it cannot be built: one line, exit 2; built here once, not by
+    every local worker at the same time (a remote worker builds its own)."""
+    why = c_batch.unavailable()
+    if why is not None:
+        raise cli.CliError(
+            f"--backend c: {why}; install gcc and make (or set CC), or use the numpy backend"
+        )
+    try:
+        c_batch.library()
+    except CTwinError as e:
+        raise cli.RunFailed(f"--backend c: {e}; or run the numpy backend") from None
 
 
 def _progress(total: int, done: int, quiet: bool) -> Any:

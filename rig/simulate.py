@@ -43,7 +43,7 @@ from rig.cli import (
     write_json,
 )
 from rig.hil import toml_writer
-from rig.hil.config import RunConfig
+from rig.hil.config import KNOWN_METRICS, RunConfig
 from rig.hil.metrics import print_verdict
 from rig.hil.outputs import (
     OutputError,
@@ -249,7 +249,7 @@ def _judge(cfg: RunConfig, trace: Trace, m: dict[str, Any]) -> None:
         watch.add(x, u)
     m.update(watch.values())
     m["scenario"] = scenario_document(cfg)
-    m["verdict"] = evaluate(cfg.expectations(), m, SIMULATE_METRICS)
+    m["verdict"] = evaluate(cfg.expectations(KNOWN_METRICS), m, SIMULATE_METRICS)
 
 
 def _print(m: dict[str, Any]) -> None:

@@ -54,7 +54,7 @@ MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
 _PATHS = ("dbc", "log", "trace", "metrics", "plot", "report", "junit")
-_KNOWN_METRICS = tuple(dict.fromkeys(RUN_METRICS + SIMULATE_METRICS))
+KNOWN_METRICS = tuple(dict.fromkeys(RUN_METRICS + SIMULATE_METRICS))  # rig.run's and rig.simulate's
 RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
 BUS_KWARG_RESERVED = ("interface", "channel", "bitrate", "bustype")  # options of their own
 _BUS_KWARG_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -232,7 +232,7 @@ class RunConfig:
 
     def _check_verdict(self) -> None:
         try:
-            self.expectations(_KNOWN_METRICS)
+            self.expectations(KNOWN_METRICS)
         except ExpectationError as e:
             raise ConfigError(str(e)) from None
         if self.role == "firmware" and (self.expect or self.checks != Checks() or self.junit):

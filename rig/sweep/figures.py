@@ -12,8 +12,8 @@ import numpy as np
 import pyarrow as pa
 
 from rig.analysis.plot import plot_run
-from rig.sweep.spec import Spec, instance_inputs
-from rig.sweep.tasks import instance_trace
+from rig.sweep.spec import Spec
+from rig.sweep.tasks import instance_config, instance_trace
 from rig.sweep.verdict import METRICS
 
 DPI = 100
@@ -83,7 +83,7 @@ def _worst_traces(spec: Spec, worst: list[int], path: Path) -> None:
         for i in worst:
             csv = Path(tmp) / f"{i}.csv"
             traces[f"instance {i}"] = instance_trace(
-                instance_inputs(spec, i), spec.part_of(i).path, csv
+                instance_config(spec, i), spec.part_of(i).path, csv
             )
     plot_run(traces, path, title=f"campaign {spec.name}: worst cases")
 

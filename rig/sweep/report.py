@@ -3,24 +3,28 @@
 ``--report DIR`` writes ``summary.json`` and ``summary.md`` (pass rate, the
 failed instances and what failed, each metric's distribution, the worst N
 instances per metric), the figures of `rig.sweep.figures`, and each worst
-case of the judged metrics as ``worst/*.toml``: a one-instance spec holding
-the instance's effective inputs, which ``python -m rig.campaign FILE`` reruns
-to the same numbers.
+case of the judged metrics as ``worst/METRIC-RANK.toml``: a scenario file (the
+base scenario with the instance's fields set, its checks and the spec's
+expectations) that ``python -m rig.run --scenario FILE`` (a lock-step instance)
+or ``python -m rig.simulate --scenario FILE`` (a batch instance) reruns to the
+same numbers.
 """
 
-__all__ = ["worst_cases", "write_report", "write_worst_spec"]
+__all__ = ["worst_cases", "write_report", "write_worst_scenario"]
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
+from rig.hil import toml_writer
+from rig.sweep.base import scenario_of
 from rig.sweep.figures import write_figures
-from rig.sweep.spec import Spec, instance_inputs
-from rig.sweep.verdict import METRICS, parse_expect
+from rig.sweep.spec import Spec
+from rig.sweep.tasks import instance_config
+from rig.sweep.verdict import METRICS, known_metrics, worse_of
 
 QUANTILES = (5, 50, 95)
 FAILED_LISTED = 100  # failed instances named in the summary
@@ -35,12 +39,15 @@ def _column(table: pa.Table, name: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def judged_metrics(spec: Spec) -> dict[str, str]:
-    """Metric -> the direction that is worse ("max" or "min"), from the expectations;
-    phi_abs_max is always judged (the paper's vibration figure)."""
+    """Metric -> the direction that is worse ("max" or "min"), from each part's checks
+    (the scenario's and the spec's) on a row's column; phi_abs_max is always judged
+    (the paper's vibration figure)."""
     worse = {"phi_abs_max": "max"}
-    for text in (*spec.expect, *(e for p in spec.parts for e in p.expect)):
-        name, op, _ = parse_expect(text)
-        worse[name] = "min" if op in (">", ">=") else "max"
+    for p in spec.parts:
+        for e in instance_config(spec, p.offset).expectations(known_metrics(p.path)):
+            column, direction = worse_of(e)
+            if column in METRICS:
+                worse[column] = direction
     return worse
 
 
@@ -93,31 +100,19 @@ def summarise(table: pa.Table, spec: Spec, n_worst: int) -> dict[str, Any]:
     }
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
-    if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string for what a spec holds
-    return str(v)
+RERUN = {"batch": "python -m rig.simulate", "lockstep": "python -m rig.run"}
 
 
-def write_worst_spec(spec: Spec, index: int, path: Path) -> None:
-    """Instance ``index`` as a one-instance spec: every input fixed in [set]."""
+def write_worst_scenario(spec: Spec, index: int, path: Path) -> None:
+    """Instance ``index`` as a scenario file that rig.run (lock-step) or rig.simulate
+    (batch) reruns to the same numbers."""
     part = spec.part_of(index)
-    inputs = instance_inputs(spec, index)
-    lines = [
-        f"# instance {index} of campaign {spec.name!r} ({spec.source}), part {part.name!r}",
-        f"name = {_toml_value(f'{spec.name}-instance-{index}')}",
-        f"base = {_toml_value(spec.base_name)}",
-        f"expect = [{', '.join(_toml_value(e) for e in (*spec.expect, *part.expect))}]",
-        f"path = {_toml_value(part.path)}",
-        "",
-        "[set]",
-        *(f"{_toml_value(k)} = {_toml_value(v)}" for k, v in inputs.items()),
-    ]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    head = (
+        f"# instance {index} of campaign {spec.name!r} ({spec.source}), part {part.name!r}, "
+        f"base {spec.base_name!r}\n# rerun: {RERUN[part.path]} --scenario {path.name}\n"
+    )
+    doc = scenario_of(instance_config(spec, index))
+    path.write_text(head + toml_writer.dumps(doc), encoding="utf-8")
 
 
 def _markdown(s: dict[str, Any]) -> str:
@@ -154,7 +149,7 @@ def write_report(table: pa.Table, spec: Spec, out: Path, n_worst: int) -> dict[s
     worst: list[int] = []
     for k in judged_metrics(spec):
         for rank, w in enumerate(s["worst"].get(k, []), 1):
-            write_worst_spec(spec, w["instance"], worst_dir / f"{k}-{rank}.toml")
+            write_worst_scenario(spec, w["instance"], worst_dir / f"{k}-{rank}.toml")
             if rank == 1 and w["instance"] not in worst:
                 worst.append(w["instance"])
     write_figures(table, spec, out, list(judged_metrics(spec)), worst)

@@ -25,12 +25,10 @@ seed. So any worker count, chunking or resume gives the same instances.
 """
 
 __all__ = [
-    "BASE_PAPER",
     "Dimension",
     "Part",
     "Spec",
     "SpecError",
-    "fault_text",
     "instance_inputs",
     "load_spec",
     "parse_spec",
@@ -48,44 +46,17 @@ from typing import Any
 
 import numpy as np
 
-from firmware_model.params import SmcParams
-from rig.plant.physics import STATE_NAMES, PlantParams
-from rig.plant.simulator import PAPER_X0
-from rig.sweep.verdict import parse_expect
+from rig.hil.config import ConfigError
+from rig.hil.scenario import ScenarioError
+from rig.offline.batch import BACKENDS
+from rig.sweep.base import FAULT_ITEMS, base_fields, base_targets, check_field
+from rig.sweep.verdict import check_expect
 
-_P = PlantParams()
-_S = SmcParams()
-# The paper's set-up as flat dotted fields: every field a campaign may set or vary.
-BASE_PAPER: dict[str, Any] = {
-    "run.duration": 15.0,
-    "plant.b_eq": _P.b_eq,
-    "plant.k_stiff": _P.k_stiff,
-    "plant.j_eq1": _P.j_eq[0],
-    "plant.j_eq2": _P.j_eq[1],
-    "plant.j_link1": _P.j_link[0],
-    "plant.j_link2": _P.j_link[1],
-    "plant.payload": 0.0,  # kg m^2 at the tip of link 2, added to its link inertia
-    "controller.zeta": _S.zeta,
-    "controller.K": _S.k_sw,
-    "controller.u_max": _S.u_max,
-    "controller.phi": 0.0,  # boundary layer, rad/s; 0: the paper's sign switching
-    **{f"x0.{name}": v for name, v in zip(STATE_NAMES, PAPER_X0, strict=True)},
-    "supervisor.watchdog": 3,
-    "supervisor.latch": True,
-    "bus.bitrate": 1_000_000,
-    "faults": "",  # a rig.run --fault spec; the faults.* fields add items to it
-}
-FAULT_ITEMS = ("drop", "dup", "corrupt", "reorder", "delay", "jitter", "seed")
-_FAULT_FIELDS = {f"faults.{k}": (0 if k == "seed" else 0.0) for k in FAULT_ITEMS}
-ALIASES = {
-    "controller.k_sw": "controller.K",
-    **{f"x0.{n.replace('th', 'theta').replace('ph', 'phi')}": f"x0.{n}" for n in STATE_NAMES},
-}
 # Fields only the lock-step rig has: varying one (or any faults) takes a part there.
-RIG_ONLY = ("faults", "supervisor.", "bus.")
+RIG_ONLY = ("faults.", "supervisor.", "bus.")
 PATHS = ("auto", "batch", "lockstep")
 DISTS = ("uniform", "normal", "loguniform")
-_TOP_KEYS = {"name", "description", "base", "seed", "chunk", "set", "expect", "part"}
+_TOP_KEYS = {"name", "description", "base", "seed", "chunk", "set", "expect", "part", "run"}
 _PART_KEYS = {"name", "count", "grid", "random", "expect", "path"}
 DEFAULT_CHUNK = 250
 MAX_INSTANCES = 10_000_000
@@ -150,6 +121,9 @@ class Spec:
     description: str = ""
     base_name: str = "paper"
     set_fields: dict[str, Any] = field(default_factory=dict)
+    base_source: str = ""  # the scenario file the base came from
+    base_targets: dict[str, Any] = field(default_factory=dict)  # its scenario targets
+    backend: str = "numpy"  # the batch path's (rig.offline.batch.BACKENDS): same results
 
     @property
     def instances(self) -> int:
@@ -160,7 +134,7 @@ class Spec:
         """Every field some part varies (plus the fault seed of lock-step parts), in order."""
         names: list[str] = []
         for p in self.parts:
-            extra = ("faults.seed",) if p.path == "lockstep" else ()
+            extra = ("run.seed",) if p.path == "lockstep" else ()
             names += [f for f in (*p.varied, *extra) if f not in names]
         return tuple(names)
 
@@ -203,11 +177,14 @@ def load_spec(name: str) -> Spec:
     return parse_spec(text, str(path))
 
 
-def load_base(name: str, source: str) -> dict[str, Any]:
-    """The set-up a spec's ``base`` names (the one hook a scenario loader replaces)."""
-    if name != "paper":
-        raise SpecError(f'{source}: base = {name!r}: unknown; use base = "paper"')
-    return dict(BASE_PAPER)
+def load_base(name: str, source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
+    """The scenario a spec's ``base`` names (a shipped name or a file): its file, its
+    targets and its fields (`rig.sweep.base`)."""
+    try:
+        path, targets = base_targets(name)
+        return path, targets, base_fields(path, targets)
+    except (ScenarioError, ConfigError, ValueError) as e:
+        raise SpecError(f"{source}: base = {name!r}: {e}") from None
 
 
 def parse_spec(text: str, source: str = "<spec>") -> Spec:
@@ -217,9 +194,10 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
         raise SpecError(f"{source}: not TOML ({e})") from None
     _check_keys(doc, _TOP_KEYS, source, "top level")
     base_name = _typed(doc, "base", str, "paper", source)
-    base = load_base(base_name, source)
-    base.update(_FAULT_FIELDS)
-    set_fields = {_field(k, source): v for k, v in _typed(doc, "set", dict, {}, source).items()}
+    base_source, targets, base = load_base(base_name, source)
+    set_fields = {
+        _field(k, base, source): v for k, v in _typed(doc, "set", dict, {}, source).items()
+    }
     for k, v in set_fields.items():
         base[k] = _check_value(k, v, base[k], source, "set")
     seed = _typed(doc, "seed", int, 0, source)
@@ -231,7 +209,8 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
     if not parts_doc:
         parts_doc = [{k: doc[k] for k in _PART_KEYS - {"expect", "name"} if k in doc}]
     parts = _parts(parts_doc, base, source)
-    _check_expect(expect, source)
+    for path in {p.path for p in parts}:  # each part judges the spec's expectations
+        _check_expect(expect, source, path)
     spec = Spec(
         name=_typed(doc, "name", str, Path(source).stem, source),
         source=source,
@@ -244,16 +223,28 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
         description=_typed(doc, "description", str, "", source),
         base_name=base_name,
         set_fields=set_fields,
+        base_source=base_source,
+        base_targets=targets,
+        backend=_backend(_typed(doc, "run", dict, {}, source), source),
     )
     if not 0 < spec.instances <= MAX_INSTANCES:
         raise SpecError(f"{source}: {spec.instances} instances; must be 1..{MAX_INSTANCES}")
     return spec
 
 
-def _check_expect(expect: tuple[Any, ...], source: str) -> None:
+def _backend(run: dict[str, Any], source: str) -> str:
+    """The spec's ``[run] backend`` (numpy or c)."""
+    _check_keys(run, {"backend"}, source, "[run]")
+    backend = _typed(run, "backend", str, "numpy", source)
+    if backend not in BACKENDS:
+        raise SpecError(f"{source}: [run] backend = {backend!r}: use one of {', '.join(BACKENDS)}")
+    return str(backend)
+
+
+def _check_expect(expect: tuple[Any, ...], source: str, path: str) -> None:
     for e in expect:
         try:
-            parse_expect(e)
+            check_expect(e, path)
         except ValueError as err:
             raise SpecError(f"{source}: {err}") from None
 
@@ -273,13 +264,10 @@ def _typed(d: dict[str, Any], key: str, kind: type, default: Any, source: str) -
     return v
 
 
-def _field(name: str, source: str) -> str:
-    name = ALIASES.get(name, name)
-    if name not in BASE_PAPER and name not in _FAULT_FIELDS:
-        raise SpecError(
-            f"{source}: field {name!r}: unknown; use one of plant.*, controller.*, x0.*, "
-            "supervisor.*, bus.bitrate, faults, faults.<item>, run.duration (README, Campaigns)"
-        )
+def _field(name: str, base: dict[str, Any], source: str) -> str:
+    why = check_field(name, base)
+    if why is not None:
+        raise SpecError(f"{source}: {why} (README, Campaigns)")
     return name
 
 
@@ -318,11 +306,11 @@ def _part(d: dict[str, Any], base: dict[str, Any], source: str, offset: int, i: 
     where = f"part {name!r}"
     _check_keys(d, _PART_KEYS, source, where)
     grid = tuple(
-        _grid_dim(_field(k, source), v, base, source)
+        _grid_dim(_field(k, base, source), v, base, source)
         for k, v in _typed(d, "grid", dict, {}, source).items()
     )
     rand = tuple(
-        _random_dim(_field(k, source), v, base, source)
+        _random_dim(_field(k, base, source), v, base, source)
         for k, v in _typed(d, "random", dict, {}, source).items()
     )
     count = _typed(d, "count", int, 1, source)
@@ -332,8 +320,8 @@ def _part(d: dict[str, Any], base: dict[str, Any], source: str, offset: int, i: 
     if len(set(fields)) != len(fields):
         raise SpecError(f"{source}: {where}: a field is varied twice")
     expect = tuple(_typed(d, "expect", list, [], source))
-    _check_expect(expect, source)
     path = _path(_typed(d, "path", str, "auto", source), fields, base, source, where)
+    _check_expect(expect, source, path)
     return Part(name, offset, grid, rand, count, expect, path)
 
 
@@ -341,7 +329,7 @@ def _path(path: str, fields: list[str], base: dict[str, Any], source: str, where
     if path not in PATHS:
         raise SpecError(f"{source}: {where}: path {path!r}: use one of {', '.join(PATHS)}")
     rig = [f for f in fields if f.startswith(RIG_ONLY)]
-    faulty = bool(base["faults"]) or any(base[f"faults.{k}"] for k in FAULT_ITEMS[:-1])
+    faulty = bool(base["faults.spec"]) or any(base[f"faults.{k}"] for k in FAULT_ITEMS)
     if path == "auto":
         return "lockstep" if rig or faulty else "batch"
     if path == "batch" and (rig or faulty):
@@ -411,18 +399,7 @@ def instance_inputs(spec: Spec, index: int) -> dict[str, Any]:
     inputs.update(_grid_point(part, (index - part.offset) // part.count))
     for d in part.random:
         inputs[d.field] = d.draw(rng, spec.base[d.field])
-    fixed = "faults.seed" in spec.set_fields or "faults.seed" in part.varied
-    if part.path == "lockstep" and not fixed:
-        inputs["faults.seed"] = int(ss.generate_state(1)[0] % 2**31)
+    fixed = "run.seed" in spec.set_fields or "run.seed" in part.varied
+    if part.path == "lockstep" and not fixed:  # the faults' seed (rig.run --seed)
+        inputs["run.seed"] = int(ss.generate_state(1)[0] % 2**31)
     return inputs
-
-
-def fault_text(inputs: dict[str, Any]) -> str | None:
-    """The rig.run --fault spec of an instance, or None without faults."""
-    items = [inputs["faults"]] if inputs["faults"] else []
-    items += [f"{k}={inputs[f'faults.{k}']!r}" for k in FAULT_ITEMS[:-1] if inputs[f"faults.{k}"]]
-    if not items:
-        return None
-    if "seed=" not in inputs["faults"]:
-        items.append(f"seed={inputs['faults.seed']}")
-    return ",".join(items)

@@ -6,60 +6,46 @@ returns one row per instance: ``instance``, ``part``, the varied inputs, the
 deterministic metrics and the verdict. Nothing here writes a file or reads a
 clock, so a retry anywhere gives the same rows.
 
-Batch parts run many instances at once through `rig.offline.batch`; lock-step
-parts run one instance through `rig.hil.roles.run_plant_role`, the code of
-``rig.run --mode lockstep`` (both nodes on a private virtual bus, no files).
+Each instance is the base scenario with its fields set (`instance_config`), the
+`RunConfig` ``rig.run --scenario`` builds. Batch parts run many instances at once
+through `rig.offline.batch` (numpy or the C backend, the spec's ``backend``);
+lock-step parts run one instance through `rig.hil.roles.run_plant_role`, the code
+of ``rig.run --mode lockstep`` (both nodes on a private virtual bus, no files),
+which judges it as rig.run does.
 """
 
-__all__ = ["error_rows", "instance_trace", "run_chunk", "run_config"]
+__all__ = ["error_rows", "instance_config", "instance_trace", "run_chunk"]
 
 import dataclasses
 import functools
-import uuid
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from firmware_model.params import SmcParamError, SmcParams
+from firmware_model.params import SmcParamError
 from rig.analysis.trace import Trace
-from rig.hil.config import ConfigError, RunConfig
+from rig.analysis.verdict import evaluate
+from rig.hil.config import KNOWN_METRICS, ConfigError, RunConfig
 from rig.hil.roles import Stopper, run_plant_role
 from rig.offline.batch import BatchResult, run_batch_q15
 from rig.offline.closed_loop import run_q15
-from rig.plant.physics import DT, STATE_NAMES, PlantParams
-from rig.plant.simulator import PlantSim
-from rig.sweep.spec import Spec, fault_text, instance_inputs
-from rig.sweep.verdict import METRICS, verdict
+from rig.plant.physics import DT
+from rig.sweep.base import run_config
+from rig.sweep.spec import Spec, instance_inputs
+from rig.sweep.verdict import METRICS, row_verdict
 from rig.wire.busload import bus_load
 from rig.wire.dbc import DBC_PATH, load_dbc
 
 Row = dict[str, Any]
 
 
-def smc_of(inputs: dict[str, Any]) -> SmcParams:
-    """The controller: the instance's gains on the *nominal* plant (the firmware does not
-    know its arm's spread)."""
-    phi = inputs["controller.phi"]
-    return SmcParams(
-        zeta=inputs["controller.zeta"],
-        k_sw=inputs["controller.K"],
-        u_max=inputs["controller.u_max"],
-        phi=phi if phi > 0 else None,
-    )
-
-
-def plant_of(inputs: dict[str, Any]) -> PlantParams:
-    return PlantParams(
-        b_eq=inputs["plant.b_eq"],
-        k_stiff=inputs["plant.k_stiff"],
-        j_eq=(inputs["plant.j_eq1"], inputs["plant.j_eq2"]),
-        j_link=(inputs["plant.j_link1"], inputs["plant.j_link2"] + inputs["plant.payload"]),
-    )
-
-
-def x0_of(inputs: dict[str, Any]) -> tuple[float, ...]:
-    return tuple(inputs[f"x0.{n}"] for n in STATE_NAMES)
+def instance_config(spec: Spec, index: int) -> RunConfig:
+    """Instance ``index`` as the `RunConfig` of ``rig.run --scenario BASE`` with its
+    fields set and the spec's expectations added (`rig.sweep.base.run_config`)."""
+    part = spec.part_of(index)
+    expect = (*spec.expect, *part.expect)
+    return run_config(spec.base_source, spec.base_targets, instance_inputs(spec, index), expect)
 
 
 def _row(spec: Spec, index: int, inputs: dict[str, Any]) -> Row:
@@ -68,10 +54,9 @@ def _row(spec: Spec, index: int, inputs: dict[str, Any]) -> Row:
     return row
 
 
-def _judge(spec: Spec, row: Row, metrics: dict[str, Any]) -> Row:
+def _judge(row: Row, metrics: dict[str, Any], verdict: dict[str, Any]) -> Row:
     row.update(metrics)
-    ok, failed = verdict((*spec.expect, *spec.part_of(row["instance"]).expect), metrics)
-    row.update(verdict="pass" if ok else "fail", failed="; ".join(failed), error="")
+    row.update(row_verdict(verdict))
     return row
 
 
@@ -99,16 +84,22 @@ def _batch_metrics(r: BatchResult, j: int) -> dict[str, Any]:
 
 
 def _run_batch(spec: Spec, a: int, b: int) -> list[Row]:
-    inputs = [instance_inputs(spec, i) for i in range(a, b)]
     try:
-        smcs = [smc_of(d) for d in inputs]
+        cfgs = [instance_config(spec, i) for i in range(a, b)]
         r = run_batch_q15(
-            spec.base["run.duration"], smcs, [plant_of(d) for d in inputs],
-            [x0_of(d) for d in inputs],
+            spec.base["run.duration"], [c.smc for c in cfgs], [c.plant_params for c in cfgs],
+            [c.x0 for c in cfgs], backend=spec.backend,
         )  # fmt: skip
     except (SmcParamError, ValueError) as e:  # the inputs themselves: no retry helps
         return error_rows(spec, a, b, f"cannot run: {e}")
-    return [_judge(spec, _row(spec, a + j, d), _batch_metrics(r, j)) for j, d in enumerate(inputs)]
+    rows = []
+    for j, cfg in enumerate(cfgs):
+        m = _batch_metrics(r, j)
+        # as rig.simulate --scenario judges: a check on what the batch does not measure
+        # (settling, |u|, the rig's counters) is listed as skipped
+        verdict = evaluate(cfg.expectations(KNOWN_METRICS), m, tuple(m))
+        rows.append(_judge(_row(spec, a + j, instance_inputs(spec, a + j)), m, verdict))
+    return rows
 
 
 @functools.cache
@@ -117,26 +108,10 @@ def _dbc_load(bitrate: int) -> float:
     return float(bus_load(load_dbc(DBC_PATH), bitrate)["total_percent"])
 
 
-def run_config(inputs: dict[str, Any]) -> RunConfig:
-    """The instance as ``rig.run --mode lockstep --quiet`` would configure it, on a bus
-    channel of its own (a worker may run several at once in its threads)."""
-    return RunConfig(
-        channel=f"campaign-{uuid.uuid4().hex}",
-        bitrate=inputs["bus.bitrate"],
-        duration=inputs["run.duration"],
-        mode="lockstep",
-        watchdog=inputs["supervisor.watchdog"],
-        fault=fault_text(inputs),
-        latch=inputs["supervisor.latch"],
-        quiet=True,
-        smc=smc_of(inputs),
-    )
-
-
 def _lockstep_metrics(m: dict[str, Any]) -> dict[str, Any]:
     fw = m["firmware"]
     faults = m.get("faults") or {}
-    out = {k: m[k] for k, kind in METRICS.items() if kind is float}
+    out = {k: m.get(k) for k, kind in METRICS.items() if kind is float}
     out.update({k: int(m[k]) for k in (
         "e2e_errors", "lost_frames", "driver_off_ticks", "torque_clamped_ticks",
         "fault_flag_ticks", "late_answer_ticks", "late_answer_run_max",
@@ -151,16 +126,15 @@ def _lockstep_metrics(m: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_lockstep(spec: Spec, index: int) -> Row:
-    inputs = instance_inputs(spec, index)
     try:
-        cfg = run_config(inputs)
-        sim = PlantSim(plant_of(inputs), x0_of(inputs))
+        cfg = instance_config(spec, index)
     except (ConfigError, ValueError) as e:
         return error_rows(spec, index, index + 1, f"cannot run: {e}")[0]
-    r = run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate), sim)
+    r = run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate))
     if r.error:
         raise RuntimeError(f"instance {index}: {r.error}")  # retried, then an error row
-    return _judge(spec, _row(spec, index, inputs), _lockstep_metrics(r.metrics))
+    row = _row(spec, index, instance_inputs(spec, index))
+    return _judge(row, _lockstep_metrics(r.metrics), r.metrics["verdict"])  # rig.run's
 
 
 def run_chunk(spec: Spec, a: int, b: int) -> list[Row]:
@@ -170,15 +144,13 @@ def run_chunk(spec: Spec, a: int, b: int) -> list[Row]:
     return [_run_lockstep(spec, i) for i in range(a, b)]
 
 
-def instance_trace(inputs: dict[str, Any], path: str, csv: Path) -> Trace:
+def instance_trace(cfg: RunConfig, path: str, csv: Path) -> Trace:
     """Rerun one instance with its per-tick trace (a report's worst cases): the scalar
     loop for a batch instance (bit-identical to the batch), the rig writing ``csv`` for a
     lock-step one."""
     if path == "batch":
-        return run_q15(inputs["run.duration"], smc_of(inputs), plant_of(inputs), x0_of(inputs))
-    cfg = dataclasses.replace(run_config(inputs), trace=csv, force=True)
-    run_plant_role(
-        cfg, Stopper(), _dbc_load(cfg.bitrate), PlantSim(plant_of(inputs), x0_of(inputs))
-    )
+        return run_q15(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
+    cfg = dataclasses.replace(cfg, trace=csv, force=True)
+    run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate))
     cols = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     return Trace(controller="q15", dt=DT, x=cols[:, 2:10], u=cols[:, 10:12])

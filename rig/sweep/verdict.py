@@ -1,22 +1,22 @@
-"""Each instance's verdict: expectations ``NAME OP NUMBER`` on its metrics.
+"""Each instance's verdict, by the scenario's evaluator (`rig.analysis.verdict`).
 
-Until scenarios carry their own expectations, a spec lists them as strings
-(``"phi_abs_max < 2e-4"``). `verdict` is the one function that judges; a
-scenario's evaluator can take its place.
+An instance's checks are its base scenario's built-in checks and ``[expect]``
+entries plus the spec's own ``NAME OP NUMBER`` expectations (scen's grammar:
+``firmware.watchdog_trips <= 1``). A lock-step instance is judged by the rig
+itself, as ``rig.run --scenario`` judges (``metrics["verdict"]``); a batch
+instance as ``rig.simulate --scenario`` judges, on what the batch measures (a
+check on a metric it does not measure, such as ``theta_settle_s``, is listed as
+skipped). This module only names the row's columns and turns a verdict into them.
 """
 
-__all__ = ["METRICS", "OPS", "RIG_METRICS", "parse_expect", "verdict"]
+__all__ = ["METRICS", "RIG_METRICS", "check_expect", "known_metrics", "row_verdict", "worse_of"]
 
-import math
-import operator
-import re
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
-OPS: dict[str, Callable[[float, float], bool]] = {
-    "<=": operator.le, ">=": operator.ge, "==": operator.eq, "!=": operator.ne,
-    "<": operator.lt, ">": operator.gt,
-}  # fmt: skip
+from rig.analysis.verdict import RUN_METRICS, Expectation, failures, parse_expectation
+from rig.hil.config import KNOWN_METRICS
+
 _FLOAT_METRICS = (
     "theta1_final", "theta2_final", "theta1_dot_final", "theta2_dot_final", "theta1_mean",
     "theta2_mean", "u1_mean", "u2_mean", "phi1_mean", "phi2_mean", "phi_abs_max",
@@ -26,40 +26,40 @@ RIG_METRICS = (
     "e2e_errors", "lost_frames", "driver_off_ticks", "torque_clamped_ticks", "fault_flag_ticks",
     "late_answer_ticks", "late_answer_run_max", "watchdog_trips", "faults_injected", "fw_fault",
 )  # fmt: skip
+# Lock-step only, float: what the verdict measures itself (None: never settled).
+VERDICT_FLOATS = ("theta_settle_s", "u_abs_max", "phi_abs_final")
 # Every deterministic metric a row can carry, and its type (README, Campaigns).
 METRICS: dict[str, type] = {
     **dict.fromkeys(_FLOAT_METRICS, float),
     "output_saturations": int,
     **dict.fromkeys(RIG_METRICS, int),
+    **dict.fromkeys(VERDICT_FLOATS, float),
 }
-_EXPECT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|==|!=|<|>)\s*(\S+)\s*$")
 
 
-def parse_expect(text: Any) -> tuple[str, str, float]:
-    """``"NAME OP NUMBER"`` as (name, op, number); a bad one is a ValueError saying why."""
-    m = _EXPECT.match(text) if isinstance(text, str) else None
-    if m is None:
-        raise ValueError(
-            f'expect {text!r}: write NAME OP NUMBER, e.g. "phi_abs_max < 2e-4" '
-            f"(OP one of {' '.join(OPS)})"
-        )
-    name, op, num = m.groups()
-    if name not in METRICS:
-        raise ValueError(f"expect {text!r}: no metric {name!r}; use one of {', '.join(METRICS)}")
-    try:
-        value = float(num)
-    except ValueError:
-        raise ValueError(f"expect {text!r}: {num!r} is not a number") from None
-    return name, op, value
+def known_metrics(path: str) -> tuple[str, ...]:
+    """The metrics an expectation may name on a path: rig.run's, or (batch, judged as
+    rig.simulate judges) rig.run's and rig.simulate's."""
+    return RUN_METRICS if path == "lockstep" else KNOWN_METRICS
 
 
-def verdict(expect: tuple[str, ...], metrics: Mapping[str, Any]) -> tuple[bool, list[str]]:
-    """Whether every expectation holds, and the ones that did not (a metric the instance
-    did not measure, or nan, fails its expectation)."""
-    failed = []
-    for text in expect:
-        name, op, bound = parse_expect(text)
-        v = metrics.get(name)
-        if v is None or (isinstance(v, float) and math.isnan(v)) or not OPS[op](v, bound):
-            failed.append(text)
-    return not failed, failed
+def check_expect(text: Any, path: str) -> Expectation:
+    """A spec's expectation parsed as a scenario's; a ValueError (ExpectationError) says why."""
+    if not isinstance(text, str):
+        raise ValueError(f"expect {text!r}: write NAME OP NUMBER as a string")
+    return parse_expectation(text, known_metrics(path))
+
+
+def row_verdict(verdict: Mapping[str, Any]) -> dict[str, str]:
+    """The row's ``verdict`` and ``failed`` columns (each failure measured and wanted)."""
+    return {
+        "verdict": "pass" if verdict["passed"] else "fail",
+        "failed": "; ".join(failures(verdict)),
+        "error": "",
+    }
+
+
+def worse_of(e: Expectation) -> tuple[str, str]:
+    """The row column an expectation judges and the worse direction ("max" or "min")."""
+    column = e.metric.rsplit(".", 1)[-1] if e.metric.startswith("firmware.") else e.metric
+    return column, "min" if e.op in (">", ">=") else "max"

@@ -4,16 +4,18 @@ index alone, and one clear line for every bad spec."""
 import numpy as np
 import pytest
 
+from rig.analysis.verdict import evaluate
+from rig.hil.config import RunConfig
+from rig.sweep.base import fault_text
 from rig.sweep.spec import (
-    BASE_PAPER,
     SpecError,
-    fault_text,
     instance_inputs,
     load_spec,
     parse_spec,
     shipped_specs,
 )
-from rig.sweep.verdict import verdict
+from rig.sweep.tasks import instance_config
+from rig.sweep.verdict import row_verdict
 
 TWO_PARTS = """
 name = "t"
@@ -26,16 +28,16 @@ expect = ["phi_abs_max < 1e-3"]
 name = "spread"
 count = 3
 [part.grid]
-"controller.K" = [0.01, 0.02]
-"x0.theta1_dot" = { linspace = [0.0, 0.2, 3] }
+"controller.k_sw" = [0.01, 0.02]
+"plant.x0.th1_dot" = { linspace = [0.0, 0.2, 3] }
 [part.random]
 "plant.b_eq" = { uniform = [0.9, 1.1], relative = true }
-"plant.payload" = { loguniform = [1e-4, 1e-2] }
+"plant.payload[1]" = { loguniform = [1e-4, 1e-2] }
 [[part]]
 name = "faults"
 count = 2
 [part.grid]
-faults = ["drop=0.1", "corrupt=0.1"]
+"faults.spec" = ["drop=0.1", "corrupt=0.1"]
 """
 
 
@@ -43,15 +45,15 @@ def test_parts_grid_and_draws() -> None:
     s = parse_spec(TWO_PARTS)
     assert [p.size for p in s.parts] == [18, 4]
     assert [p.path for p in s.parts] == ["batch", "lockstep"]
-    assert s.varied == ("controller.K", "x0.th1_dot", "plant.b_eq", "plant.payload", "faults",
-                        "faults.seed")  # fmt: skip
+    assert s.varied == ("controller.k_sw", "plant.x0.th1_dot", "plant.b_eq", "plant.payload[1]",
+                        "faults.spec", "run.seed")  # fmt: skip
     first = [instance_inputs(s, i) for i in range(18)]
     # The last grid field varies fastest; `count` draws per grid point.
-    assert [d["x0.th1_dot"] for d in first[:9:3]] == [0.0, 0.1, 0.2]
-    assert {d["controller.K"] for d in first[:9]} == {0.01}
+    assert [d["plant.x0.th1_dot"] for d in first[:9:3]] == [0.0, 0.1, 0.2]
+    assert {d["controller.k_sw"] for d in first[:9]} == {0.01}
     b = np.array([d["plant.b_eq"] for d in first])
     assert ((b >= 0.9 * 1.99) & (b <= 1.1 * 1.99)).all() and len(set(b)) == 18
-    pay = np.array([d["plant.payload"] for d in first])
+    pay = np.array([d["plant.payload[1]"] for d in first])
     assert ((pay >= 1e-4) & (pay <= 1e-2)).all()
     assert all(d["run.duration"] == 0.5 for d in first)
 
@@ -63,11 +65,13 @@ def test_inputs_depend_on_spec_and_index_only() -> None:
     assert forward == backward
     reseeded = parse_spec(TWO_PARTS.replace("seed = 9", "seed = 10"))
     assert instance_inputs(reseeded, 0)["plant.b_eq"] != forward[0]["plant.b_eq"]
-    # Lock-step repeats differ in their fault seed, and the seed goes into the fault spec.
-    seeds = {d["faults.seed"] for d in forward[18:]}
+    # Lock-step repeats differ in their fault seed, the run's seed (rig.run --seed).
+    seeds = {d["run.seed"] for d in forward[18:]}
     assert len(seeds) == 4
-    assert fault_text(forward[18]) == f"drop=0.1,seed={forward[18]['faults.seed']}"
-    assert fault_text(forward[0]) is None
+    assert fault_text(forward[18]) == "drop=0.1" and fault_text(forward[0]) is None
+    cfg = instance_config(s, 18)
+    assert cfg.seed == forward[18]["run.seed"] and cfg.faults is not None
+    assert cfg.faults.seed == cfg.seed
 
 
 def test_shipped_specs_load() -> None:
@@ -82,28 +86,45 @@ def test_shipped_specs_load() -> None:
     assert 50 <= sizes["batch"] <= 200 and sizes["lockstep"] >= 4
 
 
-def test_verdict() -> None:
-    exp = ("phi_abs_max < 1e-4", "watchdog_trips == 0")
-    assert verdict(exp, {"phi_abs_max": 5e-5, "watchdog_trips": 0}) == (True, [])
-    ok, failed = verdict(exp, {"phi_abs_max": 2e-4})
-    assert not ok and failed == list(exp)  # the missing metric fails too
-    assert verdict(("phi_abs_max < 1",), {"phi_abs_max": float("nan")})[0] is False
+def test_instance_is_the_scenario_with_its_fields_set() -> None:
+    """An instance's configuration is RunConfig.from_scenario of its base with the same
+    keys set: the checks are the scenario's plus the spec's, judged by its evaluator."""
+    s = parse_spec(TWO_PARTS)
+    d = instance_inputs(s, 5)
+    cfg = instance_config(s, 5)
+    pay = d["plant.payload[1]"]
+    want = RunConfig.from_scenario(
+        "paper",
+        {"smc.k_sw": d["controller.k_sw"], "plant.b_eq": d["plant.b_eq"], "payload": (0.0, pay),
+         "x0": {"th1_dot": d["plant.x0.th1_dot"]}, "duration": 0.5,
+         "expect": ("phi_abs_max < 1e-3",)},
+    )  # fmt: skip
+    for name in ("smc", "plant", "payload", "x0", "duration", "checks", "expect", "watchdog"):
+        assert getattr(cfg, name) == getattr(want, name), name
+    assert cfg.checks.no_fault and cfg.expect[-1] == "phi_abs_max < 1e-3"
+    verdict = evaluate(cfg.expectations(), {"phi_abs_max": 2e-3, "firmware": {}})
+    row = row_verdict(verdict)
+    assert row["verdict"] == "fail"
+    assert "phi_abs_max < 1e-3: measured 0.002, wanted < 0.001" in row["failed"]
+    assert "firmware.watchdog_trips == 0: not measured in this run" in row["failed"]
 
 
 BAD = [
-    ('[set]\n"plant.mass" = 1.0', "'plant.mass': unknown"),
+    ('[set]\n"plant.mass" = 1.0', "'plant.mass': the base scenario has no such key"),
+    ('[set]\n"lab.mass" = 1.0', "unknown section 'lab'"),
     ('[set]\n"plant.b_eq" = "x"', "must be a float"),
     ('expect = ["phi_abs_max << 1"]', "write NAME OP NUMBER"),
-    ('expect = ["phi_max < 1"]', "no metric 'phi_max'"),
+    ('expect = ["phi_max < 1"]', "unknown metric 'phi_max'"),
+    ('[run]\nbackend = "fortran"', "[run] backend = 'fortran': use one of numpy, c"),
     ('[random]\n"plant.b_eq" = { gauss = [1, 2] }', "one of uniform, normal, loguniform"),
     ('[random]\n"plant.b_eq" = { loguniform = [0, 2] }', "loguniform: > 0"),
     ('[random]\n"supervisor.watchdog" = { uniform = [1, 2] }', "only float fields"),
-    ('[grid]\n"controller.K" = []', "non-empty list"),
-    ('[grid]\n"controller.K" = { linspace = [1, 2] }', "linspace = [LOW, HIGH, COUNT]"),
+    ('[grid]\n"controller.k_sw" = []', "non-empty list"),
+    ('[grid]\n"controller.k_sw" = { linspace = [1, 2] }', "linspace = [LOW, HIGH, COUNT]"),
     ("colour = 1", "unknown key 'colour'"),
     ("count = 0", "count 0"),
-    ('path = "batch"\n[grid]\nfaults = ["drop=0.1"]', 'path = "batch" has no bus'),
-    ('base = "lab"', "base = 'lab': unknown"),
+    ('path = "batch"\n[grid]\n"faults.spec" = ["drop=0.1"]', 'path = "batch" has no bus'),
+    ('base = "lab"', "base = 'lab': --scenario lab: no such file or shipped scenario"),
     ("seed = -1", "seed must be >= 0"),
     ("this is not toml", "not TOML"),
 ]
@@ -117,5 +138,14 @@ def test_bad_spec_is_one_line_naming_file_and_key(text: str, words: str) -> None
     assert msg.startswith("bad.toml: ") and words in msg and "\n" not in msg, msg
 
 
-def test_base_holds_the_paper() -> None:
-    assert BASE_PAPER["controller.K"] == 0.01 and BASE_PAPER["x0.th1_dot"] == 0.1
+def test_base_is_a_scenario_shipped_or_a_file(tmp_path) -> None:
+    paper = parse_spec('base = "paper"').base
+    assert paper["controller.k_sw"] == 0.01 and paper["plant.x0.th1_dot"] == 0.1
+    assert paper["plant.j_eq[1]"] == 0.092 and paper["expect.no_fault"] is True
+    heavy = parse_spec('base = "heavy_payload"').base
+    assert heavy["plant.payload[1]"] > 0
+    f = tmp_path / "lab.toml"
+    f.write_text("[controller]\nzeta = 0.2\n[run]\nduration = 2.0\n")
+    s = parse_spec(f'base = "{f}"')
+    assert s.base["controller.zeta"] == 0.2 and s.base["run.duration"] == 2.0
+    assert instance_config(s, 0).smc.zeta == 0.2

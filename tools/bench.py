@@ -247,7 +247,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{label:<44} {res['batch_instance_ticks_per_s_process'] / 1e6:>12.2f}  M instance-ticks/s"
     )
     c_rows(res, smcs, plants, x0s, ticks, res["batch_instance_ticks_per_s_process"])
-    res.update(campaign_rows(a.quick))  # the same on Dask, 1 and 2 workers; the engine's rows
+    bare = res.get("bare_c_loop_instance_ticks_per_s")
+    # the same on Dask, 1 and 2 workers (numpy and C backends); the engine's rows
+    res.update(campaign_rows(a.quick, bare if isinstance(bare, float) else None))
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
 
     if not a.skip_rig:

@@ -1,27 +1,30 @@
-"""Campaign specs: a base set-up, the fields to vary, and each instance's inputs.
+"""Campaign specs: a base scenario, the fields to vary, and each instance's inputs.
 
 A spec is TOML (a shipped name, `shipped_specs`, or a file)::
 
     name = "example"
-    base = "paper"            # the built-in paper set-up (a scenario name, later)
+    base = "paper"            # a shipped scenario's name or a scenario file
     seed = 7
     chunk = 250               # batch instances per task
-    expect = ["phi_abs_max < 2e-4"]
+    expect = ["phi_abs_max < 2e-4"]   # added to the scenario's checks
+    [run]
+    backend = "numpy"         # the batch path's: numpy or c (the same results)
     [set]                     # fields every instance shares
     "run.duration" = 5.0
     [[part]]                  # one or more parts; without any, the top level is one part
     name = "spread"
     count = 100               # instances per grid point (random draws, fault seeds)
     [part.grid]
-    "controller.K" = [0.01, 0.02]
-    "x0.th1_dot" = { linspace = [0.05, 0.15, 3] }
+    "controller.k_sw" = [0.01, 0.02]
+    "plant.x0.th1_dot" = { linspace = [0.05, 0.15, 3] }
     [part.random]
     "plant.b_eq" = { uniform = [0.8, 1.2], relative = true }
 
-Fields are dotted paths into the base (`BASE_PAPER`). Instance ``i``'s inputs
-depend only on the spec and ``i``: its grid point is ``i``'s mixed-radix digits,
-its random draws come from ``SeedSequence([seed, i])``, and so does its fault
-seed. So any worker count, chunking or resume gives the same instances.
+Fields are the base scenario's ``SECTION.KEY`` names (`rig.sweep.base`). Instance
+``i``'s inputs depend only on the spec and ``i``: its grid point is ``i``'s
+mixed-radix digits, its random draws come from ``SeedSequence([seed, i])``, and
+so does its fault seed (``run.seed``). So any worker count, chunking or resume
+gives the same instances.
 """
 
 __all__ = [

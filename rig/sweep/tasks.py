@@ -40,12 +40,15 @@ from rig.wire.dbc import DBC_PATH, load_dbc
 Row = dict[str, Any]
 
 
-def instance_config(spec: Spec, index: int) -> RunConfig:
-    """Instance ``index`` as the `RunConfig` of ``rig.run --scenario BASE`` with its
-    fields set and the spec's expectations added (`rig.sweep.base.run_config`)."""
+def instance_config(spec: Spec, index: int, inputs: dict[str, Any] | None = None) -> RunConfig:
+    """Instance ``index`` (its ``inputs``, when already drawn) as the `RunConfig` of
+    ``rig.run --scenario BASE`` with its fields set and the spec's expectations added
+    (`rig.sweep.base.run_config`)."""
     part = spec.part_of(index)
     expect = (*spec.expect, *part.expect)
-    return run_config(spec.base_source, spec.base_targets, instance_inputs(spec, index), expect)
+    if inputs is None:
+        inputs = instance_inputs(spec, index)
+    return run_config(spec.base_source, spec.base_targets, inputs, expect)
 
 
 def _row(spec: Spec, index: int, inputs: dict[str, Any]) -> Row:
@@ -84,8 +87,9 @@ def _batch_metrics(r: BatchResult, j: int) -> dict[str, Any]:
 
 
 def _run_batch(spec: Spec, a: int, b: int) -> list[Row]:
+    inputs = [instance_inputs(spec, i) for i in range(a, b)]
     try:
-        cfgs = [instance_config(spec, i) for i in range(a, b)]
+        cfgs = [instance_config(spec, a + j, d) for j, d in enumerate(inputs)]
         r = run_batch_q15(
             spec.base["run.duration"], [c.smc for c in cfgs], [c.plant_params for c in cfgs],
             [c.x0 for c in cfgs], backend=spec.backend,
@@ -98,7 +102,7 @@ def _run_batch(spec: Spec, a: int, b: int) -> list[Row]:
         # as rig.simulate --scenario judges: a check on what the batch does not measure
         # (settling, |u|, the rig's counters) is listed as skipped
         verdict = evaluate(cfg.expectations(KNOWN_METRICS), m, tuple(m))
-        rows.append(_judge(_row(spec, a + j, instance_inputs(spec, a + j)), m, verdict))
+        rows.append(_judge(_row(spec, a + j, inputs[j]), m, verdict))
     return rows
 
 
@@ -126,14 +130,15 @@ def _lockstep_metrics(m: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_lockstep(spec: Spec, index: int) -> Row:
+    inputs = instance_inputs(spec, index)
     try:
-        cfg = instance_config(spec, index)
+        cfg = instance_config(spec, index, inputs)
     except (ConfigError, ValueError) as e:
         return error_rows(spec, index, index + 1, f"cannot run: {e}")[0]
     r = run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate))
     if r.error:
         raise RuntimeError(f"instance {index}: {r.error}")  # retried, then an error row
-    row = _row(spec, index, instance_inputs(spec, index))
+    row = _row(spec, index, inputs)
     return _judge(row, _lockstep_metrics(r.metrics), r.metrics["verdict"])  # rig.run's
 
 

@@ -2,6 +2,7 @@
 started scheduler with two workers; the same table for 1 and 2 workers, another chunk
 size and after a resume; failures recorded, never dropped; bad input is one line."""
 
+import json
 import os
 import signal
 import socket
@@ -13,9 +14,12 @@ from pathlib import Path
 import pyarrow as pa
 import pytest
 
+from rig.analysis.verdict import failures
 from rig.campaign import main
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED, run_main
-from rig.sweep.report import write_worst_spec
+from rig.run import main as run_main_entry
+from rig.simulate import main as simulate_main
+from rig.sweep.report import write_worst_scenario
 from rig.sweep.results import ResultStore
 from rig.sweep.spec import load_spec
 
@@ -102,16 +106,49 @@ def test_report_and_a_worst_case_reruns_to_the_same_numbers(smoke_2w, tmp_path) 
     for name in ("summary.json", "summary.md", "histograms.png", "worst-traces.png"):
         assert (rep / name).stat().st_size > 0, name
     spec = load_spec("smoke")
+    worst = sorted((rep / "worst").glob("*.toml"))
+    assert worst and all("--scenario" in p.read_text().splitlines()[1] for p in worst)
+    rows = ref.to_pylist()
     for i in (3, spec.parts[1].offset + 1):  # a batch and a lock-step instance
         one = tmp_path / f"i{i}.toml"
-        write_worst_spec(spec, i, one)
-        out = tmp_path / f"o{i}"
-        assert main([str(one), "--out", str(out), "--workers", "1", "--quiet"]) == 0
-        again = ResultStore(out, load_spec(str(one)), 1).read().to_pylist()[0]
-        row = ref.to_pylist()[i]
-        for k, v in again.items():
-            if k not in ("instance", "part"):
-                assert row.get(k, v) == v, (i, k)
+        write_worst_scenario(spec, i, one)
+        m = _rerun(one, spec.part_of(i).path, tmp_path / f"m{i}.json")
+        row = rows[i]
+        lockstep = spec.part_of(i).path == "lockstep"
+        for k in ("theta1_final", "theta2_final", "theta1_dot_final", "phi_abs_max"):
+            assert m[k] == row[k], (i, k)  # the states: bit for bit
+        for k in ("theta1_mean", "u2_mean", "phi2_mean"):
+            # the batch sums its means tick by tick, rig.simulate's trace pairwise (numpy)
+            assert m[k] == (row[k] if lockstep else pytest.approx(row[k], rel=1e-12, abs=0))
+        if lockstep:  # rig.run's verdict is the campaign's
+            for k in ("e2e_errors", "lost_frames", "driver_off_ticks", "theta_settle_s"):
+                assert m[k] == row[k], (i, k)
+            assert m["firmware"]["watchdog_trips"] == row["watchdog_trips"]
+            assert (row["verdict"] == "pass") == m["verdict"]["passed"]
+            assert row["failed"] == "; ".join(failures(m["verdict"]))
+        else:
+            assert m["output_saturations"] == row["output_saturations"]
+
+
+def _rerun(scenario: Path, path: str, metrics: Path) -> dict:
+    """A worst case's scenario file through rig.run (lock-step) or rig.simulate (batch)."""
+    argv = ["--scenario", str(scenario), "--metrics", str(metrics), "--quiet"]
+    entry = run_main_entry if path == "lockstep" else simulate_main
+    assert run_main("rerun", entry, argv) in (EXIT_OK, EXIT_FAILED_EXPECTATION)
+    return json.loads(metrics.read_text())
+
+
+@pytest.mark.slow
+def test_c_backend_gives_the_numpy_table(smoke_2w, tmp_path) -> None:
+    from rig.offline import c_batch
+
+    if c_batch.unavailable():
+        pytest.skip(c_batch.unavailable())
+    _, ref = smoke_2w
+    out = tmp_path / "c"
+    args = ["smoke", "--out", str(out), "--workers", "2", "--backend", "c", "--quiet"]
+    assert main(args) == EXIT_OK
+    assert _table(out).equals(ref)
 
 
 @pytest.mark.slow
@@ -119,7 +156,7 @@ def test_failed_verdicts_exit_1_and_unrunnable_instances_exit_3(tmp_path) -> Non
     failing = tmp_path / "f.toml"
     failing.write_text(
         'expect = ["phi_abs_max < 1e-9"]\n[set]\n"run.duration" = 0.05\n'
-        '[grid]\n"controller.K" = [0.01, 0.02]\n'
+        '[grid]\n"controller.k_sw" = [0.01, 0.02]\n'
     )
     assert main([str(failing), "--out", str(tmp_path / "f"), "--workers", "1"]) == (
         EXIT_FAILED_EXPECTATION
@@ -218,7 +255,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('[grid]\n"plant.mass" = [1.0]\n')
     cases = [
-        ([str(bad)], "bad.toml: field 'plant.mass': unknown"),
+        ([str(bad)], "bad.toml: field 'plant.mass': the base scenario has no such key"),
         (["no-such-spec"], "neither a file nor a shipped spec"),
         (["smoke", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "drop it with"),
         ([str(tmp_path / "missing.toml")], "cannot read it"),

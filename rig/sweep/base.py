@@ -23,6 +23,7 @@ __all__ = [
 ]
 
 import argparse
+import functools
 import re
 import uuid
 from typing import Any
@@ -93,22 +94,37 @@ def fault_text(inputs: dict[str, Any]) -> str | None:
     return ",".join(items) or None
 
 
+@functools.cache
+def _route(name: str) -> tuple[str, str, int]:
+    """Where a field goes: ("pair", target, link), ("x0", state, 0), ("fault", "", 0)
+    or ("plain", target, 0); worked out once a field (a worker joins many instances)."""
+    m = _PAIR.match(name)
+    if m:
+        section, key = m.group(1).split(".")
+        return "pair", SCHEMA[section][key][0], int(m.group(2))
+    if name.startswith("plant.x0."):
+        return "x0", name.removeprefix("plant.x0."), 0
+    if name.startswith("faults."):
+        return "fault", "", 0
+    section, key = name.split(".", 1)
+    return "plain", SCHEMA[section][key][0], 0
+
+
 def _targets(inputs: dict[str, Any]) -> dict[str, Any]:
     """The instance's fields as scenario targets (pairs and x0 joined)."""
-    out: dict[str, Any] = {"x0": {}}
+    out: dict[str, Any] = {}
+    x0: dict[str, float] = {}
     pairs: dict[str, list[Any]] = {}
     for name, v in inputs.items():
-        m = _PAIR.match(name)
-        if m:
-            pairs.setdefault(m.group(1), [None, None])[int(m.group(2))] = v
-        elif name.startswith("plant.x0."):
-            out["x0"][name.removeprefix("plant.x0.")] = v
-        elif not name.startswith("faults."):
-            section, key = name.split(".", 1)
-            out[SCHEMA[section][key][0]] = v
-    for name, (a, b) in pairs.items():
-        section, key = name.split(".")
-        out[SCHEMA[section][key][0]] = (a, b)
+        kind, target, link = _route(name)
+        if kind == "plain":
+            out[target] = v
+        elif kind == "pair":
+            pairs.setdefault(target, [None, None])[link] = v
+        elif kind == "x0":
+            x0[target] = v
+    out.update({target: (a, b) for target, (a, b) in pairs.items()})
+    out["x0"] = x0
     if not out["smc.phi"]:
         out["smc.phi"] = None  # 0: the paper's sign switching
     out["fault"] = fault_text(inputs)
@@ -116,15 +132,20 @@ def _targets(inputs: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_config(
-    source: str, targets: dict[str, Any], inputs: dict[str, Any], expect: tuple[str, ...]
+    source: str,
+    targets: dict[str, Any],
+    inputs: dict[str, Any],
+    expect: tuple[str, ...],
+    bus: bool = True,
 ) -> RunConfig:
     """The instance as ``rig.run --scenario BASE --mode lockstep --quiet`` with its fields
-    set: the scenario's checks and expectations, ``expect`` added to them; a bus channel
-    of its own (a worker may run several instances at once in its threads)."""
+    set: the scenario's checks and expectations, ``expect`` added to them; with ``bus``,
+    a bus channel of its own (a worker may run several instances at once in its
+    threads; a batch instance has no bus)."""
     over = _targets(inputs)
     over.update(
         interface="virtual",
-        channel=f"campaign-{uuid.uuid4().hex}",
+        channel=f"campaign-{uuid.uuid4().hex}" if bus else "campaign",
         mode="lockstep",
         role="both",
         quiet=True,

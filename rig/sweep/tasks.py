@@ -48,7 +48,8 @@ def instance_config(spec: Spec, index: int, inputs: dict[str, Any] | None = None
     expect = (*spec.expect, *part.expect)
     if inputs is None:
         inputs = instance_inputs(spec, index)
-    return run_config(spec.base_source, spec.base_targets, inputs, expect)
+    bus = part.path == "lockstep"
+    return run_config(spec.base_source, spec.base_targets, inputs, expect, bus)
 
 
 def _row(spec: Spec, index: int, inputs: dict[str, Any]) -> Row:

@@ -238,7 +238,8 @@ def _report_plant(cfg: RunConfig, r: PlantResult) -> None:
         except OSError as e:
             raise OutputError("--plot", cfg.plot, e) from None
     if cfg.report is not None:
-        write_run_report(cfg.report, cfg, r)  # the scenario code adds verdict and scenario
+        m = r.metrics
+        write_run_report(cfg.report, cfg, r, m["verdict"], m["scenario"])
     if not cfg.quiet:
         print_summary(r.metrics)
         print_verdict(r.metrics["verdict"])

@@ -52,6 +52,16 @@ OPERATORS: dict[str, Callable[[float, float], bool]] = {
 SETTLE_BAND_RAD = 0.02  # theta_settle_s's band when no scenario gives one, rad
 _EXPR = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_.]*)\s*(<=|>=|==|!=|<|>)\s*(\S+)\s*")
 
+# rig.analysis.control_metrics' per-link figures, in rig.run's and rig.simulate's metrics.
+_CONTROL = tuple(
+    name.format(i=i)
+    for i in (1, 2)
+    for name in (
+        "theta{i}_settling_s", "theta{i}_settling_band_rad", "theta{i}_peak_rad",
+        "theta{i}_overshoot_rad", "theta{i}_overshoot_percent", "s{i}_abs_integral",
+        "u{i}_sign_changes", "u{i}_sign_changes_per_s", "u{i}_saturated_s",
+    )
+)  # fmt: skip
 # What the verdict measures itself (SettleWatch, and the fault report's reaction).
 VERDICT_METRICS = ("theta_settle_s", "u_abs_max", "phi_abs_final", "fault_reaction_ticks")
 _FIRMWARE = (
@@ -86,14 +96,14 @@ RUN_METRICS = (
     *(f"firmware.{k}" for k in _FIRMWARE), *(f"plant_rx.{k}" for k in _PLANT_RX),
     *(f"faults.{k}.injected" for k in _FAULT_KINDS),
     *(f"faults.{k}.detected" for k in _DETECTED),
-    *VERDICT_METRICS,
+    *VERDICT_METRICS, *_CONTROL,
 )  # fmt: skip
 # rig.simulate's (rig.analysis.trace.metrics, one run).
 SIMULATE_METRICS = (
     "ticks", "duration_s", "theta1_mean", "theta2_mean", "u1_mean", "u2_mean", "phi1_mean",
     "phi2_mean", "theta1_final", "theta2_final", "theta1_dot_final", "theta2_dot_final",
     "phi1_final", "phi2_final", "u1_final", "u2_final", "phi_abs_max", "u_abs_max",
-    "output_saturations", "sensor_saturations", "theta_settle_s", "phi_abs_final",
+    "output_saturations", "sensor_saturations", "theta_settle_s", "phi_abs_final", *_CONTROL,
 )  # fmt: skip
 
 

@@ -573,7 +573,6 @@ def run_plant_role(
     outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
-    # --plot and --report hold the whole trace
     rec = Recorder(outs, watch, *sinks, keep=cfg.plot is not None or cfg.report is not None)
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent

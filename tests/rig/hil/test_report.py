@@ -21,6 +21,10 @@ def rig(run_module):
     return lambda *args: run_module("rig.run", *args)
 
 
+# rig.run writes the verdict and the effective scenario beside the metrics (the hook).
+RUN_JSON = {"metrics.json", "verdict.json", "scenario.json"}
+
+
 def _names(d):
     return {p.name for p in d.iterdir()}
 
@@ -29,7 +33,7 @@ def test_lockstep_report_holds_the_plots_and_the_runs_metrics(tmp_path):
     rep, m = tmp_path / "rep", tmp_path / "m.json"
     argv = ["--mode", "lockstep", "--duration", "0.3", "--quiet"]
     assert run_main([*argv, "--report", str(rep), "--metrics", str(m)]) == 0
-    assert _names(rep) == PLOTS | {"metrics.json"}  # lock-step: no timing panel
+    assert _names(rep) == PLOTS | RUN_JSON  # lock-step: no timing panel
     got, want = json.loads((rep / "metrics.json").read_text()), json.loads(m.read_text())
     assert got == want and got["complete"] is True
     assert "theta1_settling_s" in got and "s2_abs_integral" in got
@@ -39,7 +43,7 @@ def test_realtime_report_has_the_timing_panel(tmp_path):
     rep = tmp_path / "rep"
     argv = ["--duration", "0.2", "--spin-us", "0", "--quiet", "--report", str(rep)]
     assert run_main(argv) == 0
-    assert _names(rep) == PLOTS | {"timing.png", "metrics.json"}
+    assert _names(rep) == PLOTS | {"timing.png"} | RUN_JSON
     assert (rep / "timing.png").stat().st_size > 10_000
 
 
@@ -61,7 +65,7 @@ def test_existing_report_is_refused_without_force_and_left_alone(tmp_path, rig, 
     assert old.read_bytes() == b"old" and _names(rep) == {"signals.png"}
     (rep / "timing.png").write_bytes(b"an earlier real-time run's")
     assert rig(*argv, "--force").returncode == 0
-    assert _names(rep) == PLOTS | {"metrics.json"}  # the stale timing panel is gone
+    assert _names(rep) == PLOTS | RUN_JSON  # the stale timing panel is gone
     assert old.read_bytes() != b"old"
 
 

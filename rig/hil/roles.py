@@ -53,7 +53,6 @@ from rig.hil.loop import (
     Schedule,
     TickClock,
     WallClock,
-    answer_clock,
     is_rig_protocol,
     is_start,
     lockstep_both,
@@ -103,10 +102,18 @@ class Stopper:
         self.event = threading.Event()
         self.signum = 0
         self.at = 0.0  # perf_counter() when the signal came
+        self._before: dict[int, Any] = {}
 
     def install(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handler)
+            self._before[sig] = signal.signal(sig, self._handler)
+
+    def uninstall(self) -> None:
+        """Give the signals back their handlers from before ``install``: a process that
+        goes on after a run (a test, a bench, a worker that forks) gets its own back."""
+        for sig, handler in self._before.items():
+            signal.signal(sig, handler)
+        self._before.clear()
 
     def _handler(self, signum: int, _frame: object) -> None:
         self.signum = signum
@@ -144,8 +151,6 @@ class _Buses:
             )  # fmt: skip
             if rx_stream is not None:
                 fb.exempt = is_rig_protocol  # the rig's own frames are not traffic under test
-            if rx_stream is not None and self.cfg.mode == "lockstep":
-                fb.rx_clock = answer_clock(fb)
             self.faulty.append(fb)
             b = fb
         self.opened.append(b)

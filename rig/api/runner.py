@@ -37,7 +37,7 @@ from rig.analysis.verdict import (
 from rig.api.firmware import FirmwareCommand, PythonFirmware, Target
 from rig.api.result import RunResult
 from rig.api.scenario import Scenario, SetupError
-from rig.hil.config import ConfigError, RunConfig
+from rig.hil.config import KNOWN_METRICS, ConfigError, RunConfig
 from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.outputs import OutputError, OutputPathError, check_paths, write_json, write_trace
 from rig.hil.report import ReportData, check_report, report_outputs
@@ -86,7 +86,7 @@ def run_offline(cfg: RunConfig, controller: str = "q15", judged: bool = True) ->
         m.update(watch.values())
         m["scenario"] = scenario_document(cfg)
         # Checks on what only the rig measures (bus, supervisor) are skipped offline.
-        m["verdict"] = evaluate(cfg.expectations(), m, SIMULATE_METRICS)
+        m["verdict"] = evaluate(cfg.expectations(KNOWN_METRICS), m, SIMULATE_METRICS)
     return RunResult(cfg, "offline", m, trace)
 
 

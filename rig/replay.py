@@ -197,47 +197,28 @@ def replay(node: Node, inputs: Sequence[tuple[int, can.Message]]) -> Frames:
     lock-step protocol when the log holds end-of-tick markers (a ``--role plant`` or child
     lock-step run: one tick per new marker, markers not fed), else whenever both links
     are fresh."""
-    if any(marker_seq(msg) is not None for _, msg in inputs):
-        return _replay_marked(node, inputs)
+    marked = any(marker_seq(msg) is not None for _, msg in inputs)
     sent = Frames()
     tick = 0
+    last: int | None = None  # Seq of the marker of the latest tick
     for n, msg in inputs:
-        node.on_frame(
-            msg.arbitration_id,
-            msg.is_extended_id,
-            msg.is_remote_frame,
-            msg.is_error_frame,
-            bytes(msg.data),
-        )
-        if not node.both_fresh():
+        seq = marker_seq(msg) if marked else None
+        if seq is None:
+            node.on_frame(
+                msg.arbitration_id,
+                msg.is_extended_id,
+                msg.is_remote_frame,
+                msg.is_error_frame,
+                bytes(msg.data),
+            )
+            if marked or not node.both_fresh():
+                continue
+        elif seq == last:
             continue
+        last = seq
         for can_id, data in node.tick():
             (sent.torque if can_id == codec.TORQUE_ID else sent.status).append((tick, n, data))
         tick += 1
-    return sent
-
-
-def _replay_marked(node: Node, inputs: Sequence[tuple[int, can.Message]]) -> Frames:
-    sent = Frames()
-    tick = 0
-    last: int | None = None
-    for n, msg in inputs:
-        seq = marker_seq(msg)
-        if seq is not None:
-            if seq != last:
-                for can_id, data in node.tick():
-                    frames = sent.torque if can_id == codec.TORQUE_ID else sent.status
-                    frames.append((tick, n, data))
-                tick += 1
-            last = seq
-            continue
-        node.on_frame(
-            msg.arbitration_id,
-            msg.is_extended_id,
-            msg.is_remote_frame,
-            msg.is_error_frame,
-            bytes(msg.data),
-        )
     return sent
 
 

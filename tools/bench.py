@@ -273,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
             "ticks",
             "cpu_us_per_tick_plant",
             "cpu_us_per_tick_firmware",
+            "cpu_us_per_tick_plant_outputs",
             "latency_us_p50",
             "latency_us_p99",
             "process_cpu_percent",
@@ -292,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'  deadline misses (> 500 us), both nodes':<44} {miss_pct:>12.3f}  % of ticks")
             cpu = rt["cpu_us_per_tick_plant"] + rt["cpu_us_per_tick_firmware"]
             print(f"{'  CPU per tick, plant + firmware':<44} {cpu:>12.1f}  us")
+            outs = rt.get("cpu_us_per_tick_plant_outputs")
+            if outs is not None:  # the trace, log and metrics, in the slack after the tick
+                print(f"{'  + plant outputs (trace, metrics), after it':<44} {outs:>12.1f}  us")
             print(f"{'  process CPU':<44} {rt['process_cpu_percent']:>12.0f}  % of a core")
             print(
                 f"{'  latency sensor -> torque p50/p99':<44} "

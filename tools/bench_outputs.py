@@ -54,7 +54,9 @@ def flush_intervals(seconds: float, out: Path) -> dict[str, float]:
     patches = {
         (outputs.TraceSink, "flush"): spy("trace", outputs.TraceSink.flush),
         (outputs.LogSink, "flush"): spy("log", outputs.LogSink.flush),
-        (outputs._MetricsFile, "_hand_over"): spy("metrics", outputs._MetricsFile._hand_over),
+        (outputs._MetricsFile, "_write_in_place"): spy(
+            "metrics", outputs._MetricsFile._write_in_place
+        ),
         (outputs.Outputs, "row"): row,
     }
     saved = {k: getattr(*k) for k in patches}

@@ -91,7 +91,8 @@ RUN_METRICS = (
     "theta2_dot_final", "theta2_final", "theta2_mean", "ticks", "torque_clamped_ticks",
     "u1_mean", "u2_mean", "unanswered_ticks", "wall_s",
     # real time only
-    "cpu_us_per_tick_plant", "cpu_us_per_tick_firmware", "process_cpu_percent", "spin_us",
+    "cpu_us_per_tick_plant", "cpu_us_per_tick_plant_outputs", "cpu_us_per_tick_firmware",
+    "process_cpu_percent", "spin_us",
     *(f"plant_schedule.{k}" for k in _SCHEDULE), *(f"firmware_schedule.{k}" for k in _SCHEDULE),
     *(f"firmware.{k}" for k in _FIRMWARE), *(f"plant_rx.{k}" for k in _PLANT_RX),
     *(f"faults.{k}.injected" for k in _FAULT_KINDS),

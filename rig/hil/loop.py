@@ -321,16 +321,23 @@ class Recorder:
 
     Each row goes to every sink as it is made; ``keep`` also holds them all in
     ``x`` and ``raw`` (the memory then grows with the run: tests, ``--plot``).
+    ``deferred`` (real time) holds each row until `drain`, which the loop calls once
+    the tick's work is done: the sinks (the trace CSV, the running metrics, the
+    flush every 100 ticks) then take the loop's slack, not the tick; the rows reach
+    them in the same order. ``sink_ns`` is the CPU they took.
     """
 
-    def __init__(self, *sinks: RowSink, keep: bool = True) -> None:
+    def __init__(self, *sinks: RowSink, keep: bool = True, deferred: bool = False) -> None:
         self.sinks = sinks
         self.keep = keep
+        self.deferred = deferred
         self.ticks = 0
         self.x: list[tuple[float, ...]] = []
         self.raw: list[tuple[int, ...]] = []
         self.latency = UsHistogram()  # sensor frames out -> torque in, 1 us bins
         self.sent_s: dict[int, float] = {}  # Port.now() each tick's sensor frames went out
+        self.sink_ns = Tally()  # CPU of the deferred rows' sinks, one entry per row
+        self._pending: list[tuple[tuple[float, ...], tuple[int, ...]]] = []
 
     def row(self, plant: PlantNode, x: tuple[float, ...], sensed: tuple[int, ...]) -> None:
         raw = (*sensed, *plant.applied)
@@ -338,8 +345,21 @@ class Recorder:
         if self.keep:
             self.x.append(x)
             self.raw.append(raw)
+        if self.deferred:
+            self._pending.append((x, raw))
+            return
         for sink in self.sinks:
             sink.row(x, raw)
+
+    def drain(self) -> None:
+        """Hand the held rows to the sinks (a row the sinks raised on is not retried)."""
+        pending = self._pending
+        while pending:
+            c0 = time.thread_time_ns()
+            x, raw = pending.pop(0)
+            for sink in self.sinks:
+                sink.row(x, raw)
+            self.sink_ns.append(time.thread_time_ns() - c0)
 
 
 def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
@@ -697,14 +717,18 @@ def realtime_plant(
     """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
     tick with the latest valid torque and publishes the new state's sensors."""
     sensed = _publish(plant, port, rec)
-    for n in range(n_ticks):
-        sched.wait(stop)
-        if stop.is_set():
-            return n
-        c0 = time.thread_time_ns()
-        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
-        cpu_ns.append(time.thread_time_ns() - c0)
-    return n_ticks
+    try:
+        for n in range(n_ticks):
+            sched.wait(stop)
+            if stop.is_set():
+                return n
+            c0 = time.thread_time_ns()
+            sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
+            cpu_ns.append(time.thread_time_ns() - c0)
+            rec.drain()  # the outputs, once the sensors are out
+        return n_ticks
+    finally:
+        rec.drain()
 
 
 def realtime_firmware(
@@ -762,24 +786,28 @@ def realtime_both(
     """
     sensed = _publish(plant, pport, rec)
     n_p = n_f = 0
-    while n_p < n_ticks:
-        if n_f < n_ticks and fsched.due <= psched.due:
-            fsched.wait(stop)
-            if stop.is_set():
-                return n_p
-            c0 = time.thread_time_ns()
-            _firmware_deadline(fw, fport)
-            cpu_fw.append(time.thread_time_ns() - c0)
-            n_f += 1
-        else:
-            psched.wait(stop)
-            if stop.is_set():
-                return n_p
-            c0 = time.thread_time_ns()
-            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
-            cpu_plant.append(time.thread_time_ns() - c0)
-            n_p += 1
-    return n_ticks
+    try:
+        while n_p < n_ticks:
+            if n_f < n_ticks and fsched.due <= psched.due:
+                fsched.wait(stop)
+                if stop.is_set():
+                    return n_p
+                c0 = time.thread_time_ns()
+                _firmware_deadline(fw, fport)
+                cpu_fw.append(time.thread_time_ns() - c0)
+                n_f += 1
+            else:
+                psched.wait(stop)
+                if stop.is_set():
+                    return n_p
+                c0 = time.thread_time_ns()
+                sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
+                cpu_plant.append(time.thread_time_ns() - c0)
+                n_p += 1
+                rec.drain()  # the outputs, in the half period before the firmware's tick
+        return n_ticks
+    finally:
+        rec.drain()
 
 
 class BusOpenError(Exception):

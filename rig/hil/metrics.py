@@ -210,6 +210,7 @@ def plant_metrics(
     if psched is not None:
         m["plant_schedule"] = psched.stats()
         m["cpu_us_per_tick_plant"] = cpu_plant.mean() / 1000
+        m["cpu_us_per_tick_plant_outputs"] = rec.sink_ns.mean() / 1000  # after each tick
     if fsched is not None:
         m["firmware_schedule"] = fsched.stats()
         m["cpu_us_per_tick_firmware"] = cpu_fw.mean() / 1000
@@ -240,6 +241,7 @@ SUMMARY_KEYS = (
     ("lateness_us_p99", "lateness p99, us"),
     ("lateness_us_max", "lateness max, us"),
     ("cpu_us_per_tick_plant", "CPU/tick plant, us"),
+    ("cpu_us_per_tick_plant_outputs", "  + its outputs, us"),
     ("cpu_us_per_tick_firmware", "CPU/tick firmware, us"),
     ("spin_us", "spin before tick, us"),
     ("process_cpu_percent", "process CPU, % core"),

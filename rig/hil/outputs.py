@@ -38,7 +38,6 @@ import json
 import os
 import stat
 import tempfile
-import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any, TypeVar, cast
@@ -58,6 +57,9 @@ _FAILURES = itertools.count(1)
 # Larger than what comes between two flushes (100 ticks: ~43 KB of trace, ~12 KB of log),
 # so the file only ever receives whole lines, at a flush: a killed run leaves whole lines.
 _BUFFER = 1 << 20
+# A metrics snapshot up to this long is written in place by one write(2), which a signal
+# cannot cut: the kernel copies a page whole or not at all (``_MetricsFile``).
+_PAGE = 4096
 # zlib's default, not gzip's 9: files within 5 % of 9's, written up to twice as fast
 # (python -m tools.bench_logs); a real-time tick logs 3 frames.
 _GZIP_LEVEL = 6
@@ -381,13 +383,13 @@ def _dumps(obj: object) -> str:
     return json.dumps(obj, indent=2, sort_keys=True) + "\n"
 
 
-def _replace_atomically(path: Path, text: str) -> None:
+def _replace_atomically(path: Path, text: str | bytes) -> None:
     """Write beside ``path`` and rename over it: a reader never sees half a file."""
     target = Path(os.path.realpath(path))  # a symlink's target, not the link, is replaced
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(text.encode() if isinstance(text, str) else text)
         os.chmod(tmp, 0o644)
         os.replace(tmp, target)
     except BaseException:
@@ -416,86 +418,62 @@ def write_json(path: Path, obj: object, option: str = "--metrics") -> None:
 
 
 class _MetricsFile:
-    """The metrics JSON: rewritten atomically while the run goes (a regular file), or
-    written into once at the end (a FIFO or device: one document, not many).
+    """The metrics JSON: rewritten while the run goes (a regular file), or written into
+    once at the end (a FIFO or device: one document, not many).
 
-    A rename over a file can wait for the disk (ext4 flushes the new data first:
-    ~10 ms here), so the rewrites while the run goes are a thread's: the loop hands
-    over the text and goes on; a newer text replaces one not yet written. The first
-    and the final writes are made in the caller's thread.
+    The first and the final documents replace a regular file by rename (indented). The
+    snapshots in between are written over it in place, in the caller's thread: a rename
+    over a file makes ext4 start writing the new data back there and then (~100 us of
+    the kernel's, then the disk's interrupts), which was the real-time rows' p99
+    lateness whether the rename ran in the loop or in a thread of its own. A snapshot
+    is compact JSON padded with spaces to the file's length, written by one ``pwrite``
+    at offset 0 (~1 us) when that fits `_PAGE`: the kernel copies a one-page write
+    whole or not at all (it checks for a fatal signal before each page), so a SIGKILL
+    leaves the last snapshot or the one before. A larger snapshot is written by rename.
+    A reader that reads during the write can catch half of one: read again.
     """
 
     def __init__(self, file: _File) -> None:
         self.file = file
         self.failed = False
-        self._cond = threading.Condition()
-        self._pending: str | None = None
-        self._error: OSError | None = None
-        self._stop = False
-        self._thread: threading.Thread | None = None
+        self._fd = -1  # the file that the rename made, for the snapshots in place
+        self._size = 0  # its length, bytes: every snapshot is padded to it
 
-    def write(self, obj: dict[str, Any], final: bool, wait: bool = True) -> None:
-        """Write ``obj``: now (``wait``, or ``final``), or soon, by the writer thread."""
+    def write(self, obj: dict[str, Any], final: bool, in_place: bool = False) -> None:
+        """Write ``obj``: the first or final document (``final``), or a snapshot while
+        the run goes (``in_place``: see the class)."""
         if self.failed or not (final or self.file.regular):
             return
-        text = _dumps(obj)
-        if not wait and not final:
-            self._hand_over(text)
-            return
-        self._join()
-        self._check()
         try:
-            if self.file.regular:
-                _replace_atomically(self.file.path, text)
-            else:
-                os.write(self.file.fd, text.encode())
+            if not self.file.regular:
+                os.write(self.file.fd, _dumps(obj).encode())
+            elif final or not in_place or not self._write_in_place(obj):
+                data = _dumps(obj).encode()
+                _replace_atomically(self.file.path, data)
+                self._reopen(len(data))
         except OSError as e:
             self.failed = True
             raise self.file.error(e) from None
 
-    def _hand_over(self, text: str) -> None:
-        self._check()
-        with self._cond:
-            self._pending = text
-            self._cond.notify()
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="metrics", daemon=True)
-            self._thread.start()
+    def _write_in_place(self, obj: dict[str, Any]) -> bool:
+        data = json.dumps(obj, sort_keys=True, separators=(",", ":")).encode() + b"\n"
+        if self._fd < 0 or max(len(data), self._size) > _PAGE:
+            return False
+        data = data.ljust(self._size)  # JSON may end in whitespace: an older tail is blanked
+        if os.pwrite(self._fd, data, 0) != len(data):
+            return False  # short (a full disk): the rename says why
+        self._size = len(data)
+        return True
 
-    def _check(self) -> None:
-        if self._error is not None:
-            self.failed = True
-            raise self.file.error(self._error)
-
-    def _run(self) -> None:
-        while True:
-            with self._cond:
-                while self._pending is None and not self._stop:
-                    self._cond.wait()
-                text, self._pending = self._pending, None
-            if text is None:
-                return
-            try:
-                _replace_atomically(self.file.path, text)
-            except OSError as e:
-                self._error = e
-                return
-
-    def _join(self) -> None:
-        if self._thread is not None:
-            with self._cond:
-                self._stop = True
-                self._cond.notify()
-            self._thread.join()
-            self._thread = None
-            self._stop = False
-
-    def settle(self) -> None:
-        self._join()
-        self._check()
+    def _reopen(self, size: int) -> None:
+        self.close()
+        self._fd = os.open(self.file.path, os.O_WRONLY | os.O_CLOEXEC)
+        self._size = size
 
     def close(self) -> None:
-        self._join()
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
         if self.file.fd >= 0:
             os.close(self.file.fd)
             self.file.fd = -1
@@ -605,17 +583,12 @@ class Outputs:
         if self.log is not None:
             self._guard(self.log.file, self.log.flush)
         if self.snapshot is not None and self.metrics is not None and self.metrics.file.regular:
-            self.write_metrics({**self.snapshot(), "complete": False}, final=False, wait=False)
+            self.write_metrics({**self.snapshot(), "complete": False}, final=False, in_place=True)
 
-    def write_metrics(self, m: dict[str, Any], final: bool, wait: bool = True) -> None:
+    def write_metrics(self, m: dict[str, Any], final: bool, in_place: bool = False) -> None:
         metrics = self.metrics
         if metrics is not None:
-            self._guard(metrics.file, lambda: metrics.write(m, final, wait))
-
-    def settle(self) -> None:
-        """Wait until the metrics handed to the writer thread are on the file."""
-        if self.metrics is not None:
-            self.metrics.settle()
+            self._guard(metrics.file, lambda: metrics.write(m, final, in_place))
 
     def close_log(self) -> None:
         """Finish the log (call after the last frame); a failure goes to `errors`."""

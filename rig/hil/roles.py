@@ -584,7 +584,8 @@ def run_plant_role(
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
     keep = keep_trace or cfg.plot is not None or cfg.report is not None
-    rec = Recorder(outs, watch, *sinks, keep=keep)
+    # Real time: the outputs take each row after the tick's work, in the loop's slack.
+    rec = Recorder(outs, watch, *sinks, keep=keep, deferred=cfg.mode == "realtime")
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(

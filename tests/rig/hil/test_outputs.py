@@ -131,7 +131,6 @@ def test_files_hold_every_row_up_to_the_last_flush(tmp_path):
         outs.log.on_message_received(msg)  # type: ignore[union-attr]
         outs.row(x, raw)
         if n in (99, 100, 150, 300, 350):
-            outs.settle()
             lines = (tmp_path / "t.csv").read_text().splitlines(keepends=True)
             flushed = n // FLUSH_TICKS * FLUSH_TICKS
             assert len(lines) == 1 + flushed and all(ln.endswith("\n") for ln in lines)
@@ -142,6 +141,42 @@ def test_files_hold_every_row_up_to_the_last_flush(tmp_path):
     assert err is None
     assert json.loads((tmp_path / "m.json").read_text()) == {"ticks": 350, "complete": True}
     assert len((tmp_path / "t.csv").read_text().splitlines()) == 351
+
+
+def test_metrics_snapshots_are_written_in_place_not_renamed(tmp_path):
+    # A rename over the file makes ext4 write the data back then and there, which cost
+    # the real-time loop its p99 lateness: snapshots go over the same inode, one page.
+    sizes = iter([50, 3000, 10, 10])
+    outs = Outputs(None, None, tmp_path / "m.json", 1000)
+    outs.open()
+    outs.snapshot = lambda: {"ticks": outs.stats.ticks, "pad": "x" * next(sizes)}
+    outs.begin({"ticks": 0})
+    inode = os.stat(tmp_path / "m.json").st_ino
+    for n in range(1, 401):
+        outs.row(tuple(float(i) for i in range(8)), tuple(range(8)))
+        if n % FLUSH_TICKS == 0:
+            assert os.stat(tmp_path / "m.json").st_ino == inode
+            text = (tmp_path / "m.json").read_bytes()
+            assert len(text) <= 4096
+            m = json.loads(text)
+            assert m["ticks"] == n and m["complete"] is False
+    # the shorter snapshots after the 3000-byte one are padded, and still parse
+    assert len(json.loads((tmp_path / "m.json").read_bytes())["pad"]) == 10
+    assert outs.finish({"ticks": 400}) is None
+    assert json.loads((tmp_path / "m.json").read_text()) == {"ticks": 400, "complete": True}
+
+
+def test_a_metrics_snapshot_larger_than_a_page_is_renamed_whole(tmp_path):
+    outs = Outputs(None, None, tmp_path / "m.json", 1000)
+    outs.open()
+    outs.snapshot = lambda: {"ticks": outs.stats.ticks, "pad": "x" * 5000}
+    outs.begin({"ticks": 0})
+    inode = os.stat(tmp_path / "m.json").st_ino
+    for _ in range(FLUSH_TICKS):
+        outs.row(tuple(float(i) for i in range(8)), tuple(range(8)))
+    assert os.stat(tmp_path / "m.json").st_ino != inode  # a new file, never half of one
+    assert json.loads((tmp_path / "m.json").read_text())["ticks"] == FLUSH_TICKS
+    assert outs.finish({"ticks": 100}) is None
 
 
 def test_recorder_without_keep_holds_no_rows():

@@ -5,8 +5,10 @@
   single-process row does), and the scaling efficiency rate_2 / (2 rate_1);
 * the same for the C backend (where it builds), and its time per core over the
   bare C loop's (``bench_bare``, one process): bare / (rate_w / w);
-* the overhead per task: K tasks of one small batch chunk each on one worker,
-  (client wall - the tasks' own time) / K, also as % of a task's time;
+* the overhead per task on one worker: (client wall - the tasks' own time, as the
+  worker timed all of it) / K, for K of the campaign's own tasks (``paper-spread``
+  chunks of 500 instances x 15,000 ticks; ``--quick``: 1,500 ticks) and for K small
+  ones (200 x 500 ticks, tens of ms), in ms and as % of a task's time;
 * lock-step rig runs (``rig.run --mode lockstep``, in-process) per second per
   worker on 2 workers.
 
@@ -21,16 +23,18 @@ from typing import Any
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.sweep.engine import open_client, run_batch
-from rig.sweep.spec import parse_spec
+from rig.sweep.runner import _timed_chunk
+from rig.sweep.spec import parse_spec, spec_path
 from rig.sweep.tasks import run_chunk
 
-OVERHEAD_TASKS = 20
-OVERHEAD_CHUNK = (200, 500)  # instances, ticks: a task of a few tens of ms
+OVERHEAD_TASKS = 10
+OVERHEAD_CHUNK = (200, 500)  # instances, ticks: a small task, a few tens of ms
 
 
 def _timed_batch(n: int, ticks: int) -> float:
-    smcs, plants, x0s = sample_instances(n, 2.0, seed=3)
+    """A small batch task, timed whole on the worker (its sampling too)."""
     t0 = time.perf_counter()
+    smcs, plants, x0s = sample_instances(n, 2.0, seed=3)
     run_batch_q15(ticks * 1e-3, smcs, plants, x0s)
     return time.perf_counter() - t0
 
@@ -46,16 +50,38 @@ def _batch_rate(client: Any, n_inst: int, ticks: int, backend: str = "numpy") ->
     return n_inst * ticks / (time.perf_counter() - t0 - setup)
 
 
-def _task_overhead(client: Any) -> tuple[float, float]:
-    """(ms per task, % of the task's own time)."""
-    n, ticks = OVERHEAD_CHUNK
-    client.submit(_timed_batch, n, ticks, pure=False).result()  # warm the worker
+def _overhead(client: Any, submit: Any) -> tuple[float, float]:
+    """(ms per task, % of the task's own time) of OVERHEAD_TASKS tasks that ``submit(k)``
+    submits, each returning its own time on the worker."""
+    client.gather([submit(-1)])  # warm the worker: imports, the first set-up
     t0 = time.perf_counter()
-    futs = [client.submit(_timed_batch, n, ticks, pure=False) for _ in range(OVERHEAD_TASKS)]
-    own = sum(client.gather(futs))
-    wall = time.perf_counter() - t0
-    per_task = (wall - own) / OVERHEAD_TASKS
+    own = sum(client.gather([submit(k) for k in range(OVERHEAD_TASKS)]))
+    per_task = (time.perf_counter() - t0 - own) / OVERHEAD_TASKS
     return per_task * 1e3, 100.0 * per_task / (own / OVERHEAD_TASKS)
+
+
+def _task_overhead(client: Any, quick: bool) -> dict[str, float]:
+    """The overhead per task of the campaign's own tasks and of small ones."""
+    text = spec_path("paper-spread").read_text()
+    if quick:
+        text += '\n[set]\n"run.duration" = 1.5\n'
+    spec = parse_spec(text, "paper-spread")
+
+    def chunk(k: int) -> Any:
+        a = (k + 1) * spec.chunk  # chunk 0 warms, then chunks 1..K
+        return client.submit(lambda: _timed_chunk(spec, a, a + spec.chunk)[1], pure=False)
+
+    def small(k: int) -> Any:
+        return client.submit(_timed_batch, *OVERHEAD_CHUNK, pure=False)
+
+    ms, pct = _overhead(client, chunk)
+    small_ms, small_pct = _overhead(client, small)
+    return {
+        "task_overhead_ms": ms,
+        "task_overhead_percent": pct,
+        "task_overhead_small_ms": small_ms,
+        "task_overhead_small_percent": small_pct,
+    }
 
 
 def _lockstep_rate(client: Any, runs: int, seconds: float) -> float:
@@ -99,9 +125,7 @@ def campaign_rows(quick: bool, bare_c: float | None = None) -> dict[str, float]:
             if with_c:
                 _c_rows(client, res, workers, bare_c)
             if workers == 1:
-                ms, pct = _task_overhead(client)
-                res["task_overhead_ms"] = ms
-                res["task_overhead_percent"] = pct
+                res.update(_task_overhead(client, quick))
             else:
                 runs, secs = (4, 3.0) if quick else (8, 15.0)
                 res["lockstep_runs_per_s_per_worker"] = _lockstep_rate(client, runs, secs)
@@ -116,8 +140,12 @@ def campaign_rows(quick: bool, bare_c: float | None = None) -> dict[str, float]:
         print(f"{'  scaling efficiency, C backend, 2 workers':<44} {100 * c_eff:>12.1f}  %")
     n, t = OVERHEAD_CHUNK
     print(f"{'  scaling efficiency, 2 workers':<44} {100 * eff:>12.1f}  %")
-    print(f"{f'  overhead per task ({n} x {t} ticks)':<44} {res['task_overhead_ms']:>12.2f}  ms")
-    print(f"{'  overhead / task time':<44} {res['task_overhead_percent']:>12.1f}  %")
+    ms, pct = res["task_overhead_ms"], res["task_overhead_percent"]
+    print(f"{'  overhead per task (paper-spread chunk)':<44} {ms:>12.2f}  ms, {pct:.2f} % of it")
+    ms, pct = res["task_overhead_small_ms"], res["task_overhead_small_percent"]
+    print(
+        f"{f'  overhead per small task ({n} x {t} ticks)':<44} {ms:>12.2f}  ms, {pct:.1f} % of it"
+    )
     lab = f"lock-step {res['lockstep_run_s']:g} s runs per worker, 2 workers"
     print(f"{lab:<44} {res['lockstep_runs_per_s_per_worker']:>12.3f}  runs/s")
     return res

@@ -212,6 +212,40 @@ class LinkRunning:
         if abs(u) >= self.sat_at:
             self.saturated += 1
 
+    def add_rows(self, th: np.ndarray, thd: np.ndarray, u: np.ndarray) -> None:
+        """`add` of each row of a block, in order, with numpy: the same state after it,
+        bit for bit (every operation is `add`'s, on the same doubles, in its order)."""
+        n0, k = self.n, len(th)
+        if not k:
+            return
+        self.n = n0 + k
+        a = np.abs(th)
+        # the peak of each row's time (fmax: a NaN never raises it, as `a > peak` does not)
+        run = np.fmax.accumulate(np.concatenate(([self.peak], a)))[1:]
+        self.peak = float(run[-1])
+        pos, neg = th[th > 0], a[th < 0]
+        if pos.size:
+            self.up = max(self.up, float(pos.max()))
+        if neg.size:
+            self.down = max(self.down, float(neg.max()))
+        if not self.first_sign:
+            signed = th[(th > 0) | (th < 0)]
+            if signed.size:
+                self.first_sign = 1 if signed[0] > 0 else -1
+        band = SETTLING_FRACTION * run if self.band is None else self.band
+        outside = np.flatnonzero(~(a <= band))
+        if outside.size:
+            self.last_out = n0 + int(outside[-1])
+        with np.errstate(over="ignore", invalid="ignore"):  # inf and nan, as Python's floats
+            s_abs = np.abs(thd + self.zeta * th)
+            self.s_sum = float(np.add.accumulate(np.concatenate(([self.s_sum], s_abs)))[-1])
+        signs = np.where(u[(u > 0) | (u < 0)] > 0, 1, -1)
+        if signs.size:
+            seq = np.concatenate(([self.u_sign], signs)) if self.u_sign else signs
+            self.changes += int(np.count_nonzero(seq[1:] != seq[:-1]))
+            self.u_sign = int(signs[-1])
+        self.saturated += int(np.count_nonzero(np.abs(u) >= self.sat_at))
+
     def _angle(self, n: int, th: float) -> None:
         a = abs(th)
         if a > self.peak:

@@ -224,6 +224,29 @@ class RunningMetrics:
         if len(self._leaf) == self._leaf_len:
             self._close_leaf()
 
+    def add_rows(self, x: np.ndarray, u: np.ndarray) -> None:
+        """`add` of each row of a block (x: (n, 8) states, u: (n, 2) torques), with
+        numpy: the same state after it, bit for bit."""
+        k = len(x)
+        if not k:
+            return
+        self.ticks += k
+        self.last_x = tuple(x[-1].tolist())
+        m = self.phi_abs_max
+        if m == m:  # once nan, nan (np.max keeps a nan)
+            p = np.abs(x[:, (2, 6)])
+            self.phi_abs_max = math.nan if np.isnan(p).any() else max(m, float(p.max()))
+        self.links[0].add_rows(x[:, 0], x[:, 1], u[:, 0])
+        self.links[1].add_rows(x[:, 4], x[:, 5], u[:, 1])
+        cols = np.column_stack((x[:, 0], x[:, 4], u[:, 0], u[:, 1], x[:, 2], x[:, 6]))
+        rows = list(map(tuple, cols.tolist()))  # MEAN_COLUMNS' order, as `add` keeps them
+        while rows:
+            take = self._leaf_len - len(self._leaf) if self._leaf_len > 0 else len(rows)
+            self._leaf.extend(rows[:take])
+            rows = rows[take:]
+            if len(self._leaf) == self._leaf_len:
+                self._close_leaf()
+
     def _close_leaf(self) -> None:
         self._partial.append(_column_sums(self._leaf))
         self._leaf.clear()

@@ -39,6 +39,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from firmware_model.formats import U_LSB_NM
 
 OPERATORS: dict[str, Callable[[float, float], bool]] = {
@@ -258,6 +260,32 @@ class SettleWatch:
         self.u_abs_max = max(self.u_abs_max, abs(u[0]), abs(u[1]))
         self.phi_abs_final = max(abs(x[2]), abs(x[6]))
         self.ticks += 1
+
+    def rows(
+        self,
+        xs: Sequence[Sequence[float]],
+        raws: Sequence[Sequence[int]],
+        x: np.ndarray,
+        u: np.ndarray,
+    ) -> None:
+        """A block of rig rows (`rig.hil.loop.RowSink`): `add_rows`."""
+        self.add_rows(x, u)
+
+    def add_rows(self, x: np.ndarray, u: np.ndarray) -> None:
+        """`add` of each row of a block (x: (n, 8), u: (n, 2), N m), with numpy: the same
+        state after it."""
+        k = len(x)
+        if not k:
+            return
+        inside = (np.abs(x[:, 0]) <= self.band) & (np.abs(x[:, 4]) <= self.band)
+        outside = np.flatnonzero(~inside)  # nan counts as out
+        if outside.size:
+            self.last_out = self.ticks + int(outside[-1])
+        # max() keeps its first argument against a nan: fmax, which skips a nan, does too
+        self.u_abs_max = float(np.fmax.reduce(np.abs(u).ravel(), initial=self.u_abs_max))
+        last = x[-1].tolist()
+        self.phi_abs_final = max(abs(last[2]), abs(last[6]))
+        self.ticks += k
 
     def values(self) -> dict[str, float | None]:
         """``theta_settle_s``: from then on theta stays in the band (None: it is outside at

@@ -70,8 +70,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import can
+import numpy as np
 
 from firmware_model import codec
+from firmware_model.formats import U_LSB_NM
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import FW_INIT, control_valid
 from rig.hil.faults import FaultyBus
@@ -311,7 +313,12 @@ class Schedule:
 
 
 class RowSink(Protocol):
-    """Takes each trace row as the run makes it (rig.hil.outputs: the CSV, the metrics)."""
+    """Takes each trace row as the run makes it (rig.hil.outputs: the CSV, the metrics).
+
+    A sink may also have ``rows(xs, raws, x, u)``, which takes a block of rows at once
+    (the tuples, the states as an (n, 8) array and the torques in N m as (n, 2)) and
+    must leave the sink as ``row`` on each would: the `Recorder` then hands it blocks.
+    """
 
     def row(self, x: Sequence[float], raw: Sequence[int]) -> None: ...
 
@@ -319,25 +326,40 @@ class RowSink(Protocol):
 class Recorder:
     """Per-tick trace rows of the plant, in rig.analysis.trace.Trace's layout.
 
-    Each row goes to every sink as it is made; ``keep`` also holds them all in
-    ``x`` and ``raw`` (the memory then grows with the run: tests, ``--plot``).
-    ``deferred`` (real time) holds each row until `drain`, which the loop calls once
-    the tick's work is done: the sinks (the trace CSV, the running metrics, the
-    flush every 100 ticks) then take the loop's slack, not the tick; the rows reach
-    them in the same order. ``sink_ns`` is the CPU they took.
+    Each row goes to every sink (``keep`` also holds them all in ``x`` and ``raw``: the
+    memory then grows with the run; tests, ``--plot``): at once, or held and handed
+    over by `drain`, in the same order.
+
+    Parameters
+    ----------
+    keep : bool
+        Hold every row.
+    deferred : bool
+        Real time: hold each row until the loop calls `drain` after the tick's work, so
+        the sinks (the trace CSV, the running metrics, the flush every 100 ticks) take
+        the loop's slack, not the tick. ``sink_ns`` is the CPU they take.
+    block : int
+        Lock-step: hold rows until ``block`` are held, then hand them over as one block
+        (numpy, to sinks with ``rows``): a tenth of the per-row cost. A block ends on a
+        multiple of ``block`` rows, so a sink that flushes every ``block`` rows flushes
+        where it would row by row. 0: no blocks.
     """
 
-    def __init__(self, *sinks: RowSink, keep: bool = True, deferred: bool = False) -> None:
+    def __init__(
+        self, *sinks: RowSink, keep: bool = True, deferred: bool = False, block: int = 0
+    ) -> None:
         self.sinks = sinks
         self.keep = keep
-        self.deferred = deferred
+        self.hold = deferred or block > 0
+        self.block = block
         self.ticks = 0
         self.x: list[tuple[float, ...]] = []
         self.raw: list[tuple[int, ...]] = []
         self.latency = UsHistogram()  # sensor frames out -> torque in, 1 us bins
         self.sent_s: dict[int, float] = {}  # Port.now() each tick's sensor frames went out
-        self.sink_ns = Tally()  # CPU of the deferred rows' sinks, one entry per row
-        self._pending: list[tuple[tuple[float, ...], tuple[int, ...]]] = []
+        self.sink_ns = Tally()  # CPU of the held rows' sinks, one entry per drain
+        self._xs: list[tuple[float, ...]] = []
+        self._raws: list[tuple[int, ...]] = []
 
     def row(self, plant: PlantNode, x: tuple[float, ...], sensed: tuple[int, ...]) -> None:
         raw = (*sensed, *plant.applied)
@@ -345,21 +367,34 @@ class Recorder:
         if self.keep:
             self.x.append(x)
             self.raw.append(raw)
-        if self.deferred:
-            self._pending.append((x, raw))
-            return
-        for sink in self.sinks:
-            sink.row(x, raw)
-
-    def drain(self) -> None:
-        """Hand the held rows to the sinks (a row the sinks raised on is not retried)."""
-        pending = self._pending
-        while pending:
-            c0 = time.thread_time_ns()
-            x, raw = pending.pop(0)
+        if not self.hold:
             for sink in self.sinks:
                 sink.row(x, raw)
-            self.sink_ns.append(time.thread_time_ns() - c0)
+            return
+        self._xs.append(x)
+        self._raws.append(raw)
+        if self.block and len(self._xs) >= self.block:
+            self.drain()
+
+    def drain(self) -> None:
+        """Hand the held rows to the sinks (taken first: a sink that raises does not see
+        them again)."""
+        xs, raws = self._xs, self._raws
+        if not xs:
+            return
+        c0 = time.thread_time_ns()
+        self._xs, self._raws = [], []
+        if self.block:
+            x = np.array(xs, dtype=float)
+            u = np.array(raws, dtype=np.int64)[:, 6:8] * U_LSB_NM  # as Trace.u
+        for sink in self.sinks:
+            rows = getattr(sink, "rows", None) if self.block else None
+            if rows is not None:
+                rows(xs, raws, x, u)
+            else:
+                for xr, rr in zip(xs, raws, strict=True):
+                    sink.row(xr, rr)
+        self.sink_ns.append(time.thread_time_ns() - c0)
 
 
 def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
@@ -717,18 +752,15 @@ def realtime_plant(
     """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
     tick with the latest valid torque and publishes the new state's sensors."""
     sensed = _publish(plant, port, rec)
-    try:
-        for n in range(n_ticks):
-            sched.wait(stop)
-            if stop.is_set():
-                return n
-            c0 = time.thread_time_ns()
-            sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
-            cpu_ns.append(time.thread_time_ns() - c0)
-            rec.drain()  # the outputs, once the sensors are out
-        return n_ticks
-    finally:
-        rec.drain()
+    for n in range(n_ticks):
+        sched.wait(stop)
+        if stop.is_set():
+            return n
+        c0 = time.thread_time_ns()
+        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
+        cpu_ns.append(time.thread_time_ns() - c0)
+        rec.drain()  # the outputs, once the sensors are out
+    return n_ticks
 
 
 def realtime_firmware(
@@ -786,28 +818,25 @@ def realtime_both(
     """
     sensed = _publish(plant, pport, rec)
     n_p = n_f = 0
-    try:
-        while n_p < n_ticks:
-            if n_f < n_ticks and fsched.due <= psched.due:
-                fsched.wait(stop)
-                if stop.is_set():
-                    return n_p
-                c0 = time.thread_time_ns()
-                _firmware_deadline(fw, fport)
-                cpu_fw.append(time.thread_time_ns() - c0)
-                n_f += 1
-            else:
-                psched.wait(stop)
-                if stop.is_set():
-                    return n_p
-                c0 = time.thread_time_ns()
-                sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
-                cpu_plant.append(time.thread_time_ns() - c0)
-                n_p += 1
-                rec.drain()  # the outputs, in the half period before the firmware's tick
-        return n_ticks
-    finally:
-        rec.drain()
+    while n_p < n_ticks:
+        if n_f < n_ticks and fsched.due <= psched.due:
+            fsched.wait(stop)
+            if stop.is_set():
+                return n_p
+            c0 = time.thread_time_ns()
+            _firmware_deadline(fw, fport)
+            cpu_fw.append(time.thread_time_ns() - c0)
+            n_f += 1
+        else:
+            psched.wait(stop)
+            if stop.is_set():
+                return n_p
+            c0 = time.thread_time_ns()
+            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
+            cpu_plant.append(time.thread_time_ns() - c0)
+            n_p += 1
+            rec.drain()  # the outputs, in the half period before the firmware's tick
+    return n_ticks
 
 
 class BusOpenError(Exception):

@@ -210,7 +210,8 @@ def plant_metrics(
     if psched is not None:
         m["plant_schedule"] = psched.stats()
         m["cpu_us_per_tick_plant"] = cpu_plant.mean() / 1000
-        m["cpu_us_per_tick_plant_outputs"] = rec.sink_ns.mean() / 1000  # after each tick
+        # the outputs' work, after each tick (real time: `Recorder` deferred)
+        m["cpu_us_per_tick_plant_outputs"] = rec.sink_ns.total / max(cpu_plant.count, 1) / 1000
     if fsched is not None:
         m["firmware_schedule"] = fsched.stats()
         m["cpu_us_per_tick_firmware"] = cpu_fw.mean() / 1000

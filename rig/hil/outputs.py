@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import IO, Any, TypeVar, cast
 
 import can
+import numpy as np
 from can.io.generic import MessageWriter
 
 from firmware_model.formats import U_LSB_NM
@@ -576,6 +577,29 @@ class Outputs:
             self._guard(trace.file, lambda: trace.write(x, u, raw))
         if self.stats.ticks % FLUSH_TICKS == 0:
             self.flush()
+
+    def rows(
+        self,
+        xs: list[tuple[float, ...]],
+        raws: list[tuple[int, ...]],
+        x: np.ndarray,
+        u: np.ndarray,
+    ) -> None:
+        """`row` of each row of a block (`rig.hil.loop.RowSink`), the running metrics
+        with numpy; split at each multiple of FLUSH_TICKS rows, so that the files are
+        flushed where `row` flushes them."""
+        a = 0
+        while a < len(xs):
+            b = min(len(xs), a + FLUSH_TICKS - self.stats.ticks % FLUSH_TICKS)
+            self.stats.add_rows(x[a:b], u[a:b])
+            trace = self.trace
+            if trace is not None:
+                for xr, rr in zip(xs[a:b], raws[a:b], strict=True):
+                    ur = (rr[6] * U_LSB_NM, rr[7] * U_LSB_NM)
+                    self._guard(trace.file, lambda: trace.write(xr, ur, rr))  # noqa: B023
+            if self.stats.ticks % FLUSH_TICKS == 0:
+                self.flush()
+            a = b
 
     def flush(self) -> None:
         """Put what the run has so far on every file (the trace flushes itself, every

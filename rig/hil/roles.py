@@ -73,7 +73,7 @@ from rig.hil.metrics import (
     schedule_cost,
     trace_of,
 )
-from rig.hil.outputs import OutputError, OutputPathError, Outputs
+from rig.hil.outputs import FLUSH_TICKS, OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
 from rig.hil.scenario import scenario_document
 from rig.hil.status import StatusLine
@@ -584,8 +584,12 @@ def run_plant_role(
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
     keep = keep_trace or cfg.plot is not None or cfg.report is not None
-    # Real time: the outputs take each row after the tick's work, in the loop's slack.
-    rec = Recorder(outs, watch, *sinks, keep=keep, deferred=cfg.mode == "realtime")
+    # Real time: the outputs take each row after the tick's work, in the loop's slack;
+    # lock-step: a block of FLUSH_TICKS rows at a time.
+    realtime = cfg.mode == "realtime"
+    rec = Recorder(
+        outs, watch, *sinks, keep=keep, deferred=realtime, block=0 if realtime else FLUSH_TICKS
+    )
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
@@ -600,8 +604,11 @@ def run_plant_role(
     error: str | None = None
     try:
         _loops(run, status)
+        rec.drain()  # the rows still held
     except can.CanError as e:
         error = f"bus error during the run: {e}"
+        with contextlib.suppress(OutputError):
+            rec.drain()
     except OutputError:
         pass  # in outs.errors: the run stops, the other outputs are finished
     finally:

@@ -1,6 +1,7 @@
 """rig.analysis.control_metrics: each definition on traces whose answer is known by hand,
 and the streamed values equal to the whole-trace ones on any trace."""
 
+import itertools
 import math
 
 import numpy as np
@@ -172,3 +173,32 @@ def test_streamed_equals_whole_trace_on_any_rows(rows, band):
 def test_trace_metrics_carry_the_controller_metrics():
     t = Trace("f64", DT, np.zeros((3, 8)), np.zeros((3, 2)))
     assert set(CONTROL_KEYS) <= set(metrics(t))
+
+
+def _cuts(n: int, data: st.DataObject) -> list[int]:
+    """Block boundaries 0 < c1 < ... < n, drawn by hypothesis."""
+    inner = data.draw(st.sets(st.integers(1, max(n - 1, 1)), max_size=6)) if n > 1 else set()
+    return [0, *sorted(c for c in inner if 0 < c < n), n]
+
+
+@given(
+    rows=st.lists(st.tuples(_values, _values, _values), min_size=1, max_size=60),
+    band=st.none() | st.floats(0.0, 10.0),
+    data=st.data(),
+)
+def test_blocks_leave_the_state_rows_leave_on_any_rows(rows, band, data):
+    # The rig's lock-step feeds LinkRunning blocks of rows with numpy (add_rows): every
+    # field must end as row by row, bit for bit, however the rows are cut into blocks.
+    a = np.array(rows, dtype=float)
+    spec = ControlSpec(settling_band=band)
+    by_row, by_block = LinkRunning(1, spec), LinkRunning(1, spec)
+    for th, thd, u in rows:
+        by_row.add(th, thd, u)
+    cuts = _cuts(len(rows), data)
+    for lo, hi in itertools.pairwise(cuts):
+        by_block.add_rows(a[lo:hi, 0], a[lo:hi, 1], a[lo:hi, 2])
+    for k, v in vars(by_row).items():
+        w = vars(by_block)[k]
+        assert w == v or (isinstance(v, float) and math.isnan(v) and math.isnan(w)), k
+        assert type(w) is type(v), k
+    _same(by_block.values(DT), by_row.values(DT))

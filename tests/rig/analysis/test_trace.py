@@ -80,3 +80,21 @@ def test_rows_are_the_bytes_of_the_whole_trace_writer():
     rows += [csv_row(n, t.dt, t.x[n].tolist(), t.u[n].tolist(), t.raw[n].tolist())
              for n in range(t.ticks)]  # fmt: skip
     assert f.getvalue() == "".join(rows)
+
+
+@pytest.mark.parametrize("n, block", [(1, 100), (129, 100), (4097, 100), (4097, 7), (1000, 128)])
+@pytest.mark.parametrize("nan_at", [None, 3])
+def test_blocks_give_the_metrics_of_rows(n, block, nan_at):
+    # Lock-step feeds RunningMetrics blocks (add_rows): the same values, bit for bit,
+    # for a complete run and for a run that ends early (planned longer).
+    t = _random_trace(n, seed=n + block)
+    if nan_at is not None and n > nan_at:
+        t.x[nan_at, 6] = math.nan
+    for planned in (n, n + 33):
+        rm = RunningMetrics(planned)
+        for lo in range(0, n, block):
+            rm.add_rows(t.x[lo : lo + block], t.u[lo : lo + block])
+        got, want = rm.values(), _feed(t, planned).values()
+        assert got.keys() == want.keys()
+        for k, v in want.items():
+            assert got[k] == v or (math.isnan(v) and math.isnan(got[k])), k

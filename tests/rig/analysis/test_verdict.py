@@ -133,6 +133,25 @@ def test_settling_time_of_the_paper_run_matches_a_whole_trace_computation() -> N
     assert w.values()["u_abs_max"] == float(np.abs(t.u).max())
 
 
+@pytest.mark.parametrize("block", [1, 7, 100])
+def test_blocks_of_rows_watch_as_rows_do(block: int) -> None:
+    # Lock-step hands SettleWatch blocks (add_rows): the same values as row by row,
+    # with a nan state and a nan torque in the run too.
+    t = run_q15(2.0)
+    x, u = t.x.copy(), t.u.copy()
+    x[500, 4], u[700, 1] = np.nan, np.nan
+    x[-1, 6] = np.nan  # the last row's |phi|: max() of a nan and a number, as add takes it
+    by_row, by_block = SettleWatch(0.02, t.dt), SettleWatch(0.02, t.dt)
+    for xr, ur in zip(x.tolist(), u.tolist(), strict=True):
+        by_row.add(xr, ur)
+    for lo in range(0, len(x), block):
+        by_block.add_rows(x[lo : lo + block], u[lo : lo + block])
+    got, want = by_block.values(), by_row.values()
+    assert got.keys() == want.keys() and by_block.ticks == by_row.ticks
+    for k, v in want.items():
+        assert got[k] == v or (np.isnan(v) and np.isnan(got[k])), k
+
+
 def test_junit_xml_has_a_case_per_check_and_parses() -> None:
     m = {"theta1_final": 0.0116, "e2e_errors": 0}
     exps = [Expectation("theta1_final", "<", 0.001), Expectation("e2e_errors", "<=", 0.0)]

@@ -207,7 +207,9 @@ class RunningMetrics:
         self.phi_abs_max = 0.0
         self._plan = _pairwise_plan(planned) if planned > 0 else iter(())
         self._leaf_len = next(self._plan, -1)
-        self._leaf: list[tuple[float, ...]] = []
+        # the open leaf: rows (tuples, from `add`) and blocks of rows ((k, 6), `add_rows`)
+        self._leaf: list[tuple[float, ...] | np.ndarray] = []
+        self._leaf_rows = 0
         self._partial: list[list[float]] = []  # one per open level of the tree
 
     def add(self, x: Sequence[float], u: Sequence[float]) -> None:
@@ -221,7 +223,8 @@ class RunningMetrics:
         self.links[0].add(x[0], x[1], u[0])
         self.links[1].add(x[4], x[5], u[1])
         self._leaf.append((x[0], x[4], u[0], u[1], x[2], x[6]))  # MEAN_COLUMNS' order
-        if len(self._leaf) == self._leaf_len:
+        self._leaf_rows += 1
+        if self._leaf_rows == self._leaf_len:
             self._close_leaf()
 
     def add_rows(self, x: np.ndarray, u: np.ndarray) -> None:
@@ -239,17 +242,19 @@ class RunningMetrics:
         self.links[0].add_rows(x[:, 0], x[:, 1], u[:, 0])
         self.links[1].add_rows(x[:, 4], x[:, 5], u[:, 1])
         cols = np.column_stack((x[:, 0], x[:, 4], u[:, 0], u[:, 1], x[:, 2], x[:, 6]))
-        rows = list(map(tuple, cols.tolist()))  # MEAN_COLUMNS' order, as `add` keeps them
-        while rows:
-            take = self._leaf_len - len(self._leaf) if self._leaf_len > 0 else len(rows)
-            self._leaf.extend(rows[:take])
-            rows = rows[take:]
-            if len(self._leaf) == self._leaf_len:
+        a = 0  # MEAN_COLUMNS' order, as `add` keeps them; leaves end where add ends them
+        while a < k:
+            b = k if self._leaf_len <= 0 else min(k, a + self._leaf_len - self._leaf_rows)
+            self._leaf.append(cols[a:b])
+            self._leaf_rows += b - a
+            a = b
+            if self._leaf_rows == self._leaf_len:
                 self._close_leaf()
 
     def _close_leaf(self) -> None:
         self._partial.append(_column_sums(self._leaf))
         self._leaf.clear()
+        self._leaf_rows = 0
         while (nxt := next(self._plan, -1)) == 0:
             right = self._partial.pop()
             left = self._partial.pop()
@@ -286,7 +291,8 @@ class RunningMetrics:
         }
 
 
-def _column_sums(rows: list[tuple[float, ...]]) -> list[float]:
-    """numpy's own sum of each column of a block of <= 128 rows (its 8-lane leaf)."""
-    block = np.array(rows, dtype=float)
+def _column_sums(rows: Sequence[tuple[float, ...] | np.ndarray]) -> list[float]:
+    """numpy's own sum of each column of a block of <= 128 rows (its 8-lane leaf), given
+    as rows and blocks of rows: stacked first, so the sum does not see how they came."""
+    block = np.vstack(rows).astype(float, copy=False)
     return [float(np.add.reduce(block[:, j])) for j in range(block.shape[1])]

@@ -386,7 +386,7 @@ class Recorder:
         self._xs, self._raws = [], []
         if self.block:
             x = np.array(xs, dtype=float)
-            u = np.array(raws, dtype=np.int64)[:, 6:8] * U_LSB_NM  # as Trace.u
+            u = np.array([r[6:8] for r in raws], dtype=np.int64) * U_LSB_NM  # as Trace.u
         for sink in self.sinks:
             rows = getattr(sink, "rows", None) if self.block else None
             if rows is not None:
@@ -406,7 +406,7 @@ def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
         if sent is not None:
             # The bus's receive timestamp (the kernel's, on SocketCAN): when the answer
             # arrived, not when the plant's next deadline got round to reading it.
-            rec.latency.add_s(msg.timestamp - sent)
+            rec.latency.add_ns(round((msg.timestamp - sent) * 1e9))  # add_s, one call fewer
     return r
 
 

@@ -30,6 +30,9 @@ ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS)
 # The firmware proper (what is ported) and the DBC codec cantools generated.
 FW_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c generated/tlfm.c
 FW_HDR := q15.h smc_q15.h e2e_p2.h fw.h fw_node.h generated/tlfm.h smc_gains_paper.h
+# The test harnesses' side of the rig's lock-step protocol (sil_node, the image, the tests).
+RIG_SRC := rig_link.c
+RIG_HDR := rig_link.h
 VECTORS := $(sort $(wildcard vectors/*.txt))
 
 # Cortex-M4: the port's compiler and flags, run under QEMU with semihosting.
@@ -70,16 +73,16 @@ $(BUILD)/vector_runner: test/vector_runner.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 $(BUILD)/vector_runner_san: test/vector_runner.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(CC) $(STD) $(WARN) $(SANFLAGS) -o $@ test/vector_runner.c $(FW_SRC)
 
-$(BUILD)/libtlfm_fw.so: test/abi.c $(FW_SRC) $(FW_HDR) | $(BUILD)
-	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ test/abi.c $(FW_SRC)
+$(BUILD)/libtlfm_fw.so: test/abi.c $(FW_SRC) $(FW_HDR) $(RIG_SRC) $(RIG_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ test/abi.c $(FW_SRC) $(RIG_SRC)
 
 # The same under UBSan, reporting on stderr and going on (ctypes tests read the report).
-$(BUILD)/libtlfm_fw_ubsan.so: test/abi.c $(FW_SRC) $(FW_HDR) | $(BUILD)
+$(BUILD)/libtlfm_fw_ubsan.so: test/abi.c $(FW_SRC) $(FW_HDR) $(RIG_SRC) $(RIG_HDR) | $(BUILD)
 	$(CC) $(STD) $(WARN) -O1 -g -fsanitize=undefined -fno-omit-frame-pointer -fPIC -shared \
-		-o $@ test/abi.c $(FW_SRC)
+		-o $@ test/abi.c $(FW_SRC) $(RIG_SRC)
 
-$(BUILD)/sil_node: sil_node.c $(FW_SRC) $(FW_HDR) | $(BUILD)
-	$(CC) $(ALL_CFLAGS) -o $@ sil_node.c $(FW_SRC)
+$(BUILD)/sil_node: sil_node.c $(FW_SRC) $(FW_HDR) $(RIG_SRC) $(RIG_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -o $@ sil_node.c $(FW_SRC) $(RIG_SRC)
 
 test: $(BUILD)/vector_runner $(BUILD)/vector_runner_san
 	@echo "== vectors, plain build ($(CFLAGS))"
@@ -97,9 +100,9 @@ $(BUILD)/vector_runner_cm4.elf: test/vector_runner.c target/cm4_vectors.c $(FW_S
 
 target: $(TARGET_ELF)
 
-$(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
+$(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) $(RIG_SRC) $(RIG_HDR) | $(BUILD)
 	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) $(TARGET_DEFS) -g -nostdlib -Wl,--gc-sections -T $(TARGET_LD) \
-		-Wl,-Map,$(BUILD)/tlfm_fw_cm4.map -o $@ $(TARGET_SRC) $(FW_SRC) -lgcc
+		-Wl,-Map,$(BUILD)/tlfm_fw_cm4.map -o $@ $(TARGET_SRC) $(FW_SRC) $(RIG_SRC) -lgcc
 
 run-target: $(TARGET_ELF)
 	$(QEMU_ARM) $(RUN_TARGET_ARGS)

@@ -47,6 +47,7 @@
 #include "fw.h"
 #include "fw_node.h"
 #include "generated/tlfm.h"
+#include "rig_link.h"
 #include "smc_gains_paper.h"
 
 #define POLL_MS 50 /* as lockstep_firmware's port.recv(0.05) */
@@ -175,38 +176,16 @@ static int port_send(port_t *port, const fw_frame_t *fr)
     return -1;
 }
 
-/* RigControl with the given command, decoded by the generated codec (rig.hil.loop._control). */
+/* rig_link.c on this node's frame type: RigControl with the given command. */
 static bool is_control(const rx_frame_t *f, uint8_t command)
 {
-    struct tlfm_rig_control_t m;
-
-    if (f->id != TLFM_RIG_CONTROL_FRAME_ID || f->is_extended || f->is_remote ||
-        f->len != TLFM_RIG_CONTROL_LENGTH) {
-        return false;
-    }
-    if (!control_valid(f->data)) { /* the firmware's rule for unprotected commands */
-        return false;
-    }
-    if (tlfm_rig_control_unpack(&m, f->data, f->len) != 0) {
-        return false;
-    }
-    return m.rig_control_command == command;
+    return rig_link_is_control(f->id, f->is_extended, f->is_remote, f->data, f->len, command);
 }
 
-/* rig.hil.loop._marker_seq: an end-of-tick marker (NOP, Mode LOCKSTEP) and its Seq. */
+/* rig_link.c on this node's frame type: an end-of-tick marker and its Seq. */
 static bool marker_seq(const rx_frame_t *f, uint16_t *seq)
 {
-    struct tlfm_rig_control_t m;
-
-    if (!is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_NOP_CHOICE)) {
-        return false;
-    }
-    (void)tlfm_rig_control_unpack(&m, f->data, f->len);
-    if (m.rig_control_mode != TLFM_RIG_CONTROL_RIG_CONTROL_MODE_LOCKSTEP_CHOICE) {
-        return false;
-    }
-    *seq = m.rig_control_seq;
-    return true;
+    return rig_link_marker_seq(f->id, f->is_extended, f->is_remote, f->data, f->len, seq);
 }
 
 static uint8_t feed(fw_t *fw, const rx_frame_t *f)

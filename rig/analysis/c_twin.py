@@ -229,7 +229,7 @@ ABI_OFFSETS: dict[tuple[str, str], Any] = {
 }
 LINK_FIELDS = tuple(f.name for f in fields(SmcLinkQ15))
 
-_I16, _I32, _I64, _U8, _U32 = c_int16, c_int32, c_int64, c_uint8, c_uint32
+_I16, _I32, _I64, _U8, _U16, _U32 = c_int16, c_int32, c_int64, c_uint8, c_uint16, c_uint32
 # Every exported function: name -> (restype, argtypes).
 SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "ssat": (_I32, [_I32, _U32]),
@@ -255,6 +255,8 @@ SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "fw_node_on_frame": (_U8, [POINTER(FwC), _U32, c_bool, c_bool, c_bool, POINTER(_U8), _U8]),
     "fw_node_both_fresh": (c_bool, [POINTER(FwC)]),
     "fw_node_tick": (_U32, [POINTER(FwC), POINTER(FwOutC), POINTER(FwFrameC)]),
+    "rig_link_is_control": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, _U8]),
+    "rig_link_marker_seq": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, POINTER(_U16)]),
 }
 
 

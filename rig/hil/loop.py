@@ -340,7 +340,7 @@ class Recorder:
         the loop's slack, not the tick. ``sink_ns`` is the CPU they take.
     block : int
         Lock-step: hold rows until ``block`` are held, then hand them over as one block
-        (numpy, to sinks with ``rows``): a tenth of the per-row cost. A block ends on a
+        (numpy, to sinks with ``rows``): a quarter of the per-row cost. A block ends on a
         multiple of ``block`` rows, so a sink that flushes every ``block`` rows flushes
         where it would row by row. 0: no blocks.
     """

@@ -384,6 +384,10 @@ def _dumps(obj: object) -> str:
     return json.dumps(obj, indent=2, sort_keys=True) + "\n"
 
 
+def _compact(obj: object) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":")) + "\n"
+
+
 def _replace_atomically(path: Path, text: str | bytes) -> None:
     """Write beside ``path`` and rename over it: a reader never sees half a file."""
     target = Path(os.path.realpath(path))  # a symlink's target, not the link, is replaced
@@ -422,15 +426,17 @@ class _MetricsFile:
     """The metrics JSON: rewritten while the run goes (a regular file), or written into
     once at the end (a FIFO or device: one document, not many).
 
-    The first and the final documents replace a regular file by rename (indented). The
-    snapshots in between are written over it in place, in the caller's thread: a rename
-    over a file makes ext4 start writing the new data back there and then (~100 us of
-    the kernel's, then the disk's interrupts), which was the real-time rows' p99
-    lateness whether the rename ran in the loop or in a thread of its own. A snapshot
-    is compact JSON padded with spaces to the file's length, written by one ``pwrite``
-    at offset 0 (~1 us) when that fits `_PAGE`: the kernel copies a one-page write
-    whole or not at all (it checks for a fatal signal before each page), so a SIGKILL
-    leaves the last snapshot or the one before. A larger snapshot is written by rename.
+    The first and the final documents replace a regular file by rename (the final one
+    indented, for people; the others compact). The snapshots in between are written
+    over it in place, in the caller's thread: a rename over a file makes ext4 start
+    writing the new data back there and then (~100 us of the kernel's, then the disk's
+    interrupts), which was the real-time rows' p99 lateness whether the rename ran in
+    the loop or in a thread of its own. A snapshot is compact JSON padded with spaces
+    to the file's length, written by one ``pwrite`` at offset 0 (~1 us) when that fits
+    `_PAGE`: the kernel copies a one-page write whole or not at all (it checks for a
+    fatal signal before each page), so a SIGKILL leaves the last snapshot or the one
+    before. A larger snapshot is written by rename (and the next that fits goes in
+    place again).
     A reader that reads during the write can catch half of one: read again.
     """
 
@@ -449,7 +455,8 @@ class _MetricsFile:
             if not self.file.regular:
                 os.write(self.file.fd, _dumps(obj).encode())
             elif final or not in_place or not self._write_in_place(obj):
-                data = _dumps(obj).encode()
+                # compact but for the last: the next snapshot is padded to this length
+                data = (_dumps(obj) if final else _compact(obj)).encode()
                 _replace_atomically(self.file.path, data)
                 self._reopen(len(data))
         except OSError as e:
@@ -457,7 +464,7 @@ class _MetricsFile:
             raise self.file.error(e) from None
 
     def _write_in_place(self, obj: dict[str, Any]) -> bool:
-        data = json.dumps(obj, sort_keys=True, separators=(",", ":")).encode() + b"\n"
+        data = _compact(obj).encode()
         if self._fd < 0 or max(len(data), self._size) > _PAGE:
             return False
         data = data.ljust(self._size)  # JSON may end in whitespace: an older tail is blanked

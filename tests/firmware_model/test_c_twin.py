@@ -36,6 +36,7 @@ from ctypes import byref, c_uint8
 from dataclasses import astuple, fields
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -70,6 +71,7 @@ from rig.analysis.c_twin import (
     u8_array,
 )
 from rig.analysis.trace import Trace, write_trace_csv
+from rig.hil.loop import _control, marker_seq
 from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.simulator import PlantSim
@@ -204,6 +206,41 @@ def test_e2e_crc(lib, data, frame_id):
     ids = e2e_p2.DATA_ID_LISTS[frame_id]
     got = lib.e2e_p2_crc(u8_array(data), (c_uint8 * 16)(*ids))
     assert got == e2e_p2.e2e_p2_crc(data, ids)
+
+
+_CONTROL_PAYLOADS = st.builds(
+    lambda cmd, mode, seq, tail: bytes([cmd, mode, seq & 0xFF, seq >> 8, *tail]),
+    st.integers(0, codec.RigCommand.RESET + 1),
+    st.integers(0, codec.RigMode.LOCKSTEP + 1),
+    st.integers(0, 0xFFFF),
+    st.sampled_from([b"\0\0\0\0"] * 3 + [b"\0\0\0\1", b"\0\0", b"\0\0\0\0\0"]),
+)
+
+
+@given(
+    can_id=st.sampled_from([codec.CONTROL_ID] * 4 + [codec.TORQUE_ID, codec.STATUS_ID, 0x7FF]),
+    ext=st.booleans(),
+    remote=st.booleans(),
+    data=_CONTROL_PAYLOADS | st.binary(max_size=8),
+    command=st.none() | st.integers(0, 255),  # None: the payload's own command byte
+)
+def test_rig_link_reads_rig_control_as_the_rig_does(lib, can_id, ext, remote, data, command):
+    # sil_node.c and the target's main.c take the lock-step protocol from rig_link.c: it
+    # must read RigControl as rig.hil.loop does (the Python firmware's reading).
+    if command is None:
+        command = data[0] if data else 0
+    msg = can.Message(
+        arbitration_id=can_id, is_extended_id=ext, is_remote_frame=remote, data=data, check=False
+    )
+    buf = u8_array(data.ljust(8, b"\0"))  # a remote frame's DLC still says len(data)
+    assert lib.rig_link_is_control(can_id, ext, remote, buf, len(data), command) == _control(
+        msg, command
+    )
+    seq = ctypes.c_uint16(0xBEEF)
+    got = lib.rig_link_marker_seq(can_id, ext, remote, buf, len(data), byref(seq))
+    want = marker_seq(msg)
+    assert got == (want is not None)
+    assert seq.value == (0xBEEF if want is None else want)
 
 
 # -- the source: same functions in the same order, same struct fields ---------------------

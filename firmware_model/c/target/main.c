@@ -38,6 +38,7 @@
 #include "../fw.h"
 #include "../fw_node.h"
 #include "../generated/tlfm.h"
+#include "../rig_link.h"
 #include "../smc_gains_paper.h"
 #include "cm4.h"
 #include "profile.h"
@@ -142,37 +143,16 @@ static void feed(const slcan_frame_t *f)
     profile_add(&prof_frame, profile_elapsed(t0, t1, SYSTICK_PERIOD));
 }
 
-/* sil_node.c is_control: RigControl with this command, by the firmware's own rule. */
+/* rig_link.c on this image's frame type: RigControl with this command. */
 static bool is_control(const slcan_frame_t *f, uint8_t command)
 {
-    struct tlfm_rig_control_t m;
-
-    if (f->id != TLFM_RIG_CONTROL_FRAME_ID || f->is_extended || f->len != TLFM_RIG_CONTROL_LENGTH) {
-        return false;
-    }
-    if (f->is_remote || !control_valid(f->data)) {
-        return false;
-    }
-    if (tlfm_rig_control_unpack(&m, f->data, f->len) != 0) {
-        return false;
-    }
-    return m.rig_control_command == command;
+    return rig_link_is_control(f->id, f->is_extended, f->is_remote, f->data, f->len, command);
 }
 
-/* sil_node.c marker_seq: an end-of-tick marker (NOP, Mode LOCKSTEP) and its Seq. */
+/* rig_link.c on this image's frame type: an end-of-tick marker and its Seq. */
 static bool marker_seq(const slcan_frame_t *f, uint16_t *seq)
 {
-    struct tlfm_rig_control_t m;
-
-    if (!is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_NOP_CHOICE)) {
-        return false;
-    }
-    (void)tlfm_rig_control_unpack(&m, f->data, f->len);
-    if (m.rig_control_mode != TLFM_RIG_CONTROL_RIG_CONTROL_MODE_LOCKSTEP_CHOICE) {
-        return false;
-    }
-    *seq = m.rig_control_seq;
-    return true;
+    return rig_link_marker_seq(f->id, f->is_extended, f->is_remote, f->data, f->len, seq);
 }
 
 /* The answer to a lock-step START: one FwStatus (sil_node.c answer_start). */

@@ -179,6 +179,27 @@ def test_a_metrics_snapshot_larger_than_a_page_is_renamed_whole(tmp_path):
     assert outs.finish({"ticks": 100}) is None
 
 
+def test_a_large_first_metrics_document_does_not_stop_the_snapshots_in_place(tmp_path):
+    # The first document (written by rename) is compact, like the snapshots it is padded
+    # for; a snapshot after one larger than a page goes in place again.
+    sizes = iter([5000, 100, 100])
+    outs = Outputs(None, None, tmp_path / "m.json", 1000)
+    outs.open()
+    outs.snapshot = lambda: {"ticks": outs.stats.ticks, "pad": "x" * next(sizes)}
+    outs.begin({"ticks": 0, "pad": "x" * 3900})  # indented, this would be over a page
+    first = os.stat(tmp_path / "m.json")
+    assert first.st_size <= 4096
+    inodes = []
+    for n in range(1, 301):
+        outs.row(tuple(float(i) for i in range(8)), tuple(range(8)))
+        if n % FLUSH_TICKS == 0:
+            inodes.append(os.stat(tmp_path / "m.json").st_ino)
+            assert json.loads((tmp_path / "m.json").read_bytes())["ticks"] == n
+    # 5000 bytes: renamed; 100: renamed (the file was longer than a page); 100: in place
+    assert inodes[0] != first.st_ino and inodes[1] != inodes[0] and inodes[2] == inodes[1]
+    assert outs.finish({"ticks": 300}) is None
+
+
 def test_recorder_without_keep_holds_no_rows():
     class Count:
         rows = 0

@@ -32,6 +32,7 @@ def flush_intervals(seconds: float, out: Path) -> dict[str, float]:
     Returns the largest gap between two flushes of the trace, the log and the metrics,
     in ticks (run time) and in wall ms.
     """
+    from rig.analysis.trace import RunningMetrics
     from rig.hil import outputs
     from rig.run import main as rig_main
 
@@ -45,11 +46,17 @@ def flush_intervals(seconds: float, out: Path) -> dict[str, float]:
 
         return wrapped
 
-    orig_row = outputs.Outputs.row
+    # The run's tick at a flush: the rows the running metrics have taken by then (lock-step
+    # hands the outputs blocks of rows, real time one row at a time).
+    orig_add, orig_add_rows = RunningMetrics.add, RunningMetrics.add_rows
 
-    def row(self: Any, x: Any, raw: Any) -> None:
-        state["tick"] = self.stats.ticks + 1
-        orig_row(self, x, raw)
+    def add(self: Any, *args: Any) -> None:
+        orig_add(self, *args)
+        state["tick"] = self.ticks
+
+    def add_rows(self: Any, *args: Any) -> None:
+        orig_add_rows(self, *args)
+        state["tick"] = self.ticks
 
     patches = {
         (outputs.TraceSink, "flush"): spy("trace", outputs.TraceSink.flush),
@@ -57,7 +64,8 @@ def flush_intervals(seconds: float, out: Path) -> dict[str, float]:
         (outputs._MetricsFile, "_write_in_place"): spy(
             "metrics", outputs._MetricsFile._write_in_place
         ),
-        (outputs.Outputs, "row"): row,
+        (RunningMetrics, "add"): add,
+        (RunningMetrics, "add_rows"): add_rows,
     }
     saved = {k: getattr(*k) for k in patches}
     for (cls, name), fn in patches.items():

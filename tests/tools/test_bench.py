@@ -77,3 +77,14 @@ def test_existing_json_is_refused_before_any_row(run_module, one_line_error, tmp
     out.write_text("precious")
     line = one_line_error(run_module("tools.bench", "--skip-rig", "--json", str(out)))
     assert str(out) in line and "--force" in line and out.read_text() == "precious"
+
+
+def test_the_outputs_bench_sees_a_flush_every_100_ticks(tmp_path):
+    # tools.bench_outputs reads the run's tick at each flush from the running metrics:
+    # lock-step hands them blocks of rows, and a spy on the row path alone saw no ticks.
+    from tools.bench_outputs import flush_intervals
+
+    res = flush_intervals(1.0, tmp_path)
+    for name in ("trace", "log", "metrics"):
+        assert res[f"{name}_gap_ticks_max"] == 100, name
+    assert res["log_flushes"] == res["metrics_flushes"] == 10

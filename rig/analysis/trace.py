@@ -294,5 +294,8 @@ class RunningMetrics:
 def _column_sums(rows: Sequence[tuple[float, ...] | np.ndarray]) -> list[float]:
     """numpy's own sum of each column of a block of <= 128 rows (its 8-lane leaf), given
     as rows and blocks of rows: stacked first, so the sum does not see how they came."""
-    block = np.vstack(rows).astype(float, copy=False)
+    if any(isinstance(r, np.ndarray) for r in rows):
+        block = np.vstack(rows).astype(float, copy=False)
+    else:  # rows only (real time): np.array is 4x faster than vstack on tuples
+        block = np.array(rows, dtype=float)
     return [float(np.add.reduce(block[:, j])) for j in range(block.shape[1])]

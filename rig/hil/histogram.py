@@ -40,7 +40,9 @@ class UsHistogram:
         self.count += 1
         if self.over_ns is not None and ns > self.over_ns:
             self.over += 1
-        b = min(max(ns, 0) // 1000, HIST_BINS_US)
+        b = ns // 1000 if ns > 0 else 0  # min(max(ns, 0) // 1000, HIST_BINS_US), no calls
+        if b > HIST_BINS_US:
+            b = HIST_BINS_US
         self.bins[b] += 1
         if b > self._top:
             self._top = b

@@ -71,6 +71,7 @@ from typing import Any, Protocol
 
 import can
 import numpy as np
+from can.interfaces.virtual import VirtualBus
 
 from firmware_model import codec
 from firmware_model.formats import U_LSB_NM
@@ -205,6 +206,10 @@ class Port:
         self.channel = channel
         self.clock = clock
         self.now: Callable[[], float] = clock or time.time
+        # python-can's virtual bus: a receive with nothing waiting takes ~1.3 us (the
+        # queue's lock, a timed wait, an exception), two a lock-step tick; whether its
+        # queue is empty reads in ~30 ns. Any other bus (a FaultyBus too) is asked.
+        self._waiting = bus.queue.queue if type(bus) is VirtualBus else None
         self.frames_tx = 0
         self.frames_rx = 0
         self.bits = 0  # worst-case stuffed bits of every frame through this port
@@ -226,6 +231,8 @@ class Port:
             self.logger.on_message_received(msg)
 
     def recv(self, timeout: float) -> can.Message | None:
+        if timeout == 0 and self._waiting is not None and not self._waiting:
+            return None  # what the bus returns, without asking it
         msg = self.bus.recv(timeout)
         if msg is None:
             return None

@@ -144,9 +144,20 @@ class PlantNode:
     def step(self) -> tuple[float, ...]:
         """Integrate one tick with the latest valid torque (or zero, by the watchdog)."""
         if self.fresh:
-            self._count_lag()
-        self.age = 0 if self.fresh else self.age + 1
-        self.fresh = False
+            # The torque integrated over tick n answers the sensors of tick n (in-process
+            # and lock-step) or n - 1 (real time: it arrived after the sensors went out);
+            # older is late.
+            if (self.sim.tick - self.cmd_tick) & 0xFFFF > 1:
+                self.late_ticks += 1
+                self.late_run += 1
+                if self.late_run > self.late_run_max:
+                    self.late_run_max = self.late_run
+            else:
+                self.late_run = 0
+            self.age = 0
+            self.fresh = False
+        else:
+            self.age += 1
         if self.age >= self.watchdog_ticks:
             self.driver_off_ticks += 1
             self.applied = (0, 0)
@@ -154,24 +165,13 @@ class PlantNode:
             self.fault_flag_ticks += 1
             self.applied = (0, 0)
         else:
-            self.applied = (self._clamp(self.u1), self._clamp(self.u2))
-            if self.applied != (self.u1, self.u2):
+            u1, u2, lim = self.u1, self.u2, self.limit
+            if -lim <= u1 <= lim and -lim <= u2 <= lim:
+                self.applied = (u1, u2)
+            else:
+                self.applied = (max(-lim, min(lim, u1)), max(-lim, min(lim, u2)))
                 self.clamped_ticks += 1
         return self.sim.apply_raw(*self.applied)
-
-    def _count_lag(self) -> None:
-        # The torque integrated over tick n answers the sensors of tick n (in-process and
-        # lock-step) or n - 1 (real time: it arrived after the sensors went out); older is late.
-        lag = (self.sim.tick - self.cmd_tick) & 0xFFFF
-        if lag > 1:
-            self.late_ticks += 1
-            self.late_run += 1
-            self.late_run_max = max(self.late_run_max, self.late_run)
-        else:
-            self.late_run = 0
-
-    def _clamp(self, u: int) -> int:
-        return max(-self.limit, min(self.limit, u))
 
     def _ignore(self, reason: PlantRxReason) -> int:
         self.rx[reason] += 1

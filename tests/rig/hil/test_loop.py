@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rig.hil import loop
+from rig.hil.faults import FaultSpec, FaultyBus
 from rig.hil.loop import PERIOD_NS, Schedule, TxMessage, no_gc_pauses
 
 
@@ -147,6 +148,46 @@ def test_virtual_bus_delivers_tx_messages_intact():
         got = b.recv(1.0)
     assert got is not None and got.is_rx
     assert (got.arbitration_id, bytes(got.data), got.dlc) == (0x101, bytes(range(1, 9)), 8)
+
+
+class _CountingRecv:
+    """Counts the receives that reach the bus."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus, self.calls = bus, 0
+        self.recv_orig = bus.recv
+
+    def __call__(self, timeout: float | None = None) -> can.Message | None:
+        self.calls += 1
+        return self.recv_orig(timeout)
+
+
+def test_port_answers_an_empty_virtual_bus_without_asking_it_and_loses_no_frame():
+    with (
+        can.Bus(interface="virtual", channel="test-port-waiting") as a,
+        can.Bus(interface="virtual", channel="test-port-waiting") as b,
+    ):
+        rx, tx = loop.Port(a), loop.Port(b)
+        spy = _CountingRecv(a)
+        a.recv = spy  # type: ignore[method-assign]
+        assert rx.recv(0) is None and spy.calls == 0  # nothing waiting: the bus is not asked
+        for i in range(3):
+            tx.send(0x100 + i, bytes([i]))
+        got = [rx.recv(0) for _ in range(4)]
+        assert [m.arbitration_id for m in got[:3] if m is not None] == [0x100, 0x101, 0x102]
+        assert got[3] is None and spy.calls == 3 and rx.frames_rx == 3
+        assert rx.recv(0.01) is None and spy.calls == 4  # a wait always asks the bus
+
+
+def test_port_asks_any_other_bus_even_when_nothing_waits():
+    # A FaultyBus holds frames of its own (delays, reordering): only the bus can tell.
+    with FaultyBus(
+        can.Bus(interface="virtual", channel="test-port-other"), FaultSpec(), lambda: 0.0, 0
+    ) as faulty:
+        port = loop.Port(faulty)
+        spy = _CountingRecv(faulty)
+        faulty.recv = spy  # type: ignore[method-assign]
+        assert port.recv(0) is None and spy.calls == 1
 
 
 def test_realtime_firmware_ends_when_the_plant_goes_quiet():

@@ -159,6 +159,29 @@ class TxMessage(can.Message):
 
     __slots__ = ()
 
+    @classmethod
+    def standard(
+        cls, can_id: int, data: bytes, timestamp: float, channel: str | None
+    ) -> "TxMessage":
+        """A sent data frame with an 11-bit ID: what ``Message(arbitration_id=can_id,
+        data=data, is_extended_id=False, timestamp=timestamp, channel=channel,
+        is_rx=False)`` makes, field for field, in ~0.3 us instead of ~0.7 (the keyword
+        constructor; three a lock-step tick)."""
+        m = cls.__new__(cls)
+        m.timestamp = timestamp
+        m.arbitration_id = can_id
+        m.is_extended_id = False
+        m.is_remote_frame = False
+        m.is_error_frame = False
+        m.channel = channel
+        m.dlc = len(data)
+        m.data = bytearray(data)
+        m.is_fd = False
+        m.is_rx = False
+        m.bitrate_switch = False
+        m.error_state_indicator = False
+        return m
+
     def __deepcopy__(self, memo: dict[int, object] | None) -> "TxMessage":
         m = TxMessage.__new__(TxMessage)
         m.timestamp = self.timestamp
@@ -215,15 +238,7 @@ class Port:
         self.bits = 0  # worst-case stuffed bits of every frame through this port
 
     def send(self, can_id: int, data: bytes) -> None:
-        msg = TxMessage(
-            arbitration_id=can_id,
-            data=data,
-            is_extended_id=False,
-            check=False,
-            timestamp=self.now(),
-            channel=self.channel,
-            is_rx=False,
-        )
+        msg = TxMessage.standard(can_id, data, self.now(), self.channel)
         self.bus.send(msg)
         self.frames_tx += 1
         self.bits += 55 + 10 * len(data)

@@ -138,6 +138,25 @@ def test_tx_message_deep_copy_is_whole_and_independent(flag):
     assert m.data[0] == 0
 
 
+@pytest.mark.parametrize("data", [b"", bytes(range(8)), bytearray(b"\x01\x02\x03")])
+def test_tx_message_standard_is_the_keyword_constructor_field_for_field(data):
+    m = TxMessage.standard(0x110, data, 3.25, "tlfm")
+    ref = can.Message(
+        arbitration_id=0x110,
+        data=data,
+        is_extended_id=False,
+        check=False,
+        timestamp=3.25,
+        channel="tlfm",
+        is_rx=False,
+    )
+    for slot in can.Message.__slots__:
+        if slot != "__weakref__":
+            assert getattr(m, slot) == getattr(ref, slot), slot
+            assert type(getattr(m, slot)) is type(getattr(ref, slot)), slot
+    assert m.data is not data  # its own copy: the caller's buffer may change
+
+
 def test_virtual_bus_delivers_tx_messages_intact():
     with (
         can.Bus(interface="virtual", channel="test-tx-message") as a,

@@ -356,10 +356,14 @@ class Recorder:
     ----------
     keep : bool
         Hold every row.
-    deferred : bool
-        Real time: hold each row until the loop calls `drain` after the tick's work, so
-        the sinks (the trace CSV, the running metrics, the flush every 100 ticks) take
-        the loop's slack, not the tick. ``sink_ns`` is the CPU they take.
+    deferred : int
+        Real time: hold the rows, and hand them over in the loop's slack after a tick's
+        work (`slack`) ``deferred`` rows at a time, so the sinks (the trace CSV, the
+        running metrics, the flush every 100 ticks) take the slack, not the tick.
+        ``sink_ns`` is the CPU they take. Ten rows at once cost about half of ten one
+        a tick: the sinks' code and data stay in the caches from one row to the next.
+        A batch ends on a multiple of ``deferred`` rows, so with one that divides the
+        flush interval every flush comes at the tick it would. 0: not deferred.
     block : int
         Lock-step: hold rows until ``block`` are held, then hand them over as one block
         (numpy, to sinks with ``rows``): a quarter of the per-row cost. A block ends on a
@@ -368,11 +372,12 @@ class Recorder:
     """
 
     def __init__(
-        self, *sinks: RowSink, keep: bool = True, deferred: bool = False, block: int = 0
+        self, *sinks: RowSink, keep: bool = True, deferred: int = 0, block: int = 0
     ) -> None:
         self.sinks = sinks
         self.keep = keep
-        self.hold = deferred or block > 0
+        self.hold = deferred > 0 or block > 0
+        self.deferred = deferred
         self.block = block
         self.ticks = 0
         self.x: list[tuple[float, ...]] = []
@@ -395,12 +400,17 @@ class Recorder:
             return
         self._xs.append(x)
         self._raws.append(raw)
-        if self.block and len(self._xs) >= self.block:
+        if self.block and not self.deferred and len(self._xs) >= self.block:
+            self.drain()
+
+    def slack(self) -> None:
+        """The loop's slack after a tick (``deferred``): hand over a full batch."""
+        if self.deferred and len(self._xs) >= self.deferred:
             self.drain()
 
     def drain(self) -> None:
-        """Hand the held rows to the sinks (taken first: a sink that raises does not see
-        them again)."""
+        """Hand every held row to the sinks (taken first: a sink that raises does not
+        see them again): a full block or batch, or the end of the run."""
         xs, raws = self._xs, self._raws
         if not xs:
             return
@@ -781,7 +791,7 @@ def realtime_plant(
         c0 = time.thread_time_ns()
         sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
         cpu_ns.append(time.thread_time_ns() - c0)
-        rec.drain()  # the outputs, once the sensors are out
+        rec.slack()  # the outputs, once the sensors are out
     return n_ticks
 
 
@@ -857,7 +867,7 @@ def realtime_both(
             sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
             cpu_plant.append(time.thread_time_ns() - c0)
             n_p += 1
-            rec.drain()  # the outputs, in the half period before the firmware's tick
+            rec.slack()  # the outputs, in the half period before the firmware's tick
     return n_ticks
 
 

@@ -85,6 +85,10 @@ DRAIN_QUIET_S = 0.2  # a firmware elsewhere: the run's log waits this long for i
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
 IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
+# Real time: the trace rows the outputs take in one slack after a tick (a divisor of
+# FLUSH_TICKS: every flush comes at its tick). Ten cost half of ten one a tick, sleeping
+# (9-11 against 17-21 us a tick), and keep the slack's work near 50 us.
+SLACK_BATCH_TICKS = 10
 
 
 class RoleError(Exception):
@@ -584,11 +588,16 @@ def run_plant_role(
     watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
     keep = keep_trace or cfg.plot is not None or cfg.report is not None
-    # Real time: the outputs take each row after the tick's work, in the loop's slack;
-    # lock-step: a block of FLUSH_TICKS rows at a time.
+    # Real time: the outputs take the rows in the loop's slack after a tick's work,
+    # SLACK_BATCH_TICKS at a time; lock-step: a numpy block of FLUSH_TICKS rows at a time.
     realtime = cfg.mode == "realtime"
     rec = Recorder(
-        outs, watch, *sinks, keep=keep, deferred=realtime, block=0 if realtime else FLUSH_TICKS
+        outs,
+        watch,
+        *sinks,
+        keep=keep,
+        deferred=SLACK_BATCH_TICKS if realtime else 0,
+        block=0 if realtime else FLUSH_TICKS,
     )
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent

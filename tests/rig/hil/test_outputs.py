@@ -216,6 +216,48 @@ def test_recorder_without_keep_holds_no_rows():
     assert rec.ticks == sink.rows == 10 and rec.x == [] and rec.raw == []
 
 
+def test_deferred_recorder_hands_rows_over_a_batch_a_slack_in_order():
+    """Real time: rows wait for the loop's slack and go over ``deferred`` at a time, in
+    order, one at a time to ``row``; the end of the run hands over the rest."""
+    got: list[tuple[int, float]] = []  # (the Recorder's tick at the hand-over, row's theta1)
+
+    class Spy:
+        def row(self, x, raw):
+            got.append((rec.ticks, x[0]))
+
+    rec = Recorder(Spy(), keep=False, deferred=10)
+    plant = PlantNode(PlantSim())
+    thetas = []
+    for _ in range(25):
+        sensed = plant.sensor_frames() and plant.sensed
+        x = plant.step()
+        thetas.append(x[0])
+        rec.row(plant, x, sensed)
+        rec.slack()
+    assert [t for t, _ in got] == [10] * 10 + [20] * 10  # five rows still held
+    rec.drain()
+    assert [th for _, th in got] == thetas and [t for t, _ in got][20:] == [25] * 5
+
+
+def test_deferred_outputs_flush_at_the_tick_they_would_row_by_row(tmp_path):
+    """The metrics snapshot every FLUSH_TICKS rows is taken in the slack of that very
+    tick: the batch divides the flush interval."""
+    outs = Outputs(None, None, tmp_path / "m.json", 300)
+    taken: list[int] = []
+    rec = Recorder(outs, keep=False, deferred=roles.SLACK_BATCH_TICKS)
+    outs.open()
+    outs.snapshot = lambda: taken.append(rec.ticks) or {"ticks": rec.ticks}
+    outs.begin({"ticks": 0})
+    plant = PlantNode(PlantSim())
+    for _ in range(300):
+        sensed = plant.sensor_frames() and plant.sensed
+        rec.row(plant, plant.step(), sensed)
+        rec.slack()
+    assert FLUSH_TICKS % roles.SLACK_BATCH_TICKS == 0
+    assert taken == [100, 200, 300]
+    assert outs.finish({"ticks": 300}) is None
+
+
 # -- every sent frame is in the log ------------------------------------------------------
 
 

@@ -33,6 +33,9 @@ from rig.hil.loop import Port, Recorder, Schedule
 from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.plant.physics import DT
 
+# plant.rx is indexed by reason, 0..n-1: its keys once (an enum's names cost ~10 us a snapshot)
+_PLANT_RX_KEYS = tuple(r.name.lower() for r in sorted(PlantRxReason))
+
 
 def firmware_metrics(fw: FirmwareNode) -> dict[str, Any]:
     f = fw.fw
@@ -186,7 +189,7 @@ def plant_metrics(
         # The load this traffic puts on a bus at --bitrate when it runs at 1 kHz.
         "bus_load_percent": 100.0 * pport.bits / sim_s / cfg.bitrate if sim_s else 0.0,
         "bus_load_dbc_percent": dbc_load_percent,
-        "plant_rx": {r.name.lower(): plant.rx[r] for r in PlantRxReason},
+        "plant_rx": dict(zip(_PLANT_RX_KEYS, plant.rx, strict=True)),
     }
     if fw is not None:
         m["firmware"] = firmware_metrics(fw)

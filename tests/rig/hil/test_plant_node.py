@@ -87,3 +87,12 @@ def test_applied_torque_never_exceeds_the_limit(cmds: list[tuple[int, int, bool,
         assert all(abs(u) <= LIMIT for u in plant.applied)
         if fault and not is_error:
             assert plant.applied == (0, 0)
+
+
+def test_the_metrics_name_each_reason_by_its_own_count() -> None:
+    from rig.hil.metrics import _PLANT_RX_KEYS
+
+    plant = PlantNode(PlantSim())
+    plant.rx = [10 * r + 1 for r in range(len(PlantRxReason))]  # a count each, all different
+    rx = dict(zip(_PLANT_RX_KEYS, plant.rx, strict=True))
+    assert rx == {r.name.lower(): plant.rx[r] for r in PlantRxReason}

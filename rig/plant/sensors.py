@@ -9,11 +9,10 @@ that clips is a saturation; the plant counts them and flags the frame.
 
 __all__ = ["quantise", "quantise_array", "saturated_array"]
 
-from math import copysign
 
 import numpy as np
 
-from firmware_model.q15 import INT16_MAX, INT16_MIN
+from firmware_model.q15 import INT16_MAX, INT16_MIN, round_to_int
 
 
 def quantise(x: float, lsb: float) -> tuple[int, bool]:
@@ -31,8 +30,7 @@ def quantise(x: float, lsb: float) -> tuple[int, bool]:
     (raw, saturated)
         ``raw`` in [-32768, 32767]; ``saturated`` when x lay beyond the rails.
     """
-    # firmware_model.q15.round_to_int (half away from zero), written out: six calls a tick
-    r = int(x / lsb + copysign(0.5, x))
+    r = round_to_int(x / lsb)  # half away from zero: the project's one offline rounding
     if r > INT16_MAX:
         return INT16_MAX, True
     if r < INT16_MIN:

@@ -22,6 +22,8 @@ __all__ = [
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from functools import reduce
+from operator import add
 from pathlib import Path
 from typing import TextIO
 
@@ -293,9 +295,41 @@ class RunningMetrics:
 
 def _column_sums(rows: Sequence[tuple[float, ...] | np.ndarray]) -> list[float]:
     """numpy's own sum of each column of a block of <= 128 rows (its 8-lane leaf), given
-    as rows and blocks of rows: stacked first, so the sum does not see how they came."""
+    as rows and blocks of rows: stacked first, so the sum does not see how they came.
+
+    Rows only (real time, a row a tick) are summed in Python by `_leaf_sum`, bit for bit
+    numpy's: a numpy call in a real-time tick's slack finds its caches cold and costs
+    about ten times the Python loop (300 us against 25 for a leaf of 128 rows).
+    """
     if any(isinstance(r, np.ndarray) for r in rows):
         block = np.vstack(rows).astype(float, copy=False)
-    else:  # rows only (real time): np.array is 4x faster than vstack on tuples
-        block = np.array(rows, dtype=float)
-    return [float(np.add.reduce(block[:, j])) for j in range(block.shape[1])]
+        return [float(np.add.reduce(block[:, j])) for j in range(block.shape[1])]
+    return [_leaf_sum(col) for col in zip(*rows, strict=True)]
+
+
+def _leaf_sum(col: Sequence[float]) -> float:
+    """``np.add.reduce`` of at most 128 float64 values, bit for bit, in plain Python.
+
+    numpy's ``pairwise_sum`` (``loops_utils.h``) sums a leaf this short without splitting
+    it: fewer than 8 values one after another from 0.0; otherwise 8 lanes, lane j
+    starting at col[j] and adding every 8th value up to the last whole group of 8, the
+    lanes combined as ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the
+    remaining n % 8 values one after another. The reduction starts from add's identity,
+    0.0, and adds that result to it (so a sum of -0.0 values is 0.0). `reduce` adds
+    left to right, as C does; the built-in ``sum`` compensates its error from Python 3.12
+    on, so it is not used.
+    """
+    n = len(col)
+    if n > _PW_BLOCK:
+        raise ValueError(f"_leaf_sum sums at most {_PW_BLOCK} values (numpy's leaf), not {n}")
+    res = 0.0
+    if n < 8:
+        for v in col:
+            res += v
+        return 0.0 + res
+    n8 = n - n % 8
+    r = [reduce(add, col[j:n8:8]) for j in range(8)]
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for v in col[n8:]:
+        res += v
+    return 0.0 + res

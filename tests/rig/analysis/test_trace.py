@@ -2,9 +2,12 @@
 
 import io
 import math
+import struct
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_model.formats import U_LSB_NM
 from rig.analysis.trace import (
@@ -12,6 +15,7 @@ from rig.analysis.trace import (
     MEAN_COLUMNS,
     RunningMetrics,
     Trace,
+    _leaf_sum,
     csv_header,
     csv_row,
     metrics,
@@ -41,6 +45,40 @@ def test_complete_run_metrics_are_bit_identical_to_numpy(n):
     t = _random_trace(n, seed=n)
     got, want = _feed(t, n).values(), metrics(t)
     assert {k: got[k] for k in TRACE_KEYS} == {k: want[k] for k in TRACE_KEYS}
+
+
+# Real time sums its rows in Python (`_leaf_sum`), lock-step in numpy: both must give
+# numpy's bits, for any value a trace can hold (-0.0, subnormals, inf, nan, 1e308).
+_float = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True, width=64)
+_column = st.one_of(
+    st.lists(_float, min_size=0, max_size=128),
+    st.lists(st.sampled_from([0.0, -0.0, 1.0, -1.0, 1e308, -1e308, 5e-324, math.inf]), max_size=99),
+    st.lists(st.floats(-1e3, 1e3, width=64), min_size=120, max_size=128),
+)
+
+
+def _bits(v: float) -> bytes:
+    return struct.pack("<d", v)
+
+
+@settings(max_examples=2_000)  # 3 ms an example, generating 128 floats; every path of
+@given(_column)  # _leaf_sum is a length, each length boundary is tested below
+def test_python_leaf_sum_is_numpy_add_reduce_bit_for_bit(col):
+    with np.errstate(invalid="ignore", over="ignore"):  # inf - inf, 1e308 + 1e308
+        want = float(np.add.reduce(np.array(col, dtype=float)))
+    assert _bits(_leaf_sum(col)) == _bits(want)
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 15, 16, 17, 63, 64, 127, 128])
+def test_python_leaf_sum_at_every_lane_boundary(n):
+    col = (np.random.default_rng(n).standard_normal(n) * 10.0 ** (np.arange(n) % 300)).tolist()
+    assert _bits(_leaf_sum(col)) == _bits(float(np.add.reduce(np.array(col, dtype=float))))
+    assert _bits(_leaf_sum([-0.0] * n)) == _bits(float(np.add.reduce(np.full(n, -0.0))))
+
+
+def test_python_leaf_sum_refuses_more_than_a_leaf():
+    with pytest.raises(ValueError, match="at most 128"):
+        _leaf_sum([1.0] * 129)
 
 
 def test_closed_loop_metrics_are_bit_identical():

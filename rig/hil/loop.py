@@ -72,6 +72,7 @@ from typing import Any, Protocol
 import can
 import numpy as np
 from can.interfaces.virtual import VirtualBus
+from can.typechecking import Channel
 
 from firmware_model import codec
 from firmware_model.formats import U_LSB_NM
@@ -161,7 +162,7 @@ class TxMessage(can.Message):
 
     @classmethod
     def standard(
-        cls, can_id: int, data: bytes, timestamp: float, channel: str | None
+        cls, can_id: int, data: bytes | bytearray, timestamp: float, channel: Channel | None
     ) -> "TxMessage":
         """A sent data frame with an 11-bit ID: what ``Message(arbitration_id=can_id,
         data=data, is_extended_id=False, timestamp=timestamp, channel=channel,
@@ -199,6 +200,51 @@ class TxMessage(can.Message):
         return m
 
 
+# What `_virtual_send` and `Port.recv` use of python-can's VirtualBus (4.x); a bus
+# without them is asked through its own send and recv.
+_VIRTUAL_SEND, _BUS_RECV = VirtualBus.send, VirtualBus.recv
+_VIRTUAL_ATTRS = (
+    "channel",
+    "channel_id",
+    "queue",
+    "receive_own_messages",
+    "preserve_timestamps",
+    "_open",
+)
+
+
+def _plain_virtual(bus: can.BusABC) -> bool:
+    """An open virtual bus whose send and recv are python-can's own: one that a test or
+    a user has wrapped or patched (a send that fails, a spy) is asked, always."""
+    d = bus.__dict__
+    return (
+        bus._open  # type: ignore[attr-defined]
+        and "send" not in d
+        and "recv" not in d
+        and VirtualBus.send is _VIRTUAL_SEND
+        and VirtualBus.recv is _BUS_RECV
+    )
+
+
+def _virtual_send(bus: VirtualBus, msg: TxMessage) -> None:
+    """``VirtualBus.send(msg)``: every other queue on its channel gets a copy stamped as
+    python-can stamps it, built field by field instead of through ``copy.deepcopy``.
+
+    A frame through python-can's virtual bus costs ~3.6 us sent and received, three a
+    tick; ~1.4 us this way (`Port.recv` takes it from the queue as its ``get`` does).
+    The queues' own ``put`` keeps their lock, a bounded queue's wait and the wake-up of
+    a receiver waiting in another thread.
+    """
+    ts = msg.timestamp if bus.preserve_timestamps else time.time()
+    own = bus.queue
+    for q in bus.channel:
+        if q is own and not bus.receive_own_messages:
+            continue
+        rx = TxMessage.standard(msg.arbitration_id, msg.data, ts, bus.channel_id)
+        rx.is_rx = q is not own
+        q.put(rx)
+
+
 class Port:
     """One node's side of a python-can bus: frames in and out, counted and logged.
 
@@ -229,26 +275,40 @@ class Port:
         self.channel = channel
         self.clock = clock
         self.now: Callable[[], float] = clock or time.time
-        # python-can's virtual bus: a receive with nothing waiting takes ~1.3 us (the
-        # queue's lock, a timed wait, an exception), two a lock-step tick; whether its
-        # queue is empty reads in ~30 ns. Any other bus (a FaultyBus too) is asked.
-        self._waiting = bus.queue.queue if type(bus) is VirtualBus else None
+        # python-can's virtual bus, in this process: its queues are read and filled here
+        # (`_virtual_rx`, `_virtual_send`). Any other bus (a FaultyBus too) is asked.
+        virtual = type(bus) is VirtualBus and all(hasattr(bus, a) for a in _VIRTUAL_ATTRS)
+        self._virtual: VirtualBus | None = bus if virtual else None  # type: ignore[assignment]
+        self._waiting = bus.queue.queue if virtual else None  # type: ignore[attr-defined]
+        # popleft is the queue's get only when no sender can wait for room in it
+        self._popleft = virtual and bus.queue.maxsize == 0  # type: ignore[attr-defined]
         self.frames_tx = 0
         self.frames_rx = 0
         self.bits = 0  # worst-case stuffed bits of every frame through this port
 
     def send(self, can_id: int, data: bytes) -> None:
         msg = TxMessage.standard(can_id, data, self.now(), self.channel)
-        self.bus.send(msg)
+        if self._virtual is not None and _plain_virtual(self._virtual):
+            _virtual_send(self._virtual, msg)
+        else:
+            self.bus.send(msg)
         self.frames_tx += 1
         self.bits += 55 + 10 * len(data)
         if self.logger is not None:
             self.logger.on_message_received(msg)
 
     def recv(self, timeout: float) -> can.Message | None:
-        if timeout == 0 and self._waiting is not None and not self._waiting:
-            return None  # what the bus returns, without asking it
-        msg = self.bus.recv(timeout)
+        waiting = self._waiting
+        if waiting is None or not _plain_virtual(self.bus):
+            msg = self.bus.recv(timeout)
+        elif not waiting:
+            if timeout == 0:
+                return None  # what the bus returns, without asking it
+            msg = self.bus.recv(timeout)
+        elif self._popleft and self.bus.filters is None:
+            msg = waiting.popleft()  # what the bus's recv returns, at once
+        else:
+            msg = self.bus.recv(timeout)
         if msg is None:
             return None
         self.frames_rx += 1

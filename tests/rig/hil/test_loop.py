@@ -181,21 +181,158 @@ class _CountingRecv:
         return self.recv_orig(timeout)
 
 
-def test_port_answers_an_empty_virtual_bus_without_asking_it_and_loses_no_frame():
+class _VirtualCalls:
+    """Counts, per bus, the receives and sends that reach python-can's VirtualBus (its
+    ``_recv_internal`` and its deep copy of a sent frame), patched on the class: a bus
+    patched itself is one Port always asks (test_port_asks_a_patched_virtual_bus)."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        from can.interfaces import virtual
+
+        self.recv: dict[int, int] = {}
+        self.copies = 0
+        recv_internal, deepcopy = virtual.VirtualBus._recv_internal, virtual.deepcopy
+
+        def counting_recv(bus: can.BusABC, timeout: float | None) -> object:
+            self.recv[id(bus)] = self.recv.get(id(bus), 0) + 1
+            return recv_internal(bus, timeout)
+
+        def counting_copy(x: object, memo: object = None) -> object:
+            self.copies += 1
+            return deepcopy(x, memo)
+
+        monkeypatch.setattr(virtual.VirtualBus, "_recv_internal", counting_recv)
+        monkeypatch.setattr(virtual, "deepcopy", counting_copy)
+
+    def of(self, bus: can.BusABC) -> int:
+        return self.recv.get(id(bus), 0)
+
+
+def test_port_answers_an_empty_virtual_bus_without_asking_it_and_loses_no_frame(monkeypatch):
+    calls = _VirtualCalls(monkeypatch)
     with (
         can.Bus(interface="virtual", channel="test-port-waiting") as a,
         can.Bus(interface="virtual", channel="test-port-waiting") as b,
     ):
         rx, tx = loop.Port(a), loop.Port(b)
-        spy = _CountingRecv(a)
-        a.recv = spy  # type: ignore[method-assign]
-        assert rx.recv(0) is None and spy.calls == 0  # nothing waiting: the bus is not asked
+        assert rx.recv(0) is None and calls.of(a) == 0  # nothing waiting: the bus is not asked
         for i in range(3):
             tx.send(0x100 + i, bytes([i]))
         got = [rx.recv(0) for _ in range(4)]
         assert [m.arbitration_id for m in got[:3] if m is not None] == [0x100, 0x101, 0x102]
-        assert got[3] is None and spy.calls == 3 and rx.frames_rx == 3
-        assert rx.recv(0.01) is None and spy.calls == 4  # a wait always asks the bus
+        assert got[3] is None and calls.of(a) == 0 and rx.frames_rx == 3  # taken from its queue
+        assert rx.recv(0.01) is None and calls.of(a) == 1  # a wait with nothing waiting asks
+        assert calls.copies == 0  # nor was python-can's send (its deep copy) called
+
+
+def _slots(m: can.Message) -> dict[str, object]:
+    return {k: getattr(m, k) for k in can.Message.__slots__ if k != "__weakref__"}
+
+
+@pytest.mark.parametrize("own", [False, True])
+@pytest.mark.parametrize("preserve", [False, True])
+def test_port_fills_virtual_queues_as_python_can_does(own, preserve, monkeypatch):
+    # Port sends into python-can's virtual queues itself (~1.4 us a frame, not ~3.6):
+    # every receiver must get what VirtualBus.send gives it, slot for slot and type for type.
+    ch = f"test-port-fast-{own}-{preserve}"
+    kw = {"receive_own_messages": own, "preserve_timestamps": preserve}
+    with (
+        can.Bus(interface="virtual", channel=ch, **kw) as a,
+        can.Bus(interface="virtual", channel=ch) as b,
+        can.Bus(interface="virtual", channel=ch) as c,
+    ):
+        calls = _VirtualCalls(monkeypatch)
+        port = loop.Port(a, None, ch)
+        port.send(0x101, bytes([1, 2, 3]))
+        assert calls.copies == 0  # the fast path: python-can's send is not called
+        fast = [b.recv(0), c.recv(0), a.recv(0) if own else None]
+        msg = TxMessage.standard(0x101, bytes([1, 2, 3]), port.now(), ch)
+        a.send(msg)  # python-can's own send, for reference
+        assert calls.copies == 2 + own
+        ref = [b.recv(0), c.recv(0), a.recv(0) if own else None]
+    for got, want in zip(fast, ref, strict=True):
+        if want is None:
+            assert got is None
+            continue
+        assert got is not None and got is not msg
+        g, w = _slots(got), _slots(want)
+        assert abs(g.pop("timestamp") - w.pop("timestamp")) < 5.0  # both time.time(), or msg's
+        assert g == w and {k: type(v) for k, v in g.items()} == {k: type(v) for k, v in w.items()}
+    if preserve:
+        assert fast[0].timestamp < msg.timestamp  # the sender's stamp, kept
+
+
+def test_port_takes_a_waiting_virtual_frame_as_the_bus_would(monkeypatch):
+    calls = _VirtualCalls(monkeypatch)
+    with (
+        can.Bus(interface="virtual", channel="test-port-take") as a,
+        can.Bus(interface="virtual", channel="test-port-take") as b,
+    ):
+        rx, tx = loop.Port(a), loop.Port(b)
+        for i in range(3):
+            tx.send(0x100 + i, bytes([i, i]))
+        got = [rx.recv(0.5), rx.recv(0), rx.recv(0), rx.recv(0)]
+        assert calls.of(a) == 0  # waiting frames are taken from the queue, in order
+        assert [(m.arbitration_id, bytes(m.data)) for m in got[:3] if m is not None] == [
+            (0x100 + i, bytes([i, i])) for i in range(3)
+        ]
+        assert got[3] is None and rx.frames_rx == 3
+
+
+def test_port_leaves_filters_and_bounded_queues_to_the_bus(monkeypatch):
+    calls = _VirtualCalls(monkeypatch)
+    with (
+        can.Bus(interface="virtual", channel="test-port-filter") as a,
+        can.Bus(interface="virtual", channel="test-port-filter", rx_queue_size=4) as b,
+        can.Bus(interface="virtual", channel="test-port-filter") as c,
+    ):
+        a.set_filters([{"can_id": 0x200, "can_mask": 0x7FF}])
+        pa, pb, pc = loop.Port(a), loop.Port(b), loop.Port(c)
+        pc.send(0x100, b"\x01")
+        pc.send(0x200, b"\x02")
+        got_a = [m.arbitration_id for _ in range(3) if (m := pa.recv(0)) is not None]
+        assert got_a == [0x200] and calls.of(a) == 2  # a filter is the bus's to apply
+        got_b = [m.arbitration_id for _ in range(3) if (m := pb.recv(0)) is not None]
+        assert got_b == [0x100, 0x200] and calls.of(b) == 2  # a bounded queue: its get
+
+
+def test_port_send_wakes_a_receiver_waiting_in_another_thread():
+    with (
+        can.Bus(interface="virtual", channel="test-port-wake") as a,
+        can.Bus(interface="virtual", channel="test-port-wake") as b,
+    ):
+        got: list[can.Message | None] = []
+        waiter = threading.Thread(target=lambda: got.append(b.recv(30.0)))
+        waiter.start()
+        while not b.queue.not_empty._waiters:  # type: ignore[attr-defined]
+            threading.Event().wait(0.001)  # the receiver waits on the queue
+        loop.Port(a).send(0x123, b"\x07")
+        waiter.join(30.0)
+    assert got and got[0] is not None and got[0].arbitration_id == 0x123
+
+
+def test_port_send_on_a_closed_virtual_bus_is_python_cans_error():
+    bus = can.Bus(interface="virtual", channel="test-port-closed")
+    port = loop.Port(bus)
+    bus.shutdown()
+    with pytest.raises(can.CanOperationError):
+        port.send(0x100, b"")
+
+
+def test_port_asks_a_patched_virtual_bus():
+    # A send that fails (bus off), a spy: a bus patched on itself is always asked.
+    with (
+        can.Bus(interface="virtual", channel="test-port-patched") as a,
+        can.Bus(interface="virtual", channel="test-port-patched") as b,
+    ):
+        port = loop.Port(a)
+        sent = _CountingRecv(a)  # any callable: the Port must call what it finds
+        asked: list[can.Message] = []
+        a.send = lambda msg, timeout=None: asked.append(msg)  # type: ignore[method-assign]
+        port.send(0x100, b"\x01")
+        assert [m.arbitration_id for m in asked] == [0x100] and b.recv(0) is None
+        a.recv = sent  # type: ignore[method-assign]
+        assert port.recv(0) is None and sent.calls == 1
 
 
 def test_port_asks_any_other_bus_even_when_nothing_waits():

@@ -276,7 +276,7 @@ class Port:
         self.clock = clock
         self.now: Callable[[], float] = clock or time.time
         # python-can's virtual bus, in this process: its queues are read and filled here
-        # (`_virtual_rx`, `_virtual_send`). Any other bus (a FaultyBus too) is asked.
+        # (`recv`, `_virtual_send`). Any other bus (a FaultyBus too) is asked.
         virtual = type(bus) is VirtualBus and all(hasattr(bus, a) for a in _VIRTUAL_ATTRS)
         self._virtual: VirtualBus | None = bus if virtual else None  # type: ignore[assignment]
         self._waiting = bus.queue.queue if virtual else None  # type: ignore[attr-defined]

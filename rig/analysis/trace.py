@@ -322,8 +322,8 @@ def _leaf_sum(col: Sequence[float]) -> float:
     n = len(col)
     if n > _PW_BLOCK:
         raise ValueError(f"_leaf_sum sums at most {_PW_BLOCK} values (numpy's leaf), not {n}")
-    res = 0.0
     if n < 8:
+        res = 0.0
         for v in col:
             res += v
         return 0.0 + res

@@ -279,7 +279,9 @@ class Port:
         # (`recv`, `_virtual_send`). Any other bus (a FaultyBus too) is asked.
         virtual = type(bus) is VirtualBus and all(hasattr(bus, a) for a in _VIRTUAL_ATTRS)
         self._virtual: VirtualBus | None = bus if virtual else None  # type: ignore[assignment]
-        self._waiting = bus.queue.queue if virtual else None  # type: ignore[attr-defined]
+        self._waiting: deque[can.Message] | None = (
+            bus.queue.queue if virtual else None  # type: ignore[attr-defined]
+        )
         # popleft is the queue's get only when no sender can wait for room in it
         self._popleft = virtual and bus.queue.maxsize == 0  # type: ignore[attr-defined]
         self.frames_tx = 0
@@ -299,13 +301,11 @@ class Port:
 
     def recv(self, timeout: float) -> can.Message | None:
         waiting = self._waiting
-        if waiting is None or not _plain_virtual(self.bus):
-            msg = self.bus.recv(timeout)
-        elif not waiting:
-            if timeout == 0:
-                return None  # what the bus returns, without asking it
-            msg = self.bus.recv(timeout)
-        elif self._popleft and self.bus.filters is None:
+        own_queue = waiting is not None and _plain_virtual(self.bus)
+        if own_queue and not waiting and timeout == 0:
+            return None  # what the bus returns, without asking it
+        msg: can.Message | None
+        if own_queue and waiting and self._popleft and self.bus.filters is None:
             msg = waiting.popleft()  # what the bus's recv returns, at once
         else:
             msg = self.bus.recv(timeout)

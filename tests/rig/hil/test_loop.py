@@ -217,9 +217,12 @@ def test_port_answers_an_empty_virtual_bus_without_asking_it_and_loses_no_frame(
         rx, tx = loop.Port(a), loop.Port(b)
         assert rx.recv(0) is None and calls.of(a) == 0  # nothing waiting: the bus is not asked
         for i in range(3):
-            tx.send(0x100 + i, bytes([i]))
-        got = [rx.recv(0) for _ in range(4)]
-        assert [m.arbitration_id for m in got[:3] if m is not None] == [0x100, 0x101, 0x102]
+            tx.send(0x100 + i, bytes([i, i]))
+        # waiting frames are taken from the queue, in order, a wait (0.5 s) for one too
+        got = [rx.recv(0.5), rx.recv(0), rx.recv(0), rx.recv(0)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in got[:3] if m is not None] == [
+            (0x100 + i, bytes([i, i])) for i in range(3)
+        ]
         assert got[3] is None and calls.of(a) == 0 and rx.frames_rx == 3  # taken from its queue
         assert rx.recv(0.01) is None and calls.of(a) == 1  # a wait with nothing waiting asks
         assert calls.copies == 0  # nor was python-can's send (its deep copy) called
@@ -260,23 +263,6 @@ def test_port_fills_virtual_queues_as_python_can_does(own, preserve, monkeypatch
         assert g == w and {k: type(v) for k, v in g.items()} == {k: type(v) for k, v in w.items()}
     if preserve:
         assert fast[0].timestamp < msg.timestamp  # the sender's stamp, kept
-
-
-def test_port_takes_a_waiting_virtual_frame_as_the_bus_would(monkeypatch):
-    calls = _VirtualCalls(monkeypatch)
-    with (
-        can.Bus(interface="virtual", channel="test-port-take") as a,
-        can.Bus(interface="virtual", channel="test-port-take") as b,
-    ):
-        rx, tx = loop.Port(a), loop.Port(b)
-        for i in range(3):
-            tx.send(0x100 + i, bytes([i, i]))
-        got = [rx.recv(0.5), rx.recv(0), rx.recv(0), rx.recv(0)]
-        assert calls.of(a) == 0  # waiting frames are taken from the queue, in order
-        assert [(m.arbitration_id, bytes(m.data)) for m in got[:3] if m is not None] == [
-            (0x100 + i, bytes([i, i])) for i in range(3)
-        ]
-        assert got[3] is None and rx.frames_rx == 3
 
 
 def test_port_leaves_filters_and_bounded_queues_to_the_bus(monkeypatch):
@@ -326,13 +312,13 @@ def test_port_asks_a_patched_virtual_bus():
         can.Bus(interface="virtual", channel="test-port-patched") as b,
     ):
         port = loop.Port(a)
-        sent = _CountingRecv(a)  # any callable: the Port must call what it finds
+        spy = _CountingRecv(a)  # any callable: the Port must call what it finds
         asked: list[can.Message] = []
         a.send = lambda msg, timeout=None: asked.append(msg)  # type: ignore[method-assign]
         port.send(0x100, b"\x01")
         assert [m.arbitration_id for m in asked] == [0x100] and b.recv(0) is None
-        a.recv = sent  # type: ignore[method-assign]
-        assert port.recv(0) is None and sent.calls == 1
+        a.recv = spy  # type: ignore[method-assign]
+        assert port.recv(0) is None and spy.calls == 1
 
 
 def test_port_asks_any_other_bus_even_when_nothing_waits():

@@ -152,7 +152,7 @@ def add_scenario_arg(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> No
 
 def scenario_targets(name_or_file: str | None) -> dict[str, Any]:
     """The scenario's `RunConfig` targets ({} without one); a bad one is a CliError."""
-    from rig.hil.scenario import ScenarioError, load_scenario, resolve_scenario
+    from rig.hil.scenario_file import ScenarioError, load_scenario, resolve_scenario
 
     if name_or_file is None:
         return {}

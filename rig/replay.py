@@ -5,7 +5,7 @@ text ones gzipped too, .mf4 with asammdf), feeds the frames the firmware receive
 (SensorLink1 0x110, SensorLink2 0x111, RigControl 0x010, and any other frame on the
 bus, which the firmware rejects and counts) in the log's order to the Python firmware model
 (`FirmwareNode`) and to its C twin (``libtlfm_fw.so`` through
-`rig.analysis.c_twin`), and compares the frames they send (TorqueCmd 0x100,
+`rig.native.twin`), and compares the frames they send (TorqueCmd 0x100,
 FwStatus 0x300 when the log holds any) with the recorded ones, field by field.
 
 When the firmware ticks: when both links are fresh, the lock-step rule of
@@ -51,9 +51,9 @@ from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig, fw_config_check
 from rig import cli
-from rig.analysis import c_twin
 from rig.hil.logformats import READ_SUFFIXES, LogFormat, LogFormatError, log_format, require_support
 from rig.hil.loop import is_start_answer, marker_seq
+from rig.native import twin as c_twin
 
 PROG = "python -m rig.replay"
 FW_OUTPUT_IDS = (codec.TORQUE_ID, codec.STATUS_ID, codec.PROFILE_ID)  # sent, not received

@@ -25,7 +25,7 @@ from rig.hil.live import LIVE_DEFAULT_GROUP, LIVE_PORT
 from rig.hil.metrics import print_summary, print_verdict
 from rig.hil.outputs import OutputError
 from rig.hil.roles import Stopper
-from rig.hil.scenario import scenario_document
+from rig.hil.scenario_file import scenario_document
 from rig.wire.dbc import DBC_PATH, DbcError
 
 PROG = "python -m rig.run"

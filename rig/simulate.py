@@ -16,10 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from rig.analysis.c_twin import CTwinError
-from rig.analysis.ranges import format_ranges, law_ranges
 from rig.analysis.verdict import SIMULATE_METRICS, ExpectationError, parse_expectation
 from rig.api import RunResult, SetupError, runner
+from rig.campaign.engine import EngineError, open_client, run_batch
 from rig.cli import (
     EXIT_FAILED_EXPECTATION,
     CliError,
@@ -38,10 +37,11 @@ from rig.hil import toml_writer
 from rig.hil.config import RunConfig
 from rig.hil.metrics import print_verdict
 from rig.hil.outputs import OutputPathError, check_paths
-from rig.hil.scenario import scenario_document
+from rig.hil.scenario_file import scenario_document
+from rig.native.twin import CTwinError
 from rig.offline import c_batch
 from rig.offline.batch import BACKENDS, BatchResult, sample_instances
-from rig.sweep.engine import EngineError, open_client, run_batch
+from rig.offline.ranges import format_ranges, law_ranges
 
 PROG = "python -m rig.simulate"
 # Per-instance results of a batch that the summary gives as distributions.

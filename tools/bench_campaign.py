@@ -20,12 +20,12 @@ __all__ = ["campaign_rows"]
 import time
 from typing import Any
 
+from rig.campaign.engine import open_client, run_batch
+from rig.campaign.execute import _timed_chunk
+from rig.campaign.spec import parse_spec, spec_path
+from rig.campaign.tasks import run_chunk
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
-from rig.sweep.engine import open_client, run_batch
-from rig.sweep.runner import _timed_chunk
-from rig.sweep.spec import parse_spec, spec_path
-from rig.sweep.tasks import run_chunk
 
 OVERHEAD_TASKS = 10
 OVERHEAD_CHUNK = (200, 500)  # instances, ticks: a small task, a few tens of ms

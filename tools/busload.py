@@ -5,7 +5,7 @@ Usage::
     python -m tools.busload dbc/tlfm.dbc --bitrate 1000000
 
 Frame lengths count worst-case bit stuffing and the 3-bit inter-frame space
-(see `rig.wire.busload`). Bad input (missing file, unparsable DBC, bitrate <= 0)
+(see `rig.wire.frame_bits`). Bad input (missing file, unparsable DBC, bitrate <= 0)
 prints one line on stderr and exits with status 2.
 """
 
@@ -14,8 +14,8 @@ import sys
 from typing import Any
 
 from rig.cli import CliError, Parser, run_main
-from rig.wire.busload import bus_load
 from rig.wire.dbc import DbcError, load_dbc
+from rig.wire.frame_bits import bus_load
 
 PROG = "python -m tools.busload"
 DEFAULT_BITRATE = 1_000_000  # bit/s, when neither --bitrate nor the DBC's Baudrate is given

@@ -90,7 +90,7 @@ from firmware_model.supervisor import FwConfig, FwOut, fw_rx, fw_status
 from rig.cli import Parser, run_main
 from rig.offline.closed_loop import run_q15
 from tools.corners import BL_RSHIFT_MAX, PARAM_RANGES, ZETA_SHIFTS, extreme_link
-from tools.outputs import check_out_dir, write_texts
+from tools.out_dir import check_out_dir, write_texts
 
 PROG = "python -m tools.export_vectors"
 FORMAT_VERSION = 1

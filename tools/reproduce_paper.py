@@ -36,7 +36,7 @@ from rig.cli import CliError, Parser, add_scenario_arg, run_main, scenario_confi
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0
-from tools.outputs import check_out_dir
+from tools.out_dir import check_out_dir
 
 PROG = "python -m tools.reproduce_paper"
 DURATION_S = 15.0  # paper, section 4

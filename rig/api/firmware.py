@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from rig.analysis.c_twin import C_DIR, CTwinError, cached_library
 from rig.api.scenario import SetupError
+from rig.native.twin import C_DIR, CTwinError, cached_library
 
 SIL_NODE = "sil_node"  # firmware_model/c/sil_node.c: the C twin behind a SocketCAN socket
 

@@ -40,13 +40,13 @@ from rig.api.scenario import Scenario, SetupError
 from rig.hil.config import KNOWN_METRICS, ConfigError, RunConfig
 from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.outputs import OutputError, OutputPathError, check_paths, write_json, write_trace
-from rig.hil.report import ReportData, check_report, report_outputs
-from rig.hil.report import write_report as write_report_folder
 from rig.hil.roles import RoleError, RunError, Stopper, run_firmware_role, run_plant_role
-from rig.hil.scenario import scenario_document
+from rig.hil.run_report import ReportData, check_report, report_outputs
+from rig.hil.run_report import write_report as write_report_folder
+from rig.hil.scenario_file import scenario_document
 from rig.offline.closed_loop import run_f64, run_q15
-from rig.wire.busload import bus_load
 from rig.wire.dbc import DbcError, check_dbc, load_dbc
+from rig.wire.frame_bits import bus_load
 
 MODES = ("offline", "lockstep", "realtime")
 CONTROLLERS = ("q15", "f64")
@@ -177,7 +177,7 @@ def write_plot(cfg: RunConfig, result: RunResult) -> None:
 
 def write_report(cfg: RunConfig, result: RunResult) -> None:
     """``--report DIR``: the plots, the metrics, the verdict and the effective scenario
-    together (`rig.hil.report`). Raises OutputError."""
+    together (`rig.hil.run_report`). Raises OutputError."""
     if cfg.report is None:
         return
     spec = cfg.faults

@@ -11,7 +11,7 @@ from rig import scenarios
 from rig.analysis.verdict import ExpectationError
 from rig.hil import toml_writer
 from rig.hil.config import ConfigError, RunConfig
-from rig.hil.scenario import SCHEMA, ScenarioError, scenario_document
+from rig.hil.scenario_file import SCHEMA, ScenarioError, scenario_document
 
 # "controller.zeta" (a TOML section and key) -> "smc.zeta" (the RunConfig target).
 _BY_SECTION_KEY = {f"{s}.{k}": t for s, keys in SCHEMA.items() for k, (t, _) in keys.items()}

@@ -43,11 +43,11 @@ from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_sp
 from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
 from rig.hil.logformats import WRITE_SUFFIXES, LogFormatError, log_format
 from rig.hil.loop import PERIOD_NS
-from rig.hil.scenario import fields_of
+from rig.hil.scenario_file import fields_of
 from rig.plant.physics import STATE_NAMES, PlantParams
 from rig.plant.simulator import PAPER_X0
-from rig.wire.busload import frame_bits
 from rig.wire.dbc import DBC_PATH
+from rig.wire.frame_bits import frame_bits
 
 LOG_SUFFIXES = WRITE_SUFFIXES  # and the text ones gzipped (rig.hil.logformats)
 MODES = ("realtime", "lockstep")
@@ -310,7 +310,7 @@ class RunConfig:
     ) -> "RunConfig":
         """The configuration of a parsed command line (``rig.run``'s options, None where
         not given; ``overrides``: more of them, keyed as scenario targets) over a
-        scenario's targets (`rig.hil.scenario.load_scenario`) over python-can's own
+        scenario's targets (`rig.hil.scenario_file.load_scenario`) over python-can's own
         configuration (``bus_defaults``: interface, channel, bitrate)."""
         sc = dict(scenario or {})
         cli = {**_cli_targets(args), **(overrides or {})}
@@ -333,12 +333,12 @@ class RunConfig:
         cls, name_or_file: str | Path | None = None, overrides: Mapping[str, Any] | None = None
     ) -> "RunConfig":
         """A shipped scenario's or a file's configuration (None: the defaults), with
-        ``overrides`` keyed as `rig.hil.scenario.SCHEMA`'s targets (``{"duration": 1.0,
+        ``overrides`` keyed as `rig.hil.scenario_file.SCHEMA`'s targets (``{"duration": 1.0,
         "smc.zeta": 0.2}``) laid over it, as options are. The bus is the scenario's or the
         virtual one (python-can's configuration is the command line's business).
 
         Raises ScenarioError (the file) or ConfigError / ValueError (the values)."""
-        from rig.hil.scenario import load_scenario, resolve_scenario
+        from rig.hil.scenario_file import load_scenario, resolve_scenario
 
         source = "" if name_or_file is None else str(name_or_file)
         targets = load_scenario(resolve_scenario(source)) if source else {}

@@ -75,7 +75,7 @@ from rig.hil.metrics import (
 )
 from rig.hil.outputs import FLUSH_TICKS, OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
-from rig.hil.scenario import scenario_document
+from rig.hil.scenario_file import scenario_document
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim

@@ -9,13 +9,12 @@ intermediate of the law (the widest, the boundary-layer product, is below
 so each instance is bit-identical to a scalar
 ``rig.offline.closed_loop.run_q15`` with the same parameters (tested), and to
 itself in any other batch: chunking the instances changes no bit. Spreading the
-chunks over processes or machines is ``rig.sweep.engine``'s (Dask).
+chunks over processes or machines is ``rig.campaign.engine``'s (Dask).
 """
 
 __all__ = [
     "BACKENDS",
     "BatchResult",
-    "LoopSums",
     "NumpyOps",
     "concat_results",
     "run_batch_q15",
@@ -31,6 +30,7 @@ import numpy as np
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import SmcLinkQ15, smc_init_q15, smc_law_q15
+from rig.offline.loop_sums import LoopSums
 from rig.plant.physics import DT, LinkCoeffs, PlantParams, link_coeffs, rk4_link
 from rig.plant.sensors import quantise_array
 from rig.plant.simulator import PAPER_X0
@@ -124,19 +124,6 @@ def _keep_freed_memory_in_heap() -> None:
 
 
 BACKENDS = ("numpy", "c")
-
-
-@dataclass
-class LoopSums:
-    """What a backend's loop hands back: running sums over the ticks, shapes as in numpy."""
-
-    th: np.ndarray  # (2, N): sum of th after each step, rad
-    ph: np.ndarray  # (2, N): sum of ph, rad
-    u: np.ndarray  # (2, N): sum of the applied torque, N m
-    phi_abs_max: np.ndarray  # (N,)
-    sats: np.ndarray  # (N,) int64
-    x_final: np.ndarray  # (N, 8)
-    hist: np.ndarray | None  # (n, 8, N) or None
 
 
 def run_batch_q15(

@@ -8,7 +8,7 @@ built with ``-ffp-contract=off``, so `run_loop` hands ``run_batch_q15`` the
 same sums as the numpy loop, bit for bit (for states that stay finite).
 
 The library is built with its Makefile into the C twin's cache mechanism
-(`rig.analysis.c_twin.cached_library`, under ``.../tlfm-hil/c-batch/<digest>/``,
+(`rig.native.twin.cached_library`, under ``.../tlfm-hil/c-batch/<digest>/``,
 the digest over this folder's, the plant's and the twin's sources) on first
 use, and needs ``make`` and a C compiler (`unavailable` says why not).
 """
@@ -40,9 +40,9 @@ import numpy as np
 
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.smc_q15 import SmcLinkQ15
-from rig.analysis import c_twin
-from rig.analysis.c_twin import CTwinError, SmcC
-from rig.offline.batch import LoopSums  # batch imports this module lazily: no cycle
+from rig.native import twin as c_twin
+from rig.native.twin import CTwinError, SmcC
+from rig.offline.loop_sums import LoopSums
 from rig.plant.physics import LinkCoeffs
 
 C_DIR = Path(__file__).resolve().parent / "c"

@@ -2,7 +2,7 @@
 
 Builds ``libtlfm_fw_ubsan.so`` (the C twin under -fsanitize=undefined) into a
 temporary directory with ``make -C firmware_model/c lib``, binds it with
-``rig.analysis.c_twin`` (the struct mirrors, signatures and ``CNode`` that
+``rig.native.twin`` (the struct mirrors, signatures and ``CNode`` that
 ``rig.replay`` uses too), then compares, on
 hypothesis-generated inputs, every output and intermediate of
 
@@ -54,8 +54,11 @@ from firmware_model.smc_q15 import (
     smc_step_q15,
 )
 from firmware_model.supervisor import FwConfig, fw_status
-from rig.analysis import c_twin
-from rig.analysis.c_twin import (
+from rig.analysis.trace import Trace, write_trace_csv
+from rig.hil.loop import _control, marker_seq
+from rig.hil.plant_node import PlantNode
+from rig.native import twin as c_twin
+from rig.native.twin import (
     ABI_STRUCTS,
     C_DIR,
     CNode,
@@ -70,9 +73,6 @@ from rig.analysis.c_twin import (
     smc_c,
     u8_array,
 )
-from rig.analysis.trace import Trace, write_trace_csv
-from rig.hil.loop import _control, marker_seq
-from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.simulator import PlantSim
 from tools.corners import param_sets
@@ -181,7 +181,7 @@ def fw_state(fw: "supervisor.Firmware | FwC") -> dict:
 
 
 def test_struct_layouts_match_the_c_compiler(lib):
-    assert c_twin.check_abi(lib) == []  # rig.analysis.c_twin's mirrors: sizes and offsets
+    assert c_twin.check_abi(lib) == []  # rig.native.twin's mirrors: sizes and offsets
     assert ctypes.sizeof(SmcC) <= 64  # the budget: controller state in at most 64 B
 
 

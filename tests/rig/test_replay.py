@@ -21,7 +21,7 @@ import pytest
 
 from firmware_model import codec, e2e_p2
 from rig import cli
-from rig.analysis import c_twin
+from rig.native import twin as c_twin
 from rig.replay import PROG, main
 from rig.run import main as run_main
 

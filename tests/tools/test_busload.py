@@ -1,9 +1,9 @@
-"""``python -m tools.busload``, and the pure rig.wire.busload it prints."""
+"""``python -m tools.busload``, and the pure rig.wire.frame_bits it prints."""
 
 import pytest
 
-from rig.wire.busload import bus_load, frame_bits
 from rig.wire.dbc import DBC_PATH, load_dbc
+from rig.wire.frame_bits import bus_load, frame_bits
 
 BUS_LOAD_LIMIT_PERCENT = 50.0  # budget for the 1 kHz set
 

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from rig import scenarios
 from rig.hil import toml_writer
 from rig.hil.config import RunConfig
-from rig.hil.scenario import SCHEMA, ScenarioError, load_scenario, scenario_document
+from rig.hil.scenario_file import SCHEMA, ScenarioError, load_scenario, scenario_document
 from rig.run import build_parser, configure
 from tests.conftest import RunModule
 

@@ -15,13 +15,13 @@ import pyarrow as pa
 import pytest
 
 from rig.analysis.verdict import failures
-from rig.campaign import main
+from rig.campaign.command import main
+from rig.campaign.results import ResultStore
+from rig.campaign.spec import load_spec
+from rig.campaign.summary import write_worst_scenario
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED, run_main
 from rig.run import main as run_main_entry
 from rig.simulate import main as simulate_main
-from rig.sweep.report import write_worst_scenario
-from rig.sweep.results import ResultStore
-from rig.sweep.spec import load_spec
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -174,7 +174,7 @@ def test_failed_verdicts_exit_1_and_unrunnable_instances_exit_3(tmp_path) -> Non
 def test_a_task_that_fails_twice_is_recorded(monkeypatch, tmp_path) -> None:
     from distributed import Client, LocalCluster
 
-    from rig.sweep import runner
+    from rig.campaign import execute as runner
 
     calls = []
 

@@ -2,7 +2,7 @@
 
 ``--report DIR`` writes ``summary.json`` and ``summary.md`` (pass rate, the
 failed instances and what failed, each metric's distribution, the worst N
-instances per metric), the figures of `rig.sweep.figures`, and each worst
+instances per metric), the figures of `rig.campaign.figures`, and each worst
 case of the judged metrics as ``worst/METRIC-RANK.toml``: a scenario file (the
 base scenario with the instance's fields set, its checks and the spec's
 expectations) that ``python -m rig.run --scenario FILE`` (a lock-step instance)
@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from rig.campaign.base import scenario_of
+from rig.campaign.figures import write_figures
+from rig.campaign.spec import Spec
+from rig.campaign.tasks import instance_config
+from rig.campaign.verdict_columns import METRICS, known_metrics, worse_of
 from rig.hil import toml_writer
-from rig.sweep.base import scenario_of
-from rig.sweep.figures import write_figures
-from rig.sweep.spec import Spec
-from rig.sweep.tasks import instance_config
-from rig.sweep.verdict import METRICS, known_metrics, worse_of
 
 QUANTILES = (5, 50, 95)
 FAILED_LISTED = 100  # failed instances named in the summary

@@ -470,5 +470,5 @@ def load(path: Path) -> ctypes.CDLL:
     except (OSError, AttributeError, ValueError) as e:
         raise CTwinError(f"{path}: not the C twin's library ({e})") from None
     if bad:
-        raise CTwinError(f"{path}: struct layout differs from rig.analysis.c_twin: {bad}")
+        raise CTwinError(f"{path}: struct layout differs from rig.native.twin: {bad}")
     return lib

@@ -7,9 +7,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from rig.sweep.engine import RETRIES
-from rig.sweep.results import ResultStore
-from rig.sweep.tasks import error_rows, run_chunk
+from rig.campaign.engine import RETRIES
+from rig.campaign.results import ResultStore
+from rig.campaign.tasks import error_rows, run_chunk
 
 if TYPE_CHECKING:
     from distributed import Client

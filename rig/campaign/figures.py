@@ -12,9 +12,9 @@ import numpy as np
 import pyarrow as pa
 
 from rig.analysis.plot import plot_run
-from rig.sweep.spec import Spec
-from rig.sweep.tasks import instance_config, instance_trace
-from rig.sweep.verdict import METRICS
+from rig.campaign.spec import Spec
+from rig.campaign.tasks import instance_config, instance_trace
+from rig.campaign.verdict_columns import METRICS
 
 DPI = 100
 COLS = 4

@@ -1,7 +1,7 @@
 """What a Dask worker runs: one chunk of a campaign's instances, returned as rows.
 
 A task takes the whole spec and a range of instance indices, rebuilds each
-instance's inputs from them (`rig.sweep.spec.instance_inputs`), runs it and
+instance's inputs from them (`rig.campaign.spec.instance_inputs`), runs it and
 returns one row per instance: ``instance``, ``part``, the varied inputs, the
 deterministic metrics and the verdict. Nothing here writes a file or reads a
 clock, so a retry anywhere gives the same rows.
@@ -26,16 +26,16 @@ import numpy as np
 from firmware_model.params import SmcParamError
 from rig.analysis.trace import Trace
 from rig.analysis.verdict import evaluate
+from rig.campaign.base import run_config
+from rig.campaign.spec import Spec, instance_inputs
+from rig.campaign.verdict_columns import METRICS, row_verdict
 from rig.hil.config import KNOWN_METRICS, ConfigError, RunConfig
 from rig.hil.roles import Stopper, run_plant_role
 from rig.offline.batch import BatchResult, run_batch_q15
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import DT
-from rig.sweep.base import run_config
-from rig.sweep.spec import Spec, instance_inputs
-from rig.sweep.verdict import METRICS, row_verdict
-from rig.wire.busload import bus_load
 from rig.wire.dbc import DBC_PATH, load_dbc
+from rig.wire.frame_bits import bus_load
 
 Row = dict[str, Any]
 
@@ -43,7 +43,7 @@ Row = dict[str, Any]
 def instance_config(spec: Spec, index: int, inputs: dict[str, Any] | None = None) -> RunConfig:
     """Instance ``index`` (its ``inputs``, when already drawn) as the `RunConfig` of
     ``rig.run --scenario BASE`` with its fields set and the spec's expectations added
-    (`rig.sweep.base.run_config`)."""
+    (`rig.campaign.base.run_config`)."""
     part = spec.part_of(index)
     expect = (*spec.expect, *part.expect)
     if inputs is None:

@@ -20,9 +20,9 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rig.sweep.engine import chunk_bounds
-from rig.sweep.spec import Spec
-from rig.sweep.verdict import METRICS
+from rig.campaign.engine import chunk_bounds
+from rig.campaign.spec import Spec
+from rig.campaign.verdict_columns import METRICS
 
 _ARROW = {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}
 MANIFEST = "manifest.json"

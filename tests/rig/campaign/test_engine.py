@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from rig.campaign.engine import chunk_bounds, open_client, run_batch
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.simulate import main as simulate
-from rig.sweep.engine import chunk_bounds, open_client, run_batch
 
 
 def test_chunk_bounds_cover_in_order() -> None:

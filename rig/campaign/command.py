@@ -20,14 +20,14 @@ from types import FrameType
 from typing import Any
 
 from rig import cli
-from rig.analysis.c_twin import CTwinError
+from rig.campaign.engine import EngineError, open_client
+from rig.campaign.execute import Counts, run_pending
+from rig.campaign.results import ResultsError, ResultStore
+from rig.campaign.spec import Spec, SpecError, load_spec, shipped_specs
+from rig.campaign.summary import write_report
+from rig.native.twin import CTwinError
 from rig.offline import c_batch
 from rig.offline.batch import BACKENDS
-from rig.sweep.engine import EngineError, open_client
-from rig.sweep.report import write_report
-from rig.sweep.results import ResultsError, ResultStore
-from rig.sweep.runner import Counts, run_pending
-from rig.sweep.spec import Spec, SpecError, load_spec, shipped_specs
 
 PROG = "python -m rig.campaign"
 SHOWN_FAILURES = 10

@@ -5,17 +5,17 @@ import numpy as np
 import pytest
 
 from rig.analysis.verdict import evaluate
-from rig.hil.config import RunConfig
-from rig.sweep.base import fault_text
-from rig.sweep.spec import (
+from rig.campaign.base import fault_text
+from rig.campaign.spec import (
     SpecError,
     instance_inputs,
     load_spec,
     parse_spec,
     shipped_specs,
 )
-from rig.sweep.tasks import instance_config
-from rig.sweep.verdict import row_verdict
+from rig.campaign.tasks import instance_config
+from rig.campaign.verdict_columns import row_verdict
+from rig.hil.config import RunConfig
 
 TWO_PARTS = """
 name = "t"

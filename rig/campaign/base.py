@@ -1,4 +1,4 @@
-"""A campaign's base: a scenario (`rig.hil.scenario`) as flat dotted fields, and back.
+"""A campaign's base: a scenario (`rig.hil.scenario_file`) as flat dotted fields, and back.
 
 The fields are the scenario's ``SECTION.KEY`` names (``plant.b_eq``,
 ``controller.k_sw``, ``supervisor.latch``, ``bus.bitrate``, ``run.duration``,
@@ -29,7 +29,7 @@ import uuid
 from typing import Any
 
 from rig.hil.config import RunConfig
-from rig.hil.scenario import SCHEMA, load_scenario, resolve_scenario, scenario_document
+from rig.hil.scenario_file import SCHEMA, load_scenario, resolve_scenario, scenario_document
 
 FAULT_ITEMS = ("drop", "dup", "corrupt", "reorder", "delay", "jitter")
 # What a campaign decides itself (its instances write nothing, run on a private bus).

@@ -20,7 +20,7 @@ A spec is TOML (a shipped name, `shipped_specs`, or a file)::
     [part.random]
     "plant.b_eq" = { uniform = [0.8, 1.2], relative = true }
 
-Fields are the base scenario's ``SECTION.KEY`` names (`rig.sweep.base`). Instance
+Fields are the base scenario's ``SECTION.KEY`` names (`rig.campaign.base`). Instance
 ``i``'s inputs depend only on the spec and ``i``: its grid point is ``i``'s
 mixed-radix digits, its random draws come from ``SeedSequence([seed, i])``, and
 so does its fault seed (``run.seed``). So any worker count, chunking or resume
@@ -49,11 +49,11 @@ from typing import Any
 
 import numpy as np
 
+from rig.campaign.base import FAULT_ITEMS, base_fields, base_targets, check_field
+from rig.campaign.verdict_columns import check_expect
 from rig.hil.config import ConfigError
-from rig.hil.scenario import ScenarioError
+from rig.hil.scenario_file import ScenarioError
 from rig.offline.batch import BACKENDS
-from rig.sweep.base import FAULT_ITEMS, base_fields, base_targets, check_field
-from rig.sweep.verdict import check_expect
 
 # Fields only the lock-step rig has: varying one (or any faults) takes a part there.
 RIG_ONLY = ("faults.", "supervisor.", "bus.")
@@ -153,8 +153,8 @@ class Spec:
 
 
 def shipped_specs() -> list[str]:
-    """The names of the specs shipped with the package (``rig/sweep/specs/NAME.toml``)."""
-    d = resources.files("rig.sweep") / "specs"
+    """The names of the specs shipped with the package (``rig/campaign/specs/NAME.toml``)."""
+    d = resources.files("rig.campaign") / "specs"
     return sorted(p.name.removesuffix(".toml") for p in d.iterdir() if p.name.endswith(".toml"))
 
 
@@ -168,7 +168,7 @@ def spec_path(name: str) -> Path:
             f"spec {name!r}: neither a file nor a shipped spec; give a .toml file or one of "
             f"{', '.join(shipped_specs())} (python -m rig.campaign --list)"
         )
-    return Path(str(resources.files("rig.sweep") / "specs" / f"{name}.toml"))
+    return Path(str(resources.files("rig.campaign") / "specs" / f"{name}.toml"))
 
 
 def load_spec(name: str) -> Spec:
@@ -182,7 +182,7 @@ def load_spec(name: str) -> Spec:
 
 def load_base(name: str, source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """The scenario a spec's ``base`` names (a shipped name or a file): its file, its
-    targets and its fields (`rig.sweep.base`)."""
+    targets and its fields (`rig.campaign.base`)."""
     try:
         path, targets = base_targets(name)
         return path, targets, base_fields(path, targets)

@@ -1,0 +1,1 @@
+"""The project's C, built and loaded from Python: the C twin through ctypes (`twin`)."""

@@ -55,7 +55,11 @@ SIZE = "arm-none-eabi-size"
 NM = "arm-none-eabi-nm"
 TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-ffunction-sections", "-fdata-sections")
 ANALYSIS_FLAGS = ("-fstack-usage", "-fcallgraph-info=su")
-WARN_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Werror")
+# The strict set of firmware_model/c/Makefile's WARN.
+WARN_FLAGS = (
+    "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wsign-conversion", "-Wshadow",
+    "-Wcast-qual", "-Wstrict-prototypes", "-Wmissing-prototypes", "-Werror",
+)  # fmt: skip
 SOURCES = (
     "q15.c",
     "smc_q15.c",

@@ -4,6 +4,8 @@
 #   make -C firmware_model/c test       build plain and -fsanitize=undefined,address, run every vector
 #   make -C firmware_model/c lib        build/libtlfm_fw.so and its UBSan twin (for ctypes)
 #   make -C firmware_model/c sil        build/sil_node (Linux SocketCAN)
+#   make -C firmware_model/c warnings   every hand-written C file (and the generated codec) under the
+#                                       strict warning set: host gcc, host clang, arm-none-eabi-gcc
 #   make -C firmware_model/c test-cm4   the vectors on an emulated Cortex-M4 (arm-none-eabi-gcc -O2,
 #                                       QEMU mps2-an386, semihosting)
 #   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
@@ -22,7 +24,10 @@ BUILD ?= build
 CANTOOLS ?= cantools
 
 STD := -std=c99
-WARN := -Wall -Wextra -Wconversion -Wsign-conversion -Werror
+# The strict warning set every C file here builds with (tools/port_report.py WARN_FLAGS, the
+# same): no flag turns a warning off anywhere.
+WARN := -Wall -Wextra -Wpedantic -Wconversion -Wsign-conversion -Wshadow -Wcast-qual \
+	-Wstrict-prototypes -Wmissing-prototypes -Werror
 CFLAGS ?= -O2 -g
 SANFLAGS := -O1 -g -fsanitize=undefined,address -fno-sanitize-recover=all -fno-omit-frame-pointer
 ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS)
@@ -54,9 +59,20 @@ TARGET_DEFS ?=
 PORT ?= 5555
 RUN_TARGET_ARGS = -machine mps2-an386 -nographic -monitor none -kernel $(TARGET_ELF) \
 	-serial tcp:127.0.0.1:$(PORT),server,nowait,nodelay
+# `make warnings`: each file compiled on its own (-c, -O2: some warnings need the optimiser's
+# data flow). PORT_C builds on the host and for the M4; HOST_ONLY_C uses Linux (SocketCAN,
+# clock_gettime); TARGET_SRC is the M4's (inline asm): clang builds it for the M4 too.
+CLANG ?= clang
+CLANG_ARM := --target=arm-none-eabi -ffreestanding $(ARM_FLAGS)
+PLANT_C := ../../rig/plant/c
+OFFLINE_C := ../../rig/offline/c
+PORT_C := $(FW_SRC) $(RIG_SRC) test/vector_runner.c test/abi.c \
+	$(PLANT_C)/physics.c $(PLANT_C)/sensors.c $(OFFLINE_C)/batch_q15.c
+HOST_ONLY_C := sil_node.c $(OFFLINE_C)/bench_bare.c
+WARN_INC := -I. -I$(PLANT_C)
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
 
-.PHONY: all lib test test-cm4 sil target run-target generated clean
+.PHONY: all lib test test-cm4 sil target run-target warnings generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
 
@@ -94,8 +110,8 @@ test: $(BUILD)/vector_runner $(BUILD)/vector_runner_san
 # The same vector table as the image (target/cm4_vectors.c), reset to newlib's crt0 _start.
 $(BUILD)/vector_runner_cm4.elf: test/vector_runner.c target/cm4_vectors.c $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) --specs=rdimon.specs -Wl,--gc-sections \
-		-Wl,-u,vector_table -Wl,--section-start=.vectors=0x0 \
-		-DCM4_RESET_HANDLER=_start -DCM4_INITIAL_SP=0x20400000u \
+		-Wl,-u,vector_table -Wl,--section-start=.vectors=0x0 -Wl,--defsym=__stack_top=0x20400000 \
+		-DCM4_RESET_HANDLER=_start \
 		-o $@ target/cm4_vectors.c test/vector_runner.c $(FW_SRC)
 
 target: $(TARGET_ELF)
@@ -111,6 +127,21 @@ test-cm4: $(BUILD)/vector_runner_cm4.elf
 	@echo "== vectors on Cortex-M4 ($(ARM_CC) $(ARM_FLAGS); $(QEMU_ARM) mps2-an386)"
 	$(QEMU_ARM) $(QEMU_ARGS) -kernel $< \
 		-semihosting-config enable=on,target=native,$(SEMIHOST_ARGS)
+
+warnings:
+	@echo "== strict warnings: $(CC), $(CLANG) (host), $(ARM_CC) $(ARM_FLAGS)"
+	@set -e; for f in $(PORT_C) $(HOST_ONLY_C); do \
+		$(CC) $(STD) $(WARN) -O2 $(WARN_INC) -c $$f -o /dev/null; \
+		$(CLANG) $(STD) $(WARN) -O2 $(WARN_INC) -c $$f -o /dev/null; \
+	done
+	@set -e; for f in $(TARGET_SRC); do \
+		$(CLANG) $(STD) $(WARN) $(CLANG_ARM) $(WARN_INC) -c $$f -o /dev/null; \
+	done
+	@set -e; for f in $(PORT_C) $(TARGET_SRC); do \
+		$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) $(WARN_INC) -c $$f -o /dev/null; \
+	done
+	@echo "no warning: $(words $(PORT_C) $(HOST_ONLY_C)) files under $(CC) and $(CLANG)," \
+		"$(words $(TARGET_SRC)) under $(CLANG) $(CLANG_ARM), $(words $(PORT_C) $(TARGET_SRC)) under $(ARM_CC)"
 
 # The committed generated/ must be byte-identical to this (date line aside, see
 # tests/firmware_model/test_c_generated.py).

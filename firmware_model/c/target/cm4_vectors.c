@@ -9,10 +9,11 @@
  *   script's __stack_top, and main.c supplies SysTick_Handler and
  *   UART0RX_IRQHandler.
  * - `make test-cm4` (vector_runner_cm4.elf) builds this file with
- *   -DCM4_RESET_HANDLER=_start -DCM4_INITIAL_SP=0x20400000u: reset is
- *   newlib's crt0 _start (rdimon semihosting: it zeroes .bss, sets up heap
- *   and stack via SYS_HEAPINFO and calls main(argc, argv)); everything runs
- *   in the 4 MB SSRAM at 0, so there is no .data to copy.
+ *   -DCM4_RESET_HANDLER=_start and links it with
+ *   --defsym=__stack_top=0x20400000: reset is newlib's crt0 _start (rdimon
+ *   semihosting: it zeroes .bss, sets up heap and stack via SYS_HEAPINFO and
+ *   calls main(argc, argv)); everything runs in the 4 MB SSRAM at 0, so there
+ *   is no .data to copy.
  *
  * Either build places the table at address 0 (section .vectors). Every
  * handler nobody defines is a weak alias of Default_Handler, which parks
@@ -20,6 +21,13 @@
  *
  * External interrupts: the AN386 application note's list (UART0 RX is
  * IRQ 0, as QEMU's hw/arm/mps2.c wires it); QEMU's mps2 NVIC has 32.
+ *
+ * Entry 0 is the initial stack pointer, an object address, and the rest are
+ * handlers: each entry is a union of the two, so no object pointer is
+ * converted to a function pointer (ISO C has no such conversion; CMSIS's
+ * cast is what -Wpedantic rejects). Both members are 32-bit pointers on
+ * Arm, so the table is 48 words, as the core reads it. The union is the
+ * MISRA 19.2 deviation of misra/deviations.txt.
  */
 #include <stdint.h>
 
@@ -30,17 +38,14 @@
 #define CM4_N_IRQ 32u
 #define CM4_N_VECTORS (16u + CM4_N_IRQ)
 
-typedef void (*cm4_vector_t)(void);
+typedef union {
+    void (*handler)(void); /* entries 1..47: exception and interrupt handlers */
+    uint32_t *sp;          /* entry 0: the initial main stack pointer */
+} cm4_vector_t;
 
 extern void CM4_RESET_HANDLER(void);
 extern const cm4_vector_t vector_table[CM4_N_VECTORS];
-
-#ifdef CM4_INITIAL_SP
-#define CM4_SP_VECTOR ((cm4_vector_t)(CM4_INITIAL_SP))
-#else
-extern uint32_t __stack_top; /* linker script: top of the stack region */
-#define CM4_SP_VECTOR ((cm4_vector_t)(&__stack_top))
-#endif
+extern uint32_t __stack_top; /* the linker's: top of the stack region */
 
 void Default_Handler(void);
 void Default_Handler(void)
@@ -77,36 +82,36 @@ WEAK_HANDLER(UARTOVF_IRQHandler);
 WEAK_HANDLER(ETHERNET_IRQHandler);
 
 __attribute__((section(".vectors"), used)) const cm4_vector_t vector_table[CM4_N_VECTORS] = {
-    CM4_SP_VECTOR,        /* initial SP */
-    CM4_RESET_HANDLER,    /* reset */
-    NMI_Handler,          /* NMI */
-    HardFault_Handler,    /* HardFault */
-    MemManage_Handler,    /* MemManage */
-    BusFault_Handler,     /* BusFault */
-    UsageFault_Handler,   /* UsageFault */
-    0, 0, 0, 0,           /* reserved */
-    SVC_Handler,          /* SVCall */
-    DebugMon_Handler,     /* DebugMonitor */
-    0,                    /* reserved */
-    PendSV_Handler,       /* PendSV */
-    SysTick_Handler,      /* SysTick */
-    UART0RX_IRQHandler,   /* IRQ 0: UART 0 receive */
-    UART0TX_IRQHandler,   /* IRQ 1: UART 0 transmit */
-    UART1RX_IRQHandler,   /* IRQ 2 */
-    UART1TX_IRQHandler,   /* IRQ 3 */
-    UART2RX_IRQHandler,   /* IRQ 4 */
-    UART2TX_IRQHandler,   /* IRQ 5 */
-    GPIO0_IRQHandler,     /* IRQ 6: GPIO 0 combined */
-    GPIO1_IRQHandler,     /* IRQ 7: GPIO 1 combined */
-    TIMER0_IRQHandler,    /* IRQ 8 */
-    TIMER1_IRQHandler,    /* IRQ 9 */
-    DUALTIMER_IRQHandler, /* IRQ 10 */
-    SPI_IRQHandler,       /* IRQ 11 */
-    UARTOVF_IRQHandler,   /* IRQ 12: UARTs 0..2 overflow */
-    ETHERNET_IRQHandler,  /* IRQ 13 */
-    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 14..17 */
-    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 18..21 */
-    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 22..25 */
-    Default_Handler, Default_Handler, Default_Handler, Default_Handler, /* IRQ 26..29 */
-    Default_Handler, Default_Handler,                                   /* IRQ 30..31 */
+    {.sp = &__stack_top},    /* initial SP */
+    {CM4_RESET_HANDLER},     /* reset */
+    {NMI_Handler},           /* NMI */
+    {HardFault_Handler},     /* HardFault */
+    {MemManage_Handler},     /* MemManage */
+    {BusFault_Handler},      /* BusFault */
+    {UsageFault_Handler},    /* UsageFault */
+    {0}, {0}, {0}, {0},      /* reserved */
+    {SVC_Handler},           /* SVCall */
+    {DebugMon_Handler},      /* DebugMonitor */
+    {0},                     /* reserved */
+    {PendSV_Handler},        /* PendSV */
+    {SysTick_Handler},       /* SysTick */
+    {UART0RX_IRQHandler},    /* IRQ 0: UART 0 receive */
+    {UART0TX_IRQHandler},    /* IRQ 1: UART 0 transmit */
+    {UART1RX_IRQHandler},    /* IRQ 2 */
+    {UART1TX_IRQHandler},    /* IRQ 3 */
+    {UART2RX_IRQHandler},    /* IRQ 4 */
+    {UART2TX_IRQHandler},    /* IRQ 5 */
+    {GPIO0_IRQHandler},      /* IRQ 6: GPIO 0 combined */
+    {GPIO1_IRQHandler},      /* IRQ 7: GPIO 1 combined */
+    {TIMER0_IRQHandler},     /* IRQ 8 */
+    {TIMER1_IRQHandler},     /* IRQ 9 */
+    {DUALTIMER_IRQHandler},  /* IRQ 10 */
+    {SPI_IRQHandler},        /* IRQ 11 */
+    {UARTOVF_IRQHandler},    /* IRQ 12: UARTs 0..2 overflow */
+    {ETHERNET_IRQHandler},   /* IRQ 13 */
+    {Default_Handler}, {Default_Handler}, {Default_Handler}, {Default_Handler}, /* IRQ 14..17 */
+    {Default_Handler}, {Default_Handler}, {Default_Handler}, {Default_Handler}, /* IRQ 18..21 */
+    {Default_Handler}, {Default_Handler}, {Default_Handler}, {Default_Handler}, /* IRQ 22..25 */
+    {Default_Handler}, {Default_Handler}, {Default_Handler}, {Default_Handler}, /* IRQ 26..29 */
+    {Default_Handler}, {Default_Handler},                                       /* IRQ 30..31 */
 };

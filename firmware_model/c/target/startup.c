@@ -3,8 +3,10 @@
  * @brief Reset handler of the target image: .data from flash to RAM, .bss zeroed, main.
  *
  * The symbols come from an386.ld. No C library: the copy loops are written
- * out (and marked so the compiler does not turn them into memcpy/memset
- * calls, which this image does not link).
+ * out, and they store through volatile pointers so that no compiler turns
+ * them into memcpy/memset calls, which this image does not link (gcc's
+ * optimize("no-tree-loop-distribute-patterns") would do it for gcc only;
+ * clang has no such attribute). A dozen words at reset: the cost is nil.
  */
 #include <stdint.h>
 
@@ -17,10 +19,10 @@ extern uint32_t __bss_end;
 int main(void);
 void Reset_Handler(void);
 
-__attribute__((noreturn, optimize("no-tree-loop-distribute-patterns"))) void Reset_Handler(void)
+__attribute__((noreturn)) void Reset_Handler(void)
 {
     const uint32_t *src = &__data_load;
-    uint32_t *dst = &__data_start;
+    volatile uint32_t *dst = &__data_start;
 
     while (dst < &__data_end) {
         *dst++ = *src++;

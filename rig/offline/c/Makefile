@@ -17,7 +17,8 @@ BUILD ?= build
 FW := ../../../firmware_model/c
 PLANT := ../../plant/c
 STD := -std=c99
-WARN := -Wall -Wextra -Wconversion -Wsign-conversion -Werror
+WARN := -Wall -Wextra -Wpedantic -Wconversion -Wsign-conversion -Wshadow -Wcast-qual \
+	-Wstrict-prototypes -Wmissing-prototypes -Werror
 CFLAGS ?= -O2 -g
 FPFLAGS := -ffp-contract=off -fno-fast-math
 ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS) $(FPFLAGS)

@@ -14,6 +14,7 @@
  */
 #define _POSIX_C_SOURCE 199309L
 
+#include <inttypes.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -131,8 +132,8 @@ int main(int argc, char **argv)
     for (size_t i = 0; i < 2 * n; i++) {
         check += x[i].th + x[i].ph;
     }
-    printf("{\"n\": %zu, \"ticks\": %u, \"seconds\": %.6f, \"instance_ticks_per_s\": %.1f, "
-           "\"checksum\": %.17g}\n",
+    printf("{\"n\": %zu, \"ticks\": %" PRIu32 ", \"seconds\": %.6f, "
+           "\"instance_ticks_per_s\": %.1f, \"checksum\": %.17g}\n",
            n, ticks, s, (double)n * (double)ticks / s, check);
     free(smc);
     free(c);

@@ -6,6 +6,8 @@
 #   make -C firmware_model/c sil        build/sil_node (Linux SocketCAN)
 #   make -C firmware_model/c warnings   every hand-written C file (and the generated codec) under the
 #                                       strict warning set: host gcc, host clang, arm-none-eabi-gcc
+#   make -C firmware_model/c misra      cppcheck's MISRA C:2012 addon over every hand-written file the
+#                                       port uses (+ the generated codec), held to misra/deviations.txt
 #   make -C firmware_model/c test-cm4   the vectors on an emulated Cortex-M4 (arm-none-eabi-gcc -O2,
 #                                       QEMU mps2-an386, semihosting)
 #   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
@@ -70,9 +72,16 @@ PORT_C := $(FW_SRC) $(RIG_SRC) test/vector_runner.c test/abi.c \
 	$(PLANT_C)/physics.c $(PLANT_C)/sensors.c $(OFFLINE_C)/batch_q15.c
 HOST_ONLY_C := sil_node.c $(OFFLINE_C)/bench_bare.c
 WARN_INC := -I. -I$(PLANT_C)
+# `make misra`: one cppcheck run over the whole port (its cross-file rules, 2.x, 5.x and 8.x, see
+# every file), the M4's 32-bit int; tools/misra_check.py holds it to the register both ways.
+CPPCHECK ?= cppcheck
+PYTHON ?= python3
+MISRA_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) generated/tlfm.c
+MISRA_FLAGS := --addon=misra/misra.json --std=c99 --platform=unix32 -q
+MISRA_REGISTER := misra/deviations.txt
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
 
-.PHONY: all lib test test-cm4 sil target run-target warnings generated clean
+.PHONY: all lib test test-cm4 sil target run-target warnings misra generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
 
@@ -142,6 +151,10 @@ warnings:
 	done
 	@echo "no warning: $(words $(PORT_C) $(HOST_ONLY_C)) files under $(CC) and $(CLANG)," \
 		"$(words $(TARGET_SRC)) under $(CLANG) $(CLANG_ARM), $(words $(PORT_C) $(TARGET_SRC)) under $(ARM_CC)"
+
+misra:
+	@echo "== MISRA C:2012 ($(CPPCHECK) misra addon, $(MISRA_REGISTER))"
+	$(PYTHON) ../../tools/misra_check.py $(MISRA_REGISTER) -- $(CPPCHECK) $(MISRA_FLAGS) $(MISRA_SRC)
 
 # The committed generated/ must be byte-identical to this (date line aside, see
 # tests/firmware_model/test_c_generated.py).

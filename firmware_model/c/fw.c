@@ -89,7 +89,7 @@ void fw_reset(fw_t *fw)
 
 uint8_t control_valid(const uint8_t *data)
 {
-    if (data[0] > CMD_MAX || data[1] > MODE_MAX) {
+    if ((data[0] > CMD_MAX) || (data[1] > MODE_MAX)) {
         return 0u;
     }
     if ((data[4] | data[5] | data[6] | data[7]) != 0u) {
@@ -112,8 +112,8 @@ static uint8_t reject(fw_t *fw, fw_link_t *lk, uint8_t reason)
  * conversion of a uint16_t above 32767 to int16_t). */
 static q15_t s16(uint8_t lo, uint8_t hi)
 {
-    const uint16_t v = (uint16_t)(lo | (hi << 8)); /* uint16_t */
-    return (q15_t)((v ^ 0x8000) - 0x8000);         /* int16_t */
+    const uint16_t v = (uint16_t)((uint16_t)lo | (uint16_t)((uint16_t)hi << 8u)); /* uint16_t */
+    return (q15_t)((int32_t)(v ^ 0x8000u) - 0x8000);                           /* int16_t */
 }
 
 /* Plant ticks since a link's last good sample: the value congruent to delta mod 16
@@ -176,7 +176,7 @@ uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool 
         if (delta == 0u) {
             return reject(fw, lk, REJ_STALE);
         }
-        if (delta > MAX_DELTA_COUNTER && lk->age < fw->cfg.watchdog_ticks) {
+        if ((delta > MAX_DELTA_COUNTER) && (lk->age < fw->cfg.watchdog_ticks)) {
             return reject(fw, lk, REJ_STALE); /* an older frame, late or reordered */
         }
         delta = ticks_since(delta, lk->age); /* resynchronises seq after an outage */
@@ -189,10 +189,11 @@ uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool 
     th = s16(data[2], data[3]);
     thd = s16(data[4], data[5]);
     ph = s16(data[6], data[7]);
-    if (th == INT16_MIN_Q15 || th == INT16_MAX_Q15 || thd == INT16_MIN_Q15 || thd == INT16_MAX_Q15) {
+    if ((th == INT16_MIN_Q15) || (th == INT16_MAX_Q15) || (thd == INT16_MIN_Q15) ||
+        (thd == INT16_MAX_Q15)) {
         return reject(fw, lk, REJ_RANGE);
     }
-    if (ph == INT16_MIN_Q15 || ph == INT16_MAX_Q15) {
+    if ((ph == INT16_MIN_Q15) || (ph == INT16_MAX_Q15)) {
         return reject(fw, lk, REJ_RANGE);
     }
     lk->th = th;
@@ -207,10 +208,12 @@ uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool 
 
 static void age(fw_link_t *lk)
 {
-    if (lk->fresh) {
+    if (lk->fresh != 0u) {
         lk->age = 0u;
     } else if (lk->age < U16) {
         lk->age = (uint16_t)(lk->age + 1u);
+    } else {
+        /* age stays at U16: it saturates */
     }
 }
 
@@ -230,23 +233,25 @@ void fw_tick(fw_t *fw, fw_out_t *out)
     fw->link1.fresh = 0u;
     fw->link2.fresh = 0u;
     n = fw->cfg.watchdog_ticks;
-    if (fw->state == FW_INIT && fw->link1.valid && fw->link2.valid) {
+    if ((fw->state == FW_INIT) && fw->link1.valid && fw->link2.valid) {
         fw->state = FW_RUN;
     }
-    if (fw->state == FW_RUN && (fw->link1.age >= n || fw->link2.age >= n)) {
+    if ((fw->state == FW_RUN) && ((fw->link1.age >= n) || (fw->link2.age >= n))) {
         starving = (fw->link1.age >= n) ? &fw->link1 : &fw->link2;
         fw->state = FW_FAULT;
         fw->fault_code = FAULT_OF_REJECT[starving->last_reject];
         fw->trips = fw->trips + 1u; /* uint32_t, wraps */
         fw->trip_tick = fw->ticks;
         fw->good_ticks = 0u;
-    } else if (fw->state == FW_FAULT && !fw->cfg.latch) {
+    } else if ((fw->state == FW_FAULT) && !fw->cfg.latch) {
         fw->good_ticks = both_fresh ? (uint16_t)(fw->good_ticks + 1u) : 0u; /* < clear_ticks <= 65535 */
         if (fw->good_ticks >= fw->cfg.clear_ticks) {
             fw->state = FW_RUN;
             fw->fault_code = FAULT_NONE;
             fw->good_ticks = 0u;
         }
+    } else {
+        /* INIT, RUN with both links fed, or a latched FAULT: no transition */
     }
     if (fw->state != FW_RUN) {
         out->u1 = 0;

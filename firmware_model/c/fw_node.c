@@ -20,7 +20,7 @@ Q15_STATIC_ASSERT(CMD_RESET == TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_RESET_CHOICE
 uint8_t fw_node_on_frame(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote,
                          bool is_error, const uint8_t *data, uint8_t len)
 {
-    if (can_id == TORQUE_ID || can_id == STATUS_ID) {
+    if ((can_id == TORQUE_ID) || (can_id == STATUS_ID)) {
         return RX_OK; /* our own transmissions echoed by the bus: not input */
     }
     return fw_rx(fw, can_id, is_extended, is_remote, is_error, data, len);
@@ -74,7 +74,7 @@ uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRA
     encode_torque(fw->tx_counter, out, fw->seq, &frames[n]);
     n++;
     fw->tx_counter = (uint8_t)((fw->tx_counter + 1u) & 0x0Fu);
-    if (fw->ticks % STATUS_EVERY == 0u) { /* a counter, not a Q value: unsigned modulo */
+    if ((fw->ticks % STATUS_EVERY) == 0u) { /* a counter, not a Q value: unsigned modulo */
         fw_status(fw, &st);
         encode_status(&st, &frames[n]);
         n++;

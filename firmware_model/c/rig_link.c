@@ -9,8 +9,8 @@ bool rig_link_is_control(uint32_t id, bool is_extended, bool is_remote, const ui
 {
     struct tlfm_rig_control_t m;
 
-    if (id != TLFM_RIG_CONTROL_FRAME_ID || is_extended || is_remote ||
-        len != TLFM_RIG_CONTROL_LENGTH) {
+    if ((id != TLFM_RIG_CONTROL_FRAME_ID) || is_extended || is_remote ||
+        (len != TLFM_RIG_CONTROL_LENGTH)) {
         return false;
     }
     if (!control_valid(data)) { /* the firmware's rule for unprotected commands */

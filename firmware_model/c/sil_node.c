@@ -91,27 +91,28 @@ static int port_open(port_t *port, const char *iface)
     port->frames_tx = 0u;
     port->frames_rx = 0u;
     if (strlen(iface) >= IFNAMSIZ) {
-        fprintf(stderr, "sil_node: interface name '%s' is too long\n", iface);
+        (void)fprintf(stderr, "sil_node: interface name '%s' is too long\n", iface);
         return -1;
     }
     port->fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
     if (port->fd < 0) {
-        fprintf(stderr, "sil_node: socket(PF_CAN): %s%s\n", strerror(errno),
-                errno == EAFNOSUPPORT ? " (this kernel has no SocketCAN; try tools/vcan-vm)" : "");
+        (void)fprintf(stderr, "sil_node: socket(PF_CAN): %s%s\n", strerror(errno),
+                      (errno == EAFNOSUPPORT) ? " (this kernel has no SocketCAN; try tools/vcan-vm)"
+                                              : "");
         return -1;
     }
-    memset(&ifr, 0, sizeof ifr);
-    memcpy(ifr.ifr_name, iface, strlen(iface) + 1u);
+    (void)memset(&ifr, 0, sizeof ifr);
+    (void)memcpy(ifr.ifr_name, iface, strlen(iface) + 1u);
     if (ioctl(port->fd, SIOCGIFINDEX, &ifr) < 0) {
-        fprintf(stderr, "sil_node: %s: %s\n", iface, strerror(errno));
+        (void)fprintf(stderr, "sil_node: %s: %s\n", iface, strerror(errno));
         close(port->fd);
         return -1;
     }
-    memset(&addr, 0, sizeof addr);
+    (void)memset(&addr, 0, sizeof addr);
     addr.can_family = AF_CAN;
     addr.can_ifindex = ifr.ifr_ifindex;
     if (bind(port->fd, (struct sockaddr *)&addr, sizeof addr) < 0) {
-        fprintf(stderr, "sil_node: bind %s: %s\n", iface, strerror(errno));
+        (void)fprintf(stderr, "sil_node: bind %s: %s\n", iface, strerror(errno));
         close(port->fd);
         return -1;
     }
@@ -131,14 +132,14 @@ static int port_recv(port_t *port, int timeout_ms, rx_frame_t *f)
     pfd.revents = 0;
     rc = poll(&pfd, 1u, timeout_ms);
     if (rc < 0) {
-        return errno == EINTR ? 0 : -1;
+        return (errno == EINTR) ? 0 : -1;
     }
     if (rc == 0) {
         return 0;
     }
     n = read(port->fd, &cf, sizeof cf);
     if (n < 0) {
-        return (errno == EINTR || errno == EAGAIN) ? 0 : -1;
+        return ((errno == EINTR) || (errno == EAGAIN)) ? 0 : -1;
     }
     if ((size_t)n != sizeof cf) {
         return 0; /* not a classic CAN frame (no CAN FD on this socket): ignore */
@@ -147,8 +148,8 @@ static int port_recv(port_t *port, int timeout_ms, rx_frame_t *f)
     f->is_remote = (cf.can_id & CAN_RTR_FLAG) != 0u;
     f->is_error = (cf.can_id & CAN_ERR_FLAG) != 0u;
     f->id = cf.can_id & (f->is_extended ? CAN_EFF_MASK : CAN_SFF_MASK);
-    f->len = cf.can_dlc <= 8u ? cf.can_dlc : 8u;
-    memcpy(f->data, cf.data, 8u);
+    f->len = (cf.can_dlc <= 8u) ? cf.can_dlc : 8u;
+    (void)memcpy(f->data, cf.data, 8u);
     port->frames_rx++;
     return 1;
 }
@@ -158,21 +159,21 @@ static int port_send(port_t *port, const fw_frame_t *fr)
     struct can_frame cf;
     int tries;
 
-    memset(&cf, 0, sizeof cf);
+    (void)memset(&cf, 0, sizeof cf);
     cf.can_id = fr->id & CAN_SFF_MASK;
     cf.can_dlc = fr->len;
-    memcpy(cf.data, fr->data, fr->len);
+    (void)memcpy(cf.data, fr->data, fr->len);
     for (tries = 0; tries < 100; tries++) {
         if (write(port->fd, &cf, sizeof cf) == (ssize_t)sizeof cf) {
             port->frames_tx++;
             return 0;
         }
-        if (errno != ENOBUFS && errno != EAGAIN && errno != EINTR) {
+        if ((errno != ENOBUFS) && (errno != EAGAIN) && (errno != EINTR)) {
             break;
         }
         (void)poll(NULL, 0u, 1); /* tx queue full: wait 1 ms and retry */
     }
-    fprintf(stderr, "sil_node: write: %s\n", strerror(errno));
+    (void)fprintf(stderr, "sil_node: write: %s\n", strerror(errno));
     return -1;
 }
 
@@ -231,8 +232,8 @@ static int wait_start(fw_t *fw, port_t *port, double timeout_s)
         if (rc < 0) {
             return -1;
         }
-        if (rc == 1 && is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
-            return answer_start(fw, port) == 0 ? 1 : -1;
+        if ((rc == 1) && is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
+            return (answer_start(fw, port) == 0) ? 1 : -1;
         }
     }
     return 0;
@@ -254,7 +255,7 @@ static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *tic
             return "socket error";
         }
         if (rc == 0) {
-            if (now_s() - last > idle_s) {
+            if ((now_s() - last) > idle_s) {
                 return "idle";
             }
             continue;
@@ -264,7 +265,7 @@ static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *tic
             return "stop";
         }
         if (marker_seq(&f, &seq)) { /* the clock, not input for fw_rx */
-            if ((!ticked || seq != ticked_seq) && tick_and_send(fw, port, ticks) != 0) {
+            if ((!ticked || (seq != ticked_seq)) && (tick_and_send(fw, port, ticks) != 0)) {
                 return "socket error";
             }
             ticked = true;
@@ -284,8 +285,8 @@ static int parse_seconds(const char *opt, const char *text, double *out)
 {
     char *end;
     double v = strtod(text, &end);
-    if (end == text || *end != '\0' || !(v > 0.0)) {
-        fprintf(stderr, "sil_node: %s %s: must be a number of seconds > 0\n", opt, text);
+    if ((end == text) || (*end != '\0') || !(v > 0.0)) {
+        (void)fprintf(stderr, "sil_node: %s %s: must be a number of seconds > 0\n", opt, text);
         return -1;
     }
     *out = v;
@@ -308,17 +309,17 @@ int main(int argc, char **argv)
     int rc;
 
     for (a = 1; a < argc; a++) {
-        if (strcmp(argv[a], "--start-timeout") == 0 && a + 1 < argc) {
+        if ((strcmp(argv[a], "--start-timeout") == 0) && ((a + 1) < argc)) {
             if (parse_seconds(argv[a], argv[a + 1], &start_timeout_s) != 0) {
                 return 2;
             }
             a++;
-        } else if (strcmp(argv[a], "--idle") == 0 && a + 1 < argc) {
+        } else if ((strcmp(argv[a], "--idle") == 0) && ((a + 1) < argc)) {
             if (parse_seconds(argv[a], argv[a + 1], &idle_s) != 0) {
                 return 2;
             }
             a++;
-        } else if (argv[a][0] != '-' && iface == NULL) {
+        } else if ((argv[a][0] != '-') && (iface == NULL)) {
             iface = argv[a];
         } else {
             iface = NULL;
@@ -326,20 +327,20 @@ int main(int argc, char **argv)
         }
     }
     if (iface == NULL) {
-        fprintf(stderr, "usage: sil_node IFACE [--start-timeout S] [--idle S]\n");
+        (void)fprintf(stderr, "usage: sil_node IFACE [--start-timeout S] [--idle S]\n");
         return 2;
     }
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
     if (fw_init(&fw, &cfg, &gains) != 0) {
-        fprintf(stderr, "sil_node: bad firmware config\n");
+        (void)fprintf(stderr, "sil_node: bad firmware config\n");
         return 2;
     }
     if (port_open(&port, iface) != 0) {
         return 2;
     }
-    printf("ready\n");
-    fflush(stdout);
+    (void)printf("ready\n");
+    (void)fflush(stdout);
     rc = wait_start(&fw, &port, start_timeout_s);
     if (rc < 0) {
         ended = "socket error";
@@ -349,21 +350,21 @@ int main(int argc, char **argv)
         ended = lockstep(&fw, &port, idle_s, &ticks);
     }
     close(port.fd);
-    printf("sil_node: ended %s; ticks %u, frames rx %u tx %u; state %u fault %u; rx_ok %u, "
-           "lost %u, trips %u, sat %u; rejected:",
-           ended, (unsigned)ticks, (unsigned)port.frames_rx, (unsigned)port.frames_tx,
-           (unsigned)fw.state, (unsigned)fw.fault_code, (unsigned)fw.rx_ok,
-           (unsigned)fw.lost_frames, (unsigned)fw.trips, (unsigned)fw.smc.sat_count);
+    (void)printf("sil_node: ended %s; ticks %u, frames rx %u tx %u; state %u fault %u; rx_ok %u, "
+                 "lost %u, trips %u, sat %u; rejected:",
+                 ended, (unsigned)ticks, (unsigned)port.frames_rx, (unsigned)port.frames_tx,
+                 (unsigned)fw.state, (unsigned)fw.fault_code, (unsigned)fw.rx_ok,
+                 (unsigned)fw.lost_frames, (unsigned)fw.trips, (unsigned)fw.smc.sat_count);
     for (i = 1u; i < N_REASONS; i++) {
-        printf(" %u", (unsigned)fw.rejects[i]);
+        (void)printf(" %u", (unsigned)fw.rejects[i]);
     }
-    printf("\n");
-    fflush(stdout);
-    if (g_signal) {
+    (void)printf("\n");
+    (void)fflush(stdout);
+    if (g_signal != 0) {
         return 128 + (int)g_signal;
     }
     if (strcmp(ended, "socket error") == 0) {
         return 2;
     }
-    return strcmp(ended, "no plant") == 0 ? 1 : 0;
+    return (strcmp(ended, "no plant") == 0) ? 1 : 0;
 }

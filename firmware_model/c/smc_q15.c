@@ -38,7 +38,7 @@ void smc_law_q15(const smc_link_q15_t *c, bool boundary, q15_t th, q15_t thd, q1
 
     /* Left shifts of negative values are UB in C: scale by multiplying. */
     s_zeta = ((q63_t)th * c->zeta_fract * ((q63_t)1 << c->zeta_lshift)) >> c->zeta_rshift; /* q63, S raw * 2**15 */
-    s_acc = (q63_t)thd * 32768 + s_zeta; /* q63, S raw * 2**15 */
+    s_acc = ((q63_t)thd * 32768) + s_zeta; /* q63, S raw * 2**15 */
     sgn_s = sign(s_acc);                 /* -1, 0, +1 */
     if (boundary) {
         sw = (q31_t)clip_q63((s_acc * c->bl_fract) >> c->bl_rshift, -SW_ONE, SW_ONE); /* q31, Q15 */
@@ -79,7 +79,7 @@ void smc_step_q15(smc_q15_t *s, q15_t th1, q15_t thd1, q15_t ph1, q15_t th2, q15
     sat1 = (r1.acc != u1) ? 1u : 0u; /* the law's value was clipped */
     sat2 = (r2.acc != u2) ? 1u : 0u;
     s->ticks = s->ticks + 1u; /* uint32_t: wraps at 2**32 */
-    if ((sat1 | sat2) && s->sat_count < 0xFFFFu) {
+    if ((sat1 | sat2) && (s->sat_count < 0xFFFFu)) {
         s->sat_count = (uint16_t)(s->sat_count + 1u); /* saturates at 65535 */
     }
     out->u1 = u1;

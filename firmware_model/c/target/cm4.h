@@ -2,7 +2,7 @@
  * @file cm4.h
  * @brief The few Cortex-M4 core and MPS2 AN386 registers the target image touches.
  *
- * No CMSIS dependency: SysTick, the NVIC enable/priority registers, PRIMASK
+ * No CMSIS dependency: SysTick, the NVIC enable register, PRIMASK
  * and WFI, and the CMSDK APB UART 0 of the AN386 memory map (QEMU
  * mps2-an386; on a real MPS2+ the same FPGA image).
  */
@@ -23,8 +23,6 @@
 
 /* NVIC */
 #define NVIC_ISER0 (*(volatile uint32_t *)0xE000E100u)
-#define NVIC_IPR_BYTE(n) (*(volatile uint8_t *)(0xE000E400u + (n)))
-#define SCB_SHPR3 (*(volatile uint32_t *)0xE000ED20u) /**< byte 3: SysTick priority */
 
 #define UART0_BASE 0x40004000u
 #define UART0_IRQN 0u /**< UART 0 RX; TX is 1 */

@@ -194,8 +194,8 @@ static void on_bus_frame(const slcan_frame_t *f)
         restart();
         return;
     }
-    if (run_mode == RUN_LOCKSTEP && marker_seq(f, &seq)) { /* the clock, not input */
-        if (!marker_seen || seq != marker_last) {
+    if ((run_mode == RUN_LOCKSTEP) && marker_seq(f, &seq)) { /* the clock, not input */
+        if (!marker_seen || (seq != marker_last)) {
             marker_seen = true;
             marker_last = seq;
             tick_and_send();
@@ -203,7 +203,8 @@ static void on_bus_frame(const slcan_frame_t *f)
         return;
     }
     feed(f);
-    if (run_mode == RUN_LOCKSTEP && is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
+    if ((run_mode == RUN_LOCKSTEP) &&
+        is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
         answer_start();
     }
 }
@@ -226,7 +227,7 @@ static void realtime_tick(void)
 {
     const uint32_t now = ms;
 
-    if (run_mode == RUN_REALTIME && now != ms_done) {
+    if ((run_mode == RUN_REALTIME) && (now != ms_done)) {
         ms_done = now;
         tick_and_send();
     }
@@ -259,7 +260,7 @@ int main(void)
             slcan.flags |= SLCAN_FLAG_RX_OVERRUN;
             uart0.dropped = 0u;
         }
-        if (uart_cmsdk_rx_empty(&uart0) && !(run_mode == RUN_REALTIME && ms != ms_done)) {
+        if (uart_cmsdk_rx_empty(&uart0) && !((run_mode == RUN_REALTIME) && (ms != ms_done))) {
             cm4_wfi(); /* a pending interrupt wakes it even with PRIMASK set */
         }
         cm4_irq_restore(primask);

@@ -38,12 +38,12 @@ void profile_add(profile_t *p, uint32_t counts)
 
 uint32_t profile_elapsed(uint32_t start, uint32_t end, uint32_t period)
 {
-    return (start >= end) ? start - end : start + period - end; /* SysTick counts down */
+    return (start >= end) ? (start - end) : ((start + period) - end); /* SysTick counts down */
 }
 
 static uint16_t sat16(uint32_t v)
 {
-    return (uint16_t)(v < U16_MAX ? v : U16_MAX);
+    return (uint16_t)((v < U16_MAX) ? v : U16_MAX);
 }
 
 void profile_frame(const profile_t *p, uint8_t section, fw_frame_t *f)
@@ -55,7 +55,7 @@ void profile_frame(const profile_t *p, uint8_t section, fw_frame_t *f)
     const uint16_t mean = p->n ? sat16(p->sum * MEAN_SCALE / p->n) : 0u;
 
     m.fw_profile_section = section;
-    m.fw_profile_samples = (uint8_t)(p->n < U8_MAX ? p->n : U8_MAX);
+    m.fw_profile_samples = (uint8_t)((p->n < U8_MAX) ? p->n : U8_MAX);
     m.fw_profile_step_min = lo;
     m.fw_profile_step_mean = mean;
     m.fw_profile_step_max = hi;

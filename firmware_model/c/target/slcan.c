@@ -44,14 +44,14 @@ void slcan_line_clear(slcan_line_t *l)
 /* One hex digit (either case), or -1. */
 static int hex_digit(char c)
 {
-    if (c >= '0' && c <= '9') {
+    if ((c >= '0') && (c <= '9')) {
         return c - '0';
     }
-    if (c >= 'A' && c <= 'F') {
-        return c - 'A' + 10;
+    if ((c >= 'A') && (c <= 'F')) {
+        return (c - 'A') + 10;
     }
-    if (c >= 'a' && c <= 'f') {
-        return c - 'a' + 10;
+    if ((c >= 'a') && (c <= 'f')) {
+        return (c - 'a') + 10;
     }
     return -1;
 }
@@ -77,24 +77,25 @@ static int hex_field(const char *text, uint32_t n, uint32_t *v)
 static int parse_frame(const slcan_line_t *l, slcan_frame_t *f)
 {
     const char kind = l->buf[0];
-    const uint32_t id_digits = (kind == 'T' || kind == 'R') ? 8u : 3u;
+    const uint32_t id_digits = ((kind == 'T') || (kind == 'R')) ? (uint32_t)8u : (uint32_t)3u;
     uint32_t id;
     uint32_t len;
     uint32_t byte;
     uint32_t i;
 
-    f->is_extended = id_digits == 8u;
-    f->is_remote = kind == 'r' || kind == 'R';
-    if (l->n < 2u + id_digits) {
+    f->is_extended = (id_digits == 8u);
+    f->is_remote = (kind == 'r') || (kind == 'R');
+    if (l->n < (2u + id_digits)) {
         return -1;
     }
-    if (hex_field(&l->buf[1], id_digits, &id) != 0 || hex_field(&l->buf[1u + id_digits], 1u, &len) != 0) {
+    if ((hex_field(&l->buf[1], id_digits, &id) != 0) ||
+        (hex_field(&l->buf[1u + id_digits], 1u, &len) != 0)) {
         return -1;
     }
-    if (len > 8u || id > (f->is_extended ? 0x1FFFFFFFu : 0x7FFu)) {
+    if ((len > 8u) || (id > (f->is_extended ? 0x1FFFFFFFu : 0x7FFu))) {
         return -1;
     }
-    if (l->n != 2u + id_digits + (f->is_remote ? 0u : 2u * len)) {
+    if (l->n != (2u + id_digits + (f->is_remote ? 0u : (2u * len)))) {
         return -1;
     }
     f->id = id;
@@ -104,7 +105,7 @@ static int parse_frame(const slcan_line_t *l, slcan_frame_t *f)
     }
     if (!f->is_remote) {
         for (i = 0u; i < len; i++) {
-            if (hex_field(&l->buf[2u + id_digits + 2u * i], 2u, &byte) != 0) {
+            if (hex_field(&l->buf[2u + id_digits + (2u * i)], 2u, &byte) != 0) {
                 return -1;
             }
             f->data[i] = (uint8_t)byte;
@@ -116,7 +117,7 @@ static int parse_frame(const slcan_line_t *l, slcan_frame_t *f)
 uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, uint8_t *reply,
                      uint32_t *reply_len)
 {
-    const char cmd = l->n > 0u ? l->buf[0] : '\0';
+    const char cmd = (l->n > 0u) ? l->buf[0] : '\0';
     bool ok = false;
 
     *reply_len = 0u;
@@ -124,16 +125,17 @@ uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, ui
         ok = false;
     } else if (l->n == 0u) {
         ok = true;
-    } else if (cmd == 'S' && l->n == 2u && l->buf[1] >= '0' && l->buf[1] <= '8' && s->open == 0u) {
+    } else if ((cmd == 'S') && (l->n == 2u) && (l->buf[1] >= '0') && (l->buf[1] <= '8') &&
+               (s->open == 0u)) {
         s->bitrate = (uint8_t)(l->buf[1] - '0');
         ok = true;
-    } else if ((cmd == 'O' || cmd == 'L') && l->n == 1u && s->open == 0u) {
-        s->open = cmd == 'O' ? 1u : 2u;
+    } else if (((cmd == 'O') || (cmd == 'L')) && (l->n == 1u) && (s->open == 0u)) {
+        s->open = (cmd == 'O') ? 1u : 2u;
         ok = true;
-    } else if (cmd == 'C' && l->n == 1u && s->open != 0u) {
+    } else if ((cmd == 'C') && (l->n == 1u) && (s->open != 0u)) {
         s->open = 0u;
         ok = true;
-    } else if (cmd == 'V' && l->n == 1u) {
+    } else if ((cmd == 'V') && (l->n == 1u)) {
         reply[0] = 'V';
         reply[1] = '0';
         reply[2] = '1';
@@ -141,7 +143,7 @@ uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, ui
         reply[4] = '1';
         *reply_len = 5u;
         ok = true;
-    } else if (cmd == 'N' && l->n == 1u) {
+    } else if ((cmd == 'N') && (l->n == 1u)) {
         reply[0] = 'N';
         reply[1] = 'T';
         reply[2] = 'L';
@@ -149,14 +151,14 @@ uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, ui
         reply[4] = 'M';
         *reply_len = 5u;
         ok = true;
-    } else if (cmd == 'F' && l->n == 1u && s->open != 0u) {
+    } else if ((cmd == 'F') && (l->n == 1u) && (s->open != 0u)) {
         reply[0] = 'F';
         reply[1] = HEX[s->flags >> 4];
         reply[2] = HEX[s->flags & 0x0Fu];
         *reply_len = 3u;
         s->flags = 0u;
         ok = true;
-    } else if ((cmd == 't' || cmd == 'T' || cmd == 'r' || cmd == 'R') && s->open == 1u) {
+    } else if (((cmd == 't') || (cmd == 'T') || (cmd == 'r') || (cmd == 'R')) && (s->open == 1u)) {
         if (parse_frame(l, frame) == 0) {
             reply[0] = frame->is_extended ? 'Z' : 'z';
             *reply_len = 1u;
@@ -164,6 +166,8 @@ uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, ui
             *reply_len = *reply_len + 1u;
             return SLCAN_TO_BUS;
         }
+    } else {
+        ok = false; /* unknown, or not allowed in this channel state: BEL */
     }
     reply[*reply_len] = ok ? CR : BEL;
     *reply_len = *reply_len + 1u;
@@ -172,18 +176,20 @@ uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, ui
 
 uint32_t slcan_format_frame(uint32_t id, uint8_t len, const uint8_t *data, uint8_t *out)
 {
-    uint32_t n = 0u;
+    uint32_t n;
     uint32_t i;
 
-    out[n++] = 't';
-    out[n++] = HEX[(id >> 8) & 0x7u];
-    out[n++] = HEX[(id >> 4) & 0xFu];
-    out[n++] = HEX[id & 0xFu];
-    out[n++] = HEX[len & 0xFu];
-    for (i = 0u; i < len && i < 8u; i++) {
-        out[n++] = HEX[data[i] >> 4];
-        out[n++] = HEX[data[i] & 0x0Fu];
+    out[0] = 't';
+    out[1] = HEX[(id >> 8) & 0x7u];
+    out[2] = HEX[(id >> 4) & 0xFu];
+    out[3] = HEX[id & 0xFu];
+    out[4] = HEX[len & 0xFu];
+    n = 5u;
+    for (i = 0u; (i < len) && (i < 8u); i++) {
+        out[n] = HEX[data[i] >> 4];
+        out[n + 1u] = HEX[data[i] & 0x0Fu];
+        n = n + 2u;
     }
-    out[n++] = CR;
-    return n;
+    out[n] = CR;
+    return n + 1u;
 }

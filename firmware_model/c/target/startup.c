@@ -25,10 +25,14 @@ __attribute__((noreturn)) void Reset_Handler(void)
     volatile uint32_t *dst = &__data_start;
 
     while (dst < &__data_end) {
-        *dst++ = *src++;
+        *dst = *src;
+        dst++;
+        src++;
     }
-    for (dst = &__bss_start; dst < &__bss_end; dst++) {
+    dst = &__bss_start;
+    while (dst < &__bss_end) {
         *dst = 0u;
+        dst++;
     }
     (void)main();
     for (;;) {

@@ -28,7 +28,7 @@ void uart_cmsdk_rx_isr(uart_cmsdk_t *u)
     u->regs->intstatus = UART_INT_RX;
     while ((u->regs->state & UART_STATE_RXFULL) != 0u) {
         uint8_t c = (uint8_t)(u->regs->data & 0xFFu);
-        if (head - u->tail < UART_RX_RING) {
+        if ((head - u->tail) < UART_RX_RING) {
             u->ring[head & (UART_RX_RING - 1u)] = c;
             head++;
         } else {

@@ -19,8 +19,11 @@ into a temporary directory (or ``--build DIR``), then reports
   read from the cross-compiled ``test/abi.c`` (byte arrays whose symbol size
   is the struct size);
 * the worst-case stack of each entry point: the largest sum of static frame
-  sizes (``.su``) along a call-graph path (``.ci``), library calls counted 0
-  and named.
+  sizes (``.su``) along a call-graph path (``.ci``). The analysis refuses what
+  it cannot bound: recursion, a call through a function pointer (gcc's
+  ``__indirect_call``), a callee with no ``.su`` entry (a library or undefined
+  function, which would otherwise count 0 bytes) and a dynamic frame (alloca,
+  a VLA); each is a ReportError, exit 2.
 
 ``--pil`` adds the firmware image (``make target``: its sizes and stack
 reservation) and its measured cycle profile: the image runs under QEMU
@@ -30,7 +33,9 @@ ticks (default 2050) and reports FwProfile frames; one SysTick count there is
 cycles on a real Cortex-M4 with the CPI bounds of `CPI_BOUNDS` (flash wait
 states, no cache) and prints the headroom at 168 MHz and 16 MHz.
 
-``--check`` exits 1 when a budget is exceeded (it never judges timing). An
+``--check`` exits 1 when a budget is exceeded: the step's flash, sizeof(smc_q15_t), and
+the worst-case stack of the tick and the frame handler (`STACK_BUDGETS`, the porting
+guide's table); it never judges timing. An
 existing ``--json`` file is replaced only with ``--force``. If
 arm-none-eabi-gcc is missing, says how to install it and exits 2.
 """
@@ -79,6 +84,10 @@ STEP_ROOT = "smc_step_q15"
 STACK_ROOTS = ("smc_step_q15", "fw_tick", "fw_node_tick", "fw_rx", "fw_node_on_frame")
 FIRMWARE_ROOTS = ("fw_init", "fw_reset", "fw_node_on_frame", "fw_node_tick", "fw_node_both_fresh")
 STEP_FLASH_BUDGET = 1024  # bytes
+# Worst-case stack budgets of the entry points a port calls, on the M4 (bytes; the porting
+# guide, firmware_model/c/README.md, states them): the 1 kHz tick and the frame handler.
+STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 64}
+INDIRECT_CALL = "__indirect_call"  # gcc -fcallgraph-info's node for a call through a pointer
 QEMU = "qemu-system-arm"
 INSN_PER_COUNT = 40  # QEMU -icount shift=0: 1 instruction per ns; SysTick at 25 MHz: 40 ns
 TICK_S = 1e-3
@@ -133,7 +142,7 @@ class ReportError(Exception):
 @dataclass
 class CallGraph:
     frame: dict[str, int] = field(default_factory=dict)  # static frame size, bytes
-    qualifier: dict[str, str] = field(default_factory=dict)  # static / dynamic / bounded
+    qualifier: dict[str, str] = field(default_factory=dict)  # static, dynamic,bounded, dynamic
     calls: dict[str, set[str]] = field(default_factory=dict)
 
     def reach(self, root: str) -> set[str]:
@@ -147,11 +156,25 @@ class CallGraph:
             todo += sorted(self.calls.get(fn, ()))
         return seen
 
+    def frame_of(self, fn: str, path: tuple[str, ...]) -> int:
+        """``fn``'s frame; a ReportError where there is no static bound for it."""
+        via = " -> ".join((*path, fn))
+        if fn == INDIRECT_CALL:
+            raise ReportError(f"a call through a function pointer ({via}): no static stack bound")
+        if fn not in self.frame:
+            raise ReportError(
+                f"{fn} has no .su entry (a library or undefined function; {via}): "
+                "no static stack bound"
+            )
+        if self.qualifier[fn] == "dynamic":
+            raise ReportError(f"{fn} has a dynamic frame (alloca, a VLA; {via}): no static bound")
+        return self.frame[fn]
+
     def worst_stack(self, fn: str, path: tuple[str, ...] = ()) -> tuple[int, tuple[str, ...]]:
-        """Largest sum of frames from ``fn`` down; undefined (library) callees count 0."""
+        """Largest sum of frames from ``fn`` down; refuses what it cannot bound (frame_of)."""
         if fn in path:
             raise ReportError(f"recursion through {fn}: no static stack bound")
-        own = self.frame.get(fn, 0)
+        own = self.frame_of(fn, path)
         best: tuple[int, tuple[str, ...]] = (own, (fn,))
         for callee in sorted(self.calls.get(fn, ())):
             depth, chain = self.worst_stack(callee, (*path, fn))
@@ -228,7 +251,7 @@ def undefined(paths: list[Path]) -> set[str]:
 
 def call_graph(build: Path) -> CallGraph:
     g = CallGraph()
-    node = re.compile(r'node: \{ title: "(\w+)" label: "[^"]*\\n(\d+) bytes \((\w+)\)"')
+    node = re.compile(r'node: \{ title: "(\w+)" label: "[^"]*\\n(\d+) bytes \(([\w,]+)\)"')
     edge = re.compile(r'edge: \{ sourcename: "(\w+)" targetname: "(\w+)"')
     for ci in sorted(build.glob("*.ci")):
         text = ci.read_text()
@@ -262,7 +285,8 @@ def report(build: Path) -> dict:
     for root in STACK_ROOTS:
         depth, chain = g.worst_stack(root)
         dynamic = sorted(f for f in g.reach(root) if g.qualifier.get(f, "static") != "static")
-        stacks[root] = {"bytes": depth, "path": list(chain), "not_static": dynamic}
+        stacks[root] = {"bytes": depth, "path": list(chain), "not_static": dynamic,
+                        "budget": STACK_BUDGETS.get(root)}  # fmt: skip
     version = _run([CC, "--version"]).splitlines()[0]
     return {
         "compiler": version,
@@ -336,6 +360,8 @@ def format_report(r: dict) -> str:
     ]
     for root, s in r["stack"].items():
         note = f"; not static: {', '.join(s['not_static'])}" if s["not_static"] else ""
+        if s["budget"] is not None:
+            note += f"  (budget {s['budget']} B: {ok[s['bytes'] <= s['budget']]})"
         lines.append(f"  {root:<18} {s['bytes']:>4} B  {' -> '.join(s['path'])}{note}")
     lines.append(
         f"library calls (all objects): {', '.join(r['libcalls']) or 'none'}"
@@ -346,9 +372,11 @@ def format_report(r: dict) -> str:
 
 
 def within_budget(r: dict) -> bool:
+    stacks = r["stack"].values()
     return (
         r["step"]["flash"] <= r["step"]["budget"]
         and r["sizeof"]["smc_q15_t"] <= r["sizeof"]["smc_budget"]
+        and all(s["bytes"] <= s["budget"] for s in stacks if s["budget"] is not None)
     )
 
 

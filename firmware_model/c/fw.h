@@ -148,26 +148,45 @@ typedef struct {
 
 /**
  * @brief Check a configuration (Python: FwConfig.check).
+ * @param[in] cfg  watchdog_ticks 1..255, clear_ticks 1..65535 (tick counts, not Q values)
  * @return 0 if the values are in range, -1 otherwise.
+ *
+ * Scaling and Overflow Behavior: none; compares only.
  */
 int fw_config_check(const fw_config_t *cfg);
 
 /**
  * @brief Build the firmware around a controller instance (copied, as are the gains).
+ * @param[out] fw   the firmware state, all of it written (INIT, no samples, counters 0)
+ * @param[in]  cfg  the configuration, checked by fw_config_check
+ * @param[in]  smc  the controller: Q15 gain fractions and shifts (smc_q15.h), copied
  * @return 0, or -1 (and fw untouched) if cfg fails fw_config_check.
+ *
+ * Scaling and Overflow Behavior: none; copies and stores only. The gains must be in
+ * the coefficient ranges of the porting guide (a shift out of range is undefined in C).
  */
 int fw_init(fw_t *fw, const fw_config_t *cfg, const smc_q15_t *smc);
 
 /**
  * @brief Back to INIT with cleared samples, fault and run counters.
+ * @param[in,out] fw  the firmware state; seq and the receive counters carry on
+ *
+ * Scaling and Overflow Behavior: none; stores only.
  */
 void fw_reset(fw_t *fw);
 
-/** 1 if an 8-byte RigControl payload is well formed (Python: control_valid). */
+/**
+ * @brief 1 if an 8-byte RigControl payload is well formed (Python: control_valid).
+ * @param[in] data  the 8 payload bytes: Command 0..CMD_MAX, Mode 0..MODE_MAX, bytes 4..7 zero
+ * @return 1 if well formed, 0 otherwise
+ *
+ * Scaling and Overflow Behavior: none; compares and ORs bytes only.
+ */
 uint8_t control_valid(const uint8_t *data);
 
 /**
  * @brief Check one received frame; store it if it is a good sensor sample.
+ * @param[in,out] fw       the firmware state: the link's sample, counters and reject reason
  * @param[in] can_id       arbitration ID (11 or 29 bits)
  * @param[in] is_extended  29-bit ID
  * @param[in] is_remote    remote frame
@@ -175,18 +194,35 @@ uint8_t control_valid(const uint8_t *data);
  * @param[in] data         payload, len bytes
  * @param[in] len          DLC, 0..8
  * @return RX_OK or the REJ_* reason it was rejected for
+ *
+ * Scaling and Overflow Behavior: a sensor frame's th, thd and ph are
+ * little-endian Q15 raw values (th, thd of 4 rad(/s), ph of 0.125 rad),
+ * sign-extended explicitly; -32768 and 32767 (a saturated sensor) are rejected
+ * as REJ_RANGE; the alive counter is 4 bits (mod 16); rx and reject counters
+ * are uint32_t and wrap, seq is uint16_t and wraps.
  */
 uint8_t fw_rx(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote, bool is_error,
               const uint8_t *data, uint8_t len);
 
 /**
  * @brief One 1 kHz tick: watchdog, state machine, controller step.
- * @param[out] out  torques (0 unless RUN), saturation flags, 1 in the safe state
+ * @param[in,out] fw   the firmware state
+ * @param[out]    out  torques u1, u2 (Q15 of 1 N m, 0 unless RUN), saturation flags, 1 in
+ *                     the safe state
+ *
+ * Scaling and Overflow Behavior: the step's (smc_step_q15); the tick and trip
+ * counters are uint32_t and wrap, link ages saturate at 65535 and good_ticks
+ * stays below clear_ticks.
  */
 void fw_tick(fw_t *fw, fw_out_t *out);
 
 /**
  * @brief FwStatus frame fields: state, fault code, rx_ok, rx_rejected, ticks, sat count.
+ * @param[in]  fw  the firmware state
+ * @param[out] st  the fields, counters reduced to the frame's widths
+ *
+ * Scaling and Overflow Behavior: rx_ok, rx_rejected and ticks are their low 16
+ * bits (they wrap); sat_count saturates at 255.
  */
 void fw_status(const fw_t *fw, fw_status_t *st);
 

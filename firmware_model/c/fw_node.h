@@ -35,31 +35,54 @@ typedef struct {
 
 /**
  * @brief Pass a received frame to fw_rx, ignoring our own transmissions echoed by the bus.
+ * @param[in,out] fw       the firmware state
+ * @param[in] can_id       arbitration ID; TORQUE_ID and STATUS_ID are ours and are ignored
+ * @param[in] is_extended  29-bit ID
+ * @param[in] is_remote    remote frame
+ * @param[in] is_error     error frame
+ * @param[in] data         payload, len bytes
+ * @param[in] len          DLC, 0..8
  * @return RX_OK or the REJ_* reason
+ *
+ * Scaling and Overflow Behavior: fw_rx's (raw Q15 sensor values, the range
+ * rejects, wrapping counters); an ignored frame changes nothing.
  */
 uint8_t fw_node_on_frame(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote,
                          bool is_error, const uint8_t *data, uint8_t len);
 
 /**
  * @brief Both links delivered a good sample since the last tick (the lock-step trigger).
+ * @param[in] fw  the firmware state
+ * @return true if both links are fresh
+ *
+ * Scaling and Overflow Behavior: none; reads two flags.
  */
 bool fw_node_both_fresh(const fw_t *fw);
 
 /**
  * @brief Run fw_tick and build the frames to send: torque, and status every STATUS_EVERY ticks.
+ * @param[in,out] fw   the firmware state
  * @param[out] out     what fw_tick returned
  * @param[out] frames  FW_NODE_MAX_FRAMES slots
  * @return number of frames written (1 or 2)
  *
  * The torque frame's counter is fw->tx_counter (then advanced, wrapping 15 to
  * 0) and its Tick field fw->seq, as in FirmwareNode.tick.
+ *
+ * Scaling and Overflow Behavior: fw_tick's; the torques go on the wire as the
+ * raw Q15 values (the DBC factor of U1, U2 is 2^-15 N m, exact), the counter is
+ * 4 bits and wraps, the CRC is E2E Profile 2's.
  */
 uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRAMES]);
 
 /**
  * @brief Build the FwStatus frame of now (lock-step: the answer to a RigControl START).
+ * @param[in]  fw     the firmware state
  * @param[out] frame  one slot
  * @return number of frames written (1)
+ *
+ * Scaling and Overflow Behavior: fw_status's (16-bit counters wrap, sat_count
+ * saturates at 255).
  */
 uint32_t fw_node_status_frame(const fw_t *fw, fw_frame_t *frame);
 

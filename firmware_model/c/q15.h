@@ -92,6 +92,12 @@ inline q31_t ssat(q31_t x, uint32_t bits)
 
 /**
  * @brief Clamp x to [lo, hi] (arm_clip_q31 for one sample); needs lo <= hi.
+ * @param[in] x   value, any int32_t (any Q format: x, lo and hi share it)
+ * @param[in] lo  lower limit, int32_t in x's format
+ * @param[in] hi  upper limit, int32_t in x's format, lo <= hi
+ * @return x clamped to [lo, hi], in x's format
+ *
+ * Scaling and Overflow Behavior: none; compare and select only, no arithmetic.
  */
 inline q31_t clip(q31_t x, q31_t lo, q31_t hi)
 {
@@ -106,6 +112,12 @@ inline q31_t clip(q31_t x, q31_t lo, q31_t hi)
 
 /**
  * @brief clip on 64-bit values (q15.py's clip_q63); needs lo <= hi.
+ * @param[in] x   value, any int64_t (any Q format: x, lo and hi share it)
+ * @param[in] lo  lower limit, int64_t in x's format
+ * @param[in] hi  upper limit, int64_t in x's format, lo <= hi
+ * @return x clamped to [lo, hi], in x's format
+ *
+ * Scaling and Overflow Behavior: none; compare and select only, no arithmetic.
  */
 inline q63_t clip_q63(q63_t x, q63_t lo, q63_t hi)
 {
@@ -120,6 +132,9 @@ inline q63_t clip_q63(q63_t x, q63_t lo, q63_t hi)
 
 /**
  * @brief Saturating Q15 add (arm_add_q15, __QADD16).
+ * @param[in] a  Q15, any int16_t
+ * @param[in] b  Q15, any int16_t
+ * @return a + b, Q15, saturated to [-32768, 32767]
  *
  * Scaling and Overflow Behavior: the 17-bit sum is formed in int32_t and
  * saturates to int16_t.
@@ -131,6 +146,9 @@ inline q15_t add_q15(q15_t a, q15_t b)
 
 /**
  * @brief Saturating Q15 subtract (arm_sub_q15, __QSUB16).
+ * @param[in] a  Q15, any int16_t
+ * @param[in] b  Q15, any int16_t
+ * @return a - b, Q15, saturated to [-32768, 32767]
  *
  * Scaling and Overflow Behavior: the 17-bit difference is formed in int32_t
  * and saturates to int16_t.
@@ -142,6 +160,9 @@ inline q15_t sub_q15(q15_t a, q15_t b)
 
 /**
  * @brief Q15 multiply (arm_mult_q15): ssat((a * b) >> 15, 16).
+ * @param[in] a  Q15, any int16_t
+ * @param[in] b  Q15, any int16_t
+ * @return a * b, Q15 (floor), saturated
  *
  * Scaling and Overflow Behavior: the product is 2.30 in int32_t; the shift
  * floors; only -1 * -1 = +1 overflows Q15 and saturates to 0x7FFF.
@@ -156,6 +177,7 @@ inline q15_t mult_q15(q15_t a, q15_t b)
  * @param[in] x      Q15 input
  * @param[in] fract  Q15 scale fraction
  * @param[in] shift  exponent, -15 < shift <= 15 (15 - shift is the right shift, 0..29)
+ * @return x * fract * 2**shift, Q15 (floor), saturated
  *
  * Scaling and Overflow Behavior: the product is 2.30 in int32_t, shifted right
  * by 15 - shift (floor), then saturated to int16_t.
@@ -169,6 +191,7 @@ inline q15_t scale_q15(q15_t x, q15_t fract, int32_t shift)
  * @brief Shift a Q15 value (arm_shift_q15 for one sample): left saturating, right floor.
  * @param[in] x      Q15 input
  * @param[in] shift  -31..16; > 0 shifts left, < 0 shifts right
+ * @return x * 2**shift, Q15: saturated to the left, floored to the right
  *
  * Scaling and Overflow Behavior: a left shift is a multiplication by 2**shift
  * in int32_t (|x| * 2**16 <= 2**31, exact; no left shift of a negative value)
@@ -184,6 +207,11 @@ inline q15_t shift_q15(q15_t x, int32_t shift)
 
 /**
  * @brief Saturating negate (arm_negate_q15): -(-32768) is 32767.
+ * @param[in] x  Q15, any int16_t
+ * @return -x, Q15, saturated
+ *
+ * Scaling and Overflow Behavior: -x is formed in int32_t; only -(-32768)
+ * overflows Q15 and saturates to 0x7FFF.
  */
 inline q15_t negate_q15(q15_t x)
 {
@@ -192,6 +220,11 @@ inline q15_t negate_q15(q15_t x)
 
 /**
  * @brief Saturating absolute value (arm_abs_q15): |-32768| is 32767.
+ * @param[in] x  Q15, any int16_t
+ * @return |x|, Q15, 0..32767
+ *
+ * Scaling and Overflow Behavior: -x is formed in int32_t; only |-32768|
+ * overflows Q15 and saturates to 0x7FFF.
  */
 inline q15_t abs_q15(q15_t x)
 {
@@ -200,6 +233,10 @@ inline q15_t abs_q15(q15_t x)
 
 /**
  * @brief Sign of an integer of any width up to 64 bits: -1, 0 or +1 (sgn(0) = 0).
+ * @param[in] x  any int64_t (any Q format: the sign does not depend on it)
+ * @return -1, 0 or +1 (an integer, not a Q value)
+ *
+ * Scaling and Overflow Behavior: none; compares only.
  */
 inline int32_t sign(q63_t x)
 {

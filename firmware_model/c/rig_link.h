@@ -11,12 +11,34 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-/** RigControl with this command, by the firmware's own rule for the unprotected
- *  command frame (control_valid: known command and mode, reserved bytes zero). */
+/**
+ * @brief RigControl with this command, by the firmware's own rule for the unprotected
+ *        command frame (control_valid: known command and mode, reserved bytes zero).
+ * @param[in] id           arbitration ID (RigControl is 0x010, 11-bit)
+ * @param[in] is_extended  29-bit ID (never RigControl)
+ * @param[in] is_remote    remote frame (never RigControl)
+ * @param[in] data         payload, len bytes
+ * @param[in] len          DLC (RigControl has 8)
+ * @param[in] command      the RigControl_Command value to match (NOP, START, STOP, RESET)
+ * @return true if it is that command
+ *
+ * Scaling and Overflow Behavior: none; compares and unpacks bytes only.
+ */
 bool rig_link_is_control(uint32_t id, bool is_extended, bool is_remote, const uint8_t *data,
                          uint8_t len, uint8_t command);
 
-/** An end-of-tick marker (RigControl NOP, Mode LOCKSTEP): true, and its Seq in *seq. */
+/**
+ * @brief An end-of-tick marker (RigControl NOP, Mode LOCKSTEP): true, and its Seq in *seq.
+ * @param[in]  id           arbitration ID
+ * @param[in]  is_extended  29-bit ID
+ * @param[in]  is_remote    remote frame
+ * @param[in]  data         payload, len bytes
+ * @param[in]  len          DLC
+ * @param[out] seq          the marker's RigControl_Seq (the plant's tick, mod 2^16), if true
+ * @return true if the frame is an end-of-tick marker
+ *
+ * Scaling and Overflow Behavior: none; Seq is a 16-bit counter as sent.
+ */
 bool rig_link_marker_seq(uint32_t id, bool is_extended, bool is_remote, const uint8_t *data,
                          uint8_t len, uint16_t *seq);
 

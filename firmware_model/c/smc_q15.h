@@ -102,6 +102,9 @@ typedef struct {
 
 /**
  * @brief Clear the run state; coefficients are kept.
+ * @param[in,out] s  instance; ticks and sat_count become 0 (no Q values touched)
+ *
+ * Scaling and Overflow Behavior: none; stores only.
  */
 void smc_reset_q15(smc_q15_t *s);
 

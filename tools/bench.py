@@ -19,9 +19,11 @@
   thread-based 1 ms cyclic task, and the codec per frame against plain
   cantools.
 
-``--quick`` shortens the long rows; ``--json FILE`` also writes the numbers (an
-existing FILE only with ``--force``: checked before the first row, one line on
-stderr and exit 2).
+``--quick`` shortens the long rows; ``--json FILE`` also writes the numbers and
+``--markdown FILE`` the benchmark page, ``docs/benchmarks.md`` (``tools.bench_page``:
+the machine and the day in a header of its own, the table, what each row measures).
+An existing FILE is replaced only with ``--force``: checked before the first row, one
+line on stderr and exit 2.
 """
 
 import json
@@ -48,6 +50,7 @@ from rig.plant.physics import PlantParams
 from rig.plant.simulator import PlantSim
 from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
+from tools import bench_page
 from tools.bench_campaign import campaign_rows
 from tools.codec_bench import codec_bench
 
@@ -205,10 +208,28 @@ def main(argv: list[str] | None = None) -> int:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="shorter batch and real-time rows")
     p.add_argument("--json", type=Path, help="also write the numbers to this file")
-    p.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    p.add_argument(
+        "--markdown", type=Path, help="also write the benchmark page (docs/benchmarks.md)"
+    )
+    p.add_argument(
+        "--force", action="store_true", help="overwrite an existing --json or --markdown file"
+    )
     p.add_argument("--skip-rig", action="store_true", help="only the model rows")
     a = p.parse_args(argv)
     check_output(a.json, a.force, "--json")
+    check_output(a.markdown, a.force, "--markdown")
+    res = measure(a.quick, a.skip_rig)
+    if a.json:
+        a.json.write_text(json.dumps(res, indent=2) + "\n")
+    if a.markdown:
+        options = " --quick" * a.quick + " --skip-rig" * a.skip_rig
+        page = bench_page.markdown_page(res, bench_page.this_machine(), bench_page.today(), options)
+        a.markdown.write_text(page, encoding="utf-8")
+    return 0
+
+
+def measure(quick: bool, skip_rig: bool) -> dict[str, object]:
+    """Every row, printed as it is measured; the numbers (the ``--json`` document)."""
     res: dict[str, object] = {}
 
     s = smc_init_q15(PAPER_PARAMS)
@@ -233,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     ratio = res["loop_q15_15s_s"] / res["loop_plain_float_15s_s"]
     print(f"{'  Q15 loop / plain float loop':<44} {ratio:>12.2f}  x")
 
-    n_inst, ticks = 10_000, (3000 if a.quick else 15_000)
+    n_inst, ticks = 10_000, (3000 if quick else 15_000)
     smcs, plants, x0s = sample_instances(n_inst, 2.0, seed=1)
     t0 = time.perf_counter()
     run_batch_q15(1e-3, smcs, plants, x0s)  # set-up cost alone (init of 10,000 instances)
@@ -249,10 +270,10 @@ def main(argv: list[str] | None = None) -> int:
     c_rows(res, smcs, plants, x0s, ticks, res["batch_instance_ticks_per_s_process"])
     bare = res.get("bare_c_loop_instance_ticks_per_s")
     # the same on Dask, 1 and 2 workers (numpy and C backends); the engine's rows
-    res.update(campaign_rows(a.quick, bare if isinstance(bare, float) else None))
+    res.update(campaign_rows(quick, bare if isinstance(bare, float) else None))
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
 
-    if not a.skip_rig:
+    if not skip_rig:
         c = codec_bench()
         res["codec"] = c
         for frame in ("sensor", "torque"):
@@ -264,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         res["rig_lockstep"] = {k: ls[k] for k in ("wall_s", "realtime_factor")}
         print(f"{'rig lock-step 15 s, virtual bus':<44} {ls['wall_s']:>12.3f}  s wall")
         print(f"{'  x real time':<44} {ls['realtime_factor']:>12.1f}  x")
-        dur = "5" if a.quick else "15"
+        dur = "5" if quick else "15"
         keys = (
             "lateness_us_p50",
             "lateness_us_p99",
@@ -302,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{rt['latency_us_p50']:.0f} / {rt['latency_us_p99']:.0f}  us"
             )
         for spin in (SPIN_US_DEFAULT, 0):
-            b = bare_loop_lateness(2.0 if a.quick else 5.0, spin * 1000)
+            b = bare_loop_lateness(2.0 if quick else 5.0, spin * 1000)
             res[f"bare_loop_spin{spin}"] = b
             how = "poll" if spin else "sleep"
             print(
@@ -310,15 +331,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"{b['p50']:.0f} / {b['p99']:.0f} / {b['max']:.0f}  us, "
                 f"misses {b['miss_percent']:.3f} %"
             )
-        cy = cyclic_task_lateness(5.0 if a.quick else 15.0)
+        cy = cyclic_task_lateness(5.0 if quick else 15.0)
         res["python_can_cyclic_task"] = cy
         print(
             f"{'python-can cyclic task: lateness p50/p99/max':<44} "
             f"{cy['p50']:.0f} / {cy['p99']:.0f} / {cy['max']:.0f}  us"
         )
-    if a.json:
-        a.json.write_text(json.dumps(res, indent=2) + "\n")
-    return 0
+    return res
 
 
 if __name__ == "__main__":

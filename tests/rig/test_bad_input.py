@@ -1,7 +1,8 @@
 """The bad-input table: each input a user can type is refused in one line, never a
 traceback, with the exit code of the table in ``rig.cli``, and nothing is written.
 
-The rows are the README's bad-input table (section "Bad input"), in the same order.
+The rows are the bad-input table of docs/cli.md (section "Exit codes and bad input"), in the
+same order.
 """
 
 import ctypes

@@ -236,8 +236,8 @@ def test_a_firmware_child_that_dies_is_exit_3(udp_port: str) -> None:
     ]
 
 
-def test_the_readme_table_is_the_table() -> None:
-    text = (REPO / "README.md").read_text(encoding="utf-8")
+def test_the_documented_table_is_the_table() -> None:
+    text = (REPO / "docs" / "cli.md").read_text(encoding="utf-8")
     section = text.split("## Exit codes and bad input", 1)[1].split("\n## ", 1)[0]
     rows = re.findall(r"^\| (\d+) \| `(EXIT_\w+)` \|", section, flags=re.M)
     assert {name: int(code) for code, name in rows} == {

@@ -123,9 +123,9 @@ def test_the_tools_take_a_scenario(run_module: RunModule, tmp_path: Path) -> Non
     assert json.loads((out / "metrics.json").read_text())["q15"]["phi_abs_max"] > 3e-4
 
 
-def test_the_readme_scenario_runs_and_holds(run_module: RunModule, tmp_path: Path) -> None:
-    text = (REPO / "README.md").read_text()
-    section = text[text.index("## Scenarios and verdicts") :]
+def test_the_documented_scenario_runs_and_holds(run_module: RunModule, tmp_path: Path) -> None:
+    text = (REPO / "docs" / "scenarios.md").read_text()
+    section = text[text.index("## Scenario files") :]
     example = section[section.index("```toml\n") + 8 : section.index("```\n", 10)]
     (tmp_path / "heavy.toml").write_text(example)
     r = run_module("rig.run", "--scenario", "heavy.toml", "--quiet", cwd=tmp_path, timeout=300)

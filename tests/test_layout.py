@@ -1,20 +1,27 @@
-"""The layout is the architecture: the README's table names every package, every path it
-names exists, ``rig/`` holds only thin entry modules, and the firmware imports no rig."""
+"""The layout is the architecture: ARCHITECTURE.md's code map names every package, every
+top-level folder and every module, every path and file it names exists, ``rig/`` holds only
+thin entry modules, and the firmware imports no rig."""
 
 import ast
 import re
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-TOP_LEVEL = ("firmware_model", "rig", "dbc", "tests", "tools")  # the card's folders
+TOP_LEVEL = ("firmware_model", "rig", "dbc", "docs", "tests", "tools")  # the card's folders
 MAX_RIG_MODULES = 8  # rig/ itself: entry modules only (run, simulate, cli, ...)
 FIRMWARE_FORBIDDEN = ("can", "time", "threading", "logging", "rig", "socket", "os")
+FILE = r"[\w./-]+\.(?:py|c|h|dbc|md|toml)"  # a backticked name with a file's extension
 
 
-def _layout_paths() -> list[str]:
-    text = (REPO / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Layout", 1)[1].split("\n## ", 1)[0]
-    return re.findall(r"^\| `([^`]+)` \|", section, flags=re.M)
+def _code_map() -> dict[str, str]:
+    """The code map's rows: the package's folder (``rig.hil`` and ``rig/hil`` both read as
+    ``rig/hil/``) to its row's other columns."""
+    text = (REPO / "ARCHITECTURE.md").read_text(encoding="utf-8")
+    section = text.split("## Code map", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for name, rest in re.findall(r"^\| `([^`]+)`[^|]* \| (.+) \|$", section, flags=re.M):
+        rows[name.replace(".", "/").rstrip("/") + "/"] = rest
+    return rows
 
 
 def _packages() -> list[str]:
@@ -25,25 +32,35 @@ def _packages() -> list[str]:
     return found
 
 
-def test_readme_layout_names_every_package_and_top_level_folder() -> None:
-    rows = _layout_paths()
+def test_the_code_map_names_every_package_and_top_level_folder() -> None:
+    rows = _code_map()
     missing = [p for p in [*_packages(), *(t + "/" for t in TOP_LEVEL)] if p not in rows]
-    assert not missing, f"README Layout lacks rows for {missing}"
+    assert not missing, f"ARCHITECTURE.md's code map lacks rows for {missing}"
 
 
-def test_every_path_in_the_layout_exists() -> None:
-    gone = [p for p in _layout_paths() if not (REPO / p).exists()]
-    assert not gone, f"README Layout names paths that do not exist: {gone}"
+def test_every_path_in_the_code_map_exists() -> None:
+    gone = [p for p in _code_map() if not (REPO / p).is_dir()]
+    assert not gone, f"ARCHITECTURE.md's code map names folders that do not exist: {gone}"
 
 
-def test_every_file_a_layout_row_names_exists() -> None:
-    # Rows name their modules in backticks: `loop.py` must be in that row's folder.
-    text = (REPO / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Layout", 1)[1].split("\n## ", 1)[0]
-    for row in re.findall(r"^\| `([^`]+/)` \| (.+) \|$", section, flags=re.M):
-        folder, what = row
-        for name in re.findall(r"`([\w./-]+\.(?:py|dbc|md))`", what):
-            assert (REPO / folder / name).exists(), f"{folder}{name} (README Layout)"
+def test_every_file_a_code_map_row_names_exists() -> None:
+    # A row names its files in backticks: `rig_link.c` is in that row's folder (or below it).
+    for folder, what in _code_map().items():
+        for name in re.findall(rf"`({FILE})`", what):
+            hits = [*(REPO / folder).rglob(Path(name).name)] if "/" not in name else []
+            assert (REPO / folder / name).exists() or hits, f"{folder}{name} (ARCHITECTURE.md)"
+
+
+def test_every_module_of_a_package_is_named_in_its_row() -> None:
+    # The row of a Python package names each of its modules, `name` or `name.py`.
+    rows = _code_map()
+    for package in _packages():
+        names = set(re.findall(r"`([\w.]+)`", rows[package]))
+        for py in sorted((REPO / package).glob("*.py")):
+            if py.stem in ("__init__", "__main__"):
+                continue
+            dotted = (package + py.stem).replace("/", ".")
+            assert names & {py.stem, py.name, dotted}, f"{package}{py.name} (ARCHITECTURE.md)"
 
 
 def test_rig_holds_only_thin_entry_modules() -> None:

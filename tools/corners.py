@@ -1,6 +1,6 @@
 """Corner and range tables shared by the vector exporter and the tests (one place each).
 
-* `PARAM_RANGES`: the supported controller parameter ranges (README, "Q formats")
+* `PARAM_RANGES`: the supported controller parameter ranges (docs/system.md, "Q formats")
   that the property tests and the random vectors draw from;
 * `param_sets`: those ranges as a hypothesis strategy of `SmcParams`;
 * `extreme_link`: a coefficient set at the extremes `smc_init_q15` allows,

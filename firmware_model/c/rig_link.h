@@ -1,5 +1,5 @@
 /*
- * The rig's lock-step protocol as a firmware's test harness reads it (README, "The
+ * The rig's lock-step protocol as a firmware's test harness reads it (docs/wire.md, "The
  * lock-step protocol"): shared by the SIL node (sil_node.c, SocketCAN) and the
  * Cortex-M4 image (target/main.c, SLCAN). Python: rig.hil.loop (_control, marker_seq).
  *

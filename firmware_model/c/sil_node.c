@@ -14,7 +14,7 @@
  * 1. Open a raw CAN socket on IFACE, print "ready" on stdout.
  * 2. Wait (at most --start-timeout s, default 30) for RigControl START;
  *    other frames are ignored meanwhile. Answer each START with one FwStatus.
- * 3. Event-driven lock-step (the README's lock-step protocol): feed every
+ * 3. Event-driven lock-step (the lock-step protocol, docs/wire.md): feed every
  *    frame but the markers to fw_rx (our own TorqueCmd and FwStatus IDs
  *    excluded); on each end-of-tick marker (RigControl NOP, Mode LOCKSTEP) with a new Seq, run
  *    fw_tick and send the torque frame (counter = tx_counter, Tick = seq),

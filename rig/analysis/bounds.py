@@ -1,4 +1,4 @@
-"""Derived bounds on the Q15 step's error against the float law (docs: README, "Bounds").
+"""Derived bounds on the Q15 step's error against the float law (docs/system.md, "Derived bounds").
 
 One tick (per link, in torque LSB, U_LSB = U_FS/32768). Write each gain as the
 true ``G`` and the quantised ``Gq = fract * 2**(shift-15)``:

@@ -153,7 +153,7 @@ def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
         raise ExpectationError(f"expectation {text!r}: {number!r} is not a finite number")
     if name not in known:
         close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
-        hint = f"close names: {', '.join(close)}" if close else "see README, Metrics"
+        hint = f"close names: {', '.join(close)}" if close else "see docs/api/metrics.rst"
         raise ExpectationError(f"expectation {text!r}: unknown metric {name!r}; {hint}")
     return Expectation(name, op, wanted, " ".join(text.split()))
 

@@ -28,7 +28,7 @@ class RunResult:
     mode : str
         ``"offline"``, ``"lockstep"`` or ``"realtime"``.
     metrics : dict
-        The metrics JSON's content (README, "Metrics"), with ``scenario`` (the effective
+        The metrics JSON's content (docs/api/metrics.rst), with ``scenario`` (the effective
         scenario document) and ``verdict`` (every check, measured against wanted).
     trace : Trace or None
         The plant's trace (None for a firmware-only run, or a run that recorded no tick).

@@ -1,7 +1,7 @@
 """``python -m rig.campaign SPEC``: a robustness campaign on Dask, from a laptop to a cluster.
 
 SPEC is a shipped spec (``--list``) or a TOML file: a base set-up and the
-fields to vary (README, "Campaigns"). Instances without faults run on the
+fields to vary (docs/campaigns.md). Instances without faults run on the
 numpy batch path, many a task; those with bus faults, E2E or supervisor
 settings on the lock-step rig, one a task. Results go to ``DIR/results/``
 (Parquet, one file per chunk) beside ``DIR/manifest.json``; ``--resume``

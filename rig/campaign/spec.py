@@ -270,7 +270,7 @@ def _typed(d: dict[str, Any], key: str, kind: type, default: Any, source: str) -
 def _field(name: str, base: dict[str, Any], source: str) -> str:
     why = check_field(name, base)
     if why is not None:
-        raise SpecError(f"{source}: {why} (README, Campaigns)")
+        raise SpecError(f"{source}: {why} (docs/campaigns.md)")
     return name
 
 

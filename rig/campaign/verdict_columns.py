@@ -28,7 +28,7 @@ RIG_METRICS = (
 )  # fmt: skip
 # Lock-step only, float: what the verdict measures itself (None: never settled).
 VERDICT_FLOATS = ("theta_settle_s", "u_abs_max", "phi_abs_final")
-# Every deterministic metric a row can carry, and its type (README, Campaigns).
+# Every deterministic metric a row can carry, and its type (docs/campaigns.md).
 METRICS: dict[str, type] = {
     **dict.fromkeys(_FLOAT_METRICS, float),
     "output_saturations": int,

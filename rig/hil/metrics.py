@@ -1,6 +1,6 @@
 """What a run measured: the metrics dict of each role, and its printed summary.
 
-The keys are the metrics JSON's (README, "Metrics"); a firmware child's metrics
+The keys are the metrics JSON's (docs/cli.md, docs/api/metrics.rst); a firmware child's metrics
 are merged into its parent's by `merge_child`.
 """
 
@@ -171,7 +171,7 @@ def plant_metrics(
         "unanswered_ticks": missing,
         "logged_frames": pport.frames_tx + pport.frames_rx if pport.logger is not None else 0,
         "driver_off_ticks": plant.driver_off_ticks,
-        # The plant's defences and the firmware's timeliness (README, "The plant defends
+        # The plant's defences and the firmware's timeliness (docs/wire.md, "The plant defends
         # itself"): torque clamped to the actuator limit, zeroed by the fault flag, and
         # ticks whose torque answered an older tick than the last one.
         "torque_clamped_ticks": plant.clamped_ticks,

@@ -94,7 +94,7 @@ def image(tmp_path_factory: pytest.TempPathFactory, make_c: Run) -> Path:
 @pytest.fixture(scope="module")
 def wide_image(tmp_path_factory: pytest.TempPathFactory, make_c: Run) -> Path:
     """The image with a 50-tick watchdog. The emulated UART carries a few hundred sensor
-    pairs a second (README: not the 1,000 a real-time run needs), so with the default
+    pairs a second (docs/pil.md: not the 1,000 a real-time run needs), so with the default
     3 ticks a real-time run starves and trips by itself; the fault test needs RUN first."""
     _need_tools()
     return _build(

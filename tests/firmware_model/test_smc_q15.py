@@ -28,7 +28,7 @@ INT16 = st.integers(-32768, 32767)
 INT32_LIM = 2**31
 INT64_LIM = 2**63
 
-# Supported parameter ranges (README, "Q formats"): the property tests draw from these.
+# Supported parameter ranges (docs/system.md, "Q formats"): the property tests draw from these.
 PARAMS = param_sets(phi=False)
 
 

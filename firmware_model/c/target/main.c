@@ -14,7 +14,7 @@
  * Runs, as sil_node.c (and rig.run --role firmware):
  *
  * - Idle: wait for RigControl START; other frames are ignored.
- * - START with Mode LOCKSTEP: event-driven lock-step by the README's
+ * - START with Mode LOCKSTEP: event-driven lock-step by docs/wire.md's
  *   lock-step protocol (rig.hil.loop lockstep_firmware): each START is
  *   answered with one FwStatus, every other frame but the markers goes to
  *   fw_node_on_frame, and fw_node_tick runs once per end-of-tick marker

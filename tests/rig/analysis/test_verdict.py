@@ -51,7 +51,7 @@ def test_expectations_parse(text: str, want: Expectation) -> None:
             "theta_final < 0.02",
             "unknown metric 'theta_final'; close names: theta2_final, theta1_final",
         ),
-        ("zzz < 1", "unknown metric 'zzz'; see README, Metrics"),
+        ("zzz < 1", "unknown metric 'zzz'; see docs/api/metrics.rst"),
     ],
 )
 def test_bad_expectations_name_the_problem(text: str, needle: str) -> None:

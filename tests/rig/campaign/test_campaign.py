@@ -219,7 +219,7 @@ def _spawn(args: list[str], cwd: Path) -> subprocess.Popen[bytes]:
 
 @pytest.mark.slow
 def test_smoke_through_a_separate_scheduler_and_two_workers(smoke_2w, tmp_path) -> None:
-    """The README's three commands: ``dask scheduler``, ``dask worker ADDRESS`` (twice),
+    """docs/campaigns.md's three commands: ``dask scheduler``, ``dask worker ADDRESS`` (twice),
     and the campaign with ``--scheduler``."""
     _, ref = smoke_2w
     port = _free_port()

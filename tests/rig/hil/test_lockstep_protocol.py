@@ -1,4 +1,4 @@
-"""The lock-step protocol between a plant and a firmware elsewhere (README, "The lock-step
+"""The lock-step protocol between a plant and a firmware elsewhere (docs/wire.md, "The lock-step
 protocol"): START answered by one FwStatus, an end-of-tick marker after each tick's sensor
 frames, one firmware tick per new marker, faults kept off the rig's own frames.
 

@@ -407,7 +407,7 @@ def _kill_after(ticks: int, *outputs: str, env: dict[str, str] | None = None) ->
 def test_sigkill_leaves_an_empty_mf4_and_asammdfs_temporary_file(tmp_path):
     # asammdf keeps the frames in a temporary file of its own and writes the log when
     # the run closes it: a killed run's .mf4 is empty and that file stays in $TMPDIR,
-    # as the README says.
+    # as docs/cli.md says (Outputs).
     log, met, tmp = tmp_path / "run.mf4", tmp_path / "m.json", tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp)}

@@ -27,6 +27,83 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
+# The properties whose examples are expensive draw fewer than the CI profile's 10,000:
+# the number each draws, and (in the comment) what one example costs, measured under
+# HYPOTHESIS_PROFILE=ci with --durations (the whole property at 10,000 examples, on a
+# 2-core host shared with other work). Every other property draws the profile's count;
+# the quick default profile (200) is below every number here, so it is unchanged.
+# Top-level @given tests get theirs at collection; a test that builds its @given inside
+# (tests/firmware_model/test_c_twin.py) asks the ci_examples fixture.
+CI_EXAMPLES: dict[str, dict[str, int]] = {
+    "tests/rig/analysis/test_control_metrics.py": {
+        # a random trace of up to 128 rows, streamed and whole: 5.0 / 3.7 ms an example
+        "test_streamed_equals_whole_trace_on_any_rows": 1_000,
+        "test_blocks_leave_the_state_rows_leave_on_any_rows": 1_000,
+    },
+    "tests/firmware_model/test_supervisor.py": {
+        # a sequence of random frames through the firmware: 3.3 ms an example
+        "test_fuzz_frames_never_break_the_firmware": 2_000,
+        # an outage and the ticks after it, in simulated time: 1.8 ms an example
+        "test_seq_follows_the_plant_after_any_outage": 3_000,
+    },
+    "tests/rig/hil/test_fuzz_nodes.py": {
+        # a sequence of random frames through both nodes: 2.6-3.2 ms an example
+        "test_any_frames_self_clearing": 2_000,
+        "test_good_ticks_run_the_controller_within_the_limit": 2_000,
+        "test_any_frames_latching": 2_000,
+        # a valid frame, one bit flipped, through its receiver: 1.2 ms an example
+        "test_a_flipped_bit_is_a_crc_reject_at_its_receiver": 3_000,
+    },
+    "tests/firmware_model/test_c_twin.py": {
+        # frame or input sequences through the C twin and the model: 4.7-4.9 ms an example
+        "test_supervisor_and_node_on_random_frame_sequences": 2_000,
+        "test_step_sequences": 2_000,
+        # the C law against the Python one on random coefficients: 4.4 / 2.0 ms an example
+        "test_law_on_any_coefficients_in_range": 3_000,
+        "test_law_on_init_coefficients": 5_000,
+    },
+    "tests/rig/hil/test_scenario.py": {
+        # a random scenario document written and read back: 2.0 ms an example
+        "test_the_toml_writer_round_trips": 2_000,
+    },
+    "tests/rig/hil/test_faults.py": {
+        # a random --fault spec formatted and parsed: 1.7 ms an example
+        "test_format_then_parse_is_the_identity": 2_000,
+    },
+    "tests/rig/hil/test_plant_node.py": {
+        # random torque frames into the plant: 1.4 ms an example
+        "test_applied_torque_never_exceeds_the_limit": 3_000,
+    },
+}
+
+
+def examples_for(nodeid: str) -> int:
+    """The examples a property draws in the loaded profile (parametrized ids share one)."""
+    path, _, name = nodeid.split("[", 1)[0].partition("::")
+    wanted = CI_EXAMPLES.get(path, {}).get(name, settings().max_examples)
+    return min(wanted, settings().max_examples)
+
+
+def _fewer_examples(items: list[pytest.Item]) -> None:
+    done: set[int] = set()
+    for item in items:
+        test = getattr(item, "obj", None)
+        n = examples_for(item.nodeid)
+        if test is None or id(test) in done or n == settings().max_examples:
+            continue
+        if "ci_examples" in getattr(item, "fixturenames", ()):
+            continue  # its inner @given takes the count from the fixture
+        done.add(id(test))
+        if not hasattr(test, "hypothesis"):
+            raise pytest.UsageError(f"CI_EXAMPLES names {item.nodeid}, which has no @given")
+        settings(max_examples=n)(test)
+
+
+@pytest.fixture
+def ci_examples(request: pytest.FixtureRequest) -> int:
+    """The examples this test's inner @given property draws (CI_EXAMPLES)."""
+    return examples_for(request.node.nodeid)
+
 
 def _have_vcan0() -> bool:
     return Path("/sys/class/net/vcan0").exists()
@@ -39,6 +116,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    _fewer_examples(items)
     if _have_vcan0():
         return
     skip = pytest.mark.skip(

@@ -123,10 +123,12 @@ def counting(fn):
     return wrapper
 
 
-def ran_enough(check) -> None:
+def ran_enough(check, wanted: int | None = None) -> None:
+    """At least ``wanted`` examples passed (the profile's count; conftest.CI_EXAMPLES'
+    for a property that draws fewer, through the ci_examples fixture)."""
     n = check.hypothesis.inner_test.passed
     print(f"{check.hypothesis.inner_test.__qualname__}: {n} passing examples")
-    assert n >= settings().max_examples, n
+    assert n >= (settings().max_examples if wanted is None else wanted), n
 
 
 @pytest.fixture
@@ -504,7 +506,8 @@ def _init_or_reject(p: SmcParams) -> SmcQ15:
         raise
 
 
-def test_law_on_init_coefficients(lib, no_ub):
+def test_law_on_init_coefficients(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(PARAMS, st.sampled_from([1, 2]), st.booleans(), INT16, INT16, INT16)
     @counting
     def check(p, link, boundary, th, thd, ph):
@@ -514,10 +517,11 @@ def test_law_on_init_coefficients(lib, no_ub):
         assert law_c(lib, c, boundary, th, thd, ph) == law_py(c, boundary, th, thd, ph)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
-def test_law_on_any_coefficients_in_range(lib, no_ub):
+def test_law_on_any_coefficients_in_range(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(st.data(), st.booleans(), INT16, INT16, INT16)
     @counting
     def check(data, boundary, th, thd, ph):
@@ -525,12 +529,13 @@ def test_law_on_any_coefficients_in_range(lib, no_ub):
         assert law_c(lib, c, boundary, th, thd, ph) == law_py(c, boundary, th, thd, ph)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
-def test_step_sequences(lib, no_ub):
+def test_step_sequences(lib, no_ub, ci_examples):
     inputs = st.tuples(INT16, INT16, INT16, INT16, INT16, INT16)
 
+    @settings(max_examples=ci_examples)
     @given(
         PARAMS,
         st.integers(0, 2**32 - 1),
@@ -554,7 +559,7 @@ def test_step_sequences(lib, no_ub):
         assert (sc.ticks, sc.sat_count) == (0, 0)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
 # -- the supervisor and the node -----------------------------------------------------------
@@ -627,7 +632,8 @@ def good_pairs(draw):
     return events
 
 
-def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
+def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(
         st.one_of(st.just(PAPER_PARAMS), PARAMS),
         FW_CONFIG,
@@ -655,7 +661,7 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
         assert fw_state(cn.fw) == fw_state(py.fw)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
 def test_fw_init_refuses_what_fwconfig_check_refuses(lib):

@@ -265,5 +265,10 @@ def main(argv: list[str] | None = None) -> int:
     return stopper.exit_code or _expectation_exit(result.metrics)
 
 
+def console_main() -> int:
+    """The console script (``[project.scripts]``): `main` with its errors as one line."""
+    return cli.run_main(PROG, main, None)
+
+
 if __name__ == "__main__":
-    sys.exit(cli.run_main(PROG, main, None))
+    sys.exit(console_main())

@@ -254,5 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     return EXIT_FAILED_EXPECTATION if failed else 0
 
 
+def console_main() -> int:
+    """The console script (``[project.scripts]``): `main` with its errors as one line."""
+    return run_main(PROG, main, None)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(PROG, main, None))
+    sys.exit(console_main())

@@ -2,8 +2,7 @@
 
 import sys
 
-from rig import cli
-from rig.campaign.command import PROG, main
+from rig.campaign.command import console_main
 
 if __name__ == "__main__":
-    sys.exit(cli.run_main(PROG, main, None))
+    sys.exit(console_main())

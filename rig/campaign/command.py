@@ -186,5 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     return _exit_code(store.spec, rows, n_fail, n_err)
 
 
+def console_main() -> int:
+    """The console script (``[project.scripts]``): `main` with its errors as one line."""
+    return cli.run_main(PROG, main, None)
+
+
 if __name__ == "__main__":
-    sys.exit(cli.run_main(PROG, main, None))
+    sys.exit(console_main())

@@ -20,7 +20,11 @@ def _lint(root: Path) -> subprocess.CompletedProcess[str]:
     # A process of its own, rooted at `root`: grimp finds the packages on its sys.path.
     env = {"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin", "COLUMNS": "400"}
     return subprocess.run(
-        [sys.executable, "-c", _LINT], cwd=root, env=env, capture_output=True, text=True,
+        [sys.executable, "-c", _LINT],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
         timeout=300,
     )
 

@@ -30,7 +30,7 @@ import numpy as np
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import SmcLinkQ15, smc_init_q15, smc_law_q15
-from rig.offline.loop_sums import LoopSums
+from rig.offline.backend_io import LoopInputs, LoopSums
 from rig.plant.physics import DT, LinkCoeffs, PlantParams, link_coeffs, rk4_link
 from rig.plant.sensors import quantise_array
 from rig.plant.simulator import PAPER_X0
@@ -152,12 +152,13 @@ def run_batch_q15(
     pc = _plant_coeffs(plants)
     x0 = np.array(x0s, dtype=float).T  # (8, N)
     n = round(duration / dt)
+    loop = LoopInputs(c, boundary, pc, x0, n, dt, record)
     if backend == "c":
         from rig.offline import c_batch  # builds a library: only when asked
 
-        sums = c_batch.run_loop(c, boundary, pc, x0, n, dt, record)
+        sums = c_batch.run_loop(loop)
     else:
-        sums = _numpy_loop(c, boundary, pc, x0, n, dt, record)
+        sums = _numpy_loop(loop)
     return BatchResult(
         theta1_mean=sums.th[0] / n,
         theta2_mean=sums.th[1] / n,
@@ -183,15 +184,16 @@ def _plant_coeffs(plants: list[PlantParams]) -> LinkCoeffs:
     )
 
 
-def _numpy_loop(
-    c: SmcLinkQ15,
-    boundary: bool,
-    pc: LinkCoeffs,
-    x0: np.ndarray,
-    n: int,
-    dt: float,
-    record: bool,
-) -> LoopSums:
+def _numpy_loop(loop: LoopInputs) -> LoopSums:
+    c, boundary, pc, x0, n, dt, record = (
+        loop.c,
+        loop.boundary,
+        loop.pc,
+        loop.x0,
+        loop.n,
+        loop.dt,
+        loop.record,
+    )
     _keep_freed_memory_in_heap()
     n_inst = x0.shape[1]
     th, thd, ph, phd = x0[[0, 4]], x0[[1, 5]], x0[[2, 6]], x0[[3, 7]]  # each (2, N)

@@ -42,7 +42,7 @@ from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_
 from firmware_model.smc_q15 import SmcLinkQ15
 from rig.native import twin as c_twin
 from rig.native.twin import CTwinError, SmcC
-from rig.offline.loop_sums import LoopSums
+from rig.offline.backend_io import LoopInputs, LoopSums
 from rig.plant.physics import LinkCoeffs
 
 C_DIR = Path(__file__).resolve().parent / "c"
@@ -179,24 +179,16 @@ def _config(n: int, dt: float) -> BatchConfigC:
     )
 
 
-def run_loop(
-    c: SmcLinkQ15,
-    boundary: bool,
-    pc: LinkCoeffs,
-    x0: np.ndarray,
-    n: int,
-    dt: float,
-    record: bool,
-) -> LoopSums:
-    """``n`` ticks of every instance in C, one call per `CHUNK` instances.
+def run_loop(loop: LoopInputs) -> LoopSums:
+    """``loop.n`` ticks of every instance in C, one call per `CHUNK` instances.
 
-    Arguments as ``rig.offline.batch``'s numpy loop; returns the same `LoopSums`.
+    The same inputs as ``rig.offline.batch``'s numpy loop, the same `LoopSums` back.
     """
     lib = library()
-    inst = instance_array(c, boundary, pc, x0)
+    inst = instance_array(loop.c, loop.boundary, loop.pc, loop.x0)
     n_inst = inst.shape[0]
-    hist = np.empty((n, 8, n_inst)) if record else None
-    cfg = _config(n, dt)
+    hist = np.empty((loop.n, 8, n_inst)) if loop.record else None
+    cfg = _config(loop.n, loop.dt)
     base, size = inst.ctypes.data, inst.dtype.itemsize
     for a in range(0, n_inst, CHUNK):
         b = min(a + CHUNK, n_inst)

@@ -17,6 +17,7 @@ from rig.wire.dbc import (
     check_dbc,
     load_dbc,
 )
+from tests.rig.wire.dbc_tables import FLAG_TABLES
 
 DB = load_dbc()
 DBC_TEXT = DBC_PATH.read_text(encoding="cp1252")  # cantools' default DBC encoding
@@ -353,20 +354,12 @@ def test_check_dbc_accepts_a_dbc_without_e2e_attributes(tmp_path):
 
 # -- value tables, start values and E2E attributes ---------------------------------------
 
-FLAGS = {
-    "TorqueCmd_Sat1": {0: "IN_RANGE", 1: "SATURATED"},
-    "TorqueCmd_Sat2": {0: "IN_RANGE", 1: "SATURATED"},
-    "TorqueCmd_Fault": {0: "NO_FAULT", 1: "FAULT"},
-    "SensorLink1_Sat": {0: "IN_RANGE", 1: "SATURATED"},
-    "SensorLink2_Sat": {0: "IN_RANGE", 1: "SATURATED"},
-}
 
-
-@pytest.mark.parametrize("name", sorted(FLAGS))
+@pytest.mark.parametrize("name", sorted(FLAG_TABLES))
 def test_flag_signals_have_value_tables(name):
     sig = _signal(name)
     assert sig.length == 1
-    assert {int(k): str(v) for k, v in sig.choices.items()} == FLAGS[name]
+    assert {int(k): str(v) for k, v in sig.choices.items()} == FLAG_TABLES[name]
 
 
 def test_every_signal_has_a_raw_start_value_in_range():

@@ -16,14 +16,8 @@ import pytest
 
 from firmware_model.e2e_p2 import DATA_ID_LISTS
 from rig.wire.dbc import DBC_PATH, E2E_ATTRIBUTES
+from tests.rig.wire.dbc_tables import FLAG_TABLES
 
-FLAG_TABLES = {
-    "TorqueCmd_Sat1": {0: "IN_RANGE", 1: "SATURATED"},
-    "TorqueCmd_Sat2": {0: "IN_RANGE", 1: "SATURATED"},
-    "TorqueCmd_Fault": {0: "NO_FAULT", 1: "FAULT"},
-    "SensorLink1_Sat": {0: "IN_RANGE", 1: "SATURATED"},
-    "SensorLink2_Sat": {0: "IN_RANGE", 1: "SATURATED"},
-}
 OTHER_TABLES = {
     "RigControl_Command": {0: "NOP", 1: "START", 2: "STOP", 3: "RESET"},
     "RigControl_Mode": {0: "REALTIME", 1: "LOCKSTEP"},

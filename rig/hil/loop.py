@@ -6,7 +6,7 @@ clock; this module never computes physics or control.
 
 Lock-step (deterministic): the plant publishes tick n, the firmware answers
 it, the plant integrates with that answer. In one process the loop drives
-both nodes in turn. Across processes (the lock-step protocol, docs/wire.md "The
+both nodes in turn. Across processes (the lock-step protocol, README "The
 lock-step protocol"): the plant repeats RigControl START until the firmware
 answers it with one FwStatus; then each tick it sends the sensor frames of tick
 n and an end-of-tick marker (RigControl NOP, Mode LOCKSTEP, Seq n mod 65536),

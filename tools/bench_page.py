@@ -285,8 +285,11 @@ EXPLAINED = """\
   started against its absolute deadline, a deadline miss a tick more than 500 µs late
   (both nodes counted), CPU per tick the tick's own work (the plant's outputs are done
   after it, in the slack), latency the time from a sensor frame to the torque that
-  answers it. The cyclic garbage collector is held off for the timed loop (a tick's
-  garbage has no cycles).
+  answers it. The cyclic garbage collector is held off for the timed loop
+  (`no_gc_pauses`: a tick's garbage has no cycles, so reference counting frees it all).
+  The rig sends `TxMessage`, a `can.Message` built field by field whose deep copy is
+  cheap, and on a plain virtual bus its `Port` fills the receivers' queues itself
+  (ARCHITECTURE.md, python-can's internals).
 - **The bare 1 kHz loop rows** are a schedule that does nothing, polling and sleeping:
   how well the machine kept time during this run. When they miss deadlines, so does
   the rig. **python-can's cyclic task** is its own thread-based 1 ms sender, the

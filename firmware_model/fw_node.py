@@ -4,7 +4,7 @@ Bus-free and clock-free: frames in (``on_frame``, C ``fw_node_on_frame``),
 frames out (``tick``, C ``fw_node_tick``). The torque and status frames are
 packed by ``firmware_model.codec`` (C: the cantools-generated ``tlfm.c``) and
 protected with the E2E profile 2 CRC of ``firmware_model.e2e_p2``. Whoever
-owns the bus and the clock (``rig.hil.loop`` in the rig, ``sil_node.c`` on
+owns the bus and the clock (``rig.hil.loops`` in the rig, ``sil_node.c`` on
 Linux, the ISRs on a target) moves the frames.
 
 Method ``X`` is C ``fw_node_X`` (the instance is the C's ``fw_t *fw``), in the

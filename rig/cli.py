@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from rig.hil import outputs
+from rig.hil import output_paths, outputs
 from rig.plant.physics import DT
 
 if TYPE_CHECKING:
@@ -180,12 +180,12 @@ def _in_scenario(name: str | None) -> str:
 
 def check_output(path: Path | None, force: bool, what: str) -> None:
     """Refuse an output path that exists (without --force), is a directory or cannot be
-    created (`rig.hil.outputs.check_path`); creates nothing."""
+    created (`rig.hil.output_paths.check_path`); creates nothing."""
     if path is None:
         return
     try:
-        outputs.check_path(path, force, what)
-    except outputs.OutputPathError as e:
+        output_paths.check_path(path, force, what)
+    except output_paths.OutputPathError as e:
         raise CliError(str(e)) from None
 
 

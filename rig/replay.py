@@ -9,7 +9,7 @@ bus, which the firmware rejects and counts) in the log's order to the Python fir
 FwStatus 0x300 when the log holds any) with the recorded ones, field by field.
 
 When the firmware ticks: when both links are fresh, the lock-step rule of
-``rig.hil.loop.lockstep_firmware`` and ``sil_node.c`` (and, without faults,
+``rig.hil.loops.lockstep_firmware`` and ``sil_node.c`` (and, without faults,
 ``lockstep_both``). Frame order decides, never timestamps (in lock-step they
 are wall-clock). The n-th tick's frames are compared with the n-th recorded
 TorqueCmd (and the k-th FwStatus with the k-th recorded one): a lock-step log
@@ -51,8 +51,8 @@ from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig, fw_config_check
 from rig import cli
+from rig.hil.lockstep_protocol import is_start_answer, marker_seq
 from rig.hil.logformats import READ_SUFFIXES, LogFormat, LogFormatError, log_format, require_support
-from rig.hil.loop import is_start_answer, marker_seq
 from rig.native import twin as c_twin
 
 PROG = "python -m rig.replay"

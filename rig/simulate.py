@@ -36,7 +36,7 @@ from rig.cli import (
 from rig.hil import toml_writer
 from rig.hil.config import RunConfig
 from rig.hil.metrics import print_verdict
-from rig.hil.outputs import OutputPathError, check_paths
+from rig.hil.output_paths import OutputPathError, check_paths
 from rig.hil.scenario_file import scenario_document
 from rig.native.twin import CTwinError
 from rig.offline import c_batch

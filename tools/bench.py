@@ -40,7 +40,7 @@ from firmware_model.params import PAPER_PARAMS, SmcParams
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
 from rig.cli import Parser, RunFailed, check_output, run_main
-from rig.hil.loop import Schedule, no_gc_pauses
+from rig.hil.clocks import Schedule, no_gc_pauses
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15

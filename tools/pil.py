@@ -42,8 +42,11 @@ from typing import IO
 import can
 
 from firmware_model import codec
-from rig.hil.loop import Port, Recorder, lockstep_plant, open_bus, start_handshake
+from rig.hil.buses import open_bus
+from rig.hil.loops import lockstep_plant, start_handshake
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.hil.roles import ANSWER_TIMEOUT_S
 
 PROG = "python -m tools.pil"

@@ -1,7 +1,8 @@
 /*
  * The rig's lock-step protocol as a firmware's test harness reads it (README, "The
  * lock-step protocol"): shared by the SIL node (sil_node.c, SocketCAN) and the
- * Cortex-M4 image (target/main.c, SLCAN). Python: rig.hil.loop (_control, marker_seq).
+ * Cortex-M4 image (target/main.c, SLCAN). Python: rig.hil.lockstep_protocol (is_command,
+ * marker_seq).
  *
  * Not part of the firmware proper: a production image has no RigControl to obey.
  */

@@ -5,7 +5,7 @@
  * Usage: sil_node IFACE [--start-timeout S] [--idle S]
  *
  * The C counterpart of `python -m rig.run --role firmware --mode lockstep`
- * (rig/run.py _run_firmware_role, rig/hil/loop.py lockstep_firmware, firmware_model/fw_node.py
+ * (rig/run.py _run_firmware_role, rig/hil/loops.py lockstep_firmware, firmware_model/fw_node.py
  * FirmwareNode): this file owns the socket and the clock; the firmware
  * (fw.c, smc_q15.c) and the node logic (fw_node.c: frame filter, torque and
  * status frames packed by the cantools-generated codec with the E2E CRC)
@@ -238,7 +238,7 @@ static int wait_start(fw_t *fw, port_t *port, double timeout_s)
     return 0;
 }
 
-/* rig.hil.loop lockstep_firmware: one tick per new end-of-tick marker; START answered. */
+/* rig.hil.loops lockstep_firmware: one tick per new end-of-tick marker; START answered. */
 static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *ticks)
 {
     double last = now_s();

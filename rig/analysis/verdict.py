@@ -268,7 +268,7 @@ class SettleWatch:
         x: np.ndarray,
         u: np.ndarray,
     ) -> None:
-        """A block of rig rows (`rig.hil.loop.RowSink`): `add_rows`."""
+        """A block of rig rows (`rig.hil.recorder.RowSink`): `add_rows`."""
         self.add_rows(x, u)
 
     def add_rows(self, x: np.ndarray, u: np.ndarray) -> None:

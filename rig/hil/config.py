@@ -39,10 +39,10 @@ from rig.analysis.verdict import (
     ExpectationError,
     parse_expectation,
 )
-from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
+from rig.hil.clocks import PERIOD_NS
+from rig.hil.fault_spec import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
 from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
 from rig.hil.logformats import WRITE_SUFFIXES, LogFormatError, log_format
-from rig.hil.loop import PERIOD_NS
 from rig.hil.scenario_file import fields_of
 from rig.plant.physics import STATE_NAMES, PlantParams
 from rig.plant.simulator import PAPER_X0

@@ -339,7 +339,7 @@ def parse_host_port(text: str) -> tuple[str, int]:
 
 
 class PlotJugglerSink:
-    """A `rig.hil.loop.RowSink`: each trace row as one JSON object in a UDP datagram, for
+    """A `rig.hil.recorder.RowSink`: each trace row as one JSON object in a UDP datagram, for
     PlotJuggler's UDP server with its JSON parser (timestamp field ``t``, s).
 
     The row is queued (never blocking; dropped when the queue is full) and a thread

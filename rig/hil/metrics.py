@@ -27,10 +27,12 @@ from firmware_model.formats import U_LSB_NM
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
 from rig.analysis.trace import CONTROL_KEYS, RunningMetrics, Trace
+from rig.hil.clocks import Schedule
 from rig.hil.config import RunConfig
 from rig.hil.histogram import Tally, UsHistogram
-from rig.hil.loop import Port, Recorder, Schedule
 from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.plant.physics import DT
 
 # plant.rx is indexed by reason, 0..n-1: its keys once (an enum's names cost ~10 us a snapshot)

@@ -2,9 +2,9 @@
 
 Three steps, so that a refused run leaves every path as it found it:
 
-1. `check_paths` (at start-up, no side effects): no two outputs on one file, no
-   directory, an existing regular file only with ``--force``, a FIFO or character
-   device (``/dev/stdout``) is written into, never replaced.
+1. `rig.hil.output_paths.check_paths` (at start-up, no side effects): no two outputs
+   on one file, no directory, an existing regular file only with ``--force``, a FIFO or
+   character device (``/dev/stdout``) is written into, never replaced.
 2. `Outputs.open` (once the bus is up): create the new files, open the existing
    ones without truncating; if any fails, remove what this run created.
 3. `Outputs.begin`: truncate, write the headers; then every `FLUSH_TICKS` rows the
@@ -21,11 +21,8 @@ __all__ = [
     "FLUSH_TICKS",
     "LogSink",
     "OutputError",
-    "OutputPathError",
     "Outputs",
     "TraceSink",
-    "check_path",
-    "check_paths",
     "write_json",
     "write_trace",
 ]
@@ -49,6 +46,7 @@ from can.io.generic import MessageWriter
 from firmware_model.formats import U_LSB_NM
 from rig.analysis.trace import ControlSpec, RunningMetrics, Trace, csv_header, csv_row
 from rig.hil.logformats import LogFormatError, log_format, writer_class
+from rig.hil.output_paths import OutputPathError
 
 FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ticks (100 ms)
 FLUSH_FRAMES = 300  # a log without a trace to pace it (the firmware role): 3 frames a tick
@@ -66,10 +64,6 @@ _PAGE = 4096
 _GZIP_LEVEL = 6
 
 
-class OutputPathError(ValueError):
-    """A path that cannot be an output (bad input: exit 2); nothing was created."""
-
-
 class OutputError(Exception):
     """Writing an output failed during the run (exit 3).
 
@@ -84,76 +78,6 @@ class OutputError(Exception):
         self.option = option
         self.path = path
         super().__init__(f"{option} {path}: write failed: {err.strerror or err}")
-
-
-# -- 1. checks ------------------------------------------------------------------------------
-
-
-def _kind(mode: int) -> str | None:
-    """What an existing path is, if it is not something an output may be written into."""
-    if stat.S_ISDIR(mode):
-        return "is a directory; give a file name"
-    if stat.S_ISREG(mode) or stat.S_ISFIFO(mode) or stat.S_ISCHR(mode):
-        return None
-    return "is neither a file, a FIFO nor a character device; give a file name"
-
-
-def check_path(path: Path, force: bool, option: str) -> None:
-    """Refuse an output path that exists (a regular file, without --force), is a
-    directory, or cannot be created. Touches nothing: root passes every permission
-    check, so what cannot be created (in /proc) is found by `Outputs.open`."""
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        st = None
-    except OSError as e:
-        raise OutputPathError(f"{option} {path}: {e.strerror or e}") from None
-    if st is not None:
-        why = _kind(st.st_mode)
-        if why is not None:
-            raise OutputPathError(f"{option} {path}: {why}")
-        if stat.S_ISREG(st.st_mode) and not force:
-            raise OutputPathError(
-                f"{option} {path}: already exists; choose another name or pass --force"
-            )
-        if not os.access(path, os.W_OK):
-            raise OutputPathError(f"{option} {path}: cannot be written (permission denied)")
-        return
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputPathError(f"{option} {path}: folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputPathError(
-            f"{option} {path}: cannot be written (permission denied); choose a writable location"
-        )
-    if os.statvfs(parent).f_flag & os.ST_RDONLY:
-        raise OutputPathError(
-            f"{option} {path}: cannot be written (read-only file system); "
-            "choose a writable location"
-        )
-
-
-def _identity(path: Path) -> tuple[int, int] | str:
-    try:
-        st = os.stat(path)
-    except OSError:
-        return os.path.realpath(path)
-    return st.st_dev, st.st_ino
-
-
-def check_paths(outputs: Sequence[tuple[str, Path | None]], force: bool) -> None:
-    """`check_path` each (option, path) given, and refuse two options naming one file."""
-    seen: dict[tuple[int, int] | str, str] = {}
-    for option, path in outputs:
-        if path is None:
-            continue
-        check_path(path, force, option)
-        key = _identity(path)
-        if key in seen:
-            raise OutputPathError(
-                f"{seen[key]} and {option} both name {path}; give each output its own file"
-            )
-        seen[key] = option
 
 
 # -- 2. open without truncating ----------------------------------------------------------
@@ -490,7 +414,7 @@ class _MetricsFile:
 class Outputs:
     """The plant's or the firmware's outputs for one run, and the trace's running metrics.
 
-    `row` is a `rig.hil.loop.RowSink`: each trace row goes to the CSV and the running
+    `row` is a `rig.hil.recorder.RowSink`: each trace row goes to the CSV and the running
     metrics; every `FLUSH_TICKS` rows the trace and the log are flushed and the
     metrics rewritten from ``snapshot``. A failing output raises `OutputError` once
     (the run stops) and is written no more; `errors` keeps what failed.
@@ -592,7 +516,7 @@ class Outputs:
         x: np.ndarray,
         u: np.ndarray,
     ) -> None:
-        """`row` of each row of a block (`rig.hil.loop.RowSink`), the running metrics
+        """`row` of each row of a block (`rig.hil.recorder.RowSink`), the running metrics
         with numpy; split at each multiple of FLUSH_TICKS rows, so that the files are
         flushed where `row` flushes them."""
         a = 0

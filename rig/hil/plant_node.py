@@ -13,8 +13,8 @@ firmware checks the sensor frames, and in lock-step a torque frame must answer
 the current tick (``expect_tick``). Its peer, ``firmware_model.fw_node.FirmwareNode``,
 is the firmware's side.
 
-It touches no bus and no clock: ``rig.hil.loop`` owns both, and moves frames
-(``(can_id, data)`` pairs) between nodes and the bus.
+It touches no bus and no clock: the loops of ``rig.hil.loops`` move frames
+(``(can_id, data)`` pairs) between nodes and the bus, on ``rig.hil.clocks``'s time.
 """
 
 __all__ = ["ACTUATOR_LIMIT_NM", "PlantNode", "PlantRxReason"]

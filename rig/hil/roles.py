@@ -2,7 +2,7 @@
 process, or outside), and the firmware alone.
 
 Each takes the validated `RunConfig` and a `Stopper`, opens what it needs,
-runs the loops of `rig.hil.loop`, always closes what it opened, and returns
+runs the loops of `rig.hil.loops`, always closes what it opened, and returns
 what it measured. Nothing here parses a command line or prints a summary.
 """
 
@@ -37,29 +37,28 @@ from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from rig.analysis.trace import ControlSpec, Trace
 from rig.analysis.verdict import SettleWatch, evaluate, fault_reaction_ticks
+from rig.hil.bus_errors import BusOpenError
+from rig.hil.buses import VIRTUAL_CHANNEL, FaultyBus, open_bus
 from rig.hil.child import FirmwareChild
-from rig.hil.config import RunConfig
-from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
-from rig.hil.histogram import Tally, UsHistogram
-from rig.hil.live import LiveError, LiveView, tee
-from rig.hil.loop import (
+from rig.hil.clocks import (
     FW_PHASE_NS,
     PERIOD_NS,
-    VIRTUAL_CHANNEL,
-    BusOpenError,
     Clock,
-    Port,
-    Recorder,
     Schedule,
     TickClock,
     WallClock,
-    is_rig_protocol,
-    is_start,
+    no_gc_pauses,
+)
+from rig.hil.config import RunConfig
+from rig.hil.fault_report import detected_from_counters, fault_report
+from rig.hil.fault_spec import FaultSpec
+from rig.hil.histogram import Tally, UsHistogram
+from rig.hil.live import LiveError, LiveView, tee
+from rig.hil.lockstep_protocol import is_rig_protocol, is_start
+from rig.hil.loops import (
     lockstep_both,
     lockstep_firmware,
     lockstep_plant,
-    no_gc_pauses,
-    open_bus,
     realtime_both,
     realtime_firmware,
     realtime_plant,
@@ -73,8 +72,11 @@ from rig.hil.metrics import (
     schedule_cost,
     trace_of,
 )
-from rig.hil.outputs import FLUSH_TICKS, OutputError, OutputPathError, Outputs
+from rig.hil.output_paths import OutputPathError
+from rig.hil.outputs import FLUSH_TICKS, OutputError, Outputs
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.hil.scenario_file import scenario_document
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT

@@ -43,7 +43,8 @@ from rig.analysis.run_plots import (
     plot_timing,
 )
 from rig.analysis.trace import Trace
-from rig.hil.outputs import OutputError, OutputPathError, check_path, write_json
+from rig.hil.output_paths import OutputPathError, check_path
+from rig.hil.outputs import OutputError, write_json
 
 OPTION = "--report"
 REPORT_FILES = (
@@ -97,7 +98,7 @@ class ReportData:
 
 
 def report_outputs(report: Path | None) -> list[tuple[str, Path | None]]:
-    """The report's files as (option, path) pairs for `rig.hil.outputs.check_paths`
+    """The report's files as (option, path) pairs for `rig.hil.output_paths.check_paths`
     (which refuses two outputs on one file); empty while DIR does not exist (nothing in
     it can clash with an existing file, and `check_report` checks DIR itself)."""
     if report is None or not report.is_dir():

@@ -12,8 +12,8 @@ import sys
 import threading
 import time
 
-from rig.hil.loop import Port
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
 
 UPDATE_S = 0.1  # 10 updates/s at most
 

@@ -55,7 +55,7 @@ from firmware_model.smc_q15 import (
 )
 from firmware_model.supervisor import FwConfig, fw_status
 from rig.analysis.trace import Trace, write_trace_csv
-from rig.hil.loop import _control, marker_seq
+from rig.hil.lockstep_protocol import is_command, marker_seq
 from rig.hil.plant_node import PlantNode
 from rig.native import twin as c_twin
 from rig.native.twin import (
@@ -226,14 +226,14 @@ _CONTROL_PAYLOADS = st.builds(
 )
 def test_rig_link_reads_rig_control_as_the_rig_does(lib, can_id, ext, remote, data, command):
     # sil_node.c and the target's main.c take the lock-step protocol from rig_link.c: it
-    # must read RigControl as rig.hil.loop does (the Python firmware's reading).
+    # must read RigControl as rig.hil.lockstep_protocol does (the Python firmware's reading).
     if command is None:
         command = data[0] if data else 0
     msg = can.Message(
         arbitration_id=can_id, is_extended_id=ext, is_remote_frame=remote, data=data, check=False
     )
     buf = u8_array(data.ljust(8, b"\0"))  # a remote frame's DLC still says len(data)
-    assert lib.rig_link_is_control(can_id, ext, remote, buf, len(data), command) == _control(
+    assert lib.rig_link_is_control(can_id, ext, remote, buf, len(data), command) == is_command(
         msg, command
     )
     seq = ctypes.c_uint16(0xBEEF)
@@ -682,7 +682,7 @@ def _c_step_loop(lib, duration: float) -> Trace:
 
 
 def _c_node_loop(lib, duration: float) -> tuple[Trace, CNode]:
-    """rig.hil.loop.lockstep_both without a bus: the Python plant node and the C firmware node."""
+    """rig.hil.loops.lockstep_both without a bus: the Python plant node and the C firmware node."""
     plant = PlantNode(PlantSim())
     fw = CNode(lib, smc_init_q15(SmcParams()), FwConfig())
     n = round(duration / plant.sim.dt)

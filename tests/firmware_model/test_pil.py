@@ -48,7 +48,8 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FAULT_SENSOR_TIMEOUT, FW_FAULT, FwConfig
-from rig.hil.loop import is_start_answer, open_bus
+from rig.hil.buses import open_bus
+from rig.hil.lockstep_protocol import is_start_answer
 from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import PlantParams

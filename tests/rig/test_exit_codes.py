@@ -23,7 +23,7 @@ import pytest
 from rig import cli
 from rig import run as rig_run
 from rig.hil import roles
-from rig.hil.loop import BusOpenError
+from rig.hil.bus_errors import BusOpenError
 
 REPO = Path(__file__).resolve().parents[2]
 needs_msgpack = pytest.mark.skipif(

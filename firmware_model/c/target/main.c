@@ -15,12 +15,12 @@
  *
  * - Idle: wait for RigControl START; other frames are ignored.
  * - START with Mode LOCKSTEP: event-driven lock-step by the README's
- *   lock-step protocol (rig.hil.loop lockstep_firmware): each START is
+ *   lock-step protocol (rig.hil.loops lockstep_firmware): each START is
  *   answered with one FwStatus, every other frame but the markers goes to
  *   fw_node_on_frame, and fw_node_tick runs once per end-of-tick marker
  *   (RigControl NOP, Mode LOCKSTEP) with a new Seq, whatever arrived before it.
  * - START with Mode REALTIME: fw_node_tick on every SysTick millisecond,
- *   after the frames received before it (rig.hil.loop realtime_firmware); a
+ *   after the frames received before it (rig.hil.loops realtime_firmware); a
  *   late main loop skips ticks as a timer interrupt would.
  * - RigControl STOP ends the run: the firmware is initialised again (the
  *   state a fresh sil_node starts with) and the target is idle. RESET is

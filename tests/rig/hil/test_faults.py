@@ -1,4 +1,5 @@
-"""rig.hil.faults: the spec parser, FaultyBus on python-can's virtual bus, the report."""
+"""The faults: the spec parser (rig.hil.fault_spec), FaultyBus (rig.hil.buses) on
+python-can's virtual bus, the report (rig.hil.fault_report)."""
 
 import dataclasses
 import itertools
@@ -14,19 +15,20 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
-from rig.hil import faults
-from rig.hil.faults import (
+from rig.hil import buses
+from rig.hil.buses import FaultyBus
+from rig.hil.fault_report import detected_from_counters, fault_report
+from rig.hil.fault_spec import (
     FAULT_KINDS,
     FaultSpec,
     FaultSpecError,
-    FaultyBus,
-    detected_from_counters,
-    fault_report,
     format_fault_spec,
     parse_fault_spec,
 )
-from rig.hil.loop import Port, Recorder, lockstep_both
+from rig.hil.loops import lockstep_both
 from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.plant.simulator import PlantSim
 
 N_RATE = 20_000  # frames for the rate tests
@@ -540,7 +542,7 @@ class SleepyBus:
 
 def test_blocking_recv_still_releases_held_frames_on_time(monkeypatch):
     clock = Clock()
-    monkeypatch.setattr(faults, "_wait_clock", clock)  # FaultyBus.recv's timeout arithmetic
+    monkeypatch.setattr(buses, "_wait_clock", clock)  # FaultyBus.recv's timeout arithmetic
     inner = SleepyBus(clock)
     tx = FaultyBus(inner, FaultSpec(delay_s=0.02), clock)  # type: ignore[arg-type]
     try:

@@ -20,19 +20,14 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FW_INIT
-from rig.hil.faults import FaultSpec, FaultyBus, parse_fault_spec
-from rig.hil.loop import (
-    Port,
-    Recorder,
-    TickClock,
-    is_rig_protocol,
-    lockstep_both,
-    lockstep_firmware,
-    lockstep_plant,
-    marker_frame,
-    start_handshake,
-)
+from rig.hil.buses import FaultyBus
+from rig.hil.clocks import TickClock
+from rig.hil.fault_spec import FaultSpec, parse_fault_spec
+from rig.hil.lockstep_protocol import is_rig_protocol, marker_frame
+from rig.hil.loops import lockstep_both, lockstep_firmware, lockstep_plant, start_handshake
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.hil.roles import FIRMWARE_IDS
 from rig.plant.simulator import PlantSim
 

@@ -1,5 +1,5 @@
-"""rig.hil.loop's clock and bus helpers: the schedule's sleep/poll split, the GC guard,
-the fast-copying message."""
+"""rig.hil.clocks, rig.hil.port and rig.hil.loops: the schedule's sleep/poll split, the GC
+guard, the fast-copying message, the Port's virtual-bus fast path, the loops' stops."""
 
 import copy
 import gc
@@ -9,9 +9,12 @@ import can
 import numpy as np
 import pytest
 
-from rig.hil import loop
-from rig.hil.faults import FaultSpec, FaultyBus
-from rig.hil.loop import PERIOD_NS, Schedule, TxMessage, no_gc_pauses
+from rig.hil import clocks, loops
+from rig.hil.buses import FaultyBus
+from rig.hil.clocks import PERIOD_NS, Schedule, no_gc_pauses
+from rig.hil.fault_spec import FaultSpec
+from rig.hil.port import Port, TxMessage
+from rig.hil.recorder import Recorder
 
 
 class FakeClock:
@@ -35,8 +38,8 @@ class FakeClock:
 @pytest.fixture
 def clock(monkeypatch):
     c = FakeClock()
-    monkeypatch.setattr(loop.time, "perf_counter_ns", c.perf_counter_ns)
-    monkeypatch.setattr(loop.time, "sleep", c.sleep)
+    monkeypatch.setattr(clocks.time, "perf_counter_ns", c.perf_counter_ns)
+    monkeypatch.setattr(clocks.time, "sleep", c.sleep)
     return c
 
 
@@ -162,7 +165,7 @@ def test_virtual_bus_delivers_tx_messages_intact():
         can.Bus(interface="virtual", channel="test-tx-message") as a,
         can.Bus(interface="virtual", channel="test-tx-message") as b,
     ):
-        port = loop.Port(a, None, "test-tx-message")
+        port = Port(a, None, "test-tx-message")
         port.send(0x101, bytes([1, 2, 3, 4, 5, 6, 7, 8]))
         got = b.recv(1.0)
     assert got is not None and got.is_rx
@@ -214,7 +217,7 @@ def test_port_answers_an_empty_virtual_bus_without_asking_it_and_loses_no_frame(
         can.Bus(interface="virtual", channel="test-port-waiting") as a,
         can.Bus(interface="virtual", channel="test-port-waiting") as b,
     ):
-        rx, tx = loop.Port(a), loop.Port(b)
+        rx, tx = Port(a), Port(b)
         assert rx.recv(0) is None and calls.of(a) == 0  # nothing waiting: the bus is not asked
         for i in range(3):
             tx.send(0x100 + i, bytes([i, i]))
@@ -245,7 +248,7 @@ def test_port_fills_virtual_queues_as_python_can_does(own, preserve, monkeypatch
         can.Bus(interface="virtual", channel=ch) as c,
     ):
         calls = _VirtualCalls(monkeypatch)
-        port = loop.Port(a, None, ch)
+        port = Port(a, None, ch)
         port.send(0x101, bytes([1, 2, 3]))
         assert calls.copies == 0  # the fast path: python-can's send is not called
         fast = [b.recv(0), c.recv(0), a.recv(0) if own else None]
@@ -273,7 +276,7 @@ def test_port_leaves_filters_and_bounded_queues_to_the_bus(monkeypatch):
         can.Bus(interface="virtual", channel="test-port-filter") as c,
     ):
         a.set_filters([{"can_id": 0x200, "can_mask": 0x7FF}])
-        pa, pb, pc = loop.Port(a), loop.Port(b), loop.Port(c)
+        pa, pb, pc = Port(a), Port(b), Port(c)
         pc.send(0x100, b"\x01")
         pc.send(0x200, b"\x02")
         got_a = [m.arbitration_id for _ in range(3) if (m := pa.recv(0)) is not None]
@@ -292,14 +295,14 @@ def test_port_send_wakes_a_receiver_waiting_in_another_thread():
         waiter.start()
         while not b.queue.not_empty._waiters:  # type: ignore[attr-defined]
             threading.Event().wait(0.001)  # the receiver waits on the queue
-        loop.Port(a).send(0x123, b"\x07")
+        Port(a).send(0x123, b"\x07")
         waiter.join(30.0)
     assert got and got[0] is not None and got[0].arbitration_id == 0x123
 
 
 def test_port_send_on_a_closed_virtual_bus_is_python_cans_error():
     bus = can.Bus(interface="virtual", channel="test-port-closed")
-    port = loop.Port(bus)
+    port = Port(bus)
     bus.shutdown()
     with pytest.raises(can.CanOperationError):
         port.send(0x100, b"")
@@ -311,7 +314,7 @@ def test_port_asks_a_patched_virtual_bus():
         can.Bus(interface="virtual", channel="test-port-patched") as a,
         can.Bus(interface="virtual", channel="test-port-patched") as b,
     ):
-        port = loop.Port(a)
+        port = Port(a)
         spy = _CountingRecv(a)  # any callable: the Port must call what it finds
         asked: list[can.Message] = []
         a.send = lambda msg, timeout=None: asked.append(msg)  # type: ignore[method-assign]
@@ -326,7 +329,7 @@ def test_port_asks_any_other_bus_even_when_nothing_waits():
     with FaultyBus(
         can.Bus(interface="virtual", channel="test-port-other"), FaultSpec(), lambda: 0.0, 0
     ) as faulty:
-        port = loop.Port(faulty)
+        port = Port(faulty)
         spy = _CountingRecv(faulty)
         faulty.recv = spy  # type: ignore[method-assign]
         assert port.recv(0) is None and spy.calls == 1
@@ -338,11 +341,11 @@ def test_realtime_firmware_ends_when_the_plant_goes_quiet():
     from firmware_model.smc_q15 import smc_init_q15
 
     with can.Bus(interface="virtual", channel="test-fw-idle") as bus:
-        port = loop.Port(bus)
-        sched = Schedule(loop.time.perf_counter_ns(), catch_up=False, spin_ns=PERIOD_NS)
+        port = Port(bus)
+        sched = Schedule(clocks.time.perf_counter_ns(), catch_up=False, spin_ns=PERIOD_NS)
         cpu: list[int] = []
         fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
-        ended = loop.realtime_firmware(fw, port, None, threading.Event(), sched, cpu, 20)
+        ended = loops.realtime_firmware(fw, port, None, threading.Event(), sched, cpu, 20)
     assert ended == "idle"
     assert len(cpu) == 20  # exactly idle_ticks deadlines with nothing received
 
@@ -397,14 +400,14 @@ def nodes():
     ):
         plant = PlantNode(PlantSim())
         fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
-        yield plant, fw, loop.Port(a), loop.Port(b)
+        yield plant, fw, Port(a), Port(b)
 
 
 def test_realtime_plant_stops_between_ticks(nodes):
     plant, _fw, pport, _fport = nodes
     cpu: list[int] = []
-    n = loop.realtime_plant(
-        plant, pport, 60_000, threading.Event(), loop.Recorder(), StopDuringWait(), cpu
+    n = loops.realtime_plant(
+        plant, pport, 60_000, threading.Event(), Recorder(), StopDuringWait(), cpu
     )
     # Ticks 1..4 ran; the stop came in the 5th wait and no tick ran after it.
     assert n == STOP_AT - 1 and len(cpu) == STOP_AT - 1 and plant.tick == STOP_AT - 1
@@ -413,7 +416,7 @@ def test_realtime_plant_stops_between_ticks(nodes):
 def test_realtime_firmware_stops_between_ticks(nodes):
     _plant, fw, _pport, fport = nodes
     cpu: list[int] = []
-    ended = loop.realtime_firmware(fw, fport, None, threading.Event(), StopDuringWait(), cpu)
+    ended = loops.realtime_firmware(fw, fport, None, threading.Event(), StopDuringWait(), cpu)
     assert ended == "interrupted" and len(cpu) == STOP_AT - 1
 
 
@@ -422,8 +425,8 @@ def test_realtime_both_stops_between_ticks(nodes):
     psched, fsched = StopDuringWait(), StopDuringWait()
     cpu_p: list[int] = []
     cpu_f: list[int] = []
-    n = loop.realtime_both(
-        plant, fw, pport, fport, 60_000, threading.Event(), loop.Recorder(),
+    n = loops.realtime_both(
+        plant, fw, pport, fport, 60_000, threading.Event(), Recorder(),
         psched, fsched, cpu_p, cpu_f,
     )  # fmt: skip
     # Whichever schedule saw the stop, nothing ran after it: one wait more than ticks run.
@@ -434,7 +437,7 @@ def test_realtime_both_stops_between_ticks(nodes):
 def test_lockstep_both_stops_between_ticks(nodes):
     plant, fw, pport, fport = nodes
     stop = StopAfterChecks()
-    n = loop.lockstep_both(plant, fw, pport, fport, 60_000, stop, loop.Recorder())
+    n = loops.lockstep_both(plant, fw, pport, fport, 60_000, stop, Recorder())
     assert n == STOP_AT - 1 and plant.tick == STOP_AT - 1
 
 
@@ -482,5 +485,5 @@ def test_realtime_firmware_idles_out_on_its_own_echoes():
     sched = StopDuringWait()  # never stops before the idle rule does: STOP_AT > idle
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     cpu: list[int] = []
-    ended = loop.realtime_firmware(fw, _EchoPort(), None, threading.Event(), sched, cpu, 3)
+    ended = loops.realtime_firmware(fw, _EchoPort(), None, threading.Event(), sched, cpu, 3)
     assert ended == "idle" and len(cpu) == 3

@@ -19,15 +19,13 @@ import pytest
 from firmware_model import codec
 from rig.analysis.trace import RAW_COLUMNS, TRACE_COLUMNS
 from rig.hil import roles
+from rig.hil.clocks import TickClock
 from rig.hil.config import RunConfig
-from rig.hil.loop import Port, Recorder, TickClock
-from rig.hil.outputs import (
-    FLUSH_TICKS,
-    OutputPathError,
-    Outputs,
-    check_paths,
-)
+from rig.hil.output_paths import OutputPathError, check_paths
+from rig.hil.outputs import FLUSH_TICKS, Outputs
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.plant.simulator import PlantSim
 from rig.replay import read_log
 

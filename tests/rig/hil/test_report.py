@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from rig.hil.outputs import OutputPathError, check_paths
+from rig.hil.output_paths import OutputPathError, check_paths
 from rig.hil.run_report import REPORT_FILES, ReportData, check_report, report_outputs, write_report
 from rig.offline.closed_loop import run_q15
 from rig.run import main as run_main

@@ -1,0 +1,200 @@
+"""One node's side of a python-can bus (`Port`), and the message that crosses it fast.
+
+`Port` sends and receives a node's frames, counts them and their bits, stamps them
+with the run's clock and hands them to the log. On python-can's own virtual bus in
+this process it fills the channel's queues and takes waiting frames itself (what
+``VirtualBus.send`` and ``recv`` do, without the generic deep copy); every other bus
+is asked through its own ``send`` and ``recv``. `TxMessage` is a ``can.Message`` that
+is built and copied field by field.
+"""
+
+__all__ = ["Port", "TxMessage"]
+
+import time
+from collections import deque
+from collections.abc import Callable
+
+import can
+from can.interfaces.virtual import VirtualBus
+from can.typechecking import Channel
+
+
+class TxMessage(can.Message):
+    """A ``can.Message`` that copies itself in ~1 us instead of ~6.
+
+    python-can's virtual bus deep-copies every sent message once per receiver;
+    ``Message.__deepcopy__`` re-runs the checked constructor and deep-copies
+    the data through the generic ``copy`` machinery, which was a third of a
+    rig tick. The copy is just as deep here (fresh object, fresh data), only
+    direct. Other interfaces never copy; to them this is a plain Message.
+    """
+
+    __slots__ = ()
+
+    @classmethod
+    def standard(
+        cls, can_id: int, data: bytes | bytearray, timestamp: float, channel: Channel | None
+    ) -> "TxMessage":
+        """A sent data frame with an 11-bit ID: what ``Message(arbitration_id=can_id,
+        data=data, is_extended_id=False, timestamp=timestamp, channel=channel,
+        is_rx=False)`` makes, field for field, in ~0.3 us instead of ~0.7 (the keyword
+        constructor; three a lock-step tick)."""
+        m = cls.__new__(cls)
+        m.timestamp = timestamp
+        m.arbitration_id = can_id
+        m.is_extended_id = False
+        m.is_remote_frame = False
+        m.is_error_frame = False
+        m.channel = channel
+        m.dlc = len(data)
+        m.data = bytearray(data)
+        m.is_fd = False
+        m.is_rx = False
+        m.bitrate_switch = False
+        m.error_state_indicator = False
+        return m
+
+    def __deepcopy__(self, memo: dict[int, object] | None) -> "TxMessage":
+        m = TxMessage.__new__(TxMessage)
+        m.timestamp = self.timestamp
+        m.arbitration_id = self.arbitration_id
+        m.is_extended_id = self.is_extended_id
+        m.is_remote_frame = self.is_remote_frame
+        m.is_error_frame = self.is_error_frame
+        m.channel = self.channel
+        m.dlc = self.dlc
+        m.data = bytearray(self.data)
+        m.is_fd = self.is_fd
+        m.is_rx = self.is_rx
+        m.bitrate_switch = self.bitrate_switch
+        m.error_state_indicator = self.error_state_indicator
+        return m
+
+
+# What `_virtual_send` and `Port.recv` use of python-can's VirtualBus (4.x); a bus
+# without them is asked through its own send and recv.
+_VIRTUAL_SEND, _BUS_RECV = VirtualBus.send, VirtualBus.recv
+_VIRTUAL_ATTRS = (
+    "channel",
+    "channel_id",
+    "queue",
+    "receive_own_messages",
+    "preserve_timestamps",
+    "_open",
+)
+
+
+def _plain_virtual(bus: can.BusABC) -> bool:
+    """An open virtual bus whose send and recv are python-can's own: one that a test or
+    a user has wrapped or patched (a send that fails, a spy) is asked, always."""
+    d = bus.__dict__
+    return (
+        bus._open  # type: ignore[attr-defined]
+        and "send" not in d
+        and "recv" not in d
+        and VirtualBus.send is _VIRTUAL_SEND
+        and VirtualBus.recv is _BUS_RECV
+    )
+
+
+def _virtual_send(bus: VirtualBus, msg: TxMessage) -> None:
+    """``VirtualBus.send(msg)``: every other queue on its channel gets a copy stamped as
+    python-can stamps it, built field by field instead of through ``copy.deepcopy``.
+
+    A frame through python-can's virtual bus costs ~3.6 us sent and received, three a
+    tick; ~1.4 us this way (`Port.recv` takes it from the queue as its ``get`` does).
+    The queues' own ``put`` keeps their lock, a bounded queue's wait and the wake-up of
+    a receiver waiting in another thread.
+    """
+    ts = msg.timestamp if bus.preserve_timestamps else time.time()
+    own = bus.queue
+    for q in bus.channel:
+        if q is own and not bus.receive_own_messages:
+            continue
+        rx = TxMessage.standard(msg.arbitration_id, msg.data, ts, bus.channel_id)
+        rx.is_rx = q is not own
+        q.put(rx)
+
+
+class Port:
+    """One node's side of a python-can bus: frames in and out, counted and logged.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        Any python-can bus (virtual, socketcan, pcan, ...).
+    logger : can.Listener or None
+        Receives every frame sent and received through this port.
+    channel : str or None
+        Channel name written into the log for the frames this port sends.
+    clock : callable or None
+        Simulated time (lock-step: `TickClock.now`): every frame through the port, sent or
+        received, is stamped with it, so the log, the status line and the latency are in
+        tick time and a lock-step log replays at the real rate. None: wall time
+        (``time.time``; a received frame keeps the bus's own stamp).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        logger: can.Listener | None = None,
+        channel: str | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.logger = logger
+        self.channel = channel
+        self.clock = clock
+        self.now: Callable[[], float] = clock or time.time
+        # python-can's virtual bus, in this process: its queues are read and filled here
+        # (`recv`, `_virtual_send`). Any other bus (a FaultyBus too) is asked.
+        virtual = type(bus) is VirtualBus and all(hasattr(bus, a) for a in _VIRTUAL_ATTRS)
+        self._virtual: VirtualBus | None = bus if virtual else None  # type: ignore[assignment]
+        self._waiting: deque[can.Message] | None = (
+            bus.queue.queue if virtual else None  # type: ignore[attr-defined]
+        )
+        # popleft is the queue's get only when no sender can wait for room in it
+        self._popleft = virtual and bus.queue.maxsize == 0  # type: ignore[attr-defined]
+        self.frames_tx = 0
+        self.frames_rx = 0
+        self.bits = 0  # worst-case stuffed bits of every frame through this port
+
+    def send(self, can_id: int, data: bytes) -> None:
+        msg = TxMessage.standard(can_id, data, self.now(), self.channel)
+        if self._virtual is not None and _plain_virtual(self._virtual):
+            _virtual_send(self._virtual, msg)
+        else:
+            self.bus.send(msg)
+        self.frames_tx += 1
+        self.bits += 55 + 10 * len(data)
+        if self.logger is not None:
+            self.logger.on_message_received(msg)
+
+    def recv(self, timeout: float) -> can.Message | None:
+        waiting = self._waiting
+        own_queue = waiting is not None and _plain_virtual(self.bus)
+        if own_queue and not waiting and timeout == 0:
+            return None  # what the bus returns, without asking it
+        msg: can.Message | None
+        if own_queue and waiting and self._popleft and self.bus.filters is None:
+            msg = waiting.popleft()  # what the bus's recv returns, at once
+        else:
+            msg = self.bus.recv(timeout)
+        if msg is None:
+            return None
+        self.frames_rx += 1
+        self.bits += (80 if msg.is_extended_id else 55) + 10 * len(msg.data)
+        if self.clock is not None:
+            msg.timestamp = self.clock()
+        if self.logger is not None:
+            self.logger.on_message_received(msg)
+        return msg
+
+    def drain(self, quiet_s: float = 0.0) -> int:
+        """Receive (count and log) every frame already waiting, and any that follows within
+        ``quiet_s`` s of the last, feeding no node: at the end of a run the log then holds
+        the last frames the other side sent. Returns how many."""
+        n = 0
+        while self.recv(quiet_s) is not None:
+            n += 1
+        return n

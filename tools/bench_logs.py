@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO))
 import can  # noqa: E402
 
 from rig.cli import EXIT_OK, Parser, run_main, run_seconds  # noqa: E402
+from rig.hil.can_internals import asammdf_loaded  # noqa: E402
 
 PROG = "python -m tools.bench_logs"
 
@@ -89,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=run_seconds, default=60.0, help="run time fed (60)")
     args = p.parse_args(argv)
-    formats = FORMATS + ((".mf4",) if getattr(can.io.mf4, "asammdf", None) else ())
+    formats = FORMATS + ((".mf4",) if asammdf_loaded() else ())
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         msgs = run_frames(args.seconds, folder)

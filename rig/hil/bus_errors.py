@@ -19,10 +19,11 @@ __all__ = [
 ]
 
 import contextlib
-import importlib
 import logging
 from collections.abc import Iterator
 from pathlib import Path
+
+from rig.hil.can_internals import kvaser_canlib_loaded
 
 
 class BusOpenError(Exception):
@@ -67,10 +68,8 @@ def driver_precheck(interface: str) -> None:
     """Refuse an interface whose driver library python-can could not load."""
     # python-can's kvaser module loads CANlib at import and, without it, fails later in
     # the bus constructor with a NameError; ask the module what it loaded instead.
-    if interface == "kvaser":
-        canlib = importlib.import_module("can.interfaces.kvaser.canlib")
-        if getattr(canlib, "__canlib", None) is None:
-            raise missing_driver(interface, "libcanlib.so did not load")
+    if interface == "kvaser" and kvaser_canlib_loaded() is False:
+        raise missing_driver(interface, "libcanlib.so did not load")
 
 
 def from_os_error(e: OSError, interface: str, channel: str | None) -> BusOpenError:

@@ -51,6 +51,7 @@ __all__ = [
     "open_bus",
 ]
 
+import contextlib
 import gc
 import hashlib
 import heapq
@@ -59,7 +60,7 @@ import math
 import random
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -67,6 +68,7 @@ import can
 
 from firmware_model import codec
 from rig.hil.bus_errors import (
+    DRIVERS,
     BusOpenError,
     driver_precheck,
     from_os_error,
@@ -120,6 +122,10 @@ def _open(
     except OSError as e:
         err = from_os_error(e, interface, channel)
     except ImportError as e:  # neovi: python-ics
+        err = missing_driver(interface, e)
+    except NameError as e:  # kvaser without CANlib, when driver_precheck could not tell
+        if interface not in DRIVERS:
+            raise
         err = missing_driver(interface, e)
     except can.CanInterfaceNotImplementedError as e:
         err = BusOpenError(f"interface {interface}: {e} (is its driver/library installed?)")
@@ -262,6 +268,11 @@ class FaultyBus(can.BusABC):
     simulated : bool
         The clock is simulated (lock-step): it does not move while a receive waits, so
         a wait is never cut short to release held frames.
+    exempt : callable or None
+        Frames for which it returns True pass both ways untouched, draw nothing and
+        ignore outages: the rig's own protocol
+        (`rig.hil.lockstep_protocol.is_rig_protocol`: the end-of-tick marker, the answer
+        to START), which is not the traffic under test.
 
     Attributes
     ----------
@@ -278,18 +289,9 @@ class FaultyBus(can.BusABC):
     raw_rx_ids : collections.Counter of int
         Frames the inner bus delivered, by arbitration ID, before any fault touched
         them (outage losses included): what the peer actually sent.
-    exempt : callable or None
-        Frames for which it returns True pass both ways untouched, draw nothing and
-        ignore outages: the rig's own protocol (the lock-step end-of-tick marker, the
-        answer to START), which is not the traffic under test.
-    rx_clock : callable returning float
-        The time a received frame counts as sent at, for outages and the receive lane:
-        ``clock`` unless set (lock-step across processes: the tick the firmware answered).
-    rx_tap : callable or None
-        Called with every frame the inner bus delivers, before any fault touches it.
-    paused : bool
-        While True, every frame passes untouched (the start-up handshake: the faults
-        begin with tick 0, whenever the peer joins).
+
+    `paused` and `tap_rx` (`rig.hil.port.FaultControl`) are how a loop pauses the faults
+    for the start-up handshake and sees the peer's answers before any fault.
     """
 
     def __init__(
@@ -301,6 +303,7 @@ class FaultyBus(can.BusABC):
         rx_stream: int | None = None,
         rx_ids: frozenset[int] | None = None,
         simulated: bool = False,
+        exempt: Callable[[can.Message], bool] | None = None,
     ) -> None:
         self.inner = inner
         self.simulated = simulated
@@ -314,11 +317,11 @@ class FaultyBus(can.BusABC):
         self.corrupted: list[tuple[int, bytes, bytes]] = []
         self.frames_offered = 0
         self.raw_rx_ids: Counter[int] = Counter()
-        self.exempt: Callable[[can.Message], bool] | None = None
-        self.rx_clock = clock
-        self.rx_tap: Callable[[can.Message], None] | None = None
         self.rx_ids = rx_ids if rx_stream is not None else None
-        self.paused = False
+        self._exempt = exempt
+        self._rx_clock = clock  # when a received frame counts as sent: `tap_rx`
+        self._rx_tap: Callable[[can.Message], None] | None = None
+        self._paused = False
         self._rx: deque[can.Message] = deque()  # frames ready to be received
         self._tx_lane = _Lane(random.Random(_stream_seed(spec.seed, stream, "send")), self._out)
         # A peer elsewhere (another process, a board): its frames are damaged on receipt,
@@ -397,7 +400,26 @@ class FaultyBus(can.BusABC):
         return self.rx_ids is None or (msg.arbitration_id in self.rx_ids and not msg.is_extended_id)
 
     def _passes(self, msg: can.Message) -> bool:
-        return self.paused or (self.exempt is not None and self.exempt(msg))
+        return self._paused or (self._exempt is not None and self._exempt(msg))
+
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """While in this context every frame passes untouched (the start-up handshake:
+        the faults begin with tick 0, whenever the peer joins)."""
+        self._paused = True
+        try:
+            yield
+        finally:
+            self._paused = False
+
+    def tap_rx(self, tap: Callable[[can.Message], None], sent_at: Callable[[], float]) -> bool:
+        """Call ``tap`` with every frame the inner bus delivers, before any fault touches
+        it, and count a received frame as sent at ``sent_at()`` for outages and the
+        receive lane (lock-step across processes: the tick the firmware answered, however
+        late the link delivers it). Returns True: this bus taps its frames."""
+        self._rx_tap = tap
+        self._rx_clock = sent_at
+        return True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._passes(msg):
@@ -482,16 +504,16 @@ class FaultyBus(can.BusABC):
         msg = self.inner.recv(wait)
         while msg is not None:
             self.raw_rx_ids[msg.arbitration_id] += 1
-            if self.rx_tap is not None:
-                self.rx_tap(msg)
+            if self._rx_tap is not None:
+                self._rx_tap(msg)
             if self._passes(msg) or not self._from_peer(msg):
                 return msg, False
-            if not (self._windows and self._in_outage(self.rx_clock())):
+            if not (self._windows and self._in_outage(self._rx_clock())):
                 break
             self.injected["outage"] += 1
             msg = self.inner.recv(0)
         if msg is not None and self._rx_lane is not None:
-            self._damage(self._rx_lane, msg, self.rx_clock(), None)
+            self._damage(self._rx_lane, msg, self._rx_clock(), None)
             msg = self._rx.popleft() if self._rx else None
         return msg, False
 

@@ -27,6 +27,7 @@ from pathlib import Path
 import can
 from can.io.generic import MessageWriter
 
+from rig.hil.can_internals import asammdf_loaded
 from rig.hil.mf4log import BatchedMF4Writer
 
 TEXT_SUFFIXES = (".asc", ".csv", ".log", ".trc", ".txt")  # text: each may end in .gz too
@@ -99,7 +100,7 @@ def log_format(path: Path, suffixes: tuple[str, ...] = WRITE_SUFFIXES) -> LogFor
 def require_support(fmt: LogFormat, verb: str) -> None:
     """Refuse a format python-can cannot ``verb`` ("write", "read") here: MF4 without
     asammdf (python-can's own import of it decides, as its MF4 writer and reader do)."""
-    if fmt.suffix == ".mf4" and getattr(can.io.mf4, "asammdf", None) is None:
+    if fmt.suffix == ".mf4" and not asammdf_loaded():
         other = "log to" if verb == "write" else "record to"
         raise LogFormatError(
             f"to {verb} MF4, python-can needs the asammdf package (the mf4 extra); "

@@ -40,7 +40,6 @@ import can
 
 from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
-from rig.hil.buses import FaultyBus
 from rig.hil.clocks import Schedule
 from rig.hil.histogram import Tally
 from rig.hil.lockstep_protocol import (
@@ -140,14 +139,8 @@ def start_handshake(
     answered (or ``stop`` was set).
     """
     start = command_frame(codec.RigCommand.START, lockstep)
-    faulty = port.bus if isinstance(port.bus, FaultyBus) else None
-    if faulty is not None:
-        faulty.paused = True
-    try:
+    with port.faults.paused():
         return _repeat_start(plant, port, rec, stop, timeout, lockstep, start, resend)
-    finally:
-        if faulty is not None:
-            faulty.paused = False
 
 
 def _repeat_start(
@@ -186,7 +179,7 @@ class _Answers:
 
     The firmware's alive counter steps once per tick, so the answer to tick n is the
     TorqueCmd with a valid CRC and counter n mod 16. It is seen before any fault touches
-    it (a FaultyBus's ``rx_tap``), so the plant stops waiting when the answer came,
+    it (``Port.faults.tap_rx`` on a FaultyBus), so the plant stops waiting when the answer came,
     whether the faults then delivered, dropped or held it; on a bus without faults, as
     the frames arrive. Other traffic on the torque's ID (a flood, a babbler, a late
     answer) does not count, however much of it there is.
@@ -195,12 +188,9 @@ class _Answers:
     def __init__(self, port: Port) -> None:
         self.want = 0  # the tick whose answer the plant waits for
         self.tick = -1  # the latest tick answered
-        self.faulty = port.bus if isinstance(port.bus, FaultyBus) else None
-        if self.faulty is not None:
-            self.faulty.rx_tap = self.see
-            # A received frame counts as sent at the tick its firmware answered, however
-            # late the link delivers it: in one process a tick's frames leave at that tick.
-            self.faulty.rx_clock = lambda: max(self.tick, 0) * DT
+        # A received frame counts as sent at the tick its firmware answered, however
+        # late the link delivers it: in one process a tick's frames leave at that tick.
+        self.tapped = port.faults.tap_rx(self.see, lambda: max(self.tick, 0) * DT)
 
     def see(self, msg: can.Message) -> None:
         if msg.arbitration_id != codec.TORQUE_ID or msg.is_extended_id:
@@ -214,7 +204,7 @@ class _Answers:
             self.tick = self.want
 
     def delivered(self, msg: can.Message) -> None:
-        if self.faulty is None:
+        if not self.tapped:
             self.see(msg)
 
     @property

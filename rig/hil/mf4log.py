@@ -5,7 +5,8 @@ record): 73 µs a frame here, pauses of 100 ms, and asammdf's bookkeeping grows 
 every call, so a long run's memory would too. `BatchedMF4Writer` keeps the frames until
 the log is flushed (`rig.hil.outputs.LogSink` flushes every 100 ticks, as it closes a
 BLF container) and extends each channel group once, with the records python-can's
-writer would have made one by one: 6 µs a frame (``python -m tools.bench_logs``).
+writer would have made one by one: 6 µs a frame (``python -m tools.bench_logs``). The
+writer's internals this needs are reached through `rig.hil.can_internals`.
 
 Times count from the first frame (its time is the file's start time), where python-can
 counts from the wall clock at open: a lock-step log's tick times (0, 1 ms, ...) would
@@ -20,13 +21,13 @@ file (``tmp*`` in ``$TMPDIR``, deleted when it closes), so a killed run leaves a
 __all__ = ["BatchedMF4Writer"]
 
 from collections.abc import Sequence
-from datetime import datetime
 from typing import Any
 
 import can
 import numpy as np
-from can.io import mf4
 from can.util import channel2int, len2dlc
+
+from rig.hil import can_internals
 
 # python-can's MF4 channel groups, in the order its writer appends them.
 _GROUPS = (("CAN_DataFrame", 0), ("CAN_ErrorFrame", 1), ("CAN_RemoteFrame", 2))
@@ -61,7 +62,13 @@ def _records(msgs: Sequence[can.Message], name: str, dtype: np.dtype[Any]) -> np
 
 
 class BatchedMF4Writer(can.MF4Writer):
-    """`can.MF4Writer` that hands asammdf a batch of frames at each `_flush` (and `stop`).
+    """`can.MF4Writer` that hands asammdf a batch of frames at each `flush_batch` (and
+    `stop`).
+
+    It reaches python-can's writer's internals through `rig.hil.can_internals`; a
+    python-can without them (`can_internals.mf4_batches` False) gets every frame
+    through its own ``on_message_received``, one at a time, its times counted from the
+    wall clock at open: the same frames, slower.
 
     Parameters
     ----------
@@ -71,16 +78,20 @@ class BatchedMF4Writer(can.MF4Writer):
 
     def __init__(self, file: Any, **kwargs: Any) -> None:
         super().__init__(file, **kwargs)
+        self.batched = can_internals.mf4_batches(self)
         self._pending: list[can.Message] = []
         self._started = False
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._pending.append(msg)
+        if self.batched:
+            self._pending.append(msg)
+        else:
+            super().on_message_received(msg)
 
     def _start(self, first: float) -> None:
         """Count the file's times from the first frame's."""
-        self._start_time = self.last_timestamp = first
-        self._mdf.header.start_time = datetime.fromtimestamp(first)
+        can_internals.set_mf4_start(self, first)
+        self.last_timestamp = first
         self._started = True
 
     def _times(self, msgs: Sequence[can.Message]) -> np.ndarray:
@@ -92,9 +103,9 @@ class BatchedMF4Writer(can.MF4Writer):
             else:
                 times[i] = m.timestamp
                 self.last_timestamp = max(self.last_timestamp, m.timestamp)
-        return times - self._start_time
+        return times - can_internals.mf4_start_time(self)
 
-    def _flush(self) -> None:
+    def flush_batch(self) -> None:
         """Extend each channel group with the frames received since the last flush."""
         msgs, self._pending = self._pending, []
         if not msgs:
@@ -102,13 +113,15 @@ class BatchedMF4Writer(can.MF4Writer):
         if not self._started:
             first = msgs[0].timestamp
             self._start(first if first is not None else 0.0)
-        dtypes = (mf4.STD_DTYPE, mf4.ERR_DTYPE, mf4.RTR_DTYPE)
+        dtypes = can_internals.MF4_DTYPES
+        assert dtypes is not None  # batched: can_internals.mf4_batches said so
+        mdf = can_internals.mf4_document(self)
         for (name, index), dtype in zip(_GROUPS, dtypes, strict=True):
             batch = [m for m in msgs if _group(m) == index]
             if batch:
                 sigs = [(self._times(batch), None), (_records(batch, name, dtype), None)]
-                self._mdf.extend(index, sigs)
+                mdf.extend(index, sigs)
 
     def stop(self) -> None:
-        self._flush()
+        self.flush_batch()
         super().stop()

@@ -45,7 +45,9 @@ from can.io.generic import MessageWriter
 
 from firmware_model.formats import U_LSB_NM
 from rig.analysis.trace import ControlSpec, RunningMetrics, Trace, csv_header, csv_row
+from rig.hil.can_internals import close_container
 from rig.hil.logformats import LogFormatError, log_format, writer_class
+from rig.hil.mf4log import BatchedMF4Writer
 from rig.hil.output_paths import OutputPathError
 
 FLUSH_TICKS = 100  # trace, log and metrics reach the file at least every 100 ticks (100 ms)
@@ -173,7 +175,7 @@ class LogSink(can.Listener):
     whole deflate block holding every line so far, but its gzip trailer is only
     written by `stop` (``zcat`` reads a killed run's file and then says "unexpected
     end of file"). ``.blf`` keeps frames in a compressed container; a flush closes the
-    container (python-can's ``BLFWriter._flush``) and writes it, so the file holds
+    container (`rig.hil.can_internals.close_container`) and writes it, so the file holds
     every flushed frame, though its header's counts are only written by `stop`
     (python-can's reader does not need them). ``.mf4``: asammdf keeps the frames in
     a temporary file of its own and writes the log only at `stop`, so until then
@@ -203,9 +205,10 @@ class LogSink(can.Listener):
             raise self.file.error(e) from None
 
     def _flush(self) -> None:
-        container = getattr(self.writer, "_flush", None)  # BLF: close the open container
-        if callable(container):
-            container()
+        if isinstance(self.writer, BatchedMF4Writer):
+            self.writer.flush_batch()
+        else:
+            close_container(self.writer)  # BLF: close the open container
         self.io.flush()
 
     def flush(self) -> None:

@@ -8,15 +8,18 @@ is asked through its own ``send`` and ``recv``. `TxMessage` is a ``can.Message``
 is built and copied field by field.
 """
 
-__all__ = ["Port", "TxMessage"]
+__all__ = ["FaultControl", "NoFaults", "Port", "TxMessage"]
 
+import contextlib
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import can
-from can.interfaces.virtual import VirtualBus
 from can.typechecking import Channel
+
+from rig.hil.can_internals import plain_virtual, virtual_bus, virtual_send, waiting_frames
 
 
 class TxMessage(can.Message):
@@ -71,49 +74,31 @@ class TxMessage(can.Message):
         return m
 
 
-# What `_virtual_send` and `Port.recv` use of python-can's VirtualBus (4.x); a bus
-# without them is asked through its own send and recv.
-_VIRTUAL_SEND, _BUS_RECV = VirtualBus.send, VirtualBus.recv
-_VIRTUAL_ATTRS = (
-    "channel",
-    "channel_id",
-    "queue",
-    "receive_own_messages",
-    "preserve_timestamps",
-    "_open",
-)
+@runtime_checkable
+class FaultControl(Protocol):
+    """What a bus that injects faults (`rig.hil.buses.FaultyBus`) lets a loop do: pause
+    its faults, and see each received frame before any fault touches it."""
+
+    def paused(self) -> contextlib.AbstractContextManager[None]:
+        """While in this context every frame passes untouched."""
+        ...
+
+    def tap_rx(self, tap: Callable[[can.Message], None], sent_at: Callable[[], float]) -> bool:
+        """Call ``tap`` with every received frame before any fault touches it, and count
+        a received frame as sent at ``sent_at()`` (for outages and the receive lane).
+        True: the bus taps its frames (False: the caller sees them as they arrive)."""
+        ...
 
 
-def _plain_virtual(bus: can.BusABC) -> bool:
-    """An open virtual bus whose send and recv are python-can's own: one that a test or
-    a user has wrapped or patched (a send that fails, a spy) is asked, always."""
-    d = bus.__dict__
-    return (
-        bus._open  # type: ignore[attr-defined]
-        and "send" not in d
-        and "recv" not in d
-        and VirtualBus.send is _VIRTUAL_SEND
-        and VirtualBus.recv is _BUS_RECV
-    )
+class NoFaults:
+    """`FaultControl` of a bus without faults: nothing to pause, no receive path before
+    the faults (every frame arrives as it was sent)."""
 
+    def paused(self) -> contextlib.AbstractContextManager[None]:
+        return contextlib.nullcontext()
 
-def _virtual_send(bus: VirtualBus, msg: TxMessage) -> None:
-    """``VirtualBus.send(msg)``: every other queue on its channel gets a copy stamped as
-    python-can stamps it, built field by field instead of through ``copy.deepcopy``.
-
-    A frame through python-can's virtual bus costs ~3.6 us sent and received, three a
-    tick; ~1.4 us this way (`Port.recv` takes it from the queue as its ``get`` does).
-    The queues' own ``put`` keeps their lock, a bounded queue's wait and the wake-up of
-    a receiver waiting in another thread.
-    """
-    ts = msg.timestamp if bus.preserve_timestamps else time.time()
-    own = bus.queue
-    for q in bus.channel:
-        if q is own and not bus.receive_own_messages:
-            continue
-        rx = TxMessage.standard(msg.arbitration_id, msg.data, ts, bus.channel_id)
-        rx.is_rx = q is not own
-        q.put(rx)
+    def tap_rx(self, tap: Callable[[can.Message], None], sent_at: Callable[[], float]) -> bool:
+        return False
 
 
 class Port:
@@ -132,6 +117,12 @@ class Port:
         received, is stamped with it, so the log, the status line and the latency are in
         tick time and a lock-step log replays at the real rate. None: wall time
         (``time.time``; a received frame keeps the bus's own stamp).
+
+    Attributes
+    ----------
+    faults : FaultControl
+        The bus itself when it injects faults (a `rig.hil.buses.FaultyBus`), else a
+        `NoFaults`: the loops pause and tap the faults through it, whatever the bus.
     """
 
     def __init__(
@@ -147,22 +138,22 @@ class Port:
         self.clock = clock
         self.now: Callable[[], float] = clock or time.time
         # python-can's virtual bus, in this process: its queues are read and filled here
-        # (`recv`, `_virtual_send`). Any other bus (a FaultyBus too) is asked.
-        virtual = type(bus) is VirtualBus and all(hasattr(bus, a) for a in _VIRTUAL_ATTRS)
-        self._virtual: VirtualBus | None = bus if virtual else None  # type: ignore[assignment]
-        self._waiting: deque[can.Message] | None = (
-            bus.queue.queue if virtual else None  # type: ignore[attr-defined]
-        )
-        # popleft is the queue's get only when no sender can wait for room in it
-        self._popleft = virtual and bus.queue.maxsize == 0  # type: ignore[attr-defined]
+        # (`recv`, `virtual_send`). Any other bus (a FaultyBus too), or a python-can
+        # without the internals, is asked.
+        self._virtual = virtual_bus(bus)
+        self._waiting: deque[can.Message] | None = None
+        self._popleft = False  # popleft is the queue's get: no sender waits for room
+        if self._virtual is not None:
+            self._waiting, self._popleft = waiting_frames(self._virtual)
+        self.faults: FaultControl = bus if isinstance(bus, FaultControl) else NoFaults()
         self.frames_tx = 0
         self.frames_rx = 0
         self.bits = 0  # worst-case stuffed bits of every frame through this port
 
     def send(self, can_id: int, data: bytes) -> None:
         msg = TxMessage.standard(can_id, data, self.now(), self.channel)
-        if self._virtual is not None and _plain_virtual(self._virtual):
-            _virtual_send(self._virtual, msg)
+        if self._virtual is not None and plain_virtual(self._virtual):
+            virtual_send(self._virtual, msg, TxMessage.standard)
         else:
             self.bus.send(msg)
         self.frames_tx += 1
@@ -172,7 +163,7 @@ class Port:
 
     def recv(self, timeout: float) -> can.Message | None:
         waiting = self._waiting
-        own_queue = waiting is not None and _plain_virtual(self.bus)
+        own_queue = waiting is not None and plain_virtual(self.bus)
         if own_queue and not waiting and timeout == 0:
             return None  # what the bus returns, without asking it
         msg: can.Message | None

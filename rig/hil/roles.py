@@ -154,9 +154,9 @@ class _Buses:
             fb = FaultyBus(
                 b, self.spec, self.clock.now, stream, rx_stream, FIRMWARE_IDS,
                 simulated=isinstance(self.clock, TickClock),
+                # the rig's own frames are not traffic under test
+                exempt=is_rig_protocol if rx_stream is not None else None,
             )  # fmt: skip
-            if rx_stream is not None:
-                fb.exempt = is_rig_protocol  # the rig's own frames are not traffic under test
             self.faulty.append(fb)
             b = fb
         self.opened.append(b)

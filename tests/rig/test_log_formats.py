@@ -15,13 +15,14 @@ import can
 import pytest
 
 from rig import cli
+from rig.hil.can_internals import asammdf_loaded
 from rig.replay import PROG as REPLAY
 from rig.replay import main as replay_main
 from rig.run import PROG as RUN
 from rig.run import main as run_main
 
 TICKS = 500
-HAVE_ASAMMDF = getattr(can.io.mf4, "asammdf", None) is not None
+HAVE_ASAMMDF = asammdf_loaded()
 needs_asammdf = pytest.mark.skipif(not HAVE_ASAMMDF, reason="asammdf (the mf4 extra) is missing")
 FORMATS = [
     ".asc",

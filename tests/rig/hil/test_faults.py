@@ -27,7 +27,7 @@ from rig.hil.fault_spec import (
 )
 from rig.hil.loops import lockstep_both
 from rig.hil.plant_node import PlantNode, PlantRxReason
-from rig.hil.port import Port
+from rig.hil.port import NoFaults, Port
 from rig.hil.recorder import Recorder
 from rig.plant.simulator import PlantSim
 
@@ -235,6 +235,45 @@ def test_no_faults_pass_every_frame_unchanged_in_order(rig):
     ]
     assert tx.injected == dict.fromkeys(FAULT_KINDS, 0)
     assert tx.corrupted == [] and tx.pending == 0 and tx.frames_offered == 1000
+
+
+def test_paused_faults_pass_every_frame_then_resume(rig):
+    tx, rx, _ = rig(FaultSpec(drop=1.0))
+    with tx.paused():  # the start-up handshake: the faults begin with tick 0
+        for i in range(3):
+            tx.send(frame(i))
+    tx.send(frame(3))
+    assert [index(m) for m in drain(rx)] == [0, 1, 2]
+    assert tx.injected["drop"] == 1 and tx.frames_offered == 1
+
+
+def test_tap_rx_sees_every_frame_before_the_faults_and_sets_when_it_was_sent():
+    with (
+        can.Bus(interface="virtual", channel="test-faults-tap") as peer,
+        FaultyBus(
+            can.Bus(interface="virtual", channel="test-faults-tap"),
+            FaultSpec(outages=((0.0, 1.0),)), Clock(5.0), rx_stream=1,
+        ) as bus,
+    ):  # fmt: skip
+        seen: list[int] = []
+        sent_at = Clock(0.5)  # inside the outage, though the bus's clock is past it
+        assert bus.tap_rx(lambda m: seen.append(index(m)), sent_at)
+        peer.send(frame(7))
+        assert bus.recv(0.5) is None and seen == [7]  # tapped, then cut by the outage
+        sent_at.t = 2.0
+        peer.send(frame(8))
+        got = bus.recv(0.5)
+        assert got is not None and index(got) == 8 and seen == [7, 8]
+
+
+def test_a_port_offers_the_same_fault_control_on_a_bus_without_faults(rig):
+    tx, rx, _ = rig(FaultSpec())
+    assert Port(tx).faults is tx
+    plain = Port(rx).faults
+    assert isinstance(plain, NoFaults)
+    assert plain.tap_rx(lambda m: None, Clock()) is False  # the caller sees frames itself
+    with plain.paused():
+        pass
 
 
 def test_frame_kinds_pass_through(rig):

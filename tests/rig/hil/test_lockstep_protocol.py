@@ -69,9 +69,8 @@ def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
     channel = f"test-protocol-{next(_channels)}"
     pbus = FaultyBus(
         can.Bus(interface="virtual", channel=channel), spec, TickClock(plant).now, 0,
-        rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True,
+        rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True, exempt=is_rig_protocol,
     )  # fmt: skip
-    pbus.exempt = is_rig_protocol
     fbus = can.Bus(interface="virtual", channel=channel)
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     ended: list[str] = []

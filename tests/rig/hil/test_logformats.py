@@ -6,6 +6,7 @@ import can
 import pytest
 
 from rig.hil import logformats
+from rig.hil.can_internals import asammdf_loaded
 from rig.hil.logformats import (
     READ_SUFFIXES,
     WRITE_SUFFIXES,
@@ -81,7 +82,7 @@ def test_every_format_has_a_python_can_writer():
 
 
 def test_mf4_writes_in_batches():
-    if getattr(can.io.mf4, "asammdf", None) is None:
+    if not asammdf_loaded():
         pytest.skip("asammdf is not installed")
     assert writer_class(LogFormat(".mf4")) is BatchedMF4Writer
     assert issubclass(BatchedMF4Writer, can.MF4Writer)

@@ -3,10 +3,12 @@
 import pytest
 
 can = pytest.importorskip("can")
-if getattr(can.io.mf4, "asammdf", None) is None:
-    pytest.skip("asammdf (the mf4 extra) is missing", allow_module_level=True)
 
+from rig.hil import can_internals  # noqa: E402
 from rig.hil.mf4log import BatchedMF4Writer  # noqa: E402
+
+if not can_internals.asammdf_loaded():
+    pytest.skip("asammdf (the mf4 extra) is missing", allow_module_level=True)
 
 T0 = 1_765_000_000.0  # a wall-clock time, as a real-time run stamps
 
@@ -40,7 +42,7 @@ def write(writer: can.io.generic.MessageWriter, msgs: list[can.Message], flush_e
     for i, msg in enumerate(msgs, start=1):
         writer.on_message_received(msg)
         if flush_every and i % flush_every == 0:
-            writer._flush()
+            writer.flush_batch()
     writer.stop()
 
 
@@ -75,7 +77,23 @@ def test_nothing_reaches_the_file_before_stop(tmp_path):
     w = BatchedMF4Writer(str(path))
     for msg in frames(0.0)[:600]:
         w.on_message_received(msg)
-    w._flush()
+    w.flush_batch()
     assert path.stat().st_size == 0  # asammdf writes the file at stop (a SIGKILL: empty)
     w.stop()
     assert len(list(can.LogReader(str(path)))) == 600
+
+
+def test_without_python_cans_internals_the_writer_is_python_cans_own(tmp_path, monkeypatch):
+    # A python-can whose MF4Writer lacks `_start_time`: every frame goes through its own
+    # on_message_received, one at a time; the file holds the same frames.
+    msgs = frames(T0)
+    batched, plain = tmp_path / "batched.mf4", tmp_path / "plain.mf4"
+    write(BatchedMF4Writer(str(batched)), msgs, 300)
+    monkeypatch.setattr(can_internals, "MF4_ATTRS", ("_mdf", "_start_time_gone"))
+    w = BatchedMF4Writer(str(plain))
+    assert not w.batched
+    write(w, msgs, 300)
+    want, got = list(can.LogReader(str(batched))), list(can.LogReader(str(plain)))
+    assert len(got) == len(want) == len(msgs)
+    for mine, ref in zip(got, want, strict=True):
+        assert mine.equals(ref, timestamp_delta=1e-6), (mine, ref)

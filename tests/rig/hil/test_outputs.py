@@ -19,6 +19,7 @@ import pytest
 from firmware_model import codec
 from rig.analysis.trace import RAW_COLUMNS, TRACE_COLUMNS
 from rig.hil import roles
+from rig.hil.can_internals import asammdf_loaded
 from rig.hil.clocks import TickClock
 from rig.hil.config import RunConfig
 from rig.hil.output_paths import OutputPathError, check_paths
@@ -399,9 +400,7 @@ def _kill_after(ticks: int, *outputs: str, env: dict[str, str] | None = None) ->
         p.communicate(timeout=30)
 
 
-@pytest.mark.skipif(
-    getattr(can.io.mf4, "asammdf", None) is None, reason="asammdf (the mf4 extra) is missing"
-)
+@pytest.mark.skipif(not asammdf_loaded(), reason="asammdf (the mf4 extra) is missing")
 def test_sigkill_leaves_an_empty_mf4_and_asammdfs_temporary_file(tmp_path):
     # asammdf keeps the frames in a temporary file of its own and writes the log when
     # the run closes it: a killed run's .mf4 is empty and that file stays in $TMPDIR,

@@ -1,14 +1,16 @@
 """The rig's time: the 1 kHz schedule and the clocks that faults are measured on.
 
-This module owns the clock. `Schedule` keeps a node's absolute deadlines on
-``perf_counter_ns`` (``due += period``, sleep until ``due``, as python-can's cyclic
-tasks do), records how late each wake-up was and counts deadline misses and overruns;
-a late tick still integrates exactly 1 ms (``dt`` is never stretched) and the schedule
-catches up. `WallClock` (real time) and `TickClock` (lock-step: tick n is n ms) are the
-`Clock` that fault windows, delays and babble rates are read on. `no_gc_pauses` keeps
-the garbage collector out of a timed loop. The loops (`rig.hil.loops`) ask these for
-the time; they read ``time.monotonic`` themselves only for their answer and idle
-timeouts.
+This module owns the clock the control runs on. `Schedule` keeps a node's absolute
+deadlines on ``perf_counter_ns`` (``due += period``, sleep until ``due``, as
+python-can's cyclic tasks do), records how late each wake-up was and counts deadline
+misses and overruns; a late tick still integrates exactly 1 ms (``dt`` is never
+stretched) and the schedule catches up. `WallClock` (real time) and `TickClock`
+(lock-step: tick n is n ms) are the `Clock` that fault windows, delays and babble
+rates are read on. `no_gc_pauses` keeps the garbage collector out of a timed loop.
+
+Other modules read the time only to stamp frames (`rig.hil.port.Port`, as python-can
+stamps them), for timeouts (the loops' answer and idle timeouts, a `FaultyBus`
+receive's wait) and to measure (CPU and wall time for the metrics).
 """
 
 __all__ = [

@@ -4,8 +4,11 @@
 with the run's clock and hands them to the log. On python-can's own virtual bus in
 this process it fills the channel's queues and takes waiting frames itself (what
 ``VirtualBus.send`` and ``recv`` do, without the generic deep copy); every other bus
-is asked through its own ``send`` and ``recv``. `TxMessage` is a ``can.Message`` that
-is built and copied field by field.
+is asked through its own ``send`` and ``recv`` (python-can's internals are reached
+through `rig.hil.can_internals`, and without them every bus is asked). `TxMessage` is
+a ``can.Message`` that is built and copied field by field. ``Port.faults`` is how a loop
+pauses and taps the faults of a `rig.hil.buses.FaultyBus` (`FaultControl`), and the
+same do-nothing methods on any other bus (`NoFaults`).
 """
 
 __all__ = ["FaultControl", "NoFaults", "Port", "TxMessage"]

@@ -1,6 +1,6 @@
 """The lock-step protocol's frames and how to recognise them, for every side that speaks it.
 
-Between a plant and a firmware in another process or on a board (README, "The
+Between a plant and a firmware in another process or on a board (docs/wire.md, "The
 lock-step protocol"): the plant repeats RigControl START (Mode LOCKSTEP) every
 `HANDSHAKE_RESEND_S` until the firmware answers it with one FwStatus (`is_start_answer`:
 state INIT, Ticks 0); then each tick it sends the sensor frames of tick n and the

@@ -36,7 +36,7 @@ from rig.cli import (
 from rig.hil import toml_writer
 from rig.hil.config import RunConfig
 from rig.hil.metrics import print_verdict
-from rig.hil.outputs import OutputPathError, check_paths
+from rig.hil.output_paths import OutputPathError, check_paths
 from rig.hil.scenario_file import scenario_document
 from rig.native.twin import CTwinError
 from rig.offline import c_batch
@@ -254,5 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     return EXIT_FAILED_EXPECTATION if failed else 0
 
 
+def console_main() -> int:
+    """The console script (``[project.scripts]``): `main` with its errors as one line."""
+    return run_main(PROG, main, None)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main(PROG, main, None))
+    sys.exit(console_main())

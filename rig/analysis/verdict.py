@@ -3,7 +3,7 @@
 An expectation is ``NAME OP NUMBER`` (``theta1_final < 0.02``, OP one of
 ``< <= > >= == !=``), NAME a metric of the metrics JSON (a dotted path reaches into
 a section: ``firmware.watchdog_trips``). The built-in checks a HIL engineer asks
-first (`Checks`: no FAULT or a FAULT within N ticks, settling of theta into a band,
+first (`Checks`: the firmware ran the plant, no FAULT or a FAULT within N ticks, settling of theta into a band,
 max |phi|, max |u|, deadline misses, latency p99, E2E errors) are expectations too,
 turned on by the scenario that wants them. `evaluate` gives every check its
 measured and wanted values; `junit_xml` writes them as JUnit XML for CI servers.
@@ -20,6 +20,7 @@ __all__ = [
     "RUN_METRICS",
     "SETTLE_BAND_RAD",
     "SIMULATE_METRICS",
+    "TIMING_CHECKS",
     "Checks",
     "Expectation",
     "ExpectationError",
@@ -52,6 +53,11 @@ OPERATORS: dict[str, Callable[[float, float], bool]] = {
     ">": operator.gt,
 }
 SETTLE_BAND_RAD = 0.02  # theta_settle_s's band when no scenario gives one, rad
+# The checks on real-time timing: a run without a scenario leaves these of paper's out
+# (the control checks hold on a busy host; its deadlines need not).
+TIMING_CHECKS = ("deadline_misses", "latency_us_p99")
+# A check that a firmware which never ran would pass (no trips): it fails then, with this.
+NEVER_RAN = "the firmware never reported RUN"
 _EXPR = re.compile(r"\s*([A-Za-z_][A-Za-z0-9_.]*)\s*(<=|>=|==|!=|<|>)\s*(\S+)\s*")
 
 # rig.analysis.control_metrics' per-link figures, in rig.run's and rig.simulate's metrics.
@@ -85,10 +91,10 @@ _DETECTED = ("drop", "duplicate", "corrupt", "outage", "babble")  # delay, reord
 # test_verdict.py checks this list against the metrics of real runs.
 RUN_METRICS = (
     "bitrate", "bus_load_dbc_percent", "bus_load_percent", "deadline_misses",
-    "driver_off_ticks", "duration_s", "e2e_errors", "fault_flag_ticks", "frames_rx",
-    "frames_tx", "late_answer_run_max", "late_answer_ticks", "latency_us_p50", "latency_us_p99",
+    "driver_off_ticks", "duration_s", "e2e_errors", "fault_flag_ticks", "firmware_ran",
+    "frames_rx", "frames_tx", "late_answer_run_max", "late_answer_ticks", "latency_us_p50", "latency_us_p99",
     "lateness_us_max", "lateness_us_p50", "lateness_us_p99", "logged_frames", "lost_frames",
-    "overruns", "phi1_mean", "phi2_mean", "phi_abs_max", "realtime_factor",
+    "no_fresh_torque_ticks", "overruns", "phi1_mean", "phi2_mean", "phi_abs_max", "realtime_factor",
     "sensor_saturated_frames", "theta1_dot_final", "theta1_final", "theta1_mean",
     "theta2_dot_final", "theta2_final", "theta2_mean", "ticks", "torque_clamped_ticks",
     "u1_mean", "u2_mean", "unanswered_ticks", "wall_s",
@@ -122,6 +128,8 @@ class Expectation:
     op: str
     wanted: float
     written: str = field(default="", compare=False)
+    # Fails, whatever it measures, unless the plant saw the firmware in RUN.
+    needs_run: bool = field(default=False, compare=False)
 
     @property
     def text(self) -> str:
@@ -164,8 +172,11 @@ class Checks:
 
     Attributes
     ----------
+    firmware_ran : float or None
+        The firmware reported RUN and the plant stepped with a fresh torque at this
+        share of the ticks, at least (``firmware_ran``, 0 to 1).
     no_fault : bool
-        The firmware never entered FAULT (``firmware.watchdog_trips == 0``).
+        The firmware reached RUN and never entered FAULT (``firmware.watchdog_trips == 0``).
     fault_within_ticks : int or None
         A FAULT is expected: the watchdog trips within this many ticks of the first
         tick without frames (``fault_reaction_ticks``; lock-step in one process).
@@ -179,6 +190,7 @@ class Checks:
         Largest p99 latency, sensor frames out to torque in, us.
     """
 
+    firmware_ran: float | None = None
     no_fault: bool = False
     fault_within_ticks: int | None = None
     settle_time_s: float | None = None
@@ -204,6 +216,9 @@ class Checks:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise ExpectationError(f"expect: {name} = {v!r}: must be >= 0")
+        v = self.firmware_ran
+        if v is not None and not (math.isfinite(v) and 0 < v <= 1):
+            raise ExpectationError(f"expect: firmware_ran = {v!r}: must be a share in (0, 1]")
 
     @property
     def band_rad(self) -> float:
@@ -212,8 +227,10 @@ class Checks:
     def expectations(self) -> list[Expectation]:
         """The checks that are on, as expectations, in a fixed order."""
         out = []
+        if self.firmware_ran is not None:
+            out.append(Expectation("firmware_ran", ">=", self.firmware_ran))
         if self.no_fault:
-            out.append(Expectation("firmware.watchdog_trips", "==", 0.0))
+            out.append(Expectation("firmware.watchdog_trips", "==", 0.0, needs_run=True))
         if self.fault_within_ticks is not None:
             out.append(Expectation("fault_reaction_ticks", "<=", float(self.fault_within_ticks)))
         if self.settle_time_s is not None:
@@ -333,6 +350,12 @@ def _check(e: Expectation, m: Mapping[str, Any]) -> dict[str, Any]:
         and not isinstance(measured, bool)
         and OPERATORS[e.op](float(measured), e.wanted)
     )
+    if e.needs_run and not m.get("firmware_reached_run"):
+        return {**_measured(e, found, measured), "passed": False, "vacuous": NEVER_RAN}
+    return {**_measured(e, found, measured), "passed": bool(ok)}
+
+
+def _measured(e: Expectation, found: bool, measured: Any) -> dict[str, Any]:
     return {
         "check": e.text,
         "metric": e.metric,
@@ -340,7 +363,6 @@ def _check(e: Expectation, m: Mapping[str, Any]) -> dict[str, Any]:
         "wanted": e.wanted,
         "measured": measured if found else None,
         "measured_in_run": found,
-        "passed": bool(ok),
     }
 
 
@@ -371,6 +393,8 @@ def describe(c: Mapping[str, Any]) -> str:
     else:
         v = c["measured"]
         measured = f"measured {v:.6g}" if isinstance(v, float) else f"measured {v}"
+    if c.get("vacuous"):
+        measured += f" ({c['vacuous']})"
     return f"{c['check']}: {measured}, wanted {c['op']} {c['wanted']:g}"
 
 

@@ -15,6 +15,7 @@ __all__ = [
     "SPIN_US_DEFAULT",
     "ConfigError",
     "RunConfig",
+    "default_checks",
     "parse_bus_kwargs",
     "python_can_bus",
 ]
@@ -34,6 +35,7 @@ from firmware_model.smc_q15 import smc_init_q15
 from rig.analysis.verdict import (
     RUN_METRICS,
     SIMULATE_METRICS,
+    TIMING_CHECKS,
     Checks,
     Expectation,
     ExpectationError,
@@ -312,8 +314,10 @@ class RunConfig:
         not given; ``overrides``: more of them, keyed as scenario targets) over a
         scenario's targets (`rig.hil.scenario_file.load_scenario`) over python-can's own
         configuration (``bus_defaults``: interface, channel, bitrate)."""
-        sc = dict(scenario or {})
         cli = {**_cli_targets(args), **(overrides or {})}
+        sc = dict(scenario or {})
+        if not source and not sc and cli.get("role", "both") != "firmware":
+            sc = default_checks()
         over = {**sc, **cli}
         over["expect"] = (*sc.get("expect", ()), *cli.get("expect", ()))  # --expect adds
         layers = [cli, sc, dict(bus_defaults or {})]
@@ -436,6 +440,20 @@ def parse_bus_kwargs(words: list[str] | None) -> tuple[tuple[str, BusValue], ...
             raise ConfigError(f"--bus-kwargs: {key} given twice")
         out[key] = cast_from_string(value)
     return tuple(sorted(out.items()))
+
+
+def default_checks() -> dict[str, Any]:
+    """What a run without a scenario checks, as scenario targets: the ``paper`` scenario's
+    control checks, all but its timing ones (`rig.analysis.verdict.TIMING_CHECKS`): the
+    control holds on a busy host whose deadlines do not."""
+    from rig.hil.scenario_file import load_scenario, resolve_scenario
+
+    targets = load_scenario(resolve_scenario("paper"))
+    return {
+        k: v
+        for k, v in targets.items()
+        if k.startswith("checks.") and k.removeprefix("checks.") not in TIMING_CHECKS
+    }
 
 
 def _check_plant(p: PlantParams, payload: tuple[float, float], x0: tuple[float, ...]) -> None:

@@ -27,6 +27,7 @@ from firmware_model.supervisor import MAX_DELTA_COUNTER
 from rig.plant.simulator import PlantSim
 
 ACTUATOR_LIMIT_NM = 0.5  # the motor driver's torque limit, N m (the paper's actuators)
+_FW_STATES = frozenset(codec.FwState)
 
 
 class PlantRxReason(IntEnum):
@@ -79,6 +80,13 @@ class PlantNode:
         self.driver_off_ticks = 0  # ticks integrated with zero torque by the watchdog
         self.sensor_sat_frames = 0
         self.sensed: tuple[int, ...] = (0,) * 6  # raw sensor values of the current tick
+        # Ticks whose step held no fresh torque answering this tick (or, real time, the
+        # one before): dropped, lost, late or never sent (a firmware that never ran).
+        self.no_fresh_torque_ticks = 0
+        # The firmware as its FwStatus frames report it (10 Hz): the latest state and
+        # whether it was ever RUN, so the plant side knows it ran, wherever it runs.
+        self.fw_state: int | None = None
+        self.fw_reached_run = False
         self.applied = (0, 0)  # raw torque held over the latest step
 
     @property
@@ -110,6 +118,8 @@ class PlantNode:
         if is_remote:
             return self._ignore(PlantRxReason.REMOTE_FRAME)
         if can_id != codec.TORQUE_ID or is_extended:
+            if can_id == codec.STATUS_ID and not is_extended and len(data) == codec.DLC:
+                self._status(data)
             return self._ignore(PlantRxReason.NOT_FOR_PLANT)
         if len(data) != codec.DLC:
             self.rx[PlantRxReason.WRONG_LENGTH] += 1
@@ -148,6 +158,7 @@ class PlantNode:
             # and lock-step) or n - 1 (real time: it arrived after the sensors went out);
             # older is late.
             if (self.sim.tick - self.cmd_tick) & 0xFFFF > 1:
+                self.no_fresh_torque_ticks += 1
                 self.late_ticks += 1
                 self.late_run += 1
                 if self.late_run > self.late_run_max:
@@ -157,6 +168,7 @@ class PlantNode:
             self.age = 0
             self.fresh = False
         else:
+            self.no_fresh_torque_ticks += 1
             self.age += 1
         if self.age >= self.watchdog_ticks:
             self.driver_off_ticks += 1
@@ -172,6 +184,18 @@ class PlantNode:
                 self.applied = (max(-lim, min(lim, u1)), max(-lim, min(lim, u2)))
                 self.clamped_ticks += 1
         return self.sim.apply_raw(*self.applied)
+
+    def _status(self, data: bytes | bytearray) -> None:
+        # FwStatus has no E2E protection: a state outside the enum is not a report.
+        state = codec.decode_status(data)[0]
+        if state in _FW_STATES:
+            self.fw_state = state
+            self.fw_reached_run = self.fw_reached_run or state == codec.FwState.RUN
+
+    def fresh_torque_share(self) -> float:
+        """The share of the ticks stepped whose torque was fresh (0.0 before a step)."""
+        n = self.sim.tick
+        return (n - self.no_fresh_torque_ticks) / n if n > 0 else 0.0
 
     def _ignore(self, reason: PlantRxReason) -> int:
         self.rx[reason] += 1

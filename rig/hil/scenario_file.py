@@ -145,7 +145,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Kind]]] = {
         "plot": ("plot", _path), "junit": ("junit", _path),
     },
     "expect": {
-        "checks": ("expect", _strings), "no_fault": ("checks.no_fault", _bool),
+        "checks": ("expect", _strings), "firmware_ran": ("checks.firmware_ran", _float),
+        "no_fault": ("checks.no_fault", _bool),
         "fault_within_ticks": ("checks.fault_within_ticks", _int),
         "settle_time_s": ("checks.settle_time_s", _float),
         "settle_band_rad": ("checks.settle_band_rad", _float),

@@ -3,10 +3,11 @@
 An expectation is ``NAME OP NUMBER`` (``theta1_final < 0.02``, OP one of
 ``< <= > >= == !=``), NAME a metric of the metrics JSON (a dotted path reaches into
 a section: ``firmware.watchdog_trips``). The built-in checks a HIL engineer asks
-first (`Checks`: the firmware ran the plant, no FAULT or a FAULT within N ticks, settling of theta into a band,
-max |phi|, max |u|, deadline misses, latency p99, E2E errors) are expectations too,
-turned on by the scenario that wants them. `evaluate` gives every check its
-measured and wanted values; `junit_xml` writes them as JUnit XML for CI servers.
+first (`Checks`: the firmware ran the plant, no FAULT or a FAULT within N ticks,
+settling of theta into a band, max |phi|, max |u|, deadline misses, latency p99, E2E
+errors) are expectations too, turned on by the scenario that wants them. `evaluate`
+gives every check its measured and wanted values; `junit_xml` writes them as JUnit XML
+for CI servers.
 
 `SettleWatch` is the row sink that measures what the rig's running metrics do not:
 the settling time of theta into the band, max |u|; it is fed one trace row at a time
@@ -92,12 +93,12 @@ _DETECTED = ("drop", "duplicate", "corrupt", "outage", "babble")  # delay, reord
 RUN_METRICS = (
     "bitrate", "bus_load_dbc_percent", "bus_load_percent", "deadline_misses",
     "driver_off_ticks", "duration_s", "e2e_errors", "fault_flag_ticks", "firmware_ran",
-    "frames_rx", "frames_tx", "late_answer_run_max", "late_answer_ticks", "latency_us_p50", "latency_us_p99",
-    "lateness_us_max", "lateness_us_p50", "lateness_us_p99", "logged_frames", "lost_frames",
-    "no_fresh_torque_ticks", "overruns", "phi1_mean", "phi2_mean", "phi_abs_max", "realtime_factor",
-    "sensor_saturated_frames", "theta1_dot_final", "theta1_final", "theta1_mean",
-    "theta2_dot_final", "theta2_final", "theta2_mean", "ticks", "torque_clamped_ticks",
-    "u1_mean", "u2_mean", "unanswered_ticks", "wall_s",
+    "frames_rx", "frames_tx", "late_answer_run_max", "late_answer_ticks", "latency_us_p50",
+    "latency_us_p99", "lateness_us_max", "lateness_us_p50", "lateness_us_p99", "logged_frames",
+    "lost_frames", "no_fresh_torque_ticks", "overruns", "phi1_mean", "phi2_mean", "phi_abs_max",
+    "realtime_factor", "sensor_saturated_frames", "theta1_dot_final", "theta1_final",
+    "theta1_mean", "theta2_dot_final", "theta2_final", "theta2_mean", "ticks",
+    "torque_clamped_ticks", "u1_mean", "u2_mean", "unanswered_ticks", "wall_s",
     # real time only
     "cpu_us_per_tick_plant", "cpu_us_per_tick_plant_outputs", "cpu_us_per_tick_firmware",
     "process_cpu_percent", "spin_us",

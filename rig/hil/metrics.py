@@ -1,235 +1,405 @@
-"""What a run measured: the metrics dict of each role, and its printed summary.
+"""What a run measured: the metrics document as typed records, and its printed summary.
 
-The keys are the metrics JSON's (README, "Metrics"); a firmware child's metrics
-are merged into its parent's by `merge_child`.
+Each record is a frozen dataclass whose field names are the metrics JSON's keys; a
+section of the JSON (``firmware``, ``plant_rx``, ``faults``, ...) is a record of its
+own. `as_json` turns a record into the JSON document: a field marked *optional* is
+left out when it is None (a real-time figure in lock-step, a section a run does not
+have), and the trace's figures (`TraceFigures`) sit at the top level, as they always
+have. `rig.hil.measure` builds the records from a run's objects, once at the end (and
+as a snapshot while it goes); ``python -m tools.metrics_doc`` writes their table into
+``docs/api/metrics.rst``.
 """
 
 __all__ = [
+    "RECORDS",
     "SUMMARY_KEYS",
-    "firmware_metrics",
-    "merge_child",
-    "outage_windows",
-    "plant_metrics",
+    "TRACE_KEYS",
+    "FaultCount",
+    "FaultsReport",
+    "FirmwareMetrics",
+    "FirmwareRoleMetrics",
+    "OutageWindow",
+    "PlantMetrics",
+    "PlantRx",
+    "PlantSnapshot",
+    "Rejected",
+    "ScheduleStats",
+    "TraceFigures",
+    "as_json",
     "print_summary",
     "print_verdict",
-    "schedule_cost",
-    "trace_of",
     "verdict_lines",
 ]
 
+import dataclasses
 import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 
-from firmware_model import codec
-from firmware_model.formats import U_LSB_NM
-from firmware_model.fw_node import FirmwareNode
-from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
-from rig.analysis.trace import CONTROL_KEYS, RunningMetrics, Trace
-from rig.hil.config import RunConfig
-from rig.hil.histogram import Tally, UsHistogram
-from rig.hil.loop import Port, Recorder, Schedule
-from rig.hil.plant_node import PlantNode, PlantRxReason
-from rig.plant.physics import DT
-
-# plant.rx is indexed by reason, 0..n-1: its keys once (an enum's names cost ~10 us a snapshot)
-_PLANT_RX_KEYS = tuple(r.name.lower() for r in sorted(PlantRxReason))
+def _doc(text: str, optional: bool = False, flat: bool = False) -> dict[str, Any]:
+    """A field's metadata: its documentation; ``optional``: None leaves the key out;
+    ``flat``: its record's fields sit in this one's JSON."""
+    return {"doc": text, "optional": optional, "flat": flat}
 
 
-def firmware_metrics(fw: FirmwareNode) -> dict[str, Any]:
-    f = fw.fw
-    return {
-        "state": codec.FwState(f.state).name,
-        "fault_code": codec.FaultCode(f.fault_code).name,
-        "rx_ok": f.rx_ok,
-        "rejected": fw.rejects(),
-        "lost_frames": f.lost_frames,
-        "watchdog_trips": f.trips,
-        "ticks": f.ticks,
-        "output_saturations": f.smc.sat_count,
-    }
+@dataclass(frozen=True, kw_only=True)
+class Rejected:
+    """``firmware.rejected``: the sensor frames the firmware refused, by reason."""
+
+    bad_crc: int = field(metadata=_doc("CRC-8 wrong"))
+    out_of_range: int = field(metadata=_doc("a value outside its physical range"))
+    stale_counter: int = field(metadata=_doc("alive counter repeated or behind"))
+    wrong_id: int = field(metadata=_doc("an ID the firmware does not consume"))
+    wrong_length: int = field(metadata=_doc("DLC not 8"))
 
 
-def schedule_cost(cfg: RunConfig, cpu_s: float, wall: float) -> dict[str, float]:
-    """What a real-time schedule cost this process: with --spin-us at a full period it
-    holds a core for the whole run, whatever the CPU per tick says."""
-    return {
-        "spin_us": cfg.spin_us,
-        "process_cpu_percent": 100.0 * cpu_s / wall if wall > 0 else 0.0,
-    }
+@dataclass(frozen=True, kw_only=True)
+class FirmwareMetrics:
+    """``firmware``: the firmware model's own counters at the end of the run."""
+
+    state: str = field(metadata=_doc("supervisor state: INIT, RUN or FAULT"))
+    fault_code: str = field(metadata=_doc("why it is in FAULT (NONE otherwise)"))
+    rx_ok: int = field(metadata=_doc("sensor frames accepted"))
+    rejected: Rejected = field(metadata=_doc("sensor frames refused, by reason"))
+    lost_frames: int = field(metadata=_doc("sensor frames lost, from alive-counter jumps"))
+    watchdog_trips: int = field(metadata=_doc("entries into FAULT"))
+    ticks: int = field(metadata=_doc("firmware ticks run"))
+    output_saturations: int = field(metadata=_doc("ticks whose torque the controller saturated"))
 
 
-def outage_windows(
-    outages: tuple[tuple[float, float], ...], fw: FirmwareNode, cfg: FwConfig
-) -> list[dict[str, Any]]:
-    """Per outage (lock-step, one process): when the watchdog tripped and when RUN came back.
+@dataclass(frozen=True, kw_only=True)
+class PlantRx:
+    """``plant_rx``: every frame the plant received, by what it did with it."""
 
-    Firmware tick k answers plant tick k - 1, and the outage swallows the frames of
-    plant ticks [start, end); reaction_ticks counts the ticks from the first one without
-    frames to the trip, both included, so a prompt watchdog shows exactly N.
-    """
-    out = []
-    for start_s, length_s in outages:
-        first = round(start_s / DT)
-        end = round((start_s + length_s) / DT)
-        trip = next((t - 1 for t, st in fw.transitions if st == FW_FAULT and t - 1 >= first), None)
-        back = None
-        if trip is not None:
-            back = next((t - 1 for t, st in fw.transitions if st == FW_RUN and t - 1 > trip), None)
-        out.append(
-            {
-                "start_tick": first,
-                "ticks": end - first,
-                "tripped": trip is not None and trip < end + cfg.watchdog_ticks,
-                "reaction_ticks": None if trip is None else trip - first + 1,
-                "recovered_after_end_ticks": None if back is None else back - end + 1,
-            }
-        )
-    return out
+    ok: int = field(metadata=_doc("valid torque frames taken"))
+    not_for_plant: int = field(metadata=_doc("other traffic (sensors, status): ignored"))
+    wrong_length: int = field(metadata=_doc("torque frames with DLC not 8"))
+    bad_crc: int = field(metadata=_doc("torque frames with a wrong CRC-8"))
+    stale: int = field(metadata=_doc("torque frames repeated or behind the alive counter"))
+    error_frame: int = field(metadata=_doc("bus error frames"))
+    remote_frame: int = field(metadata=_doc("remote frames"))
+    wrong_tick: int = field(metadata=_doc("lock-step: valid torque frames answering another tick"))
 
 
-def trace_of(rec: Recorder) -> Trace:
-    """The rows a ``Recorder(keep=True)`` held, as a Trace (for --plot)."""
-    n = len(rec.x)
-    raw = np.array(rec.raw, dtype=np.int64).reshape(n, 8)
-    return Trace(
-        controller="q15",
-        dt=DT,
-        x=np.array(rec.x, dtype=float).reshape(n, 8),
-        u=raw[:, 6:8] * U_LSB_NM,
-        raw=raw,
+@dataclass(frozen=True, kw_only=True)
+class ScheduleStats:
+    """``plant_schedule``, ``firmware_schedule``: one real-time schedule's timing."""
+
+    lateness_us_p50: float = field(metadata=_doc("median lateness of a wake-up, us"))
+    lateness_us_p99: float = field(metadata=_doc("p99 lateness, us"))
+    lateness_us_max: float = field(metadata=_doc("largest lateness, us"))
+    deadline_misses: int = field(metadata=_doc("wake-ups later than the deadline-miss threshold"))
+    overruns: int = field(metadata=_doc("deadlines a full period past when the tick began"))
+    skipped_ticks: int = field(metadata=_doc("deadlines dropped (the firmware's timer skips)"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class FaultCount:
+    """``faults.<kind>``: one kind of fault, injected and detected."""
+
+    injected: int = field(metadata=_doc("frames the fault hit"))
+    injected_e2e: int = field(metadata=_doc("of them, E2E-protected frames (the detectable ones)"))
+    detected: int | None = field(
+        metadata=_doc("what the receivers' counters caught (None: no counter)")
     )
 
 
-def merge_child(m: dict[str, Any], cm: dict[str, Any]) -> None:
-    m["frames_tx"] += cm.get("frames_tx", 0)
-    m["frames_rx"] += cm.get("frames_rx", 0)
-    fwm = cm.get("firmware") or {}
-    rej = fwm.get("rejected", {})
-    m["e2e_errors"] += rej.get("bad_crc", 0) + rej.get("stale_counter", 0)
-    m["lost_frames"] += fwm.get("lost_frames", 0)
-    sched = cm.get("firmware_schedule")
-    if sched:
-        m["deadline_misses"] += sched["deadline_misses"]
-        m["lateness_us_max"] = max(m["lateness_us_max"], sched["lateness_us_max"])
-        m["firmware_schedule"] = sched
-        m["cpu_us_per_tick_firmware"] = cm.get("cpu_us_per_tick_firmware", 0.0)
-        # This process's CPU leaves the child's out; a polling child holds a core of its own.
-        m["firmware_process_cpu_percent"] = cm.get("process_cpu_percent", 0.0)
+@dataclass(frozen=True, kw_only=True)
+class OutageWindow:
+    """``faults.outage_windows[]``: one outage and the watchdog's answer to it."""
+
+    start_tick: int = field(metadata=_doc("first tick without frames"))
+    ticks: int = field(metadata=_doc("length, ticks"))
+    tripped: bool = field(metadata=_doc("the watchdog tripped within the window and its timeout"))
+    reaction_ticks: int | None = field(
+        metadata=_doc("ticks from the first without frames to the trip")
+    )
+    recovered_after_end_ticks: int | None = field(
+        metadata=_doc("ticks from the window's end to RUN")
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class FaultsReport:
+    """``faults``: the run's ``--fault`` spec and what each kind did."""
+
+    spec: str = field(metadata=_doc("the fault spec, normalised"))
+    in_flight: int = field(metadata=_doc("frames still held (delayed, reordered) at the end"))
+    drop: FaultCount = field(metadata=_doc("frames dropped"))
+    duplicate: FaultCount = field(metadata=_doc("frames sent twice"))
+    corrupt: FaultCount = field(metadata=_doc("frames with a bit flipped"))
+    delay: FaultCount = field(metadata=_doc("frames held back"))
+    reorder: FaultCount = field(metadata=_doc("frames swapped with the next"))
+    outage: FaultCount = field(metadata=_doc("frames swallowed by outage windows"))
+    babble: FaultCount = field(metadata=_doc("frames a babbling node sent"))
+    outage_windows: tuple[OutageWindow, ...] | None = field(
+        default=None, metadata=_doc("per outage (lock-step, one process)", optional=True)
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class TraceFigures:
+    """The trace's figures (`rig.analysis.trace.RunningMetrics`), at the JSON's top level;
+    none before the first row."""
+
+    theta1_final: float = field(metadata=_doc("theta1 at the end, rad"))
+    theta2_final: float = field(metadata=_doc("theta2 at the end, rad"))
+    phi_abs_max: float = field(metadata=_doc("largest |deflection|, rad"))
+    theta1_mean: float = field(metadata=_doc("mean theta1, rad"))
+    theta2_mean: float = field(metadata=_doc("mean theta2, rad"))
+    u1_mean: float = field(metadata=_doc("mean torque 1, N m"))
+    u2_mean: float = field(metadata=_doc("mean torque 2, N m"))
+    phi1_mean: float = field(metadata=_doc("mean deflection 1, rad"))
+    phi2_mean: float = field(metadata=_doc("mean deflection 2, rad"))
+    theta1_dot_final: float = field(metadata=_doc("theta1 rate at the end, rad/s"))
+    theta2_dot_final: float = field(metadata=_doc("theta2 rate at the end, rad/s"))
+    theta1_peak_rad: float = field(
+        metadata=_doc("link 1: largest |theta| on the first excursion's side")
+    )
+    theta1_overshoot_rad: float = field(metadata=_doc("link 1: largest |theta| on the other side"))
+    theta1_overshoot_percent: float = field(metadata=_doc("link 1: overshoot, % of the peak"))
+    theta1_settling_s: float | None = field(
+        metadata=_doc("link 1: time into its band for good (None: never)")
+    )
+    theta1_settling_band_rad: float = field(metadata=_doc("link 1: that band, rad"))
+    s1_abs_integral: float = field(metadata=_doc("link 1: integral of |s| dt"))
+    u1_sign_changes: int = field(metadata=_doc("link 1: torque sign changes"))
+    u1_sign_changes_per_s: float = field(metadata=_doc("link 1: ... per second"))
+    u1_saturated_s: float = field(metadata=_doc("link 1: time at the torque limit, s"))
+    theta2_peak_rad: float = field(
+        metadata=_doc("link 2: largest |theta| on the first excursion's side")
+    )
+    theta2_overshoot_rad: float = field(metadata=_doc("link 2: largest |theta| on the other side"))
+    theta2_overshoot_percent: float = field(metadata=_doc("link 2: overshoot, % of the peak"))
+    theta2_settling_s: float | None = field(
+        metadata=_doc("link 2: time into its band for good (None: never)")
+    )
+    theta2_settling_band_rad: float = field(metadata=_doc("link 2: that band, rad"))
+    s2_abs_integral: float = field(metadata=_doc("link 2: integral of |s| dt"))
+    u2_sign_changes: int = field(metadata=_doc("link 2: torque sign changes"))
+    u2_sign_changes_per_s: float = field(metadata=_doc("link 2: ... per second"))
+    u2_saturated_s: float = field(metadata=_doc("link 2: time at the torque limit, s"))
 
 
 # The trace's metrics that a rig run reports beside its own.
-TRACE_KEYS = (
-    "theta1_final", "theta2_final", "phi_abs_max", "theta1_mean", "theta2_mean", "u1_mean",
-    "u2_mean", "phi1_mean", "phi2_mean", "theta1_dot_final", "theta2_dot_final",
-    *CONTROL_KEYS,
+TRACE_KEYS = tuple(f.name for f in dataclasses.fields(TraceFigures))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantSnapshot:
+    """A plant-side run's metrics while it goes (rewritten every FLUSH_TICKS ticks):
+    counters and trace figures, no percentiles (their histograms cost a deadline)."""
+
+    mode: str = field(metadata=_doc("lockstep or realtime"))
+    role: str = field(metadata=_doc("both or plant"))
+    interface: str = field(metadata=_doc("python-can interface"))
+    channel: str = field(metadata=_doc("bus channel"))
+    bitrate: int = field(metadata=_doc("bit/s"))
+    bus_kwargs: Mapping[str, Any] = field(metadata=_doc("the driver's options (--bus-kwarg)"))
+    duration_s: float = field(metadata=_doc("the run's planned length, s"))
+    ticks: int = field(metadata=_doc("plant ticks run"))
+    wall_s: float = field(metadata=_doc("wall time, s"))
+    realtime_factor: float = field(metadata=_doc("simulated time over wall time"))
+    frames_tx: int = field(metadata=_doc("frames sent, both nodes"))
+    frames_rx: int = field(metadata=_doc("frames received, both nodes"))
+    e2e_errors: int = field(
+        metadata=_doc("CRC, alive-counter and wrong-tick rejects at both receivers")
+    )
+    lost_frames: int = field(
+        metadata=_doc("frames lost (alive-counter jumps) plus unanswered ticks")
+    )
+    unanswered_ticks: int = field(
+        metadata=_doc("lock-step against a firmware elsewhere: ticks never answered")
+    )
+    logged_frames: int = field(metadata=_doc("frames written to --log"))
+    driver_off_ticks: int = field(metadata=_doc("ticks at zero torque by the plant's watchdog"))
+    torque_clamped_ticks: int = field(
+        metadata=_doc("ticks whose torque the actuator limit clamped")
+    )
+    fault_flag_ticks: int = field(metadata=_doc("ticks at zero torque by the frame's fault flag"))
+    late_answer_ticks: int = field(
+        metadata=_doc("ticks whose torque answered an older tick than the last")
+    )
+    late_answer_run_max: int = field(metadata=_doc("the longest run of such ticks"))
+    sensor_saturated_frames: int = field(metadata=_doc("sensor values clipped to their range"))
+    no_fresh_torque_ticks: int = field(
+        metadata=_doc(
+            "ticks stepped without a fresh torque answering that tick (or, real time, the one "
+            "before): dropped, lost, late or never sent"
+        )
+    )
+    firmware_reached_run: bool = field(metadata=_doc("a FwStatus reported the firmware in RUN"))
+    firmware_ran: float = field(
+        metadata=_doc(
+            "share of the ticks stepped with a fresh torque; 0 when the firmware never "
+            "reported RUN (check firmware_ran)"
+        )
+    )
+    deadline_misses: int = field(
+        metadata=_doc("wake-ups late by the deadline-miss threshold, both nodes")
+    )
+    overruns: int = field(metadata=_doc("deadlines a full period past, both nodes"))
+    lateness_us_max: float = field(metadata=_doc("largest wake-up lateness, us"))
+    bus_load_percent: float = field(metadata=_doc("this traffic's load on a bus at --bitrate, %"))
+    bus_load_dbc_percent: float = field(metadata=_doc("the DBC's worst-case load at --bitrate, %"))
+    plant_rx: PlantRx = field(
+        metadata=_doc("the plant's received frames, by what it did with them")
+    )
+    firmware: FirmwareMetrics | None = field(
+        default=None, metadata=_doc("the firmware's counters", optional=True)
+    )
+    trace: TraceFigures | None = field(
+        default=None, metadata=_doc("the trace's figures, at the top level", flat=True)
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantMetrics(PlantSnapshot):
+    """A plant-side run's metrics (``rig.run``, ``--role plant``), at its end."""
+
+    lateness_us_p50: float = field(metadata=_doc("median wake-up lateness, us (real time)"))
+    lateness_us_p99: float = field(metadata=_doc("p99 wake-up lateness, us (real time)"))
+    latency_us_p50: float = field(
+        metadata=_doc("median latency, sensor frames out to torque in, us")
+    )
+    latency_us_p99: float = field(metadata=_doc("p99 latency, us"))
+    plant_schedule: ScheduleStats | None = field(
+        default=None, metadata=_doc("the plant's schedule", optional=True)
+    )
+    cpu_us_per_tick_plant: float | None = field(
+        default=None, metadata=_doc("plant CPU per tick, us", optional=True)
+    )
+    cpu_us_per_tick_plant_outputs: float | None = field(
+        default=None, metadata=_doc("the outputs' CPU per tick, us", optional=True)
+    )
+    firmware_schedule: ScheduleStats | None = field(
+        default=None, metadata=_doc("the firmware's schedule", optional=True)
+    )
+    cpu_us_per_tick_firmware: float | None = field(
+        default=None, metadata=_doc("firmware CPU per tick, us", optional=True)
+    )
+    spin_us: int | None = field(default=None, metadata=_doc("--spin-us (real time)", optional=True))
+    process_cpu_percent: float | None = field(
+        default=None, metadata=_doc("this process's CPU, % of a core", optional=True)
+    )
+    firmware_process: Mapping[str, Any] | None = field(
+        default=None,
+        metadata=_doc("a firmware child's own metrics (`FirmwareRoleMetrics`)", optional=True),
+    )
+    firmware_process_cpu_percent: float | None = field(
+        default=None, metadata=_doc("the firmware child's CPU, % of a core", optional=True)
+    )
+    faults: FaultsReport | None = field(
+        default=None, metadata=_doc("--fault: what was injected and detected", optional=True)
+    )
+    live: Mapping[str, Any] | None = field(
+        default=None, metadata=_doc("--live, --plotjuggler: what they sent", optional=True)
+    )
+    interrupted: bool = field(metadata=_doc("a signal ended the run"))
+    stop_latency_ms: float | None = field(
+        metadata=_doc("signal to loops ended, ms (None: no signal)")
+    )
+    error: str | None = field(
+        default=None, metadata=_doc("why the run did not complete", optional=True)
+    )
+    theta_settle_s: float | None = field(
+        metadata=_doc("both thetas in the checks' band from then on, s")
+    )
+    u_abs_max: float = field(metadata=_doc("largest |torque|, N m"))
+    phi_abs_final: float = field(metadata=_doc("the larger |deflection| at the end, rad"))
+    fault_reaction_ticks: int | None = field(
+        metadata=_doc("the slowest watchdog reaction to an outage")
+    )
+    scenario: Mapping[str, Any] = field(metadata=_doc("the effective scenario, as a TOML document"))
+    verdict: Mapping[str, Any] | None = field(
+        default=None,
+        metadata=_doc(
+            "every check, measured against wanted (rig.analysis.verdict.evaluate)", optional=True
+        ),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class FirmwareRoleMetrics:
+    """A firmware-only run's metrics (``--role firmware``, and the firmware child)."""
+
+    role: str = field(metadata=_doc("firmware"))
+    ended: str = field(metadata=_doc("why it ended: stopped, interrupted, no plant, idle, error"))
+    wall_s: float | None = field(default=None, metadata=_doc("wall time, s", optional=True))
+    bitrate: int | None = field(default=None, metadata=_doc("bit/s", optional=True))
+    bus_kwargs: Mapping[str, Any] | None = field(
+        default=None, metadata=_doc("the driver's options", optional=True)
+    )
+    frames_tx: int | None = field(default=None, metadata=_doc("frames sent", optional=True))
+    frames_rx: int | None = field(default=None, metadata=_doc("frames received", optional=True))
+    firmware: FirmwareMetrics | None = field(
+        default=None, metadata=_doc("the firmware's counters", optional=True)
+    )
+    firmware_schedule: ScheduleStats | None = field(
+        default=None, metadata=_doc("its schedule (real time)", optional=True)
+    )
+    cpu_us_per_tick_firmware: float | None = field(
+        default=None, metadata=_doc("CPU per tick, us", optional=True)
+    )
+    spin_us: int | None = field(default=None, metadata=_doc("--spin-us (real time)", optional=True))
+    process_cpu_percent: float | None = field(
+        default=None, metadata=_doc("this process's CPU, % of a core", optional=True)
+    )
+    stop_latency_ms: float | None = field(
+        metadata=_doc("signal to loops ended, ms (None: no signal)")
+    )
+    interrupted: bool = field(metadata=_doc("a signal ended the run"))
+    faults: FaultsReport | None = field(
+        default=None, metadata=_doc("--fault: what was injected", optional=True)
+    )
+    live: Mapping[str, Any] | None = field(
+        default=None, metadata=_doc("--live: what it sent", optional=True)
+    )
+
+
+# The records, in the order the docs list them.
+RECORDS = (
+    PlantMetrics, TraceFigures, FirmwareMetrics, Rejected, PlantRx, ScheduleStats,
+    FaultsReport, FaultCount, OutageWindow, FirmwareRoleMetrics,
 )  # fmt: skip
 
 
-def plant_metrics(
-    cfg: RunConfig,
-    plant: PlantNode,
-    rec: Recorder,
-    stats: RunningMetrics,
-    dbc_load_percent: float,
-    pport: Port,
-    fport: Port | None,
-    fw: FirmwareNode | None,
-    psched: Schedule | None,
-    fsched: Schedule | None,
-    cpu_plant: Tally,
-    cpu_fw: Tally,
-    wall: float,
-    missing: int,
-    interface: str,
-    channel: str | None,
-    percentiles: bool = True,
-) -> dict[str, Any]:
-    """The plant-side metrics. ``percentiles=False`` is the cheap snapshot taken from the
-    timed loop every 100 ticks: counters and trace metrics, no lateness or latency
-    percentiles (their histograms cost a deadline; the final metrics have them)."""
-    ticks = rec.ticks
-    sim_s = ticks * DT
-    lat50 = rec.latency.percentile_us(50) if percentiles else 0.0
-    lat99 = rec.latency.percentile_us(99) if percentiles else 0.0
-    m: dict[str, Any] = {
-        "mode": cfg.mode,
-        "role": cfg.role,
-        "interface": interface,
-        "channel": channel or "tlfm",
-        "bitrate": cfg.bitrate,
-        "bus_kwargs": dict(cfg.bus_kwargs),
-        "duration_s": cfg.duration,
-        "ticks": ticks,
-        "wall_s": wall,
-        "realtime_factor": sim_s / wall if wall > 0 else 0.0,
-        "frames_tx": pport.frames_tx + (fport.frames_tx if fport else 0),
-        "frames_rx": pport.frames_rx + (fport.frames_rx if fport else 0),
-        "e2e_errors": plant.e2e_errors,
-        "lost_frames": plant.lost_frames + missing,
-        "unanswered_ticks": missing,
-        "logged_frames": pport.frames_tx + pport.frames_rx if pport.logger is not None else 0,
-        "driver_off_ticks": plant.driver_off_ticks,
-        # The plant's defences and the firmware's timeliness (README, "The plant defends
-        # itself"): torque clamped to the actuator limit, zeroed by the fault flag, and
-        # ticks whose torque answered an older tick than the last one.
-        "torque_clamped_ticks": plant.clamped_ticks,
-        "fault_flag_ticks": plant.fault_flag_ticks,
-        "late_answer_ticks": plant.late_ticks,
-        "late_answer_run_max": plant.late_run_max,
-        "sensor_saturated_frames": plant.sensor_sat_frames,
-        "no_fresh_torque_ticks": plant.no_fresh_torque_ticks,
-        "firmware_reached_run": plant.fw_reached_run,
-        "firmware_ran": plant.fresh_torque_share() if plant.fw_reached_run else 0.0,
-        "deadline_misses": 0,
-        "overruns": 0,
-        "lateness_us_p50": 0.0,
-        "lateness_us_p99": 0.0,
-        "lateness_us_max": 0.0,
-        "latency_us_p50": lat50,
-        "latency_us_p99": lat99,
-        # The load this traffic puts on a bus at --bitrate when it runs at 1 kHz.
-        "bus_load_percent": 100.0 * pport.bits / sim_s / cfg.bitrate if sim_s else 0.0,
-        "bus_load_dbc_percent": dbc_load_percent,
-        "plant_rx": dict(zip(_PLANT_RX_KEYS, plant.rx, strict=True)),
-    }
-    if fw is not None:
-        m["firmware"] = firmware_metrics(fw)
-        rej = fw.rejects()
-        m["e2e_errors"] += rej["bad_crc"] + rej["stale_counter"]
-        m["lost_frames"] += fw.fw.lost_frames
-    scheds = [s for s in (psched, fsched) if s is not None]
-    for s in scheds:
-        m["deadline_misses"] += s.lateness.over
-        m["overruns"] += s.overruns
-    if not percentiles:
-        for k in ("lateness_us_p50", "lateness_us_p99", "latency_us_p50", "latency_us_p99"):
-            del m[k]
-        _add_trace_metrics(m, stats)
-        return m
-    lat = UsHistogram.merged(s.lateness for s in scheds)
-    if lat.count:
-        m["lateness_us_p50"] = lat.percentile_us(50)
-        m["lateness_us_p99"] = lat.percentile_us(99)
-        m["lateness_us_max"] = lat.max_us
-    if psched is not None:
-        m["plant_schedule"] = psched.stats()
-        m["cpu_us_per_tick_plant"] = cpu_plant.mean() / 1000
-        # the outputs' work, after each tick (real time: `Recorder` deferred)
-        m["cpu_us_per_tick_plant_outputs"] = rec.sink_ns.total / max(cpu_plant.count, 1) / 1000
-    if fsched is not None:
-        m["firmware_schedule"] = fsched.stats()
-        m["cpu_us_per_tick_firmware"] = cpu_fw.mean() / 1000
-    _add_trace_metrics(m, stats)
-    return m
+_LAYOUTS: dict[type, tuple[tuple[str, bool, bool], ...]] = {}
 
 
-def _add_trace_metrics(m: dict[str, Any], stats: RunningMetrics) -> None:
-    tm = stats.values()
-    for k in TRACE_KEYS:
-        if k in tm:
-            m[k] = tm[k]
+def _layout(cls: type) -> tuple[tuple[str, bool, bool], ...]:
+    """A record's fields as (name, optional, flat), once per type (snapshots are hot)."""
+    if cls not in _LAYOUTS:
+        _LAYOUTS[cls] = tuple(
+            (f.name, f.metadata["optional"], f.metadata["flat"]) for f in dataclasses.fields(cls)
+        )
+    return _LAYOUTS[cls]
+
+
+def as_json(record: Any) -> dict[str, Any]:
+    """The JSON document of a record: optional fields left out when None, flat ones
+    spread into it, records and tuples of records turned into dicts and lists."""
+    out: dict[str, Any] = {}
+    for name, optional, flat in _layout(type(record)):
+        v = getattr(record, name)
+        if flat:
+            if v is not None:
+                out.update(as_json(v))
+        elif not (optional and v is None):
+            out[name] = _json_value(v)
+    return out
+
+
+def _json_value(v: Any) -> Any:
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return as_json(v)
+    if isinstance(v, tuple):
+        return [_json_value(x) for x in v]
+    if isinstance(v, Mapping):
+        return dict(v)
+    return v
 
 
 SUMMARY_KEYS = (
@@ -262,7 +432,7 @@ SUMMARY_KEYS = (
 )
 
 
-def print_summary(m: dict[str, Any]) -> None:
+def print_summary(m: Mapping[str, Any]) -> None:
     print("rig.run summary" + ("  (interrupted)" if m.get("interrupted") else ""))
     for key, label in SUMMARY_KEYS:
         if key in m:
@@ -280,7 +450,7 @@ def print_summary(m: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
-def verdict_lines(verdict: dict[str, Any]) -> list[str]:
+def verdict_lines(verdict: Mapping[str, Any]) -> list[str]:
     """The verdict as lines: a heading, then each check, measured against wanted
     (none without checks)."""
     from rig.analysis.verdict import describe
@@ -299,7 +469,7 @@ def verdict_lines(verdict: dict[str, Any]) -> list[str]:
     return lines
 
 
-def print_verdict(verdict: dict[str, Any]) -> None:
+def print_verdict(verdict: Mapping[str, Any]) -> None:
     """The verdict under the summary: each check, measured against wanted."""
     lines = verdict_lines(verdict)
     if not lines:

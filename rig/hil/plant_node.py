@@ -118,9 +118,7 @@ class PlantNode:
         if is_remote:
             return self._ignore(PlantRxReason.REMOTE_FRAME)
         if can_id != codec.TORQUE_ID or is_extended:
-            if can_id == codec.STATUS_ID and not is_extended and len(data) == codec.DLC:
-                self._status(data)
-            return self._ignore(PlantRxReason.NOT_FOR_PLANT)
+            return self._not_torque(can_id, is_extended, data)
         if len(data) != codec.DLC:
             self.rx[PlantRxReason.WRONG_LENGTH] += 1
             return PlantRxReason.WRONG_LENGTH
@@ -185,12 +183,15 @@ class PlantNode:
                 self.clamped_ticks += 1
         return self.sim.apply_raw(*self.applied)
 
-    def _status(self, data: bytes | bytearray) -> None:
-        # FwStatus has no E2E protection: a state outside the enum is not a report.
-        state = codec.decode_status(data)[0]
-        if state in _FW_STATES:
-            self.fw_state = state
-            self.fw_reached_run = self.fw_reached_run or state == codec.FwState.RUN
+    def _not_torque(self, can_id: int, is_extended: bool, data: bytes | bytearray) -> int:
+        """Ignored, but a FwStatus tells the firmware's state (no E2E protection: a state
+        outside the enum is not a report)."""
+        if can_id == codec.STATUS_ID and not is_extended and len(data) == codec.DLC:
+            state = codec.decode_status(data)[0]
+            if state in _FW_STATES:
+                self.fw_state = state
+                self.fw_reached_run = self.fw_reached_run or state == codec.FwState.RUN
+        return self._ignore(PlantRxReason.NOT_FOR_PLANT)
 
     def fresh_torque_share(self) -> float:
         """The share of the ticks stepped whose torque was fresh (0.0 before a step)."""

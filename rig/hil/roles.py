@@ -36,10 +36,10 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from rig.analysis.trace import ControlSpec, Trace
-from rig.analysis.verdict import SettleWatch, evaluate, fault_reaction_ticks
+from rig.analysis.verdict import SettleWatch
 from rig.hil.child import FirmwareChild
 from rig.hil.config import RunConfig
-from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
+from rig.hil.faults import FaultSpec, FaultyBus, fault_report
 from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.live import LiveError, LiveView, tee
 from rig.hil.loop import (
@@ -65,17 +65,17 @@ from rig.hil.loop import (
     realtime_plant,
     start_handshake,
 )
-from rig.hil.metrics import (
-    firmware_metrics,
-    merge_child,
-    outage_windows,
+from rig.hil.measure import (
+    Ending,
+    faults_record,
+    firmware_role_metrics,
     plant_metrics,
-    schedule_cost,
+    plant_snapshot,
     trace_of,
 )
+from rig.hil.metrics import FirmwareRoleMetrics, as_json
 from rig.hil.outputs import FLUSH_TICKS, OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
-from rig.hil.scenario_file import scenario_document
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
@@ -207,12 +207,6 @@ def _open_view(cfg: RunConfig) -> LiveView | None:
         raise RoleError(str(e)) from None
 
 
-def _close_view(view: LiveView | None, m: dict[str, Any]) -> None:
-    if view is not None:
-        view.stop()
-        m["live"] = view.stats()
-
-
 def _fw_config(cfg: RunConfig) -> FwConfig:
     return FwConfig(watchdog_ticks=cfg.watchdog, latch=cfg.latch)
 
@@ -262,21 +256,8 @@ def _firmware_run(
     cpu = Tally()
     ended, sched = _firmware_loops(cfg, port, fw, stopper, cpu)
     wall = time.perf_counter() - t0
-    m: dict[str, Any] = {
-        "role": "firmware",
-        "ended": ended,
-        "wall_s": wall,
-        "bitrate": cfg.bitrate,
-        "bus_kwargs": dict(cfg.bus_kwargs),
-        "frames_tx": port.frames_tx,
-        "frames_rx": port.frames_rx,
-        "firmware": firmware_metrics(fw),
-    }
-    if sched is not None:
-        m["firmware_schedule"] = sched.stats()
-        m["cpu_us_per_tick_firmware"] = cpu.mean() / 1000
-        m.update(schedule_cost(cfg, time.process_time() - cpu0, wall))
-    return m
+    timing = (wall, time.process_time() - cpu0, cpu.mean())
+    return firmware_role_metrics(cfg, port, fw, ended, sched, timing)
 
 
 def run_firmware_role(
@@ -289,23 +270,31 @@ def run_firmware_role(
     fw = FirmwareNode(smc_init_q15(cfg.smc), _fw_config(cfg))
     buses = _Buses(cfg, WallClock())
     outs = Outputs(cfg.log, None, cfg.metrics)
-    m: dict[str, Any] = {"role": "firmware", "ended": "error"}
+    fields: dict[str, Any] = {"role": "firmware", "ended": "error"}
     view = _open_view(cfg)
     try:
         port = buses.port(cfg.fault_stream, None)
         _open_outputs(outs, {"role": "firmware"})
         port.logger = tee(outs.log, view.listener if view else None)
-        m = _firmware_run(cfg, port, fw, stopper, ready_fd)
-        m["stop_latency_ms"] = stopper.stop_ms()
+        fields = _firmware_run(cfg, port, fw, stopper, ready_fd)
     except OutputError:
         pass  # in outs.errors; the metrics say so
     finally:
         buses.shutdown()
         outs.close_log()
-        _close_view(view, m)
-    m["interrupted"] = bool(stopper.signum)
+        if view is not None:
+            view.stop()
+    faults = None
     if buses.spec is not None:
-        m["faults"] = fault_report(buses.spec, buses.faulty, {})
+        faults = faults_record(fault_report(buses.spec, buses.faulty, {}))
+    record = FirmwareRoleMetrics(
+        **fields,
+        stop_latency_ms=stopper.stop_ms(),
+        interrupted=bool(stopper.signum),
+        faults=faults,
+        live=view.stats() if view is not None else None,
+    )
+    m = as_json(record)
     return m, outs.finish(m)
 
 
@@ -473,69 +462,20 @@ def _close(run: _PlantRun) -> None:
     run.outs.close_log()
 
 
-def _child_results(run: _PlantRun, m: dict[str, Any]) -> None:
+def _child_metrics(run: _PlantRun) -> dict[str, Any] | None:
+    """The firmware child's metrics JSON (None: no child, or it wrote none)."""
     if run.child_metrics is None:
-        return
+        return None
+    cm = None
     with contextlib.suppress(OSError, ValueError):
         cm = json.loads(run.child_metrics.read_text())
-        m["firmware"] = cm.get("firmware")
-        m["firmware_process"] = cm
-        merge_child(m, cm)
     run.child_metrics.unlink(missing_ok=True)
-
-
-def _fault_results(run: _PlantRun, m: dict[str, Any]) -> None:
-    spec = run.buses.spec
-    if spec is None:
-        return
-    plant_counters = {"rx": m["plant_rx"], "lost_frames": run.plant.lost_frames}
-    detected = detected_from_counters(spec, m.get("firmware"), plant_counters)
-    m["faults"] = fault_report(spec, run.buses.faulty, detected)
-    if run.fw is not None and run.cfg.mode == "lockstep":
-        m["faults"]["outage_windows"] = outage_windows(spec.outages, run.fw, _fw_config(run.cfg))
-    child_faults = (m.get("firmware_process") or {}).get("faults")
-    if child_faults:
-        for kind, v in child_faults.items():
-            if isinstance(v, dict) and kind in m["faults"]:
-                m["faults"][kind]["injected"] += v["injected"]
-                m["faults"][kind]["injected_e2e"] += v["injected_e2e"]
+    return cm
 
 
 def _snapshot(run: _PlantRun) -> dict[str, Any]:
     """The metrics so far, while the run goes (rewritten every FLUSH_TICKS ticks)."""
-    return _plant_metrics(run, time.perf_counter() - run.t0, percentiles=False)
-
-
-def _plant_metrics(run: _PlantRun, wall: float, percentiles: bool = True) -> dict[str, Any]:
-    cfg = run.cfg
-    return plant_metrics(
-        cfg,
-        run.plant,
-        run.rec,
-        run.outs.stats,
-        run.dbc_load,
-        run.pport,
-        run.fport,
-        run.fw,
-        run.psched,
-        run.fsched,
-        run.cpu_plant,
-        run.cpu_fw,
-        wall,
-        run.missing,
-        cfg.interface,
-        cfg.channel,
-        percentiles,
-    )
-
-
-def _results(run: _PlantRun, wall: float, cpu_s: float) -> dict[str, Any]:
-    m = _plant_metrics(run, wall)
-    if run.cfg.mode == "realtime":
-        m.update(schedule_cost(run.cfg, cpu_s, wall))
-    _child_results(run, m)
-    _fault_results(run, m)
-    return m
+    return as_json(plant_snapshot(run, time.perf_counter() - run.t0))
 
 
 def _run_failure(run: _PlantRun) -> str | None:
@@ -545,14 +485,6 @@ def _run_failure(run: _PlantRun) -> str | None:
     # An external firmware that never answered is refused by the handshake, before the
     # run; a child that died is the one failure left to report here.
     return None if run.child is None else run.child.describe_end()
-
-
-def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
-    """The verdict's own measurements, the effective scenario and the verdict itself."""
-    m.update(watch.values())
-    m["fault_reaction_ticks"] = fault_reaction_ticks(m)
-    m["scenario"] = scenario_document(cfg)
-    m["verdict"] = evaluate(cfg.expectations(), m)
 
 
 def run_plant_role(
@@ -627,14 +559,18 @@ def run_plant_role(
         ended, cpu_end = time.perf_counter(), time.process_time()  # before the view drains
         if view is not None:
             view.stop()  # also when the run raised (a child that did not start)
-    m = _results(run, ended - run.t0, cpu_end - cpu0)
-    _close_view(view, m)
-    m["interrupted"] = bool(stopper.signum)
-    m["stop_latency_ms"] = stop_ms
     error = error or _run_failure(run)
-    if error:
-        m["error"] = error
-    _judge(cfg, m, watch)
+    end = Ending(
+        interrupted=bool(stopper.signum),
+        stop_latency_ms=stop_ms,
+        error=error,
+        live=view.stats() if view is not None else None,
+        child=_child_metrics(run),
+        fault_spec=buses.spec,
+        faulty=tuple(buses.faulty),
+        watch=watch,
+    )
+    m = as_json(plant_metrics(run, ended - run.t0, cpu_end - cpu0, end))
     write_error = outs.finish(m)
     trace = trace_of(rec) if rec.keep and rec.ticks else None
     timing = {name: s.lateness for name, s in (("plant", run.psched), ("firmware", run.fsched))

@@ -147,3 +147,9 @@ def udp_port() -> str:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("", 0))
         return str(s.getsockname()[1])
+
+
+# A scenario that checks nothing: a short run without a scenario takes the paper's
+# control checks (and a run of under 11 s fails its settling), so a test about something
+# else runs this one.
+UNCHECKED = str(REPO / "tests" / "unchecked.toml")

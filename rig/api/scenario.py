@@ -70,7 +70,8 @@ class Scenario:
     ----------
     source : str or Path or None
         A shipped scenario's name (`shipped_scenarios`), a TOML file, or None for the
-        built-in defaults (the paper's plant and controller, no checks).
+        built-in defaults (the paper's plant and controller, and its control checks:
+        all of ``paper``'s but the timing ones, as ``rig.run`` without ``--scenario``).
     changes : mapping, optional
         Fields to change, keyed ``"section.key"`` as in the file (``"controller.zeta"``,
         ``"run.duration"``) or by their configuration name (``"duration"``, ``"smc.zeta"``).

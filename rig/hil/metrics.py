@@ -326,7 +326,9 @@ class FirmwareRoleMetrics:
     """A firmware-only run's metrics (``--role firmware``, and the firmware child)."""
 
     role: str = field(metadata=_doc("firmware"))
-    ended: str = field(metadata=_doc("why it ended: stopped, interrupted, no plant, idle, error"))
+    ended: str = field(
+        metadata=_doc("why it ended: stop, done, idle, interrupted, no plant or error")
+    )
     wall_s: float | None = field(default=None, metadata=_doc("wall time, s", optional=True))
     bitrate: int | None = field(default=None, metadata=_doc("bit/s", optional=True))
     bus_kwargs: Mapping[str, Any] | None = field(

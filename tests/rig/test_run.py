@@ -11,6 +11,7 @@ import pytest
 from firmware_model import codec
 from rig.run import main as run_main
 from rig.simulate import main as sim_main
+from tests.conftest import UNCHECKED
 
 REPO = Path(__file__).resolve().parents[2]
 DBC = REPO / "dbc" / "tlfm.dbc"
@@ -45,7 +46,8 @@ def test_lockstep_trace_bit_identical_to_simulate(tmp_path):
 def test_realtime_run_settles_and_reports(tmp_path, spin):
     m = tmp_path / "m.json"
     extra = [] if spin is None else ["--spin-us", spin]
-    assert run_main(["--duration", "2", "--metrics", str(m), "--quiet", *extra]) == 0
+    args = ["--scenario", UNCHECKED, "--duration", "2", "--metrics", str(m), "--quiet"]
+    assert run_main([*args, *extra]) == 0
     met = json.loads(m.read_text())
     assert met.keys() >= REQUIRED
     assert met["ticks"] == 2000 and met["mode"] == "realtime"
@@ -86,7 +88,8 @@ def test_log_readable_by_python_can(tmp_path, ext):
 @pytest.mark.parametrize("ext", [".log", ".asc"])
 def test_log_replays_intact_with_can_player(tmp_path, ext):
     log = tmp_path / f"run{ext}"
-    assert run_main(["--mode", "lockstep", "--duration", "0.05", "--log", str(log), "--quiet"]) == 0
+    args = ["--mode", "lockstep", "--duration", "0.05", "--log", str(log), "--quiet"]
+    assert run_main(["--scenario", UNCHECKED, *args]) == 0
     want = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log))]
     # python -m can.player itself runs: the same replay onto a bus in another process.
     r = subprocess.run([sys.executable, "-m", "can.player", "-i", "virtual", "-c", "replay",
@@ -107,7 +110,8 @@ def test_log_replays_intact_with_can_player(tmp_path, ext):
 def test_candump_format_log_decodes_with_cantools(tmp_path):
     """python-can's .log is candump -L format; cantools decode reads it against our DBC."""
     log = tmp_path / "run.log"
-    assert run_main(["--mode", "lockstep", "--duration", "0.02", "--log", str(log), "--quiet"]) == 0
+    args = ["--mode", "lockstep", "--duration", "0.02", "--log", str(log), "--quiet"]
+    assert run_main(["--scenario", UNCHECKED, *args]) == 0
     lines = log.read_text().splitlines()
     assert lines[0].startswith("(") and "#" in lines[0]  # (ts) channel ID#DATA
     r = subprocess.run(

@@ -2,6 +2,7 @@
 expectation exits 1 naming measured and wanted values, the metrics JSON carries the
 verdict and the scenario, and --junit writes XML that parses."""
 
+import dataclasses
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -10,8 +11,9 @@ from typing import Any
 import pytest
 
 from rig import scenarios
+from rig.analysis.verdict import Checks
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK
-from tests.conftest import RunModule
+from tests.conftest import UNCHECKED, RunModule
 
 REPO = Path(__file__).resolve().parents[2]
 LOCKSTEP = [n for n in scenarios.names() if n != "paper"]  # the paper's runs in real time
@@ -52,7 +54,8 @@ def test_a_failed_expectation_exits_1_naming_measured_and_wanted(
     junit = tmp_path / "j.xml"
     m = tmp_path / "m.json"
     r = run_module(
-        "rig.run", "--mode", "lockstep", "--duration", "2", "--quiet", "--metrics", str(m),
+        "rig.run", "--scenario", UNCHECKED, "--mode", "lockstep", "--duration", "2", "--quiet",
+        "--metrics", str(m),
         "--expect", "theta1_final < 0.001", "--expect", "e2e_errors == 0",
         "--junit", str(junit),
     )  # fmt: skip
@@ -82,13 +85,56 @@ def test_expect_adds_to_the_scenarios_checks(run_module: RunModule, tmp_path: Pa
     assert checks[-2:] == ["bus_load_percent < 90", "bitrate == 500000"]
 
 
-def test_a_run_without_expectations_still_records_its_verdict(
+def test_a_run_without_a_scenario_checks_the_papers_control(
     run_module: RunModule, tmp_path: Path
 ) -> None:
-    code, m = _verdict(run_module, tmp_path, "--mode", "lockstep", "--duration", "0.5")
+    code, m = _verdict(run_module, tmp_path, "--mode", "lockstep")
+    assert code == EXIT_OK, m["verdict"]
+    checks = [c["check"] for c in m["verdict"]["checks"]]
+    assert checks == [
+        "firmware_ran >= 0.99", "firmware.watchdog_trips == 0", "theta_settle_s <= 11",
+        "phi_abs_max <= 0.00015", "u_abs_max <= 0.25", "e2e_errors <= 0",
+    ]  # fmt: skip
+    assert m["firmware_ran"] == 1.0 and m["no_fresh_torque_ticks"] == 0
+    assert m["scenario"]["bus"] == {"interface": "virtual", "bitrate": 1000000}
+    assert m["scenario"]["expect"]["firmware_ran"] == 0.99
+
+
+def test_a_scenario_without_expectations_still_records_its_verdict(
+    run_module: RunModule, tmp_path: Path
+) -> None:
+    code, m = _verdict(run_module, tmp_path, "--scenario", UNCHECKED, "--mode", "lockstep",
+                       "--duration", "0.5")  # fmt: skip
     assert code == EXIT_OK
     assert m["verdict"] == {"passed": True, "checks": []}
-    assert m["scenario"]["bus"] == {"interface": "virtual", "bitrate": 1000000}
+
+
+@pytest.mark.parametrize("scenario", [(), ("--scenario", "paper")], ids=["default", "paper"])
+def test_a_firmware_whose_frames_are_all_dropped_fails_firmware_ran(
+    run_module: RunModule, tmp_path: Path, scenario: tuple[str, ...]
+) -> None:
+    # Every frame dropped: the firmware never leaves INIT, and no torque reaches the plant.
+    code, m = _verdict(run_module, tmp_path, *scenario, "--mode", "lockstep", "--fault",
+                       "drop=1", "--duration", "1")  # fmt: skip
+    assert code == EXIT_FAILED_EXPECTATION
+    assert m["no_fresh_torque_ticks"] == m["ticks"] == 1000
+    assert (m["firmware_reached_run"], m["firmware_ran"]) == (False, 0.0)
+    failed = {c["check"]: c for c in m["verdict"]["checks"] if not c["passed"]}
+    assert "firmware_ran >= 0.99" in failed
+    # no trips, and yet no_fault fails: a firmware that never ran proves nothing
+    trips = failed["firmware.watchdog_trips == 0"]
+    assert trips["measured"] == 0 and trips["vacuous"] == "the firmware never reported RUN"
+
+
+def test_the_failure_line_names_firmware_ran(run_module: RunModule) -> None:
+    r = run_module("rig.run", "--mode", "lockstep", "--fault", "drop=1", "--duration", "1",
+                   "--quiet")  # fmt: skip
+    assert r.returncode == EXIT_FAILED_EXPECTATION, r.stderr
+    assert (
+        "python -m rig.run: expectation failed: firmware_ran >= 0.99: measured 0, wanted >= 0.99"
+        in r.stderr.splitlines()
+    )
+    assert "watchdog_trips == 0: measured 0 (the firmware never reported RUN)" in r.stderr
 
 
 def test_simulate_judges_what_it_measures_and_skips_the_rest(
@@ -133,3 +179,31 @@ def test_the_readme_scenario_runs_and_holds(run_module: RunModule, tmp_path: Pat
     m = json.loads((tmp_path / "heavy.json").read_text())  # its [outputs] metrics
     assert m["verdict"]["passed"] and len(m["verdict"]["checks"]) == 4
     assert m["bitrate"] == 500_000 and m["faults"]["drop"]["injected"] > 0
+
+
+def test_the_default_checks_are_the_plant_sides_on_every_entry() -> None:
+    from rig.api import Scenario
+    from rig.hil.config import RunConfig
+
+    paper = RunConfig.from_scenario("paper").checks
+    default = RunConfig.from_scenario(None).checks
+    assert default == dataclasses.replace(paper, deadline_misses=None, latency_us_p99=None)
+    assert default.firmware_ran == 0.99 and paper.deadline_misses == 30
+    assert Scenario().config.checks == default  # rig.api's default, as rig.run's
+    firmware = RunConfig.from_scenario(None, {"role": "firmware", "interface": "udp_multicast"})
+    assert firmware.checks == Checks() and not firmware.expectations()
+
+
+def test_simulate_without_a_scenario_judges_as_rig_run_does(
+    run_module: RunModule, tmp_path: Path
+) -> None:
+    m = tmp_path / "m.json"
+    r = run_module("rig.simulate", "--expect", "ticks == 15000", "--quiet", "--metrics", str(m))
+    assert r.returncode == EXIT_OK, r.stderr
+    checks = {c["check"]: c for c in json.loads(m.read_text())["verdict"]["checks"]}
+    assert list(checks)[:3] == [
+        "firmware_ran >= 0.99", "firmware.watchdog_trips == 0", "theta_settle_s <= 11",
+    ]  # fmt: skip
+    # what only a bus and a supervisor measure is skipped offline, the control is judged
+    assert checks["firmware_ran >= 0.99"]["skipped"]
+    assert checks["theta_settle_s <= 11"]["passed"] and "skipped" not in checks["u_abs_max <= 0.25"]

@@ -22,7 +22,7 @@ from rig.analysis.verdict import (
     parse_expectation,
 )
 from rig.offline.closed_loop import run_q15
-from tests.conftest import RunModule
+from tests.conftest import UNCHECKED, RunModule
 
 
 @pytest.mark.parametrize(
@@ -203,7 +203,8 @@ def test_the_run_catalogue_names_the_metrics_of_real_runs(
     }
     seen: set[str] = set()
     for name, args in runs.items():
-        r = run_module("rig.run", *args, "--quiet", "--metrics", str(tmp_path / name))
+        out = ["--quiet", "--metrics", str(tmp_path / name)]
+        r = run_module("rig.run", "--scenario", UNCHECKED, *args, *out)
         assert r.returncode == 0, r.stderr
         seen |= _numeric_leaves(json.loads((tmp_path / name).read_text()))
     # The controller metrics' settling times are null (never reached) in runs this short.

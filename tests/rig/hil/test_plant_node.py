@@ -90,9 +90,57 @@ def test_applied_torque_never_exceeds_the_limit(cmds: list[tuple[int, int, bool,
 
 
 def test_the_metrics_name_each_reason_by_its_own_count() -> None:
-    from rig.hil.metrics import _PLANT_RX_KEYS
+    import dataclasses
+
+    from rig.hil.measure import _PLANT_RX_FIELDS
+    from rig.hil.metrics import PlantRx
 
     plant = PlantNode(PlantSim())
     plant.rx = [10 * r + 1 for r in range(len(PlantRxReason))]  # a count each, all different
-    rx = dict(zip(_PLANT_RX_KEYS, plant.rx, strict=True))
+    rx = dataclasses.asdict(PlantRx(**dict(zip(_PLANT_RX_FIELDS, plant.rx, strict=True))))
     assert rx == {r.name.lower(): plant.rx[r] for r in PlantRxReason}
+
+
+def _status(state: int) -> bytes:
+    return codec.encode_status(state, 0, 0, 0, 0, 0)
+
+
+def test_ticks_without_a_fresh_torque_are_counted() -> None:
+    plant = PlantNode(PlantSim())
+    plant.step()  # nothing came: the firmware sent none, or it was dropped
+    for k in range(3):
+        plant.on_frame(codec.TORQUE_ID, False, False, _torque(k, 0, 0, tick=k + 1))
+        plant.step()
+    plant.step()  # a tick without one again
+    assert plant.no_fresh_torque_ticks == 2
+    assert plant.fresh_torque_share() == 3 / 5
+
+
+def test_a_late_torque_is_no_fresh_torque() -> None:
+    plant = PlantNode(PlantSim())
+    for _ in range(5):
+        plant.step()
+    plant.on_frame(codec.TORQUE_ID, False, False, _torque(0, 0, 0, tick=1))  # answers tick 1
+    plant.step()  # tick 5: late
+    assert plant.late_ticks == 1
+    assert plant.no_fresh_torque_ticks == 6
+
+
+def test_the_plant_learns_from_fwstatus_that_the_firmware_reached_run() -> None:
+    plant = PlantNode(PlantSim())
+    assert plant.fresh_torque_share() == 0.0  # before a step
+    assert (plant.fw_state, plant.fw_reached_run) == (None, False)
+    assert plant.on_frame(codec.STATUS_ID, False, False, _status(codec.FwState.INIT)) == (
+        PlantRxReason.NOT_FOR_PLANT
+    )
+    assert (plant.fw_state, plant.fw_reached_run) == (codec.FwState.INIT, False)
+    bogus = bytes([0x07]) + _status(0)[1:]  # State 7: no such state, no report
+    assert codec.decode_status(bogus)[0] == 7
+    plant.on_frame(codec.STATUS_ID, False, False, bogus)
+    plant.on_frame(codec.STATUS_ID, True, False, _status(codec.FwState.RUN))  # extended ID
+    plant.on_frame(codec.STATUS_ID, False, False, _status(codec.FwState.RUN)[:7])  # short
+    assert (plant.fw_state, plant.fw_reached_run) == (codec.FwState.INIT, False)
+    plant.on_frame(codec.STATUS_ID, False, False, _status(codec.FwState.RUN))
+    plant.on_frame(codec.STATUS_ID, False, False, _status(codec.FwState.FAULT))
+    assert (plant.fw_state, plant.fw_reached_run) == (codec.FwState.FAULT, True)
+    assert plant.rx[PlantRxReason.NOT_FOR_PLANT] == 6  # counted as before: ignored

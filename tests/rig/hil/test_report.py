@@ -10,6 +10,7 @@ from rig.hil.outputs import OutputPathError, check_paths
 from rig.hil.run_report import REPORT_FILES, ReportData, check_report, report_outputs, write_report
 from rig.offline.closed_loop import run_q15
 from rig.run import main as run_main
+from tests.conftest import UNCHECKED
 
 pytest.importorskip("matplotlib")
 
@@ -31,7 +32,7 @@ def _names(d):
 
 def test_lockstep_report_holds_the_plots_and_the_runs_metrics(tmp_path):
     rep, m = tmp_path / "rep", tmp_path / "m.json"
-    argv = ["--mode", "lockstep", "--duration", "0.3", "--quiet"]
+    argv = ["--scenario", UNCHECKED, "--mode", "lockstep", "--duration", "0.3", "--quiet"]
     assert run_main([*argv, "--report", str(rep), "--metrics", str(m)]) == 0
     assert _names(rep) == PLOTS | RUN_JSON  # lock-step: no timing panel
     got, want = json.loads((rep / "metrics.json").read_text()), json.loads(m.read_text())
@@ -42,7 +43,7 @@ def test_lockstep_report_holds_the_plots_and_the_runs_metrics(tmp_path):
 def test_realtime_report_has_the_timing_panel(tmp_path):
     rep = tmp_path / "rep"
     argv = ["--duration", "0.2", "--spin-us", "0", "--quiet", "--report", str(rep)]
-    assert run_main(argv) == 0
+    assert run_main(["--scenario", UNCHECKED, *argv]) == 0
     assert _names(rep) == PLOTS | {"timing.png"} | RUN_JSON
     assert (rep / "timing.png").stat().st_size > 10_000
 
@@ -51,7 +52,7 @@ def test_fault_run_report(tmp_path):
     rep = tmp_path / "rep"
     fault = "outage=0.1s+0.05s,seed=3"
     argv = ["--mode", "lockstep", "--duration", "0.3", "--quiet", "--no-latch"]
-    assert run_main([*argv, "--fault", fault, "--report", str(rep)]) == 0
+    assert run_main([*argv, "--scenario", UNCHECKED, "--fault", fault, "--report", str(rep)]) == 0
     assert _names(rep) >= PLOTS
 
 
@@ -64,7 +65,7 @@ def test_existing_report_is_refused_without_force_and_left_alone(tmp_path, rig, 
     one_line_error(rig(*argv), "--report", "already exists", "--force")
     assert old.read_bytes() == b"old" and _names(rep) == {"signals.png"}
     (rep / "timing.png").write_bytes(b"an earlier real-time run's")
-    assert rig(*argv, "--force").returncode == 0
+    assert rig(*argv, "--scenario", UNCHECKED, "--force").returncode == 0
     assert _names(rep) == PLOTS | RUN_JSON  # the stale timing panel is gone
     assert old.read_bytes() != b"old"
 

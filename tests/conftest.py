@@ -153,3 +153,4 @@ def udp_port() -> str:
 # control checks (and a run of under 11 s fails its settling), so a test about something
 # else runs this one.
 UNCHECKED = str(REPO / "tests" / "unchecked.toml")
+NO_CHECKS = ("--scenario", UNCHECKED)  # the options that run it

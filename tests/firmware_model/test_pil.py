@@ -53,6 +53,7 @@ from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0, PlantSim
+from tests.conftest import NO_CHECKS
 
 pytestmark = pytest.mark.pil
 
@@ -189,8 +190,8 @@ def test_pil_lockstep_trace_is_byte_identical_to_simulate(
     trace = tmp_path / "pil.csv"
     metrics = tmp_path / "pil.json"
     r = run_module("tools.pil", "--elf", str(image), "--role", "plant", "--mode", "lockstep",
-                   "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
-                   "--quiet", timeout=RUN_TIMEOUT_S)  # fmt: skip
+                   *NO_CHECKS, "--duration", DURATION_S, "--trace", str(trace),
+                   "--metrics", str(metrics), "--quiet", timeout=RUN_TIMEOUT_S)  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     m = check_lockstep_run(metrics, trace, DURATION_S)
     print(f"PIL lock-step {m['ticks']} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
@@ -204,9 +205,9 @@ def test_pil_rig_started_before_the_target_gives_the_same_trace(
     trace = tmp_path / "pil.csv"
     metrics = tmp_path / "pil.json"
     rig = subprocess.Popen(
-        [*pil.rig_command(port, ["--role", "plant", "--mode", "lockstep", "--duration",
-                                 DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
-                                 "--quiet"])],
+        [*pil.rig_command(port, ["--role", "plant", "--mode", "lockstep", *NO_CHECKS,
+                                 "--duration", DURATION_S, "--trace", str(trace),
+                                 "--metrics", str(metrics), "--quiet"])],
         cwd=REPO, env=pil.rig_env(), stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:

@@ -19,6 +19,7 @@ from rig.replay import PROG as REPLAY
 from rig.replay import main as replay_main
 from rig.run import PROG as RUN
 from rig.run import main as run_main
+from tests.conftest import NO_CHECKS
 
 TICKS = 500
 HAVE_ASAMMDF = getattr(can.io.mf4, "asammdf", None) is not None
@@ -40,7 +41,8 @@ FORMATS = [
 def record(log: Path, *extra: str) -> dict:
     """A lock-step run of TICKS logged to ``log``; its metrics."""
     metrics = log.with_name(log.name + ".json")
-    argv = ["--mode", "lockstep", "--duration", str(TICKS / 1000), "--quiet", "--log", str(log)]
+    argv = [*NO_CHECKS, "--mode", "lockstep", "--duration", str(TICKS / 1000), "--quiet"]
+    argv += ["--log", str(log)]
     assert run_main([*argv, "--metrics", str(metrics), *extra]) == cli.EXIT_OK
     return json.loads(metrics.read_text())
 
@@ -91,7 +93,7 @@ def _one_refusal(capsys, argv: list[str], *words: str) -> None:
 def test_mf4_without_asammdf_is_one_line_naming_the_extra(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(can.io.mf4, "asammdf", None)  # as python-can sees a missing asammdf
     log = tmp_path / "run.mf4"
-    argv = ["--mode", "lockstep", "--duration", "0.1", "--log", str(log), "--quiet"]
+    argv = ["--mode", "lockstep", *NO_CHECKS, "--duration", "0.1", "--log", str(log), "--quiet"]
     _one_refusal(capsys, argv, f"--log {log}", "needs the asammdf package", "pip install '.[mf4]'")
     assert list(tmp_path.iterdir()) == []  # nothing written
 
@@ -110,6 +112,6 @@ def test_a_gzipped_binary_or_unknown_format_is_refused_before_anything_opens(
     tmp_path, capsys, suffix
 ):
     log = tmp_path / f"run{suffix}"
-    argv = ["--mode", "lockstep", "--duration", "0.1", "--log", str(log), "--quiet"]
+    argv = ["--mode", "lockstep", *NO_CHECKS, "--duration", "0.1", "--log", str(log), "--quiet"]
     _one_refusal(capsys, argv, f"--log {log}")
     assert list(tmp_path.iterdir()) == []

@@ -24,6 +24,7 @@ from rig import cli
 from rig.native import twin as c_twin
 from rig.replay import PROG, main
 from rig.run import main as run_main
+from tests.conftest import NO_CHECKS
 
 REPO = Path(__file__).resolve().parents[2]
 TICKS = 2000
@@ -47,7 +48,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     made = {}
     for suffix in FORMATS:
         path = out / f"lockstep{suffix}"
-        argv = ["--mode", "lockstep", "--duration", "2", "--log", str(path), "--quiet"]
+        argv = ["--mode", "lockstep", *NO_CHECKS, "--duration", "2", "--log", str(path), "--quiet"]
         assert run_main(argv) == cli.EXIT_OK
         made[suffix] = path
     return made
@@ -318,7 +319,7 @@ def test_a_sil_node_log_replays_exactly(tmp_path, capsys):
         assert ready and sil.stdout.readline().strip() == "ready"
         plant = subprocess.run(
             [sys.executable, "-m", "rig.run", "--iface", IFACE, "--role", "plant",
-             "--mode", "lockstep", "--duration", "2", "--log", str(log), "--quiet"],
+             "--mode", "lockstep", *NO_CHECKS, "--duration", "2", "--log", str(log), "--quiet"],
             cwd=REPO, capture_output=True, text=True, timeout=1800, check=False,
         )  # fmt: skip
         sil.communicate(timeout=60)

@@ -12,6 +12,7 @@ import can
 import pytest
 
 from rig.hil import roles as rig_roles
+from tests.conftest import NO_CHECKS
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -72,5 +73,5 @@ def test_rig_run_gives_the_signal_handlers_back() -> None:
     from rig import run as rig_run
 
     before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
-    assert rig_run.main(["--mode", "lockstep", "--duration", "0.05", "--quiet"]) == 0
+    assert rig_run.main(["--mode", "lockstep", *NO_CHECKS, "--duration", "0.05", "--quiet"]) == 0
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before

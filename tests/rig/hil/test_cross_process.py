@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import NO_CHECKS
+
 pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
 
 REPO = Path(__file__).resolve().parents[3]
@@ -55,7 +57,8 @@ def test_lockstep_any_start_order_gives_the_offline_trace(
     group = "239.74.163.31" if first == "plant" else "239.74.163.32"
     bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
            "--mode", "lockstep"]  # fmt: skip
-    plant_args = [*bus, "--role", "plant", "--duration", "0.5", "--trace", "p.csv", "--quiet",
+    plant_args = [*bus, "--role", "plant",
+                  *NO_CHECKS, "--duration", "0.5", "--trace", "p.csv", "--quiet",
                   "--metrics", "p.json"]  # fmt: skip
     fw_args = [*bus, "--role", "firmware", "--quiet"]
     a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
@@ -77,7 +80,8 @@ def test_realtime_late_firmware_never_trips_its_watchdog_at_start(
 ) -> None:
     bus = ["-i", "udp_multicast", "-c", "239.74.163.33", "--bus-kwargs", f"port={udp_port}",
            "--mode", "realtime", "--spin-us", "0"]  # fmt: skip
-    plant = _rig(*bus, "--role", "plant", "--duration", "1", "--watchdog", "2", "--quiet",
+    plant = _rig(*bus, "--role", "plant",
+                 *NO_CHECKS, "--duration", "1", "--watchdog", "2", "--quiet",
                  "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
     time.sleep(LATE_S)
     fw = _rig(*bus, "--role", "firmware", "--watchdog", "2", "--quiet", "--metrics", "f.json",
@@ -138,7 +142,7 @@ def test_faults_against_a_firmware_in_another_process(tmp_path: Path, udp_port: 
     # Before, --fault needed both nodes in one process' wrappers; now the plant damages what
     # it sends and what it receives, so the firmware can be a child, a process or a board.
     p = _rig("-i", "udp_multicast", "-c", "239.74.163.35", "--bus-kwargs", f"port={udp_port}",
-             "--duration", "1", "--spin-us", "0",
+             *NO_CHECKS, "--duration", "1", "--spin-us", "0",
              "--no-latch", "--fault", "corrupt=0.05,seed=3", "--quiet", "--metrics", "m.json",
              cwd=tmp_path)  # fmt: skip
     rc, err = _finish(p)
@@ -156,7 +160,7 @@ LOCKSTEP_FAULTS = "drop=0.05,corrupt=0.02,delay=2ms,outage=0.3s+0.05s,seed=7"
 def _one_process_fault_trace(tmp_path: Path) -> bytes:
     out = tmp_path / "one.csv"
     subprocess.run(
-        [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "1",
+        [sys.executable, "-m", "rig.run", "--mode", "lockstep", *NO_CHECKS, "--duration", "1",
          "--fault", LOCKSTEP_FAULTS, "--trace", str(out), "--quiet"],
         cwd=REPO, check=True, timeout=120,
     )  # fmt: skip
@@ -173,7 +177,8 @@ def test_lockstep_faults_against_another_process_give_the_one_process_trace(
     group = "239.74.163.36" if first == "plant" else "239.74.163.37"
     bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
            "--mode", "lockstep"]  # fmt: skip
-    plant_args = [*bus, "--role", "plant", "--duration", "1", "--fault", LOCKSTEP_FAULTS,
+    plant_args = [*bus, "--role", "plant",
+                  *NO_CHECKS, "--duration", "1", "--fault", LOCKSTEP_FAULTS,
                   "--trace", "p.csv", "--metrics", "p.json", "--quiet"]  # fmt: skip
     fw_args = [*bus, "--role", "firmware", "--quiet"]
     a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
@@ -194,7 +199,7 @@ def test_a_two_process_lockstep_log_replays_exactly(tmp_path: Path, udp_port: st
     # The log holds the lock-step protocol (START, its answers, a marker per tick): the
     # replay ticks on the markers and leaves the START answers out of the comparison.
     p = _rig("-i", "udp_multicast", "-c", "239.74.163.38", "--bus-kwargs", f"port={udp_port}",
-             "--mode", "lockstep",
+             "--mode", "lockstep", *NO_CHECKS,
              "--duration", "0.5", "--log", "run.log", "--quiet", cwd=tmp_path)  # fmt: skip
     rc, err = _finish(p)
     assert rc == 0, err

@@ -6,11 +6,13 @@ from pathlib import Path
 import pytest
 
 from rig.run import main as run_main
+from tests.conftest import NO_CHECKS
 
 
 def campaign(tmp_path: Path, spec: str, *extra: str, duration: str = "3") -> dict:
     met = tmp_path / "m.json"
-    args = ["--mode", "lockstep", "--duration", duration, "--fault", spec, "--metrics", str(met)]
+    args = [*NO_CHECKS, "--mode", "lockstep", "--duration", duration, "--fault", spec]
+    args += ["--metrics", str(met)]
     assert run_main([*args, "--quiet", *extra]) == 0
     return json.loads(met.read_text())
 

@@ -30,6 +30,7 @@ from rig.hil.live import (
     tee,
 )
 from rig.run import main as run_main
+from tests.conftest import NO_CHECKS
 
 pytest.importorskip("msgpack")
 
@@ -79,7 +80,8 @@ def test_another_process_receives_every_frame_of_the_run(tmp_path):
     try:
         assert rx.stdout is not None and rx.stdout.readline().strip() == "ready"
         log, m = tmp_path / "run.asc", tmp_path / "m.json"
-        argv = ["--mode", "lockstep", "--duration", "0.5", "--quiet", "--log", str(log)]
+        argv = [*NO_CHECKS, "--mode", "lockstep", "--duration", "0.5", "--quiet"]
+        argv += ["--log", str(log)]
         argv += ["--live", group, "--live-port", str(port), "--metrics", str(m)]
         assert run_main(argv) == 0
         out, _ = rx.communicate(timeout=60)
@@ -100,7 +102,7 @@ def test_another_process_receives_every_frame_of_the_run(tmp_path):
 
 def test_the_trace_with_live_is_the_trace_without(tmp_path):
     a, b = tmp_path / "live.csv", tmp_path / "plain.csv"
-    argv = ["--mode", "lockstep", "--duration", "1", "--quiet"]
+    argv = ["--mode", "lockstep", *NO_CHECKS, "--duration", "1", "--quiet"]
     view = ["--live", _group(2), "--live-port", str(_free_port())]
     view += ["--plotjuggler", f"127.0.0.1:{_free_port()}"]
     assert run_main([*argv, "--trace", str(a), *view]) == 0
@@ -228,7 +230,8 @@ def test_plotjuggler_rows_are_the_trace_rows(tmp_path):
         s.settimeout(10)
         port = s.getsockname()[1]
         trace = tmp_path / "t.csv"
-        argv = ["--mode", "lockstep", "--duration", "0.02", "--quiet", "--trace", str(trace)]
+        argv = [*NO_CHECKS, "--mode", "lockstep", "--duration", "0.02", "--quiet"]
+        argv += ["--trace", str(trace)]
         assert run_main([*argv, "--plotjuggler", f"127.0.0.1:{port}"]) == 0
         rows = [json.loads(s.recv(65536)) for _ in range(20)]
     header, *lines = trace.read_text().splitlines()

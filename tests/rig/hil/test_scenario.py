@@ -14,9 +14,16 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rig import scenarios
+from rig.analysis.verdict import Checks
 from rig.hil import toml_writer
-from rig.hil.config import RunConfig
-from rig.hil.scenario_file import SCHEMA, ScenarioError, load_scenario, scenario_document
+from rig.hil.config import RunConfig, default_checks
+from rig.hil.scenario_file import (
+    SCHEMA,
+    ScenarioError,
+    fields_of,
+    load_scenario,
+    scenario_document,
+)
 from rig.run import build_parser, configure
 from tests.conftest import RunModule
 
@@ -48,7 +55,7 @@ NON_DEFAULT: dict[str, dict[str, str]] = {
         "checks": '["theta1_final < 0.02"]', "no_fault": "true", "fault_within_ticks": "3",
         "settle_time_s": "11.0", "settle_band_rad": "0.02", "phi_abs_max": "1e-4",
         "u_abs_max": "0.3", "deadline_misses": "3", "latency_us_p99": "900.0",
-        "e2e_errors": "1",
+        "e2e_errors": "1", "firmware_ran": "0.5",
     },
 }  # fmt: skip
 # Keys that need others: a role of its own needs a bus to another process; a channel
@@ -272,4 +279,6 @@ def test_the_scenarios_are_package_data() -> None:
 def test_a_config_from_python_is_the_command_lines() -> None:
     cfg = RunConfig.from_scenario("bus_500k", {"duration": 1.0, "smc.zeta": 0.2})
     assert cfg == _config("--scenario", "bus_500k", "--duration", "1", "--zeta", "0.2")
-    assert cfg.bitrate == 500_000 and RunConfig.from_scenario() == RunConfig()
+    # no scenario: the built-in set-up with the paper's control checks
+    control = Checks(**fields_of(default_checks(), "checks"))
+    assert cfg.bitrate == 500_000 and RunConfig.from_scenario() == RunConfig(checks=control)

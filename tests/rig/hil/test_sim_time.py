@@ -11,6 +11,7 @@ import pytest
 
 from rig.hil import status as status_mod
 from rig.hil.status import StatusLine
+from tests.conftest import NO_CHECKS
 
 REPO = Path(__file__).resolve().parents[3]
 BITS_PER_TICK = 3 * (55 + 80)  # two sensor frames and a torque, 8 bytes each, as Port counts
@@ -44,7 +45,7 @@ def test_realtime_bus_load_is_per_wall_second(monkeypatch):
 def test_lockstep_log_is_stamped_in_tick_time(tmp_path):
     log = tmp_path / "run.asc"
     r = subprocess.run(
-        [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "2",
+        [sys.executable, "-m", "rig.run", "--mode", "lockstep", *NO_CHECKS, "--duration", "2",
          "--log", str(log), "--quiet"],
         cwd=REPO, capture_output=True, text=True, timeout=120,
     )  # fmt: skip

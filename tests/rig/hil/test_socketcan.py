@@ -15,6 +15,7 @@ import can
 import pytest
 
 from firmware_model import codec
+from tests.conftest import NO_CHECKS
 
 pytestmark = pytest.mark.socketcan
 
@@ -72,7 +73,8 @@ def test_candump_records_and_cantools_decodes(tmp_path):
     with open(dump, "w") as f:
         cd = subprocess.Popen(["candump", "-L", "vcan0"], stdout=f)
         time.sleep(0.5)
-        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "0.5",
+        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep",
+                *NO_CHECKS, "--duration", "0.5",
                 "--quiet")  # fmt: skip
         time.sleep(0.5)
         cd.terminate()
@@ -91,7 +93,8 @@ def test_candump_records_and_cantools_decodes(tmp_path):
 
 def test_rig_log_replays_onto_vcan0_intact(tmp_path):
     log = tmp_path / "rig.log"
-    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "0.2",
+    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep",
+            *NO_CHECKS, "--duration", "0.2",
             "--log", str(log), "--quiet")  # fmt: skip
     assert r.returncode == 0, r.stderr
     want = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log))]
@@ -111,7 +114,8 @@ def test_rig_log_replays_onto_vcan0_intact(tmp_path):
 
 def test_realtime_smoke_over_vcan0(tmp_path):
     met = tmp_path / "m.json"
-    r = run("-m", "rig.run", "--iface", "vcan0", "--duration", "2", "--metrics", str(met),
+    r = run("-m", "rig.run", "--iface", "vcan0",
+            *NO_CHECKS, "--duration", "2", "--metrics", str(met),
             "--quiet", "--no-latch")  # fmt: skip
     assert r.returncode == 0, r.stderr
     m = json.loads(met.read_text())
@@ -147,7 +151,8 @@ def test_lockstep_survives_a_cangen_flood(tmp_path):
     # so a 1 kHz flood would mostly measure the socket buffer overflowing.
     flood = subprocess.Popen(["cangen", "vcan0", "-g", "4", "-I", "r", "-L", "r", "-D", "r"])
     try:
-        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "2",
+        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep",
+                *NO_CHECKS, "--duration", "2",
                 "--metrics", str(met), "--quiet")  # fmt: skip
     finally:
         flood.terminate()

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import NO_CHECKS
+
 pytestmark = pytest.mark.socketcan
 
 REPO = Path(__file__).resolve().parents[2]
@@ -68,8 +70,9 @@ def test_sil_lockstep_trace_is_byte_identical_to_simulate(
     proc = _start(sil_node)
     t0 = time.monotonic()
     try:
+        # NO_CHECKS: a firmware elsewhere reports no watchdog trips, so no_fault is unmeasured
         plant = run_module("rig.run", "--iface", IFACE, "--role", "plant", "--mode", "lockstep",
-                           "--duration", DURATION_S, "--trace", str(trace),
+                           *NO_CHECKS, "--duration", DURATION_S, "--trace", str(trace),
                            "--metrics", str(metrics), "--quiet", timeout=1800)  # fmt: skip
         out, err = proc.communicate(timeout=60)
     finally:

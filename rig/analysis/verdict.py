@@ -162,7 +162,7 @@ def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
         raise ExpectationError(f"expectation {text!r}: {number!r} is not a finite number")
     if name not in known:
         close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
-        hint = f"close names: {', '.join(close)}" if close else "see README, Metrics"
+        hint = f"close names: {', '.join(close)}" if close else "see docs/api/metrics.rst"
         raise ExpectationError(f"expectation {text!r}: unknown metric {name!r}; {hint}")
     return Expectation(name, op, wanted, " ".join(text.split()))
 
@@ -286,7 +286,7 @@ class SettleWatch:
         x: np.ndarray,
         u: np.ndarray,
     ) -> None:
-        """A block of rig rows (`rig.hil.loop.RowSink`): `add_rows`."""
+        """A block of rig rows (`rig.hil.recorder.RowSink`): `add_rows`."""
         self.add_rows(x, u)
 
     def add_rows(self, x: np.ndarray, u: np.ndarray) -> None:

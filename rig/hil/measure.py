@@ -32,10 +32,12 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
 from rig.analysis.trace import Trace
 from rig.analysis.verdict import SettleWatch, evaluate, fault_reaction_ticks
+from rig.hil.buses import FaultyBus
+from rig.hil.clocks import Schedule
 from rig.hil.config import RunConfig
-from rig.hil.faults import FaultSpec, FaultyBus, detected_from_counters, fault_report
+from rig.hil.fault_report import detected_from_counters, fault_report
+from rig.hil.fault_spec import FAULT_KINDS, FaultSpec
 from rig.hil.histogram import Tally, UsHistogram
-from rig.hil.loop import Port, Recorder, Schedule
 from rig.hil.metrics import (
     FaultCount,
     FaultsReport,
@@ -51,10 +53,10 @@ from rig.hil.metrics import (
 )
 from rig.hil.outputs import Outputs
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.hil.scenario_file import scenario_document
 from rig.plant.physics import DT
-
-_FAULT_KINDS = ("drop", "duplicate", "corrupt", "delay", "reorder", "outage", "babble")
 
 
 class PlantSide(Protocol):
@@ -193,7 +195,7 @@ def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
         "unanswered_ticks": src.missing,
         "logged_frames": pport.frames_tx + pport.frames_rx if pport.logger is not None else 0,
         "driver_off_ticks": plant.driver_off_ticks,
-        # The plant's defences and the firmware's timeliness (README, "The plant defends
+        # The plant's defences and the firmware's timeliness (docs/wire.md, "The plant defends
         # itself"): torque clamped to the actuator limit, zeroed by the fault flag, and
         # ticks whose torque answered an older tick than the last one.
         "torque_clamped_ticks": plant.clamped_ticks,
@@ -278,10 +280,10 @@ def faults_record(
     child: Mapping[str, Any] | None = None,
     windows: tuple[OutageWindow, ...] | None = None,
 ) -> FaultsReport:
-    """`rig.hil.faults.fault_report`'s section as a record, with a firmware child's
+    """`rig.hil.fault_report.fault_report`'s section as a record, with a firmware child's
     injections added (``child``: its ``faults`` section) and the outage windows."""
     kinds = {}
-    for kind in _FAULT_KINDS:
+    for kind in FAULT_KINDS:
         k = dict(report[kind])
         if child and isinstance(child.get(kind), dict):
             k["injected"] += child[kind]["injected"]

@@ -55,7 +55,7 @@ from firmware_model.smc_q15 import (
 )
 from firmware_model.supervisor import FwConfig, fw_status
 from rig.analysis.trace import Trace, write_trace_csv
-from rig.hil.loop import _control, marker_seq
+from rig.hil.lockstep_protocol import is_command, marker_seq
 from rig.hil.plant_node import PlantNode
 from rig.native import twin as c_twin
 from rig.native.twin import (
@@ -123,10 +123,12 @@ def counting(fn):
     return wrapper
 
 
-def ran_enough(check) -> None:
+def ran_enough(check, wanted: int | None = None) -> None:
+    """At least ``wanted`` examples passed (the profile's count; conftest.CI_EXAMPLES'
+    for a property that draws fewer, through the ci_examples fixture)."""
     n = check.hypothesis.inner_test.passed
     print(f"{check.hypothesis.inner_test.__qualname__}: {n} passing examples")
-    assert n >= settings().max_examples, n
+    assert n >= (settings().max_examples if wanted is None else wanted), n
 
 
 @pytest.fixture
@@ -226,14 +228,14 @@ _CONTROL_PAYLOADS = st.builds(
 )
 def test_rig_link_reads_rig_control_as_the_rig_does(lib, can_id, ext, remote, data, command):
     # sil_node.c and the target's main.c take the lock-step protocol from rig_link.c: it
-    # must read RigControl as rig.hil.loop does (the Python firmware's reading).
+    # must read RigControl as rig.hil.lockstep_protocol does (the Python firmware's reading).
     if command is None:
         command = data[0] if data else 0
     msg = can.Message(
         arbitration_id=can_id, is_extended_id=ext, is_remote_frame=remote, data=data, check=False
     )
     buf = u8_array(data.ljust(8, b"\0"))  # a remote frame's DLC still says len(data)
-    assert lib.rig_link_is_control(can_id, ext, remote, buf, len(data), command) == _control(
+    assert lib.rig_link_is_control(can_id, ext, remote, buf, len(data), command) == is_command(
         msg, command
     )
     seq = ctypes.c_uint16(0xBEEF)
@@ -504,7 +506,8 @@ def _init_or_reject(p: SmcParams) -> SmcQ15:
         raise
 
 
-def test_law_on_init_coefficients(lib, no_ub):
+def test_law_on_init_coefficients(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(PARAMS, st.sampled_from([1, 2]), st.booleans(), INT16, INT16, INT16)
     @counting
     def check(p, link, boundary, th, thd, ph):
@@ -514,10 +517,11 @@ def test_law_on_init_coefficients(lib, no_ub):
         assert law_c(lib, c, boundary, th, thd, ph) == law_py(c, boundary, th, thd, ph)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
-def test_law_on_any_coefficients_in_range(lib, no_ub):
+def test_law_on_any_coefficients_in_range(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(st.data(), st.booleans(), INT16, INT16, INT16)
     @counting
     def check(data, boundary, th, thd, ph):
@@ -525,12 +529,13 @@ def test_law_on_any_coefficients_in_range(lib, no_ub):
         assert law_c(lib, c, boundary, th, thd, ph) == law_py(c, boundary, th, thd, ph)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
-def test_step_sequences(lib, no_ub):
+def test_step_sequences(lib, no_ub, ci_examples):
     inputs = st.tuples(INT16, INT16, INT16, INT16, INT16, INT16)
 
+    @settings(max_examples=ci_examples)
     @given(
         PARAMS,
         st.integers(0, 2**32 - 1),
@@ -554,7 +559,7 @@ def test_step_sequences(lib, no_ub):
         assert (sc.ticks, sc.sat_count) == (0, 0)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
 # -- the supervisor and the node -----------------------------------------------------------
@@ -627,7 +632,8 @@ def good_pairs(draw):
     return events
 
 
-def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
+def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(
         st.one_of(st.just(PAPER_PARAMS), PARAMS),
         FW_CONFIG,
@@ -655,7 +661,7 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub):
         assert fw_state(cn.fw) == fw_state(py.fw)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
 def test_fw_init_refuses_what_fwconfig_check_refuses(lib):
@@ -682,7 +688,7 @@ def _c_step_loop(lib, duration: float) -> Trace:
 
 
 def _c_node_loop(lib, duration: float) -> tuple[Trace, CNode]:
-    """rig.hil.loop.lockstep_both without a bus: the Python plant node and the C firmware node."""
+    """rig.hil.loops.lockstep_both without a bus: the Python plant node and the C firmware node."""
     plant = PlantNode(PlantSim())
     fw = CNode(lib, smc_init_q15(SmcParams()), FwConfig())
     n = round(duration / plant.sim.dt)

@@ -48,7 +48,8 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FAULT_SENSOR_TIMEOUT, FW_FAULT, FwConfig
-from rig.hil.loop import is_start_answer, open_bus
+from rig.hil.buses import open_bus
+from rig.hil.lockstep_protocol import is_start_answer
 from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import PlantParams
@@ -95,7 +96,7 @@ def image(tmp_path_factory: pytest.TempPathFactory, make_c: Run) -> Path:
 @pytest.fixture(scope="module")
 def wide_image(tmp_path_factory: pytest.TempPathFactory, make_c: Run) -> Path:
     """The image with a 50-tick watchdog. The emulated UART carries a few hundred sensor
-    pairs a second (README: not the 1,000 a real-time run needs), so with the default
+    pairs a second (docs/pil.md: not the 1,000 a real-time run needs), so with the default
     3 ticks a real-time run starves and trips by itself; the fault test needs RUN first."""
     _need_tools()
     return _build(

@@ -1,4 +1,4 @@
-"""The lock-step protocol between a plant and a firmware elsewhere (README, "The lock-step
+"""The lock-step protocol between a plant and a firmware elsewhere (docs/wire.md, "The lock-step
 protocol"): START answered by one FwStatus, an end-of-tick marker after each tick's sensor
 frames, one firmware tick per new marker, faults kept off the rig's own frames.
 
@@ -20,19 +20,14 @@ from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FW_INIT
-from rig.hil.faults import FaultSpec, FaultyBus, parse_fault_spec
-from rig.hil.loop import (
-    Port,
-    Recorder,
-    TickClock,
-    is_rig_protocol,
-    lockstep_both,
-    lockstep_firmware,
-    lockstep_plant,
-    marker_frame,
-    start_handshake,
-)
+from rig.hil.buses import FaultyBus
+from rig.hil.clocks import TickClock
+from rig.hil.fault_spec import FaultSpec, parse_fault_spec
+from rig.hil.lockstep_protocol import is_rig_protocol, marker_frame
+from rig.hil.loops import lockstep_both, lockstep_firmware, lockstep_plant, start_handshake
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.hil.roles import FIRMWARE_IDS
 from rig.plant.simulator import PlantSim
 
@@ -74,9 +69,8 @@ def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
     channel = f"test-protocol-{next(_channels)}"
     pbus = FaultyBus(
         can.Bus(interface="virtual", channel=channel), spec, TickClock(plant).now, 0,
-        rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True,
+        rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True, exempt=is_rig_protocol,
     )  # fmt: skip
-    pbus.exempt = is_rig_protocol
     fbus = can.Bus(interface="virtual", channel=channel)
     fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
     ended: list[str] = []

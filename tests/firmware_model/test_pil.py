@@ -534,7 +534,7 @@ def test_rig_outage_puts_the_target_in_the_safe_state_as_the_python_model(
     watchdog) in lock-step: the plant injects the outage on its side of the bus, as against
     any external firmware. The target's trace and FwStatus sequence equal those of the same
     run with the Python firmware in the rig's process."""
-    run = ["--mode", "lockstep", "--duration", "2", "--fault", RIG_OUTAGE, "--quiet"]
+    run = [*NO_CHECKS, "--mode", "lockstep", "--duration", "2", "--fault", RIG_OUTAGE, "--quiet"]
     pil_out = [f"--{k}={tmp_path / ('pil.' + e)}" for k, e in (("trace", "csv"), ("log", "log"))]
     one_out = [f"--{k}={tmp_path / ('one.' + e)}" for k, e in (("trace", "csv"), ("log", "log"))]
     r = run_module("tools.pil", "--elf", str(image), "--role", "plant", *run, *pil_out,

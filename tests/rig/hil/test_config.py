@@ -12,6 +12,7 @@ import pytest
 from firmware_model.params import SmcParams
 from rig.hil.config import ConfigError, RunConfig, parse_bus_kwargs
 from rig.run import build_parser, configure
+from tests.conftest import NO_CHECKS
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -158,7 +159,7 @@ def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(
     cmd = [
         sys.executable, "-m", "rig.run", "-i", "udp_multicast", "-c", "239.74.163.21",
         "--bus-kwargs", f"port={udp_port}", "--mode", "lockstep", "--duration", "0.2",
-        "-b", "500000", "--quiet",
+        "-b", "500000", "--quiet", *NO_CHECKS,
         "--metrics", str(metrics),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO)}

@@ -46,8 +46,9 @@ def sim_trace(tmp_path_factory) -> bytes:
 def test_lockstep_over_vcan0_bit_identical(tmp_path, sim_trace):
     """--role both on SocketCAN: the firmware runs in its own process, as a second ECU."""
     trace, met = tmp_path / "rig.csv", tmp_path / "m.json"
-    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", DURATION_S,
-            "--trace", str(trace), "--metrics", str(met), "--quiet")  # fmt: skip
+    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", *NO_CHECKS,
+            "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(met),
+            "--quiet")  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert trace.read_bytes() == sim_trace
     m = json.loads(met.read_text())
@@ -64,7 +65,7 @@ def test_plant_and_firmware_as_separate_commands(tmp_path, sim_trace):
     )  # fmt: skip
     time.sleep(3.0)  # the firmware opens its socket (slow in an emulated guest)
     r = run("-m", "rig.run", "--iface", "vcan0", "--role", "plant", "--mode", "lockstep",
-            "--duration", DURATION_S, "--trace", str(trace), "--quiet")  # fmt: skip
+            *NO_CHECKS, "--duration", DURATION_S, "--trace", str(trace), "--quiet")  # fmt: skip
     _, err = fw.communicate(timeout=120)
     assert r.returncode == 0, r.stderr
     assert fw.returncode == 0, err

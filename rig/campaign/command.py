@@ -6,8 +6,9 @@ numpy batch path, many a task; those with bus faults, E2E or supervisor
 settings on the lock-step rig, one a task. Results go to ``DIR/results/``
 (Parquet, one file per chunk) beside ``DIR/manifest.json``; ``--resume``
 runs only the missing chunks; ``--report DIR`` writes the summary, figures
-and worst cases. Exit 0: every instance ran and held; 1: some verdict
-failed; 3: instances could not run; 2: a bad spec or option.
+and worst cases; ``--count`` prints the number of instances and runs nothing.
+Exit 0: every instance ran and held; 1: some verdict failed; 3: instances
+could not run; 2: a bad spec or option.
 """
 
 import argparse
@@ -43,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("spec", nargs="?", metavar="SPEC", help="a shipped spec's name or a TOML file")
     p.add_argument("--list", action="store_true", help="print the shipped specs, one a line")
+    p.add_argument(
+        "--count", action="store_true", help="print the spec's number of instances; run nothing"
+    )
     p.add_argument("--out", type=Path, metavar="DIR", help="results directory (campaign-NAME)")
     p.add_argument("--workers", type=cli.int_at_least(1), help="local worker processes (cores)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://...)")
@@ -61,11 +65,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _store(args: argparse.Namespace) -> ResultStore:
+def _load(args: argparse.Namespace) -> Spec:
     try:
-        spec = load_spec(args.spec)
+        return load_spec(args.spec)
     except SpecError as e:
         raise cli.CliError(str(e)) from None
+
+
+# The options only a run uses: with --count they would do nothing, so they are refused.
+_RUN_OPTIONS = ("out", "workers", "scheduler", "chunk", "resume", "force", "report", "backend")
+
+
+def _count(args: argparse.Namespace) -> int:
+    """``--count``: the spec's instances, as a run would make them; no cluster, no files."""
+    given = [name for name in _RUN_OPTIONS if getattr(args, name) not in (None, False)]
+    if given:
+        flag = "--" + given[0]
+        raise cli.CliError(f"--count runs nothing, so {flag} does nothing; drop {flag}")
+    print(_load(args).instances)
+    return cli.EXIT_OK
+
+
+def _store(args: argparse.Namespace) -> ResultStore:
+    spec = _load(args)
     if args.backend is not None:  # the results are the same: the spec's digest stays
         spec = dataclasses.replace(spec, backend=args.backend)
     if spec.backend == "c" and any(p.path == "batch" for p in spec.parts):
@@ -164,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         return cli.EXIT_OK
     if args.spec is None:
         raise cli.CliError("give a SPEC (a shipped name, see --list, or a TOML file)")
+    if args.count:
+        return _count(args)
     store = _store(args)
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.perf_counter()

@@ -15,9 +15,10 @@ import pyarrow as pa
 import pytest
 
 from rig.analysis.verdict import failures
+from rig.campaign import command
 from rig.campaign.command import main
 from rig.campaign.results import ResultStore
-from rig.campaign.spec import load_spec
+from rig.campaign.spec import instance_inputs, load_spec, shipped_specs
 from rig.campaign.summary import write_worst_scenario
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED, run_main
 from rig.run import main as run_main_entry
@@ -277,6 +278,43 @@ def test_unreachable_scheduler_is_one_line(tmp_path, capsys) -> None:
     assert code == 2 and time.monotonic() - t0 < 120
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no Dask scheduler answered" in err[0], err
+
+
+@pytest.mark.parametrize("name", shipped_specs())
+def test_count_is_the_instances_a_run_makes_and_runs_nothing(name, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a run would make campaign-NAME/ here
+    monkeypatch.setattr(command, "open_client", None)  # a cluster would be a TypeError
+    assert main([name, "--count"]) == EXIT_OK
+    out = capsys.readouterr().out
+    spec = load_spec(name)
+    plan = ResultStore(tmp_path / "unused", spec, spec.chunk).plan  # the tasks a run submits
+    made = [i for a, b in plan for i in range(a, b)]
+    assert made == list(range(len(made)))
+    for i in made:  # each is an instance of the spec's enumeration, and there are no more
+        instance_inputs(spec, i)
+    with pytest.raises(IndexError):
+        instance_inputs(spec, len(made))
+    assert out == f"{len(made)}\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_count_refuses_a_bad_spec_and_run_options_in_one_line(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[grid]\n"plant.mass" = [1.0]\n')
+    cases = [
+        ([str(bad), "--count"], "bad.toml: field 'plant.mass': the base scenario has no such key"),
+        (["no-such-spec", "--count"], "neither a file nor a shipped spec"),
+        (["smoke", "--count", "--out", str(tmp_path / "o")], "drop --out"),
+        (["smoke", "--count", "--report", str(tmp_path / "o")], "drop --report"),
+        (["smoke", "--count", "--resume"], "--count runs nothing, so --resume does nothing"),
+    ]
+    for argv, words in cases:
+        assert run_main("rig.campaign", main, argv) == 2
+        captured = capsys.readouterr()
+        err = captured.err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+        assert captured.out == ""  # no count printed
+    assert not (tmp_path / "o").exists()
 
 
 def test_list_prints_one_name_a_line(capsys) -> None:

@@ -7,44 +7,31 @@ damages the frames through it, as a `rig.hil.fault_spec.FaultSpec` says: drops,
 duplicates, single-bit corruption, fixed and jittered latency, reordering and
 outages; a babbling node adds frames to its receive path.
 
-Send path of a `FaultyBus`, in order, for every frame passed to ``send``::
-
-    outage?  -> lost (kind "outage")
-    drop?    -> lost (kind "drop")
-    corrupt? -> one random data bit flipped (kind "corrupt", recorded in ``corrupted``)
-    reorder  -> held back and sent right after the next frame (kind "reorder")
-    delay    -> due = now + delay_s + U(0, jitter_s); held in a heap if due is later
-                than now (kind "delay"), else sent at once
-    duplicate? -> a second copy follows the first through reorder and delay
-
-Held frames go to the inner bus when the clock has reached their due time,
-checked ("pumped") on every ``send`` and every receive call; a frame due
-inside an outage window is lost then. Jitter delays each frame on its own,
-so it can swap frames sent closer together than the jitter.
-
-Receive path: the babbling node's frames (``babble_id``, random 8-byte data,
-one every ``1 / babble_hz`` s of the clock from the wrapper's creation) come
-first, then the inner bus's frames; frames the inner bus delivers while the
-clock is inside an outage are discarded, so outages cut both directions even
-when only one node's bus is wrapped. No babble frame is made inside an outage.
+`FaultyBus` holds no fault logic of its own: it feeds the fault model in tick time
+(`rig.hil.fault_model`: a `FaultLane` per direction, a `Babbler`) and delivers what
+the model returns. Each ``send`` and each receive call reads the clock and steps the
+model at that time ("pumps"): the held frames due by then go to the inner bus (the
+send lane's) or to this node's receive path (the receive lane's), then the babble due
+by then, then the frame sent goes through the send lane. A frame the inner bus
+delivers goes through the receive lane at the time it counts as sent (`tap_rx`): with
+a peer elsewhere (``rx_stream``) that lane damages it as the peer's own wrapper would;
+otherwise it only cuts it inside an outage, so outages cut both directions even when
+only one node's bus is wrapped. The babble (``babble_id``, one frame every
+``1 / babble_hz`` s of the clock from the wrapper's creation) comes before the inner
+bus's frames.
 
 Time is whatever the injected ``clock`` says: simulated time (tick * 1 ms) in
-lock-step, so a 2 ms delay lands exactly two ticks later on every run;
-``time.monotonic`` offsets in real time, where a held frame leaves at the
-first send or receive call of its node after its due time (within one
-1 kHz tick). Clock readings within `CLOCK_EPS_S` of a due time or a window
-edge count as reaching it, so ``tick * 1e-3`` rounding never shifts a frame
-by a tick.
+lock-step, so a tick is one instant and what the model delivers at tick n depends only
+on the frames sent up to tick n, however the loops split their calls; a 2 ms delay
+lands exactly two ticks later on every run. In real time, ``time.monotonic`` offsets:
+a held frame leaves at the first send or receive call of its node after its due time
+(within one 1 kHz tick).
 
-Randomness: one `random.Random` for the send path and one for the babbler per
-wrapper, seeded by SHA-256 of ``(spec.seed, stream, purpose)`` (no ``hash()``,
-so reproducible across processes): the plant's wrapper (stream 0) and the
-firmware's (stream 1) draw different, reproducible streams. The send path
-draws only for the faults whose probability is non-zero, in the order above.
+Randomness (`rig.hil.fault_model.stream_seed`): the plant's wrapper (stream 0) and the
+firmware's (stream 1) draw different, reproducible streams.
 """
 
 __all__ = [
-    "CLOCK_EPS_S",
     "VIRTUAL_CHANNEL",
     "FaultyBus",
     "NoEchoBus",
@@ -53,15 +40,11 @@ __all__ = [
 
 import contextlib
 import gc
-import hashlib
-import heapq
 import logging
 import math
-import random
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -76,11 +59,12 @@ from rig.hil.bus_errors import (
     missing_driver,
     socketcan_precheck,
 )
-from rig.hil.fault_spec import BABBLE_DLC, FAULT_KINDS, FaultSpec
+from rig.hil.fault_model import Babbler, Delivered, FaultLane, Frame, Injection
+from rig.hil.fault_spec import FAULT_KINDS, FaultSpec
 
-CLOCK_EPS_S = 1e-9  # clock readings this close to a due time or window edge have reached it
 _wait_clock: Callable[[], float] = time.monotonic  # recv's timeout arithmetic (tests: a fake)
 _E2E_IDS = frozenset((codec.TORQUE_ID, codec.SENSOR1_ID, codec.SENSOR2_ID))
+_E2E_KINDS = frozenset(("drop", "corrupt", "duplicate"))  # `injected_e2e`: what E2E can catch
 VIRTUAL_CHANNEL = "tlfm"
 
 
@@ -210,11 +194,6 @@ def open_bus(
     return bus
 
 
-def _stream_seed(seed: int, stream: int, purpose: str) -> int:
-    digest = hashlib.sha256(f"rig.faults:{seed}:{stream}:{purpose}".encode()).digest()
-    return int.from_bytes(digest[:8], "little")
-
-
 def _copy(msg: can.Message, data: bytes | bytearray) -> can.Message:
     """A new Message like ``msg`` carrying ``data``: the caller's object is never touched."""
     return can.Message(
@@ -234,18 +213,29 @@ def _copy(msg: can.Message, data: bytes | bytearray) -> can.Message:
     )
 
 
-@dataclass
-class _Lane:
-    """One direction through a FaultyBus: its random stream, its held frames, where they go."""
+def _frame(msg: can.Message, exempt: bool) -> Frame[can.Message]:
+    return Frame(msg.arbitration_id, msg.is_extended_id, bytes(msg.data), exempt, msg)
 
-    rng: random.Random
-    deliver: Callable[[can.Message, float | None], None]
-    heap: list[tuple[float, int, can.Message]] = field(default_factory=list)  # (due s, order)
-    held: can.Message | None = None  # reordered: waits for the next frame
+
+def _babble_message(frame: Frame[Any]) -> can.Message:
+    return can.Message(
+        timestamp=time.time(),
+        arbitration_id=frame.can_id,
+        is_extended_id=False,
+        data=frame.data,
+        is_rx=True,
+        check=False,
+    )
+
+
+def _cut(got: Delivered[can.Message]) -> bool:
+    """The frame offered was lost to an outage (an offer's only outage injection)."""
+    return bool(got.injected) and got.injected[0].kind == "outage"
 
 
 class FaultyBus(can.BusABC):
-    """A python-can bus that damages the frames sent through it (see the module docstring).
+    """A python-can bus that damages the frames through it, by the fault model of
+    `rig.hil.fault_model` (see the module docstring).
 
     Parameters
     ----------
@@ -323,84 +313,70 @@ class FaultyBus(can.BusABC):
         self._rx_tap: Callable[[can.Message], None] | None = None
         self._paused = False
         self._rx: deque[can.Message] = deque()  # frames ready to be received
-        self._tx_lane = _Lane(random.Random(_stream_seed(spec.seed, stream, "send")), self._out)
+        self._tx: FaultLane[can.Message] = FaultLane(spec, stream)
         # A peer elsewhere (another process, a board): its frames are damaged on receipt,
-        # drawing from the stream its own FaultyBus would have used in one process.
-        self._rx_lane = (
-            None
-            if rx_stream is None
-            else _Lane(random.Random(_stream_seed(spec.seed, rx_stream, "send")), self._in)
+        # drawing from the stream its own FaultyBus would have used in one process. A peer
+        # in this process damaged them itself: receiving only cuts them in an outage, so
+        # outages cut both directions even when only one node's bus is wrapped.
+        self._rx_damages = rx_stream is not None
+        self._rx_lane: FaultLane[can.Message] = (
+            FaultLane(spec, rx_stream)
+            if rx_stream is not None
+            else FaultLane(FaultSpec(outages=spec.outages), stream)
         )
-        self._babble_rng = random.Random(_stream_seed(spec.seed, stream, "babble"))
-        self._windows = tuple((start, start + length) for start, length in spec.outages)
-        self._order = 0
-        self._babble_t0 = clock()
-        self._babble_k = 1  # frame k is due at t0 + k / babble_hz
-        self._babble_due = (
-            self._babble_t0 + 1 / spec.babble_hz if spec.babble_id is not None else math.inf
-        )
+        self._babbler = Babbler(spec, stream, clock())
         self.channel_info = f"faulty({inner.channel_info})"
         super().__init__(channel=inner.channel_info, can_filters=None)
-
-    def _out(self, msg: can.Message, timeout: float | None) -> None:
-        self.inner.send(msg, timeout)
-
-    def _in(self, msg: can.Message, _timeout: float | None) -> None:
-        self._rx.append(msg)
-
-    def _lanes(self) -> tuple["_Lane", ...]:
-        return (self._tx_lane,) if self._rx_lane is None else (self._tx_lane, self._rx_lane)
 
     @property
     def pending(self) -> int:
         """Frames held for delay or reorder, not yet delivered."""
-        return sum(len(lane.heap) + (lane.held is not None) for lane in self._lanes())
+        return self._tx.pending + self._rx_lane.pending
 
-    def _in_outage(self, t: float) -> bool:
-        return any(start - CLOCK_EPS_S <= t < end - CLOCK_EPS_S for start, end in self._windows)
+    def _count(self, injected: tuple[Injection[Any], ...]) -> None:
+        for inj in injected:
+            kind = inj.kind
+            frame = inj.frame
+            self.injected[kind] += 1
+            if kind in _E2E_KINDS:
+                self.injected_e2e[kind] += frame.can_id in _E2E_IDS and not frame.extended
+            if kind == "corrupt":
+                self.corrupted.append((frame.can_id, frame.data, inj.damaged))
+
+    def _send_out(self, got: Delivered[can.Message], timeout: float | None) -> None:
+        self._count(got.injected)
+        for frame in got.frames:
+            assert frame.tag is not None  # a lane delivers only the frames it was given
+            self.inner.send(frame.tag if frame.exempt else _copy(frame.tag, frame.data), timeout)
+
+    def _take_in(self, got: Delivered[Any]) -> None:
+        """Frames for this node's receive path: the receive lane's, the babbler's."""
+        self._count(got.injected)
+        for frame in got.frames:
+            msg = frame.tag
+            if msg is None:
+                self._rx.append(_babble_message(frame))
+            elif self._rx_damages and not frame.exempt:
+                self._rx.append(_copy(msg, frame.data))
+            else:
+                self._rx.append(msg)
 
     def pump(self) -> None:
         """Release the frames due by now and make the babble due by now (send and recv do)."""
         self._pump(self.clock(), None)
 
     def _pump(self, now: float, timeout: float | None) -> None:
-        for lane in self._lanes():
-            heap = lane.heap
-            while heap and heap[0][0] <= now + CLOCK_EPS_S:
-                due, _, msg = heapq.heappop(heap)
-                if self._windows and self._in_outage(due):
-                    self.injected["outage"] += 1
-                else:
-                    lane.deliver(msg, timeout)
-        self._babble(now)
+        self._send_out(self._tx.release(now), timeout)
+        self._take_in(self._rx_lane.release(now))
+        self._take_in(self._babbler.step(now))
 
-    def _babble(self, now: float) -> None:
-        babble_id = self.spec.babble_id
-        while babble_id is not None and self._babble_due <= now + CLOCK_EPS_S:
-            t = self._babble_due
-            self._babble_k += 1
-            self._babble_due = self._babble_t0 + self._babble_k / self.spec.babble_hz
-            if self._windows and self._in_outage(t):
-                continue  # the bus is down: the babbler is not heard either
-            self._rx.append(
-                can.Message(
-                    timestamp=time.time(),
-                    arbitration_id=babble_id,
-                    is_extended_id=False,
-                    data=self._babble_rng.randbytes(BABBLE_DLC),
-                    is_rx=True,
-                    check=False,
-                )
-            )
-            self.injected["babble"] += 1
-
-    def _from_peer(self, msg: can.Message) -> bool:
-        # With a receive lane, only the peer's frames are the traffic under test; our own
-        # echoes (udp_multicast loops them back) and other nodes' frames pass as they are.
-        return self.rx_ids is None or (msg.arbitration_id in self.rx_ids and not msg.is_extended_id)
-
-    def _passes(self, msg: can.Message) -> bool:
-        return self._paused or (self._exempt is not None and self._exempt(msg))
+    def _rx_exempt(self, msg: can.Message) -> bool:
+        # The rig's own frames, and with a receive lane everything but the peer's frames:
+        # our own echoes (udp_multicast loops them back) and other nodes' frames pass.
+        if self._exempt is not None and self._exempt(msg):
+            return True
+        rx_ids = self.rx_ids
+        return rx_ids is not None and (msg.arbitration_id not in rx_ids or msg.is_extended_id)
 
     @contextlib.contextmanager
     def paused(self) -> Iterator[None]:
@@ -422,72 +398,18 @@ class FaultyBus(can.BusABC):
         return True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self._passes(msg):
+        if self._paused:
             self.inner.send(msg, timeout)
             return
+        frame = _frame(msg, self._exempt is not None and self._exempt(msg))
         now = self.clock()
-        self._pump(now, timeout)
-        self.frames_offered += 1
-        if self._windows and self._in_outage(now):
-            self.injected["outage"] += 1
-            return
-        self._damage(self._tx_lane, msg, now, timeout)
-
-    def _damage(self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None) -> None:
-        """Drop, corrupt, duplicate, then reorder and delay one frame on its way."""
-        spec = self.spec
-        rng = lane.rng
-        e2e = msg.arbitration_id in _E2E_IDS and not msg.is_extended_id
-        if spec.drop and rng.random() < spec.drop:
-            self.injected["drop"] += 1
-            self.injected_e2e["drop"] += e2e
-            return
-        data: bytes | bytearray = msg.data
-        if spec.corrupt and rng.random() < spec.corrupt and len(data):
-            bit = rng.randrange(8 * len(data))
-            bad = bytearray(data)
-            bad[bit >> 3] ^= 1 << (bit & 7)
-            self.corrupted.append((msg.arbitration_id, bytes(data), bytes(bad)))
-            self.injected["corrupt"] += 1
-            self.injected_e2e["corrupt"] += e2e
-            data = bad
-        self._reorder_stage(lane, _copy(msg, data), now, timeout)
-        if spec.duplicate and rng.random() < spec.duplicate:
-            self.injected["duplicate"] += 1
-            self.injected_e2e["duplicate"] += e2e
-            self._reorder_stage(lane, _copy(msg, data), now, timeout)
-
-    def _reorder_stage(
-        self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None
-    ) -> None:
-        held = lane.held
-        if held is not None:
-            lane.held = None
-            self._delay_stage(lane, msg, now, timeout)
-            self._delay_stage(lane, held, now, timeout)
-            return
-        if self.spec.reorder and lane.rng.random() < self.spec.reorder:
-            lane.held = msg
-            self.injected["reorder"] += 1
-            return
-        self._delay_stage(lane, msg, now, timeout)
-
-    def _delay_stage(
-        self, lane: "_Lane", msg: can.Message, now: float, timeout: float | None
-    ) -> None:
-        due = now + self.spec.delay_s
-        if self.spec.jitter_s:
-            due += lane.rng.uniform(0, self.spec.jitter_s)
-        if due > now + CLOCK_EPS_S:
-            heapq.heappush(lane.heap, (due, self._order, msg))
-            self._order += 1
-            self.injected["delay"] += 1
-        else:
-            lane.deliver(msg, timeout)
+        if not frame.exempt:  # an exempt frame releases nothing: it is not traffic
+            self._pump(now, timeout)
+            self.frames_offered += 1
+        self._send_out(self._tx.offer(now, frame), timeout)
 
     def _next_due(self) -> float:
-        heads = [lane.heap[0][0] for lane in self._lanes() if lane.heap]
-        return min([*heads, self._babble_due])
+        return min(self._tx.next_due, self._rx_lane.next_due, self._babbler.due)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         now = self.clock()
@@ -506,16 +428,15 @@ class FaultyBus(can.BusABC):
             self.raw_rx_ids[msg.arbitration_id] += 1
             if self._rx_tap is not None:
                 self._rx_tap(msg)
-            if self._passes(msg) or not self._from_peer(msg):
+            if self._paused:
                 return msg, False
-            if not (self._windows and self._in_outage(self._rx_clock())):
+            got = self._rx_lane.offer(self._rx_clock(), _frame(msg, self._rx_exempt(msg)))
+            if not _cut(got):
+                self._take_in(got)
                 break
-            self.injected["outage"] += 1
-            msg = self.inner.recv(0)
-        if msg is not None and self._rx_lane is not None:
-            self._damage(self._rx_lane, msg, self._rx_clock(), None)
-            msg = self._rx.popleft() if self._rx else None
-        return msg, False
+            self._count(got.injected)
+            msg = self.inner.recv(0)  # lost to an outage: the next one, if any is waiting
+        return (self._rx.popleft() if self._rx else None), False
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """As ``BusABC.recv``, but a frame the faults consumed (dropped, held, lost to an

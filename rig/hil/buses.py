@@ -59,7 +59,7 @@ from rig.hil.bus_errors import (
     missing_driver,
     socketcan_precheck,
 )
-from rig.hil.fault_model import Babbler, Delivered, FaultLane, Frame, Injection
+from rig.hil.fault_model import CLOCK_EPS_S, Babbler, Delivered, FaultLane, Frame, Injection
 from rig.hil.fault_spec import FAULT_KINDS, FaultSpec
 
 _wait_clock: Callable[[], float] = time.monotonic  # recv's timeout arithmetic (tests: a fake)
@@ -324,6 +324,7 @@ class FaultyBus(can.BusABC):
             if rx_stream is not None
             else FaultLane(FaultSpec(outages=spec.outages), stream)
         )
+        self._rx_passes = self._rx_lane.passes_all  # no outage, no receive lane: no model
         self._babbler = Babbler(spec, stream, clock())
         self.channel_info = f"faulty({inner.channel_info})"
         super().__init__(channel=inner.channel_info, can_filters=None)
@@ -344,14 +345,16 @@ class FaultyBus(can.BusABC):
                 self.corrupted.append((frame.can_id, frame.data, inj.damaged))
 
     def _send_out(self, got: Delivered[can.Message], timeout: float | None) -> None:
-        self._count(got.injected)
+        if got.injected:
+            self._count(got.injected)
         for frame in got.frames:
             assert frame.tag is not None  # a lane delivers only the frames it was given
             self.inner.send(frame.tag if frame.exempt else _copy(frame.tag, frame.data), timeout)
 
     def _take_in(self, got: Delivered[Any]) -> None:
         """Frames for this node's receive path: the receive lane's, the babbler's."""
-        self._count(got.injected)
+        if got.injected:
+            self._count(got.injected)
         for frame in got.frames:
             msg = frame.tag
             if msg is None:
@@ -366,9 +369,13 @@ class FaultyBus(can.BusABC):
         self._pump(self.clock(), None)
 
     def _pump(self, now: float, timeout: float | None) -> None:
-        self._send_out(self._tx.release(now), timeout)
-        self._take_in(self._rx_lane.release(now))
-        self._take_in(self._babbler.step(now))
+        due = now + CLOCK_EPS_S  # what the model releases: asked only when something is due
+        if self._tx.next_due <= due:
+            self._send_out(self._tx.release(now), timeout)
+        if self._rx_lane.next_due <= due:
+            self._take_in(self._rx_lane.release(now))
+        if self._babbler.due <= due:
+            self._take_in(self._babbler.step(now))
 
     def _rx_exempt(self, msg: can.Message) -> bool:
         # The rig's own frames, and with a receive lane everything but the peer's frames:
@@ -428,7 +435,7 @@ class FaultyBus(can.BusABC):
             self.raw_rx_ids[msg.arbitration_id] += 1
             if self._rx_tap is not None:
                 self._rx_tap(msg)
-            if self._paused:
+            if self._paused or self._rx_passes:
                 return msg, False
             got = self._rx_lane.offer(self._rx_clock(), _frame(msg, self._rx_exempt(msg)))
             if not _cut(got):

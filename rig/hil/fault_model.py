@@ -143,6 +143,11 @@ class FaultLane(Generic[T]):
         self._order = 0
 
     @property
+    def passes_all(self) -> bool:
+        """The spec applies nothing: every frame passes untouched at once, nothing drawn."""
+        return self.spec == FaultSpec(seed=self.spec.seed)
+
+    @property
     def pending(self) -> int:
         """Frames held for delay or reorder, not yet delivered."""
         return len(self._heap) + (self._held is not None)
@@ -174,6 +179,8 @@ class FaultLane(Generic[T]):
         out: list[Frame[T]] = []
         injected: list[Injection[T]] = []
         self._offer(t, frame, out, injected)
+        if not injected and len(out) == 1 and out[0] is frame:
+            return Delivered((frame,))  # the usual case: through untouched, at once
         return Delivered(tuple(out), tuple(injected))
 
     def _release(self, t: float, out: list[Frame[T]], injected: list[Injection[T]]) -> None:

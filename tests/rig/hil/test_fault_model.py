@@ -274,3 +274,18 @@ def test_faultybus_puts_on_the_wire_what_the_lane_delivers(stream: int) -> None:
                 wire.append((n, m.arbitration_id, bytes(m.data)))
         assert wire == model and len(wire) > 1500
         assert tx.pending == lane.pending
+
+
+@pytest.mark.parametrize(
+    ("spec", "passes"),
+    [
+        (FaultSpec(), True),
+        (FaultSpec(seed=9), True),
+        (FaultSpec(drop=0.01), False),
+        (FaultSpec(delay_s=0.001), False),
+        (FaultSpec(outages=((1.0, 0.1),)), False),
+    ],
+)
+def test_a_lane_that_applies_nothing_says_so(spec: FaultSpec, passes: bool) -> None:
+    # FaultyBus skips the model for such a lane: it must be exactly the spec without faults
+    assert FaultLane(spec, 0).passes_all is passes

@@ -13,13 +13,15 @@ __all__ = [
     "RunFailed",
     "add_param_args",
     "add_scenario_arg",
+    "add_setting",
     "check_output",
+    "config_of",
+    "given_settings",
     "int_at_least",
     "positive_float",
     "run_main",
     "run_seconds",
-    "scenario_config",
-    "scenario_targets",
+    "scenario_values",
     "smc_params_from_args",
     "write_json",
 ]
@@ -28,17 +30,18 @@ import argparse
 import dataclasses
 import math
 import sys
+import types
+import typing
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import Any, NoReturn
 
-from firmware_model.params import SmcParamError, SmcParams
-from firmware_model.smc_q15 import smc_init_q15
-from rig.hil import outputs
+from firmware_model.params import SmcParams
+from rig.hil import outputs, settings
+from rig.hil.config import RunConfig, parse_bus_kwargs, python_can_bus
+from rig.hil.scenario_file import ScenarioError, load_scenario, resolve_scenario
+from rig.hil.settings import ConfigError
 from rig.plant.physics import DT
-
-if TYPE_CHECKING:
-    from rig.hil.config import RunConfig
 
 # The exit codes of every command (rig.run, rig.simulate, tools/*): one table, here.
 EXIT_OK = 0  # the run completed (and every expectation held)
@@ -117,27 +120,55 @@ def run_seconds(text: str) -> float:
     return v
 
 
+def _option_type(name: str) -> Any:
+    """The argparse type of setting ``name``'s option: its field's scalar type."""
+    cls, f = settings.names(RunConfig)[name]
+    kind = typing.get_type_hints(cls)[f.name]
+    args = [a for a in typing.get_args(kind) if a is not type(None)]
+    kind = args[0] if isinstance(kind, types.UnionType) else kind
+    return kind if kind in (int, float, Path) else None
+
+
+def add_setting(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup, name: str, **kwargs: Any
+) -> None:
+    """The option of setting ``name`` (``controller.zeta``): its flags and help from the
+    setting's metadata (`rig.hil.config`), its dest the setting's name, None when not
+    given (so a scenario's value stands). ``kwargs``: argparse's, for an option that is
+    not a plain value (a flag, a list)."""
+    _, f = settings.names(RunConfig)[name]
+    s = settings.meta(f)
+    if f.default is not None and f.default is not dataclasses.MISSING and f.default != ():
+        shown = str(f.default.name) if isinstance(f.default, Path) else f"{f.default}"
+        kwargs.setdefault("help", f"{s.help} ({shown})")
+    kwargs.setdefault("help", s.help)
+    if "action" not in kwargs and "type" not in kwargs:
+        kwargs["type"] = _option_type(name)
+    p.add_argument(*s.option, dest=name, **kwargs)
+
+
 def add_param_args(p: argparse.ArgumentParser) -> None:
     """Controller parameter overrides (defaults: the scenario's, else the paper's; None
     when not given, so a scenario's value stands)."""
     g = p.add_argument_group("controller parameters (defaults: the scenario's, or the paper's)")
-    g.add_argument("--zeta", type=float, help="surface slope, 1/s (0.1)")
-    g.add_argument("--k-sw", type=float, help="switching gain K, N m (0.01)")
-    g.add_argument("--u-max", type=float, help="actuator limit, N m (0.5)")
-    g.add_argument("--phi", type=float, help="boundary-layer width, rad/s (off: sgn(S))")
+    for name in ("controller.zeta", "controller.k_sw", "controller.u_max", "controller.phi"):
+        add_setting(g, name)
 
 
 def smc_params_from_args(args: argparse.Namespace, base: SmcParams | None = None) -> SmcParams:
-    """Build and validate SmcParams: the options given over ``base`` (a scenario's, or
-    the paper's); a bad set is a CliError naming the fix."""
-    given = {k: getattr(args, k) for k in ("zeta", "k_sw", "u_max", "phi")}
-    given = {k: v for k, v in given.items() if v is not None}
-    p = dataclasses.replace(base or SmcParams(), **given)
+    """Build and validate the controller's parameters: the options given over ``base``
+    (a scenario's, or the paper's); a bad set is a CliError naming the setting."""
+    b = base or SmcParams()
+    given = {k: v for k, v in given_settings(args).items() if k.startswith("controller.")}
+    fields = {
+        "controller.zeta": b.zeta, "controller.k_sw": b.k_sw, "controller.u_max": b.u_max,
+        "controller.phi": b.phi, "controller.b_eq": b.b_eq, "controller.k_stiff": b.k_stiff,
+        "controller.j_eq": b.j_eq, **given,
+    }  # fmt: skip
     try:
-        smc_init_q15(p)
-    except SmcParamError as e:
-        raise CliError(f"controller parameters: {e}") from None
-    return p
+        return settings.build(RunConfig, fields).controller.params
+    except ConfigError as e:
+        raise CliError(str(e)) from None
 
 
 def add_scenario_arg(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
@@ -150,10 +181,8 @@ def add_scenario_arg(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> No
     )
 
 
-def scenario_targets(name_or_file: str | None) -> dict[str, Any]:
-    """The scenario's `RunConfig` targets ({} without one); a bad one is a CliError."""
-    from rig.hil.scenario_file import ScenarioError, load_scenario, resolve_scenario
-
+def scenario_values(name_or_file: str | None) -> dict[str, Any]:
+    """The scenario's settings ({} without one); a bad one is a CliError."""
     if name_or_file is None:
         return {}
     try:
@@ -162,20 +191,41 @@ def scenario_targets(name_or_file: str | None) -> dict[str, Any]:
         raise CliError(str(e)) from None
 
 
-def scenario_config(args: argparse.Namespace) -> "RunConfig":
-    """The `rig.hil.config.RunConfig` of ``--scenario`` with the controller options laid
-    over it (the offline tools: no bus, so python-can's configuration is not asked)."""
-    from rig.hil.config import ConfigError, RunConfig
-
-    targets = scenario_targets(args.scenario)
+def given_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings given on the command line (the options whose dest is a setting's
+    name; None: not given), as their fields hold them. ``--iface X`` is
+    ``bus.interface`` socketcan and ``bus.channel`` X."""
+    out = {k: v for k, v in vars(args).items() if "." in k and v is not None}
     try:
-        return RunConfig.from_args(args, targets, source=args.scenario or "")
-    except (ConfigError, ValueError) as e:
-        raise CliError(f"{e}{_in_scenario(args.scenario)}") from None
+        if "bus.kwargs" in out:
+            out["bus.kwargs"] = parse_bus_kwargs(out["bus.kwargs"])
+    except ConfigError as e:
+        raise CliError(str(e)) from None
+    if "expect.checks" in out:
+        out["expect.checks"] = tuple(out["expect.checks"])
+    iface = getattr(args, "iface", None)
+    if iface:
+        interface, channel = out.get("bus.interface"), out.get("bus.channel")
+        if interface and interface != "socketcan":
+            raise CliError(f"--iface implies socketcan; drop -i {interface} or --iface")
+        if channel and channel != iface:
+            raise CliError("--iface is the channel; drop -c/--channel")
+        out["bus.interface"], out["bus.channel"] = "socketcan", iface
+    return out
 
 
-def _in_scenario(name: str | None) -> str:
-    return f" (scenario {name} and the command line)" if name else ""
+def config_of(args: argparse.Namespace, python_can: bool = False) -> RunConfig:
+    """The `rig.hil.config.RunConfig` of the command line: its options over
+    ``--scenario`` over (with ``python_can``, when neither names an interface)
+    python-can's own configuration; a bad value is a CliError, one line naming it."""
+    values = scenario_values(getattr(args, "scenario", None))
+    given = given_settings(args)
+    try:
+        named = given.get("bus.interface") or values.get("bus.interface")
+        pycan = python_can_bus() if python_can and not named else {}
+        return RunConfig.layered(given, values, pycan, getattr(args, "scenario", None) or "")
+    except ConfigError as e:
+        raise CliError(str(e)) from None
 
 
 def check_output(path: Path | None, force: bool, what: str) -> None:

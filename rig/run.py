@@ -20,35 +20,37 @@ from rig.analysis.verdict import failures
 from rig.api import runner
 from rig.hil import toml_writer
 from rig.hil.child import tie_to_parent
-from rig.hil.config import SPIN_US_DEFAULT, ConfigError, RunConfig, python_can_bus
-from rig.hil.live import LIVE_DEFAULT_GROUP, LIVE_PORT
+from rig.hil.config import MODES, ROLES, RunConfig
+from rig.hil.live import LIVE_DEFAULT_GROUP
 from rig.hil.metrics import print_summary, print_verdict
 from rig.hil.outputs import OutputError
 from rig.hil.roles import Stopper
-from rig.hil.scenario_file import scenario_document
-from rig.wire.dbc import DBC_PATH, DbcError
+from rig.wire.dbc import DbcError
 
 PROG = "python -m rig.run"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """rig.run's options: each setting's flags, help and dest (its name, such as
+    ``controller.zeta``) come from the setting (`rig.cli.add_setting`)."""
     p = cli.Parser(prog=PROG, description=__doc__.splitlines()[0])  # epilog: the exit codes
     bus = p.add_argument_group("bus")
     bus.add_argument("--iface", metavar="CHANNEL", help="SocketCAN device (vcan0, can0)")
-    bus.add_argument(
-        "-i", "--interface", help="python-can interface (default: the scenario's, python-can's "
-        "configuration, else virtual)",
+    cli.add_setting(
+        bus, "bus.interface", help="python-can interface (default: the scenario's, "
+        "python-can's configuration, else virtual)",
     )  # fmt: skip
-    bus.add_argument("-c", "--channel", help="interface channel (virtual: tlfm)")
-    bus.add_argument("-b", "--bitrate", type=int, help="bit/s (1000000)")
-    bus.add_argument(
-        "--bus-kwargs",
+    for name in ("bus.channel", "bus.bitrate"):
+        cli.add_setting(bus, name)
+    cli.add_setting(
+        bus,
+        "bus.kwargs",
         nargs="+",
         metavar="KEY=VALUE",
         help="more can.Bus arguments for the driver, e.g. port=43114 fd=True "
         "(numbers and True/False are converted, as python-can's tools do)",
     )
-    bus.add_argument("--dbc", type=Path, help=f"check this DBC at start-up ({DBC_PATH.name})")
+    cli.add_setting(bus, "bus.dbc")
     run = p.add_argument_group("run")
     cli.add_scenario_arg(run)
     run.add_argument(
@@ -59,85 +61,28 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--list-scenarios", action="store_true", help="print the shipped scenarios, one a line"
     )
-    run.add_argument("--duration", type=cli.run_seconds, help="seconds (15)")
-    run.add_argument("--mode", choices=("realtime", "lockstep"), help="(realtime)")
-    run.add_argument("--role", choices=("both", "plant", "firmware"), help="(both)")
-    run.add_argument("--watchdog", type=int, metavar="N", help="ticks (3)")
-    run.add_argument(
-        "--seed", type=int, help="seed of the fault injection when --fault gives none (0)"
-    )
-    run.add_argument(
-        "--spin-us",
-        type=int,
-        metavar="US",
-        help=f"real time only: poll the clock for the last US before each deadline "
-        f"({SPIN_US_DEFAULT}: the whole period; 0: sleep)",
-    )
-    run.add_argument(
-        "--start-timeout",
-        type=cli.positive_float,
-        metavar="SECONDS",
-        help="plant: repeat START until a firmware answers, this long at most (30)",
-    )
-    run.add_argument(
-        "--fault",
-        metavar="SPEC",
-        help="inject bus faults, e.g. drop=0.05,corrupt=0.01,delay=2ms,outage=5.0s+0.2s,seed=7",
-    )
-    run.add_argument(
-        "--latch",
-        action=argparse.BooleanOptionalAction,
-        help="FAULT holds until reset; --no-latch: it clears after good frames (latch)",
-    )
+    cli.add_setting(run, "run.duration")
+    cli.add_setting(run, "run.mode", choices=MODES)
+    cli.add_setting(run, "run.role", choices=ROLES)
+    cli.add_setting(run, "supervisor.watchdog", metavar="N")
+    cli.add_setting(run, "run.seed")
+    cli.add_setting(run, "run.spin_us", metavar="US")
+    cli.add_setting(run, "run.start_timeout", metavar="SECONDS")
+    cli.add_setting(run, "faults.spec", metavar="SPEC")
+    cli.add_setting(run, "supervisor.latch", action=argparse.BooleanOptionalAction)
     verdict = p.add_argument_group("verdict")
-    verdict.add_argument(
-        "--expect",
-        action="append",
-        metavar="'NAME OP NUMBER'",
-        help="an expectation on a metric, e.g. 'theta1_final < 0.02' (OP: < <= > >= == !=; "
-        "repeatable; adds to the scenario's); a failed one exits 1",
-    )
-    verdict.add_argument("--junit", type=Path, help="JUnit XML of the verdict, a case a check")
+    cli.add_setting(verdict, "expect.checks", action="append", metavar="'NAME OP NUMBER'")
+    cli.add_setting(verdict, "outputs.junit")
     out = p.add_argument_group("output")
-    out.add_argument(
-        "--log",
-        type=Path,
-        help="CAN log, by extension: .asc .blf .csv .log .trc .mf4 (asammdf); .asc.gz etc.",
-    )
-    out.add_argument("--trace", type=Path, help="per-tick CSV, the columns of rig.simulate")
-    out.add_argument("--metrics", type=Path, help="metrics JSON")
-    out.add_argument("--plot", type=Path, help="PNG like the paper's figures 1 and 2")
-    out.add_argument(
-        "--report",
-        type=Path,
-        metavar="DIR",
-        help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
-    )
+    for name in ("outputs.log", "outputs.trace", "outputs.metrics", "outputs.plot"):
+        cli.add_setting(out, name)
+    cli.add_setting(out, "outputs.report", metavar="DIR")
     view = p.add_argument_group("live view")
-    view.add_argument(
-        "--live",
-        nargs="?",
-        const=LIVE_DEFAULT_GROUP,
-        metavar="GROUP",
-        help="publish every frame on python-can's udp_multicast (default group: python-can's, "
-        "which `python -m can.viewer -i udp_multicast` watches)",
-    )
-    view.add_argument(
-        "--live-port",
-        type=int,
-        default=LIVE_PORT,
-        metavar="PORT",
-        help=f"the live view's UDP port ({LIVE_PORT})",
-    )
-    view.add_argument(
-        "--plotjuggler", metavar="HOST:PORT", help="send each trace row as JSON over UDP"
-    )
-    out.add_argument(
-        "--force", action="store_true", default=None, help="overwrite existing output files"
-    )
-    out.add_argument(
-        "--quiet", action="store_true", default=None, help="no status line and no summary"
-    )
+    cli.add_setting(view, "live.group", nargs="?", const=LIVE_DEFAULT_GROUP, metavar="GROUP")
+    cli.add_setting(view, "live.port", metavar="PORT")
+    cli.add_setting(view, "live.plotjuggler", metavar="HOST:PORT")
+    cli.add_setting(out, "outputs.force", action="store_true", default=None)
+    cli.add_setting(out, "outputs.quiet", action="store_true", default=None)
     # A firmware child: its whole configuration (RunConfig JSON), and the pipe to report on.
     p.add_argument("--child-config", help=argparse.SUPPRESS)
     p.add_argument("--ready-fd", type=int, help=argparse.SUPPRESS)
@@ -158,23 +103,11 @@ def _check_ready_fd(fd: int | None) -> None:
         ) from None
 
 
-def _user_config(args: argparse.Namespace) -> RunConfig:
-    """Command line over scenario over python-can's configuration over the defaults."""
-    targets = cli.scenario_targets(args.scenario)
-    try:
-        named = args.interface or args.iface or targets.get("interface")
-        pycan = {} if named else python_can_bus()
-        return RunConfig.from_args(args, targets, pycan, source=args.scenario or "")
-    except (ConfigError, ValueError) as e:
-        where = f" (scenario {args.scenario} and the command line)" if args.scenario else ""
-        raise cli.CliError(f"{e}{where}") from None
-
-
 def configure(args: argparse.Namespace) -> RunConfig:
     """The run's configuration: a child's is given whole, a user's is built and checked."""
     _check_ready_fd(args.ready_fd)
     if args.child_config is None:
-        cfg = _user_config(args)
+        cfg = cli.config_of(args, python_can=True)
     else:
         try:
             cfg = RunConfig.from_json(args.child_config)
@@ -202,7 +135,7 @@ def _report_plant(cfg: RunConfig, r: api.RunResult) -> None:
     # The trace, the log and the metrics were written as the run went (rig.hil.outputs).
     runner.write_plot(cfg, r)
     runner.write_report(cfg, r)
-    if not cfg.quiet:
+    if not cfg.outputs.quiet:
         print_summary(r.metrics)
         print_verdict(r.verdict)
     runner.write_junit(cfg, r, f"rig.run.{Path(cfg.source).stem or 'run'}")
@@ -219,13 +152,13 @@ def _expectation_exit(m: dict[str, Any]) -> int:
 def _end_firmware(
     cfg: RunConfig, m: dict[str, Any], write_error: OutputError | None, stopper: Stopper
 ) -> int:
-    if not cfg.quiet:
+    if not cfg.outputs.quiet:
         print_summary(m)
     if write_error is not None:
         raise write_error
     if m["ended"] == "no plant" and not stopper.exit_code:
         raise cli.RunFailed(
-            f"no plant started a run on {cfg.interface} {cfg.channel}; start one on the "
+            f"no plant started a run on {cfg.bus.interface} {cfg.bus.channel}; start one on the "
             "same bus (python -m rig.run --role plant ...)"
         )
     return stopper.exit_code
@@ -238,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         return cli.EXIT_OK
     cfg = configure(args)
     if args.print_config:
-        sys.stdout.write(toml_writer.dumps(scenario_document(cfg)))
+        sys.stdout.write(toml_writer.dumps(cfg.document()))
         return cli.EXIT_OK
     if args.child_config is not None:
         tie_to_parent()  # the parent checked the DBC
@@ -255,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         raise cli.RunFailed(str(e)) from None
     finally:
         stopper.uninstall()
-    if cfg.role == "firmware":
+    if cfg.run.role == "firmware":
         return _end_firmware(cfg, result.metrics, result.write_error, stopper)
     _report_plant(cfg, result)
     if result.write_error is not None:

@@ -26,18 +26,17 @@ from rig.cli import (
     RunFailed,
     add_param_args,
     add_scenario_arg,
+    add_setting,
+    config_of,
+    given_settings,
     int_at_least,
     run_main,
-    run_seconds,
-    scenario_config,
-    smc_params_from_args,
     write_json,
 )
 from rig.hil import toml_writer
 from rig.hil.config import RunConfig
 from rig.hil.metrics import print_verdict
 from rig.hil.outputs import OutputPathError, check_paths
-from rig.hil.scenario_file import scenario_document
 from rig.native.twin import CTwinError
 from rig.offline import c_batch
 from rig.offline.batch import BACKENDS, BatchResult, sample_instances
@@ -58,16 +57,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--print-config", action="store_true", help="print the effective scenario and exit"
     )
     p.add_argument("--controller", choices=("q15", "f64"), default="q15")
-    p.add_argument("--duration", type=run_seconds, help="seconds (15)")
-    p.add_argument("--trace", type=Path, help="write a per-tick CSV trace")
-    p.add_argument("--metrics", type=Path, help="write metrics JSON")
+    add_setting(p, "run.duration")
+    add_setting(p, "outputs.trace")
+    add_setting(p, "outputs.metrics")
     p.add_argument(
         "--batch", type=int_at_least(1), metavar="N", help="run N instances (q15), N >= 1"
     )
     p.add_argument(
         "--spread", type=float, default=2.0, metavar="PCT", help="plant parameter spread, +-%% (2)"
     )
-    p.add_argument("--seed", type=int_at_least(0), help="batch random seed >= 0 (1)")
+    add_setting(p, "run.seed", help="batch: random seed (1); else the scenario's run.seed")
     p.add_argument(
         "--workers", type=int_at_least(1), help="batch: local Dask worker processes (the cores)"
     )
@@ -84,38 +83,33 @@ def build_parser() -> argparse.ArgumentParser:
         help="batch: numpy, or c (the C twin and a C plant, built on first use) (numpy)",
     )
     p.add_argument("--ranges", action="store_true", help="print Q15 intermediate ranges")
-    p.add_argument(
-        "--expect",
-        action="append",
-        metavar="'NAME OP NUMBER'",
-        help="an expectation on a metric, e.g. 'theta1_final < 0.02' (repeatable); "
-        "a failed one exits 1",
-    )
-    p.add_argument("--junit", type=Path, help="JUnit XML of the verdict")
-    p.add_argument(
-        "--force", action="store_true", default=None, help="overwrite existing output files"
-    )
-    p.add_argument("--quiet", action="store_true", default=None, help="print nothing but errors")
+    add_setting(p, "expect.checks", action="append", metavar="'NAME OP NUMBER'")
+    add_setting(p, "outputs.junit")
+    add_setting(p, "outputs.force", action="store_true", default=None)
+    add_setting(p, "outputs.quiet", action="store_true", default=None)
     add_param_args(p)
     return p
 
 
-def _batch_args(args: argparse.Namespace) -> None:
-    if args.scenario or args.expect or args.junit:
+def _batch_args(args: argparse.Namespace) -> RunConfig:
+    """The batch's settings: its duration, seed and outputs, checked as a run's are."""
+    given = given_settings(args)
+    if args.scenario or "expect.checks" in given or "outputs.junit" in given:
         raise CliError(
             "--batch samples the paper's plant and reports distributions; drop --scenario, "
             "--expect and --junit"
         )
-    args.duration = 15.0 if args.duration is None else args.duration
-    args.seed = 1 if args.seed is None else args.seed
+    cfg = config_of(argparse.Namespace(**{**vars(args), "run.seed": given.get("run.seed", 1)}))
     try:
-        check_paths([("--metrics", args.metrics)], bool(args.force))
+        check_paths([("--metrics", cfg.outputs.metrics)], cfg.outputs.force)
     except OutputPathError as e:
         raise CliError(str(e)) from None
+    return cfg
 
 
 def _run_on_engine(
     args: argparse.Namespace,
+    duration: float,
     smcs: list[Any],
     plants: list[Any],
     x0s: list[tuple[float, ...]],
@@ -127,9 +121,7 @@ def _run_on_engine(
         if args.backend == "c":
             _check_c_backend()
         with open_client(args.workers, args.scheduler) as client:
-            return run_batch(
-                client, args.duration, smcs, plants, x0s, args.chunk, backend=args.backend
-            )
+            return run_batch(client, duration, smcs, plants, x0s, args.chunk, backend=args.backend)
     except EngineError as e:
         raise CliError(str(e)) from None
     except CTwinError as e:  # a compiler is there, but the build or the load failed
@@ -148,22 +140,22 @@ def _check_c_backend() -> None:
 
 
 def _batch(args: argparse.Namespace) -> int:
-    _batch_args(args)
+    cfg = _batch_args(args)
     if args.controller != "q15":
         raise CliError("--batch runs the q15 controller; drop --controller f64")
-    if args.trace is not None:
+    if cfg.outputs.trace is not None:
         raise CliError("--trace writes one run; drop it with --batch")
     if not 0 <= args.spread < 100:
         raise CliError(f"--spread {args.spread}: must be in [0, 100)")
-    smc = smc_params_from_args(args)
-    smcs, plants, x0s = sample_instances(args.batch, args.spread, args.seed)
-    smcs = [smc] * len(smcs)
-    r = _run_on_engine(args, smcs, plants, x0s)
+    seed, duration = cfg.run.seed, cfg.run.duration
+    smcs, plants, x0s = sample_instances(args.batch, args.spread, seed)
+    smcs = [cfg.controller.params] * len(smcs)
+    r = _run_on_engine(args, duration, smcs, plants, x0s)
     summary: dict[str, Any] = {
         "instances": args.batch,
         "spread_pct": args.spread,
-        "seed": args.seed,
-        "duration_s": args.duration,
+        "seed": seed,
+        "duration_s": duration,
     }
     for key in BATCH_KEYS:
         v = np.asarray(getattr(r, key), dtype=float)
@@ -175,12 +167,11 @@ def _batch(args: argparse.Namespace) -> int:
         }
     thd_final = np.abs(r.x_final[:, [1, 5]]).max(axis=1)
     summary["theta_dot_final_abs_max"] = float(thd_final.max())
-    if args.metrics:
-        write_json(args.metrics, summary)
-    if not args.quiet:
+    if cfg.outputs.metrics:
+        write_json(cfg.outputs.metrics, summary)
+    if not cfg.outputs.quiet:
         print(
-            f"{args.batch} instances, +-{args.spread:g} % plant spread, seed {args.seed}, "
-            f"{args.duration:g} s"
+            f"{args.batch} instances, +-{args.spread:g} % plant spread, seed {seed}, {duration:g} s"
         )
         print(f"{'metric':<20} {'mean':>12} {'std':>12} {'min':>12} {'max':>12}")
         for key, v in summary.items():
@@ -194,9 +185,10 @@ def _batch(args: argparse.Namespace) -> int:
 
 
 def _check_outputs(cfg: RunConfig) -> None:
-    outs = [("--trace", cfg.trace), ("--metrics", cfg.metrics), ("--junit", cfg.junit)]
+    o = cfg.outputs
+    outs = [("--trace", o.trace), ("--metrics", o.metrics), ("--junit", o.junit)]
     try:
-        check_paths(outs, cfg.force)
+        check_paths(outs, o.force)
     except OutputPathError as e:
         raise CliError(str(e)) from None
 
@@ -210,12 +202,12 @@ def _write(cfg: RunConfig, result: RunResult) -> None:
 
 def _config(args: argparse.Namespace) -> RunConfig:
     """The scenario under the options; an --expect must name a metric of rig.simulate."""
-    for text in args.expect or ():
+    for text in given_settings(args).get("expect.checks", ()):
         try:
             parse_expectation(text, SIMULATE_METRICS)
         except ExpectationError as e:
             raise CliError(f"--expect: {e}") from None
-    return scenario_config(args)
+    return config_of(args)
 
 
 def _print(m: dict[str, Any]) -> None:
@@ -232,12 +224,12 @@ def main(argv: list[str] | None = None) -> int:
         return _batch(args)
     cfg = _config(args)
     if args.print_config:
-        sys.stdout.write(toml_writer.dumps(scenario_document(cfg)))
+        sys.stdout.write(toml_writer.dumps(cfg.document()))
         return 0
     _check_outputs(cfg)
     if args.ranges and args.controller != "q15":
         raise CliError("--ranges instruments the q15 step; drop --controller f64")
-    judged = bool(args.scenario or cfg.expect or cfg.junit)
+    judged = bool(args.scenario or cfg.expect.checks or cfg.outputs.junit)
     try:
         result = runner.run_offline(cfg, args.controller, judged)
     except SetupError as e:
@@ -245,8 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     _write(cfg, result)
     trace = result.trace
     if args.ranges and trace is not None and trace.raw is not None:
-        print(format_ranges(law_ranges(trace, cfg.smc)))
-    if not cfg.quiet:
+        print(format_ranges(law_ranges(trace, cfg.controller.params)))
+    if not cfg.outputs.quiet:
         _print(result.metrics)
     failed = result.failures if judged else []
     for line in failed:

@@ -34,8 +34,8 @@ from rig.cli import (
     add_param_args,
     add_scenario_arg,
     check_output,
+    config_of,
     run_main,
-    scenario_config,
     smc_params_from_args,
 )
 
@@ -200,7 +200,7 @@ def render_header(p: SmcParams, stem: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    base = scenario_config(args).smc if args.scenario else None  # options override it
+    base = config_of(args).controller.params if args.scenario else None  # options override it
     p = smc_params_from_args(args, base)
     stem = args.name or (args.out.stem if args.out is not None else DEFAULT_NAME)
     if not re.fullmatch(r"[A-Za-z_][0-9A-Za-z_]*", stem):

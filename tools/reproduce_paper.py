@@ -32,7 +32,7 @@ from firmware_model.params import SmcParams
 from rig.analysis.bounds import trajectory_bound
 from rig.analysis.plot import plot_figures
 from rig.analysis.trace import metrics
-from rig.cli import CliError, Parser, add_scenario_arg, run_main, scenario_config, write_json
+from rig.cli import CliError, Parser, add_scenario_arg, config_of, run_main, write_json
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0
@@ -155,8 +155,10 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:
         raise CliError(f"--out {out}: cannot create the folder: {e.strerror}") from None
     if args.scenario:
-        cfg = scenario_config(args)
-        result, f, q, bounds = reproduce(cfg.smc, cfg.plant_params, cfg.x0, cfg.duration)
+        cfg = config_of(args)
+        result, f, q, bounds = reproduce(
+            cfg.controller.params, cfg.plant.params, cfg.plant.x0, cfg.run.duration
+        )
     else:
         result, f, q, bounds = reproduce()
     try:

@@ -158,6 +158,13 @@ def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
     return Expectation(name, op, wanted, " ".join(text.split()))
 
 
+def _built_in(default: Any, help: str, valid: str = "") -> Any:
+    """A built-in check's field: its meaning and what it accepts, for the settings'
+    docs page (`rig.hil.settings`; a check that is off, None or False, is left out of
+    the printed scenario); `Checks` checks the values itself."""
+    return field(default=default, metadata={"help": help, "valid": valid, "omit": (False,)})
+
+
 @dataclass(frozen=True)
 class Checks:
     """The built-in checks a scenario turns on (None: off).
@@ -179,15 +186,23 @@ class Checks:
         Largest p99 latency, sensor frames out to torque in, us.
     """
 
-    no_fault: bool = False
-    fault_within_ticks: int | None = None
-    settle_time_s: float | None = None
-    settle_band_rad: float | None = None
-    phi_abs_max: float | None = None
-    u_abs_max: float | None = None
-    deadline_misses: int | None = None
-    latency_us_p99: float | None = None
-    e2e_errors: int | None = None
+    no_fault: bool = _built_in(False, "the firmware never entered FAULT (watchdog_trips == 0)")
+    fault_within_ticks: int | None = _built_in(
+        None, "a FAULT is expected: the watchdog trips within this many ticks of the first "
+        "tick without frames (lock-step in one process)", ">= 0",
+    )  # fmt: skip
+    settle_time_s: float | None = _built_in(
+        None, "|theta1| and |theta2| enter the band by this time, s, and stay in it "
+        "(needs settle_band_rad)", "> 0",
+    )  # fmt: skip
+    settle_band_rad: float | None = _built_in(None, "the settling band, rad", "> 0")
+    phi_abs_max: float | None = _built_in(None, "largest |deflection| allowed, rad", "> 0")
+    u_abs_max: float | None = _built_in(None, "largest |torque| allowed, N m", "> 0")
+    deadline_misses: int | None = _built_in(None, "most deadline misses allowed", ">= 0")
+    latency_us_p99: float | None = _built_in(
+        None, "largest p99 latency, sensor frames out to torque in, us", ">= 0"
+    )
+    e2e_errors: int | None = _built_in(None, "most E2E errors allowed", ">= 0")
 
     def __post_init__(self) -> None:
         if self.no_fault and self.fault_within_ticks is not None:
@@ -199,11 +214,11 @@ class Checks:
         for name in ("settle_time_s", "settle_band_rad", "phi_abs_max", "u_abs_max"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
-                raise ExpectationError(f"expect: {name} = {v!r}: must be a number > 0")
+                raise ExpectationError(f"expect.{name} = {v!r}: must be a number > 0")
         for name in ("fault_within_ticks", "deadline_misses", "e2e_errors", "latency_us_p99"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0):
-                raise ExpectationError(f"expect: {name} = {v!r}: must be >= 0")
+                raise ExpectationError(f"expect.{name} = {v!r}: must be a number >= 0")
 
     @property
     def band_rad(self) -> float:

@@ -23,7 +23,7 @@ class PythonFirmware:
     ``virtual`` bus, in a child process on any other bus (``rig.run --role both``)."""
 
     def bus(self) -> dict[str, Any]:
-        return {"role": "both"}
+        return {"run.role": "both"}
 
 
 @dataclass(frozen=True)
@@ -44,8 +44,11 @@ class Board:
     bitrate: int | None = None
 
     def bus(self) -> dict[str, Any]:
-        given = {"interface": self.interface, "channel": self.channel, "bitrate": self.bitrate}
-        return {"role": "plant", **{k: v for k, v in given.items() if v is not None}}
+        given = {
+            "bus.interface": self.interface, "bus.channel": self.channel,
+            "bus.bitrate": self.bitrate,
+        }  # fmt: skip
+        return {"run.role": "plant", **{k: v for k, v in given.items() if v is not None}}
 
 
 @dataclass(frozen=True)

@@ -75,9 +75,9 @@ class TlfmRig:
         firmware: Target | None = None,
         expect: tuple[str, ...] | list[str] = (),
         check: bool = True,
-        **fields: Any,
     ) -> RunResult:
-        """Run ``scenario`` with ``changes``, ``fields`` and ``expect`` laid over it
+        """Run ``scenario`` with ``changes`` (settings by name, ``{"run.duration": 1.0}``)
+        and ``expect`` laid over it
         (`rig.api.Scenario.replace`) and return the result.
 
         A failed expectation fails the test with the verdict's summary (``check=False``:
@@ -86,7 +86,7 @@ class TlfmRig:
         """
         try:
             sc = scenario if isinstance(scenario, Scenario) else Scenario(scenario)
-            sc = sc.replace(changes, **fields)
+            sc = sc.replace(changes)
             if expect:
                 sc = sc.expect(*expect)
             result = run(sc, mode=mode, firmware=firmware or self.default_firmware)

@@ -20,7 +20,6 @@ __all__ = [
     "write_report",
 ]
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -37,13 +36,13 @@ from rig.analysis.verdict import (
 from rig.api.firmware import FirmwareCommand, PythonFirmware, Target
 from rig.api.result import RunResult
 from rig.api.scenario import Scenario, SetupError
-from rig.hil.config import KNOWN_METRICS, ConfigError, RunConfig
+from rig.hil.config import KNOWN_METRICS, RunConfig
 from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.outputs import OutputError, OutputPathError, check_paths, write_json, write_trace
 from rig.hil.roles import RoleError, RunError, Stopper, run_firmware_role, run_plant_role
 from rig.hil.run_report import ReportData, check_report, report_outputs
 from rig.hil.run_report import write_report as write_report_folder
-from rig.hil.scenario_file import scenario_document
+from rig.hil.settings import ConfigError
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.wire.dbc import DbcError, check_dbc, load_dbc
 from rig.wire.frame_bits import bus_load
@@ -76,15 +75,15 @@ def run_offline(cfg: RunConfig, controller: str = "q15", judged: bool = True) ->
     if controller not in CONTROLLERS:
         raise SetupError(f"controller {controller!r}: use q15 or f64")
     loop = run_q15 if controller == "q15" else run_f64
-    trace = loop(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
-    control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
+    trace = loop(cfg.run.duration, cfg.controller.params, cfg.plant.params, cfg.plant.x0)
+    control = ControlSpec(zeta=cfg.controller.zeta, u_max=cfg.controller.u_max)
     m: dict[str, Any] = dict(trace_metrics(trace, control))
     if judged:
-        watch = SettleWatch(cfg.checks.band_rad, trace.dt)
+        watch = SettleWatch(cfg.expect.band_rad, trace.dt)
         for x, u in zip(trace.x.tolist(), trace.u.tolist(), strict=True):
             watch.add(x, u)
         m.update(watch.values())
-        m["scenario"] = scenario_document(cfg)
+        m["scenario"] = cfg.document()
         # Checks on what only the rig measures (bus, supervisor) are skipped offline.
         m["verdict"] = evaluate(cfg.expectations(KNOWN_METRICS), m, SIMULATE_METRICS)
     return RunResult(cfg, "offline", m, trace)
@@ -94,11 +93,11 @@ def write_offline(cfg: RunConfig, result: RunResult, suite: str) -> None:
     """The offline run's outputs: trace CSV (``rig.run``'s bytes), metrics JSON, JUnit.
 
     Raises OutputPathError (a trace path refused) or OutputError (a write failed)."""
-    if cfg.trace and result.trace is not None:
-        write_trace(result.trace, cfg.trace)
-    if cfg.metrics:
-        write_json(cfg.metrics, result.metrics)
-    if cfg.junit:
+    if cfg.outputs.trace and result.trace is not None:
+        write_trace(result.trace, cfg.outputs.trace)
+    if cfg.outputs.metrics:
+        write_json(cfg.outputs.metrics, result.metrics)
+    if cfg.outputs.junit:
         write_junit(cfg, result, suite)
 
 
@@ -113,15 +112,15 @@ def check_run(cfg: RunConfig) -> None:
         cfg.expectations(RUN_METRICS)
     except ExpectationError as e:
         raise SetupError(str(e)) from None
-    if cfg.log is not None:
+    if cfg.outputs.log is not None:
         try:
-            require_support(log_format(cfg.log), "write")
+            require_support(log_format(cfg.outputs.log), "write")
         except LogFormatError as e:
-            raise SetupError(f"--log {cfg.log}: {e}") from None
+            raise SetupError(f"--log {cfg.outputs.log}: {e}") from None
     try:
-        check_report(cfg.report, cfg.force)
-        outputs = [(f"--{opt}", getattr(cfg, opt)) for opt in _RUN_OUTPUTS]
-        check_paths(outputs + report_outputs(cfg.report), cfg.force)
+        check_report(cfg.outputs.report, cfg.outputs.force)
+        outputs = [(f"--{opt}", getattr(cfg.outputs, opt)) for opt in _RUN_OUTPUTS]
+        check_paths(outputs + report_outputs(cfg.outputs.report), cfg.outputs.force)
     except OutputPathError as e:
         raise SetupError(str(e)) from None
 
@@ -129,9 +128,9 @@ def check_run(cfg: RunConfig) -> None:
 def dbc_load(cfg: RunConfig) -> float:
     """Load the DBC once, check it against the codec, and return its worst-case bus load
     at the run's bitrate, % (the plant's metrics report it). Raises DbcError."""
-    db = load_dbc(cfg.dbc)
+    db = load_dbc(cfg.bus.dbc)
     check_dbc(db)
-    return float(bus_load(db, cfg.bitrate)["total_percent"])
+    return float(bus_load(db, cfg.bus.bitrate)["total_percent"])
 
 
 def run_config(
@@ -149,62 +148,62 @@ def run_config(
     a run that started and failed returns with ``error`` set.
     """
     try:
-        if cfg.role == "firmware":
+        if cfg.run.role == "firmware":
             m, write_error = run_firmware_role(cfg, stopper, ready_fd)
-            return RunResult(cfg, cfg.mode, m, None, None, write_error)
+            return RunResult(cfg, cfg.run.mode, m, None, None, write_error)
         r = run_plant_role(cfg, stopper, dbc_load_percent, keep_trace=keep_trace)
     except RoleError as e:
         raise SetupError(str(e)) from None
     except RunError as e:
         raise RunFailedError(str(e)) from None
-    result = RunResult(cfg, cfg.mode, r.metrics, r.trace, r.error, r.write_error)
+    result = RunResult(cfg, cfg.run.mode, r.metrics, r.trace, r.error, r.write_error)
     result.timing, result.transitions = r.timing, r.transitions
     return result
 
 
 def write_plot(cfg: RunConfig, result: RunResult) -> None:
     """``--plot``: the paper's figures of the run. Raises OutputError."""
-    if not cfg.plot or result.trace is None:
+    if not cfg.outputs.plot or result.trace is None:
         return
     from rig.analysis.plot import plot_run
 
-    title = f"rig.run {cfg.mode} on {cfg.interface}"
+    title = f"rig.run {cfg.run.mode} on {cfg.bus.interface}"
     try:
-        plot_run({"q15 over CAN": result.trace}, cfg.plot, title=title)
+        plot_run({"q15 over CAN": result.trace}, cfg.outputs.plot, title=title)
     except OSError as e:
-        raise OutputError("--plot", cfg.plot, e) from None
+        raise OutputError("--plot", cfg.outputs.plot, e) from None
 
 
 def write_report(cfg: RunConfig, result: RunResult) -> None:
     """``--report DIR``: the plots, the metrics, the verdict and the effective scenario
     together (`rig.hil.run_report`). Raises OutputError."""
-    if cfg.report is None:
+    if cfg.outputs.report is None:
         return
-    spec = cfg.faults
+    spec = cfg.fault_spec
     data = ReportData(
         metrics=result.metrics,
         trace=result.trace,
-        zeta=cfg.smc.zeta,
-        phi=cfg.smc.phi,
+        zeta=cfg.controller.zeta,
+        phi=cfg.controller.phi,
         outages=spec.outages if spec is not None else (),
         transitions=result.transitions,
         timing=result.timing,
-        title=f"rig.run {cfg.mode} on {cfg.interface}",
+        title=f"rig.run {cfg.run.mode} on {cfg.bus.interface}",
     )
     m = result.metrics
-    write_report_folder(cfg.report, data, verdict=m["verdict"], scenario=m["scenario"])
+    write_report_folder(cfg.outputs.report, data, verdict=m["verdict"], scenario=m["scenario"])
 
 
 def write_junit(cfg: RunConfig, result: RunResult, suite: str) -> None:
     """``--junit``: the verdict as JUnit XML, a test case a check. Raises OutputError."""
-    if cfg.junit is None:
+    if cfg.outputs.junit is None:
         return
     time_s = result.metrics.get("wall_s", 0.0) if result.mode != "offline" else 0.0
     text = junit_xml(result.verdict, suite, time_s)
     try:
-        cfg.junit.write_text(text, encoding="utf-8")
+        cfg.outputs.junit.write_text(text, encoding="utf-8")
     except OSError as e:
-        raise OutputError("--junit", cfg.junit, e) from None
+        raise OutputError("--junit", cfg.outputs.junit, e) from None
 
 
 # -- the user's entry ------------------------------------------------------------------------
@@ -217,13 +216,17 @@ def _effective(sc: Scenario | RunConfig | str | Path | None, mode: str | None) -
     if mode is not None and mode not in MODES:
         raise SetupError(f"mode {mode!r}: use one of {', '.join(MODES)}")
     if mode in ("lockstep", "realtime"):
-        cfg = dataclasses.replace(cfg, mode=mode)
+        cfg = _changed(cfg, {"run.mode": mode})
     return cfg
 
 
 def _on_target(cfg: RunConfig, firmware: Target) -> RunConfig:
+    return _changed(cfg, firmware.bus())
+
+
+def _changed(cfg: RunConfig, values: dict[str, Any]) -> RunConfig:
     try:
-        return dataclasses.replace(cfg, **firmware.bus())
+        return cfg.changed(values)
     except ConfigError as e:
         raise SetupError(str(e)) from None
 
@@ -273,7 +276,7 @@ def run(
     RunFailedError
         The run could not complete (``rig.run`` exit 3).
     """
-    cfg = dataclasses.replace(_effective(scenario, mode), quiet=quiet)
+    cfg = _changed(_effective(scenario, mode), {"outputs.quiet": quiet})
     firmware = firmware or PythonFirmware()
     if mode == "offline":
         if not isinstance(firmware, PythonFirmware):
@@ -284,8 +287,10 @@ def run(
 
 def _offline(cfg: RunConfig, controller: str) -> RunResult:
     try:
-        check_paths([("--trace", cfg.trace), ("--metrics", cfg.metrics)], cfg.force)
-        check_paths([("--junit", cfg.junit)], cfg.force)
+        check_paths(
+            [("--trace", cfg.outputs.trace), ("--metrics", cfg.outputs.metrics)], cfg.outputs.force
+        )
+        check_paths([("--junit", cfg.outputs.junit)], cfg.outputs.force)
     except OutputPathError as e:
         raise SetupError(str(e)) from None
     result = run_offline(cfg, controller)

@@ -8,17 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from rig import scenarios
-from rig.analysis.verdict import ExpectationError
-from rig.hil import toml_writer
-from rig.hil.config import ConfigError, RunConfig
-from rig.hil.scenario_file import SCHEMA, ScenarioError, scenario_document
+from rig.hil import settings, toml_writer
+from rig.hil.config import RunConfig
+from rig.hil.scenario_file import ScenarioError, scenario_config
+from rig.hil.settings import ConfigError, TypeProblem
 
-# "controller.zeta" (a TOML section and key) -> "smc.zeta" (the RunConfig target).
-_BY_SECTION_KEY = {f"{s}.{k}": t for s, keys in SCHEMA.items() for k, (t, _) in keys.items()}
-_PARSERS = {
-    t: (f"[{s}] {k}", parse) for s, keys in SCHEMA.items() for k, (t, parse) in keys.items()
-}
-_TARGETS = frozenset(_PARSERS)
+_SETTINGS = settings.names(RunConfig)
 
 
 class SetupError(ValueError):
@@ -31,36 +26,22 @@ def shipped_scenarios() -> list[str]:
     return scenarios.names()
 
 
-def _target(key: str) -> str:
-    target = _BY_SECTION_KEY.get(key, key)
-    if target not in _TARGETS or target == "outages":
-        known = ", ".join(k for k in sorted(_BY_SECTION_KEY) if k != "faults.outage")
-        raise SetupError(f"scenario change {key!r}: unknown field; use a [section] key: {known}")
-    return target
-
-
-def _toml_value(value: Any) -> Any:
-    """A Python value as the TOML reader gives it (tuples as lists, paths as text)."""
-    if isinstance(value, tuple | list):
-        return [_toml_value(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
 def _change(merged: dict[str, Any], key: str, value: Any) -> None:
     """Type-check one change as the file's value would be, and lay it over ``merged``."""
-    target = _target(key)
-    where, parse = _PARSERS[target]
-    if target == "expect" and isinstance(value, str):
+    if key not in _SETTINGS:
+        known = ", ".join(_SETTINGS)
+        raise SetupError(f"scenario change {key!r}: unknown setting; use SECTION.KEY: {known}")
+    if key == "expect.checks" and isinstance(value, str):
         value = [value]
+    if isinstance(value, Path):
+        value = str(value)
     try:
-        parsed = parse(_toml_value(value))
-    except Exception as e:  # the schema's own "must be ..." message
-        raise SetupError(f"scenario change {key} ({where}) = {value!r} {e}") from None
-    if target == "expect":  # expectations add up, as --expect does
-        parsed = (*merged.get("expect", ()), *parsed)
-    merged[target] = parsed
+        parsed = settings.coerce(RunConfig, key, value)
+    except TypeProblem as e:  # the type's own "must be ..." message
+        raise SetupError(f"scenario change {key} = {value!r} {e}") from None
+    if key == "expect.checks":  # expectations add up, as --expect does
+        parsed = (*merged.get(key, ()), *parsed)
+    merged[key] = parsed
 
 
 class Scenario:
@@ -72,8 +53,8 @@ class Scenario:
         A shipped scenario's name (`shipped_scenarios`), a TOML file, or None for the
         built-in defaults (the paper's plant and controller, no checks).
     changes : mapping, optional
-        Fields to change, keyed ``"section.key"`` as in the file (``"controller.zeta"``,
-        ``"run.duration"``) or by their configuration name (``"duration"``, ``"smc.zeta"``).
+        Settings to change, by their one name, ``SECTION.KEY`` as in the file
+        (``"controller.zeta"``, ``"run.duration"``; docs/settings.md lists them).
 
     Raises
     ------
@@ -84,7 +65,7 @@ class Scenario:
     Examples
     --------
     >>> sc = Scenario("paper").replace({"run.duration": 1.0, "controller.zeta": 0.2})
-    >>> sc.config.duration, sc.config.smc.zeta
+    >>> sc.config.run.duration, sc.config.controller.zeta
     (1.0, 0.2)
     """
 
@@ -97,11 +78,11 @@ class Scenario:
             _change(self.changes, key, value)
         self.config = _config(self.source, self.changes)
 
-    def replace(self, changes: Mapping[str, Any] | None = None, **fields: Any) -> "Scenario":
-        """A copy with more changes: a mapping keyed as in `Scenario` and/or keyword
-        fields named as the configuration's (``duration=1.0, fault="drop=0.05"``)."""
+    def replace(self, changes: Mapping[str, Any] | None = None) -> "Scenario":
+        """A copy with more changes, keyed as in `Scenario`
+        (``{"run.duration": 1.0, "faults.spec": "drop=0.05"}``)."""
         merged = {**self.changes}
-        for key, value in {**(changes or {}), **fields}.items():
+        for key, value in (changes or {}).items():
             _change(merged, key, value)
         return Scenario._of(self.source, merged)
 
@@ -114,11 +95,11 @@ class Scenario:
 
     def expect(self, *checks: str) -> "Scenario":
         """A copy with more expectations, ``"NAME OP NUMBER"`` each (``--expect``)."""
-        return self.replace(expect=checks)
+        return self.replace({"expect.checks": list(checks)})
 
     def document(self) -> dict[str, Any]:
         """The effective scenario as a document (the metrics JSON's ``scenario``)."""
-        return scenario_document(self.config)
+        return self.config.document()
 
     def to_toml(self) -> str:
         """The effective scenario as TOML (``--print-config``); a file of it is the same run."""
@@ -128,10 +109,8 @@ class Scenario:
         return f"Scenario({self.source!r}, {self.changes!r})"
 
 
-def _config(source: str | None, targets: dict[str, Any]) -> RunConfig:
+def _config(source: str | None, changes: dict[str, Any]) -> RunConfig:
     try:
-        return RunConfig.from_scenario(source, targets)
-    except (ScenarioError, ConfigError, ExpectationError) as e:
+        return scenario_config(source, changes)
+    except (ScenarioError, ConfigError) as e:
         raise SetupError(str(e)) from None
-    except (TypeError, ValueError) as e:
-        raise SetupError(f"scenario {source or '(defaults)'}: {e}") from None

@@ -22,14 +22,14 @@ __all__ = [
     "scenario_of",
 ]
 
-import argparse
 import functools
 import re
 import uuid
 from typing import Any
 
+from rig.hil import settings
 from rig.hil.config import RunConfig
-from rig.hil.scenario_file import SCHEMA, load_scenario, resolve_scenario, scenario_document
+from rig.hil.scenario_file import load_scenario, resolve_scenario, sections
 
 FAULT_ITEMS = ("drop", "dup", "corrupt", "reorder", "delay", "jitter")
 # What a campaign decides itself (its instances write nothing, run on a private bus).
@@ -39,7 +39,6 @@ _DROPPED = {
     "bus": ("interface", "channel", "kwargs", "dbc"),
     "expect": ("checks",),
 }
-_OUTPUT_TARGETS = ("trace", "log", "metrics", "plot", "junit")
 _PAIR = re.compile(r"^(\w+\.\w+)\[([01])\]$")
 
 
@@ -49,17 +48,16 @@ def _dropped(section: str, key: str) -> bool:
 
 
 def base_targets(name: str) -> tuple[str, dict[str, Any]]:
-    """The scenario's file and its targets (`load_scenario`), outputs removed; raises
+    """The scenario's file and its settings (`load_scenario`), outputs removed; raises
     ScenarioError naming the file and key."""
     path = resolve_scenario(name)
-    targets = load_scenario(path)
-    return str(path), {k: v for k, v in targets.items() if k not in _OUTPUT_TARGETS}
+    values = load_scenario(path)
+    return str(path), {k: v for k, v in values.items() if not k.startswith("outputs.")}
 
 
 def base_fields(source: str, targets: dict[str, Any]) -> dict[str, Any]:
     """Every field a campaign may set or vary, at the scenario's value."""
-    cfg = RunConfig.from_args(argparse.Namespace(), targets, None, source)
-    doc = scenario_document(cfg)
+    doc = RunConfig.layered(None, targets, None, source).document()
     out: dict[str, Any] = {}
     for section, body in doc.items():
         for key, v in body.items():
@@ -82,9 +80,10 @@ def check_field(name: str, base: dict[str, Any]) -> str | None:
     if name in base:
         return None
     section = name.split(".", 1)[0]
-    if section in SCHEMA:
+    known = sections()
+    if section in known:
         return f"field {name!r}: the base scenario has no such key (see its --print-config)"
-    return f"field {name!r}: unknown section {section!r}; sections: {', '.join(SCHEMA)}"
+    return f"field {name!r}: unknown section {section!r}; sections: {', '.join(known)}"
 
 
 def fault_text(inputs: dict[str, Any]) -> str | None:
@@ -96,22 +95,21 @@ def fault_text(inputs: dict[str, Any]) -> str | None:
 
 @functools.cache
 def _route(name: str) -> tuple[str, str, int]:
-    """Where a field goes: ("pair", target, link), ("x0", state, 0), ("fault", "", 0)
-    or ("plain", target, 0); worked out once a field (a worker joins many instances)."""
+    """Where a field goes: ("pair", setting, link), ("x0", state, 0), ("fault", "", 0)
+    or ("plain", setting, 0); worked out once a field (a worker joins many instances)."""
     m = _PAIR.match(name)
     if m:
-        section, key = m.group(1).split(".")
-        return "pair", SCHEMA[section][key][0], int(m.group(2))
+        return "pair", m.group(1), int(m.group(2))
     if name.startswith("plant.x0."):
         return "x0", name.removeprefix("plant.x0."), 0
     if name.startswith("faults."):
         return "fault", "", 0
-    section, key = name.split(".", 1)
-    return "plain", SCHEMA[section][key][0], 0
+    return "plain", name, 0
 
 
 def _targets(inputs: dict[str, Any]) -> dict[str, Any]:
-    """The instance's fields as scenario targets (pairs and x0 joined)."""
+    """The instance's fields as settings (pairs and x0 joined), each value as a
+    scenario file's would be read (so a bad one is refused as the file's would be)."""
     out: dict[str, Any] = {}
     x0: dict[str, float] = {}
     pairs: dict[str, list[Any]] = {}
@@ -123,12 +121,12 @@ def _targets(inputs: dict[str, Any]) -> dict[str, Any]:
             pairs.setdefault(target, [None, None])[link] = v
         elif kind == "x0":
             x0[target] = v
-    out.update({target: (a, b) for target, (a, b) in pairs.items()})
-    out["x0"] = x0
-    if not out["smc.phi"]:
-        out["smc.phi"] = None  # 0: the paper's sign switching
-    out["fault"] = fault_text(inputs)
-    return out
+    out.update({target: [a, b] for target, (a, b) in pairs.items()})
+    out["plant.x0"] = x0
+    if not out["controller.phi"]:
+        out["controller.phi"] = None  # 0: the paper's sign switching
+    out["faults.spec"] = fault_text(inputs)
+    return {k: settings.coerce(RunConfig, k, v) for k, v in out.items()}
 
 
 def run_config(
@@ -143,20 +141,20 @@ def run_config(
     a bus channel of its own (a worker may run several instances at once in its
     threads; a batch instance has no bus)."""
     over = _targets(inputs)
-    over.update(
-        interface="virtual",
-        channel=f"campaign-{uuid.uuid4().hex}" if bus else "campaign",
-        mode="lockstep",
-        role="both",
-        quiet=True,
-        force=True,
-        expect=expect,
-    )
-    return RunConfig.from_args(argparse.Namespace(), targets, None, source, over)
+    over.update({
+        "bus.interface": "virtual",
+        "bus.channel": f"campaign-{uuid.uuid4().hex}" if bus else "campaign",
+        "run.mode": "lockstep",
+        "run.role": "both",
+        "outputs.quiet": True,
+        "outputs.force": True,
+        "expect.checks": tuple(expect),
+    })  # fmt: skip
+    return RunConfig.layered(over, targets, None, source)
 
 
 def scenario_of(cfg: RunConfig) -> dict[str, Any]:
     """The instance's configuration as a scenario document (its bus the in-process one)."""
-    doc = scenario_document(cfg)
+    doc = cfg.document()
     doc["bus"].pop("channel", None)
     return doc

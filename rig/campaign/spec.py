@@ -49,10 +49,10 @@ from typing import Any
 
 import numpy as np
 
-from rig.campaign.base import FAULT_ITEMS, base_fields, base_targets, check_field
+from rig.campaign.base import FAULT_ITEMS, base_fields, base_targets, check_field, run_config
 from rig.campaign.verdict_columns import check_expect
-from rig.hil.config import ConfigError
 from rig.hil.scenario_file import ScenarioError
+from rig.hil.settings import ConfigError
 from rig.offline.batch import BACKENDS
 
 # Fields only the lock-step rig has: varying one (or any faults) takes a part there.
@@ -203,6 +203,7 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
     }
     for k, v in set_fields.items():
         base[k] = _check_value(k, v, base[k], source, "set")
+    _check_settings(base_source, targets, base, source, "[set]")
     seed = _typed(doc, "seed", int, 0, source)
     chunk = _typed(doc, "chunk", int, DEFAULT_CHUNK, source)
     if seed < 0 or chunk < 1:
@@ -212,6 +213,10 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
     if not parts_doc:
         parts_doc = [{k: doc[k] for k in _PART_KEYS - {"expect", "name"} if k in doc}]
     parts = _parts(parts_doc, base, source)
+    for p in parts:  # each grid value is checked as a scenario's would be (draws: as they run)
+        for d in p.grid:
+            for v in d.values:
+                _check_settings(base_source, targets, {**base, d.field: v}, source, "grid")
     for path in {p.path for p in parts}:  # each part judges the spec's expectations
         _check_expect(expect, source, path)
     spec = Spec(
@@ -233,6 +238,16 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
     if not 0 < spec.instances <= MAX_INSTANCES:
         raise SpecError(f"{source}: {spec.instances} instances; must be 1..{MAX_INSTANCES}")
     return spec
+
+
+def _check_settings(
+    base_source: str, targets: dict[str, Any], inputs: dict[str, Any], source: str, where: str
+) -> None:
+    """Refuse a value its setting refuses, with the setting's own line."""
+    try:
+        run_config(base_source, targets, inputs, (), bus=False)
+    except (ConfigError, ValueError) as e:
+        raise SpecError(f"{source}: {where} {e}") from None
 
 
 def _backend(run: dict[str, Any], source: str) -> str:

@@ -16,7 +16,6 @@ which judges it as rig.run does.
 
 __all__ = ["error_rows", "instance_config", "instance_trace", "run_chunk"]
 
-import dataclasses
 import functools
 from pathlib import Path
 from typing import Any
@@ -29,8 +28,9 @@ from rig.analysis.verdict import evaluate
 from rig.campaign.base import run_config
 from rig.campaign.spec import Spec, instance_inputs
 from rig.campaign.verdict_columns import METRICS, row_verdict
-from rig.hil.config import KNOWN_METRICS, ConfigError, RunConfig
+from rig.hil.config import KNOWN_METRICS, RunConfig
 from rig.hil.roles import Stopper, run_plant_role
+from rig.hil.settings import ConfigError
 from rig.offline.batch import BatchResult, run_batch_q15
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import DT
@@ -92,8 +92,8 @@ def _run_batch(spec: Spec, a: int, b: int) -> list[Row]:
     try:
         cfgs = [instance_config(spec, a + j, d) for j, d in enumerate(inputs)]
         r = run_batch_q15(
-            spec.base["run.duration"], [c.smc for c in cfgs], [c.plant_params for c in cfgs],
-            [c.x0 for c in cfgs], backend=spec.backend,
+            spec.base["run.duration"], [c.controller.params for c in cfgs],
+            [c.plant.params for c in cfgs], [c.plant.x0 for c in cfgs], backend=spec.backend,
         )  # fmt: skip
     except (SmcParamError, ValueError) as e:  # the inputs themselves: no retry helps
         return error_rows(spec, a, b, f"cannot run: {e}")
@@ -136,7 +136,7 @@ def _run_lockstep(spec: Spec, index: int) -> Row:
         cfg = instance_config(spec, index, inputs)
     except (ConfigError, ValueError) as e:
         return error_rows(spec, index, index + 1, f"cannot run: {e}")[0]
-    r = run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate))
+    r = run_plant_role(cfg, Stopper(), _dbc_load(cfg.bus.bitrate))
     if r.error:
         raise RuntimeError(f"instance {index}: {r.error}")  # retried, then an error row
     row = _row(spec, index, inputs)
@@ -155,8 +155,8 @@ def instance_trace(cfg: RunConfig, path: str, csv: Path) -> Trace:
     loop for a batch instance (bit-identical to the batch), the rig writing ``csv`` for a
     lock-step one."""
     if path == "batch":
-        return run_q15(cfg.duration, cfg.smc, cfg.plant_params, cfg.x0)
-    cfg = dataclasses.replace(cfg, trace=csv, force=True)
-    run_plant_role(cfg, Stopper(), _dbc_load(cfg.bitrate))
+        return run_q15(cfg.run.duration, cfg.controller.params, cfg.plant.params, cfg.plant.x0)
+    cfg = cfg.changed({"outputs.trace": csv, "outputs.force": True})
+    run_plant_role(cfg, Stopper(), _dbc_load(cfg.bus.bitrate))
     cols = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
     return Trace(controller="q15", dt=DT, x=cols[:, 2:10], u=cols[:, 10:12])

@@ -1,31 +1,44 @@
-"""The run configuration: built and validated once, then handed whole to every role.
+"""The run configuration: typed sections, built and validated once, handed whole to
+every role.
 
-``rig.run`` builds a `RunConfig` from its command line (`RunConfig.from_args`);
-the role runners take it; a firmware child process receives it serialized
-(`RunConfig.to_json` / `RunConfig.from_json`), never a hand-built argument
-list, so an option cannot be forgotten on its way to the child.
+`RunConfig`'s fields are the scenario file's sections and their fields its keys
+(`rig.hil.settings`): ``cfg.controller.zeta`` is ``[controller] zeta``, the command
+line's dest ``controller.zeta``, a scenario change's and a campaign field's name.
+Each section checks its values when it is made; `RunConfig` checks what spans
+sections. The command line (`rig.cli`), a scenario file (`rig.hil.scenario_file`),
+`rig.api.Scenario` and a campaign instance give ``{name: value}`` layers to
+`RunConfig.layered`; a firmware child process receives the configuration serialized
+(`RunConfig.to_json` / `RunConfig.from_json`), never a hand-built argument list.
 """
 
 __all__ = [
     "BUS_KWARG_RESERVED",
+    "CAN_BITRATES",
     "LOG_SUFFIXES",
     "MODES",
     "RIG_FRAMES_PER_S",
     "ROLES",
     "SPIN_US_DEFAULT",
-    "ConfigError",
+    "Bus",
+    "Controller",
+    "Expect",
+    "Faults",
+    "Live",
+    "Outputs",
+    "Plant",
+    "Run",
     "RunConfig",
+    "Supervisor",
+    "frames_room",
     "parse_bus_kwargs",
     "python_can_bus",
 ]
 
-import argparse
 import dataclasses
 import json
-import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,12 +52,13 @@ from rig.analysis.verdict import (
     ExpectationError,
     parse_expectation,
 )
+from rig.hil import settings
 from rig.hil.faults import BABBLE_DLC, FaultSpec, FaultSpecError, parse_fault_spec
 from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
 from rig.hil.logformats import WRITE_SUFFIXES, LogFormatError, log_format
 from rig.hil.loop import PERIOD_NS
-from rig.hil.scenario_file import fields_of
-from rig.plant.physics import STATE_NAMES, PlantParams
+from rig.hil.settings import ConfigError, Rule, Section, TypeProblem, setting
+from rig.plant.physics import DT, STATE_NAMES, PlantParams
 from rig.plant.simulator import PAPER_X0
 from rig.wire.dbc import DBC_PATH
 from rig.wire.frame_bits import frame_bits
@@ -53,222 +67,502 @@ LOG_SUFFIXES = WRITE_SUFFIXES  # and the text ones gzipped (rig.hil.logformats)
 MODES = ("realtime", "lockstep")
 ROLES = ("both", "plant", "firmware")
 SPIN_US_DEFAULT = 1000  # real time: poll the clock, never sleep (a HIL rig's dedicated core)
-_PATHS = ("dbc", "log", "trace", "metrics", "plot", "report", "junit")
 KNOWN_METRICS = tuple(dict.fromkeys(RUN_METRICS + SIMULATE_METRICS))  # rig.run's and rig.simulate's
 RIG_FRAMES_PER_S = 3 * 1000 + 10  # two sensor frames and a torque a tick; FwStatus at 10 Hz
-BUS_KWARG_RESERVED = ("interface", "channel", "bitrate", "bustype")  # options of their own
+BUS_KWARG_RESERVED = ("interface", "channel", "bitrate", "bustype")  # settings of their own
+# The classic CAN bit rates (CiA 301's table, what SocketCAN's and the adapters' drivers
+# set up), bit/s; a controller runs at no other.
+CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
 _BUS_KWARG_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 BusValue = int | float | bool | str
 _BABBLE_BITS = frame_bits(BABBLE_DLC)[1]  # an 8-byte frame without stuff bits: 111 bits
-# Fields that are the rig.run option of the same name, as given (None: not given).
-_SAME_AS_OPTION = (
-    "bitrate", "dbc", "duration", "mode", "role", "watchdog", "spin_us", "start_timeout", "fault",
-    "log", "trace", "metrics", "plot", "junit", "force", "quiet", "latch", "seed", "report",
-    "live", "live_port", "plotjuggler",
-)  # fmt: skip
-_SMC_OPTIONS = ("zeta", "k_sw", "u_max", "phi")
+_TABLE1 = PlantParams()
+_SMC = SmcParams()
 
 
-class ConfigError(ValueError):
-    """A configuration that cannot run: the message names the problem and the fix."""
+def frames_room(bitrate: int) -> int:
+    """Frames a second a ``bitrate`` bus carries beside the rig's own (negative: the
+    rig's do not fit). Physics: at best (no stuff bits) a frame takes 111 bits, so the
+    bus carries at most bitrate / 111 frames a second."""
+    return bitrate // _BABBLE_BITS - RIG_FRAMES_PER_S
+
+
+def _finite(v: Any) -> bool:
+    return settings.is_finite_number(v)
+
+
+_NONNEG = Rule.where("a finite number >= 0", lambda v: _finite(v) and v >= 0)
+_POSITIVE = Rule.where("a finite number > 0", lambda v: _finite(v) and v > 0)
+_EACH_NONNEG = Rule.where(
+    "two finite numbers >= 0", lambda v: all(_finite(x) and x >= 0 for x in v)
+)
+_EACH_POSITIVE = Rule.where(
+    "two finite numbers > 0", lambda v: all(_finite(x) and x > 0 for x in v)
+)
+
+
+def _one_of(choices: tuple[str, ...]) -> Rule:
+    return Rule.where(f"one of {', '.join(choices)}", lambda v: v in choices)
+
+
+def _between(lo: int, hi: int, unit: str = "") -> Rule:
+    return Rule.where(f"an integer in {lo}..{hi}{unit}", lambda v: lo <= v <= hi)
+
+
+def _x0_table(x0: tuple[float, ...]) -> dict[str, float]:
+    return dict(zip(STATE_NAMES, x0, strict=True))
+
+
+def _x0_parse(v: Any) -> tuple[float, ...]:
+    """A table of some states (the others the paper's), as TOML gives it."""
+    if not isinstance(v, dict):
+        raise TypeProblem(f"must be a table of {', '.join(STATE_NAMES)}")
+    for k in v:
+        if k not in STATE_NAMES:
+            raise TypeProblem(f"has unknown state {k!r}; known: {', '.join(STATE_NAMES)}")
+    out = _x0_table(PAPER_X0)
+    for k, x in v.items():
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise TypeProblem(f"state {k} must be a number")
+        out[k] = float(x)
+    return tuple(out.values())
 
 
 @dataclass(frozen=True)
-class RunConfig:
-    """Everything one run of the rig needs, validated.
+class Plant(Section):
+    """``[plant]``: the simulated plant (Table 1 of the paper), its payload and its
+    initial state."""
 
-    Attributes
-    ----------
-    interface, channel : str, str or None
-        python-can interface and channel (``--iface X`` is socketcan, channel X).
-    bitrate : int
-        Bus bit rate, bit/s.
-    bus_kwargs : tuple of (str, int, float, bool or str)
-        Further ``can.Bus`` keyword arguments (``--bus-kwargs port=43114``), sorted by key.
-    dbc : Path
-        The DBC checked against the codec at start-up.
-    duration : float
-        Run length, s.
-    mode, role : str
-        One of `MODES` and one of `ROLES`.
-    watchdog : int
-        Supervisor (and plant driver) watchdog, ticks, 1..255.
-    spin_us : int
-        Real time: poll the clock for this long before each deadline, us.
-    start_timeout : float
-        How long the plant repeats START until a firmware answers, s.
-    seed : int
-        Seed of the fault injection when the fault spec gives none (``seed=``).
-    fault : str or None
-        The ``--fault`` spec as given (parsed once by `faults`).
-    fault_stream : int
-        Which random stream this process's fault injector draws from.
-    latch : bool
-        The supervisor latches FAULT (``--no-latch`` clears it).
-    log, trace, metrics, plot : Path or None
-        Outputs.
-    report : Path or None
-        The report folder (``--report``: plots, metrics, verdict, scenario).
-    live : str or None
-        The live view's udp_multicast group (``--live``), None: no live view.
-    live_port : int
-        Its UDP port (``--live-port``).
-    plotjuggler : str or None
-        ``HOST:PORT`` that receives the trace rows as JSON over UDP.
-    force, quiet : bool
-        Overwrite outputs; print nothing but errors.
-    smc : SmcParams
-        Controller parameters.
-    plant : PlantParams
-        The plant's Table 1 parameters.
-    payload : tuple of 2 floats
-        Payload inertia at each link's tip, kg m^2, added to J_link (the controller's
-        model does not know it).
-    x0 : tuple of 8 floats
-        Initial state, order ``rig.plant.physics.STATE_NAMES``.
-    expect : tuple of str
-        Expectations ``NAME OP NUMBER`` on the metrics (``--expect``, ``[expect] checks``).
-    checks : Checks
-        The built-in checks the scenario turns on.
-    junit : Path or None
-        JUnit XML of the verdict.
-    source : str
-        The scenario it came from (a name or a file; not compared: a printed config is
-        the same configuration).
-    """
-
-    interface: str = "virtual"
-    channel: str | None = None
-    bitrate: int = 1_000_000
-    bus_kwargs: tuple[tuple[str, BusValue], ...] = ()
-    dbc: Path = DBC_PATH
-    duration: float = 15.0
-    mode: str = "realtime"
-    role: str = "both"
-    watchdog: int = 3
-    spin_us: int = SPIN_US_DEFAULT
-    start_timeout: float = 30.0
-    fault: str | None = None
-    fault_stream: int = 0
-    latch: bool = True
-    log: Path | None = None
-    trace: Path | None = None
-    metrics: Path | None = None
-    plot: Path | None = None
-    report: Path | None = None
-    live: str | None = None
-    live_port: int = LIVE_PORT
-    plotjuggler: str | None = None
-    force: bool = False
-    quiet: bool = False
-    smc: SmcParams = field(default_factory=SmcParams)
-    seed: int = 0
-    plant: PlantParams = field(default_factory=PlantParams)
-    payload: tuple[float, float] = (0.0, 0.0)
-    x0: tuple[float, ...] = PAPER_X0
-    expect: tuple[str, ...] = ()
-    checks: Checks = field(default_factory=Checks)
-    junit: Path | None = None
-    source: str = field(default="", compare=False)
-
-    def __post_init__(self) -> None:
-        self._check()
+    NAME = "plant"
+    b_eq: float = setting(_TABLE1.b_eq, help="equivalent viscous damping, N m s/rad", rule=_NONNEG)
+    k_stiff: float = setting(_TABLE1.k_stiff, help="link stiffness, N m/rad", rule=_NONNEG)
+    j_eq: tuple[float, float] = setting(
+        _TABLE1.j_eq, help="equivalent joint inertias, link 1 and 2, kg m^2", rule=_EACH_POSITIVE
+    )
+    j_link: tuple[float, float] = setting(
+        _TABLE1.j_link, help="link inertias, link 1 and 2, kg m^2", rule=_EACH_POSITIVE
+    )
+    payload: tuple[float, float] = setting(
+        (0.0, 0.0),
+        help="payload inertia at each link's tip, kg m^2, added to j_link (the "
+        "controller's model does not know it)",
+        rule=_EACH_NONNEG,
+    )
+    x0: tuple[float, ...] = setting(
+        PAPER_X0,
+        help=f"initial state, a table of {', '.join(STATE_NAMES)} (rad, rad/s); the "
+        "states not given are the paper's",
+        rule=Rule.where("finite numbers", lambda v: all(_finite(x) for x in v)),
+        parse=_x0_parse,
+        dump=_x0_table,
+    )
 
     @property
-    def plant_params(self) -> PlantParams:
+    def params(self) -> PlantParams:
         """The plant as simulated: Table 1 with the payloads added to the link inertias."""
-        j = self.plant.j_link
-        pay = self.payload
-        return dataclasses.replace(self.plant, j_link=(j[0] + pay[0], j[1] + pay[1]))
+        j, pay = self.j_link, self.payload
+        return PlantParams(self.b_eq, self.k_stiff, self.j_eq, (j[0] + pay[0], j[1] + pay[1]))
 
-    def expectations(self, known: tuple[str, ...] = RUN_METRICS) -> list[Expectation]:
-        """The built-in checks that are on, then the expectations, parsed against the
-        metrics of the entry that judges them (ExpectationError names an unknown one)."""
-        return self.checks.expectations() + [parse_expectation(e, known) for e in self.expect]
+
+_BY_FIRMWARE = "accepted by the firmware's smc_init_q15 (> 0; b_eq, k_stiff >= 0; in Q15 range)"
+
+
+@dataclass(frozen=True)
+class Controller(Section):
+    """``[controller]``: the sliding-mode controller's parameters (its plant model is
+    Table 1's; the simulated plant is ``[plant]``). The firmware's own check
+    (`smc_init_q15`) is the one that validates them."""
+
+    NAME = "controller"
+    zeta: float = setting(
+        _SMC.zeta, help="surface slope, 1/s", option=("--zeta",), valid=_BY_FIRMWARE
+    )
+    k_sw: float = setting(
+        _SMC.k_sw, help="switching gain K, N m", option=("--k-sw",), valid=_BY_FIRMWARE
+    )
+    u_max: float = setting(
+        _SMC.u_max, help="actuator limit, N m", option=("--u-max",), valid=_BY_FIRMWARE
+    )
+    phi: float | None = setting(
+        _SMC.phi,
+        help="boundary-layer width, rad/s (none: sgn(S))",
+        option=("--phi",),
+        valid=_BY_FIRMWARE,
+    )
+    b_eq: float = setting(
+        _SMC.b_eq, help="the model's viscous damping, N m s/rad", valid=_BY_FIRMWARE
+    )
+    k_stiff: float = setting(
+        _SMC.k_stiff, help="the model's link stiffness, N m/rad", valid=_BY_FIRMWARE
+    )
+    j_eq: tuple[float, float] = setting(
+        _SMC.j_eq, help="the model's joint inertias, kg m^2", valid=_BY_FIRMWARE
+    )
+
+    def __post_init__(self) -> None:
+        try:
+            smc_init_q15(self.params)
+        except (SmcParamError, TypeError) as e:
+            text = str(e)
+            named = text.split(" ", 1)[0].split("[", 1)[0] in {f.name for f in _fields(self)}
+            raise ConfigError(f"controller.{text}" if named else f"controller: {text}") from None
+
+    @property
+    def params(self) -> SmcParams:
+        """The firmware's parameter set."""
+        return SmcParams(
+            zeta=self.zeta, k_sw=self.k_sw, b_eq=self.b_eq, k_stiff=self.k_stiff,
+            j_eq=self.j_eq, u_max=self.u_max, phi=self.phi,
+        )  # fmt: skip
+
+
+def _fields(obj: Any) -> tuple[dataclasses.Field[Any], ...]:
+    return dataclasses.fields(obj)
+
+
+@dataclass(frozen=True)
+class Supervisor(Section):
+    """``[supervisor]``: the firmware's watchdog and latch."""
+
+    NAME = "supervisor"
+    watchdog: int = setting(
+        3, help="ticks without a frame on a link before FAULT (also the plant driver's)",
+        option=("--watchdog",), rule=_between(1, 255, " ticks"),
+    )  # fmt: skip
+    latch: bool = setting(
+        True, help="FAULT holds until reset (false: it clears after good frames)",
+        option=("--latch",), any_value="either way is a run",
+    )  # fmt: skip
+
+
+def _positive(v: Any) -> bool:
+    return _finite(v) and v > 0
+
+
+def _one_tick(v: Any) -> bool:
+    return _finite(v) and round(v / DT) >= 1
+
+
+@dataclass(frozen=True)
+class Run(Section):
+    """``[run]``: how long, in which mode, as which role."""
+
+    NAME = "run"
+    mode: str = setting(
+        "realtime", help="realtime (a wall clock) or lockstep (simulated time)",
+        option=("--mode",), rule=_one_of(MODES),
+    )  # fmt: skip
+    role: str = setting(
+        "both", help="both, or the plant or the firmware alone (a peer in another process)",
+        option=("--role",), rule=_one_of(ROLES),
+    )  # fmt: skip
+    duration: float = setting(
+        15.0, help="run length, s", option=("--duration",),
+        rule=Rule.where(f"a number of s, at least one tick ({DT:g})", _one_tick),
+    )  # fmt: skip
+    seed: int = setting(
+        0, help="seed of the fault injection when the fault spec gives none",
+        option=("--seed",), rule=Rule.where("an integer >= 0", lambda v: v >= 0),
+    )  # fmt: skip
+    spin_us: int = setting(
+        SPIN_US_DEFAULT,
+        help="real time only: poll the clock for the last US before each deadline "
+        f"({SPIN_US_DEFAULT}: the whole period; 0: sleep), us",
+        option=("--spin-us",), rule=_between(0, PERIOD_NS // 1000, " us"),
+    )  # fmt: skip
+    start_timeout: float = setting(
+        30.0, help="plant: repeat START until a firmware answers, this long at most, s",
+        option=("--start-timeout",), rule=Rule.where("a number of s > 0", _positive),
+    )  # fmt: skip
+    fault_stream: int = setting(
+        0, help="which random stream this process's fault injector draws from (the "
+        "firmware child's is 1)", toml=False, any_value="internal: set for the child only",
+    )  # fmt: skip
+
+
+def _interface_problem(v: str) -> str | None:
+    from can.interfaces import VALID_INTERFACES
+
+    if v in VALID_INTERFACES:
+        return None
+    return f"must be a python-can interface: {', '.join(sorted(VALID_INTERFACES))}"
+
+
+def _bitrate_problem(v: int) -> str | None:
+    if v not in CAN_BITRATES:
+        rates = ", ".join(str(r) for r in CAN_BITRATES)
+        return f"must be a CAN bit rate, one of {rates} bit/s"
+    if frames_room(v) < 0:
+        need = RIG_FRAMES_PER_S * _BABBLE_BITS
+        return (
+            f"the rig's own {RIG_FRAMES_PER_S} frames/s need at least {need} bit/s "
+            f"({_BABBLE_BITS}-bit frames at best); give 500000 or more"
+        )
+    return None
+
+
+def _kwargs_problem(items: tuple[tuple[str, BusValue], ...]) -> str | None:
+    for key, value in items:
+        if not isinstance(key, str) or not _BUS_KWARG_KEY.fullmatch(key):
+            return f"key {key!r}: a key is a Python name, e.g. port=43114"
+        if key in BUS_KWARG_RESERVED:
+            return f"key {key}: it is a setting of its own (bus.{key}); give -i, -c or -b"
+        if not isinstance(value, int | float | str):  # bool is an int
+            return f"key {key}: {value!r} is not a number, bool or text"
+    return None
+
+
+def _kwargs_parse(v: Any) -> tuple[tuple[str, BusValue], ...]:
+    if not isinstance(v, dict):
+        raise TypeProblem("must be a table of can.Bus arguments, e.g. {port = 43114}")
+    for k, x in v.items():
+        if not isinstance(x, int | float | str):  # bool is an int
+            raise TypeProblem(f"key {k!r} must be a number, a bool or a string")
+    return tuple(sorted(v.items()))
+
+
+@dataclass(frozen=True)
+class Bus(Section):
+    """``[bus]``: the python-can bus and the wire contract."""
+
+    NAME = "bus"
+    interface: str = setting(
+        "virtual", help="python-can interface (--iface X: socketcan, channel X)",
+        option=("-i", "--interface"), rule=Rule("a python-can interface", _interface_problem),
+    )  # fmt: skip
+    channel: str | None = setting(
+        None, help="interface channel (virtual: tlfm)", option=("-c", "--channel"),
+        any_value="each driver names its channels; opening the bus checks it",
+    )  # fmt: skip
+    bitrate: int = setting(
+        1_000_000, help="bus bit rate, bit/s", option=("-b", "--bitrate"),
+        rule=Rule("a CAN bit rate the rig's frames fit in (500000, 800000, 1000000)",
+                  _bitrate_problem),
+    )  # fmt: skip
+    kwargs: tuple[tuple[str, BusValue], ...] = setting(
+        (), help="more can.Bus arguments for the driver, e.g. port=43114 fd=True",
+        option=("--bus-kwargs",), rule=Rule("Python names, not the bus's own settings",
+                                            _kwargs_problem),
+        parse=_kwargs_parse, dump=dict,
+    )  # fmt: skip
+    dbc: Path = setting(
+        DBC_PATH, help="the DBC checked against the codec at start-up", option=("--dbc",),
+        rule=Rule.where("an existing file", lambda v: v.is_file()), omit=(DBC_PATH,),
+    )  # fmt: skip
 
     @property
     def cross_process(self) -> bool:
         """Every interface but python-can's in-process ``virtual`` reaches other processes."""
         return self.interface != "virtual"
 
-    @property
-    def faults(self) -> FaultSpec | None:
-        """The parsed fault spec (validated at construction); without its own ``seed=``,
-        it draws from the run's seed."""
-        if self.fault is None:
-            return None
-        spec = parse_fault_spec(self.fault)
-        return spec if "seed=" in self.fault else dataclasses.replace(spec, seed=self.seed)
 
-    def _check(self) -> None:
-        if self.mode not in MODES:
-            raise ConfigError(f"mode {self.mode!r}: use one of {', '.join(MODES)}")
-        if self.role not in ROLES:
-            raise ConfigError(f"role {self.role!r}: use one of {', '.join(ROLES)}")
-        if self.role != "both" and not self.cross_process:
+def _fault_problem(v: str) -> str | None:
+    try:
+        parse_fault_spec(v)
+    except FaultSpecError as e:
+        return str(e)
+    return None
+
+
+@dataclass(frozen=True)
+class Faults(Section):
+    """``[faults]``: bus faults injected by the plant (``[[faults.outage]]`` windows
+    are read into ``spec``)."""
+
+    NAME = "faults"
+    spec: str | None = setting(
+        None,
+        help="inject bus faults, e.g. drop=0.05,corrupt=0.01,delay=2ms,outage=5.0s+0.2s,seed=7",
+        option=("--fault",),
+        rule=Rule("a --fault spec (docs/faults)", _fault_problem),
+    )
+
+
+_ANY_PATH = "any path; the run checks it can write there when it starts (exists: --force)"
+
+
+def _log_problem(v: Path) -> str | None:
+    try:
+        log_format(v)
+    except LogFormatError as e:
+        return str(e)
+    return None
+
+
+@dataclass(frozen=True)
+class Outputs(Section):
+    """``[outputs]``: the files a run writes (``report``, ``force`` and ``quiet``: the
+    command line's only)."""
+
+    NAME = "outputs"
+    trace: Path | None = setting(
+        None, help="per-tick CSV, the columns of rig.simulate", option=("--trace",),
+        any_value=_ANY_PATH,
+    )  # fmt: skip
+    log: Path | None = setting(
+        None, help="CAN log, by extension: .asc .blf .csv .log .trc .mf4 (asammdf); .asc.gz etc.",
+        option=("--log",), rule=Rule("a log format's extension", _log_problem),
+    )  # fmt: skip
+    metrics: Path | None = setting(
+        None, help="metrics JSON", option=("--metrics",), any_value=_ANY_PATH
+    )
+    plot: Path | None = setting(
+        None, help="PNG like the paper's figures 1 and 2", option=("--plot",),
+        rule=Rule.where("a .png file", lambda v: v.suffix.lower() == ".png"),
+    )  # fmt: skip
+    junit: Path | None = setting(
+        None, help="JUnit XML of the verdict, a case a check", option=("--junit",),
+        any_value=_ANY_PATH,
+    )  # fmt: skip
+    report: Path | None = setting(
+        None, help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
+        option=("--report",), toml=False, any_value=_ANY_PATH,
+    )  # fmt: skip
+    force: bool = setting(
+        False, help="overwrite existing output files", option=("--force",), toml=False,
+        any_value="either way",
+    )  # fmt: skip
+    quiet: bool = setting(
+        False, help="no status line and no summary", option=("--quiet",), toml=False,
+        any_value="either way",
+    )  # fmt: skip
+
+
+def _group_problem(v: str) -> str | None:
+    try:
+        check_group(v)
+    except LiveError as e:
+        return str(e)
+    return None
+
+
+def _host_port_problem(v: str) -> str | None:
+    try:
+        parse_host_port(v)
+    except ValueError as e:
+        return str(e)
+    return None
+
+
+@dataclass(frozen=True)
+class Live(Section):
+    """The live view (the command line's and the API's only; no TOML section)."""
+
+    NAME = "live"
+    group: str | None = setting(
+        None,
+        help="publish every frame on python-can's udp_multicast group (--live alone: "
+        "python-can's, which `python -m can.viewer -i udp_multicast` watches)",
+        option=("--live",), toml=False, rule=Rule("a multicast group", _group_problem),
+    )  # fmt: skip
+    port: int = setting(
+        LIVE_PORT, help="the live view's UDP port", option=("--live-port",), toml=False,
+        rule=_between(1, 65535),
+    )  # fmt: skip
+    plotjuggler: str | None = setting(
+        None, help="HOST:PORT that receives each trace row as JSON over UDP",
+        option=("--plotjuggler",), toml=False, rule=Rule("HOST:PORT", _host_port_problem),
+    )  # fmt: skip
+
+
+def _checks_problem(v: tuple[str, ...]) -> str | None:
+    try:
+        for text in v:
+            parse_expectation(text, KNOWN_METRICS)
+    except ExpectationError as e:
+        return str(e)
+    return None
+
+
+@dataclass(frozen=True)
+class Expect(Checks, Section):
+    """``[expect]``: the verdict. ``checks`` are expectations ``NAME OP NUMBER`` on the
+    metrics (the command line's ``--expect`` adds to them); the other keys turn on the
+    built-in checks (`rig.analysis.verdict.Checks`, which checks them)."""
+
+    NAME = "expect"
+    checks: tuple[str, ...] = setting(
+        (), help="expectations on the metrics, e.g. 'theta1_final < 0.02' (OP: < <= > >= "
+        "== !=); --expect adds to them", option=("--expect",),
+        rule=Rule("NAME OP NUMBER on a known metric", _checks_problem),
+    )  # fmt: skip
+
+    def __post_init__(self) -> None:
+        try:
+            Checks.__post_init__(self)
+        except ExpectationError as e:
+            raise ConfigError(str(e)) from None
+        Section.__post_init__(self)
+
+    def expectations(self, known: tuple[str, ...] = RUN_METRICS) -> list[Expectation]:
+        """The built-in checks that are on, then the expectations, parsed against the
+        metrics of the entry that judges them (ExpectationError names an unknown one)."""
+        return Checks.expectations(self) + [parse_expectation(e, known) for e in self.checks]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run of the rig needs, validated: one field a section.
+
+    ``source`` is the scenario it came from (a name or a file; not compared: a printed
+    config is the same configuration).
+    """
+
+    plant: Plant = dataclasses.field(default_factory=Plant)
+    controller: Controller = dataclasses.field(default_factory=Controller)
+    supervisor: Supervisor = dataclasses.field(default_factory=Supervisor)
+    run: Run = dataclasses.field(default_factory=Run)
+    bus: Bus = dataclasses.field(default_factory=Bus)
+    faults: Faults = dataclasses.field(default_factory=Faults)
+    outputs: Outputs = dataclasses.field(default_factory=Outputs)
+    live: Live = dataclasses.field(default_factory=Live)
+    expect: Expect = dataclasses.field(default_factory=Expect)
+    source: str = dataclasses.field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        self._check_role()
+        self._check_live()
+        self._check_babble_rate()
+
+    @property
+    def fault_spec(self) -> FaultSpec | None:
+        """The parsed fault spec (validated at construction); without its own ``seed=``,
+        it draws from ``run.seed``."""
+        text = self.faults.spec
+        if text is None:
+            return None
+        spec = parse_fault_spec(text)
+        return spec if "seed=" in text else dataclasses.replace(spec, seed=self.run.seed)
+
+    def expectations(self, known: tuple[str, ...] = RUN_METRICS) -> list[Expectation]:
+        """The verdict's expectations (`Expect.expectations`)."""
+        return self.expect.expectations(known)
+
+    def _check_role(self) -> None:
+        role = self.run.role
+        if role != "both" and not self.bus.cross_process:
             raise ConfigError(
-                f"--role {self.role} needs a peer in another process, which the in-process "
+                f"--role {role} needs a peer in another process, which the in-process "
                 "virtual bus cannot reach; use -i udp_multicast (python-can, needs msgpack), "
                 "--iface vcan0 or a real adapter"
             )
-        if self.bitrate <= 0:
-            raise ConfigError(f"--bitrate {self.bitrate}: must be > 0")
-        _check_bus_kwargs(self.bus_kwargs)
-        if not 1 <= self.watchdog <= 255:
-            raise ConfigError(f"--watchdog {self.watchdog}: must be in 1..255")
-        if not 0 <= self.spin_us <= PERIOD_NS // 1000:
-            raise ConfigError(f"--spin-us {self.spin_us}: must be in 0..{PERIOD_NS // 1000}")
-        if not self.start_timeout > 0:
-            raise ConfigError(f"--start-timeout {self.start_timeout}: must be > 0 s")
-        self._check_outputs()
-        self._check_live()
-        self._check_faults()
-        try:
-            smc_init_q15(self.smc)
-        except SmcParamError as e:
-            raise ConfigError(f"controller parameters: {e}") from None
-        _check_plant(self.plant, self.payload, self.x0)
-        self._check_verdict()
-
-    def _check_verdict(self) -> None:
-        try:
-            self.expectations(KNOWN_METRICS)
-        except ExpectationError as e:
-            raise ConfigError(str(e)) from None
-        if self.role == "firmware" and (self.expect or self.checks != Checks() or self.junit):
+        if role != "firmware":
+            return
+        out = self.outputs
+        if self.expect != Expect() or out.junit:
             raise ConfigError(
                 "expectations judge the plant's run; a firmware-only run has none "
                 "(give them to the plant)"
             )
-
-    def _check_outputs(self) -> None:
-        if self.log is not None:
-            try:
-                log_format(self.log)
-            except LogFormatError as e:
-                raise ConfigError(f"--log {self.log}: {e}") from None
-        if self.plot is not None and self.plot.suffix.lower() != ".png":
-            raise ConfigError(f"--plot {self.plot}: must end in .png")
-        if self.role == "firmware" and (self.trace or self.plot or self.report):
+        if out.trace or out.plot or out.report:
             raise ConfigError(
                 "--trace, --plot and --report record the plant; a firmware-only run has none"
             )
 
     def _check_live(self) -> None:
-        if not 0 < self.live_port < 65536:
-            raise ConfigError(f"--live-port {self.live_port}: must be in 1..65535")
-        if self.plotjuggler is not None:
-            try:
-                parse_host_port(self.plotjuggler)
-            except ValueError as e:
-                raise ConfigError(f"--plotjuggler {e}") from None
-        if self.live is None:
+        if self.live.group is None:
             return
-        try:
-            check_group(self.live)
-        except LiveError as e:
-            raise ConfigError(str(e)) from None
-        if self.interface == "udp_multicast" and self.live_port == LIVE_PORT:
+        if self.bus.interface == "udp_multicast" and self.live.port == LIVE_PORT:
             # Linux hands a socket bound to a port the datagrams of every group joined on
             # that port: the rig's own bus would receive the view's copies of its frames.
             raise ConfigError(
@@ -276,73 +570,43 @@ class RunConfig:
                 "view would echo into; give the view another port (--live-port 43114)"
             )
 
-    def _check_faults(self) -> None:
-        if self.seed < 0:
-            raise ConfigError(f"--seed {self.seed}: must be an integer >= 0")
-        if self.fault is None:
-            return
-        try:
-            spec = parse_fault_spec(self.fault)
-        except FaultSpecError as e:
-            raise ConfigError(f"--fault: {e}") from None
-        self._check_babble_rate(spec)
-
-    def _check_babble_rate(self, spec: FaultSpec) -> None:
-        # Physics: a babbler shares the wire with the rig; at best (no stuff bits) a frame
-        # takes BABBLE_BITS, so the bus carries at most bitrate / BABBLE_BITS frames a second.
-        room = self.bitrate // _BABBLE_BITS - RIG_FRAMES_PER_S
-        if spec.babble_id is not None and spec.babble_hz > room:
+    def _check_babble_rate(self) -> None:
+        spec = None if self.faults.spec is None else parse_fault_spec(self.faults.spec)
+        room = frames_room(self.bus.bitrate)
+        if spec is not None and spec.babble_id is not None and spec.babble_hz > room:
             raise ConfigError(
-                f"--fault babble at {spec.babble_hz:g} frames/s: a {self.bitrate} bit/s bus "
-                f"carries at most {max(room, 0)} frames/s beside the rig's {RIG_FRAMES_PER_S} "
-                f"({_BABBLE_BITS}-bit frames at best); give @{max(room, 0)} or less, or a "
-                "higher --bitrate"
+                f"--fault babble at {spec.babble_hz:g} frames/s: a {self.bus.bitrate} bit/s "
+                f"bus carries at most {max(room, 0)} frames/s beside the rig's "
+                f"{RIG_FRAMES_PER_S} ({_BABBLE_BITS}-bit frames at best); give "
+                f"@{max(room, 0)} or less, or a higher --bitrate"
             )
 
     @classmethod
-    def from_args(
+    def layered(
         cls,
-        args: argparse.Namespace,
+        given: Mapping[str, Any] | None = None,
         scenario: Mapping[str, Any] | None = None,
         bus_defaults: Mapping[str, Any] | None = None,
         source: str = "",
-        overrides: Mapping[str, Any] | None = None,
     ) -> "RunConfig":
-        """The configuration of a parsed command line (``rig.run``'s options, None where
-        not given; ``overrides``: more of them, keyed as scenario targets) over a
-        scenario's targets (`rig.hil.scenario_file.load_scenario`) over python-can's own
-        configuration (``bus_defaults``: interface, channel, bitrate)."""
-        sc = dict(scenario or {})
-        cli = {**_cli_targets(args), **(overrides or {})}
-        over = {**sc, **cli}
-        over["expect"] = (*sc.get("expect", ()), *cli.get("expect", ()))  # --expect adds
-        layers = [cli, sc, dict(bus_defaults or {})]
-        over.update(_pick_bus(layers))
-        smc = SmcParams(**fields_of(over, "smc"))
-        plant = PlantParams(**fields_of(over, "plant"))
-        checks = Checks(**fields_of(over, "checks"))
-        x0 = dict(zip(STATE_NAMES, PAPER_X0, strict=True)) | over.pop("x0", {})
-        fields = {k: v for k, v in over.items() if "." not in k}
-        fields["bus_kwargs"] = tuple(sorted(fields["bus_kwargs"].items()))
-        return cls(
-            smc=smc, plant=plant, checks=checks, x0=tuple(x0.values()), source=source, **fields
-        )
+        """The configuration of settings ``given`` (the command line's, a change's:
+        ``{"controller.zeta": 0.2}``) over a scenario's (`rig.hil.scenario_file`) over
+        python-can's own configuration (``bus_defaults``: ``bus.interface``,
+        ``bus.channel``, ``bus.bitrate``). ``expect.checks`` add up."""
+        sc, top = dict(scenario or {}), dict(given or {})
+        over = {**sc, **top}
+        over["expect.checks"] = (*sc.get("expect.checks", ()), *top.get("expect.checks", ()))
+        over.update(_pick_bus([top, sc, dict(bus_defaults or {})]))
+        return settings.build(cls, over, source=source)
 
-    @classmethod
-    def from_scenario(
-        cls, name_or_file: str | Path | None = None, overrides: Mapping[str, Any] | None = None
-    ) -> "RunConfig":
-        """A shipped scenario's or a file's configuration (None: the defaults), with
-        ``overrides`` keyed as `rig.hil.scenario_file.SCHEMA`'s targets (``{"duration": 1.0,
-        "smc.zeta": 0.2}``) laid over it, as options are. The bus is the scenario's or the
-        virtual one (python-can's configuration is the command line's business).
+    def changed(self, values: Mapping[str, Any]) -> "RunConfig":
+        """This configuration with some settings changed, checked again."""
+        return settings.changed(self, values)
 
-        Raises ScenarioError (the file) or ConfigError / ValueError (the values)."""
-        from rig.hil.scenario_file import load_scenario, resolve_scenario
-
-        source = "" if name_or_file is None else str(name_or_file)
-        targets = load_scenario(resolve_scenario(source)) if source else {}
-        return cls.from_args(argparse.Namespace(), targets, None, source, overrides)
+    def document(self) -> dict[str, Any]:
+        """The configuration as a scenario document (``--print-config``, the metrics'
+        ``scenario``): a file of it is the same run."""
+        return settings.document(self)
 
     def for_child(self, metrics: Path) -> "RunConfig":
         """The firmware child's configuration: this one, as the firmware role.
@@ -352,52 +616,29 @@ class RunConfig:
         firmware), so the child runs clean.
         """
         return dataclasses.replace(
-            self, role="firmware", log=None, trace=None, plot=None, report=None, metrics=metrics,
-            live=None, plotjuggler=None,
-            force=True, quiet=True, fault=None, fault_stream=1, expect=(), checks=Checks(),
-            junit=None,
-        )  # fmt: skip
+            self,
+            run=dataclasses.replace(self.run, role="firmware", fault_stream=1),
+            outputs=Outputs(metrics=metrics, force=True, quiet=True),
+            live=Live(),
+            faults=Faults(),
+            expect=Expect(),
+        )
 
     def to_json(self) -> str:
-        d: dict[str, Any] = dataclasses.asdict(self)
-        for k in _PATHS:
-            d[k] = None if d[k] is None else str(d[k])
-        return json.dumps(d, sort_keys=True)
+        return json.dumps({**settings.to_plain(self), "source": self.source}, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "RunConfig":
         d = json.loads(text)
-        for k in _PATHS:
-            d[k] = None if d[k] is None else Path(d[k])
-        smc = d.pop("smc")
-        smc["j_eq"] = tuple(smc["j_eq"])
-        plant: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in d.pop("plant").items()
-        }
-        d["bus_kwargs"] = tuple((k, v) for k, v in d["bus_kwargs"])
-        for k in ("payload", "x0", "expect"):
-            d[k] = tuple(d[k])
-        checks = Checks(**d.pop("checks"))
-        return cls(smc=SmcParams(**smc), plant=PlantParams(**plant), checks=checks, **d)
-
-
-def _check_bus_kwargs(items: tuple[tuple[str, BusValue], ...]) -> None:
-    keys = [k for k, _ in items]
-    for key, value in items:
-        if not isinstance(key, str) or not _BUS_KWARG_KEY.fullmatch(key):
-            raise ConfigError(f"--bus-kwargs {key!r}: a key is a Python name, e.g. port=43114")
-        if key in BUS_KWARG_RESERVED:
-            raise ConfigError(f"--bus-kwargs {key}=...: {key} has its own option; use -i, -c or -b")
-        if not isinstance(value, int | float | str):  # bool is an int
-            raise ConfigError(f"--bus-kwargs {key}: {value!r} is not a number, bool or text")
-    if keys != sorted(set(keys)):
-        raise ConfigError(f"--bus-kwargs: each key once, sorted (got {', '.join(keys)})")
+        source = d.pop("source")
+        return settings.from_plain(cls, d, source=source)
 
 
 def python_can_bus() -> dict[str, Any]:
     """python-can's own configuration (``~/.canrc``, ``can.ini``, ``CAN_INTERFACE`` /
-    ``CAN_CHANNEL`` / ``CAN_BITRATE``, through ``can.util.load_config``): its interface,
-    channel and bitrate; {} when it names no interface."""
+    ``CAN_CHANNEL`` / ``CAN_BITRATE``, through ``can.util.load_config``): its
+    ``bus.interface``, ``bus.channel`` and ``bus.bitrate``; {} when it names no
+    interface."""
     import can
 
     try:
@@ -408,12 +649,12 @@ def python_can_bus() -> dict[str, Any]:
         raise ConfigError(
             f"python-can's configuration (~/.canrc, CAN_INTERFACE): {e}; fix it, or give -i"
         ) from None
-    out: dict[str, Any] = {"interface": str(c["interface"])}
+    out: dict[str, Any] = {"bus.interface": str(c["interface"])}
     if c.get("channel") is not None:
-        out["channel"] = str(c["channel"])
+        out["bus.channel"] = str(c["channel"])
     if c.get("bitrate") is not None:
         try:
-            out["bitrate"] = int(c["bitrate"])
+            out["bus.bitrate"] = int(c["bitrate"])
         except (TypeError, ValueError):
             raise ConfigError(
                 f"python-can's configuration: bitrate {c['bitrate']!r} is not an integer"
@@ -438,68 +679,28 @@ def parse_bus_kwargs(words: list[str] | None) -> tuple[tuple[str, BusValue], ...
     return tuple(sorted(out.items()))
 
 
-def _check_plant(p: PlantParams, payload: tuple[float, float], x0: tuple[float, ...]) -> None:
-    values = {
-        "b_eq": p.b_eq, "k_stiff": p.k_stiff, "j_eq[0]": p.j_eq[0], "j_eq[1]": p.j_eq[1],
-        "j_link[0]": p.j_link[0], "j_link[1]": p.j_link[1],
-        "payload[0]": payload[0], "payload[1]": payload[1],
-    }  # fmt: skip
-    for name, v in values.items():
-        positive = name.startswith("j_")
-        if not math.isfinite(v) or v < 0 or (positive and v == 0):
-            need = "> 0" if positive else ">= 0"
-            raise ConfigError(f"plant {name} = {v!r}: must be a finite number {need}")
-    if len(x0) != len(STATE_NAMES) or not all(math.isfinite(v) for v in x0):
-        raise ConfigError(f"plant x0 = {x0!r}: needs {len(STATE_NAMES)} finite numbers")
-
-
-def _cli_targets(args: argparse.Namespace) -> dict[str, Any]:
-    """The options given on the command line, as scenario targets (None: not given)."""
-    out: dict[str, Any] = {
-        name: getattr(args, name)
-        for name in _SAME_AS_OPTION
-        if getattr(args, name, None) is not None
-    }
-    for name in _SMC_OPTIONS:
-        if getattr(args, name, None) is not None:
-            out[f"smc.{name}"] = getattr(args, name)
-    if getattr(args, "bus_kwargs", None):
-        out["bus_kwargs"] = dict(parse_bus_kwargs(args.bus_kwargs))
-    if getattr(args, "expect", None):
-        out["expect"] = tuple(args.expect)
-    iface = getattr(args, "iface", None)
-    interface, channel = getattr(args, "interface", None), getattr(args, "channel", None)
-    if iface:
-        if interface and interface != "socketcan":
-            raise ConfigError(f"--iface implies socketcan; drop -i {interface} or --iface")
-        if channel and channel != iface:
-            raise ConfigError("--iface is the channel; drop -c/--channel")
-        interface, channel = "socketcan", iface
-    out.update({k: v for k, v in (("interface", interface), ("channel", channel)) if v})
-    return out
-
-
 def _pick_bus(layers: list[dict[str, Any]]) -> dict[str, Any]:
-    """Interface, channel and bitrate from the layers: the command line, the scenario,
-    python-can's configuration. The first layer that names an interface picks it (none:
-    the in-process virtual bus); the channel and the bus kwargs (merged key by key) come
-    from that layer or one above it (they belong to the interface); the bitrate from the
-    command line, else the scenario (the bus it describes, whichever adapter runs it),
-    else python-can's configuration when its interface was picked."""
-    picked: dict[str, Any] = {"interface": "virtual", "channel": None}
-    chosen = next((i for i, layer in enumerate(layers) if layer.get("interface")), None)
+    """``bus.interface``, ``bus.channel``, ``bus.kwargs`` and ``bus.bitrate`` from the
+    layers: the command line, the scenario, python-can's configuration. The first layer
+    that names an interface picks it (none: the in-process virtual bus); the channel and
+    the bus kwargs (merged key by key) come from that layer or one above it (they belong
+    to the interface); the bitrate from the command line, else the scenario (the bus it
+    describes, whichever adapter runs it), else python-can's configuration when its
+    interface was picked."""
+    picked: dict[str, Any] = {"bus.interface": "virtual", "bus.channel": None}
+    chosen = next((i for i, layer in enumerate(layers) if layer.get("bus.interface")), None)
     if chosen is not None:
-        picked["interface"] = layers[chosen]["interface"]
+        picked["bus.interface"] = layers[chosen]["bus.interface"]
     upto = layers[: chosen + 1] if chosen is not None else layers[:-1]
-    channels = [layer["channel"] for layer in upto if layer.get("channel") is not None]
+    channels = [layer["bus.channel"] for layer in upto if layer.get("bus.channel") is not None]
     if channels:
-        picked["channel"] = channels[0]
+        picked["bus.channel"] = channels[0]
     kwargs: dict[str, Any] = {}  # driver options belong to their interface too, key by key
     for layer in reversed(upto):
-        kwargs.update(layer.get("bus_kwargs", {}))
-    picked["bus_kwargs"] = kwargs
+        kwargs.update(layer.get("bus.kwargs", ()))
+    picked["bus.kwargs"] = tuple(sorted(kwargs.items()))
     bitrate_from = layers[:-1] + ([layers[-1]] if chosen == len(layers) - 1 else [])
-    bitrates = [layer["bitrate"] for layer in bitrate_from if layer.get("bitrate") is not None]
-    if bitrates:
-        picked["bitrate"] = bitrates[0]
+    rates = [layer["bus.bitrate"] for layer in bitrate_from if layer.get("bus.bitrate") is not None]
+    if rates:
+        picked["bus.bitrate"] = rates[0]
     return picked

@@ -55,7 +55,7 @@ def schedule_cost(cfg: RunConfig, cpu_s: float, wall: float) -> dict[str, float]
     """What a real-time schedule cost this process: with --spin-us at a full period it
     holds a core for the whole run, whatever the CPU per tick says."""
     return {
-        "spin_us": cfg.spin_us,
+        "spin_us": cfg.run.spin_us,
         "process_cpu_percent": 100.0 * cpu_s / wall if wall > 0 else 0.0,
     }
 
@@ -154,13 +154,13 @@ def plant_metrics(
     lat50 = rec.latency.percentile_us(50) if percentiles else 0.0
     lat99 = rec.latency.percentile_us(99) if percentiles else 0.0
     m: dict[str, Any] = {
-        "mode": cfg.mode,
-        "role": cfg.role,
+        "mode": cfg.run.mode,
+        "role": cfg.run.role,
         "interface": interface,
         "channel": channel or "tlfm",
-        "bitrate": cfg.bitrate,
-        "bus_kwargs": dict(cfg.bus_kwargs),
-        "duration_s": cfg.duration,
+        "bitrate": cfg.bus.bitrate,
+        "bus_kwargs": dict(cfg.bus.kwargs),
+        "duration_s": cfg.run.duration,
         "ticks": ticks,
         "wall_s": wall,
         "realtime_factor": sim_s / wall if wall > 0 else 0.0,
@@ -187,7 +187,7 @@ def plant_metrics(
         "latency_us_p50": lat50,
         "latency_us_p99": lat99,
         # The load this traffic puts on a bus at --bitrate when it runs at 1 kHz.
-        "bus_load_percent": 100.0 * pport.bits / sim_s / cfg.bitrate if sim_s else 0.0,
+        "bus_load_percent": 100.0 * pport.bits / sim_s / cfg.bus.bitrate if sim_s else 0.0,
         "bus_load_dbc_percent": dbc_load_percent,
         "plant_rx": dict(zip(_PLANT_RX_KEYS, plant.rx, strict=True)),
     }

@@ -75,7 +75,6 @@ from rig.hil.metrics import (
 )
 from rig.hil.outputs import FLUSH_TICKS, OutputError, OutputPathError, Outputs
 from rig.hil.plant_node import PlantNode
-from rig.hil.scenario_file import scenario_document
 from rig.hil.status import StatusLine
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
@@ -138,7 +137,7 @@ class _Buses:
 
     def __init__(self, cfg: RunConfig, clock: Clock) -> None:
         self.cfg = cfg
-        self.spec: FaultSpec | None = cfg.faults
+        self.spec: FaultSpec | None = cfg.fault_spec
         self.clock = clock
         self.faulty: list[FaultyBus] = []
         self.opened: list[can.BusABC] = []
@@ -164,18 +163,20 @@ class _Buses:
         cfg = self.cfg
         # An SLCAN device behind a TCP socket (an emulated target, a network adapter) may
         # come up after the rig: keep trying for the handshake's --start-timeout.
-        retry = cfg.interface == "slcan" and (cfg.channel or "").startswith("socket://")
-        end = time.monotonic() + (cfg.start_timeout if retry else 0.0)
+        retry = cfg.bus.interface == "slcan" and (cfg.bus.channel or "").startswith("socket://")
+        end = time.monotonic() + (cfg.run.start_timeout if retry else 0.0)
         while True:
             try:
-                return open_bus(cfg.interface, cfg.channel, cfg.bitrate, dict(cfg.bus_kwargs))
+                return open_bus(
+                    cfg.bus.interface, cfg.bus.channel, cfg.bus.bitrate, dict(cfg.bus.kwargs)
+                )
             except BusOpenError as e:
                 if time.monotonic() >= end:
                     raise RoleError(str(e)) from None
             time.sleep(SOCKET_RETRY_S)
 
     def port(self, stream: int, logger: can.Listener | None) -> Port:
-        return Port(self.open(stream), logger, self.cfg.channel or VIRTUAL_CHANNEL, self.stamp)
+        return Port(self.open(stream), logger, self.cfg.bus.channel or VIRTUAL_CHANNEL, self.stamp)
 
     @property
     def stamp(self) -> Callable[[], float] | None:
@@ -199,10 +200,10 @@ def _open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
 
 def _open_view(cfg: RunConfig) -> LiveView | None:
     """--live and --plotjuggler (rig.hil.live): None without either."""
-    if cfg.live is None and cfg.plotjuggler is None:
+    if cfg.live.group is None and cfg.live.plotjuggler is None:
         return None
     try:
-        return LiveView.open(cfg.live, cfg.live_port, cfg.plotjuggler, DT)
+        return LiveView.open(cfg.live.group, cfg.live.port, cfg.live.plotjuggler, DT)
     except LiveError as e:
         raise RoleError(str(e)) from None
 
@@ -214,7 +215,7 @@ def _close_view(view: LiveView | None, m: dict[str, Any]) -> None:
 
 
 def _fw_config(cfg: RunConfig) -> FwConfig:
-    return FwConfig(watchdog_ticks=cfg.watchdog, latch=cfg.latch)
+    return FwConfig(watchdog_ticks=cfg.supervisor.watchdog, latch=cfg.supervisor.latch)
 
 
 # -- the firmware role -----------------------------------------------------------------------
@@ -238,14 +239,14 @@ def _wait_start(
 def _firmware_loops(
     cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, cpu: Tally
 ) -> tuple[str, Schedule | None]:
-    lockstep = cfg.mode == "lockstep"
+    lockstep = cfg.run.mode == "lockstep"
     if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6, lockstep):
         return ("interrupted" if stopper.event.is_set() else "no plant"), None
     if lockstep:
         return lockstep_firmware(fw, port, stopper.event, IDLE_TIMEOUT_S), None
     with no_gc_pauses():
         sched = Schedule(
-            time.perf_counter_ns() + FW_PHASE_NS, catch_up=False, spin_ns=cfg.spin_us * 1000
+            time.perf_counter_ns() + FW_PHASE_NS, catch_up=False, spin_ns=cfg.run.spin_us * 1000
         )
         idle = int(IDLE_TIMEOUT_S * 1000)
         return realtime_firmware(fw, port, None, stopper.event, sched, cpu, idle), sched
@@ -266,8 +267,8 @@ def _firmware_run(
         "role": "firmware",
         "ended": ended,
         "wall_s": wall,
-        "bitrate": cfg.bitrate,
-        "bus_kwargs": dict(cfg.bus_kwargs),
+        "bitrate": cfg.bus.bitrate,
+        "bus_kwargs": dict(cfg.bus.kwargs),
         "frames_tx": port.frames_tx,
         "frames_rx": port.frames_rx,
         "firmware": firmware_metrics(fw),
@@ -286,13 +287,13 @@ def run_firmware_role(
 
     Returns its metrics (already written to --metrics) and the output that failed, if any.
     """
-    fw = FirmwareNode(smc_init_q15(cfg.smc), _fw_config(cfg))
+    fw = FirmwareNode(smc_init_q15(cfg.controller.params), _fw_config(cfg))
     buses = _Buses(cfg, WallClock())
-    outs = Outputs(cfg.log, None, cfg.metrics)
+    outs = Outputs(cfg.outputs.log, None, cfg.outputs.metrics)
     m: dict[str, Any] = {"role": "firmware", "ended": "error"}
     view = _open_view(cfg)
     try:
-        port = buses.port(cfg.fault_stream, None)
+        port = buses.port(cfg.run.fault_stream, None)
         _open_outputs(outs, {"role": "firmware"})
         port.logger = tee(outs.log, view.listener if view else None)
         m = _firmware_run(cfg, port, fw, stopper, ready_fd)
@@ -353,12 +354,12 @@ class _PlantRun:
 
     @property
     def n_ticks(self) -> int:
-        return round(self.cfg.duration / DT)
+        return round(self.cfg.run.duration / DT)
 
     @property
     def external_firmware(self) -> bool:
         """The firmware is another process (our child, or a board): it needs START/STOP."""
-        return self.cfg.role == "plant" or self.child is not None
+        return self.cfg.run.role == "plant" or self.child is not None
 
 
 def _start_child(run: _PlantRun) -> None:
@@ -379,25 +380,25 @@ def _send_control(port: Port, command: codec.RigCommand, mode: str) -> None:
 
 def _handshake(run: _PlantRun) -> None:
     cfg = run.cfg
-    lockstep = cfg.mode == "lockstep"
+    lockstep = cfg.run.mode == "lockstep"
     stop = run.stopper.event
-    if start_handshake(run.plant, run.pport, run.rec, stop, cfg.start_timeout, lockstep):
+    if start_handshake(run.plant, run.pport, run.rec, stop, cfg.run.start_timeout, lockstep):
         return
     if run.stopper.event.is_set():
         return
-    where = f"{cfg.interface} channel {cfg.channel or VIRTUAL_CHANNEL}"
+    where = f"{cfg.bus.interface} channel {cfg.bus.channel or VIRTUAL_CHANNEL}"
     raise RunError(
-        f"no firmware answered on {where} within {cfg.start_timeout:g} s "
+        f"no firmware answered on {where} within {cfg.run.start_timeout:g} s "
         "(--start-timeout); start the firmware on that bus, or check the bus"
     )
 
 
 def _start_firmware(run: _PlantRun) -> None:
     cfg = run.cfg
-    if cfg.role == "both" and not cfg.cross_process:
-        run.fw = FirmwareNode(smc_init_q15(cfg.smc), _fw_config(cfg))
+    if cfg.run.role == "both" and not cfg.bus.cross_process:
+        run.fw = FirmwareNode(smc_init_q15(cfg.controller.params), _fw_config(cfg))
         run.fport = run.buses.port(1, None)
-    elif cfg.role == "both":
+    elif cfg.run.role == "both":
         _start_child(run)
 
 
@@ -413,7 +414,7 @@ def _lockstep(run: _PlantRun) -> None:
 
 def _realtime(run: _PlantRun) -> None:
     with no_gc_pauses():
-        spin = run.cfg.spin_us * 1000
+        spin = run.cfg.run.spin_us * 1000
         start = time.perf_counter_ns() + 2 * PERIOD_NS
         run.psched = Schedule(start + PERIOD_NS, catch_up=True, spin_ns=spin)
         stop = run.stopper.event
@@ -450,7 +451,7 @@ def _loops(run: _PlantRun, status: StatusLine) -> None:
         _handshake(run)
         if run.stopper.event.is_set():
             return
-    if run.cfg.mode == "lockstep":
+    if run.cfg.run.mode == "lockstep":
         _lockstep(run)
     else:
         _realtime(run)
@@ -461,7 +462,7 @@ def _close(run: _PlantRun) -> None:
         run.child.expect_end()
     with contextlib.suppress(can.CanError):
         if run.external_firmware:
-            _send_control(run.pport, codec.RigCommand.STOP, run.cfg.mode)
+            _send_control(run.pport, codec.RigCommand.STOP, run.cfg.run.mode)
     if run.child is not None:
         run.child.finish(10)
     # The firmware's last frames: sent, so they belong in the log. A child has ended by
@@ -491,7 +492,7 @@ def _fault_results(run: _PlantRun, m: dict[str, Any]) -> None:
     plant_counters = {"rx": m["plant_rx"], "lost_frames": run.plant.lost_frames}
     detected = detected_from_counters(spec, m.get("firmware"), plant_counters)
     m["faults"] = fault_report(spec, run.buses.faulty, detected)
-    if run.fw is not None and run.cfg.mode == "lockstep":
+    if run.fw is not None and run.cfg.run.mode == "lockstep":
         m["faults"]["outage_windows"] = outage_windows(spec.outages, run.fw, _fw_config(run.cfg))
     child_faults = (m.get("firmware_process") or {}).get("faults")
     if child_faults:
@@ -523,15 +524,15 @@ def _plant_metrics(run: _PlantRun, wall: float, percentiles: bool = True) -> dic
         run.cpu_fw,
         wall,
         run.missing,
-        cfg.interface,
-        cfg.channel,
+        cfg.bus.interface,
+        cfg.bus.channel,
         percentiles,
     )
 
 
 def _results(run: _PlantRun, wall: float, cpu_s: float) -> dict[str, Any]:
     m = _plant_metrics(run, wall)
-    if run.cfg.mode == "realtime":
+    if run.cfg.run.mode == "realtime":
         m.update(schedule_cost(run.cfg, cpu_s, wall))
     _child_results(run, m)
     _fault_results(run, m)
@@ -551,7 +552,7 @@ def _judge(cfg: RunConfig, m: dict[str, Any], watch: SettleWatch) -> None:
     """The verdict's own measurements, the effective scenario and the verdict itself."""
     m.update(watch.values())
     m["fault_reaction_ticks"] = fault_reaction_ticks(m)
-    m["scenario"] = scenario_document(cfg)
+    m["scenario"] = cfg.document()
     m["verdict"] = evaluate(cfg.expectations(), m)
 
 
@@ -564,33 +565,33 @@ def run_plant_role(
 ) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
-    ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bitrate`` (the entry
+    ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bus.bitrate`` (the entry
     loaded and checked the DBC once, at start-up). ``sim``: the plant to run (a
     campaign's instance; default the scenario's). ``keep_trace``: hold the whole trace
     for the result (``rig.api``; ``--plot`` holds it too).
     """
-    plant = PlantNode(sim or PlantSim(cfg.plant_params, cfg.x0), cfg.watchdog)
-    clock: Clock = TickClock(plant) if cfg.mode == "lockstep" else WallClock()
+    plant = PlantNode(sim or PlantSim(cfg.plant.params, cfg.plant.x0), cfg.supervisor.watchdog)
+    clock: Clock = TickClock(plant) if cfg.run.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the
     # faults both ways, on simulated time in lock-step, so a campaign against an external
     # firmware is reproducible too.
-    pbus = buses.open(0, rx_stream=1 if cfg.cross_process else None)
+    pbus = buses.open(0, rx_stream=1 if cfg.bus.cross_process else None)
     try:
         view = _open_view(cfg)
     except RoleError:
         buses.shutdown()
         raise
-    pport = Port(pbus, None, cfg.channel or VIRTUAL_CHANNEL, buses.stamp)
-    n_ticks = round(cfg.duration / DT)
-    control = ControlSpec(zeta=cfg.smc.zeta, u_max=cfg.smc.u_max)
-    outs = Outputs(cfg.log, cfg.trace, cfg.metrics, n_ticks, DT, control)
-    watch = SettleWatch(cfg.checks.band_rad, DT)  # what the verdict measures itself
+    pport = Port(pbus, None, cfg.bus.channel or VIRTUAL_CHANNEL, buses.stamp)
+    n_ticks = round(cfg.run.duration / DT)
+    control = ControlSpec(zeta=cfg.controller.zeta, u_max=cfg.controller.u_max)
+    outs = Outputs(cfg.outputs.log, cfg.outputs.trace, cfg.outputs.metrics, n_ticks, DT, control)
+    watch = SettleWatch(cfg.expect.band_rad, DT)  # what the verdict measures itself
     sinks = view.sinks if view else ()
-    keep = keep_trace or cfg.plot is not None or cfg.report is not None
+    keep = keep_trace or cfg.outputs.plot is not None or cfg.outputs.report is not None
     # Real time: the outputs take the rows in the loop's slack after a tick's work,
     # SLACK_BATCH_TICKS at a time; lock-step: a numpy block of FLUSH_TICKS rows at a time.
-    realtime = cfg.mode == "realtime"
+    realtime = cfg.run.mode == "realtime"
     rec = Recorder(
         outs,
         watch,
@@ -602,11 +603,11 @@ def run_plant_role(
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
-        enabled=not cfg.quiet,
+        enabled=not cfg.outputs.quiet,
         plant=plant,
         port=pport,
-        bitrate=cfg.bitrate,
-        sim_time=cfg.mode == "lockstep",
+        bitrate=cfg.bus.bitrate,
+        sim_time=cfg.run.mode == "lockstep",
     )
     run.t0 = time.perf_counter()
     cpu0 = time.process_time()

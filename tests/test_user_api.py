@@ -82,18 +82,18 @@ def test_check_false_returns_the_failed_result(tlfm_rig, short):
     assert not result.passed and result.exit_code == 1
     assert result.failures == [f"u_abs_max < 0: measured {result.metrics['u_abs_max']:.6g}, "
                                "wanted < 0"]  # fmt: skip
-    assert result.config.smc.zeta == 0.2
+    assert result.config.controller.zeta == 0.2
 
 
 def test_a_scenario_that_cannot_run_fails_the_test_with_one_line(tlfm_rig):
-    with pytest.raises(pytest.fail.Exception, match=r"unknown field; use a \[section\] key"):
+    with pytest.raises(pytest.fail.Exception, match=r"'run.speed': unknown setting; close names: run.seed"):
         tlfm_rig.run("paper", {"run.speed": 2})
     with pytest.raises(SetupError, match="no such file or shipped scenario"):
         Scenario("no-such-scenario")
 
 
 def test_changes_print_back_as_a_scenario_that_is_the_same_run(tmp_path):
-    sc = Scenario("heavy_payload").replace({"run.duration": 0.5}, fault="drop=0.05,seed=3")
+    sc = Scenario("heavy_payload").replace({"run.duration": 0.5, "faults.spec": "drop=0.05,seed=3"})
     printed = tmp_path / "printed.toml"
     printed.write_text(sc.to_toml(), encoding="utf-8")
     assert Scenario(printed).config == sc.config
@@ -117,7 +117,7 @@ def test_against_a_firmware_command_the_test_names(tlfm_rig, short, multicast):
     firmware = tlfm_rig.command(*_firmware_argv(multicast), ready_line=None)
     result = tlfm_rig.run(short, multicast, firmware=firmware)
     assert result.firmware_end is not None and result.firmware_end.returncode == 0
-    assert result.config.role == "plant"
+    assert result.config.run.role == "plant"
     assert np.array_equal(result.x, run(Scenario(short), mode="offline").x)
 
 

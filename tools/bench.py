@@ -40,13 +40,13 @@ from firmware_model.params import PAPER_PARAMS, SmcParams
 from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
 from rig.cli import Parser, RunFailed, check_output, run_main
+from rig.hil.config import SPIN_US_DEFAULT
 from rig.hil.loop import Schedule, no_gc_pauses
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PlantSim
-from rig.run import SPIN_US_DEFAULT
 from rig.run import main as rig_main
 from tools.bench_campaign import campaign_rows
 from tools.codec_bench import codec_bench

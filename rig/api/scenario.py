@@ -3,6 +3,7 @@ field by field, printed back as TOML."""
 
 __all__ = ["Scenario", "SetupError", "shipped_scenarios"]
 
+import difflib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -29,8 +30,12 @@ def shipped_scenarios() -> list[str]:
 def _change(merged: dict[str, Any], key: str, value: Any) -> None:
     """Type-check one change as the file's value would be, and lay it over ``merged``."""
     if key not in _SETTINGS:
-        known = ", ".join(_SETTINGS)
-        raise SetupError(f"scenario change {key!r}: unknown setting; use SECTION.KEY: {known}")
+        close = difflib.get_close_matches(key, _SETTINGS, n=3, cutoff=0.5)
+        hint = f"close names: {', '.join(close)}; " if close else ""
+        raise SetupError(
+            f"scenario change {key!r}: unknown setting; {hint}every setting is SECTION.KEY "
+            "(docs/settings.md)"
+        )
     if key == "expect.checks" and isinstance(value, str):
         value = [value]
     if isinstance(value, Path):

@@ -252,14 +252,19 @@ def _as(kind: Any, v: Any) -> Any:
     return scalar(v) if scalar is not None else _as_tuple(kind, v)
 
 
+_PLURAL = {float: "numbers", int: "integers", str: "strings", bool: "true or false values"}
+
+
 def _as_tuple(kind: Any, v: Any) -> tuple[Any, ...]:
     args = typing.get_args(kind)
-    if typing.get_origin(kind) is not tuple or not isinstance(v, list | tuple):
-        raise TypeProblem(f"must be a list ({kind})")
-    if len(args) == 2 and args[1] is Ellipsis:
+    if typing.get_origin(kind) is not tuple:
+        raise TypeError(f"a setting of type {kind} needs a parse function")
+    many = len(args) == 2 and args[1] is Ellipsis
+    what = _PLURAL.get(args[0], str(args[0]))
+    if not isinstance(v, list | tuple) or (not many and len(v) != len(args)):
+        raise TypeProblem(f"must be a list of {'' if many else f'{len(args)} '}{what}")
+    if many:
         return tuple(_as(args[0], x) for x in v)
-    if len(v) != len(args):
-        raise TypeProblem(f"must be {len(args)} values")
     return tuple(_as(a, x) for a, x in zip(args, v, strict=True))
 
 

@@ -35,9 +35,9 @@ def _skip_if(condition: bool, reason: str) -> pytest.MarkDecorator:
 
 # (entry module, arguments ({tmp}: an empty folder), words in the one line, exit code)
 BAD_INPUT = [
-    ("rig.simulate", ["--duration", "0.0001"], "less than one tick", EXIT_USAGE),
-    ("rig.simulate", ["--duration", "nan"], "must be a number > 0", EXIT_USAGE),
-    ("rig.simulate", ["--batch", "4", "--seed", "-1"], "--seed: '-1' must be an integer >= 0",
+    ("rig.simulate", ["--duration", "0.0001"], "at least one tick (0.001)", EXIT_USAGE),
+    ("rig.simulate", ["--duration", "nan"], "run.duration = nan: must be a number", EXIT_USAGE),
+    ("rig.simulate", ["--batch", "4", "--seed", "-1"], "run.seed = -1: must be an integer >= 0",
      EXIT_USAGE),
     ("rig.simulate", ["--batch", "0"], "--batch: '0' must be an integer >= 1", EXIT_USAGE),
     ("rig.simulate", ["--batch", "2", "--workers", "0"], "--workers: '0' must be", EXIT_USAGE),
@@ -47,12 +47,16 @@ BAD_INPUT = [
      EXIT_USAGE),
     ("rig.simulate", ["--controller", "f64", "--ranges", "--trace", "{tmp}/x.csv"],
      "--ranges instruments the q15 step", EXIT_USAGE),
-    ("rig.run", ["--duration", "0.0001"], "less than one tick", EXIT_USAGE),
-    ("rig.run", ["--duration", "nan"], "must be a number > 0", EXIT_USAGE),
+    ("rig.run", ["--duration", "0.0001"], "at least one tick (0.001)", EXIT_USAGE),
+    ("rig.run", ["--duration", "nan"], "run.duration = nan: must be a number", EXIT_USAGE),
     ("rig.run", ["--watchdog", "abc"], "invalid int value: 'abc'", EXIT_USAGE),
     ("rig.run", ["--fault", "garbage"], "unknown key 'garbage'", EXIT_USAGE),
-    ("rig.run", ["-b", "-5"], "--bitrate -5: must be > 0", EXIT_USAGE),
-    ("rig.run", ["--dbc", "/nonexistent.dbc"], "DBC file not found", EXIT_USAGE),
+    ("rig.run", ["-b", "-5"], "bus.bitrate = -5: must be a CAN bit rate", EXIT_USAGE),
+    ("rig.run", ["-b", "7"], "bus.bitrate = 7: must be a CAN bit rate, one of 10000,", EXIT_USAGE),
+    ("rig.run", ["-b", "250000"], "the rig's own 3010 frames/s need at least 334110 bit/s",
+     EXIT_USAGE),
+    ("rig.run", ["--dbc", "/nonexistent.dbc"], "bus.dbc = '/nonexistent.dbc': must be an existing",
+     EXIT_USAGE),
     ("rig.run", ["--dbc", str(REPO / "ARCHITECTURE.md")], "cannot parse DBC", EXIT_USAGE),
     ("rig.run", ["--trace", "{tmp}/missing/x.csv"], "does not exist; create it first",
      EXIT_USAGE),
@@ -61,7 +65,9 @@ BAD_INPUT = [
     ("rig.run", ["--scenario", "{scen}/typo.toml"],
      "typo.toml: [bus] unknown key 'bitrte'; known: interface, channel, bitrate", EXIT_USAGE),
     ("rig.run", ["--scenario", "{scen}/type.toml"],
-     "type.toml: [run] duration = 'long' must be a finite number", EXIT_USAGE),
+     "type.toml: [run] duration = 'long' must be a number", EXIT_USAGE),
+    ("rig.run", ["--scenario", "{scen}/negative.toml"],
+     "run.duration = -5.0: must be a number of s, at least one tick", EXIT_USAGE),
     ("rig.run", ["--scenario", "nosuch"], "--scenario nosuch: no such file or shipped scenario",
      EXIT_USAGE),
     ("rig.simulate", ["--scenario", "nosuch"], "no such file or shipped scenario", EXIT_USAGE),
@@ -70,7 +76,8 @@ BAD_INPUT = [
     ("rig.run", ["--expect", "theta1_final < abc"], "'abc' is not a number", EXIT_USAGE),
     ("rig.simulate", ["--expect", "e2e_errors == 0"], "unknown metric 'e2e_errors'", EXIT_USAGE),
     ("rig.run", ["--bus-kwargs", "port"], "--bus-kwargs 'port': give key=value", EXIT_USAGE),
-    ("rig.run", ["--bus-kwargs", "bitrate=5"], "bitrate has its own option", EXIT_USAGE),
+    ("rig.run", ["--bus-kwargs", "bitrate=5"], "key bitrate: it is a setting of its own",
+     EXIT_USAGE),
     pytest.param(
         "rig.run", ["-i", "udp_multicast", "-c", "239.74.163.98", "--bus-kwargs", "port=70000"],
         "Port config must be inside 0-65535 range", EXIT_USAGE,
@@ -110,10 +117,12 @@ def _run(module: str, args: list[str]) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture(scope="module")
 def bad_scenarios(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """{scen}: scenario files with an unknown key and a value of the wrong type."""
+    """{scen}: scenario files with an unknown key, a value of the wrong type and one out
+    of its range (refused before anything runs: no --duration is added to them)."""
     d = tmp_path_factory.mktemp("scen")
     (d / "typo.toml").write_text("[bus]\nbitrte = 500000\n")
     (d / "type.toml").write_text('[run]\nduration = "long"\n')
+    (d / "negative.toml").write_text("[run]\nduration = -5\n")
     return d
 
 
@@ -122,7 +131,7 @@ def test_bad_input_is_one_line_and_its_exit_code(
     tmp_path: Path, bad_scenarios: Path, module: str, args: list[str], words: str, code: int
 ) -> None:
     argv = [a.replace("{tmp}", str(tmp_path)).replace("{scen}", str(bad_scenarios)) for a in args]
-    if module == "rig.run" and "--duration" not in argv:
+    if module == "rig.run" and "--duration" not in argv and "{scen}" not in " ".join(args):
         argv += ["--duration", "0.1"]
     r = _run(module, argv)
     assert r.returncode == code, (r.stdout, r.stderr)

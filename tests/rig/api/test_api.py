@@ -36,29 +36,37 @@ def _free_port() -> int:
 
 
 @pytest.mark.parametrize(
-    ("by_section", "by_target"),
+    ("name", "value", "held"),
     [
-        ({"run.duration": 0.5}, {"duration": 0.5}),
-        ({"controller.zeta": 0.2}, {"smc.zeta": 0.2}),
-        ({"plant.payload": (0.01, 0.02)}, {"payload": [0.01, 0.02]}),
-        ({"supervisor.latch": False}, {"latch": False}),
-        ({"expect.phi_abs_max": 1e-3}, {"checks.phi_abs_max": 1e-3}),
+        ("run.duration", 0.5, 0.5),
+        ("controller.zeta", 0.2, 0.2),
+        ("plant.payload", [0.01, 0.02], (0.01, 0.02)),
+        ("supervisor.latch", False, False),
+        ("expect.phi_abs_max", 1e-3, 1e-3),
     ],
 )
-def test_a_change_by_section_key_is_the_change_by_target(by_section, by_target):
-    assert Scenario("paper", by_section).config == Scenario("paper", by_target).config
-    assert Scenario("paper").replace(by_section).config == Scenario("paper", by_target).config
+def test_a_change_is_named_as_the_file_and_the_config_name_it(name, value, held):
+    section, key = name.split(".")
+    for sc in (Scenario("paper", {name: value}), Scenario("paper").replace({name: value})):
+        assert getattr(getattr(sc.config, section), key) == held
+        assert sc.document()[section][key] == value
+
+
+@pytest.mark.parametrize("old", ["duration", "smc.zeta", "payload", "checks.phi_abs_max"])
+def test_a_second_name_for_a_setting_is_refused_with_its_one_name(old):
+    with pytest.raises(SetupError, match="unknown setting; close names: "):
+        Scenario("paper", {old: 1.0})
 
 
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"run.duration": "1"}, "run.duration ([run] duration) = '1' must be a finite number"),
-        ({"plant.j_eq": 0.1}, "must be two numbers"),
+        ({"run.duration": "1"}, "scenario change run.duration = '1' must be a number"),
+        ({"plant.j_eq": 0.1}, "must be a list of 2 numbers"),
         ({"supervisor.watchdog": True}, "must be an integer"),
-        ({"faults.outage": []}, "unknown field"),
-        ({"supervisor.watchdog": 0}, "--watchdog 0: must be in 1..255"),
-        ({"expect": ["theta9 < 1"]}, "unknown metric 'theta9'"),
+        ({"faults.outage": []}, "unknown setting"),
+        ({"supervisor.watchdog": 0}, "supervisor.watchdog = 0: must be an integer in 1..255"),
+        ({"expect.checks": ["theta9 < 1"]}, "unknown metric 'theta9'"),
     ],
 )
 def test_a_bad_change_is_one_setup_error(changes, message):
@@ -68,9 +76,10 @@ def test_a_bad_change_is_one_setup_error(changes, message):
 
 
 def test_expectations_add_up_over_the_scenario():
-    sc = Scenario(None, {"expect": "theta1_final < 1"}).expect("theta2_final < 1", "u1_mean < 1")
-    assert sc.config.expect == ("theta1_final < 1", "theta2_final < 1", "u1_mean < 1")
-    assert sc.replace(duration=1.0).config.expect == sc.config.expect
+    sc = Scenario(None, {"expect.checks": "theta1_final < 1"})
+    sc = sc.expect("theta2_final < 1", "u1_mean < 1")
+    assert sc.config.expect.checks == ("theta1_final < 1", "theta2_final < 1", "u1_mean < 1")
+    assert sc.replace({"run.duration": 1.0}).config.expect == sc.config.expect
 
 
 def test_offline_writes_rig_simulates_bytes(tmp_path, run_module):
@@ -89,7 +98,7 @@ def test_lockstep_writes_the_metrics_and_junit_of_rig_run(tmp_path):
     result = run(sc, mode="lockstep")
     written = json.loads(metrics.read_text())
     assert written["verdict"] == result.verdict
-    assert written["scenario"] == sc.replace(mode="lockstep").document()  # as it ran
+    assert written["scenario"] == sc.replace({"run.mode": "lockstep"}).document()  # as it ran
     assert 'name="theta1_final &lt; 1"' in junit.read_text()
 
 

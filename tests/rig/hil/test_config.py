@@ -1,7 +1,6 @@
 """One run configuration: every option of ``rig.run`` reaches the config, and a firmware
 child receives the parent's configuration whole (not a hand-built argument list)."""
 
-import dataclasses
 import json
 import os
 import sys
@@ -9,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.params import SmcParams
-from rig.hil.config import ConfigError, RunConfig, parse_bus_kwargs
+from rig.hil import settings
+from rig.hil.config import RunConfig, parse_bus_kwargs
+from rig.hil.settings import ConfigError
 from rig.run import build_parser, configure
 
 REPO = Path(__file__).resolve().parents[3]
@@ -18,48 +18,50 @@ REPO = Path(__file__).resolve().parents[3]
 # A valid, non-default value for every user-facing option (dest -> argv words).
 NON_DEFAULT = {
     "iface": ["--iface", "vcan7"],
-    "interface": ["-i", "udp_multicast"],
-    "channel": ["-c", "239.74.163.9"],
-    "bitrate": ["-b", "500000"],
-    "bus_kwargs": ["--bus-kwargs", "port=43999", "hop_limit=2"],
-    "dbc": ["--dbc", str(REPO / "dbc" / ".." / "dbc" / "tlfm.dbc")],
-    "duration": ["--duration", "2.5"],
-    "mode": ["--mode", "lockstep"],
-    "role": ["--role", "plant"],
-    "watchdog": ["--watchdog", "7"],
-    "spin_us": ["--spin-us", "250"],
-    "start_timeout": ["--start-timeout", "4.5"],
-    "fault": ["--fault", "drop=0.05,seed=3"],
-    "latch": ["--no-latch"],
-    "seed": ["--seed", "5"],
+    "bus.interface": ["-i", "udp_multicast"],
+    "bus.channel": ["-c", "239.74.163.9"],
+    "bus.bitrate": ["-b", "500000"],
+    "bus.kwargs": ["--bus-kwargs", "port=43999", "hop_limit=2"],
+    "bus.dbc": ["--dbc", str(REPO / "dbc" / ".." / "dbc" / "tlfm.dbc")],
+    "run.duration": ["--duration", "2.5"],
+    "run.mode": ["--mode", "lockstep"],
+    "run.role": ["--role", "plant"],
+    "supervisor.watchdog": ["--watchdog", "7"],
+    "run.spin_us": ["--spin-us", "250"],
+    "run.start_timeout": ["--start-timeout", "4.5"],
+    "faults.spec": ["--fault", "drop=0.05,seed=3"],
+    "supervisor.latch": ["--no-latch"],
+    "run.seed": ["--seed", "5"],
     "scenario": ["--scenario", "bus_500k"],
-    "expect": ["--expect", "theta1_final < 0.02"],
-    "junit": ["--junit", "run.xml"],
-    "log": ["--log", "run.asc"],
-    "trace": ["--trace", "run.csv"],
-    "metrics": ["--metrics", "run.json"],
-    "plot": ["--plot", "run.png"],
-    "report": ["--report", "report"],
-    "live": ["--live", "239.74.163.77"],
-    "live_port": ["--live-port", "43999"],
-    "plotjuggler": ["--plotjuggler", "127.0.0.1:9870"],
-    "force": ["--force"],
-    "quiet": ["--quiet"],
-    "zeta": ["--zeta", "0.2"],
-    "k_sw": ["--k-sw", "0.02"],
-    "u_max": ["--u-max", "0.4"],
-    "phi": ["--phi", "0.05"],
+    "expect.checks": ["--expect", "theta1_final < 0.02"],
+    "outputs.junit": ["--junit", "run.xml"],
+    "outputs.log": ["--log", "run.asc"],
+    "outputs.trace": ["--trace", "run.csv"],
+    "outputs.metrics": ["--metrics", "run.json"],
+    "outputs.plot": ["--plot", "run.png"],
+    "outputs.report": ["--report", "report"],
+    "live.group": ["--live", "239.74.163.77"],
+    "live.port": ["--live-port", "43999"],
+    "live.plotjuggler": ["--plotjuggler", "127.0.0.1:9870"],
+    "outputs.force": ["--force"],
+    "outputs.quiet": ["--quiet"],
+    "controller.zeta": ["--zeta", "0.2"],
+    "controller.k_sw": ["--k-sw", "0.02"],
+    "controller.u_max": ["--u-max", "0.4"],
+    "controller.phi": ["--phi", "0.05"],
 }
 # Not a user's option, or an action that runs nothing.
 INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"}
 # Options that need others to be valid: a channel needs its interface; a plant or a
 # firmware alone needs a bus that reaches another process (never the virtual bus).
 PREREQUISITE = {
-    "channel": NON_DEFAULT["interface"],
-    "role": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"]],
+    "bus.channel": NON_DEFAULT["bus.interface"],
+    "run.role": [*NON_DEFAULT["bus.interface"], *NON_DEFAULT["bus.channel"]],
     # A live view beside a udp_multicast bus needs a port of its own.
-    "live": [*NON_DEFAULT["interface"], *NON_DEFAULT["channel"], *NON_DEFAULT["live_port"]],
-}
+    "live.group": [
+        *NON_DEFAULT["bus.interface"], *NON_DEFAULT["bus.channel"], *NON_DEFAULT["live.port"],
+    ],
+}  # fmt: skip
 
 
 def _user_dests() -> list[str]:
@@ -86,64 +88,66 @@ def test_every_option_changes_the_config(dest: str) -> None:
 @pytest.mark.parametrize("dest", sorted(NON_DEFAULT))
 def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     # A child exists only on a bus that reaches other processes.
-    bus = PREREQUISITE["role"] if dest not in ("iface", "interface", "channel") else []
+    bus = PREREQUISITE["run.role"] if dest not in ("iface", "bus.interface", "bus.channel") else []
     parent = _config([*PREREQUISITE.get(dest, bus), *NON_DEFAULT[dest]])
     want = parent.for_child(tmp_path / "fw.json")
     child_args = build_parser().parse_args(["--child-config", want.to_json()])
     assert configure(child_args) == want
     # What the child changes is only what makes it the firmware role.
-    same = {f.name for f in dataclasses.fields(RunConfig)} - {
-        "role", "log", "trace", "plot", "report", "metrics", "force", "quiet", "fault",
-        "fault_stream", "live", "plotjuggler", "expect", "checks", "junit",
+    changed = {"run.role", "run.fault_stream"} | {
+        name for name in settings.names(RunConfig)
+        if name.startswith(("outputs.", "live.", "faults.", "expect."))
     }  # fmt: skip
-    for name in same:
-        assert getattr(want, name) == getattr(parent, name), name
+    for name in settings.names(RunConfig).keys() - changed:
+        section, key = name.split(".")
+        assert getattr(getattr(want, section), key) == getattr(getattr(parent, section), key)
 
 
 def test_all_options_at_once_round_trip(tmp_path: Path) -> None:
-    cfg = RunConfig(
-        interface="udp_multicast",
-        channel="239.74.163.9",
-        bitrate=250_000,
-        bus_kwargs=(("fd", True), ("hop_limit", 2), ("port", 43999)),
-        duration=3.0,
-        mode="realtime",
-        role="both",
-        watchdog=9,
-        spin_us=0,
-        fault="drop=0.1,outage=1.0s+0.02s,seed=5",
-        latch=False,
-        smc=SmcParams(zeta=0.3, k_sw=0.02, u_max=0.45, phi=0.1),
-    )
+    cfg = settings.build(RunConfig, {
+        "bus.interface": "udp_multicast",
+        "bus.channel": "239.74.163.9",
+        "bus.bitrate": 500_000,
+        "bus.kwargs": (("fd", True), ("hop_limit", 2), ("port", 43999)),
+        "run.duration": 3.0,
+        "run.mode": "realtime",
+        "run.role": "both",
+        "supervisor.watchdog": 9,
+        "run.spin_us": 0,
+        "faults.spec": "drop=0.1,outage=1.0s+0.02s,seed=5",
+        "supervisor.latch": False,
+        "controller.zeta": 0.3, "controller.k_sw": 0.02, "controller.u_max": 0.45,
+        "controller.phi": 0.1,
+    })  # fmt: skip
     child = cfg.for_child(tmp_path / "m.json")
     assert RunConfig.from_json(child.to_json()) == child
-    assert json.loads(child.to_json())["bitrate"] == 250_000
-    assert child.bus_kwargs == cfg.bus_kwargs
+    assert json.loads(child.to_json())["bus"]["bitrate"] == 500_000
+    assert child.bus.kwargs == cfg.bus.kwargs
 
 
 @pytest.mark.parametrize(
     ("changes", "needle"),
     [
-        ({"bitrate": 0}, "--bitrate 0"),
-        ({"bus_kwargs": (("channel", "x"),)}, "--bus-kwargs channel=...: channel has its own"),
-        ({"bus_kwargs": (("port", None),)}, "--bus-kwargs port: None is not a number"),
-        ({"watchdog": 0}, "--watchdog 0"),
-        ({"spin_us": 1001}, "--spin-us 1001"),
-        ({"mode": "fast"}, "mode 'fast'"),
-        ({"fault": "drop=2"}, "--fault"),
-        ({"fault": "babble=0x100@300000"}, "at most 5999 frames/s beside the rig's 3010"),
-        ({"fault": "babble=0x100@2000", "bitrate": 500_000}, "at most 1494 frames/s"),
-        ({"log": Path("x.zip")}, "--log x.zip"),
-        ({"smc": SmcParams(k_sw=-1.0)}, "controller parameters"),
-        ({"role": "plant"}, "--role plant needs a peer in another process"),
-        ({"role": "firmware"}, "use -i udp_multicast"),
+        ({"bus.bitrate": 0}, "bus.bitrate = 0: must be a CAN bit rate"),
+        ({"bus.kwargs": (("channel", "x"),)}, "key channel: it is a setting of its own"),
+        ({"bus.kwargs": (("port", None),)}, "key port: None is not a number"),
+        ({"supervisor.watchdog": 0}, "supervisor.watchdog = 0: must be an integer in 1..255"),
+        ({"run.spin_us": 1001}, "run.spin_us = 1001"),
+        ({"run.mode": "fast"}, "run.mode = 'fast': must be one of realtime, lockstep"),
+        ({"faults.spec": "drop=2"}, "faults.spec = 'drop=2'"),
+        ({"faults.spec": "babble=0x100@300000"}, "at most 5999 frames/s beside the rig's 3010"),
+        ({"faults.spec": "babble=0x100@2000", "bus.bitrate": 500_000}, "at most 1494 frames/s"),
+        ({"outputs.log": Path("x.zip")}, "outputs.log = 'x.zip'"),
+        ({"controller.k_sw": -1.0}, "controller.k_sw = -1: must be > 0"),
+        ({"run.role": "plant"}, "--role plant needs a peer in another process"),
+        ({"run.role": "firmware"}, "use -i udp_multicast"),
     ],
 )
-def test_invalid_config_is_refused_with_the_option_named(
+def test_invalid_config_is_refused_with_the_setting_named(
     changes: dict[str, object], needle: str
 ) -> None:
     with pytest.raises(ConfigError, match=needle.replace("(", r"\(")):
-        RunConfig(**changes)  # type: ignore[arg-type]
+        settings.build(RunConfig, changes)
 
 
 def test_two_process_run_opens_the_childs_bus_at_the_parents_bitrate(

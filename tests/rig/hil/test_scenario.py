@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from rig import scenarios
 from rig.hil import toml_writer
 from rig.hil.config import RunConfig
-from rig.hil.scenario_file import SCHEMA, ScenarioError, load_scenario, scenario_document
+from rig.hil.scenario_file import ScenarioError, load_scenario, scenario_config, sections
 from rig.run import build_parser, configure
 from tests.conftest import RunModule
 
@@ -74,7 +74,7 @@ def _config(*argv: str) -> RunConfig:
 
 
 def test_the_table_covers_every_key() -> None:
-    assert {s: set(keys) for s, keys in SCHEMA.items()} == {
+    assert {s: set(keys) for s, keys in sections().items()} == {
         s: set(keys) for s, keys in NON_DEFAULT.items()
     }
 
@@ -99,10 +99,10 @@ def test_every_key_changes_the_config(tmp_path: Path, section: str, key: str) ->
 @pytest.mark.parametrize("name", scenarios.names())
 def test_a_printed_config_reads_back_to_the_same_config(tmp_path: Path, name: str) -> None:
     cfg = _config("--scenario", name)
-    printed = _file(tmp_path, toml_writer.dumps(scenario_document(cfg)))
+    printed = _file(tmp_path, toml_writer.dumps(cfg.document()))
     again = _config("--scenario", str(printed))
     assert again == cfg
-    assert scenario_document(again) == scenario_document(cfg)
+    assert again.document() == cfg.document()
 
 
 def test_the_child_gets_the_effective_scenario(tmp_path: Path) -> None:
@@ -113,10 +113,10 @@ def test_the_child_gets_the_effective_scenario(tmp_path: Path) -> None:
     )
     cfg = _config("--scenario", str(_file(tmp_path, text)), "--watchdog", "6")
     child = RunConfig.from_json(cfg.for_child(tmp_path / "fw.json").to_json())
-    assert child.smc == cfg.smc and child.smc.zeta == 0.2
-    assert child.watchdog == 6  # the command line over the scenario
-    assert child.bus_kwargs == (("port", 43999),)
-    assert child.plant_params == cfg.plant_params
+    assert child.controller == cfg.controller and child.controller.zeta == 0.2
+    assert child.supervisor.watchdog == 6  # the command line over the scenario
+    assert child.bus.kwargs == (("port", 43999),)
+    assert child.plant.params == cfg.plant.params
 
 
 @pytest.mark.parametrize(
@@ -124,9 +124,9 @@ def test_the_child_gets_the_effective_scenario(tmp_path: Path) -> None:
     [
         ("[plantt]\nb_eq = 1.0\n", ["unknown section [plantt]", "sections: plant, controller"]),
         ("[bus]\nbitrte = 5\n", ["[bus] unknown key 'bitrte'", "known: interface"]),
-        ("[run]\nduration = 'long'\n", ["[run] duration = 'long' must be a finite number"]),
+        ("[run]\nduration = 'long'\n", ["[run] duration = 'long' must be a number"]),
         ("[supervisor]\nlatch = 1\n", ["[supervisor] latch = 1 must be true or false"]),
-        ("[plant]\nj_eq = [1.0]\n", ["[plant] j_eq = [1.0] must be two numbers"]),
+        ("[plant]\nj_eq = [1.0]\n", ["[plant] j_eq = [1.0] must be a list of 2 numbers"]),
         ("[plant.x0]\nth3 = 1.0\n", ["[plant] x0", "unknown state 'th3'"]),
         ("[faults]\noutage = [{start = 2.0, end = 1.0}]\n", ["needs 0 <= start < end"]),
         ("[expect]\nchecks = 'theta1_final < 1'\n", ["must be a list of strings"]),
@@ -169,7 +169,7 @@ def test_the_toml_writer_round_trips(values: dict[str, Any]) -> None:
 
 
 def _bus(cfg: RunConfig) -> tuple[str, str | None, int]:
-    return cfg.interface, cfg.channel, cfg.bitrate
+    return cfg.bus.interface, cfg.bus.channel, cfg.bus.bitrate
 
 
 def test_with_no_configuration_anywhere_the_bus_is_the_virtual_one() -> None:
@@ -179,16 +179,16 @@ def test_with_no_configuration_anywhere_the_bus_is_the_virtual_one() -> None:
 def test_bus_precedence(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("HOME", str(tmp_path))
     (tmp_path / ".canrc").write_text(
-        "[default]\ninterface = udp_multicast\nchannel = 239.74.163.50\nbitrate = 250000\n"
+        "[default]\ninterface = udp_multicast\nchannel = 239.74.163.50\nbitrate = 800000\n"
     )
-    assert _bus(_config()) == ("udp_multicast", "239.74.163.50", 250_000)
+    assert _bus(_config()) == ("udp_multicast", "239.74.163.50", 800_000)
     monkeypatch.setenv("CAN_INTERFACE", "udp_multicast")
     monkeypatch.setenv("CAN_CHANNEL", "239.74.163.51")
-    assert _bus(_config()) == ("udp_multicast", "239.74.163.51", 250_000)  # env over file
+    assert _bus(_config()) == ("udp_multicast", "239.74.163.51", 800_000)  # env over file
     sc = _file(tmp_path, '[bus]\ninterface = "virtual"\nbitrate = 500000\n')
     # The scenario names the bus: python-can's configuration is not asked at all.
     assert _bus(_config("--scenario", str(sc))) == ("virtual", None, 500_000)
-    assert _bus(_config("--scenario", str(sc), "-b", "125000")) == ("virtual", None, 125_000)
+    assert _bus(_config("--scenario", str(sc), "-b", "800000")) == ("virtual", None, 800_000)
     # The command line names the bus: neither the scenario's nor python-can's counts.
     cli = _config("--scenario", str(sc), "-i", "udp_multicast", "-c", "239.74.163.52")
     assert _bus(cli) == ("udp_multicast", "239.74.163.52", 500_000)
@@ -198,9 +198,9 @@ def test_bus_kwargs_merge_key_by_key_and_belong_to_their_interface(tmp_path: Pat
     sc = _file(tmp_path, '[bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.53"\n'
                          "kwargs = {port = 43990, hop_limit = 2}\n")  # fmt: skip
     cfg = _config("--scenario", str(sc), "--bus-kwargs", "port=43991")
-    assert cfg.bus_kwargs == (("hop_limit", 2), ("port", 43991))
+    assert cfg.bus.kwargs == (("hop_limit", 2), ("port", 43991))
     other = _config("--scenario", str(sc), "-i", "virtual", "--bus-kwargs", "x=1")
-    assert other.bus_kwargs == (("x", 1),) and other.channel is None
+    assert other.bus.kwargs == (("x", 1),) and other.bus.channel is None
 
 
 def test_a_bad_python_can_configuration_is_one_line(
@@ -270,6 +270,6 @@ def test_the_scenarios_are_package_data() -> None:
 
 
 def test_a_config_from_python_is_the_command_lines() -> None:
-    cfg = RunConfig.from_scenario("bus_500k", {"duration": 1.0, "smc.zeta": 0.2})
+    cfg = scenario_config("bus_500k", {"run.duration": 1.0, "controller.zeta": 0.2})
     assert cfg == _config("--scenario", "bus_500k", "--duration", "1", "--zeta", "0.2")
-    assert cfg.bitrate == 500_000 and RunConfig.from_scenario() == RunConfig()
+    assert cfg.bus.bitrate == 500_000 and scenario_config() == RunConfig()

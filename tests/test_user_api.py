@@ -86,7 +86,9 @@ def test_check_false_returns_the_failed_result(tlfm_rig, short):
 
 
 def test_a_scenario_that_cannot_run_fails_the_test_with_one_line(tlfm_rig):
-    with pytest.raises(pytest.fail.Exception, match=r"'run.speed': unknown setting; close names: run.seed"):
+    with pytest.raises(
+        pytest.fail.Exception, match=r"'run.speed': unknown setting; close names: run.seed"
+    ):
         tlfm_rig.run("paper", {"run.speed": 2})
     with pytest.raises(SetupError, match="no such file or shipped scenario"):
         Scenario("no-such-scenario")

@@ -35,6 +35,7 @@ __all__ = [
 ]
 
 import dataclasses
+import difflib
 import json
 import re
 from collections.abc import Mapping
@@ -285,7 +286,12 @@ def _interface_problem(v: str) -> str | None:
 
     if v in VALID_INTERFACES:
         return None
-    return f"must be a python-can interface: {', '.join(sorted(VALID_INTERFACES))}"
+    close = difflib.get_close_matches(v, sorted(VALID_INTERFACES), n=3)
+    hint = f"close: {', '.join(close)}; " if close else ""
+    return (
+        f"must be an interface python-can knows ({hint}e.g. virtual, socketcan, "
+        "udp_multicast, pcan, kvaser, vector, slcan; all: can.interfaces.VALID_INTERFACES)"
+    )
 
 
 def _bitrate_problem(v: int) -> str | None:

@@ -51,8 +51,8 @@ def test_batch_summary(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("args", "words"),
     [
-        (["--duration", "0"], "must be a number > 0"),
-        (["--duration", "-1"], "must be a number > 0"),
+        (["--duration", "0"], "run.duration = 0.0: must be a number of s, at least one tick"),
+        (["--duration", "-1"], "run.duration = -1.0: must be a number of s, at least one tick"),
         (["--controller", "q31"], "invalid choice"),
         (["--u-max", "3"], "exceeds the torque full scale"),
         (["--zeta", "0"], "zeta"),

@@ -16,6 +16,8 @@ from rig.campaign.spec import (
 from rig.campaign.tasks import instance_config
 from rig.campaign.verdict_columns import row_verdict
 from rig.hil.config import RunConfig
+from rig.hil.scenario_file import scenario_config
+from rig.hil.settings import coerce
 
 TWO_PARTS = """
 name = "t"
@@ -70,8 +72,8 @@ def test_inputs_depend_on_spec_and_index_only() -> None:
     assert len(seeds) == 4
     assert fault_text(forward[18]) == "drop=0.1" and fault_text(forward[0]) is None
     cfg = instance_config(s, 18)
-    assert cfg.seed == forward[18]["run.seed"] and cfg.faults is not None
-    assert cfg.faults.seed == cfg.seed
+    assert cfg.run.seed == forward[18]["run.seed"] and cfg.fault_spec is not None
+    assert cfg.fault_spec.seed == cfg.run.seed
 
 
 def test_shipped_specs_load() -> None:
@@ -87,21 +89,23 @@ def test_shipped_specs_load() -> None:
 
 
 def test_instance_is_the_scenario_with_its_fields_set() -> None:
-    """An instance's configuration is RunConfig.from_scenario of its base with the same
-    keys set: the checks are the scenario's plus the spec's, judged by its evaluator."""
+    """An instance's configuration is scenario_config of its base with the same
+    settings set: the checks are the scenario's plus the spec's, judged by its evaluator."""
     s = parse_spec(TWO_PARTS)
     d = instance_inputs(s, 5)
     cfg = instance_config(s, 5)
     pay = d["plant.payload[1]"]
-    want = RunConfig.from_scenario(
+    x0 = coerce(RunConfig, "plant.x0", {"th1_dot": d["plant.x0.th1_dot"]})
+    want = scenario_config(
         "paper",
-        {"smc.k_sw": d["controller.k_sw"], "plant.b_eq": d["plant.b_eq"], "payload": (0.0, pay),
-         "x0": {"th1_dot": d["plant.x0.th1_dot"]}, "duration": 0.5,
-         "expect": ("phi_abs_max < 1e-3",)},
+        {"controller.k_sw": d["controller.k_sw"], "plant.b_eq": d["plant.b_eq"],
+         "plant.payload": (0.0, pay), "plant.x0": x0, "run.duration": 0.5,
+         "expect.checks": ("phi_abs_max < 1e-3",)},
     )  # fmt: skip
-    for name in ("smc", "plant", "payload", "x0", "duration", "checks", "expect", "watchdog"):
+    for name in ("controller", "plant", "expect", "supervisor"):
         assert getattr(cfg, name) == getattr(want, name), name
-    assert cfg.checks.no_fault and cfg.expect[-1] == "phi_abs_max < 1e-3"
+    assert cfg.run.duration == want.run.duration
+    assert cfg.expect.no_fault and cfg.expect.checks[-1] == "phi_abs_max < 1e-3"
     verdict = evaluate(cfg.expectations(), {"phi_abs_max": 2e-3, "firmware": {}})
     row = row_verdict(verdict)
     assert row["verdict"] == "fail"
@@ -148,4 +152,4 @@ def test_base_is_a_scenario_shipped_or_a_file(tmp_path) -> None:
     f.write_text("[controller]\nzeta = 0.2\n[run]\nduration = 2.0\n")
     s = parse_spec(f'base = "{f}"')
     assert s.base["controller.zeta"] == 0.2 and s.base["run.duration"] == 2.0
-    assert instance_config(s, 0).smc.zeta == 0.2
+    assert instance_config(s, 0).controller.zeta == 0.2

@@ -264,7 +264,7 @@ def test_deferred_outputs_flush_at_the_tick_they_would_row_by_row(tmp_path):
 def test_close_logs_the_frames_the_firmware_sent_last():
     """A run that stops between the firmware's send and the plant's next read (SIGINT, in
     real time) still logs that torque frame: the plant's port is drained at close."""
-    cfg = RunConfig(mode="lockstep", channel="test-outputs-drain")
+    cfg = RunConfig.layered({"run.mode": "lockstep", "bus.channel": "test-outputs-drain"})
     plant = PlantNode(PlantSim())
     buses = roles._Buses(cfg, TickClock(plant))
     logged: list[can.Message] = []

@@ -20,7 +20,7 @@ from rig.analysis.verdict import failures
 from rig.api import runner
 from rig.hil import toml_writer
 from rig.hil.child import tie_to_parent
-from rig.hil.config import MODES, ROLES, RunConfig
+from rig.hil.config import RunConfig
 from rig.hil.live import LIVE_DEFAULT_GROUP
 from rig.hil.metrics import print_summary, print_verdict
 from rig.hil.outputs import OutputError
@@ -62,8 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--list-scenarios", action="store_true", help="print the shipped scenarios, one a line"
     )
     cli.add_setting(run, "run.duration")
-    cli.add_setting(run, "run.mode", choices=MODES)
-    cli.add_setting(run, "run.role", choices=ROLES)
+    cli.add_setting(run, "run.mode", metavar="MODE")
+    cli.add_setting(run, "run.role", metavar="ROLE")
     cli.add_setting(run, "supervisor.watchdog", metavar="N")
     cli.add_setting(run, "run.seed")
     cli.add_setting(run, "run.spin_us", metavar="US")

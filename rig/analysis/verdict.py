@@ -158,11 +158,12 @@ def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
     return Expectation(name, op, wanted, " ".join(text.split()))
 
 
-def _built_in(default: Any, help: str, valid: str = "") -> Any:
+def _built_in(default: Any, help: str, valid: str = "", any_value: str = "") -> Any:
     """A built-in check's field: its meaning and what it accepts, for the settings'
     docs page (`rig.hil.settings`; a check that is off, None or False, is left out of
     the printed scenario); `Checks` checks the values itself."""
-    return field(default=default, metadata={"help": help, "valid": valid, "omit": (False,)})
+    meta = {"help": help, "valid": valid, "any_value": any_value, "omit": (False,)}
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -186,7 +187,10 @@ class Checks:
         Largest p99 latency, sensor frames out to torque in, us.
     """
 
-    no_fault: bool = _built_in(False, "the firmware never entered FAULT (watchdog_trips == 0)")
+    no_fault: bool = _built_in(
+        False, "the firmware never entered FAULT (watchdog_trips == 0)",
+        any_value="true or false: the check is on or off",
+    )  # fmt: skip
     fault_within_ticks: int | None = _built_in(
         None, "a FAULT is expected: the watchdog trips within this many ticks of the first "
         "tick without frames (lock-step in one process)", ">= 0",

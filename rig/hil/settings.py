@@ -122,13 +122,15 @@ def setting(
 
 def meta(f: dataclasses.Field[Any]) -> Setting:
     """A field's metadata (a field of a dataclass outside the rig, such as
-    `rig.analysis.verdict.Checks`, gives its ``help`` and ``valid``)."""
+    `rig.analysis.verdict.Checks`, gives its ``help``, ``valid``, ``any_value`` and
+    ``omit`` as plain metadata)."""
     s = f.metadata.get("setting")
     if not isinstance(s, Setting):
         md = f.metadata
         return Setting(
-            str(md.get("help", "")), omit=tuple(md.get("omit", ())), valid=str(md.get("valid", ""))
-        )
+            str(md.get("help", "")), omit=tuple(md.get("omit", ())),
+            any_value=str(md.get("any_value", "")), valid=str(md.get("valid", "")),
+        )  # fmt: skip
     return s
 
 

@@ -111,5 +111,5 @@ def test_a_gzipped_binary_or_unknown_format_is_refused_before_anything_opens(
 ):
     log = tmp_path / f"run{suffix}"
     argv = ["--mode", "lockstep", "--duration", "0.1", "--log", str(log), "--quiet"]
-    _one_refusal(capsys, argv, f"--log {log}")
+    _one_refusal(capsys, argv, f"outputs.log = '{log}'")
     assert list(tmp_path.iterdir()) == []

@@ -271,7 +271,7 @@ def test_mf4_without_asammdf_is_one_line(capsys, tmp_path):
     [
         (["--watchdog", "0"], "--watchdog 0: must be in 1..255"),
         (["--watchdog", "abc"], "argument --watchdog: invalid int value"),
-        (["--zeta", "-1"], "controller parameters: zeta"),
+        (["--zeta", "-1"], "controller.zeta = -1: must be > 0"),
     ],
 )
 def test_bad_options_are_one_line_exit_2(logs, capsys, argv, words):

@@ -61,4 +61,5 @@ def test_duplicates_rejected_as_stale(tmp_path):
     "spec", ["drop=abc", "drop=2", "delay=fast", "outage=5s", "babble=0x123", "warp=0.1", "seed=x"]
 )
 def test_malformed_spec_one_line_exit_2(run_module, one_line_error, spec):
-    one_line_error(run_module("rig.run", "--fault", spec, "--duration", "0.1"), "--fault")
+    r = run_module("rig.run", "--fault", spec, "--duration", "0.1")
+    one_line_error(r, f"faults.spec = '{spec}'")

@@ -257,8 +257,8 @@ def rig(run_module):
     [
         (["--live", "10.0.0.1"], ["--live 10.0.0.1", "not a multicast group"]),
         (["--live", "nonsense"], ["not a multicast group"]),
-        (["--live", "239.201.9.9", "--live-port", "0"], ["--live-port 0", "1..65535"]),
-        (["--plotjuggler", "localhost"], ["--plotjuggler", "HOST:PORT"]),
+        (["--live", "239.201.9.9", "--live-port", "0"], ["live.port = 0", "1..65535"]),
+        (["--plotjuggler", "localhost"], ["live.plotjuggler = 'localhost'", "HOST:PORT"]),
         (
             ["-i", "udp_multicast", "-c", "239.201.9.8", "--live", "239.201.9.9"],
             ["udp_multicast on port 43113", "--live-port"],

@@ -15,11 +15,11 @@ import pyarrow as pa
 import pytest
 
 from rig.analysis.verdict import failures
-from rig.campaign.command import main
+from rig.campaign.command import PROG, main
 from rig.campaign.results import ResultStore
 from rig.campaign.spec import load_spec
 from rig.campaign.summary import write_worst_scenario
-from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED, run_main
+from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK, EXIT_RUN_FAILED, EXIT_USAGE, run_main
 from rig.run import main as run_main_entry
 from rig.simulate import main as simulate_main
 
@@ -161,8 +161,16 @@ def test_failed_verdicts_exit_1_and_unrunnable_instances_exit_3(tmp_path) -> Non
     assert main([str(failing), "--out", str(tmp_path / "f"), "--workers", "1"]) == (
         EXIT_FAILED_EXPECTATION
     )
-    broken = tmp_path / "b.toml"  # u_max too large for the Q15 torque format: cannot run
-    broken.write_text('[set]\n"run.duration" = 0.05\n[grid]\n"controller.u_max" = [0.5, 1e9]\n')
+    # u_max too large for the Q15 torque format: a grid value is refused as the setting
+    # refuses it, before anything runs (exit 2); drawn values can only fail as they run.
+    refused = tmp_path / "r.toml"
+    refused.write_text('[set]\n"run.duration" = 0.05\n[grid]\n"controller.u_max" = [0.5, 1e9]\n')
+    code = run_main(PROG, main, [str(refused), "--out", str(tmp_path / "r"), "--quiet"])
+    assert code == EXIT_USAGE
+    assert not (tmp_path / "r").exists()
+    broken = tmp_path / "b.toml"
+    broken.write_text('count = 2\n[set]\n"run.duration" = 0.05\n'
+                      '[random]\n"controller.u_max" = { uniform = [1e8, 1e9] }\n')  # fmt: skip
     out = tmp_path / "b"
     assert main([str(broken), "--out", str(out), "--workers", "1", "--quiet"]) == EXIT_RUN_FAILED
     rows = ResultStore(out, load_spec(str(broken)), 250).read().to_pylist()

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from firmware_model.params import SmcParams
-from rig.hil import outputs, settings
+from rig.hil import output_paths, outputs, settings
 from rig.hil.config import RunConfig, parse_bus_kwargs, python_can_bus
 from rig.hil.scenario_file import ScenarioError, load_scenario, resolve_scenario
 from rig.hil.settings import ConfigError
@@ -230,12 +230,12 @@ def config_of(args: argparse.Namespace, python_can: bool = False) -> RunConfig:
 
 def check_output(path: Path | None, force: bool, what: str) -> None:
     """Refuse an output path that exists (without --force), is a directory or cannot be
-    created (`rig.hil.outputs.check_path`); creates nothing."""
+    created (`rig.hil.output_paths.check_path`); creates nothing."""
     if path is None:
         return
     try:
-        outputs.check_path(path, force, what)
-    except outputs.OutputPathError as e:
+        output_paths.check_path(path, force, what)
+    except output_paths.OutputPathError as e:
         raise CliError(str(e)) from None
 
 

@@ -1,6 +1,6 @@
 """What a run measured: the metrics dict of each role, and its printed summary.
 
-The keys are the metrics JSON's (README, "Metrics"); a firmware child's metrics
+The keys are the metrics JSON's (docs/cli.md, docs/api/metrics.rst); a firmware child's metrics
 are merged into its parent's by `merge_child`.
 """
 
@@ -27,10 +27,12 @@ from firmware_model.formats import U_LSB_NM
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.supervisor import FW_FAULT, FW_RUN, FwConfig
 from rig.analysis.trace import CONTROL_KEYS, RunningMetrics, Trace
+from rig.hil.clocks import Schedule
 from rig.hil.config import RunConfig
 from rig.hil.histogram import Tally, UsHistogram
-from rig.hil.loop import Port, Recorder, Schedule
 from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.plant.physics import DT
 
 # plant.rx is indexed by reason, 0..n-1: its keys once (an enum's names cost ~10 us a snapshot)
@@ -171,7 +173,7 @@ def plant_metrics(
         "unanswered_ticks": missing,
         "logged_frames": pport.frames_tx + pport.frames_rx if pport.logger is not None else 0,
         "driver_off_ticks": plant.driver_off_ticks,
-        # The plant's defences and the firmware's timeliness (README, "The plant defends
+        # The plant's defences and the firmware's timeliness (docs/wire.md, "The plant defends
         # itself"): torque clamped to the actuator limit, zeroed by the fault flag, and
         # ticks whose torque answered an older tick than the last one.
         "torque_clamped_ticks": plant.clamped_ticks,

@@ -19,15 +19,14 @@ import pytest
 from firmware_model import codec
 from rig.analysis.trace import RAW_COLUMNS, TRACE_COLUMNS
 from rig.hil import roles
+from rig.hil.can_internals import asammdf_loaded
+from rig.hil.clocks import TickClock
 from rig.hil.config import RunConfig
-from rig.hil.loop import Port, Recorder, TickClock
-from rig.hil.outputs import (
-    FLUSH_TICKS,
-    OutputPathError,
-    Outputs,
-    check_paths,
-)
+from rig.hil.output_paths import OutputPathError, check_paths
+from rig.hil.outputs import FLUSH_TICKS, Outputs
 from rig.hil.plant_node import PlantNode
+from rig.hil.port import Port
+from rig.hil.recorder import Recorder
 from rig.plant.simulator import PlantSim
 from rig.replay import read_log
 
@@ -401,13 +400,11 @@ def _kill_after(ticks: int, *outputs: str, env: dict[str, str] | None = None) ->
         p.communicate(timeout=30)
 
 
-@pytest.mark.skipif(
-    getattr(can.io.mf4, "asammdf", None) is None, reason="asammdf (the mf4 extra) is missing"
-)
+@pytest.mark.skipif(not asammdf_loaded(), reason="asammdf (the mf4 extra) is missing")
 def test_sigkill_leaves_an_empty_mf4_and_asammdfs_temporary_file(tmp_path):
     # asammdf keeps the frames in a temporary file of its own and writes the log when
     # the run closes it: a killed run's .mf4 is empty and that file stays in $TMPDIR,
-    # as the README says.
+    # as docs/cli.md says (Outputs).
     log, met, tmp = tmp_path / "run.mf4", tmp_path / "m.json", tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp)}

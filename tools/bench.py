@@ -43,7 +43,7 @@ from firmware_model.smc_f64 import smc_init_f64, smc_step_f64
 from firmware_model.smc_q15 import smc_init_q15, smc_step_q15
 from rig.cli import Parser, RunFailed, check_output, run_main
 from rig.hil.clocks import Schedule, no_gc_pauses
-from rig.hil.config import SPIN_US_DEFAULT
+from rig.hil.sections import SPIN_US_DEFAULT
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
 from rig.offline.closed_loop import run_f64, run_q15

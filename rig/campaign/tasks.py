@@ -28,8 +28,9 @@ from rig.analysis.verdict import evaluate
 from rig.campaign.base import run_config
 from rig.campaign.spec import Spec, instance_inputs
 from rig.campaign.verdict_columns import METRICS, row_verdict
-from rig.hil.config import KNOWN_METRICS, RunConfig
+from rig.hil.config import RunConfig
 from rig.hil.roles import Stopper, run_plant_role
+from rig.hil.sections import KNOWN_METRICS
 from rig.hil.settings import ConfigError
 from rig.offline.batch import BatchResult, run_batch_q15
 from rig.offline.closed_loop import run_q15

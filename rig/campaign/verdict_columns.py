@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from rig.analysis.verdict import RUN_METRICS, Expectation, failures, parse_expectation
-from rig.hil.config import KNOWN_METRICS
+from rig.hil.sections import KNOWN_METRICS
 
 _FLOAT_METRICS = (
     "theta1_final", "theta2_final", "theta1_dot_final", "theta2_dot_final", "theta1_mean",

@@ -47,9 +47,9 @@ import can
 
 from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
-from firmware_model.params import SmcParamError, SmcParams
+from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from firmware_model.supervisor import FwConfig, fw_config_check
+from firmware_model.supervisor import FwConfig
 from rig import cli
 from rig.hil.lockstep_protocol import is_start_answer, marker_seq
 from rig.hil.logformats import READ_SUFFIXES, LogFormat, LogFormatError, log_format, require_support
@@ -304,10 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
         "log", type=Path, metavar="LOG", help="CAN log: .asc .blf .csv .log .trc .mf4, .asc.gz etc."
     )
     fw = p.add_argument_group("firmware configuration (as rig.run's; defaults: the paper's)")
-    fw.add_argument("--watchdog", type=int, default=3, metavar="N", help="ticks, 1..255 (3)")
-    fw.add_argument(
-        "--no-latch", action="store_true", help="a fault clears after good frames (default: latch)"
-    )
+    cli.add_setting(fw, "supervisor.watchdog", metavar="N")
+    cli.add_setting(fw, "supervisor.latch", action=argparse.BooleanOptionalAction)
     p.add_argument(
         "--python-only",
         action="store_true",
@@ -318,14 +316,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def firmware_config(args: argparse.Namespace) -> tuple[SmcParams, FwConfig]:
-    """The controller parameters and supervisor configuration, checked (CliError if bad)."""
-    smc = cli.smc_params_from_args(args)
-    cfg = FwConfig(watchdog_ticks=args.watchdog, latch=not args.no_latch)
-    try:
-        fw_config_check(cfg)
-    except SmcParamError:
-        raise cli.CliError(f"--watchdog {args.watchdog}: must be in 1..255") from None
-    return smc, cfg
+    """The controller parameters and supervisor configuration, checked as rig.run's
+    settings are (CliError if bad: the setting's line)."""
+    run = cli.config_of(args)
+    sup = run.supervisor
+    return run.controller.params, FwConfig(watchdog_ticks=sup.watchdog, latch=sup.latch)
 
 
 def c_library(python_only: bool) -> tuple[ctypes.CDLL | None, str]:

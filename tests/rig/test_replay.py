@@ -269,7 +269,7 @@ def test_mf4_without_asammdf_is_one_line(capsys, tmp_path):
 @pytest.mark.parametrize(
     ("argv", "words"),
     [
-        (["--watchdog", "0"], "--watchdog 0: must be in 1..255"),
+        (["--watchdog", "0"], "supervisor.watchdog = 0: must be an integer in 1..255"),
         (["--watchdog", "abc"], "argument --watchdog: invalid int value"),
         (["--zeta", "-1"], "controller.zeta = -1: must be > 0"),
     ],

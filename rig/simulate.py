@@ -37,6 +37,7 @@ from rig.hil import toml_writer
 from rig.hil.config import RunConfig
 from rig.hil.metrics import print_verdict
 from rig.hil.output_paths import OutputPathError, check_paths
+from rig.hil.settings import ConfigError
 from rig.native.twin import CTwinError
 from rig.offline import c_batch
 from rig.offline.batch import BACKENDS, BatchResult, sample_instances
@@ -99,7 +100,10 @@ def _batch_args(args: argparse.Namespace) -> RunConfig:
             "--batch samples the paper's plant and reports distributions; drop --scenario, "
             "--expect and --junit"
         )
-    cfg = config_of(argparse.Namespace(**{**vars(args), "run.seed": given.get("run.seed", 1)}))
+    try:
+        cfg = RunConfig.layered({"run.seed": 1, **given})  # the batch's seed is 1 by default
+    except ConfigError as e:
+        raise CliError(str(e)) from None
     try:
         check_paths([("--metrics", cfg.outputs.metrics)], cfg.outputs.force)
     except OutputPathError as e:

@@ -38,7 +38,7 @@ import operator
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -92,7 +92,8 @@ _DETECTED = ("drop", "duplicate", "corrupt", "outage", "babble")  # delay, reord
 # test_verdict.py checks this list against the metrics of real runs.
 RUN_METRICS = (
     "bitrate", "bus_load_dbc_percent", "bus_load_percent", "deadline_misses",
-    "driver_off_ticks", "duration_s", "e2e_errors", "fault_flag_ticks", "firmware_ran",
+    "driver_off_ticks", "duration_s", "e2e_errors", "fault_flag_ticks", "firmware_fault_reports",
+    "firmware_ran",
     "frames_rx", "frames_tx", "late_answer_run_max", "late_answer_ticks", "latency_us_p50",
     "latency_us_p99", "lateness_us_max", "lateness_us_p50", "lateness_us_p99", "logged_frames",
     "lost_frames", "no_fresh_torque_ticks", "overruns", "phi1_mean", "phi2_mean", "phi_abs_max",
@@ -131,6 +132,9 @@ class Expectation:
     written: str = field(default="", compare=False)
     # Fails, whatever it measures, unless the plant saw the firmware in RUN.
     needs_run: bool = field(default=False, compare=False)
+    # Measured in its place when the run has no `metric`: a firmware on a board or in
+    # another rig process has no counters in the plant's document.
+    instead: str = field(default="", compare=False)
 
     @property
     def text(self) -> str:
@@ -231,7 +235,10 @@ class Checks:
         if self.firmware_ran is not None:
             out.append(Expectation("firmware_ran", ">=", self.firmware_ran))
         if self.no_fault:
-            out.append(Expectation("firmware.watchdog_trips", "==", 0.0, needs_run=True))
+            out.append(Expectation(
+                "firmware.watchdog_trips", "==", 0.0, needs_run=True,
+                instead="firmware_fault_reports",
+            ))  # fmt: skip
         if self.fault_within_ticks is not None:
             out.append(Expectation("fault_reaction_ticks", "<=", float(self.fault_within_ticks)))
         if self.settle_time_s is not None:
@@ -345,6 +352,9 @@ def _skipped(e: Expectation) -> dict[str, Any]:
 
 def _check(e: Expectation, m: Mapping[str, Any]) -> dict[str, Any]:
     found, measured = _lookup(m, e.metric)
+    if not found and e.instead:
+        e = replace(e, metric=e.instead, written=f"{e.text} (measured as {e.instead})")
+        found, measured = _lookup(m, e.metric)
     ok = (
         found
         and isinstance(measured, int | float)

@@ -205,6 +205,7 @@ def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
         "sensor_saturated_frames": plant.sensor_sat_frames,
         "no_fresh_torque_ticks": plant.no_fresh_torque_ticks,
         "firmware_reached_run": plant.fw_reached_run,
+        "firmware_fault_reports": plant.fw_fault_reports,
         "firmware_ran": plant.fresh_torque_share() if plant.fw_reached_run else 0.0,
         "deadline_misses": sum(s.lateness.over for s in scheds),
         "overruns": sum(s.overruns for s in scheds),

@@ -231,6 +231,12 @@ class PlantSnapshot:
         )
     )
     firmware_reached_run: bool = field(metadata=_doc("a FwStatus reported the firmware in RUN"))
+    firmware_fault_reports: int = field(
+        metadata=_doc(
+            "FwStatus reports of the firmware entering FAULT (check no_fault measures it when "
+            "the firmware runs elsewhere and firmware.watchdog_trips is not in the run)"
+        )
+    )
     firmware_ran: float = field(
         metadata=_doc(
             "share of the ticks stepped with a fresh torque; 0 when the firmware never "

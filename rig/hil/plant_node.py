@@ -87,6 +87,9 @@ class PlantNode:
         # whether it was ever RUN, so the plant side knows it ran, wherever it runs.
         self.fw_state: int | None = None
         self.fw_reached_run = False
+        # Reports of the firmware entering FAULT (a FAULT after any other state): the
+        # plant's own count, for a firmware whose counters it cannot read.
+        self.fw_fault_reports = 0
         self.applied = (0, 0)  # raw torque held over the latest step
 
     @property
@@ -189,6 +192,8 @@ class PlantNode:
         if can_id == codec.STATUS_ID and not is_extended and len(data) == codec.DLC:
             state = codec.decode_status(data)[0]
             if state in _FW_STATES:
+                if state == codec.FwState.FAULT and self.fw_state != codec.FwState.FAULT:
+                    self.fw_fault_reports += 1
                 self.fw_state = state
                 self.fw_reached_run = self.fw_reached_run or state == codec.FwState.RUN
         return self._ignore(PlantRxReason.NOT_FOR_PLANT)

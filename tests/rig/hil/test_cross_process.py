@@ -208,3 +208,27 @@ def test_a_two_process_lockstep_log_replays_exactly(tmp_path: Path, udp_port: st
         text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)},
     )  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize(("fault", "rc_wanted"), [(None, 0), ("outage=0.2s+0.1s", 1)])
+def test_a_plant_alone_judges_no_fault_by_the_firmwares_reports(
+    tmp_path: Path, udp_port: str, fault: str | None, rc_wanted: int
+) -> None:
+    # The firmware runs in another process, so its watchdog count is not in the plant's
+    # document: no_fault is measured by the FwStatus reports of FAULT the plant saw.
+    (tmp_path / "s.toml").write_text("[expect]\nno_fault = true\n")
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.36", "--bus-kwargs", f"port={udp_port}",
+           "--mode", "lockstep"]  # fmt: skip
+    faults = ["--fault", fault] if fault else []
+    plant = _rig(*bus, "--role", "plant", "--scenario", "s.toml", "--duration", "0.6",
+                 *faults, "--quiet", "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
+    fw = _rig(*bus, "--role", "firmware", "--quiet", cwd=tmp_path)
+    rc, err = _finish(plant)
+    _finish(fw)
+    assert rc == rc_wanted, err
+    m = json.loads((tmp_path / "p.json").read_text())
+    (check,) = m["verdict"]["checks"]
+    assert check["metric"] == "firmware_fault_reports"
+    assert "measured as firmware_fault_reports" in check["check"]
+    assert check["measured"] == (1 if fault else 0)
+    assert check["passed"] is (fault is None)

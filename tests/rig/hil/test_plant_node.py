@@ -144,3 +144,14 @@ def test_the_plant_learns_from_fwstatus_that_the_firmware_reached_run() -> None:
     plant.on_frame(codec.STATUS_ID, False, False, _status(codec.FwState.FAULT))
     assert (plant.fw_state, plant.fw_reached_run) == (codec.FwState.FAULT, True)
     assert plant.rx[PlantRxReason.NOT_FOR_PLANT] == 6  # counted as before: ignored
+
+
+def test_the_plant_counts_each_report_of_the_firmware_entering_fault() -> None:
+    plant = PlantNode(PlantSim())
+    states = [codec.FwState.INIT, codec.FwState.FAULT, codec.FwState.FAULT,  # one entry
+              codec.FwState.RUN, codec.FwState.FAULT, codec.FwState.INIT]  # fmt: skip
+    counts = []
+    for state in states:
+        plant.on_frame(codec.STATUS_ID, False, False, _status(state))
+        counts.append(plant.fw_fault_reports)
+    assert counts == [0, 1, 1, 1, 2, 2]

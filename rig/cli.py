@@ -21,7 +21,6 @@ __all__ = [
     "positive_float",
     "run_main",
     "run_seconds",
-    "scenario_values",
     "smc_params_from_args",
     "write_json",
 ]
@@ -39,7 +38,7 @@ from typing import Any, NoReturn
 from firmware_model.params import SmcParams
 from rig.hil import output_paths, outputs, settings
 from rig.hil.config import RunConfig, parse_bus_kwargs, python_can_bus
-from rig.hil.scenario_file import ScenarioError, load_scenario, resolve_scenario
+from rig.hil.scenario_file import ScenarioError, scenario_values
 from rig.hil.settings import ConfigError
 from rig.plant.physics import DT
 
@@ -181,16 +180,6 @@ def add_scenario_arg(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> No
     )
 
 
-def scenario_values(name_or_file: str | None) -> dict[str, Any]:
-    """The scenario's settings ({} without one); a bad one is a CliError."""
-    if name_or_file is None:
-        return {}
-    try:
-        return load_scenario(resolve_scenario(name_or_file))
-    except ScenarioError as e:
-        raise CliError(str(e)) from None
-
-
 def given_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The settings given on the command line (the options whose dest is a setting's
     name; None: not given), as their fields hold them. ``--iface X`` is
@@ -216,14 +205,19 @@ def given_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 def config_of(args: argparse.Namespace, python_can: bool = False) -> RunConfig:
     """The `rig.hil.config.RunConfig` of the command line: its options over
-    ``--scenario`` over (with ``python_can``, when neither names an interface)
-    python-can's own configuration; a bad value is a CliError, one line naming it."""
-    values = scenario_values(getattr(args, "scenario", None))
+    ``--scenario`` (none: `rig.hil.scenario_file.default_checks`) over (with
+    ``python_can``, when neither names an interface) python-can's own configuration; a
+    bad value is a CliError, one line naming it."""
+    source = getattr(args, "scenario", None) or ""
     given = given_settings(args)
+    try:
+        values = scenario_values(source, given)
+    except ScenarioError as e:
+        raise CliError(str(e)) from None
     try:
         named = given.get("bus.interface") or values.get("bus.interface")
         pycan = python_can_bus() if python_can and not named else {}
-        return RunConfig.layered(given, values, pycan, getattr(args, "scenario", None) or "")
+        return RunConfig.layered(given, values, pycan, source)
     except ConfigError as e:
         raise CliError(str(e)) from None
 

@@ -16,9 +16,11 @@ Shipped scenarios are package data in ``rig/scenarios`` (`rig.scenarios`).
 
 __all__ = [
     "ScenarioError",
+    "default_checks",
     "load_scenario",
     "resolve_scenario",
     "scenario_config",
+    "scenario_values",
     "sections",
 ]
 
@@ -29,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from rig import scenarios
+from rig.analysis.verdict import TIMING_CHECKS
 from rig.hil import settings
 from rig.hil.config import RunConfig
 from rig.hil.settings import TypeProblem
@@ -138,15 +141,34 @@ def load_scenario(path: Path) -> dict[str, Any]:
     return out
 
 
+def default_checks() -> dict[str, Any]:
+    """What a run without a scenario checks: the ``paper`` scenario's control checks, all
+    but its timing ones (`rig.analysis.verdict.TIMING_CHECKS`): the control holds on a
+    busy host whose deadlines do not."""
+    values = load_scenario(resolve_scenario("paper"))
+    timing = {f"expect.{k}" for k in TIMING_CHECKS}
+    return {k: v for k, v in values.items() if k.startswith("expect.") and k not in timing}
+
+
+def scenario_values(source: str, given: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings a run's scenario gives: its file's; without one, `default_checks`
+    (none for a firmware alone: the checks are the plant's verdict)."""
+    if source:
+        return load_scenario(resolve_scenario(source))
+    if given.get("run.role", "both") == "firmware":
+        return {}
+    return default_checks()
+
+
 def scenario_config(
     name_or_file: str | Path | None = None, changes: Mapping[str, Any] | None = None
 ) -> RunConfig:
-    """A shipped scenario's or a file's configuration (None: the defaults), with
+    """A shipped scenario's or a file's configuration (None: the defaults and
+    `default_checks`), with
     ``changes`` (``{"run.duration": 1.0, "controller.zeta": 0.2}``, values as their
     fields hold them) laid over it, as options are. The bus is the scenario's or the
     virtual one (python-can's configuration is the command line's business).
 
     Raises ScenarioError (the file) or ConfigError (the values)."""
     source = "" if name_or_file is None else str(name_or_file)
-    values = load_scenario(resolve_scenario(source)) if source else {}
-    return RunConfig.layered(changes, values, None, source)
+    return RunConfig.layered(changes, scenario_values(source, changes or {}), None, source)

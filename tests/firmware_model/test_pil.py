@@ -54,6 +54,7 @@ from rig.hil.plant_node import PlantNode
 from rig.offline.closed_loop import run_q15
 from rig.plant.physics import PlantParams
 from rig.plant.simulator import PAPER_X0, PlantSim
+from tests.conftest import NO_CHECKS
 
 pytestmark = pytest.mark.pil
 
@@ -190,8 +191,8 @@ def test_pil_lockstep_trace_is_byte_identical_to_simulate(
     trace = tmp_path / "pil.csv"
     metrics = tmp_path / "pil.json"
     r = run_module("tools.pil", "--elf", str(image), "--role", "plant", "--mode", "lockstep",
-                   "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
-                   "--quiet", timeout=RUN_TIMEOUT_S)  # fmt: skip
+                   *NO_CHECKS, "--duration", DURATION_S, "--trace", str(trace),
+                   "--metrics", str(metrics), "--quiet", timeout=RUN_TIMEOUT_S)  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     m = check_lockstep_run(metrics, trace, DURATION_S)
     print(f"PIL lock-step {m['ticks']} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
@@ -205,9 +206,9 @@ def test_pil_rig_started_before_the_target_gives_the_same_trace(
     trace = tmp_path / "pil.csv"
     metrics = tmp_path / "pil.json"
     rig = subprocess.Popen(
-        [*pil.rig_command(port, ["--role", "plant", "--mode", "lockstep", "--duration",
-                                 DURATION_S, "--trace", str(trace), "--metrics", str(metrics),
-                                 "--quiet"])],
+        [*pil.rig_command(port, ["--role", "plant", "--mode", "lockstep", *NO_CHECKS,
+                                 "--duration", DURATION_S, "--trace", str(trace),
+                                 "--metrics", str(metrics), "--quiet"])],
         cwd=REPO, env=pil.rig_env(), stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
@@ -533,7 +534,7 @@ def test_rig_outage_puts_the_target_in_the_safe_state_as_the_python_model(
     watchdog) in lock-step: the plant injects the outage on its side of the bus, as against
     any external firmware. The target's trace and FwStatus sequence equal those of the same
     run with the Python firmware in the rig's process."""
-    run = ["--mode", "lockstep", "--duration", "2", "--fault", RIG_OUTAGE, "--quiet"]
+    run = [*NO_CHECKS, "--mode", "lockstep", "--duration", "2", "--fault", RIG_OUTAGE, "--quiet"]
     pil_out = [f"--{k}={tmp_path / ('pil.' + e)}" for k, e in (("trace", "csv"), ("log", "log"))]
     one_out = [f"--{k}={tmp_path / ('one.' + e)}" for k, e in (("trace", "csv"), ("log", "log"))]
     r = run_module("tools.pil", "--elf", str(image), "--role", "plant", *run, *pil_out,

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import NO_CHECKS
+
 pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
 
 REPO = Path(__file__).resolve().parents[3]
@@ -55,7 +57,8 @@ def test_lockstep_any_start_order_gives_the_offline_trace(
     group = "239.74.163.31" if first == "plant" else "239.74.163.32"
     bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
            "--mode", "lockstep"]  # fmt: skip
-    plant_args = [*bus, "--role", "plant", "--duration", "0.5", "--trace", "p.csv", "--quiet",
+    plant_args = [*bus, "--role", "plant",
+                  *NO_CHECKS, "--duration", "0.5", "--trace", "p.csv", "--quiet",
                   "--metrics", "p.json"]  # fmt: skip
     fw_args = [*bus, "--role", "firmware", "--quiet"]
     a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
@@ -77,7 +80,8 @@ def test_realtime_late_firmware_never_trips_its_watchdog_at_start(
 ) -> None:
     bus = ["-i", "udp_multicast", "-c", "239.74.163.33", "--bus-kwargs", f"port={udp_port}",
            "--mode", "realtime", "--spin-us", "0"]  # fmt: skip
-    plant = _rig(*bus, "--role", "plant", "--duration", "1", "--watchdog", "2", "--quiet",
+    plant = _rig(*bus, "--role", "plant",
+                 *NO_CHECKS, "--duration", "1", "--watchdog", "2", "--quiet",
                  "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
     time.sleep(LATE_S)
     fw = _rig(*bus, "--role", "firmware", "--watchdog", "2", "--quiet", "--metrics", "f.json",
@@ -138,7 +142,7 @@ def test_faults_against_a_firmware_in_another_process(tmp_path: Path, udp_port: 
     # Before, --fault needed both nodes in one process' wrappers; now the plant damages what
     # it sends and what it receives, so the firmware can be a child, a process or a board.
     p = _rig("-i", "udp_multicast", "-c", "239.74.163.35", "--bus-kwargs", f"port={udp_port}",
-             "--duration", "1", "--spin-us", "0",
+             *NO_CHECKS, "--duration", "1", "--spin-us", "0",
              "--no-latch", "--fault", "corrupt=0.05,seed=3", "--quiet", "--metrics", "m.json",
              cwd=tmp_path)  # fmt: skip
     rc, err = _finish(p)
@@ -156,7 +160,7 @@ LOCKSTEP_FAULTS = "drop=0.05,corrupt=0.02,delay=2ms,outage=0.3s+0.05s,seed=7"
 def _one_process_fault_trace(tmp_path: Path) -> bytes:
     out = tmp_path / "one.csv"
     subprocess.run(
-        [sys.executable, "-m", "rig.run", "--mode", "lockstep", "--duration", "1",
+        [sys.executable, "-m", "rig.run", "--mode", "lockstep", *NO_CHECKS, "--duration", "1",
          "--fault", LOCKSTEP_FAULTS, "--trace", str(out), "--quiet"],
         cwd=REPO, check=True, timeout=120,
     )  # fmt: skip
@@ -173,7 +177,8 @@ def test_lockstep_faults_against_another_process_give_the_one_process_trace(
     group = "239.74.163.36" if first == "plant" else "239.74.163.37"
     bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
            "--mode", "lockstep"]  # fmt: skip
-    plant_args = [*bus, "--role", "plant", "--duration", "1", "--fault", LOCKSTEP_FAULTS,
+    plant_args = [*bus, "--role", "plant",
+                  *NO_CHECKS, "--duration", "1", "--fault", LOCKSTEP_FAULTS,
                   "--trace", "p.csv", "--metrics", "p.json", "--quiet"]  # fmt: skip
     fw_args = [*bus, "--role", "firmware", "--quiet"]
     a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
@@ -194,7 +199,7 @@ def test_a_two_process_lockstep_log_replays_exactly(tmp_path: Path, udp_port: st
     # The log holds the lock-step protocol (START, its answers, a marker per tick): the
     # replay ticks on the markers and leaves the START answers out of the comparison.
     p = _rig("-i", "udp_multicast", "-c", "239.74.163.38", "--bus-kwargs", f"port={udp_port}",
-             "--mode", "lockstep",
+             "--mode", "lockstep", *NO_CHECKS,
              "--duration", "0.5", "--log", "run.log", "--quiet", cwd=tmp_path)  # fmt: skip
     rc, err = _finish(p)
     assert rc == 0, err
@@ -203,3 +208,27 @@ def test_a_two_process_lockstep_log_replays_exactly(tmp_path: Path, udp_port: st
         text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)},
     )  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize(("fault", "rc_wanted"), [(None, 0), ("outage=0.2s+0.1s", 1)])
+def test_a_plant_alone_judges_no_fault_by_the_firmwares_reports(
+    tmp_path: Path, udp_port: str, fault: str | None, rc_wanted: int
+) -> None:
+    # The firmware runs in another process, so its watchdog count is not in the plant's
+    # document: no_fault is measured by the FwStatus reports of FAULT the plant saw.
+    (tmp_path / "s.toml").write_text("[expect]\nno_fault = true\n")
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.36", "--bus-kwargs", f"port={udp_port}",
+           "--mode", "lockstep"]  # fmt: skip
+    faults = ["--fault", fault] if fault else []
+    plant = _rig(*bus, "--role", "plant", "--scenario", "s.toml", "--duration", "0.6",
+                 *faults, "--quiet", "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
+    fw = _rig(*bus, "--role", "firmware", "--quiet", cwd=tmp_path)
+    rc, err = _finish(plant)
+    _finish(fw)
+    assert rc == rc_wanted, err
+    m = json.loads((tmp_path / "p.json").read_text())
+    (check,) = m["verdict"]["checks"]
+    assert check["metric"] == "firmware_fault_reports"
+    assert "measured as firmware_fault_reports" in check["check"]
+    assert check["measured"] == (1 if fault else 0)
+    assert check["passed"] is (fault is None)

@@ -20,6 +20,7 @@ from rig.hil.config import RunConfig
 from rig.hil.settings import ConfigError
 from rig.run import PROG
 from rig.run import main as run_main
+from tests.conftest import UNCHECKED
 
 NAN = math.nan
 # An invalid value of every setting that refuses some (as TOML and Python give it), and
@@ -56,6 +57,7 @@ INVALID: dict[str, tuple[Any, list[str] | None]] = {
     "live.port": (0, ["--live-port", "0"]),
     "live.plotjuggler": ("nohost", ["--plotjuggler", "nohost"]),
     "expect.checks": (["nosuch < 1"], ["--expect", "nosuch < 1"]),
+    "expect.firmware_ran": (1.5, None),
     "expect.fault_within_ticks": (-1, None),
     "expect.settle_time_s": (-1.0, None),
     "expect.settle_band_rad": (-1.0, None),
@@ -153,8 +155,8 @@ def test_a_scenario_file_refuses_it_in_the_same_line(
 def test_scenario_replace_refuses_it_in_the_same_line(
     name: str, value: Any, words: list[str] | None
 ) -> None:
-    with pytest.raises(SetupError) as e:
-        Scenario(None).replace({**NEEDS.get(name, {}), name: value})
+    with pytest.raises(SetupError) as e:  # over no checks, as the file's: the value alone
+        Scenario(UNCHECKED).replace({**NEEDS.get(name, {}), name: value})
     assert str(e.value) == _line(name, value)
 
 

@@ -15,6 +15,7 @@ import can
 import pytest
 
 from firmware_model import codec
+from tests.conftest import NO_CHECKS
 
 pytestmark = pytest.mark.socketcan
 
@@ -45,8 +46,9 @@ def sim_trace(tmp_path_factory) -> bytes:
 def test_lockstep_over_vcan0_bit_identical(tmp_path, sim_trace):
     """--role both on SocketCAN: the firmware runs in its own process, as a second ECU."""
     trace, met = tmp_path / "rig.csv", tmp_path / "m.json"
-    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", DURATION_S,
-            "--trace", str(trace), "--metrics", str(met), "--quiet")  # fmt: skip
+    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", *NO_CHECKS,
+            "--duration", DURATION_S, "--trace", str(trace), "--metrics", str(met),
+            "--quiet")  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert trace.read_bytes() == sim_trace
     m = json.loads(met.read_text())
@@ -63,7 +65,7 @@ def test_plant_and_firmware_as_separate_commands(tmp_path, sim_trace):
     )  # fmt: skip
     time.sleep(3.0)  # the firmware opens its socket (slow in an emulated guest)
     r = run("-m", "rig.run", "--iface", "vcan0", "--role", "plant", "--mode", "lockstep",
-            "--duration", DURATION_S, "--trace", str(trace), "--quiet")  # fmt: skip
+            *NO_CHECKS, "--duration", DURATION_S, "--trace", str(trace), "--quiet")  # fmt: skip
     _, err = fw.communicate(timeout=120)
     assert r.returncode == 0, r.stderr
     assert fw.returncode == 0, err
@@ -77,7 +79,8 @@ def test_candump_records_and_cantools_decodes(tmp_path):
     with open(dump, "w") as f:
         cd = subprocess.Popen(["candump", "-L", "vcan0"], stdout=f)
         time.sleep(0.5)
-        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "0.5",
+        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep",
+                *NO_CHECKS, "--duration", "0.5",
                 "--quiet")  # fmt: skip
         time.sleep(0.5)
         cd.terminate()
@@ -96,7 +99,8 @@ def test_candump_records_and_cantools_decodes(tmp_path):
 
 def test_rig_log_replays_onto_vcan0_intact(tmp_path):
     log = tmp_path / "rig.log"
-    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "0.2",
+    r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep",
+            *NO_CHECKS, "--duration", "0.2",
             "--log", str(log), "--quiet")  # fmt: skip
     assert r.returncode == 0, r.stderr
     want = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log))]
@@ -116,7 +120,8 @@ def test_rig_log_replays_onto_vcan0_intact(tmp_path):
 
 def test_realtime_smoke_over_vcan0(tmp_path):
     met = tmp_path / "m.json"
-    r = run("-m", "rig.run", "--iface", "vcan0", "--duration", "2", "--metrics", str(met),
+    r = run("-m", "rig.run", "--iface", "vcan0",
+            *NO_CHECKS, "--duration", "2", "--metrics", str(met),
             "--quiet", "--no-latch")  # fmt: skip
     assert r.returncode == 0, r.stderr
     m = json.loads(met.read_text())
@@ -152,7 +157,8 @@ def test_lockstep_survives_a_cangen_flood(tmp_path):
     # so a 1 kHz flood would mostly measure the socket buffer overflowing.
     flood = subprocess.Popen(["cangen", "vcan0", "-g", "4", "-I", "r", "-L", "r", "-D", "r"])
     try:
-        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep", "--duration", "2",
+        r = run("-m", "rig.run", "--iface", "vcan0", "--mode", "lockstep",
+                *NO_CHECKS, "--duration", "2",
                 "--metrics", str(met), "--quiet")  # fmt: skip
     finally:
         flood.terminate()

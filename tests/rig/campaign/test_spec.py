@@ -110,8 +110,7 @@ def test_instance_is_the_scenario_with_its_fields_set() -> None:
     row = row_verdict(verdict)
     assert row["verdict"] == "fail"
     assert "phi_abs_max < 1e-3: measured 0.002, wanted < 0.001" in row["failed"]
-    no_fault = "firmware.watchdog_trips == 0 (measured as firmware_fault_reports)"
-    assert f"{no_fault}: not measured in this run" in row["failed"]
+    assert "firmware.watchdog_trips == 0: not measured in this run" in row["failed"]
 
 
 BAD = [

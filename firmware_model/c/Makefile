@@ -9,7 +9,9 @@
 #   make -C firmware_model/c misra      cppcheck's MISRA C:2012 addon over every hand-written file the
 #                                       port uses (+ the generated codec), held to misra/deviations.txt
 #   make -C firmware_model/c test-cm4   the vectors on an emulated Cortex-M4 (arm-none-eabi-gcc -O2,
-#                                       QEMU mps2-an386, semihosting)
+#                                       QEMU mps2-an386, semihosting); test-cm0 (microbit), test-cm3
+#                                       (mps2-an385), test-cm7 (mps2-an500), test-cm33 (mps2-an505)
+#                                       the same on the other cores; test-cores all five
 #   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
 #                                       (SLCAN on UART0, SysTick 1 kHz; target/)
 #   make -C firmware_model/c run-target PORT=5555   run it, SLCAN on tcp:127.0.0.1:PORT
@@ -45,8 +47,31 @@ VECTORS := $(sort $(wildcard vectors/*.txt))
 # Cortex-M4: the port's compiler and flags, run under QEMU with semihosting.
 ARM_CC ?= arm-none-eabi-gcc
 QEMU_ARM ?= qemu-system-arm
-ARM_FLAGS := -mcpu=cortex-m4 -mthumb -O2 -ffunction-sections -fdata-sections
-QEMU_ARGS := -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none
+ARM_OPT := -mthumb -O2 -ffunction-sections -fdata-sections
+ARM_FLAGS := -mcpu=cortex-m4 $(ARM_OPT)
+QEMU_ARGS := -nographic -monitor none -serial none
+# The five cores of the vector runner: -mcpu, the QEMU board, its memory map (target/board/).
+# CORES_INSN have SSAT (and the M4, M7, M33 QADD16): their runner is built a second time with
+# -DQ15_PORTABLE (q15.h), so both paths of the primitives meet the vectors on those cores.
+CORES := cm0 cm3 cm4 cm7 cm33
+CORES_INSN := cm3 cm4 cm7 cm33
+CPU_cm0 := cortex-m0
+CPU_cm3 := cortex-m3
+CPU_cm4 := cortex-m4
+CPU_cm7 := cortex-m7
+CPU_cm33 := cortex-m33
+BOARD_cm0 := microbit
+BOARD_cm3 := mps2-an385
+BOARD_cm4 := mps2-an386
+BOARD_cm7 := mps2-an500
+BOARD_cm33 := mps2-an505
+MEMMAP_cm0 := microbit
+MEMMAP_cm3 := mps2
+MEMMAP_cm4 := mps2
+MEMMAP_cm7 := mps2
+MEMMAP_cm33 := an505
+RUNNER_SRC := target/cm4_vectors.c target/startup.c test/vector_runner.c
+RUNNER_LD := target/runner.ld $(wildcard target/board/*.ld)
 comma := ,
 empty :=
 space := $(empty) $(empty)
@@ -65,7 +90,6 @@ RUN_TARGET_ARGS = -machine mps2-an386 -nographic -monitor none -kernel $(TARGET_
 # data flow). PORT_C builds on the host and for the M4; HOST_ONLY_C uses Linux (SocketCAN,
 # clock_gettime); TARGET_SRC is the M4's (inline asm): clang builds it for the M4 too.
 CLANG ?= clang
-CLANG_ARM := --target=arm-none-eabi -ffreestanding $(ARM_FLAGS)
 PLANT_C := ../../rig/plant/c
 OFFLINE_C := ../../rig/offline/c
 PORT_C := $(FW_SRC) $(RIG_SRC) test/vector_runner.c test/abi.c \
@@ -81,7 +105,8 @@ MISRA_FLAGS := --addon=misra/misra.json --std=c99 --platform=unix32 -q
 MISRA_REGISTER := misra/deviations.txt
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
 
-.PHONY: all lib test test-cm4 sil target run-target warnings misra generated clean
+PHONY_CORES := $(addprefix test-,$(CORES)) test-cores
+.PHONY: all lib test $(PHONY_CORES) sil target run-target warnings misra generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
 
@@ -116,12 +141,17 @@ test: $(BUILD)/vector_runner $(BUILD)/vector_runner_san
 	UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 ASAN_OPTIONS=detect_leaks=1 \
 		$(BUILD)/vector_runner_san $(VECTORS)
 
-# The same vector table as the image (target/cm4_vectors.c), reset to newlib's crt0 _start.
-$(BUILD)/vector_runner_cm4.elf: test/vector_runner.c target/cm4_vectors.c $(FW_SRC) $(FW_HDR) | $(BUILD)
-	$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) --specs=rdimon.specs -Wl,--gc-sections \
-		-Wl,-u,vector_table -Wl,--section-start=.vectors=0x0 -Wl,--defsym=__stack_top=0x20400000 \
-		-DCM4_RESET_HANDLER=_start \
-		-o $@ target/cm4_vectors.c test/vector_runner.c $(FW_SRC)
+# The runner on each core: the image's vector table and reset handler (target/cm4_vectors.c,
+# target/startup.c, which copies .data and branches to newlib's crt0 _start), the board's memory
+# map (target/board/<board>.ld, sections in target/runner.ld); newlib rdimon semihosting.
+RUNNER_LINK = $(ARM_CC) $(STD) $(WARN) -mcpu=$(CPU_$*) $(ARM_OPT) --specs=rdimon.specs \
+	-DSTARTUP_NEWLIB -Wl,--gc-sections -Ltarget -T target/board/$(MEMMAP_$*).ld
+
+$(BUILD)/vector_runner_%.elf: $(RUNNER_SRC) $(RUNNER_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(RUNNER_LINK) -Wl,-Map,$(@:.elf=.map) -o $@ $(RUNNER_SRC) $(FW_SRC)
+
+$(BUILD)/vector_runner_%_portable.elf: $(RUNNER_SRC) $(RUNNER_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(RUNNER_LINK) -DQ15_PORTABLE -o $@ $(RUNNER_SRC) $(FW_SRC)
 
 target: $(TARGET_ELF)
 
@@ -132,25 +162,47 @@ $(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) $(RI
 run-target: $(TARGET_ELF)
 	$(QEMU_ARM) $(RUN_TARGET_ARGS)
 
-test-cm4: $(BUILD)/vector_runner_cm4.elf
-	@echo "== vectors on Cortex-M4 ($(ARM_CC) $(ARM_FLAGS); $(QEMU_ARM) mps2-an386)"
-	$(QEMU_ARM) $(QEMU_ARGS) -kernel $< \
-		-semihosting-config enable=on,target=native,$(SEMIHOST_ARGS)
+# test-cmX: the runner on core X's board; on CORES_INSN again with the portable primitives.
+RUN_VECTORS = $(QEMU_ARM) -M $(BOARD_$*) $(QEMU_ARGS) -semihosting-config \
+	enable=on,target=native,$(SEMIHOST_ARGS) -kernel
 
+$(addprefix test-,$(CORES)): test-%: $(BUILD)/vector_runner_%.elf
+	@echo "== vectors on $(CPU_$*) ($(ARM_CC) -mcpu=$(CPU_$*) $(ARM_OPT); $(QEMU_ARM) $(BOARD_$*))"
+	$(RUN_VECTORS) $<
+	$(if $(filter $*,$(CORES_INSN)),@echo "== the same with the portable C primitives: -DQ15_PORTABLE")
+	$(if $(filter $*,$(CORES_INSN)),$(RUN_VECTORS) $(BUILD)/vector_runner_$*_portable.elf)
+
+$(addprefix test-,$(CORES_INSN)): test-%: $(BUILD)/vector_runner_%_portable.elf
+
+test-cores: $(addprefix test-,$(CORES))
+
+# Per core: arm-none-eabi-gcc over PORT_C and target/ (startup.c also as the runner's,
+# -DSTARTUP_NEWLIB), clang --target=arm-none-eabi over target/ (main.c includes the firmware's
+# headers, q15.h's instruction path among them); CORES_INSN once more with -DQ15_PORTABLE.
 warnings:
-	@echo "== strict warnings: $(CC), $(CLANG) (host), $(ARM_CC) $(ARM_FLAGS)"
+	@echo "== strict warnings: $(CC), $(CLANG) (host); $(ARM_CC), $(CLANG) (Arm) for $(CORES)"
 	@set -e; for f in $(PORT_C) $(HOST_ONLY_C); do \
 		$(CC) $(STD) $(WARN) -O2 $(WARN_INC) -c $$f -o /dev/null; \
 		$(CLANG) $(STD) $(WARN) -O2 $(WARN_INC) -c $$f -o /dev/null; \
 	done
-	@set -e; for f in $(TARGET_SRC); do \
-		$(CLANG) $(STD) $(WARN) $(CLANG_ARM) $(WARN_INC) -c $$f -o /dev/null; \
+	@set -e; for c in $(foreach c,$(CORES),$(CPU_$c)) \
+			$(foreach c,$(CORES_INSN),$(CPU_$c):-DQ15_PORTABLE); do \
+		flags="-mcpu=$${c%%:*} $(ARM_OPT) $$(echo $$c | sed -n 's/^[^:]*://p')"; \
+		for f in $(TARGET_SRC); do \
+			$(CLANG) $(STD) $(WARN) --target=arm-none-eabi -ffreestanding $$flags $(WARN_INC) \
+				-c $$f -o /dev/null; \
+		done; \
+		$(CLANG) $(STD) $(WARN) --target=arm-none-eabi -ffreestanding $$flags -DSTARTUP_NEWLIB \
+			-c target/startup.c -o /dev/null; \
+		for f in $(PORT_C) $(TARGET_SRC); do \
+			$(ARM_CC) $(STD) $(WARN) $$flags $(WARN_INC) -c $$f -o /dev/null; \
+		done; \
+		$(ARM_CC) $(STD) $(WARN) $$flags -DSTARTUP_NEWLIB -c target/startup.c -o /dev/null; \
 	done
-	@set -e; for f in $(PORT_C) $(TARGET_SRC); do \
-		$(ARM_CC) $(STD) $(WARN) $(ARM_FLAGS) $(WARN_INC) -c $$f -o /dev/null; \
-	done
-	@echo "no warning: $(words $(PORT_C) $(HOST_ONLY_C)) files under $(CC) and $(CLANG)," \
-		"$(words $(TARGET_SRC)) under $(CLANG) $(CLANG_ARM), $(words $(PORT_C) $(TARGET_SRC)) under $(ARM_CC)"
+	@echo "no warning: $(words $(PORT_C) $(HOST_ONLY_C)) files under $(CC) and $(CLANG);" \
+		"for each of $(words $(CORES)) cores (and $(words $(CORES_INSN)) with -DQ15_PORTABLE):" \
+		"$(words $(TARGET_SRC) x) under $(CLANG) --target=arm-none-eabi," \
+		"$(words $(PORT_C) $(TARGET_SRC) x) under $(ARM_CC)"
 
 misra:
 	@echo "== MISRA C:2012 ($(CPPCHECK) misra addon, $(MISRA_REGISTER))"

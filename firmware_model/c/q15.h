@@ -34,12 +34,39 @@
  *
  * The functions are C99 inline definitions; q15.c holds the one external
  * definition of each (for -O0 builds and for ctypes).
+ *
+ * Instruction or portable C, by the core's ACLE feature macros: where the
+ * compiler defines __ARM_FEATURE_SAT (ARMv7-M and up: M3, M4, M7, M33) the
+ * Q15 narrowings (mult, scale, shift left, negate, abs) are SSAT #16, and
+ * where it defines __ARM_FEATURE_DSP (M4, M7, M33) add_q15 and sub_q15 are
+ * QADD16/QSUB16, whose low halfword is the saturated sum (the upper one is
+ * discarded by the conversion to q15_t, which gcc and clang define as modulo
+ * 2**16). A Cortex-M0 has neither and a host build neither: both run the
+ * portable C. -DQ15_PORTABLE forces the portable C on any core, so that
+ * `make test-cmX` checks both paths against the vectors on every core that
+ * has the instructions. ssat() itself stays C: its width is a run-time
+ * argument, and SSAT takes an immediate.
  */
 #ifndef Q15_H
 #define Q15_H
 
 #include <limits.h>
 #include <stdint.h>
+
+#if defined(__ARM_FEATURE_SAT) && !defined(Q15_PORTABLE)
+#define Q15_USE_SSAT 1 /**< the narrowings to Q15 are SSAT #16 */
+#endif
+#if defined(__ARM_FEATURE_DSP) && !defined(Q15_PORTABLE)
+#define Q15_USE_QADD16 1 /**< add_q15, sub_q15 are QADD16, QSUB16 */
+#endif
+#ifdef Q15_USE_SSAT
+/* SSAT #16 of a q31_t, and below QADD16/QSUB16: the compiler builtins behind ACLE's
+ * __ssat, __qadd16 and __qsub16 (gcc and clang have them), not <arm_acle.h>: clang's
+ * intrinsics there are static inline, which an inline function with external linkage
+ * must not call (C99 6.7.4p3), and gcc 12's __ssat macro converts its builtin's unsigned
+ * result implicitly, which -Wsign-conversion rejects in the caller; the cast is written. */
+#define Q15_SSAT16(x) ((q15_t)(q31_t)__builtin_arm_ssat((x), 16))
+#endif
 
 #ifdef __cplusplus
 extern "C" {
@@ -141,7 +168,11 @@ inline q63_t clip_q63(q63_t x, q63_t lo, q63_t hi)
  */
 inline q15_t add_q15(q15_t a, q15_t b)
 {
+#ifdef Q15_USE_QADD16
+    return (q15_t)__builtin_arm_qadd16(a, b); /* QADD16: low halfword = ssat(a + b, 16) */
+#else
     return (q15_t)ssat((q31_t)a + b, 16u); /* ssat(a + b, 16) */
+#endif
 }
 
 /**
@@ -155,7 +186,11 @@ inline q15_t add_q15(q15_t a, q15_t b)
  */
 inline q15_t sub_q15(q15_t a, q15_t b)
 {
+#ifdef Q15_USE_QADD16
+    return (q15_t)__builtin_arm_qsub16(a, b); /* QSUB16: low halfword = ssat(a - b, 16) */
+#else
     return (q15_t)ssat((q31_t)a - b, 16u); /* ssat(a - b, 16) */
+#endif
 }
 
 /**
@@ -169,7 +204,11 @@ inline q15_t sub_q15(q15_t a, q15_t b)
  */
 inline q15_t mult_q15(q15_t a, q15_t b)
 {
+#ifdef Q15_USE_SSAT
+    return Q15_SSAT16(((q31_t)a * b) >> 15); /* SSAT #16 of 2.30 >> 15 */
+#else
     return (q15_t)ssat(((q31_t)a * b) >> 15, 16u); /* 2.30 >> 15 -> 1.15, saturated */
+#endif
 }
 
 /**
@@ -184,7 +223,11 @@ inline q15_t mult_q15(q15_t a, q15_t b)
  */
 inline q15_t scale_q15(q15_t x, q15_t fract, int32_t shift)
 {
+#ifdef Q15_USE_SSAT
+    return Q15_SSAT16(((q31_t)x * fract) >> (15 - shift)); /* SSAT #16 */
+#else
     return (q15_t)ssat(((q31_t)x * fract) >> (15 - shift), 16u); /* 2.30 >> (15 - shift) */
+#endif
 }
 
 /**
@@ -200,7 +243,11 @@ inline q15_t scale_q15(q15_t x, q15_t fract, int32_t shift)
 inline q15_t shift_q15(q15_t x, int32_t shift)
 {
     if (shift >= 0) {
+#ifdef Q15_USE_SSAT
+        return Q15_SSAT16((q31_t)((q63_t)x * ((q63_t)1 << shift))); /* SSAT #16 */
+#else
         return (q15_t)ssat((q31_t)((q63_t)x * ((q63_t)1 << shift)), 16u); /* x << shift */
+#endif
     }
     return (q15_t)(x >> -shift); /* floor(x / 2**-shift) */
 }
@@ -215,7 +262,11 @@ inline q15_t shift_q15(q15_t x, int32_t shift)
  */
 inline q15_t negate_q15(q15_t x)
 {
+#ifdef Q15_USE_SSAT
+    return Q15_SSAT16(-(q31_t)x); /* SSAT #16 of -x */
+#else
     return (q15_t)ssat(-(q31_t)x, 16u); /* ssat(-x, 16) */
+#endif
 }
 
 /**
@@ -228,7 +279,11 @@ inline q15_t negate_q15(q15_t x)
  */
 inline q15_t abs_q15(q15_t x)
 {
+#ifdef Q15_USE_SSAT
+    return (x < 0) ? Q15_SSAT16(-(q31_t)x) : x; /* SSAT #16 of -x if x < 0 */
+#else
     return (x < 0) ? (q15_t)ssat(-(q31_t)x, 16u) : x; /* ssat(-x, 16) if x < 0 else x */
+#endif
 }
 
 /**

@@ -2,7 +2,8 @@
 
 Usage::
 
-    python -m tools.port_report [--build DIR] [--check] [--json FILE] [--pil [--pil-ticks N]]
+    python -m tools.port_report [--build DIR] [--check] [--json FILE] [--cores]
+                                [--pil [--pil-ticks N]]
 
 Compiles ``firmware_model/c`` with ``arm-none-eabi-gcc -mcpu=cortex-m4
 -mthumb -O2 -ffunction-sections -fdata-sections -fstack-usage
@@ -25,6 +26,15 @@ into a temporary directory (or ``--build DIR``), then reports
   function, which would otherwise count 0 bytes) and a dynamic frame (alloca,
   a VLA); each is a ReportError, exit 2.
 
+``--cores`` adds one table per core of `CORES` (Cortex-M0, M3, M4, M7, M33; the cores of
+``make test-cm0`` ... ``test-cm33``): the same build with that core's ``-mcpu``, its
+linked firmware's flash (.text + .data) and RAM (.data + .bss), and the worst-case stack
+of the tick and the frame handler against that core's budget (`stack_budgets`). On the M0
+the 64-bit products call libgcc's ``__aeabi_lmul``, which has no ``.su`` entry: a library
+function the linked image defines gets its frame from its machine code (every push and
+``sub sp`` summed, `machine_frame`) and its callees from its branches; one that branches
+through a register is refused.
+
 ``--pil`` adds the firmware image (``make target``: its sizes and stack
 reservation) and its measured cycle profile: the image runs under QEMU
 mps2-an386 with ``-icount shift=0`` in a lock-step run of ``--pil-ticks``
@@ -35,7 +45,7 @@ states, no cache) and prints the headroom at 168 MHz and 16 MHz.
 
 ``--check`` exits 1 when a budget is exceeded: the step's flash, sizeof(smc_q15_t), and
 the worst-case stack of the tick and the frame handler (`STACK_BUDGETS`, the porting
-guide's table); it never judges timing. An
+guide's table; with --cores, each core's); it never judges timing. An
 existing ``--json`` file is replaced only with ``--force``. If
 arm-none-eabi-gcc is missing, says how to install it and exits 2.
 """
@@ -58,7 +68,12 @@ C_DIR = REPO / "firmware_model" / "c"
 CC = "arm-none-eabi-gcc"
 SIZE = "arm-none-eabi-size"
 NM = "arm-none-eabi-nm"
-TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-ffunction-sections", "-fdata-sections")
+OBJDUMP = "arm-none-eabi-objdump"
+TARGET_OPT = ("-mthumb", "-O2", "-ffunction-sections", "-fdata-sections")
+TARGET_CPU = "cortex-m4"  # the report's core; --cores adds the others
+TARGET_FLAGS = (f"-mcpu={TARGET_CPU}", *TARGET_OPT)
+# The five cores of `make test-cm0` ... `test-cm33` (firmware_model/c/Makefile CORES).
+CORES = ("cortex-m0", "cortex-m3", "cortex-m4", "cortex-m7", "cortex-m33")
 ANALYSIS_FLAGS = ("-fstack-usage", "-fcallgraph-info=su")
 # The strict set of firmware_model/c/Makefile's WARN.
 WARN_FLAGS = (
@@ -87,6 +102,10 @@ STEP_FLASH_BUDGET = 1024  # bytes
 # Worst-case stack budgets of the entry points a port calls, on the M4 (bytes; the porting
 # guide, firmware_model/c/README.md, states them): the 1 kHz tick and the frame handler.
 STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 64}
+# Where another core needs more (the porting guide's table per core): the M0 calls libgcc's
+# __aeabi_lmul for the 64-bit products, and its Thumb-1 code keeps fewer values in registers.
+CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 96}}
+CORE_ROOTS = ("fw_node_tick", "fw_node_on_frame")  # what --cores tabulates: tick, frame
 INDIRECT_CALL = "__indirect_call"  # gcc -fcallgraph-info's node for a call through a pointer
 QEMU = "qemu-system-arm"
 INSN_PER_COUNT = 40  # QEMU -icount shift=0: 1 instruction per ns; SysTick at 25 MHz: 40 ns
@@ -190,7 +209,15 @@ def _run(cmd: list[str], cwd: Path | None = None) -> str:
     return r.stdout
 
 
-def compile_all(build: Path) -> list[Path]:
+def stack_budgets(cpu: str) -> dict[str, int]:
+    return CORE_STACK_BUDGETS.get(cpu, STACK_BUDGETS)
+
+
+def target_flags(cpu: str) -> tuple[str, ...]:
+    return (f"-mcpu={cpu}", *TARGET_OPT)
+
+
+def compile_all(build: Path, cpu: str = TARGET_CPU) -> list[Path]:
     objs = []
     for src in SOURCES:
         obj = build / (Path(src).stem + ".o")
@@ -198,7 +225,7 @@ def compile_all(build: Path) -> list[Path]:
             [
                 CC,
                 *WARN_FLAGS,
-                *TARGET_FLAGS,
+                *target_flags(cpu),
                 *ANALYSIS_FLAGS,
                 "-c",
                 str(C_DIR / src),
@@ -211,15 +238,15 @@ def compile_all(build: Path) -> list[Path]:
     return objs
 
 
-def link_image(build: Path, objs: list[Path]) -> Path:
+def link_image(build: Path, objs: list[Path], cpu: str = TARGET_CPU) -> Path:
     entry = build / "port_entry.c"
     entry.write_text(ENTRY_C, encoding="ascii")
     entry_o = build / "port_entry.o"
-    _run([CC, *WARN_FLAGS, *TARGET_FLAGS, f"-I{C_DIR}", "-c", str(entry), "-o", str(entry_o)])
+    _run([CC, *WARN_FLAGS, *target_flags(cpu), f"-I{C_DIR}", "-c", str(entry), "-o", str(entry_o)])
     elf = build / "firmware.elf"
     fw_objs = [o for o in objs if o.name != "abi.o"]
     _run(
-        [CC, *TARGET_FLAGS, "-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections",
+        [CC, *target_flags(cpu), "-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections",
          "-Wl,--entry=port_entry", "-o", str(elf), str(entry_o), *map(str, fw_objs)]
     )  # fmt: skip
     return elf
@@ -263,13 +290,79 @@ def call_graph(build: Path) -> CallGraph:
     return g
 
 
-def report(build: Path) -> dict:
-    objs = compile_all(build)
-    elf = link_image(build, objs)
+FUNCTION = re.compile(r"^[0-9a-f]+ <([\w.$]+)>:$")
+INSN = r"^\s*[0-9a-f]+:\s+"
+PUSH = re.compile(INSN + r"(?:push|stmdb\s+sp!,)(?:\.w)?\s+\{([^}]*)\}")
+PUSH_ONE = re.compile(INSN + r"str(?:\.w)?\s+\w+,\s+\[sp,\s+#-(\d+)\]!")
+SUB_SP = re.compile(INSN + r"sub(?:\.w)?\s+sp,\s+(?:sp,\s+)?#(\d+)")
+BRANCH = re.compile(INSN + r"b[a-z]*(?:\.[nw])?\s+[0-9a-f]+ <([\w.$]+)(?:\+0x[0-9a-f]+)?>")
+# No static bound: a branch through a register, or sp moved by a register (alloca).
+UNBOUNDED = re.compile(
+    INSN + r"(?:blx\s+r|bx\s+(?!lr\b)|mov\s+pc,|ldr(?:\.w)?\s+pc,|(?:sub|add)\S*\s+sp,.*\br\d)"
+)
+
+
+def disassembly(text: str) -> dict[str, list[str]]:
+    """``objdump -d`` output split by function: name -> its instruction lines."""
+    funcs: dict[str, list[str]] = {}
+    lines: list[str] = []
+    for line in text.splitlines():
+        m = FUNCTION.match(line)
+        if m is not None:
+            lines = funcs.setdefault(m.group(1), [])
+        elif line.strip():
+            lines.append(line)
+    return funcs
+
+
+def machine_frame(name: str, code: list[str]) -> tuple[int, set[str]]:
+    """Bound of a library function's frame from its machine code, and the functions it
+    branches to. Every push and ``sub sp`` counts, pops never (an upper bound for the
+    straight-line helpers of libgcc); a branch through a register or an sp moved by a
+    register has no bound (ReportError)."""
+    frame = 0
+    calls: set[str] = set()
+    for line in code:
+        if UNBOUNDED.match(line):
+            raise ReportError(
+                f"{name} branches or moves sp through a register ({line.strip()}): no bound"
+            )
+        push = PUSH.match(line)
+        if push is not None:
+            frame += 4 * len(push.group(1).split(","))
+        for one in (PUSH_ONE.match(line), SUB_SP.match(line)):
+            if one is not None:
+                frame += int(one.group(1))
+        branch = BRANCH.match(line)
+        if branch is not None and branch.group(1) != name:
+            calls.add(branch.group(1))
+    return frame, calls
+
+
+def add_library_frames(g: CallGraph, funcs: dict[str, list[str]], roots: tuple[str, ...]) -> None:
+    """Give the library functions the roots reach (libgcc's __aeabi_lmul, __aeabi_uidivmod
+    on the M0) their frames from the linked image's machine code: they have no .su entry.
+    What the image does not define stays without one, and worst_stack refuses it."""
+    todo = sorted({f for root in roots for f in g.reach(root)} - set(g.frame))
+    while todo:
+        fn = todo.pop()
+        if fn in g.frame or fn not in funcs:
+            continue
+        g.frame[fn], callees = machine_frame(fn, funcs[fn])
+        g.qualifier[fn] = "static"
+        g.calls[fn] = callees
+        todo += sorted(callees - set(g.frame))
+
+
+def report(build: Path, cpu: str = TARGET_CPU) -> dict:
+    objs = compile_all(build, cpu)
+    elf = link_image(build, objs, cpu)
     per_obj = sizes(objs)
     image = sizes([elf])["firmware.elf"]
     syms = symbol_sizes(objs)
     g = call_graph(build)
+    code = disassembly(_run([OBJDUMP, "-d", "--no-show-raw-insn", str(elf)]))
+    add_library_frames(g, code, STACK_ROOTS)
     entry_syms = set(symbol_sizes([build / "port_entry.o"]))
     from_libs = sorted(set(symbol_sizes([elf])) - set(syms) - entry_syms)
     from_libs = [f for f in from_libs if not f.startswith(("_", "$")) or f.startswith("__aeabi")]
@@ -286,11 +379,12 @@ def report(build: Path) -> dict:
         depth, chain = g.worst_stack(root)
         dynamic = sorted(f for f in g.reach(root) if g.qualifier.get(f, "static") != "static")
         stacks[root] = {"bytes": depth, "path": list(chain), "not_static": dynamic,
-                        "budget": STACK_BUDGETS.get(root)}  # fmt: skip
+                        "budget": stack_budgets(cpu).get(root)}  # fmt: skip
     version = _run([CC, "--version"]).splitlines()[0]
     return {
         "compiler": version,
-        "flags": " ".join((*TARGET_FLAGS, *ANALYSIS_FLAGS)),
+        "cpu": cpu,
+        "flags": " ".join((*target_flags(cpu), *ANALYSIS_FLAGS)),
         "objects": {
             k: dict(zip(("text", "data", "bss"), v, strict=True)) for k, v in per_obj.items()
         },
@@ -378,6 +472,53 @@ def within_budget(r: dict) -> bool:
         and r["sizeof"]["smc_q15_t"] <= r["sizeof"]["smc_budget"]
         and all(s["bytes"] <= s["budget"] for s in stacks if s["budget"] is not None)
     )
+
+
+def core_summary(r: dict) -> dict:
+    """One core's row of ``--cores``: the linked firmware's flash and RAM, the entry
+    points' worst-case stack, from a ``report`` of that core."""
+    img = r["image"]
+    return {
+        "cpu": r["cpu"],
+        "flash": img["text"] + img["data"],
+        "ram": img["data"] + img["bss"],
+        "from_libraries": img["from_libraries"],
+        "stack": {root: r["stack"][root] for root in CORE_ROOTS},
+    }
+
+
+def cores_report(build: Path) -> dict[str, dict]:
+    """``report`` on each of CORES, each in its own subdirectory of ``build``."""
+    out = {}
+    for cpu in CORES:
+        sub = build / cpu
+        sub.mkdir(parents=True, exist_ok=True)
+        out[cpu] = core_summary(report(sub, cpu))
+    return out
+
+
+def format_cores(cores: dict[str, dict]) -> str:
+    ok = {True: "OK", False: "OVER BUDGET"}
+    lines = []
+    for cpu, c in cores.items():
+        lines += [
+            "",
+            f"{cpu} (-mcpu={cpu} {' '.join(TARGET_OPT)}; linked firmware, --gc-sections)",
+            f"  {'flash (.text + .data)':<28} {c['flash']:>5} B",
+            f"  {'RAM (.data + .bss)':<28} {c['ram']:>5} B",
+        ]
+        for root, s in c["stack"].items():
+            budget = f"budget {s['budget']} B: {ok[s['bytes'] <= s['budget']]}"
+            lines.append(
+                f"  {'stack ' + root:<28} {s['bytes']:>5} B  ({budget})  {' -> '.join(s['path'])}"
+            )
+        libs = ", ".join(c["from_libraries"]) or "nothing"
+        lines.append(f"  {'linked from libraries':<28} {libs}")
+    return "\n".join(lines)
+
+
+def cores_within_budget(cores: dict[str, dict]) -> bool:
+    return all(s["bytes"] <= s["budget"] for c in cores.values() for s in c["stack"].values())
 
 
 def pil_report(build: Path, ticks: int) -> dict:
@@ -473,9 +614,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true", help="exit 1 if a budget is exceeded")
     p.add_argument("--json", type=Path, help="also write the figures as JSON")
     p.add_argument("--force", action="store_true", help="overwrite an existing --json file")
+    p.add_argument(
+        "--cores",
+        action="store_true",
+        help=f"also a table per core ({', '.join(CORES)}): flash, RAM, stack",
+    )
     p.add_argument("--pil", action="store_true", help="also build and profile the target image")
     p.add_argument("--pil-ticks", type=int, default=2050, help="lock-step ticks (2050)")
     return p
+
+
+def collect(build: Path, args: argparse.Namespace) -> dict:
+    """The M4 report, with the per-core tables (--cores) and the PIL profile (--pil)."""
+    r = report(build)
+    if args.cores:
+        r["cores"] = cores_report(build / "cores")
+    if args.pil:
+        r["pil"] = pil_report(build / "target", args.pil_ticks)
+    return r
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -485,7 +641,7 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
-    missing = [t for t in (CC, SIZE, NM) if shutil.which(t) is None]
+    missing = [t for t in (CC, SIZE, NM, OBJDUMP) if shutil.which(t) is None]
     if missing:
         print(
             f"{PROG}: {', '.join(missing)} not found: install the Arm GNU toolchain, e.g. "
@@ -497,23 +653,21 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.build is not None:
             args.build.mkdir(parents=True, exist_ok=True)
-            r = report(args.build.resolve())
-            if args.pil:
-                r["pil"] = pil_report(args.build.resolve() / "target", args.pil_ticks)
+            r = collect(args.build.resolve(), args)
         else:
             with tempfile.TemporaryDirectory(prefix="tlfm-port-") as tmp:
-                r = report(Path(tmp))
-                if args.pil:
-                    r["pil"] = pil_report(Path(tmp) / "target", args.pil_ticks)
+                r = collect(Path(tmp), args)
     except ReportError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     print(format_report(r))
+    if "cores" in r:
+        print(format_cores(r["cores"]))
     if "pil" in r:
         print(format_pil(r["pil"]))
     if args.json is not None:
         args.json.write_text(json.dumps(r, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    if args.check and not within_budget(r):
+    if args.check and not (within_budget(r) and cores_within_budget(r.get("cores", {}))):
         return EXIT_FAILED_EXPECTATION
     return 0
 

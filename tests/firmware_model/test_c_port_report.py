@@ -149,3 +149,132 @@ def test_existing_json_is_refused_without_force(run, one_line_error, tmp_path):
     out.write_text("precious")
     line = one_line_error(run("--json", str(out)))
     assert str(out) in line and "--force" in line and out.read_text() == "precious"
+
+
+# objdump -d --no-show-raw-insn of an M0 image, cut down: libgcc's __aeabi_lmul (two pushes),
+# __aeabi_uidivmod (a tail branch into __udivsi3, which calls __aeabi_idiv0) and a function
+# that branches through a register.
+M0_OBJDUMP = """\
+
+firmware.elf:     file format elf32-littlearm
+
+
+Disassembly of section .text:
+
+00008aa4 <__aeabi_lmul>:
+    8aa4:	push	{r4, r5, r6, r7, lr}
+    8aa6:	mov	lr, r9
+    8abe:	push	{r7, lr}
+    8ad6:	bls.n	8ae0 <__aeabi_lmul+0x3c>
+    8af6:	pop	{r6, r7}
+    8afc:	pop	{r4, r5, r6, r7, pc}
+
+00008a98 <__aeabi_uidivmod>:
+    8a98:	cmp	r1, #0
+    8a9a:	beq.n	8a8c <__udivsi3+0x100>
+    8a9c:	b.n	898c <__udivsi3>
+
+0000898c <__udivsi3>:
+    898c:	sub	sp, #8
+    8a8c:	push	{r0, lr}
+    8a90:	bl	8aa0 <__aeabi_idiv0>
+    8a94:	pop	{r1, pc}
+
+00008aa0 <__aeabi_idiv0>:
+    8aa0:	bx	lr
+
+00008b00 <through_pointer>:
+    8b00:	push	{r4, lr}
+    8b02:	blx	r3
+
+00008b10 <alloca_like>:
+    8b10:	str.w	lr, [sp, #-4]!
+    8b14:	sub	sp, r0
+
+00008b20 <one_push>:
+    8b20:	str.w	lr, [sp, #-4]!
+    8b24:	sub.w	sp, sp, #16
+    8b28:	b.w	8aa4 <__aeabi_lmul>
+"""
+
+
+def test_library_frames_come_from_the_machine_code():
+    funcs = port_report.disassembly(M0_OBJDUMP)
+    assert port_report.machine_frame("__aeabi_lmul", funcs["__aeabi_lmul"]) == (28, set())
+    assert port_report.machine_frame("__aeabi_uidivmod", funcs["__aeabi_uidivmod"]) == (
+        0,
+        {"__udivsi3"},
+    )
+    assert port_report.machine_frame("__udivsi3", funcs["__udivsi3"]) == (16, {"__aeabi_idiv0"})
+    with pytest.raises(
+        ReportError, match="through_pointer branches or moves sp through a register"
+    ):
+        port_report.machine_frame("through_pointer", funcs["through_pointer"])
+    with pytest.raises(ReportError, match="alloca_like branches or moves sp"):
+        port_report.machine_frame("alloca_like", funcs["alloca_like"])
+    assert port_report.machine_frame("one_push", funcs["one_push"]) == (20, {"__aeabi_lmul"})
+
+
+def test_library_callees_join_the_call_graph_and_undefined_ones_stay_refused():
+    funcs = port_report.disassembly(M0_OBJDUMP)
+    g = _graph({"tick": {"law", "__aeabi_uidivmod"}, "law": {"__aeabi_lmul"}},
+               {"tick": 40, "law": 32})  # fmt: skip
+    port_report.add_library_frames(g, funcs, ("tick",))
+    # tick 40 + __aeabi_uidivmod 0 + __udivsi3 16 + __aeabi_idiv0 0 < tick 40 + law 32 + lmul 28
+    assert g.worst_stack("tick") == (100, ("tick", "law", "__aeabi_lmul"))
+    assert g.worst_stack("__aeabi_uidivmod") == (16, ("__aeabi_uidivmod", "__udivsi3"))
+    g2 = _graph({"tick": {"memcpy"}}, {"tick": 40})
+    port_report.add_library_frames(g2, funcs, ("tick",))  # memcpy: not in the image
+    with pytest.raises(ReportError, match=r"memcpy has no \.su entry"):
+        g2.worst_stack("tick")
+
+
+def _core(cpu: str, tick: int, frame: int) -> dict:
+    budgets = port_report.stack_budgets(cpu)
+    return {
+        "cpu": cpu, "flash": 3494, "ram": 154, "from_libraries": ["__aeabi_lmul"],
+        "stack": {
+            "fw_node_tick": {"bytes": tick, "budget": budgets["fw_node_tick"],
+                             "path": ["fw_node_tick", "fw_tick"]},
+            "fw_node_on_frame": {"bytes": frame, "budget": budgets["fw_node_on_frame"],
+                                 "path": ["fw_node_on_frame"]},
+        },
+    }  # fmt: skip
+
+
+def test_cores_table_one_per_core_and_its_budget():
+    cores = {"cortex-m0": _core("cortex-m0", 348, 76), "cortex-m4": _core("cortex-m4", 256, 70)}
+    text = port_report.format_cores(cores)
+    blocks = [b.strip("\n") for b in text.split("\n\n") if b.strip()]
+    assert [b.splitlines()[0].split()[0] for b in blocks] == ["cortex-m0", "cortex-m4"]
+    m0 = blocks[0].splitlines()
+    assert re.search(r"flash \(\.text \+ \.data\)\s+3494 B$", m0[1])
+    assert re.search(r"RAM \(\.data \+ \.bss\)\s+154 B$", m0[2])
+    assert "stack fw_node_tick" in m0[3] and "348 B  (budget 384 B: OK)" in m0[3]
+    assert m0[3].endswith("fw_node_tick -> fw_tick")
+    assert "76 B  (budget 96 B: OK)" in m0[4]  # the M0's own frame budget
+    assert m0[5].split() == ["linked", "from", "libraries", "__aeabi_lmul"]
+    m4 = blocks[1].splitlines()
+    assert "70 B  (budget 64 B: OVER BUDGET)" in m4[4]
+    assert not port_report.cores_within_budget(cores)
+    assert port_report.cores_within_budget({"cortex-m0": cores["cortex-m0"]})
+
+
+def test_cores_report_on_every_core(tmp_path):
+    """--cores --check on the real toolchain: every core within its budgets; the M0's tick
+    goes through libgcc's __aeabi_lmul, bounded from its machine code."""
+    if shutil.which(port_report.CC) is None:
+        pytest.skip("arm-none-eabi-gcc not installed (apt-get install gcc-arm-none-eabi)")
+    cores = port_report.cores_report(tmp_path)
+    assert list(cores) == list(port_report.CORES)
+    assert port_report.cores_within_budget(cores)
+    assert cores["cortex-m0"]["stack"]["fw_node_tick"]["path"][-1] == "__aeabi_lmul"
+    for cpu in port_report.CORES[1:]:
+        assert cores[cpu]["from_libraries"] == []
+
+
+def test_porting_guide_states_the_m0_budgets():
+    text = README.read_text(encoding="utf-8")
+    for cpu, budgets in port_report.CORE_STACK_BUDGETS.items():
+        for root, budget in budgets.items():
+            assert re.search(rf"^\| `{cpu}` \| `{root}` \|.*\| \*\*{budget} B\*\* \|$", text, re.M)

@@ -1,21 +1,24 @@
 /**
  * @file cm4_vectors.c
- * @brief Cortex-M4 vector table for QEMU mps2-an386: the firmware image and the vector runner.
+ * @brief Vector table of the firmware image (QEMU mps2-an386) and of the vector runner on every core.
  *
- * One table for both Cortex-M4 builds:
+ * One table for the Cortex-M builds:
  *
  * - `make target` (tlfm_fw_cm4.elf): reset is startup.c's Reset_Handler
  *   (copy .data, zero .bss, call main), the initial SP is the linker
  *   script's __stack_top, and main.c supplies SysTick_Handler and
  *   UART0RX_IRQHandler.
- * - `make test-cm4` (vector_runner_cm4.elf) builds this file with
- *   -DCM4_RESET_HANDLER=_start and links it with
- *   --defsym=__stack_top=0x20400000: reset is newlib's crt0 _start (rdimon
- *   semihosting: it zeroes .bss, sets up heap and stack via SYS_HEAPINFO and
- *   calls main(argc, argv)); everything runs in the 4 MB SSRAM at 0, so there
- *   is no .data to copy.
+ * - `make test-cm0` ... `test-cm33` (vector_runner_cmX.elf): reset is the
+ *   same Reset_Handler built with -DSTARTUP_NEWLIB (copy .data, then newlib's
+ *   crt0 _start: rdimon semihosting, .bss, argv, main(argc, argv)), and
+ *   __stack_top is runner.ld's top of the board's RAM (target/board/). The
+ *   runner takes no interrupt: only the 16 core entries matter, and the
+ *   table's IRQ names are the AN386's on every board (on the micro:bit's
+ *   nRF51 the same slots are other peripherals'; each is Default_Handler).
+ *   -DCM4_RESET_HANDLER=name puts another reset handler in entry 1.
  *
- * Either build places the table at address 0 (section .vectors). Every
+ * Every build places the table first in its flash (section .vectors): address
+ * 0, or the AN505's 0x10000000 (its VTOR_S at reset). Every
  * handler nobody defines is a weak alias of Default_Handler, which parks
  * the core in a loop a debugger can find.
  *

@@ -102,12 +102,15 @@ def main(argv: list[str] | None = None) -> int:
         if ".mf4" in formats:
             rows.append((".mf4 (python-can's writer)", ".mf4", True))
         for label, suffix, python_cans in rows:
-            r = bench(suffix, msgs, folder, python_cans)
-            print(
-                f"{label:8} {r['us_per_frame']:9.1f} {r['worst_us']:11.0f} {r['stop_ms']:8.1f} "
-                f"{r['bytes_per_frame']:8.1f} {r['rss_growth_mb']:8.1f}"
-            )
+            print(_table_row(label, bench(suffix, msgs, folder, python_cans)))
     return EXIT_OK
+
+
+def _table_row(label: str, r: dict[str, float]) -> str:
+    return (
+        f"{label:8} {r['us_per_frame']:9.1f} {r['worst_us']:11.0f} {r['stop_ms']:8.1f} "
+        f"{r['bytes_per_frame']:8.1f} {r['rss_growth_mb']:8.1f}"
+    )
 
 
 if __name__ == "__main__":

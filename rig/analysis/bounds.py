@@ -201,16 +201,7 @@ def closed_loop_bound(
     for i in range(n):
         acc = acc * decay + b_s[i] * dt
         th_b[i] = acc
-    return LinkBound(
-        d_q=d_q,
-        d_zoh=d_zoh,
-        t_reach=t_reach,
-        b_f=b_f,
-        b_q=b_q,
-        s=b_s,
-        th=th_b,
-        thd=b_s + p.zeta * th_b,
-    )
+    return LinkBound(d_q, d_zoh, t_reach, b_f, b_q, s=b_s, th=th_b, thd=b_s + p.zeta * th_b)
 
 
 def _accel_extremes(

@@ -38,10 +38,6 @@ GZIP_SUFFIX = ".gz"
 MF4_INSTALL = "pip install '.[mf4]'"  # the project's extra, python-can[mf4]'s asammdf
 
 
-class LogFormatError(ValueError):
-    """A log name python-can cannot write or read here; the message names the fix."""
-
-
 @dataclass(frozen=True)
 class LogFormat:
     """A log's format as its name gives it.
@@ -66,6 +62,10 @@ class LogFormat:
     def name(self) -> str:
         """How the name ends: ``.asc.gz``."""
         return self.suffix + (GZIP_SUFFIX if self.gzip else "")
+
+
+class LogFormatError(ValueError):
+    """A log name python-can cannot write or read here; the message names the fix."""
 
 
 def _known(suffixes: tuple[str, ...]) -> str:

@@ -46,18 +46,11 @@ class TxMessage(can.Message):
         is_rx=False)`` makes, field for field, in ~0.3 us instead of ~0.7 (the keyword
         constructor; three a lock-step tick)."""
         m = cls.__new__(cls)
-        m.timestamp = timestamp
-        m.arbitration_id = can_id
-        m.is_extended_id = False
-        m.is_remote_frame = False
-        m.is_error_frame = False
-        m.channel = channel
-        m.dlc = len(data)
-        m.data = bytearray(data)
-        m.is_fd = False
-        m.is_rx = False
-        m.bitrate_switch = False
-        m.error_state_indicator = False
+        m.timestamp, m.arbitration_id, m.channel = timestamp, can_id, channel
+        m.dlc, m.data = len(data), bytearray(data)
+        # A classic data frame, sent: every flag of Message's slots off.
+        m.is_extended_id = m.is_remote_frame = m.is_error_frame = False
+        m.is_fd = m.is_rx = m.bitrate_switch = m.error_state_indicator = False
         return m
 
     def __deepcopy__(self, memo: dict[int, object] | None) -> "TxMessage":

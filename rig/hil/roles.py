@@ -495,17 +495,15 @@ def run_plant_role(
     cfg: RunConfig,
     stopper: Stopper,
     dbc_load_percent: float,
-    sim: PlantSim | None = None,
     keep_trace: bool = False,
 ) -> PlantResult:
     """The plant, with the firmware in this process, in a child, or outside (``plant``).
 
     ``dbc_load_percent``: the DBC's worst-case bus load at ``cfg.bus.bitrate`` (the entry
-    loaded and checked the DBC once, at start-up). ``sim``: the plant to run (a
-    campaign's instance; default the scenario's). ``keep_trace``: hold the whole trace
+    loaded and checked the DBC once, at start-up). ``keep_trace``: hold the whole trace
     for the result (``rig.api``; ``--plot`` holds it too).
     """
-    plant = PlantNode(sim or PlantSim(cfg.plant.params, cfg.plant.x0), cfg.supervisor.watchdog)
+    plant = PlantNode(PlantSim(cfg.plant.params, cfg.plant.x0), cfg.supervisor.watchdog)
     clock: Clock = TickClock(plant) if cfg.run.mode == "lockstep" else WallClock()
     buses = _Buses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the

@@ -291,17 +291,18 @@ TWIN_SOURCES = {
     "fw_node": "fw_node.c",
 }
 # C struct -> (Python module, class) with the same fields in the same order.
-TWIN_STRUCTS = {
-    "smc_link_q15_t": ("smc_q15", "SmcLinkQ15"),
-    "smc_q15_t": ("smc_q15", "SmcQ15"),
-    "smc_law_out_q15_t": ("smc_q15", "SmcLawOutQ15"),
-    "smc_out_q15_t": ("smc_q15", "SmcOutQ15"),
-    "fw_config_t": ("supervisor", "FwConfig"),
-    "fw_link_t": ("supervisor", "FwLink"),
-    "fw_t": ("supervisor", "Firmware"),
-    "fw_out_t": ("supervisor", "FwOut"),
-    "fw_status_t": ("supervisor", "FwStatus"),
+_TWINS = {  # C struct -> its Python class, module.Class
+    "smc_link_q15_t": "smc_q15.SmcLinkQ15",
+    "smc_q15_t": "smc_q15.SmcQ15",
+    "smc_law_out_q15_t": "smc_q15.SmcLawOutQ15",
+    "smc_out_q15_t": "smc_q15.SmcOutQ15",
+    "fw_config_t": "supervisor.FwConfig",
+    "fw_link_t": "supervisor.FwLink",
+    "fw_t": "supervisor.Firmware",
+    "fw_out_t": "supervisor.FwOut",
+    "fw_status_t": "supervisor.FwStatus",
 }
+TWIN_STRUCTS = {c: tuple(py.split(".")) for c, py in _TWINS.items()}
 C_ONLY_STRUCTS = {"fw_frame_t": "the Python node returns (can_id, data) tuples"}
 TWIN_HEADERS = ("q15.h", "smc_q15.h", "e2e_p2.h", "fw.h", "fw_node.h")
 

@@ -48,20 +48,21 @@ def test_batch_summary(tmp_path, capsys):
     assert "8 instances" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize(
-    ("args", "words"),
-    [
-        (["--duration", "0"], "run.duration = 0.0: must be a number of s, at least one tick"),
-        (["--duration", "-1"], "run.duration = -1.0: must be a number of s, at least one tick"),
-        (["--controller", "q31"], "invalid choice"),
-        (["--u-max", "3"], "exceeds the torque full scale"),
-        (["--zeta", "0"], "zeta"),
-        (["--batch", "4", "--controller", "f64"], "--batch runs the q15"),
-        (["--trace", "/nonexistent-dir/t.csv"], "does not exist"),
-        (["--controller", "f64", "--ranges"], "drop --controller f64"),
-    ],
-)
-def test_bad_input_one_line_exit_2(run_module, one_line_error, args, words):
+BAD_COMMAND_LINES = {  # options as typed -> words of the one-line error
+    "--duration 0": "run.duration = 0.0: must be a number of s, at least one tick",
+    "--duration -1": "run.duration = -1.0: must be a number of s, at least one tick",
+    "--controller q31": "invalid choice",
+    "--u-max 3": "exceeds the torque full scale",
+    "--zeta 0": "zeta",
+    "--batch 4 --controller f64": "--batch runs the q15",
+    "--trace /nonexistent-dir/t.csv": "does not exist",
+    "--controller f64 --ranges": "drop --controller f64",
+}
+
+
+@pytest.mark.parametrize("line", list(BAD_COMMAND_LINES))
+def test_bad_input_one_line_exit_2(run_module, one_line_error, line):
+    args, words = line.split(), BAD_COMMAND_LINES[line]
     one_line_error(run_module("rig.simulate", *args), words)
 
 

@@ -50,26 +50,33 @@ def _finish(p: subprocess.Popen[str], timeout: float = 120) -> tuple[int, str]:
     return p.returncode, err
 
 
-@pytest.mark.parametrize("first", ["plant", "firmware"])
-def test_lockstep_any_start_order_gives_the_offline_trace(
-    tmp_path: Path, first: str, udp_port: str
-) -> None:
-    group = "239.74.163.31" if first == "plant" else "239.74.163.32"
-    bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
+def _in_order(first: str, group: str, port: str, plant_extra: list[str], cwd: Path) -> dict:
+    """A lock-step plant (``plant_extra`` its further options, ``--metrics p.json`` among
+    them) and a firmware on udp_multicast: the ``first`` role starts, the other LATE_S
+    later; both must exit 0. The plant's metrics."""
+    bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={port}",
            "--mode", "lockstep"]  # fmt: skip
-    plant_args = [*bus, "--role", "plant",
-                  *NO_CHECKS, "--duration", "0.5", "--trace", "p.csv", "--quiet",
-                  "--metrics", "p.json"]  # fmt: skip
+    plant_args = [*bus, "--role", "plant", "--quiet", *plant_extra]
     fw_args = [*bus, "--role", "firmware", "--quiet"]
-    a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
+    a = _rig(*(plant_args if first == "plant" else fw_args), cwd=cwd)
     time.sleep(LATE_S)
-    b = _rig(*(fw_args if first == "plant" else plant_args), cwd=tmp_path)
+    b = _rig(*(fw_args if first == "plant" else plant_args), cwd=cwd)
     plant, fw = (a, b) if first == "plant" else (b, a)
     rc, err = _finish(plant)
     assert rc == 0, err
     rc_fw, err_fw = _finish(fw)
     assert rc_fw == 0, err_fw
-    m = json.loads((tmp_path / "p.json").read_text())
+    metrics: dict = json.loads((cwd / "p.json").read_text())
+    return metrics
+
+
+@pytest.mark.parametrize("first", ["plant", "firmware"])
+def test_lockstep_any_start_order_gives_the_offline_trace(
+    tmp_path: Path, first: str, udp_port: str
+) -> None:
+    group = "239.74.163.31" if first == "plant" else "239.74.163.32"
+    plant_extra = [*NO_CHECKS, "--duration", "0.5", "--trace", "p.csv", "--metrics", "p.json"]
+    m = _in_order(first, group, udp_port, plant_extra, tmp_path)
     assert m["unanswered_ticks"] == 0 and m["lost_frames"] == 0
     # Before the handshake, a plant started first lost its START and first ticks.
     assert (tmp_path / "p.csv").read_bytes() == _simulated(tmp_path, "0.5")
@@ -175,21 +182,9 @@ def test_lockstep_faults_against_another_process_give_the_one_process_trace(
     # when both links were fresh, so a dropped sensor frame left it silent. Now the plant
     # ends each tick with a marker the faults never touch, and the firmware ticks on it.
     group = "239.74.163.36" if first == "plant" else "239.74.163.37"
-    bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
-           "--mode", "lockstep"]  # fmt: skip
-    plant_args = [*bus, "--role", "plant",
-                  *NO_CHECKS, "--duration", "1", "--fault", LOCKSTEP_FAULTS,
-                  "--trace", "p.csv", "--metrics", "p.json", "--quiet"]  # fmt: skip
-    fw_args = [*bus, "--role", "firmware", "--quiet"]
-    a = _rig(*(plant_args if first == "plant" else fw_args), cwd=tmp_path)
-    time.sleep(LATE_S)
-    b = _rig(*(fw_args if first == "plant" else plant_args), cwd=tmp_path)
-    plant, fw = (a, b) if first == "plant" else (b, a)
-    rc, err = _finish(plant)
-    assert rc == 0, err
-    rc_fw, err_fw = _finish(fw)
-    assert rc_fw == 0, err_fw
-    m = json.loads((tmp_path / "p.json").read_text())
+    plant_extra = [*NO_CHECKS, "--duration", "1", "--fault", LOCKSTEP_FAULTS,
+                   "--trace", "p.csv", "--metrics", "p.json"]  # fmt: skip
+    m = _in_order(first, group, udp_port, plant_extra, tmp_path)
     assert m["unanswered_ticks"] == 0
     assert m["faults"]["drop"]["injected"] > 0 and m["faults"]["outage"]["injected"] > 0
     assert (tmp_path / "p.csv").read_bytes() == _one_process_fault_trace(tmp_path)
@@ -217,7 +212,7 @@ def test_a_plant_alone_judges_no_fault_by_the_firmwares_reports(
     # The firmware runs in another process, so its watchdog count is not in the plant's
     # document: no_fault is measured by the FwStatus reports of FAULT the plant saw.
     (tmp_path / "s.toml").write_text("[expect]\nno_fault = true\n")
-    bus = ["-i", "udp_multicast", "-c", "239.74.163.36", "--bus-kwargs", f"port={udp_port}",
+    bus = ["-i", "udp_multicast", "-c", "239.74.163.40", "--bus-kwargs", f"port={udp_port}",
            "--mode", "lockstep"]  # fmt: skip
     faults = ["--fault", fault] if fault else []
     plant = _rig(*bus, "--role", "plant", "--scenario", "s.toml", "--duration", "0.6",

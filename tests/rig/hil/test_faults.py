@@ -30,6 +30,7 @@ from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.hil.port import NoFaults, Port
 from rig.hil.recorder import Recorder
 from rig.plant.simulator import PlantSim
+from tests.rig.hil.one_process import faulty_lockstep
 
 N_RATE = 20_000  # frames for the rate tests
 SIGMA = 5  # binomial tolerance: 5 standard deviations (a false failure ~ 6e-7 per test)
@@ -601,22 +602,7 @@ def test_blocking_recv_still_releases_held_frames_on_time(monkeypatch):
 
 
 def _lockstep(spec: FaultSpec, n_ticks: int = 1000):
-    plant = PlantNode(PlantSim())
-    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
-
-    def clock() -> float:
-        return plant.tick * TICK_S
-
-    channel = f"test-faults-{next(_channels)}"
-    pbus = FaultyBus(can.Bus(interface="virtual", channel=channel), spec, clock, 0)
-    fbus = FaultyBus(can.Bus(interface="virtual", channel=channel), spec, clock, 1)
-    rec = Recorder()
-    try:
-        lockstep_both(plant, fw, Port(pbus), Port(fbus), n_ticks, threading.Event(), rec)
-    finally:
-        pbus.shutdown()
-        fbus.shutdown()
-    return plant, fw, rec, [pbus, fbus]
+    return faulty_lockstep(spec, n_ticks, f"test-faults-{next(_channels)}")
 
 
 def _counters(plant: PlantNode, fw: FirmwareNode) -> tuple[dict, dict]:

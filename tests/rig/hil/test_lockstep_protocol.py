@@ -24,12 +24,13 @@ from rig.hil.buses import FaultyBus
 from rig.hil.clocks import TickClock
 from rig.hil.fault_spec import FaultSpec, parse_fault_spec
 from rig.hil.lockstep_protocol import is_rig_protocol, marker_frame
-from rig.hil.loops import lockstep_both, lockstep_firmware, lockstep_plant, start_handshake
+from rig.hil.loops import lockstep_firmware, lockstep_plant, start_handshake
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
 from rig.hil.roles import FIRMWARE_IDS
 from rig.plant.simulator import PlantSim
+from tests.rig.hil.one_process import faulty_lockstep
 
 _channels = itertools.count()
 N_TICKS = 400
@@ -37,19 +38,7 @@ ANSWER_TIMEOUT_S = 5.0  # generous: a tick that waits it out is a failure below 
 
 
 def _one_process(spec: FaultSpec) -> Recorder:
-    plant = PlantNode(PlantSim())
-    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
-    clock = TickClock(plant).now
-    channel = f"test-protocol-{next(_channels)}"
-    pbus = FaultyBus(can.Bus(interface="virtual", channel=channel), spec, clock, 0)
-    fbus = FaultyBus(can.Bus(interface="virtual", channel=channel), spec, clock, 1)
-    rec = Recorder()
-    try:
-        lockstep_both(plant, fw, Port(pbus), Port(fbus), N_TICKS, threading.Event(), rec)
-    finally:
-        pbus.shutdown()
-        fbus.shutdown()
-    return rec
+    return faulty_lockstep(spec, N_TICKS, f"test-protocol-{next(_channels)}")[2]
 
 
 def _firmware(fw: FirmwareNode, port: Port, stop: threading.Event, ended: list[str]) -> None:
@@ -63,6 +52,34 @@ def _firmware(fw: FirmwareNode, port: Port, stop: threading.Event, ended: list[s
         raise
 
 
+def _against_a_thread(
+    plant: PlantNode, pbus: can.BusABC, fbus: can.BusABC, fw_port: type[Port], stop_at_end: bool
+) -> tuple[Recorder, int, list[str]]:
+    """The plant on ``pbus``, N_TICKS ticks, against a lock-step firmware in a thread on
+    ``fw_port(fbus)``; ``stop_at_end``: then a STOP, which ends the firmware. Both buses
+    are shut down on return. The recorder, the ticks without an answer, how the firmware
+    ended."""
+    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
+    ended: list[str] = []
+    stop = threading.Event()
+    t = threading.Thread(target=_firmware, args=(fw, fw_port(fbus), stop, ended))
+    t.start()
+    port = Port(pbus)
+    rec = Recorder()
+    try:
+        assert start_handshake(plant, port, rec, stop, 30, lockstep=True)
+        _, missing = lockstep_plant(plant, port, N_TICKS, stop, rec, ANSWER_TIMEOUT_S)
+        if stop_at_end:
+            port.send(codec.CONTROL_ID, codec.encode_control(codec.RigCommand.STOP, 1, 0))
+            t.join(30)
+    finally:
+        stop.set()
+        t.join(30)
+        pbus.shutdown()
+        fbus.shutdown()
+    return rec, missing, ended
+
+
 def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
     """The plant here, the firmware in a thread on a clean bus: as against another process."""
     plant = PlantNode(PlantSim())
@@ -72,23 +89,7 @@ def _two_nodes(spec: FaultSpec) -> tuple[Recorder, int, str, FaultyBus]:
         rx_stream=1, rx_ids=FIRMWARE_IDS, simulated=True, exempt=is_rig_protocol,
     )  # fmt: skip
     fbus = can.Bus(interface="virtual", channel=channel)
-    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
-    ended: list[str] = []
-    stop = threading.Event()
-    t = threading.Thread(target=_firmware, args=(fw, Port(fbus), stop, ended))
-    t.start()
-    port = Port(pbus)
-    rec = Recorder()
-    try:
-        assert start_handshake(plant, port, rec, stop, 30, lockstep=True)
-        _, missing = lockstep_plant(plant, port, N_TICKS, stop, rec, ANSWER_TIMEOUT_S)
-        port.send(codec.CONTROL_ID, codec.encode_control(codec.RigCommand.STOP, 1, 0))
-        t.join(30)
-    finally:
-        stop.set()
-        t.join(30)
-        pbus.shutdown()
-        fbus.shutdown()
+    rec, missing, ended = _against_a_thread(plant, pbus, fbus, Port, stop_at_end=True)
     return rec, missing, ended[0], pbus
 
 
@@ -182,8 +183,6 @@ def test_other_traffic_on_the_torque_id_is_not_an_answer() -> None:
     channel = f"test-protocol-{next(_channels)}"
     pbus = can.Bus(interface="virtual", channel=channel)
     fbus = can.Bus(interface="virtual", channel=channel)
-    fw = FirmwareNode(smc_init_q15(PAPER_PARAMS))
-    stop = threading.Event()
 
     class Flooding(Port):
         def send(self, can_id: int, data: bytes) -> None:
@@ -196,19 +195,7 @@ def test_other_traffic_on_the_torque_id_is_not_an_answer() -> None:
                 super().send(codec.TORQUE_ID, stale)
             super().send(can_id, data)
 
-    ended: list[str] = []
-    t = threading.Thread(target=_firmware, args=(fw, Flooding(fbus), stop, ended))
-    t.start()
-    port = Port(pbus)
-    rec = Recorder()
-    try:
-        assert start_handshake(plant, port, rec, stop, 30, lockstep=True)
-        _, missing = lockstep_plant(plant, port, N_TICKS, stop, rec, ANSWER_TIMEOUT_S)
-    finally:
-        stop.set()
-        t.join(30)
-        pbus.shutdown()
-        fbus.shutdown()
+    rec, missing, ended = _against_a_thread(plant, pbus, fbus, Flooding, stop_at_end=False)
     assert ended == ["interrupted"], ended  # the firmware ran until the plant stopped it
     assert missing == 0
     ref = _one_process(FaultSpec())

@@ -55,7 +55,6 @@ from rig.hil.outputs import Outputs
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
-from rig.hil.scenario_file import scenario_document
 from rig.plant.physics import DT
 
 
@@ -118,7 +117,7 @@ def schedule_cost(cfg: RunConfig, cpu_s: float, wall: float) -> tuple[int, float
     """What a real-time schedule cost this process (``spin_us``, ``process_cpu_percent``):
     with --spin-us at a full period it holds a core for the whole run, whatever the CPU
     per tick says."""
-    return cfg.spin_us, 100.0 * cpu_s / wall if wall > 0 else 0.0
+    return cfg.run.spin_us, 100.0 * cpu_s / wall if wall > 0 else 0.0
 
 
 def outage_windows(
@@ -178,13 +177,13 @@ def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
     rej = fw.rejects() if fw is not None else {"bad_crc": 0, "stale_counter": 0}
     scheds = [s for s in (src.psched, src.fsched) if s is not None]
     return {
-        "mode": cfg.mode,
-        "role": cfg.role,
-        "interface": cfg.interface,
-        "channel": cfg.channel or "tlfm",
-        "bitrate": cfg.bitrate,
-        "bus_kwargs": dict(cfg.bus_kwargs),
-        "duration_s": cfg.duration,
+        "mode": cfg.run.mode,
+        "role": cfg.run.role,
+        "interface": cfg.bus.interface,
+        "channel": cfg.bus.channel or "tlfm",
+        "bitrate": cfg.bus.bitrate,
+        "bus_kwargs": dict(cfg.bus.kwargs),
+        "duration_s": cfg.run.duration,
         "ticks": ticks,
         "wall_s": wall,
         "realtime_factor": sim_s / wall if wall > 0 else 0.0,
@@ -205,12 +204,13 @@ def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
         "sensor_saturated_frames": plant.sensor_sat_frames,
         "no_fresh_torque_ticks": plant.no_fresh_torque_ticks,
         "firmware_reached_run": plant.fw_reached_run,
+        "firmware_fault_reports": plant.fw_fault_reports,
         "firmware_ran": plant.fresh_torque_share() if plant.fw_reached_run else 0.0,
         "deadline_misses": sum(s.lateness.over for s in scheds),
         "overruns": sum(s.overruns for s in scheds),
         "lateness_us_max": 0.0,
         # The load this traffic puts on a bus at --bitrate when it runs at 1 kHz.
-        "bus_load_percent": 100.0 * pport.bits / sim_s / cfg.bitrate if sim_s else 0.0,
+        "bus_load_percent": 100.0 * pport.bits / sim_s / cfg.bus.bitrate if sim_s else 0.0,
         "bus_load_dbc_percent": src.dbc_load,
         "plant_rx": PlantRx(**dict(zip(_PLANT_RX_FIELDS, plant.rx, strict=True))),
         "firmware": firmware_metrics(fw) if fw is not None else None,
@@ -250,7 +250,7 @@ def _timing(src: PlantSide, cpu_s: float, wall: float) -> dict[str, Any]:
     if fsched is not None:
         out["firmware_schedule"] = schedule_stats(fsched)
         out["cpu_us_per_tick_firmware"] = src.cpu_fw.mean() / 1000
-    if src.cfg.mode == "realtime":
+    if src.cfg.run.mode == "realtime":
         out["spin_us"], out["process_cpu_percent"] = schedule_cost(src.cfg, cpu_s, wall)
     return out
 
@@ -302,8 +302,10 @@ def _faults(src: PlantSide, m: Mapping[str, Any], end: Ending) -> FaultsReport |
     plant_counters = {"rx": as_json(m["plant_rx"]), "lost_frames": src.plant.lost_frames}
     detected = detected_from_counters(spec, as_json(fw) if fw else None, plant_counters)
     windows = None
-    if src.fw is not None and src.cfg.mode == "lockstep":
-        fw_cfg = FwConfig(watchdog_ticks=src.cfg.watchdog, latch=src.cfg.latch)
+    if src.fw is not None and src.cfg.run.mode == "lockstep":
+        fw_cfg = FwConfig(
+            watchdog_ticks=src.cfg.supervisor.watchdog, latch=src.cfg.supervisor.latch
+        )
         windows = outage_windows(spec.outages, src.fw, fw_cfg)
     report = fault_report(spec, list(end.faulty), detected)
     return faults_record(report, (end.child or {}).get("faults"), windows)
@@ -326,7 +328,7 @@ def plant_metrics(src: PlantSide, wall: float, cpu_s: float, end: Ending) -> Pla
         stop_latency_ms=end.stop_latency_ms,
         error=end.error,
         fault_reaction_ticks=fault_reaction_ticks(reactions),
-        scenario=scenario_document(src.cfg),
+        scenario=src.cfg.document(),
     )
     verdict = evaluate(src.cfg.expectations(), as_json(record))
     return dataclasses.replace(record, verdict=verdict)
@@ -347,8 +349,8 @@ def firmware_role_metrics(
         "role": "firmware",
         "ended": ended,
         "wall_s": wall,
-        "bitrate": cfg.bitrate,
-        "bus_kwargs": dict(cfg.bus_kwargs),
+        "bitrate": cfg.bus.bitrate,
+        "bus_kwargs": dict(cfg.bus.kwargs),
         "frames_tx": port.frames_tx,
         "frames_rx": port.frames_rx,
         "firmware": firmware_metrics(fw),

@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 
 from rig import scenarios
-from rig.analysis.verdict import Checks
 from rig.cli import EXIT_FAILED_EXPECTATION, EXIT_OK
+from rig.hil.sections import Expect
 from tests.conftest import UNCHECKED, RunModule
 
 REPO = Path(__file__).resolve().parents[2]
@@ -183,15 +183,16 @@ def test_the_documented_scenario_runs_and_holds(run_module: RunModule, tmp_path:
 
 def test_the_default_checks_are_the_plant_sides_on_every_entry() -> None:
     from rig.api import Scenario
-    from rig.hil.config import RunConfig
+    from rig.hil.scenario_file import scenario_config
 
-    paper = RunConfig.from_scenario("paper").checks
-    default = RunConfig.from_scenario(None).checks
+    paper = scenario_config("paper").expect
+    default = scenario_config(None).expect
     assert default == dataclasses.replace(paper, deadline_misses=None, latency_us_p99=None)
     assert default.firmware_ran == 0.99 and paper.deadline_misses == 30
-    assert Scenario().config.checks == default  # rig.api's default, as rig.run's
-    firmware = RunConfig.from_scenario(None, {"role": "firmware", "interface": "udp_multicast"})
-    assert firmware.checks == Checks() and not firmware.expectations()
+    assert Scenario().config.expect == default  # rig.api's default, as rig.run's
+    alone = {"run.role": "firmware", "bus.interface": "udp_multicast"}
+    firmware = scenario_config(None, alone)
+    assert firmware.expect == Expect() and not firmware.expectations()
 
 
 def test_simulate_without_a_scenario_judges_as_rig_run_does(

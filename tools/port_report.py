@@ -106,6 +106,28 @@ STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 64}
 # __aeabi_lmul for the 64-bit products, and its Thumb-1 code keeps fewer values in registers.
 CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 96}}
 CORE_ROOTS = ("fw_node_tick", "fw_node_on_frame")  # what --cores tabulates: tick, frame
+# Instructions per call, on every golden vector (`make insn-cmX`, QEMU -icount shift=0), the
+# porting guide's budgets: the tick (fw_node_tick) and one frame (fw_node_on_frame).
+INSN_BUDGETS = {"fw_node_tick": 576, "fw_node_on_frame": 176}
+# The M0 has no 64-bit multiply (libgcc's __aeabi_lmul) and no divider (__aeabi_uidivmod).
+CORE_INSN_BUDGETS = {"cortex-m0": {"fw_node_tick": 1536, "fw_node_on_frame": 224}}
+# The runner's `I` lines: the tick, the tick with fw_t.ticks near 2^32, one frame.
+INSN_ROLES = {"tick": "fw_node_tick", "tick_late": "fw_node_tick", "frame": "fw_node_on_frame"}
+INSN_NULL = {"fw_node_tick": "null_tick", "fw_node_on_frame": "null_frame"}  # insn_measure.c
+# Virtual ns per SysTick count of each core's QEMU board (processor clock; 1 instruction per
+# ns under -icount shift=0): MPS2 25 MHz, AN505 20 MHz, micro:bit nRF51 16 MHz. The runner's
+# `I calib` line checks it on a block of known length.
+NS_PER_COUNT = {"cortex-m0": 62.5, "cortex-m3": 40.0, "cortex-m4": 40.0, "cortex-m7": 40.0,
+                "cortex-m33": 50.0}  # fmt: skip
+# A worst-case tick in cycles: a clock, its flash wait states, a CPI upper bound, per core
+# (the porting guide's table states why): Hz, wait states, CPI, an example part.
+CORE_CLOCKS = {
+    "cortex-m0": (16_000_000, 0, 3.0, "nRF51822"),
+    "cortex-m3": (72_000_000, 2, 3.0, "STM32F103"),
+    "cortex-m4": (168_000_000, 5, 3.0, "STM32F407"),
+    "cortex-m7": (216_000_000, 7, 3.0, "STM32F746"),
+    "cortex-m33": (64_000_000, 2, 3.0, "nRF5340"),
+}
 INDIRECT_CALL = "__indirect_call"  # gcc -fcallgraph-info's node for a call through a pointer
 QEMU = "qemu-system-arm"
 INSN_PER_COUNT = 40  # QEMU -icount shift=0: 1 instruction per ns; SysTick at 25 MHz: 40 ns
@@ -494,6 +516,10 @@ def cores_report(build: Path) -> dict[str, dict]:
         sub = build / cpu
         sub.mkdir(parents=True, exist_ok=True)
         out[cpu] = core_summary(report(sub, cpu))
+        insn = insn_report(sub / "insn", cpu)
+        out[cpu]["insn"] = insn
+        m = insn["max"]
+        out[cpu]["tick_bound"] = tick_bound(cpu, m["fw_node_tick"], m["fw_node_on_frame"])
     return out
 
 
@@ -514,11 +540,147 @@ def format_cores(cores: dict[str, dict]) -> str:
             )
         libs = ", ".join(c["from_libraries"]) or "nothing"
         lines.append(f"  {'linked from libraries':<28} {libs}")
+        if "insn" in c:
+            lines += format_insn(c["insn"], c["tick_bound"])
     return "\n".join(lines)
 
 
+def format_insn(insn: dict, bound: dict) -> list[str]:
+    ok = {True: "OK", False: "OVER BUDGET"}
+    any_role = next(iter(insn["roles"].values()))
+    lines = [
+        f"  instructions per call, every vector (QEMU -icount shift=0; "
+        f"{insn['ns_per_count']:g} per SysTick count, exact: < {any_role['resolution']:.2f} "
+        "before rounding):",
+        f"    {'':<24} {'n':>5} {'min':>5} {'mean':>7} {'max':>5}  worst vector",
+    ]
+    what = {"tick": "fw_node_tick", "tick_late": "fw_node_tick, ticks ~2^32",
+            "frame": "fw_node_on_frame"}  # fmt: skip
+    for role, r in insn["roles"].items():
+        case = f" ({r['max_case']})" if r["max_case"] else ""
+        lines.append(
+            f"    {what[role]:<24} {r['n']:>5} {r['min']:>5} {r['mean']:>7.1f} {r['max']:>5}  "
+            f"{r['max_at']}{case}"
+        )
+    for root, budget in insn["budget"].items():
+        n = insn["max"][root]
+        lines.append(f"    {root} max {n} (budget {budget}: {ok[n <= budget]})")
+    lines.append(
+        f"    worst 1 ms tick (tick + {FRAMES_PER_TICK} frames): {bound['instructions']} "
+        f"instructions; at {bound['hz'] / 1e6:g} MHz, {bound['wait_states']} WS, "
+        f"CPI <= {bound['cpi']:g} ({bound['part']}): <= {bound['cycles']:.0f} cycles, "
+        f"{bound['load_percent']:.2f} % of 1 ms"
+    )
+    return lines
+
+
 def cores_within_budget(cores: dict[str, dict]) -> bool:
-    return all(s["bytes"] <= s["budget"] for c in cores.values() for s in c["stack"].values())
+    stacks = all(s["bytes"] <= s["budget"] for c in cores.values() for s in c["stack"].values())
+    insn = all(
+        n <= c["insn"]["budget"][root] for c in cores.values() if "insn" in c
+        for root, n in c["insn"]["max"].items()
+    )  # fmt: skip
+    return stacks and insn
+
+
+def insn_budgets(cpu: str) -> dict[str, int]:
+    return CORE_INSN_BUDGETS.get(cpu, INSN_BUDGETS)
+
+
+def core_target(cpu: str) -> str:
+    """The Makefile's core name: cortex-m33 -> cm33."""
+    return "cm" + cpu.removeprefix("cortex-m")
+
+
+def function_lengths(funcs: dict[str, list[str]], names: dict[str, str]) -> dict[str, int]:
+    """Instructions of each empty function (``INSN_NULL``) in the runner's disassembly."""
+    out = {}
+    for root, fn in names.items():
+        if fn not in funcs:
+            raise ReportError(f"{fn} is not in the timing runner: test/insn_measure.c changed?")
+        out[root] = len(funcs[fn])
+    return out
+
+
+def vector_case(path: Path, line: int) -> str:
+    """The ``# case`` comment a vector record falls under ('' before the first one)."""
+    case = ""
+    with path.open(encoding="ascii") as f:
+        for n, text in enumerate(f, start=1):
+            if n >= line:
+                break
+            if text.startswith("# case "):
+                case = text[len("# case ") :].strip()
+    return case
+
+
+def parse_insn(text: str, ns_per_count: float, null: dict[str, int]) -> dict:
+    """The timing runner's output as instructions per call, by entry point.
+
+    Each ``I ROLE FILE LINE COUNTS`` is INSN_REPEAT calls less the empty function's loop:
+    ``COUNTS * ns_per_count / K`` instructions to within 2 counts / K (< 0.5 instruction,
+    so rounding gives the exact integer) plus the empty function's own instructions.
+    The ``I calib K NOPS COUNTS`` line must give NOPS instructions to within 2 counts."""
+    if not re.search(r"^total: .* 0 mismatches: PASS", text, re.M):
+        raise ReportError(f"the timing runner did not pass the vectors:\n{text[-2000:]}")
+    calib = re.search(r"^I calib (\d+) (\d+) (\d+)$", text, re.M)
+    if calib is None:
+        raise ReportError("the timing runner printed no `I calib` line")
+    k, nops, counts = map(int, calib.groups())
+    if abs(counts * ns_per_count - k * nops) >= 2 * ns_per_count:
+        raise ReportError(
+            f"calibration: {k} x {nops} instructions took {counts} counts, not "
+            f"{k * nops / ns_per_count:.1f} at {ns_per_count} ns per count: wrong board clock"
+        )
+    by_role: dict[str, list[tuple[int, str, int]]] = {}
+    for role, file, line, n in re.findall(r"^I (\w+) (\S+) (\d+) (-?\d+)$", text, re.M):
+        if role == "calib":
+            continue
+        if role not in INSN_ROLES:
+            raise ReportError(f"unknown role in the timing runner's output: {role}")
+        insn = round(int(n) * ns_per_count / k) + null[INSN_ROLES[role]]
+        by_role.setdefault(role, []).append((insn, file, int(line)))
+    if set(by_role) != set(INSN_ROLES):
+        raise ReportError(f"expected `I` lines for {sorted(INSN_ROLES)}, got {sorted(by_role)}")
+    resolution = 2 * ns_per_count / k
+    return {role: insn_stats(v, resolution) for role, v in by_role.items()}
+
+
+def insn_stats(figures: list[tuple[int, str, int]], resolution: float) -> dict:
+    values = [f[0] for f in figures]
+    worst = max(figures, key=lambda f: f[0])  # the first record at the max
+    best = min(figures, key=lambda f: f[0])
+    return {"n": len(values), "min": best[0], "mean": sum(values) / len(values),
+            "max": worst[0], "max_at": f"{Path(worst[1]).name}:{worst[2]}",
+            "max_case": vector_case(C_DIR / worst[1], worst[2]),
+            "min_at": f"{Path(best[1]).name}:{best[2]}", "resolution": resolution}  # fmt: skip
+
+
+def insn_report(build: Path, cpu: str) -> dict:
+    """``make insn-cmX`` for ``cpu`` (QEMU -icount shift=0): instructions per tick and per
+    frame on every golden vector, each entry point against its budget."""
+    if shutil.which(QEMU) is None:
+        raise ReportError(f"{QEMU} not found (apt-get install qemu-system-arm)")
+    core = core_target(cpu)
+    out = _run(["make", "-s", "-C", str(C_DIR), f"BUILD={build}", f"insn-{core}"])
+    elf = build / f"insn_runner_{core}.elf"
+    funcs = disassembly(_run([OBJDUMP, "-d", "--no-show-raw-insn", str(elf)]))
+    null = function_lengths(funcs, INSN_NULL)
+    roles = parse_insn(out, NS_PER_COUNT[cpu], null)
+    budgets = insn_budgets(cpu)
+    return {"ns_per_count": NS_PER_COUNT[cpu], "null_insns": null, "roles": roles,
+            "max": {root: max(r["max"] for role, r in roles.items() if INSN_ROLES[role] == root)
+                    for root in budgets},
+            "budget": budgets}  # fmt: skip
+
+
+def tick_bound(cpu: str, tick_max: int, frame_max: int) -> dict:
+    """The worst 1 ms tick (the tick + FRAMES_PER_TICK frames) in cycles at CORE_CLOCKS."""
+    hz, ws, cpi, part = CORE_CLOCKS[cpu]
+    insn = tick_max + FRAMES_PER_TICK * frame_max
+    cycles = insn * cpi
+    return {"hz": hz, "wait_states": ws, "cpi": cpi, "part": part, "instructions": insn,
+            "cycles": cycles, "load_percent": 100.0 * cycles / (hz * TICK_S)}  # fmt: skip
 
 
 def pil_report(build: Path, ticks: int) -> dict:

@@ -12,6 +12,9 @@
 #                                       QEMU mps2-an386, semihosting); test-cm0 (microbit), test-cm3
 #                                       (mps2-an385), test-cm7 (mps2-an500), test-cm33 (mps2-an505)
 #                                       the same on the other cores; test-cores all five
+#   make -C firmware_model/c insn-cm4   the same runner timing fw_node_tick and fw_node_on_frame
+#                                       on every vector under QEMU -icount shift=0 (`I` lines for
+#                                       tools/port_report.py --cores); insn-cm0 ... insn-cm33
 #   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
 #                                       (SLCAN on UART0, SysTick 1 kHz; target/)
 #   make -C firmware_model/c run-target PORT=5555   run it, SLCAN on tcp:127.0.0.1:PORT
@@ -72,6 +75,9 @@ MEMMAP_cm7 := mps2
 MEMMAP_cm33 := an505
 RUNNER_SRC := target/cm4_vectors.c target/startup.c test/vector_runner.c
 RUNNER_LD := target/runner.ld $(wildcard target/board/*.ld)
+# The timing runner (insn-cmX): the runner with -DVECTOR_RUNNER_INSN and its counter.
+INSN_SRC := target/insn_counter.c test/insn_measure.c
+INSN_HDR := target/insn_counter.h target/cm4.h test/insn_measure.h
 comma := ,
 empty :=
 space := $(empty) $(empty)
@@ -105,7 +111,7 @@ MISRA_FLAGS := --addon=misra/misra.json --std=c99 --platform=unix32 -q
 MISRA_REGISTER := misra/deviations.txt
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
 
-PHONY_CORES := $(addprefix test-,$(CORES)) test-cores
+PHONY_CORES := $(addprefix test-,$(CORES)) test-cores $(addprefix insn-,$(CORES))
 .PHONY: all lib test $(PHONY_CORES) sil target run-target warnings misra generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
@@ -153,6 +159,9 @@ $(BUILD)/vector_runner_%.elf: $(RUNNER_SRC) $(RUNNER_LD) $(FW_SRC) $(FW_HDR) | $
 $(BUILD)/vector_runner_%_portable.elf: $(RUNNER_SRC) $(RUNNER_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(RUNNER_LINK) -DQ15_PORTABLE -o $@ $(RUNNER_SRC) $(FW_SRC)
 
+$(BUILD)/insn_runner_%.elf: $(RUNNER_SRC) $(RUNNER_LD) $(INSN_SRC) $(INSN_HDR) $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(RUNNER_LINK) -DVECTOR_RUNNER_INSN -o $@ $(RUNNER_SRC) $(INSN_SRC) $(FW_SRC)
+
 target: $(TARGET_ELF)
 
 $(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) $(RIG_SRC) $(RIG_HDR) | $(BUILD)
@@ -175,6 +184,12 @@ $(addprefix test-,$(CORES)): test-%: $(BUILD)/vector_runner_%.elf
 $(addprefix test-,$(CORES_INSN)): test-%: $(BUILD)/vector_runner_%_portable.elf
 
 test-cores: $(addprefix test-,$(CORES))
+
+# insn-cmX: the timing runner on core X's board, one guest instruction per virtual ns.
+$(addprefix insn-,$(CORES)): insn-%: $(BUILD)/insn_runner_%.elf
+	@echo "== instructions on $(CPU_$*) ($(QEMU_ARM) $(BOARD_$*) -icount shift=0)"
+	$(QEMU_ARM) -M $(BOARD_$*) -icount shift=0 $(QEMU_ARGS) -semihosting-config \
+		enable=on,target=native,$(SEMIHOST_ARGS) -kernel $<
 
 # Per core: arm-none-eabi-gcc over PORT_C and target/ (startup.c also as the runner's,
 # -DSTARTUP_NEWLIB), clang --target=arm-none-eabi over target/ (main.c includes the firmware's

@@ -10,6 +10,10 @@
  * fgets, strtok and strtoll. Prints the records checked per file and tag and
  * the first mismatches; exits 1 on any mismatch or malformed line, 2 on a
  * usage or I/O error.
+ *
+ * Built with -DVECTOR_RUNNER_INSN (on Arm, `make insn-cm0` ... `insn-cm33`) it also times
+ * fw_node_tick before each T record and fw_node_on_frame on each R record's frame, on
+ * copies of the state (test/insn_measure.c), and prints one `I` line per figure.
  */
 #include <errno.h>
 #include <inttypes.h>
@@ -24,6 +28,9 @@
 #include "../q15.h"
 #include "../smc_gains_paper.h"
 #include "../smc_q15.h"
+#ifdef VECTOR_RUNNER_INSN
+#include "insn_measure.h"
+#endif
 
 #define FORMAT_VERSION 1L
 #define MAX_TOKENS 64
@@ -272,6 +279,10 @@ static void rec_rx(run_t *r, char **tok, int n)
     for (i = 0; i < len; i++) {
         data[i] = (uint8_t)v[5 + i];
     }
+#ifdef VECTOR_RUNNER_INSN
+    insn_measure_frame(&r->fw, (uint32_t)v[0], v[1] != 0, v[2] != 0, v[3] != 0, data,
+                       (uint8_t)len, r->path, r->line);
+#endif
     CHECK(r, "fw_rx result", v[5 + len],
           fw_rx(&r->fw, (uint32_t)v[0], v[1] != 0, v[2] != 0, v[3] != 0, data, (uint8_t)len));
 }
@@ -290,6 +301,9 @@ static void rec_tick(run_t *r, char **tok, int n)
         error(r, "T outputs[5] status[6] internal[5] nframes (id len data[8])* (after W)");
         return;
     }
+#ifdef VECTOR_RUNNER_INSN
+    insn_measure_tick(&r->fw, r->path, r->line);
+#endif
     nframes = fw_node_tick(&r->fw, &o, frames);
     fw_status(&r->fw, &st);
     CHECK(r, "tick u1", v[0], o.u1);
@@ -410,6 +424,9 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: %s VECTOR_FILE...\n", argv[0]);
         return 2;
     }
+#ifdef VECTOR_RUNNER_INSN
+    insn_measure_start();
+#endif
     for (i = 1; i < argc; i++) {
         if (run_file(argv[i], &total, &bad) != 0) {
             return 2;

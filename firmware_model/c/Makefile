@@ -102,11 +102,13 @@ PORT_C := $(FW_SRC) $(RIG_SRC) test/vector_runner.c test/abi.c \
 	$(PLANT_C)/physics.c $(PLANT_C)/sensors.c $(OFFLINE_C)/batch_q15.c
 HOST_ONLY_C := sil_node.c $(OFFLINE_C)/bench_bare.c
 WARN_INC := -I. -I$(PLANT_C)
+# newlib's headers for clang's Arm build of the timing runner (it uses stdio): Debian's path.
+ARM_INC ?= /usr/lib/arm-none-eabi/include
 # `make misra`: one cppcheck run over the whole port (its cross-file rules, 2.x, 5.x and 8.x, see
 # every file), the M4's 32-bit int; tools/misra_check.py holds it to the register both ways.
 CPPCHECK ?= cppcheck
 PYTHON ?= python3
-MISRA_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) generated/tlfm.c
+MISRA_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) target/insn_counter.c test/insn_measure.c generated/tlfm.c
 MISRA_FLAGS := --addon=misra/misra.json --std=c99 --platform=unix32 -q
 MISRA_REGISTER := misra/deviations.txt
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
@@ -213,11 +215,17 @@ warnings:
 			$(ARM_CC) $(STD) $(WARN) $$flags $(WARN_INC) -c $$f -o /dev/null; \
 		done; \
 		$(ARM_CC) $(STD) $(WARN) $$flags -DSTARTUP_NEWLIB -c target/startup.c -o /dev/null; \
+		for f in $(INSN_SRC) test/vector_runner.c; do \
+			$(ARM_CC) $(STD) $(WARN) $$flags -DVECTOR_RUNNER_INSN -c $$f -o /dev/null; \
+			$(CLANG) $(STD) $(WARN) --target=arm-none-eabi $$flags -DVECTOR_RUNNER_INSN \
+				-isystem $(ARM_INC) -c $$f -o /dev/null; \
+		done; \
 	done
 	@echo "no warning: $(words $(PORT_C) $(HOST_ONLY_C)) files under $(CC) and $(CLANG);" \
 		"for each of $(words $(CORES)) cores (and $(words $(CORES_INSN)) with -DQ15_PORTABLE):" \
 		"$(words $(TARGET_SRC) x) under $(CLANG) --target=arm-none-eabi," \
-		"$(words $(PORT_C) $(TARGET_SRC) x) under $(ARM_CC)"
+		"$(words $(PORT_C) $(TARGET_SRC) x) under $(ARM_CC);" \
+		"the timing runner's $(words $(INSN_SRC) x) (-DVECTOR_RUNNER_INSN) under both"
 
 misra:
 	@echo "== MISRA C:2012 ($(CPPCHECK) misra addon, $(MISRA_REGISTER))"

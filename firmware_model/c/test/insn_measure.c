@@ -9,8 +9,8 @@
  * INSN_REPEAT x (the entry point's instructions - the empty function's). Each reading is
  * exact under -icount (QEMU ends a translation block at an I/O access) and quantised to
  * one SysTick count: the difference is within 2 counts, 2 x 62.5 / 256 < 0.5 instruction
- * on the slowest clock here. The pointers are volatile so the compiler cannot inline the
- * call or drop the empty one.
+ * on the slowest clock here. The function pointers are read from volatile objects, so the
+ * compiler can neither inline the call nor drop the empty one.
  *
  * `I calib`: the same loop over `calib_block`, INSN_CALIB_NOPS NOPs and a return, against
  * the empty function: the counts of INSN_REPEAT x INSN_CALIB_NOPS known instructions (the
@@ -77,11 +77,10 @@ __attribute__((noinline)) static uint8_t null_frame(fw_t *fw, uint32_t can_id, b
     return 0u;
 }
 
-__attribute__((noinline)) static uint32_t time_tick(tick_fn_t volatile *fn, const fw_t *saved)
+__attribute__((noinline)) static uint32_t time_tick(tick_fn_t call, const fw_t *saved)
 {
     fw_out_t out;
     fw_frame_t frames[FW_NODE_MAX_FRAMES];
-    const tick_fn_t call = *fn;
     uint32_t start;
     uint32_t k;
 
@@ -93,12 +92,11 @@ __attribute__((noinline)) static uint32_t time_tick(tick_fn_t volatile *fn, cons
     return insn_counter_elapsed(start, insn_counter_read());
 }
 
-__attribute__((noinline)) static uint32_t time_frame(frame_fn_t volatile *fn, const fw_t *saved,
+__attribute__((noinline)) static uint32_t time_frame(frame_fn_t call, const fw_t *saved,
                                                      uint32_t can_id, bool is_extended,
                                                      bool is_remote, bool is_error,
                                                      const uint8_t *data, uint8_t len)
 {
-    const frame_fn_t call = *fn;
     uint32_t start;
     uint32_t k;
 
@@ -117,29 +115,30 @@ void insn_measure_start(void)
     uint32_t calib;
 
     insn_counter_start();
-    g_null_tick_counts = time_tick(&g_null_tick, &blank);
-    g_null_frame_counts = time_frame(&g_null_frame, &blank, 0u, false, false, false, zeros, 8u);
-    calib = time_tick(&g_calib, &blank);
-    printf("I calib %lu %lu %lu\n", (unsigned long)INSN_REPEAT, (unsigned long)INSN_CALIB_NOPS,
-           (unsigned long)(calib - g_null_tick_counts));
-    printf("I null %lu %lu\n", (unsigned long)g_null_tick_counts,
-           (unsigned long)g_null_frame_counts);
+    g_null_tick_counts = time_tick(g_null_tick, &blank);
+    g_null_frame_counts = time_frame(g_null_frame, &blank, 0u, false, false, false, zeros, 8u);
+    calib = time_tick(g_calib, &blank);
+    (void)printf("I calib %lu %lu %lu\n", (unsigned long)INSN_REPEAT,
+                 (unsigned long)INSN_CALIB_NOPS, (unsigned long)(calib - g_null_tick_counts));
+    (void)printf("I null %lu %lu\n", (unsigned long)g_null_tick_counts,
+                 (unsigned long)g_null_frame_counts);
 }
 
 void insn_measure_tick(const fw_t *fw, const char *file, long line)
 {
     static fw_t late;
-    uint32_t counts = time_tick(&g_tick, fw);
+    uint32_t counts = time_tick(g_tick, fw);
 
-    printf("I tick %s %ld %ld\n", file, line, (long)counts - (long)g_null_tick_counts);
+    (void)printf("I tick %s %ld %ld\n", file, line, (long)counts - (long)g_null_tick_counts);
     /* The same state 49.7 days later: ticks near 2^32, the same ticks % 100 (the status
      * frame's branch). The vectors' ticks stay small, and ticks % STATUS_EVERY is a
      * division whose time grows with the dividend on a core without a divider (the M0's
      * __aeabi_uidivmod). */
     late = *fw;
     late.ticks = fw->ticks + (STATUS_EVERY * ((INSN_TICKS_LATE - fw->ticks) / STATUS_EVERY));
-    counts = time_tick(&g_tick, &late);
-    printf("I tick_late %s %ld %ld\n", file, line, (long)counts - (long)g_null_tick_counts);
+    counts = time_tick(g_tick, &late);
+    (void)printf("I tick_late %s %ld %ld\n", file, line,
+                 (long)counts - (long)g_null_tick_counts);
 }
 
 void insn_measure_frame(const fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote,
@@ -147,6 +146,6 @@ void insn_measure_frame(const fw_t *fw, uint32_t can_id, bool is_extended, bool 
                         long line)
 {
     const uint32_t counts =
-        time_frame(&g_frame, fw, can_id, is_extended, is_remote, is_error, data, len);
-    printf("I frame %s %ld %ld\n", file, line, (long)counts - (long)g_null_frame_counts);
+        time_frame(g_frame, fw, can_id, is_extended, is_remote, is_error, data, len);
+    (void)printf("I frame %s %ld %ld\n", file, line, (long)counts - (long)g_null_frame_counts);
 }

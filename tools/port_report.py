@@ -108,11 +108,13 @@ CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 96}
 CORE_ROOTS = ("fw_node_tick", "fw_node_on_frame")  # what --cores tabulates: tick, frame
 # Instructions per call, on every golden vector (`make insn-cmX`, QEMU -icount shift=0), the
 # porting guide's budgets: the tick (fw_node_tick) and one frame (fw_node_on_frame).
-INSN_BUDGETS = {"fw_node_tick": 576, "fw_node_on_frame": 176}
+INSN_BUDGETS = {"fw_node_tick": 640, "fw_node_on_frame": 176}
 # The M0 has no 64-bit multiply (libgcc's __aeabi_lmul) and no divider (__aeabi_uidivmod).
-CORE_INSN_BUDGETS = {"cortex-m0": {"fw_node_tick": 1536, "fw_node_on_frame": 224}}
-# The runner's `I` lines: the tick, the tick with fw_t.ticks near 2^32, one frame.
-INSN_ROLES = {"tick": "fw_node_tick", "tick_late": "fw_node_tick", "frame": "fw_node_on_frame"}
+CORE_INSN_BUDGETS = {"cortex-m0": {"fw_node_tick": 1664, "fw_node_on_frame": 224}}
+# The runner's `I` lines: the tick; the tick with fw_t.ticks near 2^32 (the same ticks % 100),
+# and with the FwStatus frame due (test/insn_measure.c); one frame.
+INSN_ROLES = {"tick": "fw_node_tick", "tick_late": "fw_node_tick",
+              "tick_status": "fw_node_tick", "frame": "fw_node_on_frame"}  # fmt: skip
 INSN_NULL = {"fw_node_tick": "null_tick", "fw_node_on_frame": "null_frame"}  # insn_measure.c
 # Virtual ns per SysTick count of each core's QEMU board (processor clock; 1 instruction per
 # ns under -icount shift=0): MPS2 25 MHz, AN505 20 MHz, micro:bit nRF51 16 MHz. The runner's
@@ -552,14 +554,14 @@ def format_insn(insn: dict, bound: dict) -> list[str]:
         f"  instructions per call, every vector (QEMU -icount shift=0; "
         f"{insn['ns_per_count']:g} per SysTick count, exact: < {any_role['resolution']:.2f} "
         "before rounding):",
-        f"    {'':<24} {'n':>5} {'min':>5} {'mean':>7} {'max':>5}  worst vector",
+        f"    {'':<26} {'n':>5} {'min':>5} {'mean':>7} {'max':>5}  worst vector",
     ]
     what = {"tick": "fw_node_tick", "tick_late": "fw_node_tick, ticks ~2^32",
-            "frame": "fw_node_on_frame"}  # fmt: skip
+            "tick_status": "fw_node_tick, FwStatus due", "frame": "fw_node_on_frame"}  # fmt: skip
     for role, r in insn["roles"].items():
         case = f" ({r['max_case']})" if r["max_case"] else ""
         lines.append(
-            f"    {what[role]:<24} {r['n']:>5} {r['min']:>5} {r['mean']:>7.1f} {r['max']:>5}  "
+            f"    {what[role]:<26} {r['n']:>5} {r['min']:>5} {r['mean']:>7.1f} {r['max']:>5}  "
             f"{r['max_at']}{case}"
         )
     for root, budget in insn["budget"].items():

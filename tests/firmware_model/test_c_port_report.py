@@ -261,16 +261,129 @@ def test_cores_table_one_per_core_and_its_budget():
 
 
 def test_cores_report_on_every_core(tmp_path):
-    """--cores --check on the real toolchain: every core within its budgets; the M0's tick
-    goes through libgcc's __aeabi_lmul, bounded from its machine code."""
-    if shutil.which(port_report.CC) is None:
-        pytest.skip("arm-none-eabi-gcc not installed (apt-get install gcc-arm-none-eabi)")
+    """--cores --check on the real toolchain: every core within its budgets, stack and
+    instructions (every vector under QEMU -icount); the M0's tick goes through libgcc's
+    __aeabi_lmul, bounded from its machine code."""
+    for tool in (port_report.CC, port_report.QEMU, "make"):
+        if shutil.which(tool) is None:
+            pytest.skip(f"{tool} not found (apt-get install gcc-arm-none-eabi "
+                        "libnewlib-arm-none-eabi qemu-system-arm)")  # fmt: skip
     cores = port_report.cores_report(tmp_path)
     assert list(cores) == list(port_report.CORES)
     assert port_report.cores_within_budget(cores)
     assert cores["cortex-m0"]["stack"]["fw_node_tick"]["path"][-1] == "__aeabi_lmul"
     for cpu in port_report.CORES[1:]:
         assert cores[cpu]["from_libraries"] == []
+    n_ticks = cores["cortex-m4"]["insn"]["roles"]["tick"]["n"]
+    for cpu, c in cores.items():
+        roles = c["insn"]["roles"]
+        assert set(roles) == set(port_report.INSN_ROLES), cpu
+        ticks = {roles[r]["n"] for r in ("tick", "tick_late", "tick_status")}
+        assert ticks == {n_ticks} and n_ticks > 1000, cpu
+        assert roles["frame"]["n"] > 3000, cpu  # every R record of edge_fw and random_fw
+        for root, n in c["insn"]["max"].items():
+            assert 0 < n <= port_report.insn_budgets(cpu)[root], (cpu, root)
+    # The M0 divides ticks % 100 in libgcc: a tick count near 2^32 costs more there only.
+    m0 = cores["cortex-m0"]["insn"]["roles"]
+    assert m0["tick_late"]["max"] > m0["tick"]["max"]
+    m4 = cores["cortex-m4"]["insn"]["roles"]
+    assert m4["tick_late"]["max"] == m4["tick"]["max"]
+    for cpu, c in cores.items():  # the FwStatus frame's packing on top of the worst tick
+        assert c["insn"]["roles"]["tick_status"]["max"] > c["insn"]["roles"]["tick_late"]["max"]
+
+
+# The timing runner's output (make insn-cmX), cut down: 256 calls per reading at 40 ns per
+# count; the empty functions take 2 instructions.
+INSN_OUT = """\
+I calib 256 100 640
+I null 678 704
+I frame vectors/edge_fw.txt 353 800
+I tick vectors/edge_fw.txt 354 2000
+I tick_late vectors/edge_fw.txt 354 2000
+I frame vectors/edge_fw.txt 360 64
+edge_fw                        1547 records: G 1 W 25 R 939 T 582; 0 mismatches
+I tick vectors/random_fw.txt 381 2990
+I tick_late vectors/random_fw.txt 381 3010
+I tick_status vectors/edge_fw.txt 354 2400
+I tick_status vectors/random_fw.txt 381 3400
+total: 25668 records in 6 files, 0 mismatches: PASS (bit-exact)
+"""
+NULL = {"fw_node_tick": 2, "fw_node_on_frame": 2}
+
+
+def test_insn_lines_become_instructions_per_call():
+    roles = port_report.parse_insn(INSN_OUT, 40.0, NULL)
+    tick, late, frame = roles["tick"], roles["tick_late"], roles["frame"]
+    # 2000 counts x 40 / 256 = 312.5 -> 312 (round half to even) + 2; 2990 -> 467.19 -> 469
+    assert (tick["n"], tick["min"], tick["max"], tick["max_at"]) == (2, 314, 469,
+                                                                       "random_fw.txt:381")
+    assert tick["mean"] == (314 + 469) / 2 and tick["max_case"] == ""
+    assert late["max"] == 472  # 3010 x 40 / 256 = 470.3
+    assert roles["tick_status"]["max"] == 533  # 3400 x 40 / 256 = 531.25
+    # 800 -> 125 + 2; 64 -> 10 + 2; the max is under edge_fw's RESET case
+    assert (frame["min"], frame["max"], frame["max_at"]) == (12, 127, "edge_fw.txt:353")
+    assert frame["max_case"].startswith("RESET: from FAULT and from RUN")
+    assert frame["resolution"] == 2 * 40.0 / 256 < 0.5
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        (INSN_OUT.replace("I calib 256 100 640", "I calib 256 100 512"), "wrong board clock"),
+        (INSN_OUT.replace("0 mismatches: PASS", "3 mismatches: FAIL"), "did not pass"),
+        (INSN_OUT.replace("I calib 256 100 640\n", ""), "no `I calib` line"),
+        ("\n".join(x for x in INSN_OUT.splitlines() if " frame " not in x), "expected `I`"),
+        (INSN_OUT.replace("I tick_late", "I tock"), "unknown role"),
+    ],
+)  # fmt: skip
+def test_insn_output_that_cannot_be_trusted_is_refused(text, words):
+    with pytest.raises(ReportError, match=words):
+        port_report.parse_insn(text, 40.0, NULL)
+
+
+def test_check_fails_above_an_instruction_budget():
+    """--cores --check fails when a core's worst case exceeds its instruction budget; the
+    table says OVER BUDGET on that line and gives the worst vector."""
+    roles = port_report.parse_insn(INSN_OUT, 40.0, NULL)
+    budgets = {"fw_node_tick": 532, "fw_node_on_frame": 176}
+    insn = {"ns_per_count": 40.0, "null_insns": NULL, "roles": roles, "budget": budgets,
+            "max": {"fw_node_tick": 533, "fw_node_on_frame": 127}}  # fmt: skip
+    core = _core("cortex-m4", 256, 32)
+    core["insn"] = insn
+    core["tick_bound"] = port_report.tick_bound("cortex-m4", 533, 127)
+    assert not port_report.cores_within_budget({"cortex-m4": core})
+    text = port_report.format_cores({"cortex-m4": core})
+    assert "fw_node_tick max 533 (budget 532: OVER BUDGET)" in text
+    assert "fw_node_on_frame max 127 (budget 176: OK)" in text
+    assert re.search(r"fw_node_tick, ticks ~2\^32\s+2\s+314\s+393\.0\s+472  random_fw.txt:381",
+                     text)  # fmt: skip
+    assert "worst 1 ms tick (tick + 2 frames): 787 instructions" in text
+    budgets["fw_node_tick"] = 533
+    assert port_report.cores_within_budget({"cortex-m4": core})
+
+
+def test_tick_bound_in_cycles_and_percent():
+    b = port_report.tick_bound("cortex-m4", 468, 137)
+    assert b["instructions"] == 468 + 2 * 137
+    assert b["cycles"] == 742 * 3.0 and b["hz"] == 168_000_000
+    assert b["load_percent"] == pytest.approx(100 * 2226 / 168_000)
+
+
+def test_core_targets_are_the_makefiles():
+    text = (README.parent / "Makefile").read_text(encoding="utf-8")
+    cores = re.search(r"^CORES := (.*)$", text, re.M)
+    assert cores is not None
+    assert [port_report.core_target(c) for c in port_report.CORES] == cores.group(1).split()
+
+
+def test_porting_guide_states_the_instruction_budgets():
+    """The instruction budgets --check applies are the porting guide's, per core."""
+    text = README.read_text(encoding="utf-8")
+    for cpu in port_report.CORES:
+        for root, budget in port_report.insn_budgets(cpu).items():
+            assert re.search(
+                rf"^\| `{cpu}` \| `{root}` \|.*\| \*\*{budget}\*\* \|$", text, re.M
+            ), (cpu, root)
 
 
 def test_porting_guide_states_the_m0_budgets():

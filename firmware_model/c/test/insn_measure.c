@@ -24,6 +24,7 @@
 
 #define INSN_CALIB_NOPS 100u
 #define INSN_TICKS_LATE 0xFFFFFFFEu /* the largest fw_t.ticks that fw_tick does not wrap */
+#define INSN_TICKS_STATUS 0xFFFFFF9Fu /* the largest below it after which ticks % 100 == 0 */
 
 typedef uint32_t (*tick_fn_t)(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRAMES]);
 typedef uint8_t (*frame_fn_t)(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote,
@@ -138,6 +139,11 @@ void insn_measure_tick(const fw_t *fw, const char *file, long line)
     late.ticks = fw->ticks + (STATUS_EVERY * ((INSN_TICKS_LATE - fw->ticks) / STATUS_EVERY));
     counts = time_tick(g_tick, &late);
     (void)printf("I tick_late %s %ld %ld\n", file, line,
+                 (long)counts - (long)g_null_tick_counts);
+    /* And with the FwStatus frame due at this tick, whether or not it was in the vector. */
+    late.ticks = INSN_TICKS_STATUS;
+    counts = time_tick(g_tick, &late);
+    (void)printf("I tick_status %s %ld %ld\n", file, line,
                  (long)counts - (long)g_null_tick_counts);
 }
 

@@ -26,7 +26,8 @@ void insn_measure_start(void);
 
 /**
  * Print `I tick FILE LINE COUNTS`: fw_node_tick on copies of `fw`, less the empty loop; and
- * `I tick_late ...`: the same with fw->ticks moved near 2^32 (the same ticks % 100).
+ * `I tick_late ...`: the same with fw->ticks moved near 2^32 (the same ticks % 100); and
+ * `I tick_status ...`: with fw->ticks near 2^32 where the FwStatus frame is due.
  */
 void insn_measure_tick(const fw_t *fw, const char *file, long line);
 

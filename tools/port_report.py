@@ -35,6 +35,13 @@ function the linked image defines gets its frame from its machine code (every pu
 ``sub sp`` summed, `machine_frame`) and its callees from its branches; one that branches
 through a register is refused.
 
+``--cores`` also gives each core's instructions per call of the tick and of the frame
+handler on every golden vector (`insn_report`: ``make insn-cmX``, the vector runner
+under QEMU ``-icount shift=0``; each tick also with ``fw_t.ticks`` near 2^32 and with the
+FwStatus frame due): min, mean, max and the worst vector, exact to the instruction
+(`parse_insn`), against that core's budget (`insn_budgets`), and the worst 1 ms tick
+(tick + 2 frames) in cycles and % at `CORE_CLOCKS`. It needs qemu-system-arm.
+
 ``--pil`` adds the firmware image (``make target``: its sizes and stack
 reservation) and its measured cycle profile: the image runs under QEMU
 mps2-an386 with ``-icount shift=0`` in a lock-step run of ``--pil-ticks``
@@ -45,7 +52,8 @@ states, no cache) and prints the headroom at 168 MHz and 16 MHz.
 
 ``--check`` exits 1 when a budget is exceeded: the step's flash, sizeof(smc_q15_t), and
 the worst-case stack of the tick and the frame handler (`STACK_BUDGETS`, the porting
-guide's table; with --cores, each core's); it never judges timing. An
+guide's table; with --cores, each core's, and each core's instructions per call,
+`INSN_BUDGETS`: deterministic counts, not times); it never judges the --pil profile. An
 existing ``--json`` file is replaced only with ``--force``. If
 arm-none-eabi-gcc is missing, says how to install it and exits 2.
 """
@@ -127,8 +135,8 @@ CORE_CLOCKS = {
     "cortex-m0": (16_000_000, 0, 3.0, "nRF51822"),
     "cortex-m3": (72_000_000, 2, 3.0, "STM32F103"),
     "cortex-m4": (168_000_000, 5, 3.0, "STM32F407"),
-    "cortex-m7": (216_000_000, 7, 3.0, "STM32F746"),
-    "cortex-m33": (64_000_000, 2, 3.0, "nRF5340"),
+    "cortex-m7": (216_000_000, 7, 3.0, "STM32F746, ART and I-cache on"),
+    "cortex-m33": (110_000_000, 5, 3.0, "STM32L552"),
 }
 INDIRECT_CALL = "__indirect_call"  # gcc -fcallgraph-info's node for a call through a pointer
 QEMU = "qemu-system-arm"
@@ -781,7 +789,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--cores",
         action="store_true",
-        help=f"also a table per core ({', '.join(CORES)}): flash, RAM, stack",
+        help=f"also a table per core ({', '.join(CORES)}): flash, RAM, stack, instructions",
     )
     p.add_argument("--pil", action="store_true", help="also build and profile the target image")
     p.add_argument("--pil-ticks", type=int, default=2050, help="lock-step ticks (2050)")

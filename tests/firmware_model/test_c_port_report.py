@@ -289,7 +289,8 @@ def test_cores_report_on_every_core(tmp_path):
     m4 = cores["cortex-m4"]["insn"]["roles"]
     assert m4["tick_late"]["max"] == m4["tick"]["max"]
     for cpu, c in cores.items():  # the FwStatus frame's packing on top of the worst tick
-        assert c["insn"]["roles"]["tick_status"]["max"] > c["insn"]["roles"]["tick_late"]["max"]
+        roles = c["insn"]["roles"]
+        assert roles["tick_status"]["max"] > roles["tick_late"]["max"], cpu
 
 
 # The timing runner's output (make insn-cmX), cut down: 256 calls per reading at 40 ns per
@@ -315,8 +316,8 @@ def test_insn_lines_become_instructions_per_call():
     roles = port_report.parse_insn(INSN_OUT, 40.0, NULL)
     tick, late, frame = roles["tick"], roles["tick_late"], roles["frame"]
     # 2000 counts x 40 / 256 = 312.5 -> 312 (round half to even) + 2; 2990 -> 467.19 -> 469
-    assert (tick["n"], tick["min"], tick["max"], tick["max_at"]) == (2, 314, 469,
-                                                                       "random_fw.txt:381")
+    assert (tick["n"], tick["min"], tick["max"]) == (2, 314, 469)
+    assert tick["max_at"] == "random_fw.txt:381"
     assert tick["mean"] == (314 + 469) / 2 and tick["max_case"] == ""
     assert late["max"] == 472  # 3010 x 40 / 256 = 470.3
     assert roles["tick_status"]["max"] == 533  # 3400 x 40 / 256 = 531.25
@@ -381,9 +382,8 @@ def test_porting_guide_states_the_instruction_budgets():
     text = README.read_text(encoding="utf-8")
     for cpu in port_report.CORES:
         for root, budget in port_report.insn_budgets(cpu).items():
-            assert re.search(
-                rf"^\| `{cpu}` \| `{root}` \|.*\| \*\*{budget}\*\* \|$", text, re.M
-            ), (cpu, root)
+            row = rf"^\| `{cpu}` \| `{root}` \|.*\| \*\*{budget}\*\* \|$"
+            assert re.search(row, text, re.M), (cpu, root)
 
 
 def test_porting_guide_states_the_m0_budgets():

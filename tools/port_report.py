@@ -65,6 +65,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -520,16 +521,19 @@ def core_summary(r: dict) -> dict:
 
 
 def cores_report(build: Path) -> dict[str, dict]:
-    """``report`` on each of CORES, each in its own subdirectory of ``build``."""
+    """``report`` and ``insn_report`` on each of CORES, each in its own subdirectory of
+    ``build``."""
     out = {}
-    for cpu in CORES:
-        sub = build / cpu
-        sub.mkdir(parents=True, exist_ok=True)
-        out[cpu] = core_summary(report(sub, cpu))
-        insn = insn_report(sub / "insn", cpu)
-        out[cpu]["insn"] = insn
-        m = insn["max"]
-        out[cpu]["tick_bound"] = tick_bound(cpu, m["fw_node_tick"], m["fw_node_on_frame"])
+    with ThreadPoolExecutor() as pool:  # the QEMU runs in parallel with the stack builds
+        insn = {cpu: pool.submit(insn_report, build / cpu / "insn", cpu) for cpu in CORES}
+        for cpu in CORES:
+            sub = build / cpu
+            sub.mkdir(parents=True, exist_ok=True)
+            out[cpu] = core_summary(report(sub, cpu))
+        for cpu in CORES:
+            out[cpu]["insn"] = insn[cpu].result()
+            m = out[cpu]["insn"]["max"]
+            out[cpu]["tick_bound"] = tick_bound(cpu, m["fw_node_tick"], m["fw_node_on_frame"])
     return out
 
 

@@ -12,6 +12,9 @@
 #                                       QEMU mps2-an386, semihosting); test-cm0 (microbit), test-cm3
 #                                       (mps2-an385), test-cm7 (mps2-an500), test-cm33 (mps2-an505)
 #                                       the same on the other cores; test-cores all five
+#   make -C firmware_model/c insn-cm4   the same runner timing fw_node_tick and fw_node_on_frame
+#                                       on every vector under QEMU -icount shift=0 (`I` lines for
+#                                       tools/port_report.py --cores); insn-cm0 ... insn-cm33
 #   make -C firmware_model/c target     build/tlfm_fw_cm4.elf: the firmware image for QEMU mps2-an386
 #                                       (SLCAN on UART0, SysTick 1 kHz; target/)
 #   make -C firmware_model/c run-target PORT=5555   run it, SLCAN on tcp:127.0.0.1:PORT
@@ -72,6 +75,9 @@ MEMMAP_cm7 := mps2
 MEMMAP_cm33 := an505
 RUNNER_SRC := target/cm4_vectors.c target/startup.c test/vector_runner.c
 RUNNER_LD := target/runner.ld $(wildcard target/board/*.ld)
+# The timing runner (insn-cmX): the runner with -DVECTOR_RUNNER_INSN and its counter.
+INSN_SRC := target/insn_counter.c test/insn_measure.c
+INSN_HDR := target/insn_counter.h target/cm4.h test/insn_measure.h
 comma := ,
 empty :=
 space := $(empty) $(empty)
@@ -96,16 +102,18 @@ PORT_C := $(FW_SRC) $(RIG_SRC) test/vector_runner.c test/abi.c \
 	$(PLANT_C)/physics.c $(PLANT_C)/sensors.c $(OFFLINE_C)/batch_q15.c
 HOST_ONLY_C := sil_node.c $(OFFLINE_C)/bench_bare.c
 WARN_INC := -I. -I$(PLANT_C)
+# newlib's headers for clang's Arm build of the timing runner (it uses stdio): Debian's path.
+ARM_INC ?= /usr/lib/arm-none-eabi/include
 # `make misra`: one cppcheck run over the whole port (its cross-file rules, 2.x, 5.x and 8.x, see
 # every file), the M4's 32-bit int; tools/misra_check.py holds it to the register both ways.
 CPPCHECK ?= cppcheck
 PYTHON ?= python3
-MISRA_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) generated/tlfm.c
+MISRA_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) target/insn_counter.c test/insn_measure.c generated/tlfm.c
 MISRA_FLAGS := --addon=misra/misra.json --std=c99 --platform=unix32 -q
 MISRA_REGISTER := misra/deviations.txt
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))
 
-PHONY_CORES := $(addprefix test-,$(CORES)) test-cores
+PHONY_CORES := $(addprefix test-,$(CORES)) test-cores $(addprefix insn-,$(CORES))
 .PHONY: all lib test $(PHONY_CORES) sil target run-target warnings misra generated clean
 
 all: $(BUILD)/vector_runner $(BUILD)/vector_runner_san lib $(BUILD)/sil_node
@@ -153,6 +161,9 @@ $(BUILD)/vector_runner_%.elf: $(RUNNER_SRC) $(RUNNER_LD) $(FW_SRC) $(FW_HDR) | $
 $(BUILD)/vector_runner_%_portable.elf: $(RUNNER_SRC) $(RUNNER_LD) $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(RUNNER_LINK) -DQ15_PORTABLE -o $@ $(RUNNER_SRC) $(FW_SRC)
 
+$(BUILD)/insn_runner_%.elf: $(RUNNER_SRC) $(RUNNER_LD) $(INSN_SRC) $(INSN_HDR) $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(RUNNER_LINK) -DVECTOR_RUNNER_INSN -o $@ $(RUNNER_SRC) $(INSN_SRC) $(FW_SRC)
+
 target: $(TARGET_ELF)
 
 $(TARGET_ELF): $(TARGET_SRC) $(TARGET_HDR) $(TARGET_LD) $(FW_SRC) $(FW_HDR) $(RIG_SRC) $(RIG_HDR) | $(BUILD)
@@ -176,6 +187,12 @@ $(addprefix test-,$(CORES_INSN)): test-%: $(BUILD)/vector_runner_%_portable.elf
 
 test-cores: $(addprefix test-,$(CORES))
 
+# insn-cmX: the timing runner on core X's board, one guest instruction per virtual ns.
+$(addprefix insn-,$(CORES)): insn-%: $(BUILD)/insn_runner_%.elf
+	@echo "== instructions on $(CPU_$*) ($(QEMU_ARM) $(BOARD_$*) -icount shift=0)"
+	$(QEMU_ARM) -M $(BOARD_$*) -icount shift=0 $(QEMU_ARGS) -semihosting-config \
+		enable=on,target=native,$(SEMIHOST_ARGS) -kernel $<
+
 # Per core: arm-none-eabi-gcc over PORT_C and target/ (startup.c also as the runner's,
 # -DSTARTUP_NEWLIB), clang --target=arm-none-eabi over target/ (main.c includes the firmware's
 # headers, q15.h's instruction path among them); CORES_INSN once more with -DQ15_PORTABLE.
@@ -198,11 +215,17 @@ warnings:
 			$(ARM_CC) $(STD) $(WARN) $$flags $(WARN_INC) -c $$f -o /dev/null; \
 		done; \
 		$(ARM_CC) $(STD) $(WARN) $$flags -DSTARTUP_NEWLIB -c target/startup.c -o /dev/null; \
+		for f in $(INSN_SRC) test/vector_runner.c; do \
+			$(ARM_CC) $(STD) $(WARN) $$flags -DVECTOR_RUNNER_INSN -c $$f -o /dev/null; \
+			$(CLANG) $(STD) $(WARN) --target=arm-none-eabi $$flags -DVECTOR_RUNNER_INSN \
+				-isystem $(ARM_INC) -c $$f -o /dev/null; \
+		done; \
 	done
 	@echo "no warning: $(words $(PORT_C) $(HOST_ONLY_C)) files under $(CC) and $(CLANG);" \
 		"for each of $(words $(CORES)) cores (and $(words $(CORES_INSN)) with -DQ15_PORTABLE):" \
 		"$(words $(TARGET_SRC) x) under $(CLANG) --target=arm-none-eabi," \
-		"$(words $(PORT_C) $(TARGET_SRC) x) under $(ARM_CC)"
+		"$(words $(PORT_C) $(TARGET_SRC) x) under $(ARM_CC);" \
+		"the timing runner's $(words $(INSN_SRC) x) (-DVECTOR_RUNNER_INSN) under both"
 
 misra:
 	@echo "== MISRA C:2012 ($(CPPCHECK) misra addon, $(MISRA_REGISTER))"

@@ -40,6 +40,14 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         "test_streamed_equals_whole_trace_on_any_rows": 1_000,
         "test_blocks_leave_the_state_rows_leave_on_any_rows": 1_000,
     },
+    "tests/rig/hil/test_fault_model.py": {
+        # random traffic of up to hundreds of ticks through the lane: 18.6 ms an example
+        "test_what_comes_out_at_a_tick_is_a_function_of_what_went_in_and_the_tick": 1_000,
+        "test_the_rig_frames_pass_untouched_at_their_tick_and_draw_nothing": 1_000,
+        "test_every_frame_is_delivered_lost_or_held": 1_000,
+        # the babbler over random ticks: 3.4 ms an example
+        "test_babble_at_a_tick_is_a_function_of_the_tick": 3_000,
+    },
     "tests/firmware_model/test_supervisor.py": {
         # a sequence of random frames through the firmware: 3.3 ms an example
         "test_fuzz_frames_never_break_the_firmware": 2_000,

@@ -290,8 +290,8 @@ def test_pil_stops_qemu_on_sigint(image: Path, tmp_path: Path) -> None:
 def test_pil_stops_qemu_when_the_rig_fails(image: Path, run_module: Run) -> None:
     r = run_module("tools.pil", "--elf", str(image), "--role", "plant", "--watchdog", "0",
                    timeout=300)  # fmt: skip
-    assert r.returncode == 2, r.stderr  # rig.run refused --watchdog 0
-    assert "--watchdog 0" in r.stderr
+    assert r.returncode == 2, r.stderr  # rig.run refused --watchdog 0, by its setting's name
+    assert "supervisor.watchdog = 0: must be an integer in 1..255" in r.stderr
     assert _gone(_qemu_pid(r.stderr))
 
 

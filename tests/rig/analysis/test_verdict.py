@@ -105,7 +105,7 @@ def test_built_in_checks_are_expectations() -> None:
         ({"no_fault": True, "fault_within_ticks": 3}, "contradict"),
         ({"settle_time_s": 1.0}, "needs settle_band_rad"),
         ({"phi_abs_max": -1.0}, "must be a number > 0"),
-        ({"deadline_misses": -1}, "must be >= 0"),
+        ({"deadline_misses": -1}, "must be a number >= 0"),
     ],
 )
 def test_bad_checks_are_refused(kwargs: dict[str, Any], needle: str) -> None:

@@ -374,9 +374,11 @@ def _skipped(e: Expectation) -> dict[str, Any]:
 
 def _check(e: Expectation, m: Mapping[str, Any]) -> dict[str, Any]:
     found, measured = _lookup(m, e.metric)
-    if not found and e.instead and _lookup(m, e.instead)[0]:
-        e = replace(e, metric=e.instead, written=f"{e.text} (measured as {e.instead})")
-        found, measured = _lookup(m, e.metric)
+    if not found and e.instead:
+        has_instead, instead = _lookup(m, e.instead)
+        if has_instead:
+            e = replace(e, metric=e.instead, written=f"{e.text} (measured as {e.instead})")
+            found, measured = True, instead
     ok = (
         found
         and isinstance(measured, int | float)

@@ -33,7 +33,9 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 # 2-core host shared with other work). Every other property draws the profile's count;
 # the quick default profile (200) is below every number here, so it is unchanged.
 # Top-level @given tests get theirs at collection; a test that builds its @given inside
-# (tests/firmware_model/test_c_twin.py) asks the ci_examples fixture.
+# (tests/firmware_model/test_c_twin.py) asks the ci_examples fixture. Figures marked
+# "at load 12" were measured with the host 6x oversubscribed (uptime's load ~12), where
+# the properties measured earlier ran 4-5x slower than their figures here.
 CI_EXAMPLES: dict[str, dict[str, int]] = {
     "tests/rig/analysis/test_control_metrics.py": {
         # a random trace of up to 128 rows, streamed and whole: 5.0 / 3.7 ms an example
@@ -69,6 +71,35 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         # the C law against the Python one on random coefficients: 4.4 / 2.0 ms an example
         "test_law_on_any_coefficients_in_range": 3_000,
         "test_law_on_init_coefficients": 5_000,
+        # the primitives, C against Python, on random operands: 7.6 ms an example at load 12
+        "test_primitives": 3_000,
+        # rig_link.c's reading of a random frame against the rig's: 4.8 ms at load 12
+        "test_rig_link_reads_rig_control_as_the_rig_does": 3_000,
+    },
+    "tests/firmware_model/test_codec.py": {
+        # a random message encoded, decoded and checked against cantools both ways:
+        # 4.2-4.9 ms an example at load 12
+        "test_sensor_round_trip_and_cantools": 3_000,
+        "test_torque_round_trip_and_cantools": 3_000,
+        "test_status_round_trip_and_cantools": 3_000,
+        "test_control_round_trip_and_cantools": 3_000,
+        "test_profile_round_trip_and_cantools": 3_000,
+    },
+    "tests/firmware_model/test_q15.py": {
+        # up to 64 operands through CMSIS-DSP and the model: 9.6 / 12.9 ms an example at load 12
+        "test_cmsis_binary_random": 3_000,
+        "test_cmsis_clip": 2_000,
+    },
+    "tests/firmware_model/test_e2e_p2.py": {
+        # a random payload's CRC against cantools' (each of 16 counters, or any length, or
+        # as each other message): 5.0-9.7 ms an example at load 12
+        "test_profile2_crc_matches_cantools_any_length": 3_000,
+        "test_every_counter_matches_cantools": 3_000,
+        "test_a_frame_never_passes_as_another_message": 3_000,
+    },
+    "tests/firmware_model/test_smc_q15.py": {
+        # one tick of the q15 law against the f64 one, with a boundary layer: 7.2 ms at load 12
+        "test_one_tick_bound_boundary_layer": 3_000,
     },
     "tests/rig/hil/test_scenario.py": {
         # a random scenario document written and read back: 2.0 ms an example

@@ -450,7 +450,8 @@ def test_the_source_check_sees_drift():
 # -- primitives ----------------------------------------------------------------------------
 
 
-def test_primitives(lib, no_ub):
+def test_primitives(lib, no_ub, ci_examples):
+    @settings(max_examples=ci_examples)
     @given(INT16, INT16, INT32, st.integers(1, 32), INT64, st.data())
     @counting
     def check(a, b, x32, bits, x64, data):
@@ -471,7 +472,7 @@ def test_primitives(lib, no_ub):
         assert lib.sign(x64) == q15.sign(x64)
 
     check()
-    ran_enough(check)
+    ran_enough(check, ci_examples)
 
 
 # -- the law and the step ------------------------------------------------------------------

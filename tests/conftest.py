@@ -256,6 +256,20 @@ def gcc_strict() -> Callable[..., subprocess.CompletedProcess[str]]:
     return compile_c
 
 
+@pytest.fixture(scope="session")
+def sil_node_exe() -> Path:
+    """``firmware_model/c/sil_node`` (the C twin behind a SocketCAN socket), built once into
+    the C twin's cache, as ``rig.api.sil_node`` runs it: the SocketCAN tests that start one
+    share one build (under emulation a build takes most of a minute). Skips the test where
+    there is no gcc or make."""
+    if shutil.which("gcc") is None or shutil.which("make") is None:
+        pytest.skip("gcc or make not found: sil_node cannot be built here")
+    from rig.api.firmware import SIL_NODE
+    from rig.native.twin import C_DIR, cached_library
+
+    return cached_library(C_DIR, library=SIL_NODE)
+
+
 @pytest.fixture
 def udp_port() -> str:
     """A UDP port no one holds right now, for a test's udp_multicast bus

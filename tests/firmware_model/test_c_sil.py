@@ -12,7 +12,6 @@ Runs only where vcan0 exists (the socketcan marker), e.g. in the guest::
 """
 
 import select
-import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -32,15 +31,10 @@ START_TIMEOUT_S = "600"
 
 
 @pytest.fixture(scope="module")
-def sil_node(tmp_path_factory, make_c):
+def sil_node(request):
     if not Path(f"/sys/class/net/{IFACE}").exists():
         pytest.skip(f"no {IFACE} here: run in the guest, tools/vcan-vm -- pytest -m socketcan")
-    if shutil.which("gcc") is None or shutil.which("make") is None:
-        pytest.skip("gcc or make not found: sil_node cannot be built here")
-    build = tmp_path_factory.mktemp("sil")
-    r = make_c("sil", build)
-    assert r.returncode == 0, r.stdout + r.stderr
-    return build / "sil_node"
+    return request.getfixturevalue("sil_node_exe")  # the build test_c_vectors.py checks
 
 
 def _start(sil: Path) -> subprocess.Popen:

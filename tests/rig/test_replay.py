@@ -298,18 +298,10 @@ IFACE = "vcan0"
 
 
 @pytest.mark.socketcan
-def test_a_sil_node_log_replays_exactly(tmp_path, capsys):
+def test_a_sil_node_log_replays_exactly(tmp_path, capsys, sil_node_exe):
     """The C firmware on its own (sil_node.c over vcan0) against the plant: its log replays."""
-    if not HAVE_CC:
-        pytest.skip("no C compiler: sil_node cannot be built")
-    build = tmp_path / "build"
-    r = subprocess.run(
-        ["make", "-C", str(c_twin.C_DIR), "sil", f"BUILD={build}"],
-        capture_output=True, text=True, timeout=600, check=False,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stdout + r.stderr
     sil = subprocess.Popen(
-        [str(build / "sil_node"), IFACE, "--start-timeout", "600"],
+        [str(sil_node_exe), IFACE, "--start-timeout", "600"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     log = tmp_path / "sil.blf"

@@ -1,7 +1,10 @@
 # The C batch backend of rig/offline/batch.py: the C twin (firmware_model/c) against the C
 # plant (rig/plant/c), N instances tick-major; and the bare C loop that is its yardstick.
+# The bus fault model in C (fault_lane.c, mt19937.c: rig/hil/fault_model.py, bit-exact) and
+# its speed check.
 #
 #   make -C rig/offline/c          build/libtlfm_batch.so (ctypes) and build/bench_bare
+#                                  build/libtlfm_fault_lane.so (ctypes), build/bench_fault_lane
 #   make -C rig/offline/c clean
 #
 # -ffp-contract=off is what makes the doubles bit-identical to numpy's: without it gcc fuses
@@ -25,10 +28,13 @@ ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS) $(FPFLAGS)
 
 SRC := batch_q15.c $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c $(FW)/smc_q15.c
 HDR := batch_q15.h $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h $(FW)/smc_q15.h
+LANE_SRC := fault_lane.c mt19937.c
+LANE_HDR := fault_lane.h mt19937.h
 
 .PHONY: all clean
 
-all: $(BUILD)/libtlfm_batch.so $(BUILD)/bench_bare
+all: $(BUILD)/libtlfm_batch.so $(BUILD)/bench_bare $(BUILD)/libtlfm_fault_lane.so \
+	$(BUILD)/bench_fault_lane
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -38,6 +44,12 @@ $(BUILD)/libtlfm_batch.so: $(SRC) $(HDR) | $(BUILD)
 
 $(BUILD)/bench_bare: bench_bare.c $(SRC) $(HDR) $(FW)/smc_gains_paper.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -o $@ bench_bare.c $(filter-out batch_q15.c,$(SRC)) -lm
+
+$(BUILD)/libtlfm_fault_lane.so: $(LANE_SRC) $(LANE_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $(LANE_SRC) -lm
+
+$(BUILD)/bench_fault_lane: bench_fault_lane.c $(LANE_SRC) $(LANE_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -o $@ bench_fault_lane.c $(LANE_SRC) -lm
 
 clean:
 	rm -rf $(BUILD)

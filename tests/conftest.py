@@ -78,6 +78,13 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         # a random --fault spec formatted and parsed: 1.7 ms an example
         "test_format_then_parse_is_the_identity": 2_000,
     },
+    "tests/rig/offline/test_c_fault_lane.py": {
+        # a random spec and up to 3,000 ticks of both lanes and the babbler, C against
+        # Python: 85 ms an example (the default profile draws 25; its ci_examples fixture)
+        "test_the_c_lanes_and_babbler_deliver_and_inject_what_the_model_does": 250,
+        # a random seed and a run of draws through both generators: 2.7 ms an example
+        "test_the_c_generator_is_random_random_for_any_seed": 1_000,
+    },
     "tests/rig/hil/test_plant_node.py": {
         # random torque frames into the plant: 1.4 ms an example
         "test_applied_torque_never_exceeds_the_limit": 3_000,

@@ -263,16 +263,10 @@ def drive(pair: Pair, t: float, frames: list[FrameTuple], calls: random.Random) 
                 assert c == py
 
 
-@settings(max_examples=25)
-@given(
-    spec=fault_specs(),
-    traffic_seed=st.integers(0, 2**32),
-    ticks=st.integers(1, 50) | st.integers(1000, 3000),
-    per_tick=st.integers(0, 4),
-)
-def test_the_c_lanes_and_babbler_deliver_and_inject_what_the_model_does(
-    spec: FaultSpec, traffic_seed: int, ticks: int, per_tick: int
-) -> None:
+def check_lanes_and_babbler(spec: FaultSpec, traffic_seed: int, ticks: int, per_tick: int) -> None:
+    """Both directions' lanes (streams 0 and 1) and the babbler, C against Python, tick by
+    tick: every call's frames (bytes, order, tick) and injections, the lanes' pending,
+    next due and counts; the held array sized by the proven bound."""
     gen = random.Random(traffic_seed)
     both = [traffic(gen, ticks, per_tick, d) for d in (0, 1)]
     bound = cfl.library().fault_lane_held_bound(fault_spec_c(spec), TICK_S, per_tick)
@@ -299,8 +293,29 @@ def test_the_c_lanes_and_babbler_deliver_and_inject_what_the_model_does(
         assert pair.c.injected == {k: pair.kinds[k] for k in FAULT_KINDS}
         assert pair.c.injected_e2e == {k: pair.kinds_e2e[k] for k in FAULT_KINDS}
         assert pair.c.lane.order == pair.py._order  # frames held for delay, all told
+    if babble:
+        event("injected babble")
     assert c_babbler.babbler.injected == babble
     assert c_babbler.babbler.k == py_babbler._k
+
+
+QUICK_EXAMPLES = 25  # the default profile's: ~40 ms an example (CI_EXAMPLES has the CI's)
+
+
+def test_the_c_lanes_and_babbler_deliver_and_inject_what_the_model_does(ci_examples: int) -> None:
+    quick = ci_examples <= settings.get_profile("default").max_examples
+
+    @settings(max_examples=QUICK_EXAMPLES if quick else ci_examples)
+    @given(
+        spec=fault_specs(),
+        traffic_seed=st.integers(0, 2**32),
+        ticks=st.integers(1, 50) | st.integers(1000, 3000),
+        per_tick=st.integers(0, 4),
+    )
+    def check(spec: FaultSpec, traffic_seed: int, ticks: int, per_tick: int) -> None:
+        check_lanes_and_babbler(spec, traffic_seed, ticks, per_tick)
+
+    check()
 
 
 # -- lanes: edge cases ------------------------------------------------------------------------

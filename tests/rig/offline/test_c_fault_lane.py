@@ -180,7 +180,7 @@ def fault_specs(draw: st.DrawFn) -> FaultSpec:
         duplicate=draw(probability),
         corrupt=draw(probability),
         reorder=draw(probability),
-        delay_s=draw(st.sampled_from([0, 0.0, 0.001, 0.002, 0.0105]) | st.floats(0, 0.01)),
+        delay_s=draw(st.sampled_from([0, 0.0, 0.001, 0.002, 0.003, 0.0105]) | st.floats(0, 0.01)),
         jitter_s=draw(st.sampled_from([0, 0.0, 0.0005, 0.003]) | st.floats(0, 0.005)),
         outages=tuple(draw(st.lists(outage, max_size=cfl.FAULT_OUTAGES_MAX))),
         babble_id=None if babble is None else babble[0],
@@ -423,3 +423,45 @@ def test_the_held_bound_covers_a_long_delay_at_the_rigs_rate() -> None:
         most = max(most, lane.lane.n_held)
     assert 0 < most <= bound
     assert CLane(FaultSpec(drop=0.5), 1, 0).held_bound(TICK_S, 3) == 0
+
+
+@pytest.mark.parametrize(
+    ("hz", "t0", "outages"),
+    [
+        (2000, 0.0, ()),
+        (5000, 0.003, ((0.5, 0.1), (1.0005, 0.0003))),
+        (333.3, 0.0, ((0.25, 0.25),)),
+        (1, 0.0, ()),
+    ],
+)
+def test_a_babbler_over_seconds_makes_the_models_frames(
+    hz: float, t0: float, outages: tuple[tuple[float, float], ...]
+) -> None:
+    spec = FaultSpec(babble_id=0x100, babble_hz=hz, outages=outages, seed=9)
+    py = Babbler(spec, 0, t0)
+    c = CBabbler(spec, stream_seed(9, 0, "babble"), t0)
+    made = 0
+    for n in range(2000):
+        got = py_out(py.step(t_of(n)))
+        assert c.step(t_of(n)) == got, n
+        made += len(got[0])
+    assert c.babbler.injected == made and c.babbler.k == py._k and c.due == py.due
+
+
+@pytest.mark.parametrize("stream", [0, 1])
+def test_every_fault_at_once_at_the_rigs_load_for_two_seconds(stream: int) -> None:
+    spec = FaultSpec(
+        drop=0.02, duplicate=0.02, corrupt=0.02, reorder=0.02, delay_s=0.002, jitter_s=0.0005,
+        outages=((0.5, 0.05), (1.2, 0.003)), seed=23,
+    )  # fmt: skip
+    pair = Pair(spec, stream, cfl.library().fault_lane_held_bound(fault_spec_c(spec), TICK_S, 3))
+    for n in range(2000):
+        data = n.to_bytes(8, "little")
+        sent = [frame(0x110, 3 * n, data), frame(0x111, 3 * n + 1, data[:6])]
+        if n % 100 == 0:
+            sent.append(frame(0x010, 3 * n + 2, b"\x00", exempt=True))
+        py, c = pair.step(t_of(n), sent)
+        assert c == py, n
+        pair.check_state()
+    assert all(pair.kinds[k] for k in FAULT_KINDS if k != "babble")
+    assert pair.c.injected == {k: pair.kinds[k] for k in FAULT_KINDS}

@@ -24,6 +24,7 @@ __all__ = [
     "FAULT_KINDS_C",
     "FAULT_OUTAGES_MAX",
     "LIBRARY",
+    "LIBRARY_UBSAN",
     "BabblerC",
     "CBabbler",
     "CLane",
@@ -67,6 +68,7 @@ from rig.native.twin import CTwinError
 
 C_DIR = Path(__file__).resolve().parent / "c"
 LIBRARY = "libtlfm_fault_lane.so"
+LIBRARY_UBSAN = "libtlfm_fault_lane_ubsan.so"  # the same under -fsanitize=undefined (tests)
 BENCH = "bench_fault_lane"
 FAULT_OUTAGES_MAX = 8  # fault_lane.h
 FAULT_DATA_MAX = 8
@@ -280,15 +282,16 @@ def bench_path() -> Path:
 
 
 @functools.cache
-def library() -> ctypes.CDLL:
-    """The fault lane's library, built on first use, bound and its struct sizes checked.
+def library(name: str = LIBRARY) -> ctypes.CDLL:
+    """The fault lane's library (or `LIBRARY_UBSAN`), built on first use, bound and its
+    struct sizes checked.
 
     Raises
     ------
     CTwinError
         If it cannot be built or loaded, or its structs differ from the mirrors here.
     """
-    path = c_twin.cached_library(C_DIR, _cache_root(), LIBRARY)
+    path = c_twin.cached_library(C_DIR, _cache_root(), name)
     try:
         lib = ctypes.CDLL(str(path))
         for name, (restype, argtypes) in _SIGNATURES.items():
@@ -383,10 +386,19 @@ class CLane:
         Room for frames held for delay.
     out_cap : int
         Room for the frames and injections of one call.
+    lib : ctypes.CDLL or None
+        The library (`library`'s by default).
     """
 
-    def __init__(self, spec: FaultSpecFields, seed: int, held_cap: int, out_cap: int = 256) -> None:
-        self.lib = library()
+    def __init__(
+        self,
+        spec: FaultSpecFields,
+        seed: int,
+        held_cap: int,
+        out_cap: int = 256,
+        lib: ctypes.CDLL | None = None,
+    ) -> None:
+        self.lib = lib or library()
         self.c_spec = fault_spec_c(spec)
         self.held = (FaultHeldC * max(held_cap, 1))()
         self.lane = FaultLaneC()
@@ -448,8 +460,15 @@ class CLane:
 class CBabbler:
     """One C ``babbler_t`` (`rig.hil.fault_model.Babbler`'s API)."""
 
-    def __init__(self, spec: FaultSpecFields, seed: int, t0: float, out_cap: int = 4096) -> None:
-        self.lib = library()
+    def __init__(
+        self,
+        spec: FaultSpecFields,
+        seed: int,
+        t0: float,
+        out_cap: int = 4096,
+        lib: ctypes.CDLL | None = None,
+    ) -> None:
+        self.lib = lib or library()
         self.c_spec = fault_spec_c(spec)
         self.babbler = BabblerC()
         key, n = _key(seed)
@@ -469,8 +488,8 @@ class CBabbler:
 class CRandom:
     """The C ``mt19937_t``, as ``random.Random(seed)`` (the draws the fault model makes)."""
 
-    def __init__(self, seed: int) -> None:
-        self.lib = library()
+    def __init__(self, seed: int, lib: ctypes.CDLL | None = None) -> None:
+        self.lib = lib or library()
         self.mt = Mt19937C()
         key, n = _key(seed)
         self.lib.mt19937_seed_by_array(ctypes.byref(self.mt), key, n)

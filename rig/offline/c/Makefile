@@ -5,6 +5,7 @@
 #
 #   make -C rig/offline/c          build/libtlfm_batch.so (ctypes) and build/bench_bare
 #                                  build/libtlfm_fault_lane.so (ctypes), build/bench_fault_lane
+#                                  and build/libtlfm_fault_lane_ubsan.so (the tests' build)
 #   make -C rig/offline/c clean
 #
 # -ffp-contract=off is what makes the doubles bit-identical to numpy's: without it gcc fuses
@@ -24,6 +25,7 @@ WARN := -Wall -Wextra -Wpedantic -Wconversion -Wsign-conversion -Wshadow -Wcast-
 	-Wstrict-prototypes -Wmissing-prototypes -Werror
 CFLAGS ?= -O2 -g
 FPFLAGS := -ffp-contract=off -fno-fast-math
+UBSAN := -fsanitize=undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS) $(FPFLAGS)
 
 SRC := batch_q15.c $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c $(FW)/smc_q15.c
@@ -34,7 +36,7 @@ LANE_HDR := fault_lane.h mt19937.h
 .PHONY: all clean
 
 all: $(BUILD)/libtlfm_batch.so $(BUILD)/bench_bare $(BUILD)/libtlfm_fault_lane.so \
-	$(BUILD)/bench_fault_lane
+	$(BUILD)/bench_fault_lane $(BUILD)/libtlfm_fault_lane_ubsan.so
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -47,6 +49,9 @@ $(BUILD)/bench_bare: bench_bare.c $(SRC) $(HDR) $(FW)/smc_gains_paper.h | $(BUIL
 
 $(BUILD)/libtlfm_fault_lane.so: $(LANE_SRC) $(LANE_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $(LANE_SRC) -lm
+
+$(BUILD)/libtlfm_fault_lane_ubsan.so: $(LANE_SRC) $(LANE_HDR) | $(BUILD)
+	$(CC) $(STD) $(WARN) -O1 -g $(FPFLAGS) $(UBSAN) -fPIC -shared -o $@ $(LANE_SRC) -lm
 
 $(BUILD)/bench_fault_lane: bench_fault_lane.c $(LANE_SRC) $(LANE_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -o $@ bench_fault_lane.c $(LANE_SRC) -lm

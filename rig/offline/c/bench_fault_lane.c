@@ -2,16 +2,19 @@
  * @file bench_fault_lane.c
  * @brief The C fault lane's speed at the rig's load: lane steps per second.
  *
- *     bench_fault_lane N TICKS
+ *     bench_fault_lane N TICKS [all|drop|none]
  *
  * N instances, each a bus's two lanes (plant -> firmware, firmware -> plant) and a
  * babbler, stepped tick-major at 1 kHz (t = n * 1e-3), three frames a tick each way
- * (8 data bytes each) through every fault kind at once: drop, corrupt, duplicate and
- * reorder at 1 %, delay 2 ms with 0.5 ms jitter, a 50 ms outage each second and a
- * 100 Hz babbler. Times the loop alone inside C (CLOCK_MONOTONIC) and prints one JSON
- * line: n, ticks, seconds, lane_steps_per_s (one lane, one tick, three frames),
- * instance_ticks_per_s (both lanes and the babbler) and a checksum of what was
- * delivered (so the loop cannot be optimised away).
+ * (8 data bytes each). "all" (the default) puts them through every fault kind at once:
+ * drop, corrupt, duplicate and reorder at 1 %, delay 2 ms with 0.5 ms jitter, eight 50 ms
+ * outages a second apart and a 100 Hz babbler; "drop" a 1 % drop alone (one draw a
+ * frame); "none" no fault (the lane's own cost). Times the loop alone inside C, on the wall (CLOCK_MONOTONIC) and in
+ * CPU time (CLOCK_PROCESS_CPUTIME_ID: a shared host's other work left out), and prints one
+ * JSON line: n, ticks, seconds, cpu_seconds, lane_steps_per_s (one lane, one tick, three
+ * frames, per wall second), lane_steps_per_cpu_s, instance_ticks_per_s (both lanes and
+ * the babbler) and a checksum of what was delivered (so the loop cannot be optimised
+ * away).
  */
 #define _POSIX_C_SOURCE 199309L
 
@@ -33,11 +36,18 @@ typedef struct {
     fault_held_t held[2][64];
 } bench_instance_t;
 
-static void bench_spec(fault_spec_c_t *spec)
+static void bench_spec(fault_spec_c_t *spec, const char *preset)
 {
     uint32_t w;
     memset(spec, 0, sizeof(*spec));
+    spec->babble_id = -1;
+    if (strcmp(preset, "none") == 0) {
+        return;
+    }
     spec->drop = 0.01;
+    if (strcmp(preset, "drop") == 0) {
+        return;
+    }
     spec->corrupt = 0.01;
     spec->duplicate = 0.01;
     spec->reorder = 0.01;
@@ -100,13 +110,19 @@ int main(int argc, char **argv)
     bench_instance_t *inst;
     struct timespec t0;
     struct timespec t1;
+    struct timespec c0;
+    struct timespec c1;
     size_t n;
     uint32_t ticks;
     size_t i;
     uint64_t sum;
     double s;
-    if (argc != 3 || atol(argv[1]) < 1 || atol(argv[2]) < 1) {
-        fprintf(stderr, "usage: bench_fault_lane N TICKS (both >= 1)\n");
+    double cpu;
+    const char *preset = (argc == 4) ? argv[3] : "all";
+    if (argc < 3 || argc > 4 || atol(argv[1]) < 1 || atol(argv[2]) < 1 ||
+        (strcmp(preset, "all") != 0 && strcmp(preset, "drop") != 0 &&
+         strcmp(preset, "none") != 0)) {
+        fprintf(stderr, "usage: bench_fault_lane N TICKS [all|drop|none] (N, TICKS >= 1)\n");
         return 2;
     }
     n = (size_t)atol(argv[1]);
@@ -116,7 +132,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "bench_fault_lane: out of memory for N = %zu\n", n);
         return 2;
     }
-    bench_spec(&spec);
+    bench_spec(&spec, preset);
     for (i = 0u; i < n; i++) {
         uint32_t key[2] = {(uint32_t)i, 0x5eedu};
         fault_lane_init(&inst[i].lane[0], &spec, key, 2u, inst[i].held[0], 64u);
@@ -126,13 +142,17 @@ int main(int argc, char **argv)
         babbler_init(&inst[i].babbler, &spec, key, 2u, 0.0);
     }
     clock_gettime(CLOCK_MONOTONIC, &t0);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c0);
     sum = run(inst, n, ticks);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c1);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     s = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-    printf("{\"n\": %zu, \"ticks\": %" PRIu32 ", \"seconds\": %.6f, "
-           "\"lane_steps_per_s\": %.0f, \"instance_ticks_per_s\": %.0f, "
-           "\"checksum\": %" PRIu64 "}\n",
-           n, ticks, s, 2.0 * (double)n * (double)ticks / s, (double)n * (double)ticks / s, sum);
+    cpu = (double)(c1.tv_sec - c0.tv_sec) + 1e-9 * (double)(c1.tv_nsec - c0.tv_nsec);
+    printf("{\"preset\": \"%s\", \"n\": %zu, \"ticks\": %" PRIu32 ", \"seconds\": %.6f, \"cpu_seconds\": %.6f, "
+           "\"lane_steps_per_s\": %.0f, \"lane_steps_per_cpu_s\": %.0f, "
+           "\"instance_ticks_per_s\": %.0f, \"checksum\": %" PRIu64 "}\n",
+           preset, n, ticks, s, cpu, 2.0 * (double)n * (double)ticks / s,
+           2.0 * (double)n * (double)ticks / cpu, (double)n * (double)ticks / s, sum);
     free(inst);
     return sum == 0u ? 1 : 0;
 }

@@ -2,8 +2,11 @@
 (rig.hil.fault_model) and CPython's random.Random: the same draws, frames, ticks and
 counts, bit for bit."""
 
+import functools
+import json
 import math
 import random
+import subprocess
 from collections import Counter
 from collections.abc import Sequence
 from typing import Any
@@ -23,6 +26,7 @@ from rig.hil.fault_model import (
     stream_seed,
 )
 from rig.hil.fault_spec import FAULT_KINDS, FaultSpec
+from rig.native import twin as c_twin
 from rig.native.twin import CTwinError, find_compiler
 from rig.offline import c_fault_lane as cfl
 from rig.offline.c_fault_lane import (
@@ -38,6 +42,8 @@ from rig.offline.c_fault_lane import (
 pytestmark = pytest.mark.skipif(find_compiler() is not None, reason="needs make and a C compiler")
 
 TICK_S = 1e-3
+# The C under -fsanitize=undefined (aborts on undefined behaviour), built once.
+LIB = functools.partial(cfl.library, cfl.LIBRARY_UBSAN)
 E2E_IDS = frozenset((codec.TORQUE_ID, codec.SENSOR1_ID, codec.SENSOR2_ID))
 SEEDS = [0, 1, 7, 2**32 - 1, 2**32, 2**63, 2**64 - 1, 12345678901234567890, -1, -(2**40), 3**200]
 
@@ -70,6 +76,25 @@ def py_out(got: Delivered[Any]) -> Out:
     return frames, injected
 
 
+def test_the_tests_load_the_ubsan_build() -> None:
+    path = c_twin.cached_library(cfl.C_DIR, c_twin.cache_dir().parent / "c-fault-lane",
+                                 cfl.LIBRARY_UBSAN)  # fmt: skip
+    LIB()
+    r = subprocess.run(["nm", "-D", str(path)], capture_output=True, text=True, check=False)
+    assert "__ubsan_handle" in r.stdout
+
+
+def test_the_speed_check_runs_and_prints_its_line() -> None:
+    r = subprocess.run(
+        [str(cfl.bench_path()), "4", "50", "all"], capture_output=True, text=True, check=True
+    )
+    line = json.loads(r.stdout)
+    assert (line["preset"], line["n"], line["ticks"]) == ("all", 4, 50)
+    assert line["lane_steps_per_cpu_s"] > 0 and line["checksum"] > 0
+    bad = subprocess.run([str(cfl.bench_path()), "4"], capture_output=True, text=True, check=False)
+    assert bad.returncode == 2 and bad.stderr.startswith("usage: bench_fault_lane N TICKS")
+
+
 # -- the generator ---------------------------------------------------------------------------
 
 
@@ -83,12 +108,12 @@ def test_seed_words_are_cpythons_split_and_seed_the_same_state(seed: int) -> Non
     n = abs(seed)
     assert sum(w << (32 * k) for k, w in enumerate(words)) == n
     assert len(words) == (1 if n == 0 else (n.bit_length() - 1) // 32 + 1)
-    assert CRandom(seed).getstate() == random.Random(seed).getstate()[1]
+    assert CRandom(seed, lib=LIB()).getstate() == random.Random(seed).getstate()[1]
 
 
 @pytest.mark.parametrize("seed", [s for s in SEEDS if 0 <= s < 2**64])
 def test_a_64_bit_seed_split_in_c_seeds_the_same_state(seed: int) -> None:
-    c = CRandom(1)
+    c = CRandom(1, lib=LIB())
     c.seed_u64(seed)
     assert c.getstate() == random.Random(seed).getstate()[1]
 
@@ -96,7 +121,7 @@ def test_a_64_bit_seed_split_in_c_seeds_the_same_state(seed: int) -> None:
 def check_draws(seed: int, ks: Sequence[int], ns: Sequence[int]) -> None:
     """Every draw the fault model makes, interleaved, through both generators."""
     py = random.Random(seed)
-    c = CRandom(seed)
+    c = CRandom(seed, lib=LIB())
     for _ in range(700):  # past one regeneration of the 624 words
         assert c.random() == py.random()
     for k in ks:
@@ -160,7 +185,7 @@ def test_outage_edges_within_the_clock_epsilon_are_the_models(t: float) -> None:
     spec = FaultSpec(outages=tuple((a, b - a) for a, b in windows))
     c_spec = fault_spec_c(spec)
     expected = in_outage(tuple((a, a + (b - a)) for a, b in windows), t)
-    assert bool(cfl.library().fault_in_outage(c_spec, t)) is expected
+    assert bool(LIB().fault_in_outage(c_spec, t)) is expected
 
 
 # -- lanes: the property ---------------------------------------------------------------------
@@ -216,10 +241,10 @@ def traffic(
 class Pair:
     """The Python lane and the C lane of one direction, driven alike."""
 
-    def __init__(self, spec: FaultSpec, stream: int, held_cap: int) -> None:
+    def __init__(self, spec: FaultSpec, stream: int, held_cap: int, lib: str = "") -> None:
         seed = stream_seed(spec.seed, stream, "send")
         self.py: FaultLane[int] = FaultLane(spec, stream)
-        self.c = CLane(spec, seed, held_cap)
+        self.c = CLane(spec, seed, held_cap, lib=cfl.library(lib) if lib else LIB())
         self.kinds: Counter[str] = Counter()
         self.kinds_e2e: Counter[str] = Counter()
 
@@ -269,11 +294,11 @@ def check_lanes_and_babbler(spec: FaultSpec, traffic_seed: int, ticks: int, per_
     next due and counts; the held array sized by the proven bound."""
     gen = random.Random(traffic_seed)
     both = [traffic(gen, ticks, per_tick, d) for d in (0, 1)]
-    bound = cfl.library().fault_lane_held_bound(fault_spec_c(spec), TICK_S, per_tick)
+    bound = LIB().fault_lane_held_bound(fault_spec_c(spec), TICK_S, per_tick)
     lanes = [Pair(spec, stream, bound) for stream in (0, 1)]  # the proven bound as room
     t0 = gen.choice([0.0, t_of(gen.randint(0, 5))])
     py_babbler = Babbler(spec, 1, t0)
-    c_babbler = CBabbler(spec, stream_seed(spec.seed, 1, "babble"), t0)
+    c_babbler = CBabbler(spec, stream_seed(spec.seed, 1, "babble"), t0, lib=LIB())
     calls = random.Random(traffic_seed + 1)
     babble = 0
     for n in range(ticks):
@@ -405,7 +430,7 @@ def test_a_corrupted_frame_and_its_duplicate_carry_the_damaged_data() -> None:
 
 
 def test_a_full_held_array_is_an_error_not_a_lost_frame() -> None:
-    lane = CLane(FaultSpec(delay_s=0.005), 1, held_cap=3)
+    lane = CLane(FaultSpec(delay_s=0.005), 1, held_cap=3, lib=LIB())
     with pytest.raises(CTwinError, match="held array full"):
         for n in range(10):
             lane.step(t_of(n), [frame(0x110, n)])
@@ -413,16 +438,16 @@ def test_a_full_held_array_is_an_error_not_a_lost_frame() -> None:
 
 def test_the_held_bound_covers_a_long_delay_at_the_rigs_rate() -> None:
     spec = FaultSpec(delay_s=0.1, jitter_s=0.02, duplicate=1, reorder=0.3, seed=5)
-    lane = CLane(spec, stream_seed(5, 0, "send"), 0)
+    lane = CLane(spec, stream_seed(5, 0, "send"), 0, lib=LIB())
     bound = lane.held_bound(TICK_S, 3)
     assert bound == (math.ceil((0.1 + 0.02) / TICK_S) + 2) * (2 * 3 + 1)
-    lane = CLane(spec, stream_seed(5, 0, "send"), bound)
+    lane = CLane(spec, stream_seed(5, 0, "send"), bound, lib=LIB())
     most = 0
     for n in range(1000):
         lane.step(t_of(n), [frame(0x110, 3 * n), frame(0x111, 3 * n + 1), frame(0x100, 3 * n + 2)])
         most = max(most, lane.lane.n_held)
     assert 0 < most <= bound
-    assert CLane(FaultSpec(drop=0.5), 1, 0).held_bound(TICK_S, 3) == 0
+    assert CLane(FaultSpec(drop=0.5), 1, 0, lib=LIB()).held_bound(TICK_S, 3) == 0
 
 
 @pytest.mark.parametrize(
@@ -439,7 +464,7 @@ def test_a_babbler_over_seconds_makes_the_models_frames(
 ) -> None:
     spec = FaultSpec(babble_id=0x100, babble_hz=hz, outages=outages, seed=9)
     py = Babbler(spec, 0, t0)
-    c = CBabbler(spec, stream_seed(9, 0, "babble"), t0)
+    c = CBabbler(spec, stream_seed(9, 0, "babble"), t0, lib=LIB())
     made = 0
     for n in range(2000):
         got = py_out(py.step(t_of(n)))
@@ -448,13 +473,14 @@ def test_a_babbler_over_seconds_makes_the_models_frames(
     assert c.babbler.injected == made and c.babbler.k == py._k and c.due == py.due
 
 
+@pytest.mark.parametrize("library", [cfl.LIBRARY, cfl.LIBRARY_UBSAN])  # -O2 as the SIL's
 @pytest.mark.parametrize("stream", [0, 1])
-def test_every_fault_at_once_at_the_rigs_load_for_two_seconds(stream: int) -> None:
+def test_every_fault_at_once_at_the_rigs_load_for_two_seconds(stream: int, library: str) -> None:
     spec = FaultSpec(
         drop=0.02, duplicate=0.02, corrupt=0.02, reorder=0.02, delay_s=0.002, jitter_s=0.0005,
         outages=((0.5, 0.05), (1.2, 0.003)), seed=23,
     )  # fmt: skip
-    pair = Pair(spec, stream, cfl.library().fault_lane_held_bound(fault_spec_c(spec), TICK_S, 3))
+    pair = Pair(spec, stream, LIB().fault_lane_held_bound(fault_spec_c(spec), TICK_S, 3), library)
     for n in range(2000):
         data = n.to_bytes(8, "little")
         sent = [frame(0x110, 3 * n, data), frame(0x111, 3 * n + 1, data[:6])]

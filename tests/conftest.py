@@ -80,7 +80,8 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
     },
     "tests/rig/offline/test_c_fault_lane.py": {
         # a random spec and up to 3,000 ticks of both lanes and the babbler, C against
-        # Python: 85 ms an example (the default profile draws 25; its ci_examples fixture)
+        # Python (UBSan build): 85 ms an example, 160 ms on a host at load 12 (the default
+        # profile draws 25, through its ci_examples fixture)
         "test_the_c_lanes_and_babbler_deliver_and_inject_what_the_model_does": 250,
         # a random seed and a run of draws through both generators: 2.7 ms an example
         "test_the_c_generator_is_random_random_for_any_seed": 1_000,

@@ -34,8 +34,9 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 # the quick default profile (200) is below every number here, so it is unchanged.
 # Top-level @given tests get theirs at collection; a test that builds its @given inside
 # (tests/firmware_model/test_c_twin.py) asks the ci_examples fixture. Figures marked
-# "at load 12" were measured with the host 6x oversubscribed (uptime's load ~12), where
-# the properties measured earlier ran 4-5x slower than their figures here.
+# "at load 12" were measured with the host 6-7x oversubscribed (uptime's load 12-14),
+# where the properties measured earlier ran 4-5x slower than their figures here; a
+# property left at 10,000 for scale: test_crc8_h2f_matches_bitwise, 1.3 ms at load 14.
 CI_EXAMPLES: dict[str, dict[str, int]] = {
     "tests/rig/analysis/test_control_metrics.py": {
         # a random trace of up to 128 rows, streamed and whole: 5.0 / 3.7 ms an example
@@ -86,19 +87,18 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         "test_profile_round_trip_and_cantools": 3_000,
     },
     "tests/firmware_model/test_q15.py": {
-        # up to 64 operands through CMSIS-DSP and the model: 9.6 / 12.9 ms an example at load 12
+        # up to 64 operands through CMSIS-DSP and the model: 13.8 / 4.6 ms an example at load 12
         "test_cmsis_binary_random": 3_000,
         "test_cmsis_clip": 2_000,
     },
     "tests/firmware_model/test_e2e_p2.py": {
-        # a random payload's CRC against cantools' (each of 16 counters, or any length, or
-        # as each other message): 5.0-9.7 ms an example at load 12
-        "test_profile2_crc_matches_cantools_any_length": 3_000,
+        # a random payload's CRC against cantools', at each of the 16 counters (for each of
+        # three messages) or at any length: 2.1-2.7 / 2.1 ms an example at load 12
         "test_every_counter_matches_cantools": 3_000,
-        "test_a_frame_never_passes_as_another_message": 3_000,
+        "test_profile2_crc_matches_cantools_any_length": 3_000,
     },
     "tests/firmware_model/test_smc_q15.py": {
-        # one tick of the q15 law against the f64 one, with a boundary layer: 7.2 ms at load 12
+        # one tick of the q15 law against the f64 one, with a boundary layer: 4.1 ms at load 12
         "test_one_tick_bound_boundary_layer": 3_000,
     },
     "tests/rig/hil/test_scenario.py": {

@@ -21,7 +21,9 @@ __all__ = [
     "BatchInstanceC",
     "LinkCoeffsC",
     "LinkStateC",
+    "SOURCES",
     "bare_loop_path",
+    "cache_root",
     "instance_array",
     "library",
     "library_path",
@@ -51,7 +53,7 @@ LIBRARY = "libtlfm_batch.so"
 BARE_LOOP = "bench_bare"
 # Instances per call: ~250 B each, so a chunk's state stays in L2 over its ticks.
 CHUNK = 256
-_SOURCES = (PLANT_C_DIR, c_twin.C_DIR)
+SOURCES = (PLANT_C_DIR, c_twin.C_DIR)  # the folders the Makefile compiles besides its own
 _STATE = ("th", "thd", "ph", "phd")
 
 
@@ -94,7 +96,8 @@ _SIGNATURES = {
 }
 
 
-def _cache_root() -> Path:
+def cache_root() -> Path:
+    """The C batch backends' build cache (``.../tlfm-hil/c-batch``)."""
     return c_twin.cache_dir().parent / "c-batch"
 
 
@@ -107,12 +110,12 @@ def unavailable() -> str | None:
 
 def library_path() -> Path:
     """Where the cached ``libtlfm_batch.so`` of these sources is (or will be)."""
-    return c_twin.library_path(C_DIR, _cache_root(), LIBRARY, _SOURCES)
+    return c_twin.library_path(C_DIR, cache_root(), LIBRARY, SOURCES)
 
 
 def bare_loop_path() -> Path:
     """The bare C loop (``bench_bare``) of these sources, built into the cache if need be."""
-    return c_twin.cached_library(C_DIR, _cache_root(), BARE_LOOP, _SOURCES)
+    return c_twin.cached_library(C_DIR, cache_root(), BARE_LOOP, SOURCES)
 
 
 @functools.cache
@@ -124,7 +127,7 @@ def library() -> ctypes.CDLL:
     CTwinError
         If it cannot be built or loaded, or its structs differ from the mirrors here.
     """
-    path = c_twin.cached_library(C_DIR, _cache_root(), LIBRARY, _SOURCES)
+    path = c_twin.cached_library(C_DIR, cache_root(), LIBRARY, SOURCES)
     try:
         lib = ctypes.CDLL(str(path))
         for name, (restype, argtypes) in _SIGNATURES.items():

@@ -23,22 +23,40 @@ cache (`rig.offline.c_batch`), on first use.
 """
 
 __all__ = [
+    "LIBRARY",
     "SIL_CHUNK",
     "SilBatchResult",
     "SilFaults",
     "SilInstance",
     "SilInstanceResult",
+    "library",
+    "library_path",
+    "refusal",
     "run_sil_batch",
 ]
 
+import ctypes
+import functools
+import math
 from collections.abc import Sequence
+from ctypes import POINTER, Structure, c_double, c_int32, c_size_t, c_uint32, c_uint64, c_void_p
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.params import SmcParams
-from rig.analysis.trace import ControlSpec
-from rig.plant.physics import PlantParams
+from firmware_model.smc_q15 import smc_init_q15
+from firmware_model.supervisor import FwConfig
+from rig.analysis.trace import ControlSpec, RunningMetrics
+from rig.analysis.verdict import SettleWatch
+from rig.native import twin as c_twin
+from rig.native.twin import CTwinError, FwConfigC, SmcC, smc_c
+from rig.offline import c_batch
+from rig.offline.c_batch import C_DIR, LinkCoeffsC, LinkStateC
+from rig.plant.physics import DT, PlantParams, link_coeffs
 
 SIL_CHUNK = 32  # instances per C call: their states and lanes stay in cache over a tick
 
@@ -104,6 +122,8 @@ class SilInstance:
         The controller metrics' zeta and u_max (``controller.zeta``, ``controller.u_max``).
     band_rad : float
         The verdict's settling band (``expect.band_rad``), rad: `SettleWatch`'s.
+    limit_nm : float
+        The plant node's actuator limit, N m (`rig.hil.plant_node.ACTUATOR_LIMIT_NM`).
     """
 
     controller: SmcParams
@@ -114,6 +134,7 @@ class SilInstance:
     faults: SilFaults | None = None
     control: ControlSpec = field(default_factory=ControlSpec)
     band_rad: float = 0.02
+    limit_nm: float = 0.5
 
 
 @dataclass
@@ -201,4 +222,290 @@ def run_sil_batch(
     SilBatchResult
         Per instance, what the lock-step rig's metrics are made of, bit for bit.
     """
-    raise NotImplementedError("the SIL batch's C core is being built (branch h23sil)")
+    n_ticks = round(duration / DT)
+    if duration <= 0 or n_ticks < 1:
+        raise ValueError(f"duration {duration!r} s: give at least one tick ({DT} s)")
+    for k, inst in enumerate(instances):
+        why = refusal(inst)
+        if why is not None:
+            raise ValueError(f"instance {k}: {why}")
+    lib = library()
+    out: list[SilInstanceResult] = []
+    for a in range(0, len(instances), SIL_CHUNK):
+        out += _run_chunk(lib, n_ticks, instances[a : a + SIL_CHUNK], trace)
+    return SilBatchResult(duration, out)
+
+
+def refusal(inst: SilInstance) -> str | None:
+    """Why the SIL batch cannot run this instance as the rig would (None: it can)."""
+    f = inst.faults
+    if f is None:
+        return None
+    if len(f.outages) > SIL_MAX_OUTAGES:
+        return f"{len(f.outages)} outage windows: the SIL batch takes at most {SIL_MAX_OUTAGES}"
+    if not _HAS_LANE and (f.drop or f.duplicate or f.corrupt or f.reorder):
+        return "random faults need the C fault lane, not merged yet"
+    if not _HAS_LANE and (f.delay_s or f.jitter_s or f.babble_id is not None):
+        return "delay, jitter and babble need the C fault lane, not merged yet"
+    return None
+
+
+# -- the C library ---------------------------------------------------------------------------
+
+_HAS_LANE = False  # rig/offline/c/fault_lane.c wired into sil_batch.c
+LIBRARY = "libtlfm_sil.so"
+SIL_MAX_OUTAGES = 8  # sil_batch.h
+SIL_KINDS = 7  # FAULT_KINDS
+N_REASONS = 6  # fw.h
+PRX_REASONS = 8  # plant_node.h: PlantRxReason
+TRANS_CAP = 4096  # firmware state transitions kept per instance
+_KINDS = ("drop", "duplicate", "corrupt", "delay", "reorder", "outage", "babble")
+_PLANT_RX = (
+    "ok", "not_for_plant", "wrong_length", "bad_crc", "stale", "error_frame", "remote_frame",
+    "wrong_tick",
+)  # fmt: skip
+_ERRORS = {1: "more frames for one node in one tick than the SIL batch holds",
+           2: "the fault lane ran out of room for held frames"}  # fmt: skip
+
+
+class SilConfigC(Structure):
+    _fields_ = [("dt", c_double), ("ticks", c_uint32)]
+
+
+class PlantSimC(Structure):
+    _fields_ = [
+        ("c", LinkCoeffsC * 2),
+        ("x", LinkStateC * 2),
+        ("inv_lsb", c_double * 3),
+        ("u_lsb", c_double),
+        ("dt", c_double),
+        ("tick", c_uint32),
+        ("sat_count", c_uint32),
+    ]
+
+
+class SilFaultsC(Structure):
+    _fields_ = [
+        ("drop", c_double),
+        ("duplicate", c_double),
+        ("corrupt", c_double),
+        ("delay_s", c_double),
+        ("jitter_s", c_double),
+        ("reorder", c_double),
+        ("outage", (c_double * 2) * SIL_MAX_OUTAGES),
+        ("n_outages", c_uint32),
+        ("babble_id", c_int32),
+        ("babble_hz", c_double),
+        ("send_seed", c_uint64 * 2),
+        ("babble_seed", c_uint64 * 2),
+    ]
+
+
+class SilOutC(Structure):
+    _fields_ = [
+        ("error", c_uint32),
+        ("ticks", c_uint32),
+        ("x_final", c_double * 8),
+        ("plant_rx", c_uint32 * PRX_REASONS),
+        ("clamped_ticks", c_uint32),
+        ("fault_flag_ticks", c_uint32),
+        ("late_ticks", c_uint32),
+        ("late_run_max", c_uint32),
+        ("lost_frames", c_uint32),
+        ("driver_off_ticks", c_uint32),
+        ("sensor_sat_frames", c_uint32),
+        ("no_fresh_torque_ticks", c_uint32),
+        ("fw_state_seen", c_int32),
+        ("fw_reached_run", c_uint32),
+        ("fw_fault_reports", c_uint32),
+        ("fw_state", c_uint32),
+        ("fw_fault_code", c_uint32),
+        ("fw_rx_ok", c_uint32),
+        ("fw_rejects", c_uint32 * N_REASONS),
+        ("fw_lost_frames", c_uint32),
+        ("fw_trips", c_uint32),
+        ("fw_ticks", c_uint32),
+        ("fw_sat_count", c_uint32),
+        ("n_transitions", c_uint32),
+        ("pport_tx", c_uint32),
+        ("pport_rx", c_uint32),
+        ("pport_bits", c_uint64),
+        ("fport_tx", c_uint32),
+        ("fport_rx", c_uint32),
+        ("latency_count", c_uint32),
+        ("injected", c_uint32 * SIL_KINDS),
+        ("injected_e2e", c_uint32 * SIL_KINDS),
+        ("in_flight", c_uint32),
+    ]
+
+
+_SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
+    "sil_init": (c_int32, [
+        c_void_p, POINTER(FwConfigC), POINTER(SmcC), POINTER(PlantSimC), c_uint32, c_int32,
+        c_void_p, c_void_p, c_void_p, c_void_p, c_uint32,
+    ]),
+    "sil_run": (None, [POINTER(SilConfigC), c_void_p, c_size_t]),
+    "sil_collect": (None, [c_void_p, POINTER(SilOutC)]),
+}  # fmt: skip
+
+
+def library_path() -> Path:
+    """Where the cached ``libtlfm_sil.so`` of these sources is (or will be)."""
+    return c_twin.library_path(C_DIR, c_batch.cache_root(), LIBRARY, c_batch.SOURCES)
+
+
+@functools.cache
+def library() -> ctypes.CDLL:
+    """The SIL batch's library, built on first use, bound and its struct sizes checked.
+
+    Raises
+    ------
+    CTwinError
+        If it cannot be built or loaded, or its structs differ from the mirrors here.
+    """
+    path = c_twin.cached_library(C_DIR, c_batch.cache_root(), LIBRARY, c_batch.SOURCES)
+    try:
+        lib = ctypes.CDLL(str(path))
+        for name, (restype, argtypes) in _SIGNATURES.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = restype, argtypes
+        sizes = tuple(
+            c_uint32.in_dll(lib, f"sil_sizeof_{n}").value for n in ("out", "faults", "sim")
+        )
+    except (OSError, AttributeError, ValueError) as e:
+        raise CTwinError(f"{path}: not the SIL batch's library ({e})") from None
+    want = (ctypes.sizeof(SilOutC), ctypes.sizeof(SilFaultsC), ctypes.sizeof(PlantSimC))
+    if sizes != want:
+        raise CTwinError(f"{path}: struct sizes {sizes} differ from rig.offline.sil_batch's")
+    return lib
+
+
+def _inverse_lsb(lsb: float) -> float:
+    # x * (1/lsb) equals x / lsb only for a power-of-two lsb (rig/plant/c/sensors.h).
+    if math.frexp(lsb)[0] != 0.5:
+        raise ValueError(f"LSB {lsb!r} is not a power of two: the C quantiser needs one")
+    return 1.0 / lsb
+
+
+def _sim(inst: SilInstance) -> PlantSimC:
+    p = inst.plant
+    sim = PlantSimC()
+    for k in (0, 1):
+        c = link_coeffs(p.b_eq, p.k_stiff, p.j_eq[k], p.j_link[k])  # PlantSim's own
+        sim.c[k] = LinkCoeffsC(c.b_je, c.k_je, c.inv_je, c.k_sum)
+        sim.x[k] = LinkStateC(*(float(v) for v in inst.x0[4 * k : 4 * k + 4]))
+    sim.inv_lsb[:] = [_inverse_lsb(TH_LSB_RAD), _inverse_lsb(THD_LSB_RAD_S),
+                      _inverse_lsb(PH_LSB_RAD)]  # fmt: skip
+    sim.u_lsb = U_LSB_NM
+    sim.dt = DT
+    return sim
+
+
+def _faults(f: SilFaults) -> SilFaultsC:
+    c = SilFaultsC(f.drop, f.duplicate, f.corrupt, f.delay_s, f.jitter_s, f.reorder)
+    for k, (start, length) in enumerate(f.outages):
+        c.outage[k][0] = start
+        c.outage[k][1] = start + length  # fault_model._windows' end, the same double
+    c.n_outages = len(f.outages)
+    c.babble_id = -1 if f.babble_id is None else f.babble_id
+    c.babble_hz = f.babble_hz
+    c.send_seed[:] = list(f.send_seeds)
+    c.babble_seed[:] = list(f.babble_seeds)
+    return c
+
+
+@dataclass
+class _Buffers:
+    x: np.ndarray  # (ticks, 8) float64
+    raw: np.ndarray  # (ticks, 8) int32
+    trans: np.ndarray  # (TRANS_CAP, 2) uint32
+
+
+def _init(lib: ctypes.CDLL, addr: int, inst: SilInstance, buf: _Buffers) -> None:
+    if len(inst.x0) != 8:
+        raise ValueError(f"x0 has {len(inst.x0)} values; the plant has 8 states")
+    fw_cfg = FwConfig(watchdog_ticks=inst.watchdog_ticks, latch=inst.latch)
+    cfg = FwConfigC(fw_cfg.watchdog_ticks, fw_cfg.latch, fw_cfg.clear_ticks)
+    smc = smc_c(smc_init_q15(inst.controller))
+    faults = None if inst.faults is None else ctypes.byref(_faults(inst.faults))
+    limit = int(inst.limit_nm / U_LSB_NM)  # PlantNode.limit
+    rc = lib.sil_init(
+        addr, ctypes.byref(cfg), ctypes.byref(smc), ctypes.byref(_sim(inst)),
+        inst.watchdog_ticks, limit, faults, buf.x.ctypes.data, buf.raw.ctypes.data,
+        buf.trans.ctypes.data, TRANS_CAP,
+    )  # fmt: skip
+    if rc != 0:
+        raise ValueError(f"fw_init refused {fw_cfg}")
+
+
+def _run_chunk(
+    lib: ctypes.CDLL, n_ticks: int, chunk: Sequence[SilInstance], keep: bool
+) -> list[SilInstanceResult]:
+    size = c_uint32.in_dll(lib, "sil_sizeof_instance").value
+    mem = np.zeros(len(chunk) * size + 64, dtype=np.uint8)
+    base = mem.ctypes.data + (-mem.ctypes.data) % 64  # cache-line aligned
+    bufs = [
+        _Buffers(np.empty((n_ticks, 8)), np.empty((n_ticks, 8), dtype=np.int32),
+                 np.zeros((TRANS_CAP, 2), dtype=np.uint32))
+        for _ in chunk
+    ]  # fmt: skip
+    for j, inst in enumerate(chunk):
+        _init(lib, base + j * size, inst, bufs[j])
+    cfg = SilConfigC(DT, n_ticks)
+    lib.sil_run(ctypes.byref(cfg), base, len(chunk))
+    results = []
+    for j, inst in enumerate(chunk):
+        o = SilOutC()
+        lib.sil_collect(base + j * size, ctypes.byref(o))
+        results.append(_result(o, inst, bufs[j], keep))
+    return results
+
+
+def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInstanceResult:
+    if o.error:
+        raise RuntimeError(f"SIL batch: {_ERRORS.get(o.error, f'error {o.error}')}")
+    if o.n_transitions > TRANS_CAP:
+        raise RuntimeError(
+            f"SIL batch: {o.n_transitions} firmware state changes, more than the {TRANS_CAP} kept"
+        )
+    plant = {f"rx_{name}": int(o.plant_rx[k]) for k, name in enumerate(_PLANT_RX)}
+    plant.update({name: int(getattr(o, name)) for name in (
+        "clamped_ticks", "fault_flag_ticks", "late_ticks", "late_run_max", "lost_frames",
+        "driver_off_ticks", "sensor_sat_frames", "no_fresh_torque_ticks", "fw_reached_run",
+        "fw_fault_reports",
+    )})  # fmt: skip
+    plant["fw_state"] = int(o.fw_state_seen)
+    firmware = {
+        "state": int(o.fw_state), "fault_code": int(o.fw_fault_code), "rx_ok": int(o.fw_rx_ok),
+        "lost_frames": int(o.fw_lost_frames), "trips": int(o.fw_trips),
+        "ticks": int(o.fw_ticks), "sat_count": int(o.fw_sat_count),
+    }  # fmt: skip
+    u = buf.raw[:, 6:8].astype(np.int64) * U_LSB_NM  # as Recorder's blocks: Trace.u
+    running = RunningMetrics(o.ticks, inst.control, DT)
+    running.add_rows(buf.x, u)
+    watch = SettleWatch(inst.band_rad, DT)
+    watch.add_rows(buf.x, u)
+    n_tr = int(o.n_transitions)
+    return SilInstanceResult(
+        ticks=int(o.ticks),
+        x_final=tuple(float(v) for v in o.x_final),
+        plant=plant,
+        firmware=firmware,
+        rejects=tuple(int(v) for v in o.fw_rejects),
+        transitions=[(int(a), int(b)) for a, b in buf.trans[:n_tr].tolist()],
+        ports={
+            "frames_tx": int(o.pport_tx),
+            "frames_rx": int(o.pport_rx),
+            "bits": int(o.pport_bits),
+            "fw_frames_tx": int(o.fport_tx),
+            "fw_frames_rx": int(o.fport_rx),
+        },  # fmt: skip
+        latency_count=int(o.latency_count),
+        injected={k: int(o.injected[i]) for i, k in enumerate(_KINDS)},
+        injected_e2e={k: int(o.injected_e2e[i]) for i, k in enumerate(_KINDS)},
+        in_flight=int(o.in_flight),
+        trace_metrics=running.values(),
+        settle=watch.values(),
+        x=buf.x if keep else None,
+        raw=buf.raw.astype(np.int64) if keep else None,
+    )

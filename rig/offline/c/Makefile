@@ -1,7 +1,8 @@
 # The C batch backend of rig/offline/batch.py: the C twin (firmware_model/c) against the C
 # plant (rig/plant/c), N instances tick-major; and the bare C loop that is its yardstick.
 #
-#   make -C rig/offline/c          build/libtlfm_batch.so (ctypes) and build/bench_bare
+#   make -C rig/offline/c          build/libtlfm_batch.so (ctypes), build/libtlfm_sil.so (the SIL
+#                                  batch: the whole node, the frames, the faults) and build/bench_bare
 #   make -C rig/offline/c clean
 #
 # -ffp-contract=off is what makes the doubles bit-identical to numpy's: without it gcc fuses
@@ -26,15 +27,24 @@ ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS) $(FPFLAGS)
 SRC := batch_q15.c $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c $(FW)/smc_q15.c
 HDR := batch_q15.h $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h $(FW)/smc_q15.h
 
+# The SIL batch: the plant node twin and the whole firmware node (codec, E2E, supervisor).
+SIL_SRC := sil_batch.c plant_node.c $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c \
+	$(FW)/smc_q15.c $(FW)/e2e_p2.c $(FW)/fw.c $(FW)/fw_node.c $(FW)/generated/tlfm.c
+SIL_HDR := sil_batch.h plant_node.h $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h \
+	$(FW)/smc_q15.h $(FW)/e2e_p2.h $(FW)/fw.h $(FW)/fw_node.h $(FW)/generated/tlfm.h
+
 .PHONY: all clean
 
-all: $(BUILD)/libtlfm_batch.so $(BUILD)/bench_bare
+all: $(BUILD)/libtlfm_batch.so $(BUILD)/libtlfm_sil.so $(BUILD)/bench_bare
 
 $(BUILD):
 	mkdir -p $(BUILD)
 
 $(BUILD)/libtlfm_batch.so: $(SRC) $(HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $(SRC) -lm
+
+$(BUILD)/libtlfm_sil.so: $(SIL_SRC) $(SIL_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $(SIL_SRC) -lm
 
 $(BUILD)/bench_bare: bench_bare.c $(SRC) $(HDR) $(FW)/smc_gains_paper.h | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -o $@ bench_bare.c $(filter-out batch_q15.c,$(SRC)) -lm

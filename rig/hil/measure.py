@@ -20,7 +20,7 @@ __all__ = [
 ]
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -121,11 +121,14 @@ def schedule_cost(cfg: RunConfig, cpu_s: float, wall: float) -> tuple[int, float
 
 
 def outage_windows(
-    outages: tuple[tuple[float, float], ...], fw: FirmwareNode, cfg: FwConfig
+    outages: tuple[tuple[float, float], ...],
+    transitions: Sequence[tuple[int, int]],
+    cfg: FwConfig,
 ) -> tuple[OutageWindow, ...]:
     """Per outage (lock-step, one process): when the watchdog tripped and when RUN came back.
 
-    Firmware tick k answers plant tick k - 1, and the outage swallows the frames of
+    ``transitions``: the firmware's state changes (``FirmwareNode.transitions``). Firmware
+    tick k answers plant tick k - 1, and the outage swallows the frames of
     plant ticks [start, end); reaction_ticks counts the ticks from the first one without
     frames to the trip, both included, so a prompt watchdog shows exactly N.
     """
@@ -133,10 +136,10 @@ def outage_windows(
     for start_s, length_s in outages:
         first = round(start_s / DT)
         end = round((start_s + length_s) / DT)
-        trip = next((t - 1 for t, st in fw.transitions if st == FW_FAULT and t - 1 >= first), None)
+        trip = next((t - 1 for t, st in transitions if st == FW_FAULT and t - 1 >= first), None)
         back = None
         if trip is not None:
-            back = next((t - 1 for t, st in fw.transitions if st == FW_RUN and t - 1 > trip), None)
+            back = next((t - 1 for t, st in transitions if st == FW_RUN and t - 1 > trip), None)
         out.append(
             OutageWindow(
                 start_tick=first,
@@ -306,7 +309,7 @@ def _faults(src: PlantSide, m: Mapping[str, Any], end: Ending) -> FaultsReport |
         fw_cfg = FwConfig(
             watchdog_ticks=src.cfg.supervisor.watchdog, latch=src.cfg.supervisor.latch
         )
-        windows = outage_windows(spec.outages, src.fw, fw_cfg)
+        windows = outage_windows(spec.outages, src.fw.transitions, fw_cfg)
     report = fault_report(spec, list(end.faulty), detected)
     return faults_record(report, (end.child or {}).get("faults"), windows)
 

@@ -56,6 +56,13 @@ from rig.native import twin as c_twin
 from rig.native.twin import CTwinError, FwConfigC, SmcC, smc_c
 from rig.offline import c_batch
 from rig.offline.c_batch import C_DIR, LinkCoeffsC, LinkStateC
+from rig.offline.c_fault_lane import (
+    FAULT_OUTAGES_MAX,
+    FaultHeldC,
+    FaultSpecC,
+    fault_spec_c,
+    seed_words,
+)
 from rig.plant.physics import DT, PlantParams, link_coeffs
 
 SIL_CHUNK = 32  # instances per C call: their states and lanes stay in cache over a tick
@@ -241,20 +248,18 @@ def refusal(inst: SilInstance) -> str | None:
     f = inst.faults
     if f is None:
         return None
-    if len(f.outages) > SIL_MAX_OUTAGES:
-        return f"{len(f.outages)} outage windows: the SIL batch takes at most {SIL_MAX_OUTAGES}"
-    if not _HAS_LANE and (f.drop or f.duplicate or f.corrupt or f.reorder):
-        return "random faults need the C fault lane, not merged yet"
-    if not _HAS_LANE and (f.delay_s or f.jitter_s or f.babble_id is not None):
-        return "delay, jitter and babble need the C fault lane, not merged yet"
+    if len(f.outages) > FAULT_OUTAGES_MAX:
+        return f"{len(f.outages)} outage windows: the SIL batch takes at most {FAULT_OUTAGES_MAX}"
+    if f.babble_id is not None and f.babble_hz > MAX_BABBLE_HZ:
+        return f"babble at {f.babble_hz:g} Hz: the SIL batch takes at most {MAX_BABBLE_HZ:g}"
     return None
 
 
 # -- the C library ---------------------------------------------------------------------------
 
-_HAS_LANE = False  # rig/offline/c/fault_lane.c wired into sil_batch.c
 LIBRARY = "libtlfm_sil.so"
-SIL_MAX_OUTAGES = 8  # sil_batch.h
+# Babble a tick, at most: a node's receive queue (SIL_QUEUE, 4096 frames) must hold a tick's.
+MAX_BABBLE_HZ = 1e6
 SIL_KINDS = 7  # FAULT_KINDS
 N_REASONS = 6  # fw.h
 PRX_REASONS = 8  # plant_node.h: PlantRxReason
@@ -284,21 +289,8 @@ class PlantSimC(Structure):
     ]
 
 
-class SilFaultsC(Structure):
-    _fields_ = [
-        ("drop", c_double),
-        ("duplicate", c_double),
-        ("corrupt", c_double),
-        ("delay_s", c_double),
-        ("jitter_s", c_double),
-        ("reorder", c_double),
-        ("outage", (c_double * 2) * SIL_MAX_OUTAGES),
-        ("n_outages", c_uint32),
-        ("babble_id", c_int32),
-        ("babble_hz", c_double),
-        ("send_seed", c_uint64 * 2),
-        ("babble_seed", c_uint64 * 2),
-    ]
+class SilSeedsC(Structure):
+    _fields_ = [("key", (c_uint32 * 2) * 4), ("key_len", c_uint32 * 4)]
 
 
 class SilOutC(Structure):
@@ -342,8 +334,9 @@ class SilOutC(Structure):
 _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "sil_init": (c_int32, [
         c_void_p, POINTER(FwConfigC), POINTER(SmcC), POINTER(PlantSimC), c_uint32, c_int32,
-        c_void_p, c_void_p, c_void_p, c_void_p, c_uint32,
+        c_void_p, c_void_p, c_void_p, c_uint32, c_void_p, c_void_p, c_void_p, c_uint32,
     ]),
+    "fault_lane_held_bound": (c_uint32, [POINTER(FaultSpecC), c_double, c_uint32]),
     "sil_run": (None, [POINTER(SilConfigC), c_void_p, c_size_t]),
     "sil_collect": (None, [c_void_p, POINTER(SilOutC)]),
 }  # fmt: skip
@@ -370,11 +363,11 @@ def library() -> ctypes.CDLL:
             fn = getattr(lib, name)
             fn.restype, fn.argtypes = restype, argtypes
         sizes = tuple(
-            c_uint32.in_dll(lib, f"sil_sizeof_{n}").value for n in ("out", "faults", "sim")
+            c_uint32.in_dll(lib, f"sil_sizeof_{n}").value for n in ("out", "seeds", "sim")
         )
     except (OSError, AttributeError, ValueError) as e:
         raise CTwinError(f"{path}: not the SIL batch's library ({e})") from None
-    want = (ctypes.sizeof(SilOutC), ctypes.sizeof(SilFaultsC), ctypes.sizeof(PlantSimC))
+    want = (ctypes.sizeof(SilOutC), ctypes.sizeof(SilSeedsC), ctypes.sizeof(PlantSimC))
     if sizes != want:
         raise CTwinError(f"{path}: struct sizes {sizes} differ from rig.offline.sil_batch's")
     return lib
@@ -401,16 +394,14 @@ def _sim(inst: SilInstance) -> PlantSimC:
     return sim
 
 
-def _faults(f: SilFaults) -> SilFaultsC:
-    c = SilFaultsC(f.drop, f.duplicate, f.corrupt, f.delay_s, f.jitter_s, f.reorder)
-    for k, (start, length) in enumerate(f.outages):
-        c.outage[k][0] = start
-        c.outage[k][1] = start + length  # fault_model._windows' end, the same double
-    c.n_outages = len(f.outages)
-    c.babble_id = -1 if f.babble_id is None else f.babble_id
-    c.babble_hz = f.babble_hz
-    c.send_seed[:] = list(f.send_seeds)
-    c.babble_seed[:] = list(f.babble_seeds)
+def _seeds(f: SilFaults) -> SilSeedsC:
+    c = SilSeedsC()
+    for k, seed in enumerate((*f.send_seeds, *f.babble_seeds)):
+        words = seed_words(seed)
+        if len(words) > 2:
+            raise ValueError(f"stream seed {seed} is wider than 64 bits")
+        c.key[k][: len(words)] = words
+        c.key_len[k] = len(words)
     return c
 
 
@@ -419,6 +410,8 @@ class _Buffers:
     x: np.ndarray  # (ticks, 8) float64
     raw: np.ndarray  # (ticks, 8) int32
     trans: np.ndarray  # (TRANS_CAP, 2) uint32
+    held: Any = None  # FaultHeldC * (2 * held_cap): both send lanes' held frames
+    held_cap: int = 0
 
 
 def _init(lib: ctypes.CDLL, addr: int, inst: SilInstance, buf: _Buffers) -> None:
@@ -427,12 +420,19 @@ def _init(lib: ctypes.CDLL, addr: int, inst: SilInstance, buf: _Buffers) -> None
     fw_cfg = FwConfig(watchdog_ticks=inst.watchdog_ticks, latch=inst.latch)
     cfg = FwConfigC(fw_cfg.watchdog_ticks, fw_cfg.latch, fw_cfg.clear_ticks)
     smc = smc_c(smc_init_q15(inst.controller))
-    faults = None if inst.faults is None else ctypes.byref(_faults(inst.faults))
+    spec = seeds = None
+    if inst.faults is not None:
+        spec_c = fault_spec_c(inst.faults)
+        cap = lib.fault_lane_held_bound(ctypes.byref(spec_c), DT, 2)  # 2 frames a tick a lane
+        if cap == 0xFFFFFFFF:
+            raise ValueError("delay and jitter too long for the SIL batch's held frames")
+        buf.held, buf.held_cap = (FaultHeldC * max(2 * cap, 1))(), cap
+        spec, seeds = ctypes.byref(spec_c), ctypes.byref(_seeds(inst.faults))
     limit = int(inst.limit_nm / U_LSB_NM)  # PlantNode.limit
     rc = lib.sil_init(
         addr, ctypes.byref(cfg), ctypes.byref(smc), ctypes.byref(_sim(inst)),
-        inst.watchdog_ticks, limit, faults, buf.x.ctypes.data, buf.raw.ctypes.data,
-        buf.trans.ctypes.data, TRANS_CAP,
+        inst.watchdog_ticks, limit, spec, seeds, buf.held, buf.held_cap,
+        buf.x.ctypes.data, buf.raw.ctypes.data, buf.trans.ctypes.data, TRANS_CAP,
     )  # fmt: skip
     if rc != 0:
         raise ValueError(f"fw_init refused {fw_cfg}")
@@ -499,7 +499,7 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInst
             "bits": int(o.pport_bits),
             "fw_frames_tx": int(o.fport_tx),
             "fw_frames_rx": int(o.fport_rx),
-        },  # fmt: skip
+        },
         latency_count=int(o.latency_count),
         injected={k: int(o.injected[i]) for i, k in enumerate(_KINDS)},
         injected_e2e={k: int(o.injected_e2e[i]) for i, k in enumerate(_KINDS)},

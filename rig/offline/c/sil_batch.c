@@ -7,21 +7,18 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define CLOCK_EPS_S 1e-9 /* rig.hil.fault_model.CLOCK_EPS_S */
+/* FAULT_KINDS' order (rig/hil/fault_spec.py), fault_lane.h's */
+#define K_DROP FAULT_DROP
+#define K_DUPLICATE FAULT_DUPLICATE
+#define K_CORRUPT FAULT_CORRUPT
+#define K_OUTAGE FAULT_OUTAGE
+#define K_BABBLE FAULT_BABBLE
 
-/* FAULT_KINDS' order (rig/hil/fault_spec.py) */
-#define K_DROP 0u
-#define K_DUPLICATE 1u
-#define K_CORRUPT 2u
-#define K_DELAY 3u
-#define K_REORDER 4u
-#define K_OUTAGE 5u
-#define K_BABBLE 6u
-
-/* Frames for one node within one tick: filled and emptied inside the tick. */
+/* Frames for one node within one tick: filled and emptied inside the tick. The lanes append
+ * to it as to any fault_out_t. */
 typedef struct {
-    uint32_t n;
-    plant_frame_t f[SIL_QUEUE];
+    fault_out_t out;
+    fault_frame_t f[SIL_QUEUE];
 } queue_t;
 
 /* A tick's four queues: each node's inner bus queue and its wrapper's own receive path. */
@@ -32,28 +29,15 @@ typedef struct {
     queue_t plant_rx;  /* the plant wrapper's */
 } queues_t;
 
-/* ---- the fault model's calls (rig/hil/fault_model.py): the one place the lanes are wired.
- * Until the C fault lane is merged, a send lane only cuts in the outage windows (no draw, no
- * frame held) and the babbler is silent: rig.offline.sil_batch refuses the specs that need
- * more. */
-typedef struct {
-    uint32_t pending; /* frames held for delay or reorder */
-} lane_t;
-
-typedef struct {
-    double due; /* the next frame's due time, s (unused while silent) */
-} babbler_t;
-
 struct sil_instance {
     plant_node_t plant;
     fw_t fw;
-    sil_faults_t spec;
     uint32_t faulty;          /* the run has fault wrappers */
     uint32_t cuts;            /* the spec has outage windows: the receive lanes cut */
-    lane_t tx[2];             /* send lanes of the plant's (0) and the firmware's (1) wrapper */
-    babbler_t babbler[2];
-    uint32_t injected[SIL_KINDS];
-    uint32_t injected_e2e[SIL_KINDS];
+    fault_spec_c_t spec;
+    fault_lane_t tx[2];       /* send lanes of the plant's (0) and the firmware's (1) wrapper */
+    babbler_t babbler[2];     /* the babble on each wrapper's receive path */
+    uint32_t rx_outage;       /* frames the receive lanes cut (kind outage) */
     uint32_t pport_tx;
     uint32_t pport_rx;
     uint64_t pport_bits;
@@ -71,84 +55,71 @@ struct sil_instance {
 
 const uint32_t sil_sizeof_instance = (uint32_t)sizeof(sil_instance_t);
 const uint32_t sil_sizeof_out = (uint32_t)sizeof(sil_out_t);
-const uint32_t sil_sizeof_faults = (uint32_t)sizeof(sil_faults_t);
+const uint32_t sil_sizeof_seeds = (uint32_t)sizeof(sil_seeds_t);
 const uint32_t sil_sizeof_sim = (uint32_t)sizeof(plant_sim_t);
 
-static void push(sil_instance_t *s, queue_t *q, const plant_frame_t *f)
+static void reset(queue_t *q)
 {
-    if (q->n >= SIL_QUEUE) {
+    q->out.frames = q->f;
+    q->out.frames_cap = SIL_QUEUE;
+    q->out.n_frames = 0u;
+    q->out.injected = NULL;
+    q->out.injected_cap = 0u;
+    q->out.n_injected = 0u;
+}
+
+static void push(sil_instance_t *s, queue_t *q, const fault_frame_t *f)
+{
+    if (q->out.n_frames >= SIL_QUEUE) {
         s->error = SIL_E_QUEUE;
         return;
     }
-    q->f[q->n] = *f;
-    q->n++;
+    q->f[q->out.n_frames] = *f;
+    q->out.n_frames++;
 }
 
-/* fault_model.in_outage: t inside a window, edges within CLOCK_EPS_S. */
-static int in_outage(const sil_faults_t *spec, double t)
+static void check(sil_instance_t *s, fault_status_t st)
 {
-    for (uint32_t k = 0u; k < spec->n_outages; k++) {
-        if ((spec->outage[k][0] - CLOCK_EPS_S <= t) && (t < spec->outage[k][1] - CLOCK_EPS_S)) {
-            return 1;
-        }
-    }
-    return 0;
-}
-
-/* FaultyBus._count of one injection. */
-static void count(sil_instance_t *s, uint32_t kind, const plant_frame_t *f)
-{
-    s->injected[kind]++;
-    if ((kind == K_DROP) || (kind == K_CORRUPT) || (kind == K_DUPLICATE)) {
-        const uint32_t id = f->id;
-        const int e2e = (id == PLANT_TORQUE_ID) || (id == PLANT_SENSOR1_ID) ||
-                        (id == PLANT_SENSOR2_ID);
-        s->injected_e2e[kind] += (uint32_t)(e2e && (f->ext == 0u));
+    if (st == FAULT_ERR_HELD_FULL) {
+        s->error = SIL_E_LANE;
+    } else if (st != FAULT_OK) {
+        s->error = SIL_E_QUEUE;
     }
 }
 
-/* FaultLane.release(t): the held frames due by t, to the peer's queue. */
-static void lane_release(sil_instance_t *s, uint32_t lane, double t, queue_t *out)
-{
-    (void)s;
-    (void)lane;
-    (void)t;
-    (void)out;
-}
+/* ---- the fault model's calls (rig/hil/fault_model.py through fault_lane.h), as FaultyBus
+ * makes them ---- */
 
-/* FaultLane.offer(t, frame): one frame sent at t through the send path. */
-static void lane_offer(sil_instance_t *s, uint32_t lane, double t, const plant_frame_t *f,
-                       queue_t *out)
-{
-    (void)lane;
-    if ((s->spec.n_outages > 0u) && in_outage(&s->spec, t)) {
-        count(s, K_OUTAGE, f);
-        return;
-    }
-    push(s, out, f);
-}
-
-/* Babbler.step(t): the babble due by t, to this node's own receive path. */
-static void babble(sil_instance_t *s, uint32_t stream, double t, queue_t *rx)
-{
-    (void)s;
-    (void)stream;
-    (void)t;
-    (void)rx;
-}
-
-/* FaultyBus._pump at t: the send lane's due frames to the peer, then the babble due. */
+/* FaultyBus._pump at t: the send lane's due frames to the peer, then the babble due by t to
+ * this node's own receive path (an outage-only receive lane holds nothing to release). */
 static void pump(sil_instance_t *s, uint32_t stream, double t, queue_t *peer, queue_t *own)
 {
-    lane_release(s, stream, t, peer);
-    babble(s, stream, t, own);
+    const double due = t + FAULT_CLOCK_EPS_S;
+    if (fault_lane_next_due(&s->tx[stream]) <= due) {
+        check(s, fault_lane_release(&s->tx[stream], t, &peer->out));
+    }
+    if (s->babbler[stream].due <= due) {
+        check(s, babbler_step(&s->babbler[stream], t, &own->out));
+    }
 }
 
-/* The outage-only receive lane's offer: the frame is cut inside an outage. */
-static int rx_cut(sil_instance_t *s, double t, const plant_frame_t *f)
+/* FaultyBus.send of one frame at t: through this node's send lane to the peer's queue. */
+static void send(sil_instance_t *s, uint32_t stream, double t, const fault_frame_t *f,
+                 queue_t *peer)
 {
-    if (s->cuts && in_outage(&s->spec, t)) {
-        count(s, K_OUTAGE, f);
+    if (s->faulty) {
+        check(s, fault_lane_offer(&s->tx[stream], t, f, &peer->out));
+    } else {
+        push(s, peer, f);
+    }
+}
+
+/* The receive lane (FaultLane(FaultSpec(outages=...))) offered a frame at t: cut inside an
+ * outage (no draw, nothing held otherwise); without windows it is not asked (_rx_passes). */
+static int rx_cut(sil_instance_t *s, double t)
+{
+    if (s->cuts && fault_in_outage(&s->spec, t)) {
+        s->rx_outage++;
         return 1;
     }
     return 0;
@@ -156,8 +127,10 @@ static int rx_cut(sil_instance_t *s, double t, const plant_frame_t *f)
 /* ---- end of the fault model's calls ---- */
 
 int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
-             const plant_sim_t *sim, uint32_t watchdog, int32_t limit, const sil_faults_t *faults,
-             double *trace_x, int32_t *trace_raw, uint32_t *trans, uint32_t trans_cap)
+             const plant_sim_t *sim, uint32_t watchdog, int32_t limit,
+             const fault_spec_c_t *faults, const sil_seeds_t *seeds, fault_held_t *held,
+             uint32_t held_cap, double *trace_x, int32_t *trace_raw, uint32_t *trans,
+             uint32_t trans_cap)
 {
     memset(s, 0, sizeof *s);
     if (fw_init(&s->fw, fw_cfg, smc) != 0) {
@@ -168,6 +141,13 @@ int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
         s->spec = *faults;
         s->faulty = 1u;
         s->cuts = faults->n_outages > 0u;
+        for (uint32_t k = 0u; k < 2u; k++) {
+            fault_held_t *h = held == NULL ? NULL : held + (size_t)k * held_cap;
+            fault_lane_init(&s->tx[k], faults, seeds->key[k], seeds->key_len[k], h,
+                            h == NULL ? 0u : held_cap);
+            /* each wrapper's babbler starts with it, at tick 0 */
+            babbler_init(&s->babbler[k], faults, seeds->key[2u + k], seeds->key_len[2u + k], 0.0);
+        }
     }
     s->latency_tick = -1;
     s->trans = trans;
@@ -178,19 +158,19 @@ int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
 }
 
 /* Port.send's counting on the plant's port (its bits: 55 + 10 per byte, a standard ID). */
-static void plant_sent(sil_instance_t *s, const plant_frame_t *f)
+static void plant_sent(sil_instance_t *s, const fault_frame_t *f)
 {
     s->pport_tx++;
-    s->pport_bits += 55u + 10u * f->len;
+    s->pport_bits += 55u + 10u * f->dlc;
 }
 
 /* Port.recv then loops._feed_plant: counted, checked, and a valid answer's latency taken. */
-static void plant_takes(sil_instance_t *s, const plant_frame_t *f, uint32_t n)
+static void plant_takes(sil_instance_t *s, const fault_frame_t *f, uint32_t n)
 {
     s->pport_rx++;
-    s->pport_bits += (f->ext ? 80u : 55u) + 10u * f->len;
-    const uint32_t r = plant_node_on_frame(&s->plant, f->id, f->ext != 0u, false, f->data, f->len,
-                                           false);
+    s->pport_bits += (f->extended ? 80u : 55u) + 10u * f->dlc;
+    const uint32_t r = plant_node_on_frame(&s->plant, f->can_id, f->extended != 0u, false,
+                                           f->data, f->dlc, false);
     /* An accepted torque answers tick n (expect_tick): sent_s[n] is popped once, 0 ns after. */
     if ((r == PRX_OK) && (s->latency_tick != (int64_t)n)) {
         s->latency_tick = (int64_t)n;
@@ -199,21 +179,23 @@ static void plant_takes(sil_instance_t *s, const plant_frame_t *f, uint32_t n)
 }
 
 /* Port.recv then loops._feed_fw. */
-static void fw_takes(sil_instance_t *s, const plant_frame_t *f)
+static void fw_takes(sil_instance_t *s, const fault_frame_t *f)
 {
     s->fport_rx++;
-    (void)fw_node_on_frame(&s->fw, f->id, f->ext != 0u, false, false, f->data, f->len);
+    (void)fw_node_on_frame(&s->fw, f->can_id, f->extended != 0u, false, false, f->data, f->dlc);
 }
 
-/* FaultyBus.send (or the plain bus's) of one frame of the plant (stream 0) or firmware (1). */
-static void send(sil_instance_t *s, uint32_t stream, double t, const plant_frame_t *f,
-                 queue_t *peer)
+/* A frame as the lanes carry it; e2e marks the E2E-protected IDs (FaultyBus._E2E_IDS). */
+static void as_lane_frame(uint32_t id, uint8_t len, const uint8_t *data, fault_frame_t *f)
 {
-    if (s->faulty) {
-        lane_offer(s, stream, t, f, peer);
-    } else {
-        push(s, peer, f);
-    }
+    f->can_id = id;
+    f->tag = 0u;
+    f->extended = 0u;
+    f->exempt = 0u;
+    f->e2e = (uint8_t)((id == PLANT_TORQUE_ID) || (id == PLANT_SENSOR1_ID) ||
+                       (id == PLANT_SENSOR2_ID));
+    f->dlc = len;
+    memcpy(f->data, data, FAULT_DATA_MAX);
 }
 
 static void firmware_tick(sil_instance_t *s, double t, queue_t *to_plant)
@@ -230,11 +212,8 @@ static void firmware_tick(sil_instance_t *s, double t, queue_t *to_plant)
         s->n_transitions++;
     }
     for (uint32_t j = 0u; j < k; j++) {
-        plant_frame_t f;
-        f.id = frames[j].id;
-        f.ext = 0u;
-        f.len = frames[j].len;
-        memcpy(f.data, frames[j].data, sizeof f.data);
+        fault_frame_t f;
+        as_lane_frame(frames[j].id, frames[j].len, frames[j].data, &f);
         s->fport_tx++;
         send(s, 1u, t, &f, to_plant);
     }
@@ -265,13 +244,16 @@ static void record(sil_instance_t *s, uint32_t n)
 static void tick(const sil_config_t *cfg, sil_instance_t *s, uint32_t n, queues_t *q)
 {
     const double t = (double)n * cfg->dt; /* TickClock.now: sim.tick * DT */
-    plant_frame_t sensors[2];
-    q->to_fw.n = 0u;
-    q->to_plant.n = 0u;
-    q->fw_rx.n = 0u;
-    q->plant_rx.n = 0u;
+    plant_frame_t sf[2];
+    fault_frame_t sensors[2];
+    reset(&q->to_fw);
+    reset(&q->to_plant);
+    reset(&q->fw_rx);
+    reset(&q->plant_rx);
     /* A: the plant publishes (its bus pumps at its first send) */
-    plant_node_sensor_frames(&s->plant, sensors);
+    plant_node_sensor_frames(&s->plant, sf);
+    as_lane_frame(sf[0].id, sf[0].len, sf[0].data, &sensors[0]);
+    as_lane_frame(sf[1].id, sf[1].len, sf[1].data, &sensors[1]);
     if (s->faulty) {
         pump(s, 0u, t, &q->to_fw, &q->plant_rx);
     }
@@ -283,11 +265,11 @@ static void tick(const sil_config_t *cfg, sil_instance_t *s, uint32_t n, queues_
     if (s->faulty) {
         pump(s, 1u, t, &q->to_plant, &q->fw_rx);
     }
-    for (uint32_t k = 0u; k < q->fw_rx.n; k++) {
+    for (uint32_t k = 0u; k < q->fw_rx.out.n_frames; k++) {
         fw_takes(s, &q->fw_rx.f[k]);
     }
-    for (uint32_t k = 0u; k < q->to_fw.n; k++) {
-        if (!rx_cut(s, t, &q->to_fw.f[k])) {
+    for (uint32_t k = 0u; k < q->to_fw.out.n_frames; k++) {
+        if (!rx_cut(s, t)) {
             fw_takes(s, &q->to_fw.f[k]);
         }
     }
@@ -295,11 +277,11 @@ static void tick(const sil_config_t *cfg, sil_instance_t *s, uint32_t n, queues_
     firmware_tick(s, t, &q->to_plant);
     /* D: the plant receives: its babble, then the firmware's frames */
     s->plant.expect_tick = (int32_t)(n & 0xFFFFu);
-    for (uint32_t k = 0u; k < q->plant_rx.n; k++) {
+    for (uint32_t k = 0u; k < q->plant_rx.out.n_frames; k++) {
         plant_takes(s, &q->plant_rx.f[k], n);
     }
-    for (uint32_t k = 0u; k < q->to_plant.n; k++) {
-        if (!rx_cut(s, t, &q->to_plant.f[k])) {
+    for (uint32_t k = 0u; k < q->to_plant.out.n_frames; k++) {
+        if (!rx_cut(s, t)) {
             plant_takes(s, &q->to_plant.f[k], n);
         }
     }
@@ -313,15 +295,15 @@ static void tick(const sil_config_t *cfg, sil_instance_t *s, uint32_t n, queues_
 static void drain(const sil_config_t *cfg, sil_instance_t *s, queues_t *q)
 {
     const double t = (double)cfg->ticks * cfg->dt;
-    q->to_fw.n = 0u;
-    q->plant_rx.n = 0u;
+    reset(&q->to_fw);
+    reset(&q->plant_rx);
     if (!s->faulty) {
         return;
     }
     pump(s, 0u, t, &q->to_fw, &q->plant_rx);
-    for (uint32_t k = 0u; k < q->plant_rx.n; k++) {
+    for (uint32_t k = 0u; k < q->plant_rx.out.n_frames; k++) {
         s->pport_rx++;
-        s->pport_bits += (q->plant_rx.f[k].ext ? 80u : 55u) + 10u * q->plant_rx.f[k].len;
+        s->pport_bits += (q->plant_rx.f[k].extended ? 80u : 55u) + 10u * q->plant_rx.f[k].dlc;
     }
 }
 
@@ -385,7 +367,14 @@ void sil_collect(const sil_instance_t *s, sil_out_t *o)
     o->fport_tx = s->fport_tx;
     o->fport_rx = s->fport_rx;
     o->latency_count = s->latency_count;
-    memcpy(o->injected, s->injected, sizeof o->injected);
-    memcpy(o->injected_e2e, s->injected_e2e, sizeof o->injected_e2e);
-    o->in_flight = s->tx[0].pending + s->tx[1].pending;
+    for (uint32_t k = 0u; k < SIL_KINDS; k++) {
+        o->injected[k] = (uint32_t)(s->tx[0].injected[k] + s->tx[1].injected[k]);
+        /* FaultyBus counts injected_e2e for what E2E can catch: drop, corrupt, duplicate */
+        if ((k == K_DROP) || (k == K_CORRUPT) || (k == K_DUPLICATE)) {
+            o->injected_e2e[k] = (uint32_t)(s->tx[0].injected_e2e[k] + s->tx[1].injected_e2e[k]);
+        }
+    }
+    o->injected[K_OUTAGE] += s->rx_outage;
+    o->injected[K_BABBLE] += (uint32_t)(s->babbler[0].injected + s->babbler[1].injected);
+    o->in_flight = fault_lane_pending(&s->tx[0]) + fault_lane_pending(&s->tx[1]);
 }

@@ -35,13 +35,13 @@
 #include <stdint.h>
 
 #include "../../../firmware_model/c/fw_node.h"
+#include "fault_lane.h"
 #include "plant_node.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define SIL_MAX_OUTAGES 8u  /**< outage windows a spec may have */
 #define SIL_KINDS 7u        /**< FAULT_KINDS: drop duplicate corrupt delay reorder outage babble */
 #define SIL_QUEUE 4096u     /**< frames one node may receive in one tick */
 
@@ -56,21 +56,11 @@ typedef struct {
     uint32_t ticks;  /**< ticks to run */
 } sil_config_t;
 
-/** A FaultSpec as plain data, with its streams' seeds (rig.offline.sil_batch.SilFaults). */
+/** The seeds of a run's four random streams, as 32-bit key words (c_fault_lane.seed_words). */
 typedef struct {
-    double drop;
-    double duplicate;
-    double corrupt;
-    double delay_s;
-    double jitter_s;
-    double reorder;
-    double outage[SIL_MAX_OUTAGES][2]; /**< (start, end) s: end = start + length, as Python */
-    uint32_t n_outages;
-    int32_t babble_id;                 /**< -1: no babbler */
-    double babble_hz;
-    uint64_t send_seed[2];             /**< stream_seed(seed, stream, "send"), streams 0, 1 */
-    uint64_t babble_seed[2];           /**< stream_seed(seed, stream, "babble") */
-} sil_faults_t;
+    uint32_t key[4][2];   /**< send 0, send 1, babble 0, babble 1: stream_seed's words */
+    uint32_t key_len[4];  /**< words of each, 1 or 2 */
+} sil_seeds_t;
 
 /** What an instance counted (rig.offline.sil_batch.SilInstanceResult's sources). */
 typedef struct {
@@ -125,6 +115,10 @@ typedef struct sil_instance sil_instance_t;
  * @param[in]  watchdog    the plant node's watchdog, ticks
  * @param[in]  limit       the actuator limit, raw torque
  * @param[in]  faults      NULL: no fault wrappers at all
+ * @param[in]  seeds       the streams' seeds (with faults)
+ * @param[out] held        with faults: room for the frames each send lane holds for delay,
+ *                         held_cap entries for lane 0 then held_cap for lane 1
+ * @param[in]  held_cap    fault_lane_held_bound(faults, dt, 2): two frames a tick a lane
  * @param[out] trace_x     NULL, or ticks * 8 doubles: the state after each step
  * @param[out] trace_raw   NULL, or ticks * 8 int32: sensed (6) and applied (2) raw
  * @param[out] trans       NULL, or trans_cap (fw tick, state) pairs
@@ -132,8 +126,10 @@ typedef struct sil_instance sil_instance_t;
  * @return 0, or -1 if fw_init refused fw_cfg
  */
 int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
-             const plant_sim_t *sim, uint32_t watchdog, int32_t limit, const sil_faults_t *faults,
-             double *trace_x, int32_t *trace_raw, uint32_t *trans, uint32_t trans_cap);
+             const plant_sim_t *sim, uint32_t watchdog, int32_t limit,
+             const fault_spec_c_t *faults, const sil_seeds_t *seeds, fault_held_t *held,
+             uint32_t held_cap, double *trace_x, int32_t *trace_raw, uint32_t *trans,
+             uint32_t trans_cap);
 
 /**
  * @brief Run cfg->ticks ticks of n instances, tick-major, then the rig's final drain.
@@ -148,9 +144,9 @@ void sil_collect(const sil_instance_t *s, sil_out_t *out);
 
 /** sizeof(sil_instance_t). */
 extern const uint32_t sil_sizeof_instance;
-/** sizeof(sil_out_t), sizeof(sil_faults_t), sizeof(plant_sim_t): the ctypes mirrors' check. */
+/** sizeof(sil_out_t), sizeof(sil_seeds_t), sizeof(plant_sim_t): the ctypes mirrors' check. */
 extern const uint32_t sil_sizeof_out;
-extern const uint32_t sil_sizeof_faults;
+extern const uint32_t sil_sizeof_seeds;
 extern const uint32_t sil_sizeof_sim;
 
 #ifdef __cplusplus

@@ -78,6 +78,10 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         # a random --fault spec formatted and parsed: 1.7 ms an example
         "test_format_then_parse_is_the_identity": 2_000,
     },
+    "tests/rig/offline/test_sil_batch.py": {
+        # a random fault spec, seed and plant: the rig and the SIL batch for 0.4 s each
+        "test_any_faults_seed_and_plant_are_the_rig": 100,
+    },
     "tests/rig/hil/test_plant_node.py": {
         # random torque frames into the plant: 1.4 ms an example
         "test_applied_torque_never_exceeds_the_limit": 3_000,

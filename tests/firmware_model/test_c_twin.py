@@ -16,9 +16,10 @@ and requires two 15 s closed loops driven by the C code to reproduce
 ``run_q15(15.0)`` exactly.
 
 The source is checked too, without building: each twin pair (``q15``,
-``smc_q15``, ``e2e_p2``, ``supervisor``, ``fw_node``) defines the same
-functions in the same order (minus the explicit allow-lists PY_ONLY and
-C_ONLY), every C struct of the headers has a Python class with its fields in
+``smc_q15``, ``e2e_p2``, ``supervisor``, ``fw_node``, and the rig's plant node
+``rig/hil/plant_node.py`` with the SIL batch's ``rig/offline/c/plant_node.c``)
+defines the same functions in the same order (minus the explicit allow-lists
+PY_ONLY and C_ONLY), every C struct of the headers has a Python class with its fields in
 its order, and the twin functions use no Python-only idiom (comprehension,
 chained comparison, ``in``). Any UBSan report on stderr fails the test. The
 example counts come from the hypothesis profile (tests/conftest.py): 200 by
@@ -275,11 +276,19 @@ PY_ONLY = {
         "__init__": "the C caller runs fw_init on its own fw_t",
         "rejects": "diagnostics for the rig's reports",
     },
+    "plant_node": {},
 }
 C_ONLY = {
     "fw_node": {
         "encode_torque": "codec.encode_torque on the Python side",
         "encode_status": "codec.encode_status on the Python side",
+    },
+    "plant_node": {
+        "sim_quantise": "rig.plant.sensors.quantise, which PlantSim.sense calls",
+        "sim_sense": "PlantSim.sense (rig/plant/simulator.py)",
+        "sim_apply_raw": "PlantSim.apply_raw",
+        "encode_sensor": "codec.encode_sensor on the Python side",
+        "le_i16": "codec.decode_torque's struct unpacking on the Python side",
     },
 }
 # Python module -> the C file that defines its functions (q15's are inline in q15.h).
@@ -289,7 +298,12 @@ TWIN_SOURCES = {
     "e2e_p2": "e2e_p2.c",
     "supervisor": "fw.c",
     "fw_node": "fw_node.c",
+    # the rig's plant node and its C twin in the SIL batch (tests/rig/offline/test_sil_batch.py)
+    "plant_node": str(REPO / "rig" / "offline" / "c" / "plant_node.c"),
 }
+# A twin whose functions are one class's methods: the class, and the C prefix of its names.
+TWIN_CLASSES = {"fw_node": ("FirmwareNode", "fw_node_"), "plant_node": ("PlantNode", "plant_node_")}
+PY_FILES = {"plant_node": REPO / "rig" / "hil" / "plant_node.py"}  # else firmware_model/X.py
 # C struct -> (Python module, class) with the same fields in the same order.
 _TWINS = {  # C struct -> its Python class, module.Class
     "smc_link_q15_t": "smc_q15.SmcLinkQ15",
@@ -313,7 +327,7 @@ C_STRUCT = re.compile(r"typedef struct\s*\{(.*?)\}\s*(\w+)\s*;", re.S)
 
 
 def _c_code(name: str) -> str:
-    """A C file's text with its comments blanked out."""
+    """A C file's text with its comments blanked out (``name``: in C_DIR, or a whole path)."""
     text = (C_DIR / name).read_text()
     text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
     return re.sub(r"//[^\n]*", "", text)
@@ -337,25 +351,34 @@ def c_structs(text: str) -> dict[str, list[str]]:
 
 
 def _py_tree(module: str) -> ast.Module:
-    return ast.parse((REPO / "firmware_model" / f"{module}.py").read_text())
+    path = PY_FILES.get(module, REPO / "firmware_model" / f"{module}.py")
+    return ast.parse(path.read_text())
+
+
+def _py_body(module: str) -> list[ast.stmt]:
+    """A twin module's top level, or for a class twin (`TWIN_CLASSES`) its class's body."""
+    tree = _py_tree(module)
+    if module not in TWIN_CLASSES:
+        return tree.body
+    name = TWIN_CLASSES[module][0]
+    (node,) = (n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == name)
+    return node.body
 
 
 def py_functions(module: str) -> list[str]:
-    """Names of a twin module's functions in order (FirmwareNode's methods for fw_node)."""
-    tree = _py_tree(module)
-    if module == "fw_node":
-        (node,) = (n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "FirmwareNode")
-        body = node.body
-    else:
-        body = tree.body
-    return [n.name for n in body if isinstance(n, ast.FunctionDef)]
+    """Names of a twin module's functions in order (the class's methods for a class twin)."""
+    return [n.name for n in _py_body(module) if isinstance(n, ast.FunctionDef)]
 
 
 def _as_c_name(module: str, name: str) -> str:
-    """The C name of a Python function: fw_node's methods gain the C prefix."""
-    if module != "fw_node":
+    """The C name of a Python function: a class twin's methods gain the C prefix, and its
+    ``__init__`` is the C's ``<prefix>init`` (the plant node's)."""
+    if module not in TWIN_CLASSES:
         return name
-    return ("_" if name.startswith("_") else "") + "fw_node_" + name.lstrip("_")
+    prefix = TWIN_CLASSES[module][1]
+    if name == "__init__":
+        return prefix + "init"
+    return ("_" if name.startswith("_") else "") + prefix + name.lstrip("_")
 
 
 def _without(names: list[str], allowed: dict[str, str], side: str) -> list[str]:
@@ -416,15 +439,14 @@ def test_twin_structs_have_the_c_fields_in_the_c_order():
 
 
 def _step_functions(module: str):
-    tree = _py_tree(module)
-    if module == "fw_node":
-        tree = next(n for n in tree.body if isinstance(n, ast.ClassDef))
-    for node in tree.body:
+    for node in _py_body(module):
         if isinstance(node, ast.FunctionDef) and node.name not in PY_ONLY[module]:
             yield node
 
 
-@pytest.mark.parametrize("module", sorted(TWIN_SOURCES))
+# The firmware is ported, so its Python reads as C; the rig's plant node is not ported (its C
+# twin runs it in the SIL batch), so its Python may read as Python.
+@pytest.mark.parametrize("module", sorted(set(TWIN_SOURCES) - {"plant_node"}))
 def test_twin_functions_use_no_python_only_idioms(module):
     """No comprehension, chained comparison or ``x in (a, b)`` where C has none."""
     for fn in _step_functions(module):

@@ -15,6 +15,7 @@ __all__ = [
     "csv_header",
     "csv_row",
     "metrics",
+    "pairwise_plan",
     "write_trace_csv",
     "write_trace_rows",
 ]
@@ -156,7 +157,7 @@ MEAN_COLUMNS = (
 _PW_BLOCK = 128  # numpy's PW_BLOCKSIZE: pairwise_sum adds blocks this long with 8 lanes
 
 
-def _pairwise_plan(n: int) -> Iterator[int]:
+def pairwise_plan(n: int) -> Iterator[int]:
     """numpy's pairwise summation tree of n values, in post-order: each leaf's length
     (a block numpy sums in one go), then 0 for each sum of two subtrees.
 
@@ -169,8 +170,8 @@ def _pairwise_plan(n: int) -> Iterator[int]:
         return
     n2 = n // 2
     n2 -= n2 % 8
-    yield from _pairwise_plan(n2)
-    yield from _pairwise_plan(n - n2)
+    yield from pairwise_plan(n2)
+    yield from pairwise_plan(n - n2)
     yield 0
 
 
@@ -207,7 +208,7 @@ class RunningMetrics:
         self.ticks = 0
         self.last_x: Sequence[float] = ()
         self.phi_abs_max = 0.0
-        self._plan = _pairwise_plan(planned) if planned > 0 else iter(())
+        self._plan = pairwise_plan(planned) if planned > 0 else iter(())
         self._leaf_len = next(self._plan, -1)
         # the open leaf: rows (tuples, from `add`) and blocks of rows ((k, 6), `add_rows`)
         self._leaf: list[tuple[float, ...] | np.ndarray] = []

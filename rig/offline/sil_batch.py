@@ -50,7 +50,8 @@ from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
-from rig.analysis.trace import ControlSpec, RunningMetrics
+from rig.analysis.control_metrics import LinkRunning
+from rig.analysis.trace import MEAN_COLUMNS, ControlSpec, pairwise_plan
 from rig.analysis.verdict import SettleWatch
 from rig.native import twin as c_twin
 from rig.native.twin import CTwinError, FwConfigC, SmcC, smc_c
@@ -274,7 +275,12 @@ _ERRORS = {1: "more frames for one node in one tick than the SIL batch holds",
 
 
 class SilConfigC(Structure):
-    _fields_ = [("dt", c_double), ("ticks", c_uint32)]
+    _fields_ = [
+        ("dt", c_double),
+        ("ticks", c_uint32),
+        ("plan_len", c_uint32),
+        ("plan", POINTER(c_int32)),
+    ]
 
 
 class PlantSimC(Structure):
@@ -328,6 +334,8 @@ class SilOutC(Structure):
         ("injected", c_uint32 * SIL_KINDS),
         ("injected_e2e", c_uint32 * SIL_KINDS),
         ("in_flight", c_uint32),
+        ("sums", c_double * len(MEAN_COLUMNS)),
+        ("phi_abs_max", c_double),
     ]
 
 
@@ -451,7 +459,9 @@ def _run_chunk(
     ]  # fmt: skip
     for j, inst in enumerate(chunk):
         _init(lib, base + j * size, inst, bufs[j])
-    cfg = SilConfigC(DT, n_ticks)
+    plan = list(pairwise_plan(n_ticks))
+    c_plan = (c_int32 * len(plan))(*plan)
+    cfg = SilConfigC(DT, n_ticks, len(plan), c_plan)
     lib.sil_run(ctypes.byref(cfg), base, len(chunk))
     results = []
     for j, inst in enumerate(chunk):
@@ -459,6 +469,30 @@ def _run_chunk(
         lib.sil_collect(base + j * size, ctypes.byref(o))
         results.append(_result(o, inst, bufs[j], keep))
     return results
+
+
+def _trace_figures(
+    o: SilOutC, control: ControlSpec, x: np.ndarray, u: np.ndarray
+) -> dict[str, float | int | None]:
+    """`RunningMetrics.values` of the run's rows: the means and |phi| max as the C summed
+    them (numpy's pairwise tree), the controller metrics by `LinkRunning` on the trace."""
+    if not o.ticks:
+        return {}
+    n = max(o.ticks, 1)
+    links = (LinkRunning(1, control), LinkRunning(2, control))
+    links[0].add_rows(x[:, 0], x[:, 1], u[:, 0])
+    links[1].add_rows(x[:, 4], x[:, 5], u[:, 1])
+    xf = o.x_final
+    return {
+        "theta1_final": xf[0],
+        "theta2_final": xf[4],
+        "theta1_dot_final": xf[1],
+        "theta2_dot_final": xf[5],
+        "phi_abs_max": o.phi_abs_max,
+        **{name: o.sums[k] / n for k, (name, _) in enumerate(MEAN_COLUMNS)},
+        **links[0].values(DT),
+        **links[1].values(DT),
+    }
 
 
 def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInstanceResult:
@@ -481,8 +515,6 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInst
         "ticks": int(o.fw_ticks), "sat_count": int(o.fw_sat_count),
     }  # fmt: skip
     u = buf.raw[:, 6:8].astype(np.int64) * U_LSB_NM  # as Recorder's blocks: Trace.u
-    running = RunningMetrics(o.ticks, inst.control, DT)
-    running.add_rows(buf.x, u)
     watch = SettleWatch(inst.band_rad, DT)
     watch.add_rows(buf.x, u)
     n_tr = int(o.n_transitions)
@@ -504,7 +536,7 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInst
         injected={k: int(o.injected[i]) for i, k in enumerate(_KINDS)},
         injected_e2e={k: int(o.injected_e2e[i]) for i, k in enumerate(_KINDS)},
         in_flight=int(o.in_flight),
-        trace_metrics=running.values(),
+        trace_metrics=_trace_figures(o, inst.control, buf.x, u),
         settle=watch.values(),
         x=buf.x if keep else None,
         raw=buf.raw.astype(np.int64) if keep else None,

@@ -4,6 +4,7 @@
  */
 #include "sil_batch.h"
 
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -51,6 +52,15 @@ struct sil_instance {
     double *trace_x;
     int32_t *trace_raw;
     uint32_t error;
+    /* RunningMetrics' means, numpy's pairwise summation as the rows come */
+    uint32_t plan_pos;          /* the plan's next entry */
+    uint32_t leaf_len;          /* the open leaf's length */
+    uint32_t leaf_pos;          /* rows in it so far */
+    double lanes[SIL_MEANS][8]; /* pairwise_sum's 8 accumulators */
+    double res[SIL_MEANS];      /* its running result (short leaves, the tail) */
+    uint32_t n_partial;
+    double partial[SIL_LEVELS][SIL_MEANS];
+    double phi_abs_max;
 };
 
 const uint32_t sil_sizeof_instance = (uint32_t)sizeof(sil_instance_t);
@@ -125,6 +135,92 @@ static int rx_cut(sil_instance_t *s, double t)
     return 0;
 }
 /* ---- end of the fault model's calls ---- */
+
+/* ---- RunningMetrics' means: numpy's pairwise_sum (loops_utils.h) of each column, along the
+ * tree its row count fixes, as the rows come (rig.analysis.trace._leaf_sum, _close_leaf) ---- */
+
+static void open_leaf(const sil_config_t *cfg, sil_instance_t *s)
+{
+    s->leaf_len = s->plan_pos < cfg->plan_len ? (uint32_t)cfg->plan[s->plan_pos] : 0u;
+    s->plan_pos++;
+    s->leaf_pos = 0u;
+    for (uint32_t c = 0u; c < SIL_MEANS; c++) {
+        s->res[c] = 0.0;
+    }
+}
+
+/* ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)) */
+static double lanes_sum(const double r[8])
+{
+    return ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+}
+
+static void close_leaf(const sil_config_t *cfg, sil_instance_t *s)
+{
+    const uint32_t n = s->leaf_len;
+    const uint32_t n8 = n - n % 8u;
+    if (s->n_partial >= SIL_LEVELS) {
+        s->error = SIL_E_QUEUE;
+        return;
+    }
+    for (uint32_t c = 0u; c < SIL_MEANS; c++) {
+        double res = s->res[c];
+        if ((n >= 8u) && (n8 == n)) {
+            res = lanes_sum(s->lanes[c]); /* no tail */
+        }
+        s->partial[s->n_partial][c] = 0.0 + res; /* the reduction adds it to add's identity */
+    }
+    s->n_partial++;
+    while ((s->plan_pos < cfg->plan_len) && (cfg->plan[s->plan_pos] == 0)) {
+        s->plan_pos++;
+        double *left = s->partial[s->n_partial - 2u];
+        const double *right = s->partial[s->n_partial - 1u];
+        for (uint32_t c = 0u; c < SIL_MEANS; c++) {
+            left[c] = left[c] + right[c];
+        }
+        s->n_partial--;
+    }
+    open_leaf(cfg, s);
+}
+
+/* One row's six MEAN_COLUMNS values into the open leaf (pairwise_sum's order). */
+static void add_row(const sil_config_t *cfg, sil_instance_t *s, const double v[SIL_MEANS])
+{
+    const uint32_t n = s->leaf_len;
+    const uint32_t p = s->leaf_pos;
+    const uint32_t n8 = n - n % 8u;
+    for (uint32_t c = 0u; c < SIL_MEANS; c++) {
+        if (n < 8u) {
+            s->res[c] += v[c]; /* fewer than 8: one after another from 0.0 */
+        } else if (p < 8u) {
+            s->lanes[c][p] = v[c];
+        } else if (p < n8) {
+            s->lanes[c][p & 7u] += v[c];
+        } else {
+            if (p == n8) {
+                s->res[c] = lanes_sum(s->lanes[c]);
+            }
+            s->res[c] += v[c]; /* the n % 8 left, one after another */
+        }
+    }
+    s->leaf_pos = p + 1u;
+    if (s->leaf_pos == n) {
+        close_leaf(cfg, s);
+    }
+}
+
+/* np.maximum-like: a NaN sticks (RunningMetrics.add_rows: once nan, nan). */
+static double max_nan(double m, double a)
+{
+    if (m != m) {
+        return m;
+    }
+    if (a != a) {
+        return a;
+    }
+    return a > m ? a : m;
+}
+/* ---- end of the means ---- */
 
 int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
              const plant_sim_t *sim, uint32_t watchdog, int32_t limit,
@@ -219,15 +315,22 @@ static void firmware_tick(sil_instance_t *s, double t, queue_t *to_plant)
     }
 }
 
-static void record(sil_instance_t *s, uint32_t n)
+static void record(const sil_config_t *cfg, sil_instance_t *s, uint32_t n)
 {
+    const link_state_t *x = s->plant.sim.x;
+    const double u_lsb = s->plant.sim.u_lsb;
+    /* MEAN_COLUMNS' order; u as Trace.u: the applied raw torque times U_LSB_NM */
+    const double row[SIL_MEANS] = {x[0].th, x[1].th, (double)s->plant.applied[0] * u_lsb,
+                                   (double)s->plant.applied[1] * u_lsb, x[0].ph, x[1].ph};
+    add_row(cfg, s, row);
+    s->phi_abs_max = max_nan(max_nan(s->phi_abs_max, fabs(x[0].ph)), fabs(x[1].ph));
     if (s->trace_x != NULL) {
-        double *x = s->trace_x + (size_t)n * 8u;
+        double *tx = s->trace_x + (size_t)n * 8u;
         for (uint32_t l = 0u; l < 2u; l++) {
-            x[4u * l + 0u] = s->plant.sim.x[l].th;
-            x[4u * l + 1u] = s->plant.sim.x[l].thd;
-            x[4u * l + 2u] = s->plant.sim.x[l].ph;
-            x[4u * l + 3u] = s->plant.sim.x[l].phd;
+            tx[4u * l + 0u] = x[l].th;
+            tx[4u * l + 1u] = x[l].thd;
+            tx[4u * l + 2u] = x[l].ph;
+            tx[4u * l + 3u] = x[l].phd;
         }
     }
     if (s->trace_raw != NULL) {
@@ -287,7 +390,7 @@ static void tick(const sil_config_t *cfg, sil_instance_t *s, uint32_t n, queues_
     }
     /* E: the plant steps; the row */
     plant_node_step(&s->plant);
-    record(s, n);
+    record(cfg, s, n);
 }
 
 /* roles._close: the plant port's drain after the last tick, at ticks * dt: its bus pumps (the
@@ -315,6 +418,9 @@ void sil_run(const sil_config_t *cfg, uint8_t *inst, size_t n)
             ((sil_instance_t *)(void *)(inst + i * sizeof(sil_instance_t)))->error = SIL_E_QUEUE;
         }
         return;
+    }
+    for (size_t i = 0; i < n; i++) {
+        open_leaf(cfg, (sil_instance_t *)(void *)(inst + i * sizeof(sil_instance_t)));
     }
     for (uint32_t t = 0u; t < cfg->ticks; t++) {
         for (size_t i = 0; i < n; i++) {
@@ -377,4 +483,8 @@ void sil_collect(const sil_instance_t *s, sil_out_t *o)
     o->injected[K_OUTAGE] += s->rx_outage;
     o->injected[K_BABBLE] += (uint32_t)(s->babbler[0].injected + s->babbler[1].injected);
     o->in_flight = fault_lane_pending(&s->tx[0]) + fault_lane_pending(&s->tx[1]);
+    for (uint32_t c = 0u; c < SIL_MEANS; c++) {
+        o->sums[c] = s->n_partial > 0u ? s->partial[0][c] : 0.0;
+    }
+    o->phi_abs_max = s->phi_abs_max;
 }

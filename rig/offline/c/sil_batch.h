@@ -50,10 +50,17 @@ extern "C" {
 #define SIL_E_QUEUE 1u      /**< more than SIL_QUEUE frames for one node in one tick */
 #define SIL_E_LANE 2u       /**< the fault lane ran out of room for held frames */
 
+#define SIL_MEANS 6u       /**< MEAN_COLUMNS: th1, th2, u1, u2, ph1, ph2 */
+#define SIL_LEVELS 40u     /**< partial sums of the pairwise tree held at once, at most */
+
 /** What every instance of a call shares. */
 typedef struct {
-    double dt;       /**< the tick, s */
-    uint32_t ticks;  /**< ticks to run */
+    double dt;              /**< the tick, s */
+    uint32_t ticks;         /**< ticks to run */
+    uint32_t plan_len;      /**< entries of plan */
+    const int32_t *plan;    /**< numpy's pairwise tree of ticks values, post-order: a leaf's
+                                 length, or 0 for the sum of the two subtrees before it
+                                 (rig.analysis.trace._pairwise_plan) */
 } sil_config_t;
 
 /** The seeds of a run's four random streams, as 32-bit key words (c_fault_lane.seed_words). */
@@ -101,6 +108,9 @@ typedef struct {
     uint32_t injected[SIL_KINDS];
     uint32_t injected_e2e[SIL_KINDS];
     uint32_t in_flight;
+    /* the trace's running figures (rig.analysis.trace.RunningMetrics) */
+    double sums[SIL_MEANS];         /**< numpy's np.add.reduce of each MEAN_COLUMNS column */
+    double phi_abs_max;             /**< max |ph1|, |ph2| over the rows (a NaN sticks) */
 } sil_out_t;
 
 /** One instance: opaque, sil_sizeof_instance bytes (8-byte aligned). */

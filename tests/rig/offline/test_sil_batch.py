@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_model.formats import U_LSB_NM
 from rig.hil.config import RunConfig
 from rig.hil.fault_spec import FaultSpec, format_fault_spec
 from rig.hil.plant_node import ACTUATOR_LIMIT_NM
@@ -187,3 +188,20 @@ def test_any_faults_seed_and_plant_are_the_rig(ci_examples):
         assert math.isfinite(sil.x_final[0])
 
     check()
+
+
+@pytest.mark.parametrize("duration", [0.001, 0.005, 0.008, 0.137, 0.257, 1.003])
+def test_the_means_are_numpys_at_any_tick_count(duration):
+    """The C sums the rows along numpy's pairwise tree (leaves under 8, whole groups of 8,
+    tails): every mean is the rig's bit for bit, whatever the count."""
+    cfg = config(None, duration, **{"faults.spec": "drop=0.2,seed=5"})
+    (sil,) = run_sil_batch(duration, [sil_instance(cfg)], trace=True).instances
+    assert sil.x is not None and sil.raw is not None
+    u = sil.raw[:, 6:8] * U_LSB_NM
+    for name, col in (
+        ("theta1_mean", sil.x[:, 0]),
+        ("u2_mean", u[:, 1]),
+        ("phi2_mean", sil.x[:, 6]),
+    ):
+        assert sil.trace_metrics[name] == float(col.mean()), name
+    assert_same_run(cfg, sil)

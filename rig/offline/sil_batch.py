@@ -195,8 +195,8 @@ class SilInstanceResult:
     injected: dict[str, int]
     injected_e2e: dict[str, int]
     in_flight: int
-    trace_metrics: dict[str, float | int | None] = field(default_factory=dict)
-    settle: dict[str, float | None] = field(default_factory=dict)
+    trace_metrics: dict[str, Any] = field(default_factory=dict)
+    settle: dict[str, Any] = field(default_factory=dict)
     x: np.ndarray | None = None
     raw: np.ndarray | None = None
 
@@ -473,7 +473,7 @@ def _run_chunk(
 
 def _trace_figures(
     o: SilOutC, control: ControlSpec, x: np.ndarray, u: np.ndarray
-) -> dict[str, float | int | None]:
+) -> dict[str, Any]:
     """`RunningMetrics.values` of the run's rows: the means and |phi| max as the C summed
     them (numpy's pairwise tree), the controller metrics by `LinkRunning` on the trace."""
     if not o.ticks:

@@ -391,8 +391,8 @@ class CLane:
         self.held = (FaultHeldC * max(held_cap, 1))()
         self.lane = FaultLaneC()
         key, n = _key(seed)
-        lane, spec = ctypes.byref(self.lane), ctypes.byref(self.c_spec)
-        self.lib.fault_lane_init(lane, spec, key, n, self.held, held_cap)
+        lane, c_spec = ctypes.byref(self.lane), ctypes.byref(self.c_spec)
+        self.lib.fault_lane_init(lane, c_spec, key, n, self.held, held_cap)
         self._out = _Out(out_cap)
 
     def step(

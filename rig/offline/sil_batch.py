@@ -39,7 +39,17 @@ import ctypes
 import functools
 import math
 from collections.abc import Sequence
-from ctypes import POINTER, Structure, c_double, c_int32, c_size_t, c_uint32, c_uint64, c_void_p
+from ctypes import (
+    POINTER,
+    Structure,
+    c_double,
+    c_int32,
+    c_int64,
+    c_size_t,
+    c_uint32,
+    c_uint64,
+    c_void_p,
+)
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -299,6 +309,30 @@ class SilSeedsC(Structure):
     _fields_ = [("key", (c_uint32 * 2) * 4), ("key_len", c_uint32 * 4)]
 
 
+class SilFiguresC(Structure):
+    _fields_ = [
+        ("zeta", c_double),
+        ("band", c_double),
+        ("sat_at", c_double),
+        ("settle_band", c_double),
+    ]
+
+
+class LinkRunningC(Structure):
+    _fields_ = [
+        ("peak", c_double),
+        ("up", c_double),
+        ("down", c_double),
+        ("s_sum", c_double),
+        ("first_sign", c_int32),
+        ("u_sign", c_int32),
+        ("last_out", c_int64),
+        ("n", c_uint32),
+        ("changes", c_uint32),
+        ("saturated", c_uint32),
+    ]
+
+
 class SilOutC(Structure):
     _fields_ = [
         ("error", c_uint32),
@@ -336,13 +370,18 @@ class SilOutC(Structure):
         ("in_flight", c_uint32),
         ("sums", c_double * len(MEAN_COLUMNS)),
         ("phi_abs_max", c_double),
+        ("links", LinkRunningC * 2),
+        ("settle_last_out", c_int64),
+        ("u_abs_max", c_double),
+        ("phi_abs_final", c_double),
     ]
 
 
 _SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "sil_init": (c_int32, [
         c_void_p, POINTER(FwConfigC), POINTER(SmcC), POINTER(PlantSimC), c_uint32, c_int32,
-        c_void_p, c_void_p, c_void_p, c_uint32, c_void_p, c_void_p, c_void_p, c_uint32,
+        c_void_p, c_void_p, c_void_p, c_uint32, POINTER(SilFiguresC), c_void_p, c_void_p,
+        c_void_p, c_uint32,
     ]),
     "fault_lane_held_bound": (c_uint32, [POINTER(FaultSpecC), c_double, c_uint32]),
     "sil_run": (None, [POINTER(SilConfigC), c_void_p, c_size_t]),
@@ -415,8 +454,8 @@ def _seeds(f: SilFaults) -> SilSeedsC:
 
 @dataclass
 class _Buffers:
-    x: np.ndarray  # (ticks, 8) float64
-    raw: np.ndarray  # (ticks, 8) int32
+    x: np.ndarray | None  # (ticks, 8) float64: the trace, when kept
+    raw: np.ndarray | None  # (ticks, 8) int32
     trans: np.ndarray  # (TRANS_CAP, 2) uint32
     held: Any = None  # FaultHeldC * (2 * held_cap): both send lanes' held frames
     held_cap: int = 0
@@ -437,10 +476,17 @@ def _init(lib: ctypes.CDLL, addr: int, inst: SilInstance, buf: _Buffers) -> None
         buf.held, buf.held_cap = (FaultHeldC * max(2 * cap, 1))(), cap
         spec, seeds = ctypes.byref(spec_c), ctypes.byref(_seeds(inst.faults))
     limit = int(inst.limit_nm / U_LSB_NM)  # PlantNode.limit
+    band = inst.control.settling_band
+    figures = SilFiguresC(
+        inst.control.zeta, -1.0 if band is None else band, inst.control.saturated_at,
+        inst.band_rad,
+    )  # fmt: skip
+    x = None if buf.x is None else buf.x.ctypes.data
+    raw = None if buf.raw is None else buf.raw.ctypes.data
     rc = lib.sil_init(
         addr, ctypes.byref(cfg), ctypes.byref(smc), ctypes.byref(_sim(inst)),
         inst.watchdog_ticks, limit, spec, seeds, buf.held, buf.held_cap,
-        buf.x.ctypes.data, buf.raw.ctypes.data, buf.trans.ctypes.data, TRANS_CAP,
+        ctypes.byref(figures), x, raw, buf.trans.ctypes.data, TRANS_CAP,
     )  # fmt: skip
     if rc != 0:
         raise ValueError(f"fw_init refused {fw_cfg}")
@@ -453,7 +499,8 @@ def _run_chunk(
     mem = np.zeros(len(chunk) * size + 64, dtype=np.uint8)
     base = mem.ctypes.data + (-mem.ctypes.data) % 64  # cache-line aligned
     bufs = [
-        _Buffers(np.empty((n_ticks, 8)), np.empty((n_ticks, 8), dtype=np.int32),
+        _Buffers(np.empty((n_ticks, 8)) if keep else None,
+                 np.empty((n_ticks, 8), dtype=np.int32) if keep else None,
                  np.zeros((TRANS_CAP, 2), dtype=np.uint32))
         for _ in chunk
     ]  # fmt: skip
@@ -467,21 +514,25 @@ def _run_chunk(
     for j, inst in enumerate(chunk):
         o = SilOutC()
         lib.sil_collect(base + j * size, ctypes.byref(o))
-        results.append(_result(o, inst, bufs[j], keep))
+        results.append(_result(o, inst, bufs[j]))
     return results
 
 
-def _trace_figures(
-    o: SilOutC, control: ControlSpec, x: np.ndarray, u: np.ndarray
-) -> dict[str, Any]:
-    """`RunningMetrics.values` of the run's rows: the means and |phi| max as the C summed
-    them (numpy's pairwise tree), the controller metrics by `LinkRunning` on the trace."""
+def _link_running(i: int, c: LinkRunningC, control: ControlSpec) -> LinkRunning:
+    """The `LinkRunning` whose state the C's rows left (its attributes, the C's fields)."""
+    k = LinkRunning(i, control)
+    k.n, k.peak, k.up, k.down = int(c.n), c.peak, c.up, c.down
+    k.first_sign, k.last_out, k.s_sum = int(c.first_sign), int(c.last_out), c.s_sum
+    k.u_sign, k.changes, k.saturated = int(c.u_sign), int(c.changes), int(c.saturated)
+    return k
+
+
+def _trace_figures(o: SilOutC, control: ControlSpec) -> dict[str, Any]:
+    """`RunningMetrics.values` of the run's rows, every figure as the C kept it a row at a
+    time: the means along numpy's pairwise tree, |phi| max, each link's `LinkRunning`."""
     if not o.ticks:
         return {}
     n = max(o.ticks, 1)
-    links = (LinkRunning(1, control), LinkRunning(2, control))
-    links[0].add_rows(x[:, 0], x[:, 1], u[:, 0])
-    links[1].add_rows(x[:, 4], x[:, 5], u[:, 1])
     xf = o.x_final
     return {
         "theta1_final": xf[0],
@@ -490,12 +541,20 @@ def _trace_figures(
         "theta2_dot_final": xf[5],
         "phi_abs_max": o.phi_abs_max,
         **{name: o.sums[k] / n for k, (name, _) in enumerate(MEAN_COLUMNS)},
-        **links[0].values(DT),
-        **links[1].values(DT),
+        **_link_running(1, o.links[0], control).values(DT),
+        **_link_running(2, o.links[1], control).values(DT),
     }
 
 
-def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInstanceResult:
+def _settle(o: SilOutC, band_rad: float) -> dict[str, Any]:
+    """`SettleWatch.values` of the run's rows, as the C kept them."""
+    watch = SettleWatch(band_rad, DT)
+    watch.ticks, watch.last_out = int(o.ticks), int(o.settle_last_out)
+    watch.u_abs_max, watch.phi_abs_final = o.u_abs_max, o.phi_abs_final
+    return watch.values()
+
+
+def _result(o: SilOutC, inst: SilInstance, buf: _Buffers) -> SilInstanceResult:
     if o.error:
         raise RuntimeError(f"SIL batch: {_ERRORS.get(o.error, f'error {o.error}')}")
     if o.n_transitions > TRANS_CAP:
@@ -514,9 +573,6 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInst
         "lost_frames": int(o.fw_lost_frames), "trips": int(o.fw_trips),
         "ticks": int(o.fw_ticks), "sat_count": int(o.fw_sat_count),
     }  # fmt: skip
-    u = buf.raw[:, 6:8].astype(np.int64) * U_LSB_NM  # as Recorder's blocks: Trace.u
-    watch = SettleWatch(inst.band_rad, DT)
-    watch.add_rows(buf.x, u)
     n_tr = int(o.n_transitions)
     return SilInstanceResult(
         ticks=int(o.ticks),
@@ -536,8 +592,8 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers, keep: bool) -> SilInst
         injected={k: int(o.injected[i]) for i, k in enumerate(_KINDS)},
         injected_e2e={k: int(o.injected_e2e[i]) for i, k in enumerate(_KINDS)},
         in_flight=int(o.in_flight),
-        trace_metrics=_trace_figures(o, inst.control, buf.x, u),
-        settle=watch.values(),
-        x=buf.x if keep else None,
-        raw=buf.raw.astype(np.int64) if keep else None,
+        trace_metrics=_trace_figures(o, inst.control),
+        settle=_settle(o, inst.band_rad),
+        x=buf.x,
+        raw=None if buf.raw is None else buf.raw.astype(np.int64),
     )

@@ -61,6 +61,12 @@ struct sil_instance {
     uint32_t n_partial;
     double partial[SIL_LEVELS][SIL_MEANS];
     double phi_abs_max;
+    /* the controller metrics and the verdict's SettleWatch, a row at a time */
+    sil_figures_cfg_t fig;
+    sil_link_running_t links[2];
+    int64_t settle_last_out;
+    double u_abs_max;
+    double phi_abs_final;
 };
 
 const uint32_t sil_sizeof_instance = (uint32_t)sizeof(sil_instance_t);
@@ -220,13 +226,75 @@ static double max_nan(double m, double a)
     }
     return a > m ? a : m;
 }
+/* LinkRunning.add (rig/analysis/control_metrics.py): one row of one link. */
+static void link_add(const sil_figures_cfg_t *f, sil_link_running_t *k, double th, double thd,
+                     double u)
+{
+    const uint32_t n = k->n;
+    k->n = n + 1u;
+    /* _angle */
+    const double a = fabs(th);
+    if (a > k->peak) {
+        k->peak = a;
+    }
+    if (th > 0.0) {
+        if (th > k->up) {
+            k->up = th;
+        }
+        if (k->first_sign == 0) {
+            k->first_sign = 1;
+        }
+    } else if (th < 0.0) {
+        if (a > k->down) {
+            k->down = a;
+        }
+        if (k->first_sign == 0) {
+            k->first_sign = -1;
+        }
+    }
+    const double band = f->band < 0.0 ? 0.02 * k->peak : f->band; /* SETTLING_FRACTION */
+    if (!(a <= band)) {
+        k->last_out = (int64_t)n;
+    }
+    k->s_sum += fabs(thd + f->zeta * th);
+    if ((u > 0.0) || (u < 0.0)) {
+        const int32_t sign = u > 0.0 ? 1 : -1;
+        if (sign != k->u_sign) {
+            if (k->u_sign != 0) {
+                k->changes++;
+            }
+            k->u_sign = sign;
+        }
+    }
+    if (fabs(u) >= f->sat_at) {
+        k->saturated++;
+    }
+}
+
+/* Python's max(a, b): b only if it is larger (a NaN b never is). */
+static double py_max(double a, double b)
+{
+    return b > a ? b : a;
+}
+
+/* SettleWatch.add (rig/analysis/verdict.py): the verdict's own measurements. */
+static void settle_add(sil_instance_t *s, const link_state_t *x, double u1, double u2,
+                       uint32_t n)
+{
+    const double band = s->fig.settle_band;
+    if (!((fabs(x[0].th) <= band) && (fabs(x[1].th) <= band))) {
+        s->settle_last_out = (int64_t)n;
+    }
+    s->u_abs_max = py_max(py_max(s->u_abs_max, fabs(u1)), fabs(u2));
+    s->phi_abs_final = py_max(fabs(x[0].ph), fabs(x[1].ph));
+}
 /* ---- end of the means ---- */
 
 int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
              const plant_sim_t *sim, uint32_t watchdog, int32_t limit,
              const fault_spec_c_t *faults, const sil_seeds_t *seeds, fault_held_t *held,
-             uint32_t held_cap, double *trace_x, int32_t *trace_raw, uint32_t *trans,
-             uint32_t trans_cap)
+             uint32_t held_cap, const sil_figures_cfg_t *figures, double *trace_x,
+             int32_t *trace_raw, uint32_t *trans, uint32_t trans_cap)
 {
     memset(s, 0, sizeof *s);
     if (fw_init(&s->fw, fw_cfg, smc) != 0) {
@@ -246,6 +314,10 @@ int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
         }
     }
     s->latency_tick = -1;
+    s->fig = *figures;
+    s->links[0].last_out = -1;
+    s->links[1].last_out = -1;
+    s->settle_last_out = -1;
     s->trans = trans;
     s->trans_cap = trans_cap;
     s->trace_x = trace_x;
@@ -324,6 +396,9 @@ static void record(const sil_config_t *cfg, sil_instance_t *s, uint32_t n)
                                    (double)s->plant.applied[1] * u_lsb, x[0].ph, x[1].ph};
     add_row(cfg, s, row);
     s->phi_abs_max = max_nan(max_nan(s->phi_abs_max, fabs(x[0].ph)), fabs(x[1].ph));
+    link_add(&s->fig, &s->links[0], x[0].th, x[0].thd, row[2]);
+    link_add(&s->fig, &s->links[1], x[1].th, x[1].thd, row[3]);
+    settle_add(s, x, row[2], row[3], n);
     if (s->trace_x != NULL) {
         double *tx = s->trace_x + (size_t)n * 8u;
         for (uint32_t l = 0u; l < 2u; l++) {
@@ -487,4 +562,9 @@ void sil_collect(const sil_instance_t *s, sil_out_t *o)
         o->sums[c] = s->n_partial > 0u ? s->partial[0][c] : 0.0;
     }
     o->phi_abs_max = s->phi_abs_max;
+    o->links[0] = s->links[0];
+    o->links[1] = s->links[1];
+    o->settle_last_out = s->settle_last_out;
+    o->u_abs_max = s->u_abs_max;
+    o->phi_abs_final = s->phi_abs_final;
 }

@@ -69,6 +69,28 @@ typedef struct {
     uint32_t key_len[4];  /**< words of each, 1 or 2 */
 } sil_seeds_t;
 
+/** The trace figures' settings (rig.analysis ControlSpec and the verdict's band). */
+typedef struct {
+    double zeta;        /**< ControlSpec.zeta: S = th' + zeta th */
+    double band;        /**< ControlSpec.settling_band, rad; < 0: None (2 % of the peak) */
+    double sat_at;      /**< ControlSpec.saturated_at, N m */
+    double settle_band; /**< expect.band_rad: SettleWatch's band, rad */
+} sil_figures_cfg_t;
+
+/** One link's LinkRunning state (rig.analysis.control_metrics), its attributes. */
+typedef struct {
+    double peak;
+    double up;
+    double down;
+    double s_sum;
+    int32_t first_sign;
+    int32_t u_sign;
+    int64_t last_out;
+    uint32_t n;
+    uint32_t changes;
+    uint32_t saturated;
+} sil_link_running_t;
+
 /** What an instance counted (rig.offline.sil_batch.SilInstanceResult's sources). */
 typedef struct {
     uint32_t error;                 /**< SIL_OK or SIL_E_* */
@@ -111,6 +133,11 @@ typedef struct {
     /* the trace's running figures (rig.analysis.trace.RunningMetrics) */
     double sums[SIL_MEANS];         /**< numpy's np.add.reduce of each MEAN_COLUMNS column */
     double phi_abs_max;             /**< max |ph1|, |ph2| over the rows (a NaN sticks) */
+    sil_link_running_t links[2];    /**< LinkRunning of links 1 and 2 */
+    /* SettleWatch */
+    int64_t settle_last_out;
+    double u_abs_max;
+    double phi_abs_final;
 } sil_out_t;
 
 /** One instance: opaque, sil_sizeof_instance bytes (8-byte aligned). */
@@ -129,6 +156,7 @@ typedef struct sil_instance sil_instance_t;
  * @param[out] held        with faults: room for the frames each send lane holds for delay,
  *                         held_cap entries for lane 0 then held_cap for lane 1
  * @param[in]  held_cap    fault_lane_held_bound(faults, dt, 2): two frames a tick a lane
+ * @param[in]  figures     the trace figures' settings
  * @param[out] trace_x     NULL, or ticks * 8 doubles: the state after each step
  * @param[out] trace_raw   NULL, or ticks * 8 int32: sensed (6) and applied (2) raw
  * @param[out] trans       NULL, or trans_cap (fw tick, state) pairs
@@ -138,8 +166,8 @@ typedef struct sil_instance sil_instance_t;
 int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
              const plant_sim_t *sim, uint32_t watchdog, int32_t limit,
              const fault_spec_c_t *faults, const sil_seeds_t *seeds, fault_held_t *held,
-             uint32_t held_cap, double *trace_x, int32_t *trace_raw, uint32_t *trans,
-             uint32_t trans_cap);
+             uint32_t held_cap, const sil_figures_cfg_t *figures, double *trace_x,
+             int32_t *trace_raw, uint32_t *trans, uint32_t trans_cap);
 
 /**
  * @brief Run cfg->ticks ticks of n instances, tick-major, then the rig's final drain.

@@ -99,6 +99,11 @@ def test_the_digest_specs_in_one_batch_are_each_the_rig():
     batch = run_sil_batch(3.0, [sil_instance(c) for c in cfgs], trace=True).instances
     for cfg, sil in zip(cfgs, batch, strict=True):
         assert_same_run(cfg, sil)
+    # without the trace the C keeps every figure itself: the same documents
+    bare = run_sil_batch(3.0, [sil_instance(c) for c in cfgs]).instances
+    for cfg, sil, lean in zip(cfgs, batch, bare, strict=True):
+        assert lean.x is None and lean.raw is None
+        assert sil_metrics(cfg, lean, DBC_LOAD) == sil_metrics(cfg, sil, DBC_LOAD)
     kinds = [k for s in batch for k, v in s.injected.items() if v]
     assert {"drop", "outage", "delay", "babble", "corrupt"} <= set(kinds)
 

@@ -5,6 +5,7 @@
 #
 #   make -C rig/offline/c          build/libtlfm_batch.so (ctypes) and build/bench_bare
 #                                  build/libtlfm_fault_lane.so (ctypes), build/bench_fault_lane
+#                                  and build/libtlfm_fault_lane_ubsan.so (the tests' build)
 #                                  build/libtlfm_sil.so (ctypes: the SIL batch, the whole node,
 #                                  the frames and the faults)
 #   make -C rig/offline/c clean
@@ -26,6 +27,7 @@ WARN := -Wall -Wextra -Wpedantic -Wconversion -Wsign-conversion -Wshadow -Wcast-
 	-Wstrict-prototypes -Wmissing-prototypes -Werror
 CFLAGS ?= -O2 -g
 FPFLAGS := -ffp-contract=off -fno-fast-math
+UBSAN := -fsanitize=undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS) $(FPFLAGS)
 
 SRC := batch_q15.c $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c $(FW)/smc_q15.c
@@ -42,7 +44,7 @@ SIL_HDR := sil_batch.h plant_node.h $(LANE_HDR) $(PLANT)/physics.h $(PLANT)/sens
 .PHONY: all clean
 
 all: $(BUILD)/libtlfm_batch.so $(BUILD)/bench_bare $(BUILD)/libtlfm_fault_lane.so \
-	$(BUILD)/bench_fault_lane $(BUILD)/libtlfm_sil.so
+	$(BUILD)/bench_fault_lane $(BUILD)/libtlfm_fault_lane_ubsan.so $(BUILD)/libtlfm_sil.so
 
 $(BUILD):
 	mkdir -p $(BUILD)
@@ -58,6 +60,9 @@ $(BUILD)/bench_bare: bench_bare.c $(SRC) $(HDR) $(FW)/smc_gains_paper.h | $(BUIL
 
 $(BUILD)/libtlfm_fault_lane.so: $(LANE_SRC) $(LANE_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -fPIC -shared -o $@ $(LANE_SRC) -lm
+
+$(BUILD)/libtlfm_fault_lane_ubsan.so: $(LANE_SRC) $(LANE_HDR) | $(BUILD)
+	$(CC) $(STD) $(WARN) -O1 -g $(FPFLAGS) $(UBSAN) -fPIC -shared -o $@ $(LANE_SRC) -lm
 
 $(BUILD)/bench_fault_lane: bench_fault_lane.c $(LANE_SRC) $(LANE_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -o $@ bench_fault_lane.c $(LANE_SRC) -lm

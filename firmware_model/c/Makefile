@@ -100,7 +100,8 @@ PLANT_C := ../../rig/plant/c
 OFFLINE_C := ../../rig/offline/c
 PORT_C := $(FW_SRC) $(RIG_SRC) test/vector_runner.c test/abi.c \
 	$(PLANT_C)/physics.c $(PLANT_C)/sensors.c $(OFFLINE_C)/batch_q15.c \
-	$(OFFLINE_C)/fault_lane.c $(OFFLINE_C)/mt19937.c
+	$(OFFLINE_C)/fault_lane.c $(OFFLINE_C)/mt19937.c $(OFFLINE_C)/plant_node.c \
+	$(OFFLINE_C)/sil_batch.c
 HOST_ONLY_C := sil_node.c $(OFFLINE_C)/bench_bare.c $(OFFLINE_C)/bench_fault_lane.c
 WARN_INC := -I. -I$(PLANT_C)
 # newlib's headers for clang's Arm build of the timing runner (it uses stdio): Debian's path.

@@ -178,7 +178,8 @@ class SilInstanceResult:
     rejects : tuple of int
         ``fw_t.rejects`` by reason (index 0 unused).
     transitions : list of (int, int)
-        ``FirmwareNode.transitions``: (firmware tick, new state).
+        ``FirmwareNode.transitions``: (firmware tick, new state), the first `TRANS_CAP`
+        (the outage windows read them: an instance with outages and more is refused).
     ports : dict of str to int
         ``frames_tx``, ``frames_rx`` and ``bits`` of the plant's port, ``fw_frames_tx``
         and ``fw_frames_rx`` of the firmware's.
@@ -557,7 +558,7 @@ def _settle(o: SilOutC, band_rad: float) -> dict[str, Any]:
 def _result(o: SilOutC, inst: SilInstance, buf: _Buffers) -> SilInstanceResult:
     if o.error:
         raise RuntimeError(f"SIL batch: {_ERRORS.get(o.error, f'error {o.error}')}")
-    if o.n_transitions > TRANS_CAP:
+    if o.n_transitions > TRANS_CAP and inst.faults is not None and inst.faults.outages:
         raise RuntimeError(
             f"SIL batch: {o.n_transitions} firmware state changes, more than the {TRANS_CAP} kept"
         )

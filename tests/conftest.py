@@ -109,6 +109,11 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         # a random --fault spec formatted and parsed: 1.7 ms an example
         "test_format_then_parse_is_the_identity": 2_000,
     },
+    "tests/rig/offline/test_sil_batch.py": {
+        # a random fault spec, seed and plant, the rig and the SIL batch for 0.4 s each:
+        # 86 ms an example (the default profile draws 8; its ci_examples fixture)
+        "test_any_faults_seed_and_plant_are_the_rig": 100,
+    },
     "tests/rig/offline/test_c_fault_lane.py": {
         # a random spec and up to 3,000 ticks of both lanes and the babbler, C against
         # Python (UBSan build): 85 ms an example, 160 ms on a host at load 12 (the default

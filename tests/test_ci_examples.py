@@ -22,25 +22,28 @@ def conftest(request: pytest.FixtureRequest) -> ModuleType:
     raise AssertionError("tests/conftest.py is not loaded")
 
 
-def _properties(path: Path) -> Iterator[str]:
-    """Top-level tests under @given, and tests that take the ci_examples fixture."""
+def _properties(path: Path) -> Iterator[tuple[str, bool]]:
+    """Top-level tests under @given, and tests that take the ci_examples fixture (True)."""
     for node in ast.parse(path.read_text(encoding="utf-8")).body:
         if not isinstance(node, ast.FunctionDef):
             continue
         decorators = [d.func if isinstance(d, ast.Call) else d for d in node.decorator_list]
         given = any(getattr(d, "id", None) == "given" for d in decorators)
-        if given or "ci_examples" in [a.arg for a in node.args.args]:
-            yield node.name
+        fixture = "ci_examples" in [a.arg for a in node.args.args]
+        if given or fixture:
+            yield node.name, fixture
 
 
 def test_every_entry_is_a_property_with_a_number_between_the_profiles(conftest) -> None:
     ci = settings.get_profile("ci").max_examples
     default = settings.get_profile("default").max_examples
     for file, table in conftest.CI_EXAMPLES.items():
-        names = set(_properties(REPO / file))
+        props = dict(_properties(REPO / file))
         for name, n in table.items():
-            assert name in names, f"{file}::{name} is not a property there"
-            assert default < n < ci, (file, name, n)
+            assert name in props, f"{file}::{name} is not a property there"
+            # A property that asks the ci_examples fixture may draw fewer than the default
+            # profile's count in CI (it picks its own quick count); every other lies between.
+            assert (0 if props[name] else default) < n < ci, (file, name, n)
 
 
 def test_the_ci_profile_gives_each_its_number(conftest) -> None:

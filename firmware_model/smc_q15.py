@@ -140,6 +140,12 @@ class SmcOutQ15:
     sat2: int  # uint8_t, 0/1: link 2 clipped to the actuator limit
     sgn1: int  # int8_t, -1, 0, +1: sign of S, link 1
     sgn2: int  # int8_t, -1, 0, +1: sign of S, link 2
+    s1: int  # q31_t, THD raw: link 1 surface S (s_acc >> 15, floor)
+    s2: int  # q31_t, THD raw: link 2 surface S
+    u_eq1: int  # q31_t, U raw: link 1 equivalent torque t_thd - t_ph
+    u_eq2: int  # q31_t, U raw: link 2 equivalent torque
+    u_sw1: int  # q31_t, U raw: link 1 switching torque -k_term
+    u_sw2: int  # q31_t, U raw: link 2 switching torque
 
 
 # Names of SmcLawOutQ15's fields, in order (range instrumentation reads them).
@@ -338,8 +344,10 @@ def smc_step_q15(
     -------
     SmcOutQ15
         ``u1``, ``u2``: torques (int16, Q15 of U_FS_NM, within +-u_lim), saturation flags
-        (0/1: the law's value was clipped to the actuator limit) and the signs
-        of S (-1, 0, +1).
+        (0/1: the law's value was clipped to the actuator limit), the signs
+        of S (-1, 0, +1), and what the measurement page shows: S (int32, in the
+        joint rate's raw units) and u's equivalent and switching parts (int32, U raw;
+        u = clip(u_eq + u_sw)).
 
     Scaling and overflow: as smc_law_q15; ``ticks`` wraps at 2**32 and
     ``sat_count`` saturates at 65535, as their C types do.
@@ -360,4 +368,10 @@ def smc_step_q15(
     out.sat2 = sat2
     out.sgn1 = r1.sgn_s  # int8_t: -1, 0, +1
     out.sgn2 = r2.sgn_s
+    out.s1 = r1.s_acc >> 15  # q31_t: |s_acc| < 2**45, so |S| < 2**30
+    out.s2 = r2.s_acc >> 15
+    out.u_eq1 = r1.t_thd - r1.t_ph  # q31_t: |.| < 2**30
+    out.u_eq2 = r2.t_thd - r2.t_ph
+    out.u_sw1 = -r1.k_term  # q31_t: |k_term| < 2**30
+    out.u_sw2 = -r2.k_term
     return out

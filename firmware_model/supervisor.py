@@ -87,6 +87,8 @@ from firmware_model.e2e_p2 import SENSOR1_DATA_IDS, SENSOR2_DATA_IDS, e2e_p2_crc
 from firmware_model.params import SmcParamError
 from firmware_model.q15 import INT16_MAX, INT16_MIN
 from firmware_model.smc_q15 import SmcQ15, smc_reset_q15, smc_step_q15
+from firmware_model.xcp import XCP_MAX_DTO_DEFAULT, Xcp, xcp_init
+from firmware_model.xcp_map import MAX_DTO_PER_TICK
 
 # Frame IDs the firmware consumes (the DBC's; a test keeps them equal).
 SENSOR1_ID = 0x110
@@ -146,11 +148,14 @@ class FwConfig:
         ``clear_ticks`` consecutive ticks with fresh samples on both links.
     clear_ticks : int
         M, 1..65535, used when ``latch`` is False.
+    xcp_max_dto : int
+        The XCP slave's most DTOs a tick (1..8): the ODTs it lets a master allocate.
     """
 
     watchdog_ticks: int = 3  # uint8_t
     latch: bool = True  # bool
     clear_ticks: int = 10  # uint16_t
+    xcp_max_dto: int = XCP_MAX_DTO_DEFAULT  # uint8_t: DTOs a tick may send, 1..8
 
 
 @dataclass(slots=True)
@@ -187,6 +192,7 @@ class Firmware:
     lost_frames: int = 0  # uint32_t: frames missed according to counter jumps
     trips: int = 0  # uint32_t: watchdog trips
     trip_tick: int = 0  # uint32_t: ticks value at the last trip
+    xcp: Xcp = field(default_factory=Xcp)  # the XCP slave (firmware_model.xcp)
 
 
 @dataclass(slots=True, init=False)
@@ -202,6 +208,14 @@ class FwOut:
     sat1: int  # uint8_t, 0/1
     sat2: int  # uint8_t, 0/1
     fault: int  # uint8_t, 1 in the safe state
+    sgn1: int  # int8_t, -1, 0, +1: sign of S, link 1; 0 unless RUN
+    sgn2: int  # int8_t
+    s1: int  # q31_t, THD raw: link 1 surface S; 0 unless RUN
+    s2: int  # q31_t
+    u_eq1: int  # q31_t, U raw: link 1 equivalent torque; 0 unless RUN
+    u_eq2: int  # q31_t
+    u_sw1: int  # q31_t, U raw: link 1 switching torque; 0 unless RUN
+    u_sw2: int  # q31_t
 
 
 @dataclass(slots=True, init=False)
@@ -229,6 +243,8 @@ def fw_config_check(cfg: FwConfig) -> None:
         raise SmcParamError(f"watchdog_ticks = {cfg.watchdog_ticks}: must be in 1..255")
     if cfg.clear_ticks < 1 or cfg.clear_ticks > U16:
         raise SmcParamError(f"clear_ticks = {cfg.clear_ticks}: must be in 1..65535")
+    if cfg.xcp_max_dto < 1 or cfg.xcp_max_dto > MAX_DTO_PER_TICK:
+        raise SmcParamError(f"xcp_max_dto = {cfg.xcp_max_dto}: must be in 1..{MAX_DTO_PER_TICK}")
 
 
 def _link_clear(lk: FwLink) -> None:
@@ -253,7 +269,7 @@ def fw_init(cfg: FwConfig, smc: SmcQ15) -> Firmware:
         If ``cfg`` fails ``fw_config_check`` (the C returns -1).
     """
     fw_config_check(cfg)
-    return Firmware(cfg=cfg, smc=smc)
+    return Firmware(cfg=cfg, smc=smc, xcp=xcp_init(cfg.xcp_max_dto, smc))
 
 
 def fw_reset(fw: Firmware) -> None:
@@ -429,6 +445,14 @@ def fw_tick(fw: Firmware) -> FwOut:
         out.sat1 = 0
         out.sat2 = 0
         out.fault = 1 if fw.state == FW_FAULT else 0
+        out.sgn1 = 0
+        out.sgn2 = 0
+        out.s1 = 0
+        out.s2 = 0
+        out.u_eq1 = 0
+        out.u_eq2 = 0
+        out.u_sw1 = 0
+        out.u_sw2 = 0
         return out
     l1 = fw.link1
     l2 = fw.link2
@@ -438,6 +462,14 @@ def fw_tick(fw: Firmware) -> FwOut:
     out.sat1 = r.sat1
     out.sat2 = r.sat2
     out.fault = 0
+    out.sgn1 = r.sgn1
+    out.sgn2 = r.sgn2
+    out.s1 = r.s1
+    out.s2 = r.s2
+    out.u_eq1 = r.u_eq1
+    out.u_eq2 = r.u_eq2
+    out.u_sw1 = r.u_sw1
+    out.u_sw2 = r.u_sw2
     return out
 
 

@@ -41,6 +41,7 @@ from firmware_model.codec import (
 from firmware_model.e2e_p2 import CRC8H2F_INIT, CRC8H2F_POLY, CRC8H2F_XOR_OUT, DATA_ID_LISTS
 from firmware_model.formats import Q15_MAX, Q15_MIN, SIGNALS, SignalFormat
 from firmware_model.supervisor import MAX_DELTA_COUNTER
+from firmware_model.xcp_map import XCP_CMD_ID, XCP_DAQ_IDS, XCP_RES_ID
 
 # rig/ sits beside dbc/ in the source tree (editable install or checkout).
 DBC_PATH: Path = Path(__file__).resolve().parents[2] / "dbc" / "tlfm.dbc"
@@ -109,6 +110,13 @@ def _sensor(prefix: str) -> tuple[SignalSpec, ...]:
     )
 
 
+def _xcp(prefix: str) -> tuple[SignalSpec, ...]:
+    return (
+        SignalSpec(f"{prefix}_Pid", 0, 8, False, 1, 0, 255, "firmware_model.xcp_map"),
+        SignalSpec(f"{prefix}_Data", 8, 56, False, 1, 0, (1 << 56) - 1, "firmware_model.xcp_map"),
+    )
+
+
 EXPECTED_MESSAGES: dict[str, MessageSpec] = {
     "TorqueCmd": MessageSpec(
         TORQUE_ID,
@@ -162,6 +170,13 @@ EXPECTED_MESSAGES: dict[str, MessageSpec] = {
             _uint("RigControl_Seq", 16, 16),
         ),
     ),
+    # XCP on CAN (firmware_model.xcp_map): a packet identifier and 7 bytes of parameters.
+    "XcpCmd": MessageSpec(XCP_CMD_ID, DLC, _xcp("XcpCmd")),
+    "XcpRes": MessageSpec(XCP_RES_ID, DLC, _xcp("XcpRes")),
+    **{
+        f"XcpDaq{i}": MessageSpec(daq_id, DLC, _xcp(f"XcpDaq{i}"))
+        for i, daq_id in enumerate(XCP_DAQ_IDS)
+    },
 }
 
 

@@ -34,7 +34,7 @@ PARAMS = param_sets(phi=False)
 
 def test_all_zero_inputs_give_zero_torque():
     s = smc_init_q15(PAPER_PARAMS)
-    assert astuple(smc_step_q15(s, 0, 0, 0, 0, 0, 0)) == (0, 0, 0, 0, 0, 0)
+    assert astuple(smc_step_q15(s, 0, 0, 0, 0, 0, 0)) == (0,) * 12
     assert s.ticks == 1 and s.sat_count == 0
 
 

@@ -29,7 +29,7 @@ def good_tick(fw, counter, values=(100, 200, 3)):
 
 def test_all_zero_start_is_init_with_zero_torque():
     fw = make_fw()
-    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 0)
+    assert astuple(sv.fw_tick(fw)) == (0,) * 13
     assert fw.state == sv.FW_INIT and fw.fault_code == sv.FAULT_NONE
 
 
@@ -86,7 +86,7 @@ def test_watchdog_trips_within_n_ticks(n):
         assert feed(fw, 2, k) == sv.RX_OK  # link 2 alive, link 1 silent
         assert sv.fw_tick(fw).fault == 0 and fw.state == sv.FW_RUN
     feed(fw, 2, n)
-    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 1)
+    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 1) + (0,) * 8
     assert fw.state == sv.FW_FAULT and fw.fault_code == sv.FAULT_SENSOR_TIMEOUT
     assert fw.trips == 1 and fw.trip_tick == n + 1
 
@@ -117,7 +117,7 @@ def test_latched_fault_needs_reset():
     for k in range(1, 50):
         assert good_tick(fw, k).fault == 1
     sv.fw_rx(fw, codec.CONTROL_ID, False, False, False, codec.encode_control(3, 1, 0))
-    assert astuple(sv.fw_tick(fw)) == (0, 0, 0, 0, 0) and fw.state == sv.FW_INIT
+    assert astuple(sv.fw_tick(fw)) == (0,) * 13 and fw.state == sv.FW_INIT
     assert good_tick(fw, 50).fault == 0 and fw.state == sv.FW_RUN
 
 

@@ -46,6 +46,9 @@ MESSAGES = {
     "FwStatus": (0x300, "FW", {"RIG"}, 100),
     "RigControl": (0x010, "RIG", {"PLANT", "FW"}, None),
     "FwProfile": (0x301, "FW", {"RIG"}, None),  # on event: two frames after each FwStatus
+    "XcpCmd": (0x700, "RIG", {"FW"}, None),  # XCP: on event, above every control frame
+    "XcpRes": (0x701, "FW", {"RIG"}, None),
+    **{f"XcpDaq{i}": (0x702 + i, "FW", {"RIG"}, None) for i in range(4)},
 }
 
 

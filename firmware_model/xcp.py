@@ -106,6 +106,9 @@ __all__ = [
     "xcp_take",
 ]
 
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
 from firmware_model import xcp_a2l_id
 from firmware_model.smc_q15 import SmcLinkQ15, SmcQ15
 from firmware_model.xcp_key import KEY_LEN, RESOURCE_CAL_PAG, RESOURCE_DAQ, SEED_LEN, xcp_key
@@ -115,8 +118,10 @@ from firmware_model.xcp_map import (
     CAL_SIZE,
     COMMIT_IDLE,
     COMMIT_REQUEST,
+    CTYPES,
     ID_BASE,
     ID_SIZE,
+    LINK_FIELDS,
     LINK_SIZE,
     MAX_DAQ,
     MAX_DTO_PER_TICK,
@@ -242,82 +247,50 @@ ID_AREA, ID_OFFSETS = _id_area()
 ID_TYPES = (0, 1, 2, 128)  # GET_ID types, in ID_STRINGS order
 
 
+def _zeros(n: int) -> Callable[[], list[int]]:
+    return lambda: [0] * n
+
+
+@dataclass(slots=True)
 class Xcp:
     """The slave's state (C: ``xcp_t``). Built by ``xcp_init``."""
 
-    __slots__ = (
-        "alloc",
-        "cal_commits",
-        "cal_ref",
-        "cal_run",
-        "cal_work",
-        "clock",
-        "connected",
-        "daq_first_odt",
-        "daq_mode",
-        "daq_odt_count",
-        "daq_running",
-        "daq_selected",
-        "entry_addr",
-        "entry_size",
-        "locked",
-        "max_dto",
-        "meas",
-        "mta",
-        "n_daq",
-        "n_entry",
-        "n_odt",
-        "odt_entry_count",
-        "odt_first_entry",
-        "ptr_daq",
-        "ptr_entry",
-        "ptr_odt",
-        "ptr_valid",
-        "res",
-        "res_len",
-        "seed",
-        "seed_resource",
-        "seed_state",
-        "xcp_page",
-    )
-
-    def __init__(self) -> None:
-        self.max_dto = 0  # uint8_t: most DTOs a tick may send, 1..MAX_DTO_PER_TICK
-        self.connected = 0  # uint8_t
-        self.locked = RESOURCES  # uint8_t: resource bits still locked
-        self.seed_state = SEED_INIT  # uint32_t: xorshift32
-        self.seed = 0  # uint32_t: the seed handed out
-        self.seed_resource = 0  # uint8_t: its resource, 0 when none is pending
-        self.mta = 0  # uint32_t: memory transfer address
-        self.xcp_page = 0  # uint8_t: page UPLOAD reads and DOWNLOAD writes
-        self.cal_work = bytearray(CAL_SIZE)  # uint8_t[41]: page 0 as the master sees it
-        self.cal_run = bytearray(CAL_SIZE)  # uint8_t[41]: the set the controller runs
-        self.cal_ref = bytearray(CAL_SIZE)  # uint8_t[41]: page 1, the build's gains
-        self.cal_commits = 0  # uint32_t: sets taken
-        self.meas = bytearray(MEAS_SIZE)  # uint8_t[]: the last tick's values
-        self.clock = 0  # uint32_t: event 0 cycles (ticks), the DAQ timestamp
-        self.alloc = ALLOC_FREE  # uint8_t
-        self.n_daq = 0  # uint8_t
-        self.n_odt = 0  # uint8_t
-        self.n_entry = 0  # uint8_t
-        self.daq_first_odt = [0] * MAX_DAQ  # uint8_t[4]
-        self.daq_odt_count = [0] * MAX_DAQ  # uint8_t[4]
-        self.daq_mode = [0] * MAX_DAQ  # uint8_t[4]
-        self.daq_running = [0] * MAX_DAQ  # uint8_t[4]
-        self.daq_selected = [0] * MAX_DAQ  # uint8_t[4]
-        self.odt_first_entry = [0] * MAX_DTO_PER_TICK  # uint8_t[8]
-        self.odt_entry_count = [0] * MAX_DTO_PER_TICK  # uint8_t[8]
-        self.entry_addr = [0] * MAX_ODT_ENTRIES  # uint32_t[56]
-        self.entry_size = [0] * MAX_ODT_ENTRIES  # uint8_t[56]: 0 until WRITE_DAQ
-        self.ptr_valid = 0  # uint8_t: SET_DAQ_PTR done, entry not past its ODT
-        self.ptr_daq = 0  # uint8_t
-        self.ptr_odt = 0  # uint8_t
-        self.ptr_entry = 0  # uint8_t
-        self.res = bytearray(MAX_CTO)  # uint8_t[8]: the response being built
-        self.res_len = 0  # uint8_t: 0 (no response) or 8
+    max_dto: int = 0  # uint8_t: most DTOs a tick may send, 1..MAX_DTO_PER_TICK
+    connected: int = 0  # uint8_t
+    locked: int = RESOURCES  # uint8_t: resource bits still locked
+    seed_resource: int = 0  # uint8_t: the pending seed's resource, 0 when none
+    xcp_page: int = 0  # uint8_t: the page UPLOAD reads and DOWNLOAD writes
+    alloc: int = ALLOC_FREE  # uint8_t: the DAQ allocation's step
+    n_daq: int = 0  # uint8_t: DAQ lists allocated
+    n_odt: int = 0  # uint8_t: ODTs allocated, over all lists
+    n_entry: int = 0  # uint8_t: ODT entries allocated, over all ODTs
+    ptr_valid: int = 0  # uint8_t: SET_DAQ_PTR done and the entry not past its ODT
+    ptr_daq: int = 0  # uint8_t
+    ptr_odt: int = 0  # uint8_t: relative to its list
+    ptr_entry: int = 0  # uint8_t: relative to its ODT
+    res_len: int = 0  # uint8_t: 0 (no response) or 8
+    seed_state: int = SEED_INIT  # uint32_t: xorshift32
+    seed: int = 0  # uint32_t: the seed handed out
+    mta: int = 0  # uint32_t: memory transfer address
+    cal_commits: int = 0  # uint32_t: sets taken
+    clock: int = 0  # uint32_t: event 0 cycles (ticks), the DAQ timestamp
+    cal_work: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # uint8_t[41]
+    cal_run: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # uint8_t[41]
+    cal_ref: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # uint8_t[41]
+    meas: bytearray = field(default_factory=lambda: bytearray(MEAS_SIZE))  # uint8_t[]
+    daq_first_odt: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
+    daq_odt_count: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
+    daq_mode: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
+    daq_running: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
+    daq_selected: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
+    odt_first_entry: list[int] = field(default_factory=_zeros(MAX_DTO_PER_TICK))  # uint8_t[8]
+    odt_entry_count: list[int] = field(default_factory=_zeros(MAX_DTO_PER_TICK))  # uint8_t[8]
+    entry_size: list[int] = field(default_factory=_zeros(MAX_ODT_ENTRIES))  # uint8_t[56]
+    entry_addr: list[int] = field(default_factory=_zeros(MAX_ODT_ENTRIES))  # uint32_t[56]
+    res: bytearray = field(default_factory=lambda: bytearray(MAX_CTO))  # uint8_t[8]
 
 
-def _put(buf: bytearray, offset: int, value: int, size: int) -> None:
+def _le_put(buf: bytearray, offset: int, value: int, size: int) -> None:
     """Store ``value`` little-endian in ``size`` bytes (two's complement: masked per byte)."""
     i = 0
     while i < size:
@@ -325,7 +298,7 @@ def _put(buf: bytearray, offset: int, value: int, size: int) -> None:
         i += 1
 
 
-def _get(buf: bytes | bytearray, offset: int, size: int) -> int:
+def _le_get(buf: bytes | bytearray, offset: int, size: int) -> int:
     """The unsigned little-endian value of ``size`` bytes."""
     v = 0  # uint32_t
     i = 0
@@ -335,55 +308,53 @@ def _get(buf: bytes | bytearray, offset: int, size: int) -> int:
     return v
 
 
-def _s16(v: int) -> int:
+def _as_s16(v: int) -> int:
     """int16_t of a uint16_t, sign-extended explicitly (no cast, as in the C)."""
     return (v ^ 0x8000) - 0x8000
 
 
-def _link_put(page: bytearray, base: int, c: SmcLinkQ15) -> None:
-    _put(page, base + 0, c.thd_fract, 2)
-    _put(page, base + 2, c.thd_rshift, 1)
-    _put(page, base + 4, c.ph_fract, 2)
-    _put(page, base + 6, c.ph_rshift, 1)
-    _put(page, base + 8, c.zeta_fract, 2)
-    _put(page, base + 10, c.zeta_lshift, 1)
-    _put(page, base + 11, c.zeta_rshift, 1)
-    _put(page, base + 12, c.k_sw, 2)
-    _put(page, base + 14, c.u_lim, 2)
-    _put(page, base + 16, c.bl_fract, 2)
-    _put(page, base + 18, c.bl_rshift, 1)
+def _cal_link_put(page: bytearray, base: int, c: SmcLinkQ15) -> None:
+    _le_put(page, base + 0, c.thd_fract, 2)
+    _le_put(page, base + 2, c.thd_rshift, 1)
+    _le_put(page, base + 4, c.ph_fract, 2)
+    _le_put(page, base + 6, c.ph_rshift, 1)
+    _le_put(page, base + 8, c.zeta_fract, 2)
+    _le_put(page, base + 10, c.zeta_lshift, 1)
+    _le_put(page, base + 11, c.zeta_rshift, 1)
+    _le_put(page, base + 12, c.k_sw, 2)
+    _le_put(page, base + 14, c.u_lim, 2)
+    _le_put(page, base + 16, c.bl_fract, 2)
+    _le_put(page, base + 18, c.bl_rshift, 1)
 
 
-def _link_get(page: bytearray, base: int, c: SmcLinkQ15) -> None:
-    c.thd_fract = _s16(_get(page, base + 0, 2))
+def _cal_link_get(page: bytearray, base: int, c: SmcLinkQ15) -> None:
+    c.thd_fract = _as_s16(_le_get(page, base + 0, 2))
     c.thd_rshift = page[base + 2]
-    c.ph_fract = _s16(_get(page, base + 4, 2))
+    c.ph_fract = _as_s16(_le_get(page, base + 4, 2))
     c.ph_rshift = page[base + 6]
-    c.zeta_fract = _s16(_get(page, base + 8, 2))
+    c.zeta_fract = _as_s16(_le_get(page, base + 8, 2))
     c.zeta_lshift = page[base + 10]
     c.zeta_rshift = page[base + 11]
-    c.k_sw = _s16(_get(page, base + 12, 2))
-    c.u_lim = _s16(_get(page, base + 14, 2))
-    c.bl_fract = _s16(_get(page, base + 16, 2))
+    c.k_sw = _as_s16(_le_get(page, base + 12, 2))
+    c.u_lim = _as_s16(_le_get(page, base + 14, 2))
+    c.bl_fract = _as_s16(_le_get(page, base + 16, 2))
     c.bl_rshift = page[base + 18]
 
 
 # The working page's fields as (offset in a link record, size, signed, raw min, raw max):
-# xcp_map.LINK_FIELDS in the C's table form (xcp_map.h XCP_CAL_FIELDS).
-_FIELDS = (
-    (0, 2, 1, -32768, 32767),
-    (2, 1, 0, 1, 30),
-    (4, 2, 1, 0, 32767),
-    (6, 1, 0, 1, 30),
-    (8, 2, 1, 0, 32767),
-    (10, 1, 0, 0, 14),
-    (11, 1, 0, 0, 15),
-    (12, 2, 1, 1, 32767),
-    (14, 2, 1, 1, 32767),
-    (16, 2, 1, 0, 32767),
-    (18, 1, 0, 0, 62),
+# xcp_map.LINK_FIELDS in the C's table form (xcp_map.h XCP_CAL_FIELDS_INIT).
+_FIELDS = tuple(
+    (f.offset, CTYPES[f.ctype].size, int(CTYPES[f.ctype].signed), f.raw_min, f.raw_max)
+    for f in LINK_FIELDS
 )
-N_FIELDS = 11
+N_FIELDS = len(_FIELDS)
+
+
+def _copy_page(dst: bytearray, src: bytearray) -> None:
+    i = 0
+    while i < CAL_SIZE:
+        dst[i] = src[i]
+        i += 1
 
 
 def xcp_init(max_dto: int, smc: SmcQ15) -> Xcp:
@@ -396,10 +367,10 @@ def xcp_init(max_dto: int, smc: SmcQ15) -> Xcp:
         raise ValueError(f"xcp_max_dto = {max_dto}: must be in 1..{MAX_DTO_PER_TICK}")
     x = Xcp()
     x.max_dto = max_dto
-    _link_put(x.cal_ref, 0, smc.link1)
-    _link_put(x.cal_ref, LINK_SIZE, smc.link2)
-    x.cal_run[:] = x.cal_ref
-    x.cal_work[:] = x.cal_ref
+    _cal_link_put(x.cal_ref, 0, smc.link1)
+    _cal_link_put(x.cal_ref, LINK_SIZE, smc.link2)
+    _copy_page(x.cal_run, x.cal_ref)
+    _copy_page(x.cal_work, x.cal_ref)
     return x
 
 
@@ -418,19 +389,19 @@ def xcp_owns(can_id: int, is_extended: bool, is_remote: bool, is_error: bool) ->
     return 0
 
 
-def _area(x: Xcp, addr: int, n: int) -> int:
+def _mem_area(addr: int, n: int) -> int:
     """The area ``[addr, addr + n)`` lies in wholly, AREA_NONE if none (n >= 1)."""
-    if addr >= CAL_BASE and addr - CAL_BASE <= CAL_SIZE - n:
-        return AREA_CAL
-    if addr >= MEAS_BASE and addr - MEAS_BASE <= MEAS_SIZE - n:
+    if addr >= CAL_BASE and n <= CAL_SIZE and addr - CAL_BASE <= CAL_SIZE - n:
+        return AREA_CAL  # n <= SIZE first: the C's unsigned SIZE - n must not wrap
+    if addr >= MEAS_BASE and n <= MEAS_SIZE and addr - MEAS_BASE <= MEAS_SIZE - n:
         return AREA_MEAS
-    if addr >= ID_BASE and addr - ID_BASE <= ID_SIZE - n:
+    if addr >= ID_BASE and n <= ID_SIZE and addr - ID_BASE <= ID_SIZE - n:
         return AREA_ID
     return AREA_NONE
 
 
-def _read(x: Xcp, area: int, addr: int, dst: bytearray, pos: int, n: int) -> None:
-    """Copy ``n`` bytes of a mapped range (``_area`` said ``area``) into ``dst[pos:]``."""
+def _mem_read(x: Xcp, area: int, addr: int, dst: bytearray, pos: int, n: int) -> None:
+    """Copy ``n`` bytes of a mapped range (``_mem_area`` said ``area``) into ``dst[pos:]``."""
     i = 0
     while i < n:
         if area == AREA_CAL:
@@ -456,7 +427,7 @@ def _res_clear(x: Xcp) -> None:
 
 def _discard_staged(x: Xcp) -> None:
     """The working page back to the running set: a staged, uncommitted set is dropped."""
-    x.cal_work[:] = x.cal_run
+    _copy_page(x.cal_work, x.cal_run)
 
 
 def _daq_free(x: Xcp) -> None:
@@ -504,20 +475,20 @@ def _session_end(x: Xcp) -> None:
     _discard_staged(x)
 
 
-def _connect(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_connect(x: Xcp, n: int) -> int:
     if n < 2:
         return ERR_CMD_SYNTAX
     _session_start(x)
     x.res[1] = RESOURCES
     x.res[2] = COMM_MODE_BASIC
     x.res[3] = MAX_CTO
-    _put(x.res, 4, MAX_CTO, 2)  # MAX_DTO
+    _le_put(x.res, 4, MAX_CTO, 2)  # MAX_DTO
     x.res[6] = PROTOCOL_VERSION
     x.res[7] = TRANSPORT_VERSION
     return OK
 
 
-def _get_status(x: Xcp) -> int:
+def _cmd_get_status(x: Xcp) -> int:
     running = 0
     i = 0
     while i < MAX_DAQ:
@@ -528,19 +499,19 @@ def _get_status(x: Xcp) -> int:
     return OK  # state number and session configuration ID 0
 
 
-def _get_comm_mode_info(x: Xcp) -> int:
+def _cmd_get_comm_mode_info(x: Xcp) -> int:
     x.res[7] = DRIVER_VERSION  # optional modes 0, MAX_BS 0, MIN_ST 0, queue 0
     return OK
 
 
-def _get_id(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_get_id(x: Xcp, d: bytes, n: int) -> int:
     if n < 2:
         return ERR_CMD_SYNTAX
     i = 0
     while i < 4:
         if d[1] == ID_TYPES[i]:
             x.mta = ID_BASE + ID_OFFSETS[i]
-            _put(x.res, 4, len(ID_STRINGS[i]), 4)
+            _le_put(x.res, 4, len(ID_STRINGS[i]), 4)
             return OK  # transfer mode 0: the master UPLOADs from the MTA
         i += 1
     return OK  # not available: length 0
@@ -555,7 +526,7 @@ def _next_seed(x: Xcp) -> int:
     return s
 
 
-def _get_seed(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_get_seed(x: Xcp, d: bytes, n: int) -> int:
     if n < 3:
         return ERR_CMD_SYNTAX
     if d[1] > 1:
@@ -572,18 +543,18 @@ def _get_seed(x: Xcp, d: bytes, n: int) -> int:
     x.seed = _next_seed(x)
     x.seed_resource = d[2]
     x.res[1] = SEED_LEN
-    _put(x.res, 2, x.seed, SEED_LEN)
+    _le_put(x.res, 2, x.seed, SEED_LEN)
     return OK
 
 
-def _unlock(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_unlock(x: Xcp, d: bytes, n: int) -> int:
     if n < 2:
         return ERR_CMD_SYNTAX
     if x.seed_resource == 0:
         return ERR_SEQUENCE
     if d[1] != KEY_LEN or n < 2 + KEY_LEN:
         return ERR_CMD_SYNTAX
-    if _get(d, 2, KEY_LEN) != xcp_key(x.seed_resource, x.seed):
+    if _le_get(d, 2, KEY_LEN) != xcp_key(x.seed_resource, x.seed):
         _session_end(x)  # a wrong key drops the session
         return ERR_ACCESS_LOCKED
     x.locked = x.locked & ~x.seed_resource & 0xFF
@@ -592,38 +563,38 @@ def _unlock(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _set_mta(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_set_mta(x: Xcp, d: bytes, n: int) -> int:
     if n < 8:
         return ERR_CMD_SYNTAX
     if d[3] != 0:
         return ERR_OUT_OF_RANGE  # address extension 0 only
-    x.mta = _get(d, 4, 4)
+    x.mta = _le_get(d, 4, 4)
     return OK
 
 
 def _upload_from(x: Xcp, addr: int, size: int) -> int:
     if size < 1 or size > MAX_CTO - 1:
         return ERR_OUT_OF_RANGE
-    area = _area(x, addr, size)
+    area = _mem_area(addr, size)
     if area == AREA_NONE:
         return ERR_ACCESS_DENIED
-    _read(x, area, addr, x.res, 1, size)
+    _mem_read(x, area, addr, x.res, 1, size)
     x.mta = (addr + size) & U32
     return OK
 
 
-def _upload(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_upload(x: Xcp, d: bytes, n: int) -> int:
     if n < 2:
         return ERR_CMD_SYNTAX
     return _upload_from(x, x.mta, d[1])
 
 
-def _short_upload(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_short_upload(x: Xcp, d: bytes, n: int) -> int:
     if n < 8:
         return ERR_CMD_SYNTAX
     if d[3] != 0:
         return ERR_OUT_OF_RANGE
-    return _upload_from(x, _get(d, 4, 4), d[1])
+    return _upload_from(x, _le_get(d, 4, 4), d[1])
 
 
 def xcp_crc32(x: Xcp, area: int, addr: int, size: int) -> int:
@@ -632,7 +603,7 @@ def xcp_crc32(x: Xcp, area: int, addr: int, size: int) -> int:
     crc = U32  # uint32_t
     i = 0
     while i < size:
-        _read(x, area, addr + i, one, 0, 1)
+        _mem_read(x, area, addr + i, one, 0, 1)
         crc = crc ^ one[0]
         k = 0
         while k < 8:
@@ -645,17 +616,17 @@ def xcp_crc32(x: Xcp, area: int, addr: int, size: int) -> int:
     return crc ^ U32
 
 
-def _build_checksum(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_build_checksum(x: Xcp, d: bytes, n: int) -> int:
     if n < 8:
         return ERR_CMD_SYNTAX
-    size = _get(d, 4, 4)
+    size = _le_get(d, 4, 4)
     if size < 1 or size > CAL_SIZE + MEAS_SIZE + ID_SIZE:
         return ERR_OUT_OF_RANGE
-    area = _area(x, x.mta, size)
+    area = _mem_area(x.mta, size)
     if area == AREA_NONE:
         return ERR_ACCESS_DENIED
     x.res[1] = CHECKSUM_CRC_32
-    _put(x.res, 4, xcp_crc32(x, area, x.mta, size), 4)
+    _le_put(x.res, 4, xcp_crc32(x, area, x.mta, size), 4)
     x.mta = (x.mta + size) & U32
     return OK
 
@@ -683,16 +654,16 @@ def _check_fields(d: bytes, off: int, size: int) -> int:
         fsize = _FIELDS[f][1]
         if pos + fsize > size:
             return ERR_ACCESS_DENIED  # the download ends inside the field
-        v = _get(d, 2 + pos, fsize)
+        v = _le_get(d, 2 + pos, fsize)
         if _FIELDS[f][2]:
-            v = _s16(v)
+            v = _as_s16(v)
         if v < _FIELDS[f][3] or v > _FIELDS[f][4]:
             return ERR_OUT_OF_RANGE
         pos += fsize
     return OK
 
 
-def _commit(x: Xcp, value: int) -> int:
+def _cal_commit(x: Xcp, value: int) -> int:
     if value == COMMIT_IDLE:
         x.cal_work[CAL_COMMIT - CAL_BASE] = COMMIT_IDLE  # cancel a request not yet taken
         return OK
@@ -706,7 +677,7 @@ def _commit(x: Xcp, value: int) -> int:
     return OK
 
 
-def _download(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_download(x: Xcp, d: bytes, n: int) -> int:
     if n < 2:
         return ERR_CMD_SYNTAX
     size = d[1]
@@ -716,21 +687,21 @@ def _download(x: Xcp, d: bytes, n: int) -> int:
         return ERR_CMD_SYNTAX
     if x.locked & RESOURCE_CAL_PAG:
         return ERR_ACCESS_LOCKED
-    area = _area(x, x.mta, size)
+    area = _mem_area(x.mta, size)
     if area == AREA_NONE:
         return ERR_ACCESS_DENIED
     if area != AREA_CAL or x.xcp_page != 0:
         return ERR_WRITE_PROTECTED  # measurements, ID strings, the reference page
-    r = _download_cal(x, d, x.mta - CAL_BASE, size)
+    r = _cal_write(x, d, x.mta - CAL_BASE, size)
     if r == OK:
         x.mta = (x.mta + size) & U32
     return r
 
 
-def _download_cal(x: Xcp, d: bytes, off: int, size: int) -> int:
+def _cal_write(x: Xcp, d: bytes, off: int, size: int) -> int:
     """DOWNLOAD's write to the working page at ``off``: the commit byte, or whole fields."""
     if off == CAL_COMMIT - CAL_BASE and size == 1:
-        return _commit(x, d[2])
+        return _cal_commit(x, d[2])
     if x.cal_work[CAL_COMMIT - CAL_BASE] == COMMIT_REQUEST:
         return ERR_CMD_BUSY  # a committed set waits for the tick: no changes under it
     r = _check_fields(d, off, size)
@@ -743,7 +714,7 @@ def _download_cal(x: Xcp, d: bytes, off: int, size: int) -> int:
     return OK
 
 
-def _set_cal_page(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_set_cal_page(x: Xcp, d: bytes, n: int) -> int:
     if n < 4:
         return ERR_CMD_SYNTAX
     if x.locked & RESOURCE_CAL_PAG:
@@ -762,7 +733,7 @@ def _set_cal_page(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _get_cal_page(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_get_cal_page(x: Xcp, d: bytes, n: int) -> int:
     if n < 3:
         return ERR_CMD_SYNTAX
     if x.locked & RESOURCE_CAL_PAG:
@@ -775,26 +746,17 @@ def _get_cal_page(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _any_running(x: Xcp) -> int:
-    i = 0
-    while i < MAX_DAQ:
-        if x.daq_running[i]:
-            return 1
-        i += 1
-    return 0
-
-
-def _free_daq(x: Xcp) -> int:
+def _cmd_free_daq(x: Xcp) -> int:
     _daq_free(x)
     return OK
 
 
-def _alloc_daq(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_alloc_daq(x: Xcp, d: bytes, n: int) -> int:
     if n < 4:
         return ERR_CMD_SYNTAX
     if x.alloc != ALLOC_FREE:
         return ERR_SEQUENCE
-    count = _get(d, 2, 2)
+    count = _le_get(d, 2, 2)
     if count > MAX_DAQ:
         return ERR_MEMORY_OVERFLOW
     x.n_daq = count
@@ -802,12 +764,12 @@ def _alloc_daq(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _alloc_odt(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_alloc_odt(x: Xcp, d: bytes, n: int) -> int:
     if n < 5:
         return ERR_CMD_SYNTAX
     if x.alloc != ALLOC_DAQ and x.alloc != ALLOC_ODT:
         return ERR_SEQUENCE
-    daq = _get(d, 2, 2)
+    daq = _le_get(d, 2, 2)
     if daq >= x.n_daq:
         return ERR_OUT_OF_RANGE
     if x.daq_odt_count[daq] != 0:
@@ -821,12 +783,12 @@ def _alloc_odt(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _alloc_odt_entry(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_alloc_odt_entry(x: Xcp, d: bytes, n: int) -> int:
     if n < 6:
         return ERR_CMD_SYNTAX
     if x.alloc != ALLOC_ODT and x.alloc != ALLOC_ENTRY:
         return ERR_SEQUENCE
-    daq = _get(d, 2, 2)
+    daq = _le_get(d, 2, 2)
     if daq >= x.n_daq or d[4] >= x.daq_odt_count[daq]:
         return ERR_OUT_OF_RANGE
     odt = x.daq_first_odt[daq] + d[4]
@@ -843,12 +805,12 @@ def _alloc_odt_entry(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _set_daq_ptr(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_set_daq_ptr(x: Xcp, d: bytes, n: int) -> int:
     if n < 6:
         return ERR_CMD_SYNTAX
     if x.alloc != ALLOC_ENTRY:
         return ERR_SEQUENCE
-    daq = _get(d, 2, 2)
+    daq = _le_get(d, 2, 2)
     if daq >= x.n_daq or d[4] >= x.daq_odt_count[daq]:
         return ERR_OUT_OF_RANGE
     if d[5] >= x.odt_entry_count[x.daq_first_odt[daq] + d[4]]:
@@ -872,15 +834,15 @@ def _odt_bytes(x: Xcp, odt: int) -> int:
     return total
 
 
-def _write_daq(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_write_daq(x: Xcp, d: bytes, n: int) -> int:
     if n < 8:
         return ERR_CMD_SYNTAX
     if x.ptr_valid == 0:
         return ERR_SEQUENCE
     if d[1] != 0xFF or d[2] < 1 or d[2] > MAX_ODT_ENTRY_SIZE or d[3] != 0:
         return ERR_OUT_OF_RANGE  # no bit entries, 1..7 bytes, address extension 0
-    addr = _get(d, 4, 4)
-    if _area(x, addr, d[2]) == AREA_NONE:
+    addr = _le_get(d, 4, 4)
+    if _mem_area(addr, d[2]) == AREA_NONE:
         return ERR_ACCESS_DENIED
     odt = x.daq_first_odt[x.ptr_daq] + x.ptr_odt
     e = x.odt_first_entry[odt] + x.ptr_entry
@@ -894,13 +856,13 @@ def _write_daq(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _set_daq_list_mode(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_set_daq_list_mode(x: Xcp, d: bytes, n: int) -> int:
     if n < 8:
         return ERR_CMD_SYNTAX
-    daq = _get(d, 2, 2)
+    daq = _le_get(d, 2, 2)
     if daq >= x.n_daq:
         return ERR_OUT_OF_RANGE
-    if _get(d, 4, 2) != 0 or d[6] != 1:
+    if _le_get(d, 4, 2) != 0 or d[6] != 1:
         return ERR_OUT_OF_RANGE  # event channel 0, prescaler 1
     if (d[1] & ~MODE_TIMESTAMP & 0xFF) != 0:
         return ERR_MODE_NOT_VALID  # no alternating, STIM, DTO counter or PID_OFF
@@ -931,10 +893,10 @@ def _daq_valid(x: Xcp, daq: int) -> int:
     return 1
 
 
-def _start_stop_daq_list(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_start_stop_daq_list(x: Xcp, d: bytes, n: int) -> int:
     if n < 4:
         return ERR_CMD_SYNTAX
-    daq = _get(d, 2, 2)
+    daq = _le_get(d, 2, 2)
     if d[1] > 2:
         return ERR_MODE_NOT_VALID
     if daq >= x.n_daq:
@@ -952,7 +914,7 @@ def _start_stop_daq_list(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _start_stop_synch(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_start_stop_synch(x: Xcp, d: bytes, n: int) -> int:
     if n < 2:
         return ERR_CMD_SYNTAX
     if d[1] > 2:
@@ -968,33 +930,33 @@ def _start_stop_synch(x: Xcp, d: bytes, n: int) -> int:
     return OK
 
 
-def _get_daq_clock(x: Xcp) -> int:
-    _put(x.res, 4, x.clock, 4)
+def _cmd_get_daq_clock(x: Xcp) -> int:
+    _le_put(x.res, 4, x.clock, 4)
     return OK
 
 
-def _get_daq_processor_info(x: Xcp) -> int:
+def _cmd_get_daq_processor_info(x: Xcp) -> int:
     x.res[1] = DAQ_PROPERTIES
-    _put(x.res, 2, MAX_DAQ, 2)
-    _put(x.res, 4, 1, 2)  # one event channel
+    _le_put(x.res, 2, MAX_DAQ, 2)
+    _le_put(x.res, 4, 1, 2)  # one event channel
     x.res[6] = 0  # MIN_DAQ: no predefined lists
     x.res[7] = DAQ_KEY_BYTE
     return OK
 
 
-def _get_daq_resolution_info(x: Xcp) -> int:
+def _cmd_get_daq_resolution_info(x: Xcp) -> int:
     x.res[1] = 1  # granularity of a DAQ entry: byte
     x.res[2] = MAX_ODT_ENTRY_SIZE
     x.res[3] = 1  # STIM: byte granularity, size 0 (no STIM)
     x.res[5] = TIMESTAMP_MODE
-    _put(x.res, 6, TIMESTAMP_TICKS, 2)
+    _le_put(x.res, 6, TIMESTAMP_TICKS, 2)
     return OK
 
 
-def _get_daq_event_info(x: Xcp, d: bytes, n: int) -> int:
+def _cmd_get_daq_event_info(x: Xcp, d: bytes, n: int) -> int:
     if n < 4:
         return ERR_CMD_SYNTAX
-    if _get(d, 2, 2) != 0:
+    if _le_get(d, 2, 2) != 0:
         return ERR_OUT_OF_RANGE
     x.res[1] = EVENT_PROPERTIES
     x.res[2] = MAX_DAQ
@@ -1025,67 +987,67 @@ def _dispatch_daq(x: Xcp, d: bytes, n: int) -> int:  # noqa: C901 -- the C's swi
         return ERR_ACCESS_LOCKED
     cmd = d[0]
     if cmd == CMD_FREE_DAQ:
-        return _free_daq(x)
+        return _cmd_free_daq(x)
     if cmd == CMD_ALLOC_DAQ:
-        return _alloc_daq(x, d, n)
+        return _cmd_alloc_daq(x, d, n)
     if cmd == CMD_ALLOC_ODT:
-        return _alloc_odt(x, d, n)
+        return _cmd_alloc_odt(x, d, n)
     if cmd == CMD_ALLOC_ODT_ENTRY:
-        return _alloc_odt_entry(x, d, n)
+        return _cmd_alloc_odt_entry(x, d, n)
     if cmd == CMD_SET_DAQ_PTR:
-        return _set_daq_ptr(x, d, n)
+        return _cmd_set_daq_ptr(x, d, n)
     if cmd == CMD_WRITE_DAQ:
-        return _write_daq(x, d, n)
+        return _cmd_write_daq(x, d, n)
     if cmd == CMD_SET_DAQ_LIST_MODE:
-        return _set_daq_list_mode(x, d, n)
+        return _cmd_set_daq_list_mode(x, d, n)
     if cmd == CMD_START_STOP_DAQ_LIST:
-        return _start_stop_daq_list(x, d, n)
+        return _cmd_start_stop_daq_list(x, d, n)
     if cmd == CMD_START_STOP_SYNCH:
-        return _start_stop_synch(x, d, n)
+        return _cmd_start_stop_synch(x, d, n)
     return ERR_CMD_UNKNOWN
 
 
 def _dispatch(x: Xcp, d: bytes, n: int) -> int:  # noqa: C901 -- the C's switch
     cmd = d[0]
     if cmd == CMD_CONNECT:
-        return _connect(x, d, n)
+        return _cmd_connect(x, n)
     if cmd == CMD_DISCONNECT:
         _session_end(x)
         return OK
     if cmd == CMD_GET_STATUS:
-        return _get_status(x)
+        return _cmd_get_status(x)
     if cmd == CMD_SYNCH:
         return ERR_CMD_SYNCH
     if cmd == CMD_GET_COMM_MODE_INFO:
-        return _get_comm_mode_info(x)
+        return _cmd_get_comm_mode_info(x)
     if cmd == CMD_GET_ID:
-        return _get_id(x, d, n)
+        return _cmd_get_id(x, d, n)
     if cmd == CMD_GET_SEED:
-        return _get_seed(x, d, n)
+        return _cmd_get_seed(x, d, n)
     if cmd == CMD_UNLOCK:
-        return _unlock(x, d, n)
+        return _cmd_unlock(x, d, n)
     if cmd == CMD_SET_MTA:
-        return _set_mta(x, d, n)
+        return _cmd_set_mta(x, d, n)
     if cmd == CMD_UPLOAD:
-        return _upload(x, d, n)
+        return _cmd_upload(x, d, n)
     if cmd == CMD_SHORT_UPLOAD:
-        return _short_upload(x, d, n)
+        return _cmd_short_upload(x, d, n)
     if cmd == CMD_BUILD_CHECKSUM:
-        return _build_checksum(x, d, n)
+        return _cmd_build_checksum(x, d, n)
     if cmd == CMD_DOWNLOAD:
-        return _download(x, d, n)
+        return _cmd_download(x, d, n)
     if cmd == CMD_SET_CAL_PAGE:
-        return _set_cal_page(x, d, n)
+        return _cmd_set_cal_page(x, d, n)
     if cmd == CMD_GET_CAL_PAGE:
-        return _get_cal_page(x, d, n)
+        return _cmd_get_cal_page(x, d, n)
     if cmd == CMD_GET_DAQ_CLOCK:
-        return _get_daq_clock(x)
+        return _cmd_get_daq_clock(x)
     if cmd == CMD_GET_DAQ_PROCESSOR_INFO:
-        return _get_daq_processor_info(x)
+        return _cmd_get_daq_processor_info(x)
     if cmd == CMD_GET_DAQ_RESOLUTION_INFO:
-        return _get_daq_resolution_info(x)
+        return _cmd_get_daq_resolution_info(x)
     if cmd == CMD_GET_DAQ_EVENT_INFO:
-        return _get_daq_event_info(x, d, n)
+        return _cmd_get_daq_event_info(x, d, n)
     if _is_daq_cmd(cmd):
         return _dispatch_daq(x, d, n)
     return ERR_CMD_UNKNOWN
@@ -1117,17 +1079,17 @@ def xcp_take(x: Xcp, smc: SmcQ15) -> int:
     """At a tick boundary: take a committed working page into ``smc``, whole. 1 if taken."""
     if x.cal_work[CAL_COMMIT - CAL_BASE] != COMMIT_REQUEST:
         return 0
-    _link_get(x.cal_work, 0, smc.link1)
-    _link_get(x.cal_work, LINK_SIZE, smc.link2)
+    _cal_link_get(x.cal_work, 0, smc.link1)
+    _cal_link_get(x.cal_work, LINK_SIZE, smc.link2)
     x.cal_work[CAL_COMMIT - CAL_BASE] = COMMIT_IDLE
-    x.cal_run[:] = x.cal_work
+    _copy_page(x.cal_run, x.cal_work)
     x.cal_commits = (x.cal_commits + 1) & U32
     return 1
 
 
 def xcp_meas_put(x: Xcp, address: int, value: int, size: int) -> None:
     """Store one measurement (``size`` bytes, little-endian, two's complement) at its address."""
-    _put(x.meas, address - MEAS_BASE, value, size)
+    _le_put(x.meas, address - MEAS_BASE, value, size)
 
 
 def xcp_event(x: Xcp) -> list[tuple[int, bytes]]:
@@ -1147,13 +1109,15 @@ def xcp_event(x: Xcp) -> list[tuple[int, bytes]]:
                 dto[0] = odt  # PID: the ODT's absolute number
                 pos = 1
                 if j == 0 and (x.daq_mode[daq] & MODE_TIMESTAMP):
-                    _put(dto, 1, x.clock, TIMESTAMP_SIZE)
+                    _le_put(dto, 1, x.clock, TIMESTAMP_SIZE)
                     pos = 1 + TIMESTAMP_SIZE
                 i = 0
                 while i < x.odt_entry_count[odt]:
                     e = x.odt_first_entry[odt] + i
                     addr = x.entry_addr[e]
-                    _read(x, _area(x, addr, x.entry_size[e]), addr, dto, pos, x.entry_size[e])
+                    _mem_read(
+                        x, _mem_area(addr, x.entry_size[e]), addr, dto, pos, x.entry_size[e]
+                    )
                     pos += x.entry_size[e]
                     i += 1
                 dtos.append((XCP_DAQ_IDS[daq], bytes(dto)))

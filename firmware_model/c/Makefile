@@ -40,8 +40,8 @@ SANFLAGS := -O1 -g -fsanitize=undefined,address -fno-sanitize-recover=all -fno-o
 ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS)
 
 # The firmware proper (what is ported) and the DBC codec cantools generated.
-FW_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c generated/tlfm.c
-FW_HDR := q15.h smc_q15.h e2e_p2.h fw.h fw_node.h generated/tlfm.h smc_gains_paper.h
+FW_SRC := q15.c smc_q15.c e2e_p2.c xcp_key.c xcp.c fw.c fw_node.c generated/tlfm.c
+FW_HDR := q15.h smc_q15.h e2e_p2.h xcp_key.h xcp_map.h xcp.h fw.h fw_node.h generated/tlfm.h smc_gains_paper.h
 # The test harnesses' side of the rig's lock-step protocol (sil_node, the image, the tests).
 RIG_SRC := rig_link.c
 RIG_HDR := rig_link.h
@@ -108,7 +108,7 @@ ARM_INC ?= /usr/lib/arm-none-eabi/include
 # every file), the M4's 32-bit int; tools/misra_check.py holds it to the register both ways.
 CPPCHECK ?= cppcheck
 PYTHON ?= python3
-MISRA_SRC := q15.c smc_q15.c e2e_p2.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) target/insn_counter.c test/insn_measure.c generated/tlfm.c
+MISRA_SRC := q15.c smc_q15.c e2e_p2.c xcp_key.c xcp.c fw.c fw_node.c rig_link.c sil_node.c $(TARGET_SRC) target/insn_counter.c test/insn_measure.c generated/tlfm.c
 MISRA_FLAGS := --addon=misra/misra.json --std=c99 --platform=unix32 -q
 MISRA_REGISTER := misra/deviations.txt
 SEMIHOST_ARGS = arg=vector_runner$(subst $(space),,$(foreach v,$(VECTORS),$(comma)arg=$(v)))

@@ -31,6 +31,9 @@ int fw_config_check(const fw_config_t *cfg)
     if (cfg->clear_ticks < 1u) { /* 1..65535: the upper bound is the type's */
         return -1;
     }
+    if ((cfg->xcp_max_dto < 1u) || (cfg->xcp_max_dto > XCP_MAX_DTO_PER_TICK)) {
+        return -1;
+    }
     return 0;
 }
 
@@ -72,6 +75,7 @@ int fw_init(fw_t *fw, const fw_config_t *cfg, const smc_q15_t *smc)
     fw->lost_frames = 0u;
     fw->trips = 0u;
     fw->trip_tick = 0u;
+    (void)xcp_init(&fw->xcp, cfg->xcp_max_dto, smc); /* max_dto checked above */
     return 0;
 }
 
@@ -259,6 +263,14 @@ void fw_tick(fw_t *fw, fw_out_t *out)
         out->sat1 = 0u;
         out->sat2 = 0u;
         out->fault = (fw->state == FW_FAULT) ? 1u : 0u;
+        out->sgn1 = 0;
+        out->sgn2 = 0;
+        out->s1 = 0;
+        out->s2 = 0;
+        out->u_eq1 = 0;
+        out->u_eq2 = 0;
+        out->u_sw1 = 0;
+        out->u_sw2 = 0;
         return;
     }
     l1 = &fw->link1;
@@ -269,6 +281,14 @@ void fw_tick(fw_t *fw, fw_out_t *out)
     out->sat1 = r.sat1;
     out->sat2 = r.sat2;
     out->fault = 0u;
+    out->sgn1 = r.sgn1;
+    out->sgn2 = r.sgn2;
+    out->s1 = r.s1;
+    out->s2 = r.s2;
+    out->u_eq1 = r.u_eq1;
+    out->u_eq2 = r.u_eq2;
+    out->u_sw1 = r.u_sw1;
+    out->u_sw2 = r.u_sw2;
 }
 
 void fw_status(const fw_t *fw, fw_status_t *st)

@@ -50,6 +50,7 @@
 
 #include "q15.h"
 #include "smc_q15.h"
+#include "xcp.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -93,6 +94,7 @@ typedef struct {
     uint8_t watchdog_ticks; /**< N, 1..255: a link with no valid frame for N ticks trips FAULT */
     bool latch;             /**< true: FAULT holds until RESET; false: clears after clear_ticks */
     uint16_t clear_ticks;   /**< M, 1..65535: consecutive fresh ticks that clear FAULT */
+    uint8_t xcp_max_dto;    /**< the XCP slave's most DTOs a tick, 1..XCP_MAX_DTO_PER_TICK */
 } fw_config_t;
 
 /** Receive state of one link's sensor frame (Python: FwLink). */
@@ -125,15 +127,24 @@ typedef struct {
     uint32_t lost_frames;          /**< frames missed according to counter jumps */
     uint32_t trips;                /**< watchdog trips */
     uint32_t trip_tick;            /**< ticks value at the last trip */
+    xcp_t xcp;                     /**< the XCP slave (xcp.h) */
 } fw_t;
 
-/** What fw_tick returns: (u1, u2, sat1, sat2, fault). */
+/** What fw_tick returns: torques, flags, and the step's S, u_eq, u_sw (0 unless RUN). */
 typedef struct {
     q15_t u1;      /**< U raw, link 1 torque; 0 unless RUN */
     q15_t u2;      /**< U raw, link 2 torque; 0 unless RUN */
     uint8_t sat1;  /**< 0/1 */
     uint8_t sat2;  /**< 0/1 */
     uint8_t fault; /**< 1 in the safe state */
+    int8_t sgn1;   /**< -1, 0, +1: sign of S, link 1; 0 unless RUN */
+    int8_t sgn2;   /**< link 2 */
+    q31_t s1;      /**< THD raw: link 1 surface S; 0 unless RUN */
+    q31_t s2;      /**< link 2 */
+    q31_t u_eq1;   /**< U raw: link 1 equivalent torque; 0 unless RUN */
+    q31_t u_eq2;   /**< link 2 */
+    q31_t u_sw1;   /**< U raw: link 1 switching torque; 0 unless RUN */
+    q31_t u_sw2;   /**< link 2 */
 } fw_out_t;
 
 /** FwStatus frame fields (what fw_status returns). */
@@ -148,7 +159,8 @@ typedef struct {
 
 /**
  * @brief Check a configuration (Python: FwConfig.check).
- * @param[in] cfg  watchdog_ticks 1..255, clear_ticks 1..65535 (tick counts, not Q values)
+ * @param[in] cfg  watchdog_ticks 1..255, clear_ticks 1..65535 (tick counts, not Q values),
+ *                 xcp_max_dto 1..XCP_MAX_DTO_PER_TICK
  * @return 0 if the values are in range, -1 otherwise.
  *
  * Scaling and Overflow Behavior: none; compares only.

@@ -189,9 +189,16 @@ static bool marker_seq(const rx_frame_t *f, uint16_t *seq)
     return rig_link_marker_seq(f->id, f->is_extended, f->is_remote, f->data, f->len, seq);
 }
 
-static uint8_t feed(fw_t *fw, const rx_frame_t *f)
+/* A frame to the node; an XCP command's response goes out at once (any state). */
+static int feed(fw_t *fw, port_t *port, const rx_frame_t *f)
 {
-    return fw_node_on_frame(fw, f->id, f->is_extended, f->is_remote, f->is_error, f->data, f->len);
+    fw_frame_t reply;
+
+    (void)fw_node_on_frame(fw, f->id, f->is_extended, f->is_remote, f->is_error, f->data, f->len);
+    if (fw_node_reply(fw, &reply) != 0u) {
+        return port_send(port, &reply);
+    }
+    return 0;
 }
 
 static int tick_and_send(fw_t *fw, port_t *port, uint32_t *ticks)
@@ -235,6 +242,10 @@ static int wait_start(fw_t *fw, port_t *port, double timeout_s)
         if ((rc == 1) && is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
             return (answer_start(fw, port) == 0) ? 1 : -1;
         }
+        if ((rc == 1) && (xcp_owns(f.id, f.is_extended, f.is_remote, f.is_error) != 0u) &&
+            (feed(fw, port, &f) != 0)) {
+            return -1; /* the XCP slave answers before START too */
+        }
     }
     return 0;
 }
@@ -272,7 +283,9 @@ static const char *lockstep(fw_t *fw, port_t *port, double idle_s, uint32_t *tic
             ticked_seq = seq;
             continue;
         }
-        (void)feed(fw, &f);
+        if (feed(fw, port, &f) != 0) {
+            return "socket error";
+        }
         if (is_control(&f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE) &&
             answer_start(fw, port) != 0) {
             return "socket error";
@@ -296,7 +309,7 @@ static int parse_seconds(const char *opt, const char *text, double *out)
 int main(int argc, char **argv)
 {
     static const smc_q15_t gains = SMC_GAINS_PAPER;
-    const fw_config_t cfg = {3u, true, 10u}; /* FwConfig() */
+    const fw_config_t cfg = {3u, true, 10u, XCP_MAX_DTO_DEFAULT}; /* FwConfig() */
     static fw_t fw;
     port_t port;
     double start_timeout_s = DEFAULT_START_TIMEOUT_S;

@@ -88,4 +88,10 @@ void smc_step_q15(smc_q15_t *s, q15_t th1, q15_t thd1, q15_t ph1, q15_t th2, q15
     out->sat2 = sat2;
     out->sgn1 = (int8_t)r1.sgn_s;
     out->sgn2 = (int8_t)r2.sgn_s;
+    out->s1 = (q31_t)(r1.s_acc >> 15); /* |s_acc| < 2**45, so |S| < 2**30 */
+    out->s2 = (q31_t)(r2.s_acc >> 15);
+    out->u_eq1 = r1.t_thd - r1.t_ph; /* |.| < 2**30 */
+    out->u_eq2 = r2.t_thd - r2.t_ph;
+    out->u_sw1 = -r1.k_term; /* |k_term| < 2**30 */
+    out->u_sw2 = -r2.k_term;
 }

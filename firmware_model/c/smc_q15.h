@@ -90,7 +90,7 @@ typedef struct {
     q31_t acc;     /**< U raw: torque before the actuator limit */
 } smc_law_out_q15_t;
 
-/** What smc_step_q15 returns: (u1, u2, sat1, sat2, sgn1, sgn2). */
+/** What smc_step_q15 returns: u, saturation, sgn(S), and S, u_eq, u_sw (the XCP measurements). */
 typedef struct {
     q15_t u1;     /**< U raw, link 1 torque */
     q15_t u2;     /**< U raw, link 2 torque */
@@ -98,6 +98,12 @@ typedef struct {
     uint8_t sat2; /**< 0/1: link 2 clipped to the actuator limit */
     int8_t sgn1;  /**< -1, 0, +1: sign of S, link 1 */
     int8_t sgn2;  /**< -1, 0, +1: sign of S, link 2 */
+    q31_t s1;     /**< THD raw: link 1 surface S (s_acc >> 15, floor) */
+    q31_t s2;     /**< THD raw: link 2 surface S */
+    q31_t u_eq1;  /**< U raw: link 1 equivalent torque t_thd - t_ph */
+    q31_t u_eq2;  /**< U raw: link 2 equivalent torque */
+    q31_t u_sw1;  /**< U raw: link 1 switching torque -k_term */
+    q31_t u_sw2;  /**< U raw: link 2 switching torque */
 } smc_out_q15_t;
 
 /**

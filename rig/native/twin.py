@@ -22,6 +22,7 @@ __all__ = [
     "ABI_OFFSETS",
     "ABI_STRUCTS",
     "C_DIR",
+    "FW_NODE_MAX_FRAMES",
     "LIBRARY",
     "SIGNATURES",
     "CNode",
@@ -36,6 +37,8 @@ __all__ = [
     "SmcC",
     "SmcLinkC",
     "StepOutC",
+    "XcpC",
+    "XcpDtoC",
     "bind",
     "cache_dir",
     "cached_library",
@@ -73,11 +76,12 @@ from pathlib import Path
 from typing import Any
 
 import firmware_model
-from firmware_model import supervisor
+from firmware_model import supervisor, xcp_map
 from firmware_model.smc_q15 import SmcLinkQ15, SmcQ15
 from firmware_model.supervisor import FwConfig
 
 C_DIR = Path(firmware_model.__file__).resolve().parent / "c"
+FW_NODE_MAX_FRAMES = 2 + xcp_map.MAX_DTO_PER_TICK  # fw_node.h: torque, status, the DTOs
 LIBRARY = "libtlfm_fw.so"  # the plain build (-O2); the Makefile's lib target also builds UBSan's
 BUILD_TIMEOUT_S = 300
 
@@ -137,11 +141,64 @@ class StepOutC(Structure):
         ("sat2", c_uint8),
         ("sgn1", c_int8),
         ("sgn2", c_int8),
+        ("s1", c_int32),
+        ("s2", c_int32),
+        ("u_eq1", c_int32),
+        ("u_eq2", c_int32),
+        ("u_sw1", c_int32),
+        ("u_sw2", c_int32),
     ]
 
 
+class XcpC(Structure):
+    _fields_ = [
+        ("max_dto", c_uint8),
+        ("connected", c_uint8),
+        ("locked", c_uint8),
+        ("seed_resource", c_uint8),
+        ("xcp_page", c_uint8),
+        ("alloc", c_uint8),
+        ("n_daq", c_uint8),
+        ("n_odt", c_uint8),
+        ("n_entry", c_uint8),
+        ("ptr_valid", c_uint8),
+        ("ptr_daq", c_uint8),
+        ("ptr_odt", c_uint8),
+        ("ptr_entry", c_uint8),
+        ("res_len", c_uint8),
+        ("seed_state", c_uint32),
+        ("seed", c_uint32),
+        ("mta", c_uint32),
+        ("cal_commits", c_uint32),
+        ("clock", c_uint32),
+        ("cal_work", c_uint8 * xcp_map.CAL_SIZE),
+        ("cal_run", c_uint8 * xcp_map.CAL_SIZE),
+        ("cal_ref", c_uint8 * xcp_map.CAL_SIZE),
+        ("meas", c_uint8 * xcp_map.MEAS_SIZE),
+        ("daq_first_odt", c_uint8 * xcp_map.MAX_DAQ),
+        ("daq_odt_count", c_uint8 * xcp_map.MAX_DAQ),
+        ("daq_mode", c_uint8 * xcp_map.MAX_DAQ),
+        ("daq_running", c_uint8 * xcp_map.MAX_DAQ),
+        ("daq_selected", c_uint8 * xcp_map.MAX_DAQ),
+        ("odt_first_entry", c_uint8 * xcp_map.MAX_DTO_PER_TICK),
+        ("odt_entry_count", c_uint8 * xcp_map.MAX_DTO_PER_TICK),
+        ("entry_size", c_uint8 * xcp_map.MAX_ODT_ENTRIES),
+        ("entry_addr", c_uint32 * xcp_map.MAX_ODT_ENTRIES),
+        ("res", c_uint8 * 8),
+    ]
+
+
+class XcpDtoC(Structure):
+    _fields_ = [("id", c_uint32), ("data", c_uint8 * 8)]
+
+
 class FwConfigC(Structure):
-    _fields_ = [("watchdog_ticks", c_uint8), ("latch", c_bool), ("clear_ticks", c_uint16)]
+    _fields_ = [
+        ("watchdog_ticks", c_uint8),
+        ("latch", c_bool),
+        ("clear_ticks", c_uint16),
+        ("xcp_max_dto", c_uint8),
+    ]
 
 
 class FwLinkC(Structure):
@@ -175,6 +232,7 @@ class FwC(Structure):
         ("lost_frames", c_uint32),
         ("trips", c_uint32),
         ("trip_tick", c_uint32),
+        ("xcp", XcpC),
     ]
 
 
@@ -185,6 +243,14 @@ class FwOutC(Structure):
         ("sat1", c_uint8),
         ("sat2", c_uint8),
         ("fault", c_uint8),
+        ("sgn1", c_int8),
+        ("sgn2", c_int8),
+        ("s1", c_int32),
+        ("s2", c_int32),
+        ("u_eq1", c_int32),
+        ("u_eq2", c_int32),
+        ("u_sw1", c_int32),
+        ("u_sw2", c_int32),
     ]
 
 
@@ -215,6 +281,8 @@ ABI_STRUCTS: dict[str, type[Structure]] = {
     "fw_out_t": FwOutC,
     "fw_status_t": FwStatusC,
     "fw_frame_t": FwFrameC,
+    "xcp_t": XcpC,
+    "xcp_dto_t": XcpDtoC,
 }
 ABI_OFFSETS: dict[tuple[str, str], Any] = {
     ("smc_q15_t", "ticks"): SmcC.ticks,
@@ -226,6 +294,11 @@ ABI_OFFSETS: dict[tuple[str, str], Any] = {
     ("fw_t", "ticks"): FwC.ticks,
     ("fw_t", "rejects"): FwC.rejects,
     ("fw_t", "trip_tick"): FwC.trip_tick,
+    ("fw_t", "xcp"): FwC.xcp,
+    ("xcp_t", "seed_state"): XcpC.seed_state,
+    ("xcp_t", "cal_work"): XcpC.cal_work,
+    ("xcp_t", "entry_addr"): XcpC.entry_addr,
+    ("xcp_t", "res"): XcpC.res,
 }
 LINK_FIELDS = tuple(f.name for f in fields(SmcLinkQ15))
 
@@ -253,7 +326,16 @@ SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "fw_tick": (None, [POINTER(FwC), POINTER(FwOutC)]),
     "fw_status": (None, [POINTER(FwC), POINTER(FwStatusC)]),
     "fw_node_on_frame": (_U8, [POINTER(FwC), _U32, c_bool, c_bool, c_bool, POINTER(_U8), _U8]),
+    "fw_node_reply": (_U32, [POINTER(FwC), POINTER(FwFrameC)]),
     "fw_node_both_fresh": (c_bool, [POINTER(FwC)]),
+    "xcp_key": (_U32, [_U8, _U32]),
+    "xcp_init": (c_int32, [POINTER(XcpC), _U8, POINTER(SmcC)]),
+    "xcp_owns": (_U8, [_U32, c_bool, c_bool, c_bool]),
+    "xcp_crc32": (_U32, [POINTER(XcpC), _U8, _U32, _U32]),
+    "xcp_on_cto": (_U8, [POINTER(XcpC), POINTER(_U8), _U8]),
+    "xcp_take": (_U8, [POINTER(XcpC), POINTER(SmcC)]),
+    "xcp_meas_put": (None, [POINTER(XcpC), _U32, _U32, _U8]),
+    "xcp_event": (_U32, [POINTER(XcpC), POINTER(XcpDtoC)]),
     "fw_node_tick": (_U32, [POINTER(FwC), POINTER(FwOutC), POINTER(FwFrameC)]),
     "rig_link_is_control": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, _U8]),
     "rig_link_marker_seq": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, POINTER(_U16)]),
@@ -315,11 +397,11 @@ class CNode:
     def __init__(self, lib: ctypes.CDLL, smc: SmcQ15, cfg: FwConfig) -> None:
         self.lib = lib
         self.fw = FwC()
-        self.cfg = FwConfigC(cfg.watchdog_ticks, cfg.latch, cfg.clear_ticks)
+        self.cfg = FwConfigC(cfg.watchdog_ticks, cfg.latch, cfg.clear_ticks, cfg.xcp_max_dto)
         s = smc_c(smc)
         if lib.fw_init(byref(self.fw), byref(self.cfg), byref(s)) != 0:
             raise ValueError(f"fw_init refused {cfg}")
-        self.last: tuple[int, int, int, int, int] = (0, 0, 0, 0, 0)
+        self.last: tuple[int, ...] = (0,) * len(FwOutC._fields_)
 
     def on_frame(
         self, can_id: int, is_extended: bool, is_remote: bool, is_error: bool, data: bytes
@@ -339,6 +421,13 @@ class CNode:
         )
         return result
 
+    def reply(self) -> list[tuple[int, bytes]]:
+        """``fw_node_reply``: the XCP response to the last command, if any."""
+        frame = FwFrameC()
+        if self.lib.fw_node_reply(byref(self.fw), byref(frame)) == 0:
+            return []
+        return [(frame.id, bytes(frame.data[: frame.len]))]
+
     def both_fresh(self) -> bool:
         """``fw_node_both_fresh``: the lock-step trigger."""
         return bool(self.lib.fw_node_both_fresh(byref(self.fw)))
@@ -346,9 +435,9 @@ class CNode:
     def tick(self) -> list[tuple[int, bytes]]:
         """``fw_node_tick``: the frames to send, as (can_id, data)."""
         out = FwOutC()
-        frames = (FwFrameC * 2)()
+        frames = (FwFrameC * FW_NODE_MAX_FRAMES)()
         n = self.lib.fw_node_tick(byref(self.fw), byref(out), frames)
-        self.last = (out.u1, out.u2, out.sat1, out.sat2, out.fault)
+        self.last = tuple(getattr(out, name) for name, _ in FwOutC._fields_)
         return [(f.id, bytes(f.data[: f.len])) for f in frames[:n]]
 
     def status(self) -> tuple[int, ...]:

@@ -42,7 +42,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from firmware_model import codec, e2e_p2, q15, smc_q15, supervisor
+from firmware_model import codec, e2e_p2, q15, smc_q15, supervisor, xcp, xcp_key, xcp_map
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import PAPER_PARAMS, SmcParamError, SmcParams
 from firmware_model.smc_q15 import (
@@ -61,6 +61,7 @@ from rig.native import twin as c_twin
 from rig.native.twin import (
     ABI_STRUCTS,
     C_DIR,
+    LINK_FIELDS,
     CNode,
     FwC,
     FwConfigC,
@@ -69,6 +70,7 @@ from rig.native.twin import (
     LawOutC,
     SmcC,
     StepOutC,
+    XcpC,
     link_c,
     smc_c,
     u8_array,
@@ -176,7 +178,20 @@ def fw_state(fw: "supervisor.Firmware | FwC") -> dict:
         "trips": fw.trips,
         "trip_tick": fw.trip_tick,
         "smc": (fw.smc.ticks, fw.smc.sat_count),
+        "coefficients": tuple(
+            int(getattr(lk, f)) for lk in (fw.smc.link1, fw.smc.link2) for f in LINK_FIELDS
+        ),
+        "xcp": xcp_state(fw.xcp),
     }
+
+
+def xcp_state(x: "xcp.Xcp | XcpC") -> dict:
+    """Every field of the XCP slave, read the same way from the Python model and the C struct."""
+    out = {}
+    for f in fields(xcp.Xcp):
+        v = getattr(x, f.name)
+        out[f.name] = tuple(v) if not isinstance(v, int) else v
+    return out
 
 
 # -- ABI and constants -------------------------------------------------------------------
@@ -275,11 +290,19 @@ PY_ONLY = {
         "__init__": "the C caller runs fw_init on its own fw_t",
         "rejects": "diagnostics for the rig's reports",
     },
+    "xcp": {
+        "_id_area": "builds the ID strings' area, a constant xcp_map.h writes out",
+        "_zeros": "Xcp's list defaults (the C's arrays)",
+    },
+    "xcp_key": {
+        "seed_n_key": "pyxcp's seed_n_key_function: bytes in and out around xcp_key",
+    },
 }
 C_ONLY = {
     "fw_node": {
         "encode_torque": "codec.encode_torque on the Python side",
         "encode_status": "codec.encode_status on the Python side",
+        "meas_fill": "fw_node._meas_fill, a module function beside FirmwareNode",
     },
 }
 # Python module -> the C file that defines its functions (q15's are inline in q15.h).
@@ -289,6 +312,8 @@ TWIN_SOURCES = {
     "e2e_p2": "e2e_p2.c",
     "supervisor": "fw.c",
     "fw_node": "fw_node.c",
+    "xcp": "xcp.c",
+    "xcp_key": "xcp_key.c",
 }
 # C struct -> (Python module, class) with the same fields in the same order.
 _TWINS = {  # C struct -> its Python class, module.Class
@@ -301,10 +326,14 @@ _TWINS = {  # C struct -> its Python class, module.Class
     "fw_t": "supervisor.Firmware",
     "fw_out_t": "supervisor.FwOut",
     "fw_status_t": "supervisor.FwStatus",
+    "xcp_t": "xcp.Xcp",
 }
 TWIN_STRUCTS = {c: tuple(py.split(".")) for c, py in _TWINS.items()}
-C_ONLY_STRUCTS = {"fw_frame_t": "the Python node returns (can_id, data) tuples"}
-TWIN_HEADERS = ("q15.h", "smc_q15.h", "e2e_p2.h", "fw.h", "fw_node.h")
+C_ONLY_STRUCTS = {
+    "fw_frame_t": "the Python node returns (can_id, data) tuples",
+    "xcp_dto_t": "xcp_event returns (can_id, data) tuples",
+}
+TWIN_HEADERS = ("q15.h", "smc_q15.h", "e2e_p2.h", "xcp_key.h", "xcp.h", "fw.h", "fw_node.h")
 
 C_FUNCTION = re.compile(
     r"^(?!typedef\b)([A-Za-z_][\w \t*]*?)\b([A-Za-z_]\w*)\s*\([^()]*\)\s*\{", re.M
@@ -404,13 +433,13 @@ def test_twin_structs_have_the_c_fields_in_the_c_order():
         structs.update(found)
         order += list(found)
     assert sorted(set(structs) - set(C_ONLY_STRUCTS)) == sorted(TWIN_STRUCTS)
-    modules = {"smc_q15": smc_q15, "supervisor": supervisor}
+    modules = {"smc_q15": smc_q15, "supervisor": supervisor, "xcp": xcp}
     for c_name, (module, cls) in TWIN_STRUCTS.items():
         py_fields = [f.name for f in fields(getattr(modules[module], cls))]
         assert py_fields == structs[c_name], f"{module}.{cls} vs {c_name}"
     for c_name, ctype in ABI_STRUCTS.items():  # this file's ctypes mirrors, too
         assert [f[0] for f in ctype._fields_] == structs[c_name], c_name
-    for module in ("smc_q15", "supervisor"):
+    for module in ("smc_q15", "supervisor", "xcp"):
         c_order = [TWIN_STRUCTS[s][1] for s in order if TWIN_STRUCTS.get(s, ("",))[0] == module]
         assert _mirrored_classes(module) == c_order, module
 
@@ -553,7 +582,7 @@ def test_step_sequences(lib, no_ub, ci_examples):
         for x in seq:
             expected = smc_step_q15(s, *x)
             lib.smc_step_q15(byref(sc), *x, byref(out))
-            got = (out.u1, out.u2, out.sat1, out.sat2, out.sgn1, out.sgn2)
+            got = tuple(getattr(out, name) for name, _ in StepOutC._fields_)
             assert got == astuple(expected)
             assert (sc.ticks, sc.sat_count) == (s.ticks, s.sat_count)
         lib.smc_reset_q15(byref(sc))
@@ -668,9 +697,23 @@ def test_supervisor_and_node_on_random_frame_sequences(lib, no_ub, ci_examples):
 def test_fw_init_refuses_what_fwconfig_check_refuses(lib):
     s = smc_c(smc_init_q15(PAPER_PARAMS))
     fw = FwC()
-    for watchdog, clear, ok in ((0, 10, False), (3, 0, False), (1, 1, True), (255, 65535, True)):
-        cfg = FwConfigC(watchdog, True, clear)
+    cases = (
+        (0, 10, 4, False),
+        (3, 0, 4, False),
+        (3, 10, 0, False),
+        (3, 10, 9, False),
+        (1, 1, 1, True),
+        (255, 65535, 8, True),
+    )
+    for watchdog, clear, max_dto, ok in cases:
+        cfg = FwConfigC(watchdog, True, clear, max_dto)
         assert (lib.fw_init(byref(fw), byref(cfg), byref(s)) == 0) is ok
+        py_cfg = FwConfig(watchdog_ticks=watchdog, clear_ticks=clear, xcp_max_dto=max_dto)
+        if ok:
+            supervisor.fw_config_check(py_cfg)
+        else:
+            with pytest.raises(SmcParamError):
+                supervisor.fw_config_check(py_cfg)
 
 
 # -- closed loops: the C code in the 15 s paper run ---------------------------------------
@@ -753,3 +796,170 @@ def test_ubsan_build_is_what_was_loaded(lib):
     if r.returncode != 0:
         pytest.skip("nm not available")
     assert "__ubsan_handle" in r.stdout
+
+
+# -- the XCP slave: random command sequences through both nodes ---------------------------
+
+XCP_CODES = st.sampled_from(
+    [
+        xcp.CMD_CONNECT,
+        xcp.CMD_DISCONNECT,
+        xcp.CMD_GET_STATUS,
+        xcp.CMD_SYNCH,
+        xcp.CMD_GET_COMM_MODE_INFO,
+        xcp.CMD_GET_ID,
+        xcp.CMD_GET_SEED,
+        xcp.CMD_UNLOCK,
+        xcp.CMD_SET_MTA,
+        xcp.CMD_UPLOAD,
+        xcp.CMD_SHORT_UPLOAD,
+        xcp.CMD_BUILD_CHECKSUM,
+        xcp.CMD_DOWNLOAD,
+        xcp.CMD_SET_CAL_PAGE,
+        xcp.CMD_GET_CAL_PAGE,
+        xcp.CMD_FREE_DAQ,
+        xcp.CMD_ALLOC_DAQ,
+        xcp.CMD_ALLOC_ODT,
+        xcp.CMD_ALLOC_ODT_ENTRY,
+        xcp.CMD_SET_DAQ_PTR,
+        xcp.CMD_WRITE_DAQ,
+        xcp.CMD_SET_DAQ_LIST_MODE,
+        xcp.CMD_START_STOP_DAQ_LIST,
+        xcp.CMD_START_STOP_SYNCH,
+        xcp.CMD_GET_DAQ_CLOCK,
+        xcp.CMD_GET_DAQ_PROCESSOR_INFO,
+        xcp.CMD_GET_DAQ_RESOLUTION_INFO,
+        xcp.CMD_GET_DAQ_EVENT_INFO,
+    ]
+)
+# Addresses at and around the map's edges, little-endian, and small parameter bytes.
+XCP_ADDR = st.one_of(
+    st.sampled_from(
+        [
+            m + d
+            for m in (xcp_map.CAL_BASE, xcp_map.MEAS_BASE, xcp_map.ID_BASE)
+            for d in (-1, 0, 1, 10, 12, 20, 38, 40, 41, 88, 89)
+        ]
+    ),
+    st.integers(0, 2**32 - 1),
+)
+SMALL = st.one_of(st.integers(0, 8), st.integers(0, 255))
+
+
+@st.composite
+def xcp_cto(draw) -> bytes:
+    """One CTO: a known command with plausible parameters, or any bytes."""
+    if draw(st.integers(0, 9)) == 0:
+        return draw(st.binary(min_size=0, max_size=9))
+    code = draw(XCP_CODES)
+    params = [draw(SMALL) for _ in range(3)]
+    addr = draw(XCP_ADDR).to_bytes(4, "little")
+    cto = bytes([code, *params]) + addr
+    return cto[: draw(st.integers(1, 8))] if draw(st.integers(0, 4)) == 0 else cto
+
+
+MEAS_ADDR = st.sampled_from([m.address for m in xcp_map.MEASUREMENTS])
+
+
+@st.composite
+def xcp_daq_setup(draw) -> list[bytes]:
+    """A DAQ configuration as a master sends it: one list, its ODTs; half of them valid."""
+    clean = draw(st.booleans())
+    n_odt = draw(st.integers(1, 4) if clean else st.integers(0, 9))  # max_dto 4 by default
+    ctos = [bytes([xcp.CMD_FREE_DAQ]), bytes([xcp.CMD_ALLOC_DAQ, 0, 1, 0])]
+    ctos.append(bytes([xcp.CMD_ALLOC_ODT, 0, 0, 0, n_odt]))
+    entry = st.sampled_from([1, 2]) if clean else st.sampled_from([1, 2, 4])
+    sizes = [draw(st.lists(entry, min_size=1, max_size=3)) for _ in range(n_odt)]
+    for j, entry_sizes in enumerate(sizes):
+        ctos.append(bytes([xcp.CMD_ALLOC_ODT_ENTRY, 0, 0, 0, j, len(entry_sizes)]))
+    for j, entry_sizes in enumerate(sizes):
+        ctos.append(bytes([xcp.CMD_SET_DAQ_PTR, 0, 0, 0, j, 0]))
+        for size in entry_sizes:
+            addr = draw(MEAS_ADDR if clean else st.one_of(MEAS_ADDR, XCP_ADDR))
+            ctos.append(bytes([xcp.CMD_WRITE_DAQ, 0xFF, size, 0]) + addr.to_bytes(4, "little"))
+    mode = draw(st.sampled_from([0, xcp.MODE_TIMESTAMP]))
+    ctos.append(bytes([xcp.CMD_SET_DAQ_LIST_MODE, mode, 0, 0, 0, 0, 1, 0]))
+    ctos.append(bytes([xcp.CMD_START_STOP_DAQ_LIST, draw(st.sampled_from([1, 2])), 0, 0]))
+    ctos.append(bytes([xcp.CMD_START_STOP_SYNCH, 1]))
+    return ctos
+
+
+@st.composite
+def xcp_calibration(draw) -> list[bytes]:
+    """A field written (in range or not) and, maybe, the commit byte."""
+    f = draw(st.sampled_from(xcp_map.CAL_FIELDS))
+    size = xcp_map.CTYPES[f.spec.ctype].size
+    value = draw(st.one_of(st.integers(f.spec.raw_min, f.spec.raw_max), st.integers(-40, 80)))
+    data = (value & ((1 << (8 * size)) - 1)).to_bytes(size, "little")
+    ctos = [bytes([xcp.CMD_SET_MTA, 0, 0, 0]) + f.address.to_bytes(4, "little")]
+    ctos.append(bytes([xcp.CMD_DOWNLOAD, size]) + data)
+    if draw(st.booleans()):
+        ctos.append(bytes([xcp.CMD_SET_MTA, 0, 0, 0]) + xcp_map.CAL_COMMIT.to_bytes(4, "little"))
+        ctos.append(bytes([xcp.CMD_DOWNLOAD, 1, draw(st.sampled_from([0, 1, 1, 2]))]))
+    return ctos
+
+
+XCP_EVENT = st.one_of(
+    xcp_cto().map(lambda c: ("ctos", [c])),
+    xcp_cto().map(lambda c: ("ctos", [c])),
+    xcp_daq_setup().map(lambda cs: ("ctos", cs)),
+    xcp_calibration().map(lambda cs: ("ctos", cs)),
+    st.sampled_from([xcp.RESOURCE_CAL_PAG, xcp.RESOURCE_DAQ]).map(lambda r: ("unlock", r)),
+    st.just(("ctos", [bytes([xcp.CMD_CONNECT, 0])])),
+    st.just(("session",)),
+    st.just(("session",)),
+    st.just(("tick",)),
+    st.just(("tick",)),
+)
+
+
+def _both_cto(cn, py, cto: bytes) -> bytes:
+    for node in (cn, py):
+        node.on_frame(xcp_map.XCP_CMD_ID, False, False, False, cto)
+    got, want = cn.reply(), py.reply()
+    assert got == want, cto.hex()
+    return want[0][1] if want else b""
+
+
+def _xcp_event(cn, py, ev) -> None:
+    """One event of the XCP property, on both nodes."""
+    if ev[0] == "tick":
+        assert cn.tick() == py.tick()
+    elif ev[0] == "pairs":
+        for frame_ev in ev[1]:
+            _xcp_event(cn, py, frame_ev)
+    elif ev[0] == "frame":
+        assert cn.on_frame(*ev[1:]) == py.on_frame(*ev[1:])
+    elif ev[0] == "session":  # CONNECT and both resources unlocked: what a master does first
+        _both_cto(cn, py, bytes([xcp.CMD_CONNECT, 0]))
+        _xcp_event(cn, py, ("unlock", xcp.RESOURCE_CAL_PAG))
+        _xcp_event(cn, py, ("unlock", xcp.RESOURCE_DAQ))
+    elif ev[0] == "unlock":
+        res = _both_cto(cn, py, bytes([xcp.CMD_GET_SEED, 0, ev[1]]))
+        if res[:1] == b"\xff" and res[1] == xcp_key.SEED_LEN:
+            key = xcp_key.seed_n_key(ev[1], res[2:6])
+            _both_cto(cn, py, bytes([xcp.CMD_UNLOCK, xcp_key.KEY_LEN, *key]))
+    else:
+        for cto in ev[1]:
+            _both_cto(cn, py, cto)
+
+
+def test_xcp_slave_on_random_command_sequences(lib, no_ub, ci_examples):
+    """Every response, every DTO and the whole slave state agree after every command."""
+
+    @settings(max_examples=ci_examples)
+    @given(
+        st.booleans(),
+        st.lists(st.one_of(XCP_EVENT, good_pairs().map(lambda e: ("pairs", e))), max_size=40),
+    )
+    @counting
+    def check(session_first, events):
+        s = smc_init_q15(PAPER_PARAMS)
+        py = FirmwareNode(copy.deepcopy(s), FwConfig())
+        cn = CNode(lib, s, FwConfig())
+        for ev in [("session",)] * session_first + events:
+            _xcp_event(cn, py, ev)
+            assert fw_state(cn.fw) == fw_state(py.fw)
+
+    check()
+    ran_enough(check, ci_examples)

@@ -62,7 +62,7 @@
 static uart_cmsdk_t uart0;
 static fw_t fw;
 static const smc_q15_t gains = SMC_GAINS_PAPER;
-static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u}; /* FwConfig() */
+static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u, XCP_MAX_DTO_DEFAULT}; /* FwConfig() */
 static slcan_t slcan;
 static slcan_line_t line;
 static profile_t prof_step;
@@ -119,7 +119,7 @@ static void tick_and_send(void)
     for (k = 0u; k < n; k++) {
         send_frame(&frames[k]);
     }
-    if (n == FW_NODE_MAX_FRAMES) { /* FwStatus went out: report the windows, start new ones */
+    if ((n >= 2u) && (frames[1].id == STATUS_ID)) { /* FwStatus went out: report the windows */
         profile_frame(&prof_step, PROFILE_STEP, &report);
         send_frame(&report);
         profile_frame(&prof_frame, PROFILE_FRAME, &report);
@@ -131,6 +131,7 @@ static void tick_and_send(void)
 
 static void feed(const slcan_frame_t *f)
 {
+    fw_frame_t reply;
     uint32_t t0;
     uint32_t t1;
     uint32_t primask;
@@ -141,6 +142,9 @@ static void feed(const slcan_frame_t *f)
     t1 = SYST_CVR;
     cm4_irq_restore(primask);
     profile_add(&prof_frame, profile_elapsed(t0, t1, SYSTICK_PERIOD));
+    if (fw_node_reply(&fw, &reply) != 0u) { /* an XCP command's response, at once */
+        send_frame(&reply);
+    }
 }
 
 /* rig_link.c on this image's frame type: RigControl with this command. */
@@ -178,7 +182,11 @@ static void on_bus_frame(const slcan_frame_t *f)
 {
     uint16_t seq;
 
-    if (run_mode == RUN_IDLE) { /* sil_node.c wait_start */
+    if (run_mode == RUN_IDLE) { /* sil_node.c wait_start; the XCP slave answers before START */
+        if (xcp_owns(f->id, f->is_extended, f->is_remote, false) != 0u) {
+            feed(f);
+            return;
+        }
         if (is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
             run_mode = (f->data[1] == TLFM_RIG_CONTROL_RIG_CONTROL_MODE_REALTIME_CHOICE)
                            ? RUN_REALTIME

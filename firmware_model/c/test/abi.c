@@ -30,6 +30,8 @@ ABI_SIZE(fw_t);
 ABI_SIZE(fw_out_t);
 ABI_SIZE(fw_status_t);
 ABI_SIZE(fw_frame_t);
+ABI_SIZE(xcp_t);
+ABI_SIZE(xcp_dto_t);
 
 ABI_OFFSET(smc_q15_t, ticks);
 ABI_OFFSET(smc_q15_t, sat_count);
@@ -40,3 +42,8 @@ ABI_OFFSET(fw_t, link2);
 ABI_OFFSET(fw_t, ticks);
 ABI_OFFSET(fw_t, rejects);
 ABI_OFFSET(fw_t, trip_tick);
+ABI_OFFSET(fw_t, xcp);
+ABI_OFFSET(xcp_t, seed_state);
+ABI_OFFSET(xcp_t, cal_work);
+ABI_OFFSET(xcp_t, entry_addr);
+ABI_OFFSET(xcp_t, res);

@@ -257,6 +257,7 @@ static void rec_firmware(run_t *r, char **tok, int n)
     cfg.watchdog_ticks = (uint8_t)v[0];
     cfg.latch = v[1] != 0;
     cfg.clear_ticks = (uint16_t)v[2];
+    cfg.xcp_max_dto = XCP_MAX_DTO_DEFAULT;
     CHECK(r, "fw_init", 0, fw_init(&r->fw, &cfg, &r->smc));
     r->have_fw = true;
 }

@@ -74,6 +74,7 @@ __all__ = [
     "CMD_START_STOP_DAQ_LIST",
     "CMD_START_STOP_SYNCH",
     "CMD_SYNCH",
+    "CMD_TRANSPORT_LAYER",
     "CMD_UNLOCK",
     "CMD_UPLOAD",
     "CMD_WRITE_DAQ",
@@ -152,6 +153,7 @@ CMD_SET_MTA = 0xF6
 CMD_UPLOAD = 0xF5
 CMD_SHORT_UPLOAD = 0xF4
 CMD_BUILD_CHECKSUM = 0xF3
+CMD_TRANSPORT_LAYER = 0xF2
 CMD_DOWNLOAD = 0xF0
 CMD_SET_CAL_PAGE = 0xEB
 CMD_GET_CAL_PAGE = 0xEA
@@ -185,6 +187,9 @@ ERR_SEQUENCE = 0x29
 ERR_DAQ_CONFIG = 0x2A
 ERR_MEMORY_OVERFLOW = 0x30
 
+TL_GET_SLAVE_ID = 0xFF  # TRANSPORT_LAYER_CMD sub-commands of XCP on CAN
+TL_GET_DAQ_ID = 0xFE
+
 OK = 0x100  # internal: a handler succeeded (not an XCP code: errors are 0x00..0xFF)
 
 XCP_MAX_DTO_DEFAULT = 4  # DTOs a tick may send unless configured: 4 x 8-byte frames
@@ -196,16 +201,16 @@ COMM_MODE_BASIC = 0x80  # Intel, byte granularity, no block mode, GET_COMM_MODE_
 DRIVER_VERSION = 0x10  # GET_COMM_MODE_INFO: the slave's driver 1.0
 CHECKSUM_CRC_32 = 0x09  # BUILD_CHECKSUM type XCP_CRC_32
 SESSION_DAQ_RUNNING = 0x40  # GET_STATUS session status bit
-DAQ_PROPERTIES = 0x11  # dynamic config, timestamps supported, no prescaler, no PID_OFF
+DAQ_PROPERTIES = 0x21  # dynamic config, PID_OFF supported; no prescaler, no timestamps
 DAQ_KEY_BYTE = 0x00  # identification field ABSOLUTE, one address extension, no optimisation
-TIMESTAMP_MODE = 0x64  # 4-byte timestamp, unit 1 ms (UNIT_1MS = 6 in bits 4..7)
-TIMESTAMP_TICKS = 1  # a timestamp step is one tick: 1 ms
-TIMESTAMP_SIZE = 4
+TIMESTAMP_MODE = 0x00  # no DTO timestamps (the measurement page's ticks is one)
 EVENT_PROPERTIES = 0x84  # DAQ direction, consistency EVENT: a tick's DTOs are one sample
 EVENT_CYCLE = 1  # event channel 0 runs every 1 ...
 EVENT_UNIT = 6  # ... ms (EVENT_CHANNEL_TIME_UNIT_1MS)
 EVENT_PRIORITY = 0xFF
-MODE_TIMESTAMP = 0x10  # SET_DAQ_LIST_MODE: timestamp in the first ODT
+MODE_PID_OFF = 0x20  # SET_DAQ_LIST_MODE: DTOs without PID, the list's own CAN ID tells
+ODT_BYTES = 7  # data bytes of a DTO after its PID
+ODT_BYTES_PID_OFF = 8  # ... without one
 PAGE_ECU = 0x01  # SET_CAL_PAGE mode bits
 PAGE_XCP = 0x02
 PAGE_ALL = 0x80
@@ -228,7 +233,7 @@ AREA_ID = 3
 ID_TEXT = xcp_a2l_id.A2L_NAME + ".a2l crc32 " + f"{xcp_a2l_id.A2L_CRC32:08x}"  # type 0
 ID_FILE = xcp_a2l_id.A2L_NAME  # type 1: the A2L's name without path and extension
 ID_FILE_EXT = xcp_a2l_id.A2L_NAME + ".a2l"  # type 2: with the extension
-ID_CRC = f"{xcp_a2l_id.A2L_CRC32:08x}"  # type 128 (user-defined): the A2L's CRC-32
+ID_CRC = f"{xcp_a2l_id.A2L_CRC32:08x}"  # type 5 (EPK): the A2L's CRC-32
 EVENT_NAME = "tick"  # event channel 0
 ID_STRINGS = (ID_TEXT, ID_FILE, ID_FILE_EXT, ID_CRC, EVENT_NAME)
 
@@ -244,7 +249,7 @@ def _id_area() -> tuple[bytes, tuple[int, ...]]:
 
 
 ID_AREA, ID_OFFSETS = _id_area()
-ID_TYPES = (0, 1, 2, 128)  # GET_ID types, in ID_STRINGS order
+ID_TYPES = (0, 1, 2, 5)  # GET_ID types, in ID_STRINGS order; others: ERR_OUT_OF_RANGE
 
 
 def _zeros(n: int) -> Callable[[], list[int]]:
@@ -514,7 +519,7 @@ def _cmd_get_id(x: Xcp, d: bytes, n: int) -> int:
             _le_put(x.res, 4, len(ID_STRINGS[i]), 4)
             return OK  # transfer mode 0: the master UPLOADs from the MTA
         i += 1
-    return OK  # not available: length 0
+    return ERR_OUT_OF_RANGE  # not available (pyxcp's id_scanner goes on)
 
 
 def _next_seed(x: Xcp) -> int:
@@ -632,49 +637,55 @@ def _cmd_build_checksum(x: Xcp, d: bytes, n: int) -> int:
 
 
 def _field_at(offset: int) -> int:
-    """Index into _FIELDS of the field starting at a working-page offset, -1 if none."""
+    """The field starting at a page offset (its _FIELDS index), N_FIELDS for padding, -1 inside."""
     base = 0
     if offset >= LINK_SIZE:
         base = LINK_SIZE
+    rel = offset - base
     i = 0
     while i < N_FIELDS:
-        if _FIELDS[i][0] == offset - base:
+        if _FIELDS[i][0] == rel:
             return i
+        if rel > _FIELDS[i][0] and rel < _FIELDS[i][0] + _FIELDS[i][1]:
+            return -1
         i += 1
-    return -1
+    return N_FIELDS
 
 
 def _check_fields(d: bytes, off: int, size: int) -> int:
-    """OK if ``d[2:2+size]`` covers whole fields from page offset ``off``, each in range."""
+    """OK if ``d[2:2+size]`` covers whole fields from page offset ``off``, each in range.
+
+    Padding bytes may be written, as 0 only (a master writing a whole record sends them).
+    """
     pos = 0
     while pos < size:
         f = _field_at(off + pos)
-        if f < 0 or off + pos >= 2 * LINK_SIZE:
-            return ERR_ACCESS_DENIED  # padding, the commit byte, or inside a field
-        fsize = _FIELDS[f][1]
-        if pos + fsize > size:
-            return ERR_ACCESS_DENIED  # the download ends inside the field
-        v = _le_get(d, 2 + pos, fsize)
-        if _FIELDS[f][2]:
-            v = _as_s16(v)
-        if v < _FIELDS[f][3] or v > _FIELDS[f][4]:
-            return ERR_OUT_OF_RANGE
-        pos += fsize
+        if f < 0:
+            return ERR_ACCESS_DENIED  # the download starts inside a field
+        if f == N_FIELDS:
+            if d[2 + pos] != 0:
+                return ERR_OUT_OF_RANGE
+            pos += 1
+        else:
+            fsize = _FIELDS[f][1]
+            if pos + fsize > size:
+                return ERR_ACCESS_DENIED  # the download ends inside the field
+            v = _le_get(d, 2 + pos, fsize)
+            if _FIELDS[f][2]:
+                v = _as_s16(v)
+            if v < _FIELDS[f][3] or v > _FIELDS[f][4]:
+                return ERR_OUT_OF_RANGE
+            pos += fsize
     return OK
 
 
-def _cal_commit(x: Xcp, value: int) -> int:
-    if value == COMMIT_IDLE:
-        x.cal_work[CAL_COMMIT - CAL_BASE] = COMMIT_IDLE  # cancel a request not yet taken
-        return OK
-    if value != COMMIT_REQUEST:
-        return ERR_OUT_OF_RANGE
-    if x.cal_work[10] != 0 and x.cal_work[11] != 0:
-        return ERR_OUT_OF_RANGE  # link 1: both surface shifts set
-    if x.cal_work[LINK_SIZE + 10] != 0 and x.cal_work[LINK_SIZE + 11] != 0:
-        return ERR_OUT_OF_RANGE  # link 2
-    x.cal_work[CAL_COMMIT - CAL_BASE] = COMMIT_REQUEST
-    return OK
+def _set_valid(page: bytearray) -> int:
+    """1 if a page's set may run: in each link one of the surface gain's shifts is 0."""
+    if page[10] != 0 and page[11] != 0:
+        return 0  # link 1: zeta_lshift and zeta_rshift both set
+    if page[LINK_SIZE + 10] != 0 and page[LINK_SIZE + 11] != 0:
+        return 0  # link 2
+    return 1
 
 
 def _cmd_download(x: Xcp, d: bytes, n: int) -> int:
@@ -699,18 +710,34 @@ def _cmd_download(x: Xcp, d: bytes, n: int) -> int:
 
 
 def _cal_write(x: Xcp, d: bytes, off: int, size: int) -> int:
-    """DOWNLOAD's write to the working page at ``off``: the commit byte, or whole fields."""
-    if off == CAL_COMMIT - CAL_BASE and size == 1:
-        return _cal_commit(x, d[2])
-    if x.cal_work[CAL_COMMIT - CAL_BASE] == COMMIT_REQUEST:
+    """DOWNLOAD's write at page offset ``off``: whole fields, then maybe the commit byte.
+
+    All or nothing: the page is built in a copy and taken only if every check passes.
+    """
+    n_fields = size
+    commit = 0
+    if off + size == CAL_SIZE:  # the download ends with the commit byte
+        n_fields = size - 1
+        commit = 1
+    if n_fields > 0 and x.cal_work[CAL_COMMIT - CAL_BASE] == COMMIT_REQUEST:
         return ERR_CMD_BUSY  # a committed set waits for the tick: no changes under it
-    r = _check_fields(d, off, size)
+    r = _check_fields(d, off, n_fields)
     if r != OK:
         return r
+    value = d[2 + n_fields] if commit else COMMIT_IDLE
+    if value != COMMIT_IDLE and value != COMMIT_REQUEST:
+        return ERR_OUT_OF_RANGE
+    page = bytearray(CAL_SIZE)  # uint8_t[41]
+    _copy_page(page, x.cal_work)
     i = 0
-    while i < size:
-        x.cal_work[off + i] = d[2 + i]
+    while i < n_fields:
+        page[off + i] = d[2 + i]
         i += 1
+    if value == COMMIT_REQUEST and _set_valid(page) == 0:
+        return ERR_OUT_OF_RANGE
+    if commit:
+        page[CAL_COMMIT - CAL_BASE] = value  # REQUEST: taken at the next tick; IDLE: cancel
+    _copy_page(x.cal_work, page)
     return OK
 
 
@@ -846,8 +873,8 @@ def _cmd_write_daq(x: Xcp, d: bytes, n: int) -> int:
         return ERR_ACCESS_DENIED
     odt = x.daq_first_odt[x.ptr_daq] + x.ptr_odt
     e = x.odt_first_entry[odt] + x.ptr_entry
-    if _odt_bytes(x, odt) - x.entry_size[e] + d[2] > MAX_ODT_ENTRY_SIZE:
-        return ERR_DAQ_CONFIG  # the ODT would not fit one DTO
+    if _odt_bytes(x, odt) - x.entry_size[e] + d[2] > ODT_BYTES_PID_OFF:
+        return ERR_DAQ_CONFIG  # the ODT would not fit one DTO (START checks its mode's room)
     x.entry_addr[e] = addr
     x.entry_size[e] = d[2]
     x.ptr_entry = x.ptr_entry + 1
@@ -864,8 +891,8 @@ def _cmd_set_daq_list_mode(x: Xcp, d: bytes, n: int) -> int:
         return ERR_OUT_OF_RANGE
     if _le_get(d, 4, 2) != 0 or d[6] != 1:
         return ERR_OUT_OF_RANGE  # event channel 0, prescaler 1
-    if (d[1] & ~MODE_TIMESTAMP & 0xFF) != 0:
-        return ERR_MODE_NOT_VALID  # no alternating, STIM, DTO counter or PID_OFF
+    if (d[1] & ~MODE_PID_OFF & 0xFF) != 0:
+        return ERR_MODE_NOT_VALID  # no alternating, STIM, DTO counter or timestamp
     if x.daq_running[daq]:
         return ERR_DAQ_ACTIVE
     x.daq_mode[daq] = d[1]
@@ -873,9 +900,11 @@ def _cmd_set_daq_list_mode(x: Xcp, d: bytes, n: int) -> int:
 
 
 def _daq_valid(x: Xcp, daq: int) -> int:
-    """1 if a list can run: it has ODTs, every entry is written, ODT 0 fits the timestamp."""
+    """1 if a list can run: ODTs (one with PID_OFF), every entry written, each fits its DTO."""
     if x.daq_odt_count[daq] == 0:
         return 0
+    if (x.daq_mode[daq] & MODE_PID_OFF) and x.daq_odt_count[daq] != 1:
+        return 0  # without PIDs one ODT a list: its CAN ID names it
     j = 0
     while j < x.daq_odt_count[daq]:
         odt = x.daq_first_odt[daq] + j
@@ -886,8 +915,7 @@ def _daq_valid(x: Xcp, daq: int) -> int:
             if x.entry_size[x.odt_first_entry[odt] + i] == 0:
                 return 0
             i += 1
-        stamped = j == 0 and (x.daq_mode[daq] & MODE_TIMESTAMP) != 0
-        if stamped and _odt_bytes(x, odt) > MAX_ODT_ENTRY_SIZE - TIMESTAMP_SIZE:
+        if (x.daq_mode[daq] & MODE_PID_OFF) == 0 and _odt_bytes(x, odt) > ODT_BYTES:
             return 0
         j += 1
     return 1
@@ -948,8 +976,7 @@ def _cmd_get_daq_resolution_info(x: Xcp) -> int:
     x.res[1] = 1  # granularity of a DAQ entry: byte
     x.res[2] = MAX_ODT_ENTRY_SIZE
     x.res[3] = 1  # STIM: byte granularity, size 0 (no STIM)
-    x.res[5] = TIMESTAMP_MODE
-    _le_put(x.res, 6, TIMESTAMP_TICKS, 2)
+    x.res[5] = TIMESTAMP_MODE  # timestamp ticks 0
     return OK
 
 
@@ -966,6 +993,31 @@ def _cmd_get_daq_event_info(x: Xcp, d: bytes, n: int) -> int:
     x.res[6] = EVENT_PRIORITY
     x.mta = ID_BASE + ID_OFFSETS[4]  # the master UPLOADs the name
     return OK
+
+
+def _cmd_transport_layer(x: Xcp, d: bytes, n: int) -> int:
+    """TRANSPORT_LAYER_CMD: GET_SLAVE_ID and GET_DAQ_ID of XCP on CAN (xcp-info asks both)."""
+    if n < 2:
+        return ERR_CMD_SYNTAX
+    if d[1] == TL_GET_SLAVE_ID:
+        if n < 6:
+            return ERR_CMD_SYNTAX
+        if d[2] != 0x58 or d[3] != 0x43 or d[4] != 0x50 or d[5] > 1:
+            return ERR_OUT_OF_RANGE  # "XCP", mode 0 (echo) or 1 (inverse echo)
+        x.res[1] = 0x58 if d[5] == 0 else 0xA7
+        x.res[2] = 0x43 if d[5] == 0 else 0xBC
+        x.res[3] = 0x50 if d[5] == 0 else 0xAF
+        _le_put(x.res, 4, XCP_CMD_ID, 4)
+        return OK
+    if d[1] == TL_GET_DAQ_ID:
+        if n < 4:
+            return ERR_CMD_SYNTAX
+        if _le_get(d, 2, 2) >= MAX_DAQ:
+            return ERR_OUT_OF_RANGE  # past the DBC's lists: xcp-info's loop ends here
+        x.res[1] = 1  # the ID is fixed
+        _le_put(x.res, 4, XCP_DAQ_IDS[0] + _le_get(d, 2, 2), 4)
+        return OK
+    return ERR_CMD_UNKNOWN
 
 
 def _is_daq_cmd(cmd: int) -> int:
@@ -1048,6 +1100,8 @@ def _dispatch(x: Xcp, d: bytes, n: int) -> int:  # noqa: C901 -- the C's switch
         return _cmd_get_daq_resolution_info(x)
     if cmd == CMD_GET_DAQ_EVENT_INFO:
         return _cmd_get_daq_event_info(x, d, n)
+    if cmd == CMD_TRANSPORT_LAYER:
+        return _cmd_transport_layer(x, d, n)
     if _is_daq_cmd(cmd):
         return _dispatch_daq(x, d, n)
     return ERR_CMD_UNKNOWN
@@ -1106,18 +1160,15 @@ def xcp_event(x: Xcp) -> list[tuple[int, bytes]]:
             while j < x.daq_odt_count[daq]:
                 odt = x.daq_first_odt[daq] + j
                 dto = bytearray(MAX_CTO)
-                dto[0] = odt  # PID: the ODT's absolute number
-                pos = 1
-                if j == 0 and (x.daq_mode[daq] & MODE_TIMESTAMP):
-                    _le_put(dto, 1, x.clock, TIMESTAMP_SIZE)
-                    pos = 1 + TIMESTAMP_SIZE
+                pos = 0
+                if (x.daq_mode[daq] & MODE_PID_OFF) == 0:
+                    dto[0] = odt  # PID: the ODT's absolute number
+                    pos = 1
                 i = 0
                 while i < x.odt_entry_count[odt]:
                     e = x.odt_first_entry[odt] + i
                     addr = x.entry_addr[e]
-                    _mem_read(
-                        x, _mem_area(addr, x.entry_size[e]), addr, dto, pos, x.entry_size[e]
-                    )
+                    _mem_read(x, _mem_area(addr, x.entry_size[e]), addr, dto, pos, x.entry_size[e])
                     pos += x.entry_size[e]
                     i += 1
                 dtos.append((XCP_DAQ_IDS[daq], bytes(dto)))

@@ -21,6 +21,7 @@
 #define CMD_UPLOAD 0xF5u
 #define CMD_SHORT_UPLOAD 0xF4u
 #define CMD_BUILD_CHECKSUM 0xF3u
+#define CMD_TRANSPORT_LAYER 0xF2u
 #define CMD_DOWNLOAD 0xF0u
 #define CMD_SET_CAL_PAGE 0xEBu
 #define CMD_GET_CAL_PAGE 0xEAu
@@ -54,6 +55,9 @@
 #define ERR_DAQ_CONFIG 0x2Au
 #define ERR_MEMORY_OVERFLOW 0x30u
 
+#define TL_GET_SLAVE_ID 0xFFu
+#define TL_GET_DAQ_ID 0xFEu
+
 #define OK 0x100u /* a handler succeeded (XCP's codes are 0x00..0xFF) */
 
 #define PROTOCOL_VERSION 1u
@@ -63,16 +67,16 @@
 #define DRIVER_VERSION 0x10u
 #define CHECKSUM_CRC_32 0x09u
 #define SESSION_DAQ_RUNNING 0x40u
-#define DAQ_PROPERTIES 0x11u
+#define DAQ_PROPERTIES 0x21u /* dynamic, PID_OFF supported; no prescaler, no timestamps */
 #define DAQ_KEY_BYTE 0x00u
-#define TIMESTAMP_MODE 0x64u
-#define TIMESTAMP_TICKS 1u
-#define TIMESTAMP_SIZE 4u
+#define TIMESTAMP_MODE 0x00u /* no DTO timestamps */
 #define EVENT_PROPERTIES 0x84u
 #define EVENT_CYCLE 1u
 #define EVENT_UNIT 6u
 #define EVENT_PRIORITY 0xFFu
-#define MODE_TIMESTAMP 0x10u
+#define MODE_PID_OFF 0x20u
+#define ODT_BYTES 7u         /* data bytes of a DTO after its PID */
+#define ODT_BYTES_PID_OFF 8u /* ... without one */
 #define PAGE_ECU 0x01u
 #define PAGE_XCP 0x02u
 #define PAGE_ALL 0x80u
@@ -407,7 +411,7 @@ static uint16_t cmd_get_id(xcp_t *x, const uint8_t *d, uint8_t n)
         }
         i++;
     }
-    return OK; /* not available: length 0 */
+    return ERR_OUT_OF_RANGE; /* not available (pyxcp's id_scanner goes on) */
 }
 
 static uint32_t next_seed(xcp_t *x)
@@ -564,26 +568,31 @@ static uint16_t cmd_build_checksum(xcp_t *x, const uint8_t *d, uint8_t n)
     return OK;
 }
 
-/* Index into FIELDS of the field starting at a working-page offset, -1 if none. */
+/* The field starting at a page offset (its FIELDS index), XCP_N_FIELDS for padding, -1 inside. */
 static int32_t field_at(uint32_t offset)
 {
     uint32_t base = 0u;
+    uint32_t rel;
     uint32_t i = 0u;
 
     if (offset >= XCP_LINK_SIZE) {
         base = XCP_LINK_SIZE;
     }
+    rel = offset - base;
     while (i < XCP_N_FIELDS) {
-        if (FIELDS[i].offset == (offset - base)) {
+        if (FIELDS[i].offset == rel) {
             return (int32_t)i;
+        }
+        if ((rel > FIELDS[i].offset) && (rel < ((uint32_t)FIELDS[i].offset + FIELDS[i].size))) {
+            return -1;
         }
         i++;
     }
-    return -1;
+    return (int32_t)XCP_N_FIELDS;
 }
 
-/* OK if d[2 .. 2 + size) covers whole fields from page offset off, each in its range. */
-static uint16_t check_fields(const uint8_t *d, uint32_t off, uint8_t size)
+/* OK if d[2 .. 2 + size) covers whole fields from page offset off, each in range; padding 0. */
+static uint16_t check_fields(const uint8_t *d, uint32_t off, uint32_t size)
 {
     uint32_t pos = 0u;
     int32_t f;
@@ -592,42 +601,42 @@ static uint16_t check_fields(const uint8_t *d, uint32_t off, uint8_t size)
 
     while (pos < size) {
         f = field_at(off + pos);
-        if ((f < 0) || ((off + pos) >= (2u * XCP_LINK_SIZE))) {
-            return ERR_ACCESS_DENIED; /* padding, the commit byte, or inside a field */
+        if (f < 0) {
+            return ERR_ACCESS_DENIED; /* the download starts inside a field */
         }
-        fsize = FIELDS[f].size;
-        if ((pos + fsize) > size) {
-            return ERR_ACCESS_DENIED; /* the download ends inside the field */
+        if (f == (int32_t)XCP_N_FIELDS) {
+            if (d[2u + pos] != 0u) {
+                return ERR_OUT_OF_RANGE;
+            }
+            pos++;
+        } else {
+            fsize = FIELDS[f].size;
+            if ((pos + fsize) > size) {
+                return ERR_ACCESS_DENIED; /* the download ends inside the field */
+            }
+            v = (int32_t)le_get(d, 2u + pos, fsize); /* at most 2 bytes: < 2**16 */
+            if (FIELDS[f].is_signed != 0u) {
+                v = as_s16((uint32_t)v);
+            }
+            if ((v < FIELDS[f].lo) || (v > FIELDS[f].hi)) {
+                return ERR_OUT_OF_RANGE;
+            }
+            pos += fsize;
         }
-        v = (int32_t)le_get(d, 2u + pos, fsize); /* at most 2 bytes: < 2**16 */
-        if (FIELDS[f].is_signed != 0u) {
-            v = as_s16((uint32_t)v);
-        }
-        if ((v < FIELDS[f].lo) || (v > FIELDS[f].hi)) {
-            return ERR_OUT_OF_RANGE;
-        }
-        pos += fsize;
     }
     return OK;
 }
 
-static uint16_t cal_commit(xcp_t *x, uint8_t value)
+/* 1 if a page's set may run: in each link one of the surface gain's shifts is 0. */
+static uint8_t set_valid(const uint8_t *page)
 {
-    if (value == XCP_COMMIT_IDLE) {
-        x->cal_work[COMMIT_OFF] = XCP_COMMIT_IDLE; /* cancel a request not yet taken */
-        return OK;
+    if ((page[10] != 0u) && (page[11] != 0u)) {
+        return 0u; /* link 1: zeta_lshift and zeta_rshift both set */
     }
-    if (value != XCP_COMMIT_REQUEST) {
-        return ERR_OUT_OF_RANGE;
+    if ((page[XCP_LINK_SIZE + 10u] != 0u) && (page[XCP_LINK_SIZE + 11u] != 0u)) {
+        return 0u; /* link 2 */
     }
-    if ((x->cal_work[10] != 0u) && (x->cal_work[11] != 0u)) {
-        return ERR_OUT_OF_RANGE; /* link 1: both surface shifts set */
-    }
-    if ((x->cal_work[XCP_LINK_SIZE + 10u] != 0u) && (x->cal_work[XCP_LINK_SIZE + 11u] != 0u)) {
-        return ERR_OUT_OF_RANGE; /* link 2 */
-    }
-    x->cal_work[COMMIT_OFF] = XCP_COMMIT_REQUEST;
-    return OK;
+    return 1u;
 }
 
 static uint16_t cal_write(xcp_t *x, const uint8_t *d, uint32_t off, uint8_t size);
@@ -665,26 +674,43 @@ static uint16_t cmd_download(xcp_t *x, const uint8_t *d, uint8_t n)
     return r;
 }
 
-/* DOWNLOAD's write to the working page at off: the commit byte, or whole fields. */
+/* DOWNLOAD's write at page offset off: whole fields, then maybe the commit byte; all or nothing. */
 static uint16_t cal_write(xcp_t *x, const uint8_t *d, uint32_t off, uint8_t size)
 {
+    uint32_t n_fields = size;
+    uint8_t commit = 0u;
     uint16_t r;
+    uint8_t value;
+    uint8_t page[XCP_CAL_SIZE];
     uint32_t i = 0u;
 
-    if ((off == COMMIT_OFF) && (size == 1u)) {
-        return cal_commit(x, d[2]);
+    if ((off + size) == XCP_CAL_SIZE) { /* the download ends with the commit byte */
+        n_fields = (uint32_t)size - 1u;
+        commit = 1u;
     }
-    if (x->cal_work[COMMIT_OFF] == XCP_COMMIT_REQUEST) {
+    if ((n_fields > 0u) && (x->cal_work[COMMIT_OFF] == XCP_COMMIT_REQUEST)) {
         return ERR_CMD_BUSY; /* a committed set waits for the tick: no changes under it */
     }
-    r = check_fields(d, off, size);
+    r = check_fields(d, off, n_fields);
     if (r != OK) {
         return r;
     }
-    while (i < size) {
-        x->cal_work[off + i] = d[2u + i];
+    value = (commit != 0u) ? d[2u + n_fields] : XCP_COMMIT_IDLE;
+    if ((value != XCP_COMMIT_IDLE) && (value != XCP_COMMIT_REQUEST)) {
+        return ERR_OUT_OF_RANGE;
+    }
+    copy_page(page, x->cal_work);
+    while (i < n_fields) {
+        page[off + i] = d[2u + i];
         i++;
     }
+    if ((value == XCP_COMMIT_REQUEST) && (set_valid(page) == 0u)) {
+        return ERR_OUT_OF_RANGE;
+    }
+    if (commit != 0u) {
+        page[COMMIT_OFF] = value; /* REQUEST: taken at the next tick; IDLE: cancel */
+    }
+    copy_page(x->cal_work, page);
     return OK;
 }
 
@@ -880,8 +906,8 @@ static uint16_t cmd_write_daq(xcp_t *x, const uint8_t *d, uint8_t n)
     }
     odt = (uint32_t)x->daq_first_odt[x->ptr_daq] + x->ptr_odt;
     e = (uint32_t)x->odt_first_entry[odt] + x->ptr_entry;
-    if (((odt_bytes(x, odt) - x->entry_size[e]) + d[2]) > XCP_MAX_ODT_ENTRY_SIZE) {
-        return ERR_DAQ_CONFIG; /* the ODT would not fit one DTO */
+    if (((odt_bytes(x, odt) - x->entry_size[e]) + d[2]) > ODT_BYTES_PID_OFF) {
+        return ERR_DAQ_CONFIG; /* the ODT would not fit one DTO (START checks its mode's room) */
     }
     x->entry_addr[e] = addr;
     x->entry_size[e] = d[2];
@@ -906,8 +932,8 @@ static uint16_t cmd_set_daq_list_mode(xcp_t *x, const uint8_t *d, uint8_t n)
     if ((le_get(d, 4u, 2u) != 0u) || (d[6] != 1u)) {
         return ERR_OUT_OF_RANGE; /* event channel 0, prescaler 1 */
     }
-    if ((d[1] & (uint8_t)~MODE_TIMESTAMP) != 0u) {
-        return ERR_MODE_NOT_VALID; /* no alternating, STIM, DTO counter or PID_OFF */
+    if ((d[1] & (uint8_t)~MODE_PID_OFF) != 0u) {
+        return ERR_MODE_NOT_VALID; /* no alternating, STIM, DTO counter or timestamp */
     }
     if (x->daq_running[daq] != 0u) {
         return ERR_DAQ_ACTIVE;
@@ -916,16 +942,18 @@ static uint16_t cmd_set_daq_list_mode(xcp_t *x, const uint8_t *d, uint8_t n)
     return OK;
 }
 
-/* 1 if a list can run: it has ODTs, every entry is written, ODT 0 fits the timestamp. */
+/* 1 if a list can run: ODTs (one with PID_OFF), every entry written, each fits its DTO. */
 static uint8_t daq_valid(const xcp_t *x, uint32_t daq)
 {
     uint32_t j = 0u;
     uint32_t odt;
     uint32_t i;
-    bool stamped;
 
     if (x->daq_odt_count[daq] == 0u) {
         return 0u;
+    }
+    if (((x->daq_mode[daq] & MODE_PID_OFF) != 0u) && (x->daq_odt_count[daq] != 1u)) {
+        return 0u; /* without PIDs one ODT a list: its CAN ID names it */
     }
     while (j < x->daq_odt_count[daq]) {
         odt = (uint32_t)x->daq_first_odt[daq] + j;
@@ -939,8 +967,7 @@ static uint8_t daq_valid(const xcp_t *x, uint32_t daq)
             }
             i++;
         }
-        stamped = (j == 0u) && ((x->daq_mode[daq] & MODE_TIMESTAMP) != 0u);
-        if (stamped && (odt_bytes(x, odt) > (XCP_MAX_ODT_ENTRY_SIZE - TIMESTAMP_SIZE))) {
+        if (((x->daq_mode[daq] & MODE_PID_OFF) == 0u) && (odt_bytes(x, odt) > ODT_BYTES)) {
             return 0u;
         }
         j++;
@@ -1022,8 +1049,7 @@ static uint16_t cmd_get_daq_resolution_info(xcp_t *x)
     x->res[1] = 1u; /* granularity of a DAQ entry: byte */
     x->res[2] = XCP_MAX_ODT_ENTRY_SIZE;
     x->res[3] = 1u; /* STIM: byte granularity, size 0 (no STIM) */
-    x->res[5] = TIMESTAMP_MODE;
-    le_put(x->res, 6u, TIMESTAMP_TICKS, 2u);
+    x->res[5] = TIMESTAMP_MODE; /* timestamp ticks 0 */
     return OK;
 }
 
@@ -1043,6 +1069,39 @@ static uint16_t cmd_get_daq_event_info(xcp_t *x, const uint8_t *d, uint8_t n)
     x->res[6] = EVENT_PRIORITY;
     x->mta = XCP_ID_BASE + XCP_EVENT_NAME_OFFSET; /* the master UPLOADs the name */
     return OK;
+}
+
+/* TRANSPORT_LAYER_CMD: GET_SLAVE_ID and GET_DAQ_ID of XCP on CAN (xcp-info asks both). */
+static uint16_t cmd_transport_layer(xcp_t *x, const uint8_t *d, uint8_t n)
+{
+    if (n < 2u) {
+        return ERR_CMD_SYNTAX;
+    }
+    if (d[1] == TL_GET_SLAVE_ID) {
+        if (n < 6u) {
+            return ERR_CMD_SYNTAX;
+        }
+        if ((d[2] != 0x58u) || (d[3] != 0x43u) || (d[4] != 0x50u) || (d[5] > 1u)) {
+            return ERR_OUT_OF_RANGE; /* "XCP", mode 0 (echo) or 1 (inverse echo) */
+        }
+        x->res[1] = (d[5] == 0u) ? 0x58u : 0xA7u;
+        x->res[2] = (d[5] == 0u) ? 0x43u : 0xBCu;
+        x->res[3] = (d[5] == 0u) ? 0x50u : 0xAFu;
+        le_put(x->res, 4u, XCP_CMD_ID, 4u);
+        return OK;
+    }
+    if (d[1] == TL_GET_DAQ_ID) {
+        if (n < 4u) {
+            return ERR_CMD_SYNTAX;
+        }
+        if (le_get(d, 2u, 2u) >= XCP_MAX_DAQ) {
+            return ERR_OUT_OF_RANGE; /* past the DBC's lists: xcp-info's loop ends here */
+        }
+        x->res[1] = 1u; /* the ID is fixed */
+        le_put(x->res, 4u, XCP_DAQ_ID0 + le_get(d, 2u, 2u), 4u);
+        return OK;
+    }
+    return ERR_CMD_UNKNOWN;
 }
 
 /* 1 for the DAQ list commands the DAQ resource locks. */
@@ -1168,6 +1227,9 @@ static uint16_t dispatch(xcp_t *x, const uint8_t *d, uint8_t n)
     case CMD_GET_DAQ_EVENT_INFO:
         r = cmd_get_daq_event_info(x, d, n);
         break;
+    case CMD_TRANSPORT_LAYER:
+        r = cmd_transport_layer(x, d, n);
+        break;
     default:
         r = (is_daq_cmd(d[0]) != 0u) ? dispatch_daq(x, d, n) : ERR_CMD_UNKNOWN;
         break;
@@ -1237,11 +1299,10 @@ uint32_t xcp_event(xcp_t *x, xcp_dto_t dtos[XCP_MAX_DTO_PER_TICK])
                 for (k = 0u; k < XCP_MAX_CTO; k++) {
                     dto->data[k] = 0u;
                 }
-                dto->data[0] = (uint8_t)odt; /* PID: the ODT's absolute number */
-                pos = 1u;
-                if ((j == 0u) && ((x->daq_mode[daq] & MODE_TIMESTAMP) != 0u)) {
-                    le_put(dto->data, 1u, x->clock, TIMESTAMP_SIZE);
-                    pos = 1u + TIMESTAMP_SIZE;
+                pos = 0u;
+                if ((x->daq_mode[daq] & MODE_PID_OFF) == 0u) {
+                    dto->data[0] = (uint8_t)odt; /* PID: the ODT's absolute number */
+                    pos = 1u;
                 }
                 i = 0u;
                 while (i < x->odt_entry_count[odt]) {

@@ -85,7 +85,7 @@
 #define XCP_A2L_NAME "tlfm_fw"
 #define XCP_A2L_CRC32 0x00000000u
 #define XCP_N_IDS 4u
-#define XCP_ID_TYPES_INIT { 0u, 1u, 2u, 128u }
+#define XCP_ID_TYPES_INIT { 0u, 1u, 2u, 5u }
 #define XCP_ID_OFFSETS_INIT { 0u, 26u, 33u, 44u }
 #define XCP_ID_LENGTHS_INIT { 26u, 7u, 11u, 8u }
 #define XCP_EVENT_NAME_OFFSET 52u

@@ -865,7 +865,10 @@ MEAS_ADDR = st.sampled_from([m.address for m in xcp_map.MEASUREMENTS])
 def xcp_daq_setup(draw) -> list[bytes]:
     """A DAQ configuration as a master sends it: one list, its ODTs; half of them valid."""
     clean = draw(st.booleans())
-    n_odt = draw(st.integers(1, 4) if clean else st.integers(0, 9))  # max_dto 4 by default
+    pid_off = draw(st.booleans())
+    n_odt = draw(st.integers(0, 9))
+    if clean:  # max_dto 4 by default; without PIDs one ODT a list
+        n_odt = 1 if pid_off else draw(st.integers(1, 4))
     ctos = [bytes([xcp.CMD_FREE_DAQ]), bytes([xcp.CMD_ALLOC_DAQ, 0, 1, 0])]
     ctos.append(bytes([xcp.CMD_ALLOC_ODT, 0, 0, 0, n_odt]))
     entry = st.sampled_from([1, 2]) if clean else st.sampled_from([1, 2, 4])
@@ -876,8 +879,13 @@ def xcp_daq_setup(draw) -> list[bytes]:
         ctos.append(bytes([xcp.CMD_SET_DAQ_PTR, 0, 0, 0, j, 0]))
         for size in entry_sizes:
             addr = draw(MEAS_ADDR if clean else st.one_of(MEAS_ADDR, XCP_ADDR))
+            addr = (
+                addr - size
+                if clean and addr + size > xcp_map.MEAS_BASE + xcp_map.MEAS_SIZE
+                else addr
+            )
             ctos.append(bytes([xcp.CMD_WRITE_DAQ, 0xFF, size, 0]) + addr.to_bytes(4, "little"))
-    mode = draw(st.sampled_from([0, xcp.MODE_TIMESTAMP]))
+    mode = xcp.MODE_PID_OFF if pid_off else 0
     ctos.append(bytes([xcp.CMD_SET_DAQ_LIST_MODE, mode, 0, 0, 0, 0, 1, 0]))
     ctos.append(bytes([xcp.CMD_START_STOP_DAQ_LIST, draw(st.sampled_from([1, 2])), 0, 0]))
     ctos.append(bytes([xcp.CMD_START_STOP_SYNCH, 1]))
@@ -899,10 +907,29 @@ def xcp_calibration(draw) -> list[bytes]:
     return ctos
 
 
+@st.composite
+def xcp_page_write(draw) -> list[bytes]:
+    """The page from an offset to its end as pyxcp pushes it: DOWNLOADs of 6 bytes, MTA on."""
+    s = smc_init_q15(PAPER_PARAMS)
+    page = bytearray(xcp_map.CAL_SIZE)
+    xcp._cal_link_put(page, 0, s.link1)
+    xcp._cal_link_put(page, xcp_map.LINK_SIZE, s.link2)
+    for _ in range(draw(st.integers(0, 3))):  # a few bytes changed, some out of range
+        page[draw(st.integers(0, xcp_map.CAL_SIZE - 2))] = draw(st.integers(0, 255))
+    page[-1] = draw(st.sampled_from([0, 1, 1, 2]))
+    start = draw(st.sampled_from([0, 0, 2, 20, 36]))
+    ctos = [bytes([xcp.CMD_SET_MTA, 0, 0, 0]) + (xcp_map.CAL_BASE + start).to_bytes(4, "little")]
+    for i in range(start, xcp_map.CAL_SIZE, 6):
+        chunk = bytes(page[i : i + 6])
+        ctos.append(bytes([xcp.CMD_DOWNLOAD, len(chunk)]) + chunk)
+    return ctos
+
+
 XCP_EVENT = st.one_of(
+    xcp_page_write().map(lambda cs: ("ctos", cs)),
     xcp_cto().map(lambda c: ("ctos", [c])),
     xcp_cto().map(lambda c: ("ctos", [c])),
-    xcp_daq_setup().map(lambda cs: ("ctos", cs)),
+    st.tuples(st.just("daq"), xcp_daq_setup(), st.integers(0, 5)),
     xcp_calibration().map(lambda cs: ("ctos", cs)),
     st.sampled_from([xcp.RESOURCE_CAL_PAG, xcp.RESOURCE_DAQ]).map(lambda r: ("unlock", r)),
     st.just(("ctos", [bytes([xcp.CMD_CONNECT, 0])])),
@@ -934,6 +961,11 @@ def _xcp_event(cn, py, ev) -> None:
         _both_cto(cn, py, bytes([xcp.CMD_CONNECT, 0]))
         _xcp_event(cn, py, ("unlock", xcp.RESOURCE_CAL_PAG))
         _xcp_event(cn, py, ("unlock", xcp.RESOURCE_DAQ))
+    elif ev[0] == "daq":  # a DAQ set-up, then ticks
+        for cto in ev[1]:
+            _both_cto(cn, py, cto)
+        for _ in range(ev[2]):
+            assert cn.tick() == py.tick()
     elif ev[0] == "unlock":
         res = _both_cto(cn, py, bytes([xcp.CMD_GET_SEED, 0, ev[1]]))
         if res[:1] == b"\xff" and res[1] == xcp_key.SEED_LEN:

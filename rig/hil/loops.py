@@ -70,14 +70,18 @@ def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
     return r
 
 
-def _feed_fw(fw: FirmwareNode, msg: can.Message) -> int:
-    return fw.on_frame(
+def _feed_fw(fw: FirmwareNode, msg: can.Message, port: Port) -> int:
+    """A frame to the firmware; an XCP command's response goes out at once (in any state)."""
+    r = fw.on_frame(
         msg.arbitration_id,
         msg.is_extended_id,
         msg.is_remote_frame,
         msg.is_error_frame,
         bytes(msg.data),
     )
+    for can_id, data in fw.reply():
+        port.send(can_id, data)
+    return r
 
 
 def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
@@ -107,7 +111,7 @@ def lockstep_both(
             return n
         sensed = _publish(plant, pport, rec)
         while (msg := fport.recv(0)) is not None:
-            _feed_fw(fw, msg)
+            _feed_fw(fw, msg, fport)
         for can_id, data in fw.tick():
             fport.send(can_id, data)
         plant.expect_tick = n & 0xFFFF
@@ -272,8 +276,9 @@ def lockstep_firmware(
     fw: FirmwareNode, port: Port, stop: threading.Event, idle_timeout: float
 ) -> str:
     """The firmware alone, event-driven, by the lock-step protocol: every frame but the
-    markers to the firmware's checks; a START answered with one FwStatus; one tick per
-    new end-of-tick marker, whatever arrived before it.
+    markers to the firmware (XCP frames to its XCP slave, whose responses go out at once,
+    the others to its checks); a START answered with one FwStatus; one tick per new
+    end-of-tick marker, whatever arrived before it.
 
     Runs until a RigControl STOP, ``stop``, or ``idle_timeout`` s without a frame.
     Returns why it ended: "stop", "interrupted" or "idle".
@@ -297,7 +302,7 @@ def lockstep_firmware(
                     port.send(can_id, data)
             ticked = seq
             continue
-        _feed_fw(fw, msg)
+        _feed_fw(fw, msg, port)
         if is_start(msg):
             port.send(*fw.status_frame())
     return "interrupted"
@@ -330,7 +335,7 @@ def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
     while (msg := port.recv(0)) is not None:
         if is_stop(msg):
             return -1
-        _feed_fw(fw, msg)
+        _feed_fw(fw, msg, port)
         n += _from_plant(msg)
     for can_id, data in fw.tick():
         port.send(can_id, data)

@@ -35,6 +35,7 @@ from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
+from firmware_model.xcp import xcp_owns
 from rig.analysis.trace import ControlSpec, Trace
 from rig.analysis.verdict import SettleWatch
 from rig.hil.bus_errors import BusOpenError
@@ -222,7 +223,8 @@ def _wait_start(
     port: Port, fw: FirmwareNode, stop: threading.Event, timeout: float, lockstep: bool
 ) -> bool:
     """Firmware role: wait for RigControl START (in lock-step answered with a FwStatus,
-    by the lock-step protocol); other frames are ignored meanwhile."""
+    by the lock-step protocol); meanwhile the XCP slave answers its frames and other
+    frames are ignored."""
     end = time.monotonic() + timeout
     while not stop.is_set() and time.monotonic() < end:
         msg = port.recv(0.05)
@@ -230,6 +232,12 @@ def _wait_start(
             if lockstep:
                 port.send(*fw.status_frame())
             return True
+        if msg is not None and xcp_owns(
+            msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame
+        ):
+            fw.on_frame(msg.arbitration_id, False, False, False, bytes(msg.data))
+            for can_id, data in fw.reply():
+                port.send(can_id, data)
     return False
 
 

@@ -929,7 +929,9 @@ XCP_EVENT = st.one_of(
     xcp_page_write().map(lambda cs: ("ctos", cs)),
     xcp_cto().map(lambda c: ("ctos", [c])),
     xcp_cto().map(lambda c: ("ctos", [c])),
-    st.tuples(st.just("daq"), xcp_daq_setup(), st.integers(0, 5)),
+    st.tuples(xcp_daq_setup(), st.integers(0, 5)).map(  # a DAQ set-up, then ticks
+        lambda s: ("seq", [("ctos", s[0]), *[("tick",)] * s[1]])
+    ),
     xcp_calibration().map(lambda cs: ("ctos", cs)),
     st.sampled_from([xcp.RESOURCE_CAL_PAG, xcp.RESOURCE_DAQ]).map(lambda r: ("unlock", r)),
     st.just(("ctos", [bytes([xcp.CMD_CONNECT, 0])])),
@@ -952,20 +954,15 @@ def _xcp_event(cn, py, ev) -> None:
     """One event of the XCP property, on both nodes."""
     if ev[0] == "tick":
         assert cn.tick() == py.tick()
-    elif ev[0] == "pairs":
-        for frame_ev in ev[1]:
-            _xcp_event(cn, py, frame_ev)
+    elif ev[0] == "seq":
+        for sub in ev[1]:
+            _xcp_event(cn, py, sub)
     elif ev[0] == "frame":
         assert cn.on_frame(*ev[1:]) == py.on_frame(*ev[1:])
     elif ev[0] == "session":  # CONNECT and both resources unlocked: what a master does first
         _both_cto(cn, py, bytes([xcp.CMD_CONNECT, 0]))
         _xcp_event(cn, py, ("unlock", xcp.RESOURCE_CAL_PAG))
         _xcp_event(cn, py, ("unlock", xcp.RESOURCE_DAQ))
-    elif ev[0] == "daq":  # a DAQ set-up, then ticks
-        for cto in ev[1]:
-            _both_cto(cn, py, cto)
-        for _ in range(ev[2]):
-            assert cn.tick() == py.tick()
     elif ev[0] == "unlock":
         res = _both_cto(cn, py, bytes([xcp.CMD_GET_SEED, 0, ev[1]]))
         if res[:1] == b"\xff" and res[1] == xcp_key.SEED_LEN:
@@ -982,7 +979,7 @@ def test_xcp_slave_on_random_command_sequences(lib, no_ub, ci_examples):
     @settings(max_examples=ci_examples)
     @given(
         st.booleans(),
-        st.lists(st.one_of(XCP_EVENT, good_pairs().map(lambda e: ("pairs", e))), max_size=40),
+        st.lists(st.one_of(XCP_EVENT, good_pairs().map(lambda e: ("seq", e))), max_size=40),
     )
     @counting
     def check(session_first, events):

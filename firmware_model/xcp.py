@@ -431,8 +431,12 @@ def _res_clear(x: Xcp) -> None:
 
 
 def _discard_staged(x: Xcp) -> None:
-    """The working page back to the running set: a staged, uncommitted set is dropped."""
-    _copy_page(x.cal_work, x.cal_run)
+    """The working page back to the running set: a staged, uncommitted set is dropped.
+
+    A committed one is not: its commit was answered, so it runs from the next tick.
+    """
+    if x.cal_work[CAL_COMMIT - CAL_BASE] != COMMIT_REQUEST:
+        _copy_page(x.cal_work, x.cal_run)
 
 
 def _daq_free(x: Xcp) -> None:

@@ -25,12 +25,10 @@ Areas (nothing else is readable; only the calibration page is writable):
 
 The commit point (the one moment a new gain set reaches the controller):
 
-1. The master DOWNLOADs fields to the working page. Each DOWNLOAD must cover
-   whole fields (a partial field, padding or the commit byte mixed with fields is
-   refused: ERR_ACCESS_DENIED) and each field is range-checked against its raw
-   range (`CalField.raw_min`, ``raw_max``) before anything is stored: one value
-   out of range refuses the whole DOWNLOAD with ERR_OUT_OF_RANGE, nothing is
-   written. The running set does not change.
+1. The master DOWNLOADs fields to the working page. Each field is range-checked
+   against its raw range (`LinkField.raw_min`, ``raw_max``) before anything is
+   stored: one value out of range refuses the whole DOWNLOAD with
+   ERR_OUT_OF_RANGE, nothing is written. The running set does not change.
 2. The master writes ``COMMIT_REQUEST`` to the commit byte, last. The slave
    checks the staged page as a set (`set_valid`: the one cross-field rule) and
    refuses it with ERR_OUT_OF_RANGE if it fails; otherwise the request is
@@ -41,9 +39,18 @@ The commit point (the one moment a new gain set reaches the controller):
    the sets taken). The tick runs on the new set, whole.
 
 Anything else (a lost DOWNLOAD, a DISCONNECT, a RigControl RESET, a new CONNECT)
-leaves the running set as it is: DISCONNECT, RESET and CONNECT also discard a
-staged, uncommitted page (the working page is rewritten from the running set), so
-the next session starts from what runs.
+leaves the running set as it is: DISCONNECT and CONNECT also discard a staged,
+uncommitted page (the working page is rewritten from the running set), so the next
+session starts from what runs. A set whose commit was answered is taken at the next
+tick whatever follows.
+
+A pyxcp-style push of a whole record or page is welcome: padding bytes may be written
+as 0, and the commit byte may be the last byte of a DOWNLOAD that also carries fields
+(the DOWNLOAD is all or nothing: built on a copy of the page, taken only when every
+field is in range and, with the commit, the set is valid). A DOWNLOAD that starts or
+ends inside a field is refused (ERR_ACCESS_DENIED). While a committed set waits for
+its tick, further field DOWNLOADs get ERR_CMD_BUSY (pyxcp retries); writing 0 to the
+commit byte cancels it.
 """
 
 __all__ = [

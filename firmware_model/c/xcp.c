@@ -304,9 +304,12 @@ static void res_clear(xcp_t *x)
     x->res_len = XCP_MAX_CTO;
 }
 
+/* The working page back to the running set, unless it is committed (answered: it runs). */
 static void discard_staged(xcp_t *x)
 {
-    copy_page(x->cal_work, x->cal_run);
+    if (x->cal_work[COMMIT_OFF] != XCP_COMMIT_REQUEST) {
+        copy_page(x->cal_work, x->cal_run);
+    }
 }
 
 static void daq_free(xcp_t *x)

@@ -992,3 +992,9 @@ def test_xcp_slave_on_random_command_sequences(lib, no_ub, ci_examples):
 
     check()
     ran_enough(check, ci_examples)
+
+
+@settings(max_examples=500)
+@given(st.sampled_from([0, 1, 2, 4, 8, 0x10, 0xFF]), st.integers(0, 2**32 - 1))
+def test_xcp_key_is_pythons(lib, resource, seed):
+    assert lib.xcp_key(resource, seed) == xcp_key.xcp_key(resource, seed)

@@ -1,6 +1,7 @@
 """``python -m tools.export_xcp_map``: the committed C map is a fresh generation of
 firmware_model.xcp_map, and the map itself holds together."""
 
+import itertools
 from dataclasses import fields
 from pathlib import Path
 
@@ -49,7 +50,7 @@ def test_areas_do_not_overlap_and_measurements_fit_their_page():
             (xcp_map.ID_BASE, xcp_map.ID_SIZE),
         )
     )
-    for (a, n), (b, _) in zip(areas, areas[1:], strict=False):
+    for (a, n), (b, _) in itertools.pairwise(areas):
         assert a + n <= b
     names = [m.name for m in xcp_map.MEASUREMENTS]
     assert len(set(names)) == len(names)

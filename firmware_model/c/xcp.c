@@ -107,17 +107,13 @@ typedef struct {
 } cal_field_t;
 
 static const cal_field_t FIELDS[XCP_N_FIELDS] = XCP_CAL_FIELDS_INIT;
-static const uint8_t ID_AREA[XCP_ID_SIZE] = XCP_ID_AREA_INIT;
-static const uint8_t ID_TYPES[XCP_N_IDS] = XCP_ID_TYPES_INIT;
-static const uint8_t ID_OFFSETS[XCP_N_IDS] = XCP_ID_OFFSETS_INIT;
-static const uint8_t ID_LENGTHS[XCP_N_IDS] = XCP_ID_LENGTHS_INIT;
 
 Q15_STATIC_ASSERT(XCP_LINK_SIZE == sizeof(smc_link_q15_t), "the page's link record is the struct");
 Q15_STATIC_ASSERT(XCP_MAX_ODT_ENTRIES <= 255u, "entry indices are uint8_t");
 
 static void le_put(uint8_t *buf, uint32_t offset, uint32_t value, uint8_t size)
 {
-    uint8_t i = 0u;
+    uint32_t i = 0u;
 
     while (i < size) {
         buf[offset + i] = (uint8_t)((value >> (8u * i)) & 0xFFu);
@@ -128,7 +124,7 @@ static void le_put(uint8_t *buf, uint32_t offset, uint32_t value, uint8_t size)
 static uint32_t le_get(const uint8_t *buf, uint32_t offset, uint8_t size)
 {
     uint32_t v = 0u;
-    uint8_t i = 0u;
+    uint32_t i = 0u;
 
     while (i < size) {
         v = v | ((uint32_t)buf[offset + i] << (8u * i));
@@ -140,7 +136,9 @@ static uint32_t le_get(const uint8_t *buf, uint32_t offset, uint8_t size)
 /* int16_t of a uint16_t, sign-extended explicitly (no implementation-defined cast). */
 static int32_t as_s16(uint32_t v)
 {
-    return (int32_t)(v ^ 0x8000u) - 0x8000;
+    const uint32_t biased = v ^ 0x8000u; /* 0..65535 */
+
+    return (int32_t)biased - 0x8000;
 }
 
 static void cal_link_put(uint8_t *page, uint32_t base, const smc_link_q15_t *c)
@@ -274,6 +272,7 @@ static uint8_t mem_area(uint32_t addr, uint32_t n)
 static void mem_read(const xcp_t *x, uint8_t area, uint32_t addr, uint8_t *dst, uint32_t pos,
                      uint32_t n)
 {
+    static const uint8_t ID_AREA[XCP_ID_SIZE] = XCP_ID_AREA_INIT;
     uint32_t i = 0u;
 
     while (i < n) {
@@ -401,6 +400,9 @@ static uint16_t cmd_get_comm_mode_info(xcp_t *x)
 
 static uint16_t cmd_get_id(xcp_t *x, const uint8_t *d, uint8_t n)
 {
+    static const uint8_t ID_TYPES[XCP_N_IDS] = XCP_ID_TYPES_INIT;
+    static const uint8_t ID_OFFSETS[XCP_N_IDS] = XCP_ID_OFFSETS_INIT;
+    static const uint8_t ID_LENGTHS[XCP_N_IDS] = XCP_ID_LENGTHS_INIT;
     uint32_t i = 0u;
 
     if (n < 2u) {

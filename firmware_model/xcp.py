@@ -405,19 +405,22 @@ def _mem_area(addr: int, n: int) -> int:
     return AREA_NONE
 
 
+def _mem_byte(x: Xcp, area: int, addr: int) -> int:
+    """The byte at a mapped address (``_mem_area`` said ``area``)."""
+    if area == AREA_CAL:
+        if x.xcp_page == 0:
+            return x.cal_work[addr - CAL_BASE]
+        return x.cal_ref[addr - CAL_BASE]
+    if area == AREA_MEAS:
+        return x.meas[addr - MEAS_BASE]
+    return ID_AREA[addr - ID_BASE]
+
+
 def _mem_read(x: Xcp, area: int, addr: int, dst: bytearray, pos: int, n: int) -> None:
     """Copy ``n`` bytes of a mapped range (``_mem_area`` said ``area``) into ``dst[pos:]``."""
     i = 0
     while i < n:
-        if area == AREA_CAL:
-            if x.xcp_page == 0:
-                dst[pos + i] = x.cal_work[addr - CAL_BASE + i]
-            else:
-                dst[pos + i] = x.cal_ref[addr - CAL_BASE + i]
-        elif area == AREA_MEAS:
-            dst[pos + i] = x.meas[addr - MEAS_BASE + i]
-        else:
-            dst[pos + i] = ID_AREA[addr - ID_BASE + i]
+        dst[pos + i] = _mem_byte(x, area, addr + i)
         i += 1
 
 
@@ -608,12 +611,10 @@ def _cmd_short_upload(x: Xcp, d: bytes, n: int) -> int:
 
 def xcp_crc32(x: Xcp, area: int, addr: int, size: int) -> int:
     """CRC-32 (XCP_CRC_32: reflected 0x04C11DB7, init and xor-out 0xFFFFFFFF) of a range."""
-    one = bytearray(1)
     crc = U32  # uint32_t
     i = 0
     while i < size:
-        _mem_read(x, area, addr + i, one, 0, 1)
-        crc = crc ^ one[0]
+        crc = crc ^ _mem_byte(x, area, addr + i)
         k = 0
         while k < 8:
             if crc & 1:
@@ -683,11 +684,19 @@ def _check_fields(d: bytes, off: int, size: int) -> int:
     return OK
 
 
-def _set_valid(page: bytearray) -> int:
-    """1 if a page's set may run: in each link one of the surface gain's shifts is 0."""
-    if page[10] != 0 and page[11] != 0:
+def _page_after(x: Xcp, d: bytes, off: int, n_fields: int, k: int) -> int:
+    """The working page's byte at offset ``k`` once ``d``'s ``n_fields`` bytes are at ``off``."""
+    if k >= off and k < off + n_fields:
+        return d[2 + k - off]
+    return x.cal_work[k]
+
+
+def _set_valid_after(x: Xcp, d: bytes, off: int, n_fields: int) -> int:
+    """1 if the page after the write may run: in each link one surface shift is 0."""
+    if _page_after(x, d, off, n_fields, 10) != 0 and _page_after(x, d, off, n_fields, 11) != 0:
         return 0  # link 1: zeta_lshift and zeta_rshift both set
-    if page[LINK_SIZE + 10] != 0 and page[LINK_SIZE + 11] != 0:
+    lshift2 = _page_after(x, d, off, n_fields, LINK_SIZE + 10)
+    if lshift2 != 0 and _page_after(x, d, off, n_fields, LINK_SIZE + 11) != 0:
         return 0  # link 2
     return 1
 
@@ -716,7 +725,7 @@ def _cmd_download(x: Xcp, d: bytes, n: int) -> int:
 def _cal_write(x: Xcp, d: bytes, off: int, size: int) -> int:
     """DOWNLOAD's write at page offset ``off``: whole fields, then maybe the commit byte.
 
-    All or nothing: the page is built in a copy and taken only if every check passes.
+    All or nothing: every check runs on the page as it would be, before the first store.
     """
     n_fields = size
     commit = 0
@@ -731,17 +740,14 @@ def _cal_write(x: Xcp, d: bytes, off: int, size: int) -> int:
     value = d[2 + n_fields] if commit else COMMIT_IDLE
     if value != COMMIT_IDLE and value != COMMIT_REQUEST:
         return ERR_OUT_OF_RANGE
-    page = bytearray(CAL_SIZE)  # uint8_t[41]
-    _copy_page(page, x.cal_work)
+    if value == COMMIT_REQUEST and _set_valid_after(x, d, off, n_fields) == 0:
+        return ERR_OUT_OF_RANGE
     i = 0
     while i < n_fields:
-        page[off + i] = d[2 + i]
+        x.cal_work[off + i] = d[2 + i]
         i += 1
-    if value == COMMIT_REQUEST and _set_valid(page) == 0:
-        return ERR_OUT_OF_RANGE
     if commit:
-        page[CAL_COMMIT - CAL_BASE] = value  # REQUEST: taken at the next tick; IDLE: cancel
-    _copy_page(x.cal_work, page)
+        x.cal_work[CAL_COMMIT - CAL_BASE] = value  # REQUEST: taken at the next tick; IDLE: cancel
     return OK
 
 

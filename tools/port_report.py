@@ -93,6 +93,8 @@ SOURCES = (
     "q15.c",
     "smc_q15.c",
     "e2e_p2.c",
+    "xcp_key.c",
+    "xcp.c",
     "fw.c",
     "fw_node.c",
     "generated/tlfm.c",
@@ -102,6 +104,7 @@ GROUPS = (
     ("controller", ("smc_q15.o", "q15.o")),
     ("supervisor", ("fw.o", "e2e_p2.o")),
     ("node glue", ("fw_node.o",)),
+    ("XCP slave", ("xcp.o", "xcp_key.o")),
     ("codec (generated)", ("tlfm.o",)),
 )
 STEP_ROOT = "smc_step_q15"
@@ -166,7 +169,7 @@ volatile uint32_t port_sink;
 void port_entry(void);
 void port_entry(void)
 {
-    const fw_config_t cfg = {3u, true, 10u};
+    const fw_config_t cfg = {3u, true, 10u, XCP_MAX_DTO_DEFAULT};
     uint8_t data[8];
     fw_out_t out;
     fw_frame_t frames[FW_NODE_MAX_FRAMES];

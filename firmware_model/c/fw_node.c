@@ -97,10 +97,6 @@ uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRA
 {
     uint32_t n = 0u;
     fw_status_t st;
-    xcp_dto_t dtos[XCP_MAX_DTO_PER_TICK];
-    uint32_t k;
-    uint32_t i;
-    uint32_t j;
 
     (void)xcp_take(&fw->xcp, &fw->smc); /* the tick boundary: a committed gain set, whole */
     fw_tick(fw, out);
@@ -115,15 +111,7 @@ uint32_t fw_node_tick(fw_t *fw, fw_out_t *out, fw_frame_t frames[FW_NODE_MAX_FRA
     if (fw->xcp.connected != 0u) {
         meas_fill(fw, out);
     }
-    k = xcp_event(&fw->xcp, dtos); /* the DTOs go out after the control frames */
-    for (i = 0u; i < k; i++) {
-        frames[n].id = dtos[i].id;
-        frames[n].len = XCP_MAX_CTO;
-        for (j = 0u; j < XCP_MAX_CTO; j++) {
-            frames[n].data[j] = dtos[i].data[j];
-        }
-        n++;
-    }
+    n += xcp_event(&fw->xcp, &frames[n]); /* the DTOs go out after the control frames */
     return n;
 }
 

@@ -26,12 +26,8 @@ extern "C" {
 #define STATUS_EVERY 100u  /**< ticks: FwStatus goes out at 10 Hz (its GenMsgCycleTime) */
 #define FW_NODE_MAX_FRAMES (2u + XCP_MAX_DTO_PER_TICK) /**< torque, status, the DTOs */
 
-/** One classic CAN frame to send (11-bit ID, data frame). */
-typedef struct {
-    uint32_t id;
-    uint8_t len;
-    uint8_t data[8];
-} fw_frame_t;
+/** One classic CAN frame to send (11-bit ID, data frame): the XCP slave's frame type. */
+typedef xcp_frame_t fw_frame_t;
 
 /**
  * @brief Pass a received frame to the XCP slave (its IDs) or to fw_rx.

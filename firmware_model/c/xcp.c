@@ -269,24 +269,29 @@ static uint8_t mem_area(uint32_t addr, uint32_t n)
     return AREA_NONE;
 }
 
+static uint8_t mem_byte(const xcp_t *x, uint8_t area, uint32_t addr)
+{
+    static const uint8_t ID_AREA[XCP_ID_SIZE] = XCP_ID_AREA_INIT;
+
+    if (area == AREA_CAL) {
+        if (x->xcp_page == 0u) {
+            return x->cal_work[addr - XCP_CAL_BASE];
+        }
+        return x->cal_ref[addr - XCP_CAL_BASE];
+    }
+    if (area == AREA_MEAS) {
+        return x->meas[addr - XCP_MEAS_BASE];
+    }
+    return ID_AREA[addr - XCP_ID_BASE];
+}
+
 static void mem_read(const xcp_t *x, uint8_t area, uint32_t addr, uint8_t *dst, uint32_t pos,
                      uint32_t n)
 {
-    static const uint8_t ID_AREA[XCP_ID_SIZE] = XCP_ID_AREA_INIT;
     uint32_t i = 0u;
 
     while (i < n) {
-        if (area == AREA_CAL) {
-            if (x->xcp_page == 0u) {
-                dst[pos + i] = x->cal_work[(addr - XCP_CAL_BASE) + i];
-            } else {
-                dst[pos + i] = x->cal_ref[(addr - XCP_CAL_BASE) + i];
-            }
-        } else if (area == AREA_MEAS) {
-            dst[pos + i] = x->meas[(addr - XCP_MEAS_BASE) + i];
-        } else {
-            dst[pos + i] = ID_AREA[(addr - XCP_ID_BASE) + i];
-        }
+        dst[pos + i] = mem_byte(x, area, addr + i);
         i++;
     }
 }
@@ -529,14 +534,12 @@ static uint16_t cmd_short_upload(xcp_t *x, const uint8_t *d, uint8_t n)
 
 uint32_t xcp_crc32(const xcp_t *x, uint8_t area, uint32_t addr, uint32_t size)
 {
-    uint8_t one[1];
     uint32_t crc = 0xFFFFFFFFu;
     uint32_t i = 0u;
     uint32_t k;
 
     while (i < size) {
-        mem_read(x, area, addr + i, one, 0u, 1u);
-        crc = crc ^ one[0];
+        crc = crc ^ mem_byte(x, area, addr + i);
         k = 0u;
         while (k < 8u) {
             if ((crc & 1u) != 0u) {
@@ -632,13 +635,27 @@ static uint16_t check_fields(const uint8_t *d, uint32_t off, uint32_t size)
     return OK;
 }
 
-/* 1 if a page's set may run: in each link one of the surface gain's shifts is 0. */
-static uint8_t set_valid(const uint8_t *page)
+/* The working page's byte at offset k once d's n_fields bytes are at off. */
+static uint8_t page_after(const xcp_t *x, const uint8_t *d, uint32_t off, uint32_t n_fields,
+                          uint32_t k)
 {
-    if ((page[10] != 0u) && (page[11] != 0u)) {
+    if ((k >= off) && (k < (off + n_fields))) {
+        return d[(2u + k) - off];
+    }
+    return x->cal_work[k];
+}
+
+/* 1 if the page after the write may run: in each link one surface shift is 0. */
+static uint8_t set_valid_after(const xcp_t *x, const uint8_t *d, uint32_t off, uint32_t n_fields)
+{
+    uint8_t lshift2;
+
+    if ((page_after(x, d, off, n_fields, 10u) != 0u) &&
+        (page_after(x, d, off, n_fields, 11u) != 0u)) {
         return 0u; /* link 1: zeta_lshift and zeta_rshift both set */
     }
-    if ((page[XCP_LINK_SIZE + 10u] != 0u) && (page[XCP_LINK_SIZE + 11u] != 0u)) {
+    lshift2 = page_after(x, d, off, n_fields, XCP_LINK_SIZE + 10u);
+    if ((lshift2 != 0u) && (page_after(x, d, off, n_fields, XCP_LINK_SIZE + 11u) != 0u)) {
         return 0u; /* link 2 */
     }
     return 1u;
@@ -679,14 +696,14 @@ static uint16_t cmd_download(xcp_t *x, const uint8_t *d, uint8_t n)
     return r;
 }
 
-/* DOWNLOAD's write at page offset off: whole fields, then maybe the commit byte; all or nothing. */
+/* DOWNLOAD's write at page offset off: whole fields, then maybe the commit byte; all checks
+ * run on the page as it would be, before the first store. */
 static uint16_t cal_write(xcp_t *x, const uint8_t *d, uint32_t off, uint8_t size)
 {
     uint32_t n_fields = size;
     uint8_t commit = 0u;
     uint16_t r;
     uint8_t value;
-    uint8_t page[XCP_CAL_SIZE];
     uint32_t i = 0u;
 
     if ((off + size) == XCP_CAL_SIZE) { /* the download ends with the commit byte */
@@ -704,18 +721,16 @@ static uint16_t cal_write(xcp_t *x, const uint8_t *d, uint32_t off, uint8_t size
     if ((value != XCP_COMMIT_IDLE) && (value != XCP_COMMIT_REQUEST)) {
         return ERR_OUT_OF_RANGE;
     }
-    copy_page(page, x->cal_work);
-    while (i < n_fields) {
-        page[off + i] = d[2u + i];
-        i++;
-    }
-    if ((value == XCP_COMMIT_REQUEST) && (set_valid(page) == 0u)) {
+    if ((value == XCP_COMMIT_REQUEST) && (set_valid_after(x, d, off, n_fields) == 0u)) {
         return ERR_OUT_OF_RANGE;
     }
-    if (commit != 0u) {
-        page[COMMIT_OFF] = value; /* REQUEST: taken at the next tick; IDLE: cancel */
+    while (i < n_fields) {
+        x->cal_work[off + i] = d[2u + i];
+        i++;
     }
-    copy_page(x->cal_work, page);
+    if (commit != 0u) {
+        x->cal_work[COMMIT_OFF] = value; /* REQUEST: taken at the next tick; IDLE: cancel */
+    }
     return OK;
 }
 
@@ -1281,7 +1296,7 @@ void xcp_meas_put(xcp_t *x, uint32_t address, uint32_t value, uint8_t size)
     le_put(x->meas, address - XCP_MEAS_BASE, value, size);
 }
 
-uint32_t xcp_event(xcp_t *x, xcp_dto_t dtos[XCP_MAX_DTO_PER_TICK])
+uint32_t xcp_event(xcp_t *x, xcp_frame_t dtos[XCP_MAX_DTO_PER_TICK])
 {
     uint32_t n = 0u;
     uint32_t daq = 0u;
@@ -1291,7 +1306,7 @@ uint32_t xcp_event(xcp_t *x, xcp_dto_t dtos[XCP_MAX_DTO_PER_TICK])
     uint32_t i;
     uint32_t e;
     uint32_t k;
-    xcp_dto_t *dto;
+    xcp_frame_t *dto;
 
     x->clock = x->clock + 1u;
     while (daq < XCP_MAX_DAQ) {
@@ -1301,6 +1316,7 @@ uint32_t xcp_event(xcp_t *x, xcp_dto_t dtos[XCP_MAX_DTO_PER_TICK])
                 odt = (uint32_t)x->daq_first_odt[daq] + j;
                 dto = &dtos[n];
                 dto->id = XCP_DAQ_ID0 + daq;
+                dto->len = XCP_MAX_CTO;
                 for (k = 0u; k < XCP_MAX_CTO; k++) {
                     dto->data[k] = 0u;
                 }

@@ -67,11 +67,12 @@ typedef struct {
     uint8_t res[XCP_MAX_CTO];                      /**< the response to the last command */
 } xcp_t;
 
-/** One DTO to send (11-bit ID, 8 bytes). */
+/** One classic CAN frame to send (11-bit ID, data frame); fw_node.h's fw_frame_t. */
 typedef struct {
     uint32_t id;
+    uint8_t len;
     uint8_t data[XCP_MAX_CTO];
-} xcp_dto_t;
+} xcp_frame_t;
 
 /**
  * @brief A slave, disconnected and locked, whose reference and working pages hold smc's gains.
@@ -146,12 +147,12 @@ void xcp_meas_put(xcp_t *x, uint32_t address, uint32_t value, uint8_t size);
 /**
  * @brief Event channel 0, once per tick after the measurement page is written: the DTOs.
  * @param[in,out] x     the slave; its clock advances by one
- * @param[out]    dtos  XCP_MAX_DTO_PER_TICK slots
+ * @param[out]    dtos  XCP_MAX_DTO_PER_TICK slots (fw_node_tick's frames after the control ones)
  * @return DTOs written, at most x->max_dto
  *
  * Scaling and Overflow Behavior: the clock wraps at 2**32.
  */
-uint32_t xcp_event(xcp_t *x, xcp_dto_t dtos[XCP_MAX_DTO_PER_TICK]);
+uint32_t xcp_event(xcp_t *x, xcp_frame_t dtos[XCP_MAX_DTO_PER_TICK]);
 
 #ifdef __cplusplus
 }

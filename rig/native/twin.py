@@ -38,7 +38,6 @@ __all__ = [
     "SmcLinkC",
     "StepOutC",
     "XcpC",
-    "XcpDtoC",
     "bind",
     "cache_dir",
     "cached_library",
@@ -188,10 +187,6 @@ class XcpC(Structure):
     ]
 
 
-class XcpDtoC(Structure):
-    _fields_ = [("id", c_uint32), ("data", c_uint8 * 8)]
-
-
 class FwConfigC(Structure):
     _fields_ = [
         ("watchdog_ticks", c_uint8),
@@ -282,7 +277,6 @@ ABI_STRUCTS: dict[str, type[Structure]] = {
     "fw_status_t": FwStatusC,
     "fw_frame_t": FwFrameC,
     "xcp_t": XcpC,
-    "xcp_dto_t": XcpDtoC,
 }
 ABI_OFFSETS: dict[tuple[str, str], Any] = {
     ("smc_q15_t", "ticks"): SmcC.ticks,
@@ -335,7 +329,7 @@ SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "xcp_on_cto": (_U8, [POINTER(XcpC), POINTER(_U8), _U8]),
     "xcp_take": (_U8, [POINTER(XcpC), POINTER(SmcC)]),
     "xcp_meas_put": (None, [POINTER(XcpC), _U32, _U32, _U8]),
-    "xcp_event": (_U32, [POINTER(XcpC), POINTER(XcpDtoC)]),
+    "xcp_event": (_U32, [POINTER(XcpC), POINTER(FwFrameC)]),
     "fw_node_tick": (_U32, [POINTER(FwC), POINTER(FwOutC), POINTER(FwFrameC)]),
     "rig_link_is_control": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, _U8]),
     "rig_link_marker_seq": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, POINTER(_U16)]),

@@ -330,8 +330,7 @@ _TWINS = {  # C struct -> its Python class, module.Class
 }
 TWIN_STRUCTS = {c: tuple(py.split(".")) for c, py in _TWINS.items()}
 C_ONLY_STRUCTS = {
-    "fw_frame_t": "the Python node returns (can_id, data) tuples",
-    "xcp_dto_t": "xcp_event returns (can_id, data) tuples",
+    "xcp_frame_t": "the Python node and xcp_event return (can_id, data) tuples (fw_frame_t)",
 }
 TWIN_HEADERS = ("q15.h", "smc_q15.h", "e2e_p2.h", "xcp_key.h", "xcp.h", "fw.h", "fw_node.h")
 
@@ -437,8 +436,9 @@ def test_twin_structs_have_the_c_fields_in_the_c_order():
     for c_name, (module, cls) in TWIN_STRUCTS.items():
         py_fields = [f.name for f in fields(getattr(modules[module], cls))]
         assert py_fields == structs[c_name], f"{module}.{cls} vs {c_name}"
+    aliases = {"fw_frame_t": "xcp_frame_t"}  # fw_node.h: typedef xcp_frame_t fw_frame_t
     for c_name, ctype in ABI_STRUCTS.items():  # this file's ctypes mirrors, too
-        assert [f[0] for f in ctype._fields_] == structs[c_name], c_name
+        assert [f[0] for f in ctype._fields_] == structs[aliases.get(c_name, c_name)], c_name
     for module in ("smc_q15", "supervisor", "xcp"):
         c_order = [TWIN_STRUCTS[s][1] for s in order if TWIN_STRUCTS.get(s, ("",))[0] == module]
         assert _mirrored_classes(module) == c_order, module

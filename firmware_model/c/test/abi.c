@@ -31,7 +31,6 @@ ABI_SIZE(fw_out_t);
 ABI_SIZE(fw_status_t);
 ABI_SIZE(fw_frame_t);
 ABI_SIZE(xcp_t);
-ABI_SIZE(xcp_dto_t);
 
 ABI_OFFSET(smc_q15_t, ticks);
 ABI_OFFSET(smc_q15_t, sat_count);

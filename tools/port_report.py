@@ -112,11 +112,13 @@ STACK_ROOTS = ("smc_step_q15", "fw_tick", "fw_node_tick", "fw_rx", "fw_node_on_f
 FIRMWARE_ROOTS = ("fw_init", "fw_reset", "fw_node_on_frame", "fw_node_tick", "fw_node_both_fresh")
 STEP_FLASH_BUDGET = 1024  # bytes
 # Worst-case stack budgets of the entry points a port calls, on the M4 (bytes; the porting
-# guide, firmware_model/c/README.md, states them): the 1 kHz tick and the frame handler.
-STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 64}
+# guide, firmware_model/c/README.md, states them): the 1 kHz tick and the frame handler. The
+# frame handler's is 128 B since it carries the XCP slave (fw_node_on_frame -> xcp_on_cto:
+# the command handlers, 100 B on the M4), up from 64 B for fw_rx's 32 B.
+STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 128}
 # Where another core needs more (the porting guide's table per core): the M0 calls libgcc's
 # __aeabi_lmul for the 64-bit products, and its Thumb-1 code keeps fewer values in registers.
-CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 96}}
+CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 160}}
 CORE_ROOTS = ("fw_node_tick", "fw_node_on_frame")  # what --cores tabulates: tick, frame
 # Instructions per call, on every golden vector (`make insn-cmX`, QEMU -icount shift=0), the
 # porting guide's budgets: the tick (fw_node_tick) and one frame (fw_node_on_frame).

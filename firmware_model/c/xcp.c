@@ -141,6 +141,26 @@ static int32_t as_s16(uint32_t v)
     return (int32_t)biased - 0x8000;
 }
 
+/* Zero n bytes (words) through a volatile pointer, so that no compiler turns the loop into a
+ * memset call: the image links no library (target/startup.c does the same). */
+static void zero_u8(volatile uint8_t *p, uint32_t n)
+{
+    uint32_t i;
+
+    for (i = 0u; i < n; i++) {
+        p[i] = 0u;
+    }
+}
+
+static void zero_u32(volatile uint32_t *p, uint32_t n)
+{
+    uint32_t i;
+
+    for (i = 0u; i < n; i++) {
+        p[i] = 0u;
+    }
+}
+
 static void cal_link_put(uint8_t *page, uint32_t base, const smc_link_q15_t *c)
 {
     le_put(page, base + 0u, (uint32_t)(int32_t)c->thd_fract, 2u);
@@ -183,8 +203,6 @@ static void copy_page(uint8_t *dst, const uint8_t *src)
 
 int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
 {
-    uint32_t i;
-
     if ((max_dto < 1u) || (max_dto > XCP_MAX_DTO_PER_TICK)) {
         return -1;
     }
@@ -207,30 +225,18 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     x->mta = 0u;
     x->cal_commits = 0u;
     x->clock = 0u;
-    for (i = 0u; i < XCP_CAL_SIZE; i++) {
-        x->cal_ref[i] = 0u;
-    }
-    for (i = 0u; i < XCP_MEAS_SIZE; i++) {
-        x->meas[i] = 0u;
-    }
-    for (i = 0u; i < XCP_MAX_DAQ; i++) {
-        x->daq_first_odt[i] = 0u;
-        x->daq_odt_count[i] = 0u;
-        x->daq_mode[i] = 0u;
-        x->daq_running[i] = 0u;
-        x->daq_selected[i] = 0u;
-    }
-    for (i = 0u; i < XCP_MAX_DTO_PER_TICK; i++) {
-        x->odt_first_entry[i] = 0u;
-        x->odt_entry_count[i] = 0u;
-    }
-    for (i = 0u; i < XCP_MAX_ODT_ENTRIES; i++) {
-        x->entry_size[i] = 0u;
-        x->entry_addr[i] = 0u;
-    }
-    for (i = 0u; i < XCP_MAX_CTO; i++) {
-        x->res[i] = 0u;
-    }
+    zero_u8(x->cal_ref, XCP_CAL_SIZE);
+    zero_u8(x->meas, XCP_MEAS_SIZE);
+    zero_u8(x->daq_first_odt, XCP_MAX_DAQ);
+    zero_u8(x->daq_odt_count, XCP_MAX_DAQ);
+    zero_u8(x->daq_mode, XCP_MAX_DAQ);
+    zero_u8(x->daq_running, XCP_MAX_DAQ);
+    zero_u8(x->daq_selected, XCP_MAX_DAQ);
+    zero_u8(x->odt_first_entry, XCP_MAX_DTO_PER_TICK);
+    zero_u8(x->odt_entry_count, XCP_MAX_DTO_PER_TICK);
+    zero_u8(x->entry_size, XCP_MAX_ODT_ENTRIES);
+    zero_u32(x->entry_addr, XCP_MAX_ODT_ENTRIES);
+    zero_u8(x->res, XCP_MAX_CTO);
     cal_link_put(x->cal_ref, 0u, &smc->link1);
     cal_link_put(x->cal_ref, XCP_LINK_SIZE, &smc->link2);
     copy_page(x->cal_run, x->cal_ref);
@@ -318,28 +324,15 @@ static void discard_staged(xcp_t *x)
 
 static void daq_free(xcp_t *x)
 {
-    uint32_t i = 0u;
-
-    while (i < XCP_MAX_DAQ) {
-        x->daq_first_odt[i] = 0u;
-        x->daq_odt_count[i] = 0u;
-        x->daq_mode[i] = 0u;
-        x->daq_running[i] = 0u;
-        x->daq_selected[i] = 0u;
-        i++;
-    }
-    i = 0u;
-    while (i < XCP_MAX_DTO_PER_TICK) {
-        x->odt_first_entry[i] = 0u;
-        x->odt_entry_count[i] = 0u;
-        i++;
-    }
-    i = 0u;
-    while (i < XCP_MAX_ODT_ENTRIES) {
-        x->entry_addr[i] = 0u;
-        x->entry_size[i] = 0u;
-        i++;
-    }
+    zero_u8(x->daq_first_odt, XCP_MAX_DAQ);
+    zero_u8(x->daq_odt_count, XCP_MAX_DAQ);
+    zero_u8(x->daq_mode, XCP_MAX_DAQ);
+    zero_u8(x->daq_running, XCP_MAX_DAQ);
+    zero_u8(x->daq_selected, XCP_MAX_DAQ);
+    zero_u8(x->odt_first_entry, XCP_MAX_DTO_PER_TICK);
+    zero_u8(x->odt_entry_count, XCP_MAX_DTO_PER_TICK);
+    zero_u32(x->entry_addr, XCP_MAX_ODT_ENTRIES);
+    zero_u8(x->entry_size, XCP_MAX_ODT_ENTRIES);
     x->n_daq = 0u;
     x->n_odt = 0u;
     x->n_entry = 0u;

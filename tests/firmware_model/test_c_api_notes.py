@@ -12,7 +12,16 @@ from pathlib import Path
 import pytest
 
 C_DIR = Path(__file__).resolve().parents[2] / "firmware_model" / "c"
-HEADERS = ("q15.h", "smc_q15.h", "e2e_p2.h", "fw.h", "fw_node.h", "rig_link.h")
+HEADERS = (
+    "q15.h",
+    "smc_q15.h",
+    "e2e_p2.h",
+    "xcp_key.h",
+    "xcp.h",
+    "fw.h",
+    "fw_node.h",
+    "rig_link.h",
+)
 # A file-scope function declaration or inline definition: a type at column 0 (never
 # typedef, a macro or an upper-case macro call), its name, its parameters.
 FUNCTION = re.compile(

@@ -243,7 +243,7 @@ def _core(cpu: str, tick: int, frame: int) -> dict:
 
 
 def test_cores_table_one_per_core_and_its_budget():
-    cores = {"cortex-m0": _core("cortex-m0", 348, 76), "cortex-m4": _core("cortex-m4", 256, 70)}
+    cores = {"cortex-m0": _core("cortex-m0", 348, 76), "cortex-m4": _core("cortex-m4", 256, 140)}
     text = port_report.format_cores(cores)
     blocks = [b.strip("\n") for b in text.split("\n\n") if b.strip()]
     assert [b.splitlines()[0].split()[0] for b in blocks] == ["cortex-m0", "cortex-m4"]
@@ -252,10 +252,10 @@ def test_cores_table_one_per_core_and_its_budget():
     assert re.search(r"RAM \(\.data \+ \.bss\)\s+154 B$", m0[2])
     assert "stack fw_node_tick" in m0[3] and "348 B  (budget 384 B: OK)" in m0[3]
     assert m0[3].endswith("fw_node_tick -> fw_tick")
-    assert "76 B  (budget 96 B: OK)" in m0[4]  # the M0's own frame budget
+    assert "76 B  (budget 160 B: OK)" in m0[4]  # the M0's own frame budget
     assert m0[5].split() == ["linked", "from", "libraries", "__aeabi_lmul"]
     m4 = blocks[1].splitlines()
-    assert "70 B  (budget 64 B: OVER BUDGET)" in m4[4]
+    assert "140 B  (budget 128 B: OVER BUDGET)" in m4[4]
     assert not port_report.cores_within_budget(cores)
     assert port_report.cores_within_budget({"cortex-m0": cores["cortex-m0"]})
 

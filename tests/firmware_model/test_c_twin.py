@@ -304,6 +304,10 @@ C_ONLY = {
         "encode_status": "codec.encode_status on the Python side",
         "meas_fill": "fw_node._meas_fill, a module function beside FirmwareNode",
     },
+    "xcp": {
+        "zero_u8": "zeroing through a volatile pointer (no memset call); Python assigns 0s",
+        "zero_u32": "the same for uint32_t arrays",
+    },
 }
 # Python module -> the C file that defines its functions (q15's are inline in q15.h).
 TWIN_SOURCES = {

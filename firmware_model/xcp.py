@@ -105,6 +105,7 @@ __all__ = [
     "xcp_on_cto",
     "xcp_owns",
     "xcp_take",
+    "xcp_use_pages",
 ]
 
 from collections.abc import Callable
@@ -279,10 +280,10 @@ class Xcp:
     mta: int = 0  # uint32_t: memory transfer address
     cal_commits: int = 0  # uint32_t: sets taken
     clock: int = 0  # uint32_t: event 0 cycles (ticks), the DAQ timestamp
-    cal_work: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # uint8_t[41]
+    cal_work: bytearray = field(default_factory=bytearray)  # uint8_t *: page 0, 41 bytes
     cal_run: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # uint8_t[41]
     cal_ref: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # uint8_t[41]
-    meas: bytearray = field(default_factory=lambda: bytearray(MEAS_SIZE))  # uint8_t[]
+    meas: bytearray = field(default_factory=bytearray)  # uint8_t *: the last tick's values
     daq_first_odt: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
     daq_odt_count: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
     daq_mode: list[int] = field(default_factory=_zeros(MAX_DAQ))  # uint8_t[4]
@@ -293,6 +294,8 @@ class Xcp:
     entry_size: list[int] = field(default_factory=_zeros(MAX_ODT_ENTRIES))  # uint8_t[56]
     entry_addr: list[int] = field(default_factory=_zeros(MAX_ODT_ENTRIES))  # uint32_t[56]
     res: bytearray = field(default_factory=lambda: bytearray(MAX_CTO))  # uint8_t[8]
+    cal_work_ram: bytearray = field(default_factory=lambda: bytearray(CAL_SIZE))  # storage
+    meas_ram: bytearray = field(default_factory=lambda: bytearray(MEAS_SIZE))  # storage
 
 
 def _le_put(buf: bytearray, offset: int, value: int, size: int) -> None:
@@ -372,11 +375,24 @@ def xcp_init(max_dto: int, smc: SmcQ15) -> Xcp:
         raise ValueError(f"xcp_max_dto = {max_dto}: must be in 1..{MAX_DTO_PER_TICK}")
     x = Xcp()
     x.max_dto = max_dto
+    x.cal_work = x.cal_work_ram
+    x.meas = x.meas_ram
     _cal_link_put(x.cal_ref, 0, smc.link1)
     _cal_link_put(x.cal_ref, LINK_SIZE, smc.link2)
     _copy_page(x.cal_run, x.cal_ref)
     _copy_page(x.cal_work, x.cal_ref)
     return x
+
+
+def xcp_use_pages(x: Xcp, cal_work: bytearray, meas: bytearray) -> None:
+    """Put both pages in the caller's storage (an image's fixed-address objects), contents too."""
+    _copy_page(cal_work, x.cal_work)
+    i = 0
+    while i < MEAS_SIZE:
+        meas[i] = x.meas[i]
+        i += 1
+    x.cal_work = cal_work
+    x.meas = meas
 
 
 def xcp_owns(can_id: int, is_extended: bool, is_remote: bool, is_error: bool) -> int:

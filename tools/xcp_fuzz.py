@@ -210,7 +210,11 @@ def babbler(h: Harness, rng: random.Random, n: int) -> None:
         if x.connected and x.locked != 0x05:
             h._violate(f"unlocked without the key: locked = 0x{x.locked:02X}", cto)
             h.cto(bytes([xcp.CMD_CONNECT, 0]))
-        if bytes(x.cal_work) != ref or bytes(x.cal_run) != ref or bytes(x.cal_ref) != ref:
+        if (
+            bytes(x.cal_work[: xcp_map.CAL_SIZE]) != ref
+            or bytes(x.cal_run) != ref
+            or bytes(x.cal_ref) != ref
+        ):
             h._violate("a calibration page changed without CAL/PAG unlocked", cto)
         if rng.randrange(TICK_EVERY) == 0:
             frames = h.tick()
@@ -229,17 +233,25 @@ def master(h: Harness, rng: random.Random, n: int) -> None:
     queue: list[bytes] = []
     for _ in range(n):
         if not queue and rng.random() < 0.02:  # now and then what a real master sends
-            queue = daq_setup(rng) if rng.random() < 0.5 else page_push(rng, bytes(x.cal_work))
+            queue = (
+                daq_setup(rng)
+                if rng.random() < 0.5
+                else page_push(rng, bytes(x.cal_work[: xcp_map.CAL_SIZE]))
+            )
         cto = queue.pop(0) if queue else random_cto(rng)
         before = h.snapshot()
-        run, meas = bytes(x.cal_run), bytes(x.meas)
+        run, meas = bytes(x.cal_run), bytes(x.meas[: xcp_map.MEAS_SIZE])
         h.cto(cto)
         if cto[:1] == bytes([xcp.CMD_CONNECT]):
             h.unlock()
         after = h.snapshot()
         if h.outside_xcp(after) != h.outside_xcp(before):
             h._violate("a CTO wrote outside the XCP slave's state", cto)
-        if bytes(x.cal_ref) != ref or bytes(x.cal_run) != run or bytes(x.meas) != meas:
+        if (
+            bytes(x.cal_ref) != ref
+            or bytes(x.cal_run) != run
+            or bytes(x.meas[: xcp_map.MEAS_SIZE]) != meas
+        ):
             h._violate("a CTO wrote the reference page, the running set or a measurement", cto)
         if rng.randrange(TICK_EVERY) == 0:
             h.tick()

@@ -225,6 +225,8 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     x->mta = 0u;
     x->cal_commits = 0u;
     x->clock = 0u;
+    x->cal_work = x->cal_work_ram;
+    x->meas = x->meas_ram;
     zero_u8(x->cal_ref, XCP_CAL_SIZE);
     zero_u8(x->meas, XCP_MEAS_SIZE);
     zero_u8(x->daq_first_odt, XCP_MAX_DAQ);
@@ -242,6 +244,18 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     copy_page(x->cal_run, x->cal_ref);
     copy_page(x->cal_work, x->cal_ref);
     return 0;
+}
+
+void xcp_use_pages(xcp_t *x, uint8_t *cal_work, uint8_t *meas)
+{
+    uint32_t i;
+
+    copy_page(cal_work, x->cal_work);
+    for (i = 0u; i < XCP_MEAS_SIZE; i++) {
+        meas[i] = x->meas[i];
+    }
+    x->cal_work = cal_work;
+    x->meas = meas;
 }
 
 uint8_t xcp_owns(uint32_t can_id, bool is_extended, bool is_remote, bool is_error)

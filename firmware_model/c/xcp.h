@@ -51,10 +51,10 @@ typedef struct {
     uint32_t mta;                                  /**< memory transfer address */
     uint32_t cal_commits;                          /**< calibration sets taken (wraps) */
     uint32_t clock;                                /**< event 0 cycles: the DAQ timestamp */
-    uint8_t cal_work[XCP_CAL_SIZE];                /**< page 0 as the master sees it */
+    uint8_t *cal_work;                             /**< page 0 as the master sees it */
     uint8_t cal_run[XCP_CAL_SIZE];                 /**< the set the controller runs */
     uint8_t cal_ref[XCP_CAL_SIZE];                 /**< page 1: the build's gains */
-    uint8_t meas[XCP_MEAS_SIZE];                   /**< the last tick's values */
+    uint8_t *meas;                                 /**< the last tick's values */
     uint8_t daq_first_odt[XCP_MAX_DAQ];            /**< a list's first ODT: its first PID */
     uint8_t daq_odt_count[XCP_MAX_DAQ];            /**< a list's ODTs */
     uint8_t daq_mode[XCP_MAX_DAQ];                 /**< SET_DAQ_LIST_MODE's mode */
@@ -65,6 +65,8 @@ typedef struct {
     uint8_t entry_size[XCP_MAX_ODT_ENTRIES];       /**< bytes, 0 until WRITE_DAQ */
     uint32_t entry_addr[XCP_MAX_ODT_ENTRIES];      /**< an entry's XCP address */
     uint8_t res[XCP_MAX_CTO];                      /**< the response to the last command */
+    uint8_t cal_work_ram[XCP_CAL_SIZE];            /**< cal_work's storage unless xcp_use_pages */
+    uint8_t meas_ram[XCP_MEAS_SIZE];               /**< meas's storage unless xcp_use_pages */
 } xcp_t;
 
 /** One classic CAN frame to send (11-bit ID, data frame); fw_node.h's fw_frame_t. */
@@ -84,6 +86,20 @@ typedef struct {
  * Scaling and Overflow Behavior: none; the Q15 coefficients are stored little-endian.
  */
 int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc);
+
+/**
+ * @brief Put the working page and the measurement page where the caller wants them.
+ * @param[in,out] x         the slave (after xcp_init); both pages' contents move along
+ * @param[out]    cal_work  XCP_CAL_SIZE bytes: the image's .xcp_cal object
+ * @param[out]    meas      XCP_MEAS_SIZE bytes: the image's .xcp_meas object
+ *
+ * xcp_init points both pages at storage inside xcp_t (a host, the SIL node, the twin); an
+ * image that links them at the map's addresses (fixed-address sections, so the A2L does
+ * not change with the toolchain) calls this once after fw_init.
+ *
+ * Scaling and Overflow Behavior: none; copies bytes.
+ */
+void xcp_use_pages(xcp_t *x, uint8_t *cal_work, uint8_t *meas);
 
 /**
  * @brief Whether a frame is XCP's (a standard data frame on an XCP ID): never fw_rx's.

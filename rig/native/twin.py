@@ -170,10 +170,10 @@ class XcpC(Structure):
         ("mta", c_uint32),
         ("cal_commits", c_uint32),
         ("clock", c_uint32),
-        ("cal_work", c_uint8 * xcp_map.CAL_SIZE),
+        ("cal_work", POINTER(c_uint8)),
         ("cal_run", c_uint8 * xcp_map.CAL_SIZE),
         ("cal_ref", c_uint8 * xcp_map.CAL_SIZE),
-        ("meas", c_uint8 * xcp_map.MEAS_SIZE),
+        ("meas", POINTER(c_uint8)),
         ("daq_first_odt", c_uint8 * xcp_map.MAX_DAQ),
         ("daq_odt_count", c_uint8 * xcp_map.MAX_DAQ),
         ("daq_mode", c_uint8 * xcp_map.MAX_DAQ),
@@ -184,6 +184,8 @@ class XcpC(Structure):
         ("entry_size", c_uint8 * xcp_map.MAX_ODT_ENTRIES),
         ("entry_addr", c_uint32 * xcp_map.MAX_ODT_ENTRIES),
         ("res", c_uint8 * 8),
+        ("cal_work_ram", c_uint8 * xcp_map.CAL_SIZE),
+        ("meas_ram", c_uint8 * xcp_map.MEAS_SIZE),
     ]
 
 
@@ -324,6 +326,7 @@ SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "fw_node_both_fresh": (c_bool, [POINTER(FwC)]),
     "xcp_key": (_U32, [_U8, _U32]),
     "xcp_init": (c_int32, [POINTER(XcpC), _U8, POINTER(SmcC)]),
+    "xcp_use_pages": (None, [POINTER(XcpC), POINTER(_U8), POINTER(_U8)]),
     "xcp_owns": (_U8, [_U32, c_bool, c_bool, c_bool]),
     "xcp_crc32": (_U32, [POINTER(XcpC), _U8, _U32, _U32]),
     "xcp_on_cto": (_U8, [POINTER(XcpC), POINTER(_U8), _U8]),

@@ -187,10 +187,14 @@ def fw_state(fw: "supervisor.Firmware | FwC") -> dict:
 
 def xcp_state(x: "xcp.Xcp | XcpC") -> dict:
     """Every field of the XCP slave, read the same way from the Python model and the C struct."""
+    pages = {"cal_work": xcp_map.CAL_SIZE, "meas": xcp_map.MEAS_SIZE}  # the C's uint8_t *
     out = {}
     for f in fields(xcp.Xcp):
         v = getattr(x, f.name)
-        out[f.name] = tuple(v) if not isinstance(v, int) else v
+        if f.name in pages:
+            out[f.name] = tuple(v[: pages[f.name]])
+        else:
+            out[f.name] = tuple(v) if not isinstance(v, int) else v
     return out
 
 

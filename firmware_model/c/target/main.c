@@ -61,6 +61,11 @@
 
 static uart_cmsdk_t uart0;
 static fw_t fw;
+/* The XCP slave's working and measurement pages as objects of their own, in the sections
+ * the linker script puts at the map's addresses (firmware_model/xcp_map.py CAL_BASE,
+ * MEAS_BASE), so the A2L's addresses are the image's whatever the toolchain. */
+static uint8_t xcp_cal_work[XCP_CAL_SIZE] __attribute__((section(".xcp_cal")));
+static uint8_t xcp_meas_page[XCP_MEAS_SIZE] __attribute__((section(".xcp_meas")));
 static const smc_q15_t gains = SMC_GAINS_PAPER;
 static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u, XCP_MAX_DTO_DEFAULT}; /* FwConfig() */
 static slcan_t slcan;
@@ -171,6 +176,7 @@ static void answer_start(void)
 static void restart(void)
 {
     (void)fw_init(&fw, &cfg, &gains);
+    xcp_use_pages(&fw.xcp, xcp_cal_work, xcp_meas_page);
     profile_reset(&prof_step);
     profile_reset(&prof_frame);
     run_mode = RUN_IDLE;

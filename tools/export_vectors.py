@@ -98,6 +98,10 @@ MAGIC = "TLFMVEC"
 PAPER_DURATION_S = 15.0
 SEED = 20240606  # random_* files; change it and the committed vectors change
 LINK_FIELDS = tuple(f.name for f in fields(SmcLinkQ15))
+# What an S and a T record carry of the step's and the tick's outputs: the vector format's
+# fields (the outputs' later fields, S and u's parts for the XCP measurements, are not in it).
+STEP_FIELDS = ("u1", "u2", "sat1", "sat2", "sgn1", "sgn2")
+TICK_FIELDS = ("u1", "u2", "sat1", "sat2", "fault")
 I16_MIN = q15.INT16_MIN
 I16_MAX = q15.INT16_MAX
 RAILS = (I16_MIN, I16_MAX)
@@ -160,7 +164,7 @@ class VectorFile:
         assert self.smc is not None
         _check_i16(th1, thd1, ph1, th2, thd2, ph2)
         r = smc_step_q15(self.smc, th1, thd1, ph1, th2, thd2, ph2)
-        self._rec("S", th1, thd1, ph1, th2, thd2, ph2, *astuple(r))
+        self._rec("S", th1, thd1, ph1, th2, thd2, ph2, *(getattr(r, f) for f in STEP_FIELDS))
         return r
 
     def state(self) -> None:
@@ -196,7 +200,7 @@ class VectorFile:
         flat: list[int] = [len(frames)]
         for can_id, data in frames:
             flat += [can_id, len(data), *data]
-        self._rec("T", *astuple(out), *astuple(status), *internal, *flat)
+        self._rec("T", *(getattr(out, f) for f in TICK_FIELDS), *astuple(status), *internal, *flat)
         return out
 
     def text(self) -> str:

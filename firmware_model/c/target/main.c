@@ -61,11 +61,13 @@
 
 static uart_cmsdk_t uart0;
 static fw_t fw;
-/* The XCP slave's working and measurement pages as objects of their own, in the sections
- * the linker script puts at the map's addresses (firmware_model/xcp_map.py CAL_BASE,
- * MEAS_BASE), so the A2L's addresses are the image's whatever the toolchain. */
-static uint8_t xcp_cal_work[XCP_CAL_SIZE] __attribute__((section(".xcp_cal")));
-static uint8_t xcp_meas_page[XCP_MEAS_SIZE] __attribute__((section(".xcp_meas")));
+/* The XCP slave's working and measurement pages as objects of their own, in sections a
+ * linker script can put at the map's addresses (firmware_model/xcp_map.py CAL_BASE,
+ * MEAS_BASE), so the A2L's addresses are the image's whatever the toolchain. Named .bss.*,
+ * they are NOBITS (xcp_use_pages fills them at start-up) and a script without a rule of its
+ * own for them takes them with the rest of .bss. */
+static uint8_t xcp_cal_work[XCP_CAL_SIZE] __attribute__((section(".bss.xcp_cal")));
+static uint8_t xcp_meas_page[XCP_MEAS_SIZE] __attribute__((section(".bss.xcp_meas")));
 static const smc_q15_t gains = SMC_GAINS_PAPER;
 static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u, XCP_MAX_DTO_DEFAULT}; /* FwConfig() */
 static slcan_t slcan;

@@ -6,7 +6,9 @@ The fields are the scenario's ``SECTION.KEY`` names (``plant.b_eq``,
 ``plant.payload[1]``), the initial state by name (``plant.x0.th1_dot``). Two
 campaign fields add to the scenario's: ``faults.<item>`` (a ``--fault`` item such
 as ``drop``, appended to ``faults.spec``) and ``controller.phi`` = 0 (no boundary
-layer). `run_config` turns an instance's fields into the `RunConfig` that
+layer). Two more make an outage and a babbler a number, so a campaign can grid them:
+``faults.outage`` (a window's length, s, from ``faults.outage_at`` s) and
+``faults.babble`` (frames/s from ID ``faults.babble_id``). `run_config` turns an instance's fields into the `RunConfig` that
 ``rig.run --scenario`` builds from the same scenario with those keys set, so its
 verdict is ``rig.run``'s; `scenario_of` writes that configuration back as a
 scenario document.
@@ -14,6 +16,7 @@ scenario document.
 
 __all__ = [
     "FAULT_ITEMS",
+    "FAULT_NUMBERS",
     "base_fields",
     "base_targets",
     "check_field",
@@ -32,6 +35,10 @@ from rig.hil.config import RunConfig
 from rig.hil.scenario_file import load_scenario, resolve_scenario, sections
 
 FAULT_ITEMS = ("drop", "dup", "corrupt", "reorder", "delay", "jitter")
+# The campaign's numeric outage and babbler (0: none) and where they sit.
+OUTAGE_AT_DEFAULT_S = 0.0
+BABBLE_ID_DEFAULT = 0x100  # the torque command's ID (the babbling_node scenario's)
+FAULT_NUMBERS = (*FAULT_ITEMS, "outage", "babble")  # any of them non-zero: a fault run
 # What a campaign decides itself (its instances write nothing, run on a private bus).
 _DROPPED = {
     "outputs": None,
@@ -71,7 +78,9 @@ def base_fields(source: str, targets: dict[str, Any]) -> dict[str, Any]:
                 out[f"{section}.{key}"] = v
     out.setdefault("controller.phi", 0.0)
     out.setdefault("faults.spec", "")
-    out.update({f"faults.{k}": 0.0 for k in FAULT_ITEMS})
+    out.update({f"faults.{k}": 0.0 for k in FAULT_NUMBERS})
+    out["faults.outage_at"] = OUTAGE_AT_DEFAULT_S
+    out["faults.babble_id"] = BABBLE_ID_DEFAULT
     return out
 
 
@@ -90,6 +99,10 @@ def fault_text(inputs: dict[str, Any]) -> str | None:
     """The ``--fault`` spec of an instance (its seed is ``run.seed``), or None."""
     items = [inputs["faults.spec"]] if inputs["faults.spec"] else []
     items += [f"{k}={inputs[f'faults.{k}']!r}" for k in FAULT_ITEMS if inputs[f"faults.{k}"]]
+    if inputs["faults.outage"]:
+        items.append(f"outage={inputs['faults.outage_at']!r}+{inputs['faults.outage']!r}")
+    if inputs["faults.babble"]:
+        items.append(f"babble={inputs['faults.babble_id']:#x}@{inputs['faults.babble']!r}")
     return ",".join(items) or None
 
 

@@ -3,7 +3,9 @@
 SPEC is a shipped spec (``--list``) or a TOML file: a base set-up and the
 fields to vary (docs/campaigns.md). Instances without faults run on the
 numpy batch path, many a task; those with bus faults, E2E or supervisor
-settings on the lock-step rig, one a task. Results go to ``DIR/results/``
+settings on the SIL batch (the whole lock-step rig in C, many a task), or
+with ``--lockstep rig`` on the lock-step rig itself, one a task (the same
+rows: a cross-check). Results go to ``DIR/results/``
 (Parquet, one file per chunk) beside ``DIR/manifest.json``; ``--resume``
 runs only the missing chunks; ``--report DIR`` writes the summary, figures
 and worst cases; ``--count`` prints the number of instances and runs nothing.
@@ -24,10 +26,10 @@ from rig import cli
 from rig.campaign.engine import EngineError, open_client
 from rig.campaign.execute import Counts, run_pending
 from rig.campaign.results import ResultsError, ResultStore
-from rig.campaign.spec import Spec, SpecError, load_spec, shipped_specs
+from rig.campaign.spec import LOCKSTEP_BACKENDS, Spec, SpecError, load_spec, shipped_specs
 from rig.campaign.summary import write_report
 from rig.native.twin import CTwinError
-from rig.offline import c_batch
+from rig.offline import c_batch, sil_batch
 from rig.offline.batch import BACKENDS
 
 PROG = "python -m rig.campaign"
@@ -61,6 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="the batch path's: numpy, or c (the C twin and a C plant, built on first use; "
         "the same results); default the spec's [run] backend, else numpy",
     )
+    p.add_argument(
+        "--lockstep",
+        choices=LOCKSTEP_BACKENDS,
+        help="the lock-step parts': sil (the SIL batch: the whole rig in C, built on first "
+        "use) or rig (rig.run --mode lockstep's own code, one instance a task: the same "
+        "rows, to cross-check); default the spec's [run] lockstep, else sil",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return p
 
@@ -73,7 +82,9 @@ def _load(args: argparse.Namespace) -> Spec:
 
 
 # The options only a run uses: with --count they would do nothing, so they are refused.
-_RUN_OPTIONS = ("out", "workers", "scheduler", "chunk", "resume", "force", "report", "backend")
+_RUN_OPTIONS = (
+    "out", "workers", "scheduler", "chunk", "resume", "force", "report", "backend", "lockstep",
+)  # fmt: skip
 
 
 def _count(args: argparse.Namespace) -> int:
@@ -90,8 +101,12 @@ def _store(args: argparse.Namespace) -> ResultStore:
     spec = _load(args)
     if args.backend is not None:  # the results are the same: the spec's digest stays
         spec = dataclasses.replace(spec, backend=args.backend)
+    if args.lockstep is not None:  # the same rows: the digest stays (the plan does not)
+        spec = dataclasses.replace(spec, lockstep=args.lockstep)
     if spec.backend == "c" and any(p.path == "batch" for p in spec.parts):
         _check_c_backend()
+    if spec.lockstep == "sil" and any(p.path == "lockstep" for p in spec.parts):
+        _check_sil()
     out = args.out or Path(f"campaign-{spec.name}")
     store = ResultStore(out, spec, args.chunk or spec.chunk)
     if args.scheduler is not None and args.workers is not None:
@@ -117,6 +132,23 @@ def _check_c_backend() -> None:
         c_batch.library()
     except CTwinError as e:
         raise cli.RunFailed(f"--backend c: {e}; or run the numpy backend") from None
+
+
+def _check_sil() -> None:
+    """The SIL batch where it cannot be built: one line naming the rig, exit 2; built
+    here once, as the C backend is."""
+    why = c_batch.unavailable()
+    if why is not None:
+        raise cli.CliError(
+            f"the lock-step parts run on the SIL batch: {why}; install gcc and make (or set "
+            "CC), or run them on the rig: --lockstep rig"
+        )
+    try:
+        sil_batch.library()
+    except CTwinError as e:
+        raise cli.RunFailed(
+            f"the SIL batch: {e}; or run the lock-step parts with --lockstep rig"
+        ) from None
 
 
 def _progress(total: int, done: int, quiet: bool) -> Any:

@@ -43,11 +43,11 @@ def table_schema(spec: Spec) -> pa.Schema:
 
 
 def chunk_plan(spec: Spec, chunk: int) -> list[tuple[int, int]]:
-    """The campaign's tasks as instance ranges: ``chunk`` at a time on the batch path,
-    one at a time on the lock-step rig."""
+    """The campaign's tasks as instance ranges: ``chunk`` at a time on the batch path and
+    the SIL batch, one at a time on the lock-step rig."""
     plan: list[tuple[int, int]] = []
     for p in spec.parts:
-        size = chunk if p.path == "batch" else 1
+        size = 1 if p.path == "lockstep" and spec.lockstep == "rig" else chunk
         plan += [(p.offset + a, p.offset + b) for a, b in chunk_bounds(p.size, size)]
     return plan
 
@@ -88,11 +88,23 @@ class ResultStore:
                 "or --force to start again"
             )
         old = self.read_manifest()
+        self._check_lockstep(old)
         if old.get("spec_digest") != self.spec.digest or old.get("chunk") != self.chunk:
             raise ResultsError(
                 f"--out {self.out}: holds the results of another spec or chunk size "
                 f"({old.get('spec_name')!r}, chunk {old.get('chunk')}); resume with the same "
                 "spec and --chunk, or use another --out"
+            )
+
+    def _check_lockstep(self, old: dict[str, Any]) -> None:
+        """The lock-step backend chunks the plan (the rows are the same): resume on its."""
+        if not any(p.path == "lockstep" for p in self.spec.parts):
+            return
+        was = old.get("lockstep", "rig")  # a manifest before the SIL batch: the rig's
+        if was != self.spec.lockstep:
+            raise ResultsError(
+                f"--out {self.out}: its lock-step parts ran on {was!r} in tasks of another "
+                f"size; resume with --lockstep {was}, or use another --out"
             )
 
     def read_manifest(self) -> dict[str, Any]:
@@ -143,6 +155,7 @@ class ResultStore:
             "spec_text": spec.text,
             "instances": spec.instances,
             "chunk": self.chunk,
+            "lockstep": spec.lockstep,
             "chunks": len(self.plan),
             "host": socket.gethostname(),
             "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

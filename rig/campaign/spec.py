@@ -9,6 +9,7 @@ A spec is TOML (a shipped name, `shipped_specs`, or a file)::
     expect = ["phi_abs_max < 2e-4"]   # added to the scenario's checks
     [run]
     backend = "numpy"         # the batch path's: numpy or c (the same results)
+    lockstep = "sil"          # the lock-step parts': sil (the C SIL batch) or rig (the same rows)
     [set]                     # fields every instance shares
     "run.duration" = 5.0
     [[part]]                  # one or more parts; without any, the top level is one part
@@ -28,6 +29,7 @@ gives the same instances.
 """
 
 __all__ = [
+    "LOCKSTEP_BACKENDS",
     "Dimension",
     "Part",
     "Spec",
@@ -49,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.campaign.base import FAULT_ITEMS, base_fields, base_targets, check_field, run_config
+from rig.campaign.base import FAULT_NUMBERS, base_fields, base_targets, check_field, run_config
 from rig.campaign.verdict_columns import check_expect
 from rig.hil.scenario_file import ScenarioError
 from rig.hil.settings import ConfigError
@@ -58,6 +60,9 @@ from rig.offline.batch import BACKENDS
 # Fields only the lock-step rig has: varying one (or any faults) takes a part there.
 RIG_ONLY = ("faults.", "supervisor.", "bus.")
 PATHS = ("auto", "batch", "lockstep")
+# What runs a lock-step part: the SIL batch (`rig.offline.sil_batch`, the whole rig in C,
+# bit-identical) or the rig itself (`rig.hil.roles.run_plant_role`, to cross-check).
+LOCKSTEP_BACKENDS = ("sil", "rig")
 DISTS = ("uniform", "normal", "loguniform")
 _TOP_KEYS = {"name", "description", "base", "seed", "chunk", "set", "expect", "part", "run"}
 _PART_KEYS = {"name", "count", "grid", "random", "expect", "path"}
@@ -127,6 +132,7 @@ class Spec:
     base_source: str = ""  # the scenario file the base came from
     base_targets: dict[str, Any] = field(default_factory=dict)  # its scenario targets
     backend: str = "numpy"  # the batch path's (rig.offline.batch.BACKENDS): same results
+    lockstep: str = "sil"  # the lock-step parts' (LOCKSTEP_BACKENDS): same results
 
     @property
     def instances(self) -> int:
@@ -233,7 +239,7 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
         set_fields=set_fields,
         base_source=base_source,
         base_targets=targets,
-        backend=_backend(_typed(doc, "run", dict, {}, source), source),
+        **_backends(_typed(doc, "run", dict, {}, source), source),
     )
     if not 0 < spec.instances <= MAX_INSTANCES:
         raise SpecError(f"{source}: {spec.instances} instances; must be 1..{MAX_INSTANCES}")
@@ -250,13 +256,19 @@ def _check_settings(
         raise SpecError(f"{source}: {where} {e}") from None
 
 
-def _backend(run: dict[str, Any], source: str) -> str:
-    """The spec's ``[run] backend`` (numpy or c)."""
-    _check_keys(run, {"backend"}, source, "[run]")
-    backend = _typed(run, "backend", str, "numpy", source)
-    if backend not in BACKENDS:
-        raise SpecError(f"{source}: [run] backend = {backend!r}: use one of {', '.join(BACKENDS)}")
-    return str(backend)
+def _backends(run: dict[str, Any], source: str) -> dict[str, str]:
+    """The spec's ``[run] backend`` (numpy or c) and ``[run] lockstep`` (sil or rig)."""
+    _check_keys(run, {"backend", "lockstep"}, source, "[run]")
+    out = {}
+    for key, default, allowed in (
+        ("backend", "numpy", BACKENDS),
+        ("lockstep", "sil", LOCKSTEP_BACKENDS),
+    ):
+        v = _typed(run, key, str, default, source)
+        if v not in allowed:
+            raise SpecError(f"{source}: [run] {key} = {v!r}: use one of {', '.join(allowed)}")
+        out[key] = str(v)
+    return out
 
 
 def _check_expect(expect: tuple[Any, ...], source: str, path: str) -> None:
@@ -347,7 +359,7 @@ def _path(path: str, fields: list[str], base: dict[str, Any], source: str, where
     if path not in PATHS:
         raise SpecError(f"{source}: {where}: path {path!r}: use one of {', '.join(PATHS)}")
     rig = [f for f in fields if f.startswith(RIG_ONLY)]
-    faulty = bool(base["faults.spec"]) or any(base[f"faults.{k}"] for k in FAULT_ITEMS)
+    faulty = bool(base["faults.spec"]) or any(base[f"faults.{k}"] for k in FAULT_NUMBERS)
     if path == "auto":
         return "lockstep" if rig or faulty else "batch"
     if path == "batch" and (rig or faulty):

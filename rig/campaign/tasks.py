@@ -8,10 +8,14 @@ clock, so a retry anywhere gives the same rows.
 
 Each instance is the base scenario with its fields set (`instance_config`), the
 `RunConfig` ``rig.run --scenario`` builds. Batch parts run many instances at once
-through `rig.offline.batch` (numpy or the C backend, the spec's ``backend``);
-lock-step parts run one instance through `rig.hil.roles.run_plant_role`, the code
-of ``rig.run --mode lockstep`` (both nodes on a private virtual bus, no files),
-which judges it as rig.run does.
+through `rig.offline.batch` (numpy or the C backend, the spec's ``backend``).
+Lock-step parts run on the spec's ``lockstep`` backend: the SIL batch (``sil``,
+`rig.offline.sil_batch`: the whole rig in C, many instances a task, its metrics built
+and judged as the rig's by `rig.hil.sil_config`), or the rig itself (``rig``: one
+instance through `rig.hil.roles.run_plant_role`, the code of ``rig.run --mode
+lockstep``, both nodes on a private virtual bus, no files, judged as rig.run judges).
+Both give the same row. An instance the SIL batch refuses (`sil_refusal`) runs on the
+rig.
 """
 
 __all__ = ["error_rows", "instance_config", "instance_trace", "run_chunk"]
@@ -32,8 +36,10 @@ from rig.hil.config import RunConfig
 from rig.hil.roles import Stopper, run_plant_role
 from rig.hil.sections import KNOWN_METRICS
 from rig.hil.settings import ConfigError
+from rig.hil.sil_config import sil_instance, sil_metrics, sil_refusal
 from rig.offline.batch import BatchResult, run_batch_q15
 from rig.offline.closed_loop import run_q15
+from rig.offline.sil_batch import run_sil_batch
 from rig.plant.physics import DT
 from rig.wire.dbc import DBC_PATH, load_dbc
 from rig.wire.frame_bits import bus_load
@@ -144,10 +150,35 @@ def _run_lockstep(spec: Spec, index: int) -> Row:
     return _judge(row, _lockstep_metrics(r.metrics), r.metrics["verdict"])  # rig.run's
 
 
+def _run_sil(spec: Spec, a: int, b: int) -> list[Row]:
+    """Lock-step instances [a, b) on the SIL batch, in one call; the rig's rows."""
+    rows: dict[int, Row] = {}
+    todo: list[tuple[int, dict[str, Any], RunConfig]] = []
+    for i in range(a, b):
+        inputs = instance_inputs(spec, i)
+        try:
+            cfg = instance_config(spec, i, inputs)
+        except (ConfigError, ValueError) as e:
+            rows[i] = error_rows(spec, i, i + 1, f"cannot run: {e}")[0]
+            continue
+        if sil_refusal(cfg) is None:
+            todo.append((i, inputs, cfg))
+        else:
+            rows[i] = _run_lockstep(spec, i)
+    if todo:
+        r = run_sil_batch(spec.base["run.duration"], [sil_instance(c) for _, _, c in todo])
+        for (i, inputs, cfg), res in zip(todo, r.instances, strict=True):
+            m = sil_metrics(cfg, res, _dbc_load(cfg.bus.bitrate))
+            rows[i] = _judge(_row(spec, i, inputs), _lockstep_metrics(m), m["verdict"])
+    return [rows[i] for i in range(a, b)]
+
+
 def run_chunk(spec: Spec, a: int, b: int) -> list[Row]:
     """Instances [a, b) of one part: the Dask task."""
     if spec.part_of(a).path == "batch":
         return _run_batch(spec, a, b)
+    if spec.lockstep == "sil":
+        return _run_sil(spec, a, b)
     return [_run_lockstep(spec, i) for i in range(a, b)]
 
 

@@ -8,10 +8,10 @@ campaign fields add to the scenario's: ``faults.<item>`` (a ``--fault`` item suc
 as ``drop``, appended to ``faults.spec``) and ``controller.phi`` = 0 (no boundary
 layer). Two more make an outage and a babbler a number, so a campaign can grid them:
 ``faults.outage`` (a window's length, s, from ``faults.outage_at`` s) and
-``faults.babble`` (frames/s from ID ``faults.babble_id``). `run_config` turns an instance's fields into the `RunConfig` that
-``rig.run --scenario`` builds from the same scenario with those keys set, so its
-verdict is ``rig.run``'s; `scenario_of` writes that configuration back as a
-scenario document.
+``faults.babble`` (frames/s from ID ``faults.babble_id``). `run_config` turns an
+instance's fields into the `RunConfig` that ``rig.run --scenario`` builds from the
+same scenario with those keys set, so its verdict is ``rig.run``'s; `scenario_of`
+writes that configuration back as a scenario document.
 """
 
 __all__ = [

@@ -1,5 +1,6 @@
 """A campaign report's figures (matplotlib, Agg): histograms of the metrics, each judged
-metric against each varied input, and the traces of the worst cases."""
+metric against each varied input, the boundaries (each outcome's share along each part's
+swept input) and the traces of the worst cases."""
 
 __all__ = ["write_figures"]
 
@@ -12,6 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from rig.analysis.plot import plot_run
+from rig.campaign.boundaries import OUTCOMES, Boundary, boundaries
 from rig.campaign.spec import Spec
 from rig.campaign.tasks import instance_config, instance_trace
 from rig.campaign.verdict_columns import METRICS
@@ -77,6 +79,38 @@ def _against_inputs(table: pa.Table, spec: Spec, judged: list[str], out: Path) -
         plt.close(fig)
 
 
+def _boundaries(found: list[Boundary], path: Path) -> None:
+    """One panel a part: each group's share of each outcome against the swept value, the
+    boundary (the first value at which it reaches half) marked."""
+    plt = _pyplot()
+    parts = list(dict.fromkeys(b.part for b in found))
+    rows = max(1, math.ceil(len(parts) / COLS))
+    fig, axes = plt.subplots(rows, COLS, figsize=(4 * COLS, 3 * rows), squeeze=False)
+    for ax, part in zip(axes.flat, parts, strict=False):
+        mine = [b for b in found if b.part == part]
+        for b in mine:
+            (line,) = ax.plot(
+                b.values, b.shares, marker="o", ms=3, label=f"{b.outcome}: {b.label()}"
+            )
+            if b.at is not None:
+                ax.axvline(b.at, color=line.get_color(), ls=":", lw=1)
+        if min(mine[0].values) > 0 and max(mine[0].values) > 10 * min(mine[0].values):
+            ax.set_xscale("log")
+        ax.axhline(0.5, color="#888888", lw=0.5)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_title(part, fontsize=9)
+        ax.set_xlabel(mine[0].field, fontsize=8)
+        ax.set_ylabel("share of instances", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(fontsize=5)
+    for ax in list(axes.flat)[len(parts) :]:
+        ax.set_visible(False)
+    fig.suptitle(", ".join(f"{k}: {v[0]}" for k, v in OUTCOMES.items()), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
 def _worst_traces(spec: Spec, worst: list[int], path: Path) -> None:
     traces = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -91,8 +125,12 @@ def _worst_traces(spec: Spec, worst: list[int], path: Path) -> None:
 def write_figures(
     table: pa.Table, spec: Spec, out: Path, judged: list[str], worst: list[int]
 ) -> None:
-    """histograms.png, vs-INPUT.png for each numeric varied input, worst-traces.png."""
+    """histograms.png, vs-INPUT.png for each numeric varied input, boundaries.png (where a
+    part sweeps a numeric input), worst-traces.png."""
     _histograms(table, out / "histograms.png")
     _against_inputs(table, spec, judged, out)
+    found = boundaries(table, spec)
+    if found:
+        _boundaries(found, out / "boundaries.png")
     if worst:
         _worst_traces(spec, worst[:4], out / "worst-traces.png")

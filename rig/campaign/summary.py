@@ -2,7 +2,8 @@
 
 ``--report DIR`` writes ``summary.json`` and ``summary.md`` (pass rate, the
 failed instances and what failed, each metric's distribution, the worst N
-instances per metric), the figures of `rig.campaign.figures`, and each worst
+instances per metric, the boundaries along each part's swept input:
+`rig.campaign.boundaries`), the figures of `rig.campaign.figures`, and each worst
 case of the judged metrics as ``worst/METRIC-RANK.toml``: a scenario file (the
 base scenario with the instance's fields set, its checks and the spec's
 expectations) that ``python -m rig.run --scenario FILE`` (a lock-step instance)
@@ -20,6 +21,7 @@ import numpy as np
 import pyarrow as pa
 
 from rig.campaign.base import scenario_of
+from rig.campaign.boundaries import Boundary, boundaries
 from rig.campaign.figures import write_figures
 from rig.campaign.spec import Spec
 from rig.campaign.tasks import instance_config
@@ -70,6 +72,14 @@ def _distribution(v: np.ndarray) -> dict[str, float]:
     return d
 
 
+def _boundary(b: Boundary) -> dict[str, Any]:
+    return {
+        "part": b.part, "field": b.field, "group": dict(b.group), "outcome": b.outcome,
+        "before": b.before, "at": b.at, "values": list(b.values), "shares": list(b.shares),
+        "counts": list(b.counts),
+    }  # fmt: skip
+
+
 def summarise(table: pa.Table, spec: Spec, n_worst: int) -> dict[str, Any]:
     verdicts = table.column("verdict").to_pylist()
     judged = judged_metrics(spec)
@@ -97,6 +107,7 @@ def summarise(table: pa.Table, spec: Spec, n_worst: int) -> dict[str, Any]:
             for k in METRICS
             if _column(table, k)[1].size
         },
+        "boundaries": [_boundary(b) for b in boundaries(table, spec)],
     }
 
 
@@ -113,6 +124,30 @@ def write_worst_scenario(spec: Spec, index: int, path: Path) -> None:
     )
     doc = scenario_of(instance_config(spec, index))
     path.write_text(head + toml_writer.dumps(doc), encoding="utf-8")
+
+
+def _boundaries_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """The boundaries as a table: where each outcome reaches half the instances."""
+    if not rows:
+        return []
+    out = [
+        "",
+        "Boundaries: the first swept value at which half the instances have the outcome "
+        "(and the value before it; none: no value reaches half):",
+        "",
+        "| part | swept | group | outcome | before | at | share at each value |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for b in rows:
+        group = ", ".join(f"{k} = {v}" for k, v in b["group"].items()) or "all"
+        shares = " ".join(f"{x:.2f}" for x in b["shares"])
+        cells = [b["part"], b["field"], group, b["outcome"], _value(b["before"]), _value(b["at"])]
+        out.append(f"| {' | '.join(cells)} | {shares} |")
+    return out
+
+
+def _value(v: float | None) -> str:
+    return "none" if v is None else f"{v:g}"
 
 
 def _markdown(s: dict[str, Any]) -> str:
@@ -132,6 +167,7 @@ def _markdown(s: dict[str, Any]) -> str:
                 f"{d[c]:.4g}" for c in ("mean", "std", "min", "p5", "p50", "p95", "max")
             )
             out.append(f"| {k} | {int(d['count'])} | {cells} | {worst} |")
+    out += _boundaries_markdown(s["boundaries"])
     if s["not_passed"]:
         out += ["", "Not passed:", ""]
         out += [f"- instance {r['instance']} ({r['verdict']}): {r['why']}" for r in s["not_passed"]]

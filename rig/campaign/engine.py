@@ -8,7 +8,7 @@ a resume gives the same bytes. `run_batch` spreads a numpy batch over the
 workers in chunks and joins the chunks in order.
 """
 
-__all__ = ["EngineError", "chunk_bounds", "open_client", "run_batch"]
+__all__ = ["LOCAL_WORKER_CONFIG", "EngineError", "chunk_bounds", "open_client", "run_batch"]
 
 import contextlib
 import os
@@ -21,6 +21,9 @@ from rig.plant.physics import DT, PlantParams
 
 # A task that raised is run once more (a worker that died is retried by the scheduler).
 RETRIES = 1
+# What a local cluster's workers run with: no per-worker statistical profiler (the
+# dashboard's profile page stays empty).
+LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 
 if TYPE_CHECKING:  # imported when a client opens: rig.simulate without --batch needs no Dask
     from distributed import Client
@@ -39,8 +42,11 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     """A Dask client on a LocalCluster of ``workers`` processes, or on ``scheduler``.
 
     Local workers run one thread each: the batch path is memory-bound numpy and the
-    lock-step rig pure Python, so a process per core is what scales.
+    lock-step rig pure Python, so a process per core is what scales. Their statistical
+    profiler is off (`LOCAL_WORKER_CONFIG`): it samples the task thread's stack every
+    10 ms, taking the GIL from a lock-step instance each time.
     """
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -55,12 +61,11 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             yield client
         return
     n = workers or default_workers()
-    with (
-        LocalCluster(
+    with dask.config.set(LOCAL_WORKER_CONFIG):  # the nannies hand it to their workers
+        cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+        )
+    with cluster, Client(cluster) as client:
         yield client
 
 

@@ -2,6 +2,7 @@
 
 import json
 
+import dask
 import numpy as np
 import pytest
 
@@ -20,6 +21,9 @@ def test_any_chunking_on_two_workers_equals_one_process() -> None:
     smcs, plants, x0s = sample_instances(23, 10.0, seed=4)
     ref = run_batch_q15(0.3, smcs, plants, x0s)
     with open_client(workers=2) as client:
+        # no statistical profiler taking the GIL from the tasks every 10 ms
+        profiling = client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+        assert list(profiling.values()) == [False, False]
         for chunk in (None, 1, 5, 23):
             r = run_batch(client, 0.3, smcs, plants, x0s, chunk)
             for name in ("x_final", "phi_abs_max", "output_saturations", "u2_mean"):

@@ -12,6 +12,12 @@
   backend through ``run_batch_q15`` (one process, set-up included) and the
   bare C loop it is measured against (``rig/offline/c/bench_bare.c``, the same
   C sources, timed inside C), with their ratio;
+* the fault campaigns (`tools.bench_sil`): the SIL batch's fault runs per second per
+  core and its time over the C batch's (this process), on Dask at 1 and 2 workers
+  with its scaling; a lock-step fault run on a Dask worker beside ``rig.run`` in a
+  fresh process and in this process; ``rig.campaign sensor-faults`` on 2 workers,
+  Dask's start included; with ``--fault-matrix``, the whole ``fault-matrix`` campaign
+  (102,400 runs: minutes) on 2 workers;
 * the CAN rig on python-can's virtual bus: a 15 s lock-step run (x real
   time), real-time runs polling (the default) and sleeping (lateness,
   deadline misses, CPU per tick) next to a bare 1 kHz loop that does nothing
@@ -52,6 +58,7 @@ from rig.plant.simulator import PlantSim
 from rig.run import main as rig_main
 from tools import bench_page
 from tools.bench_campaign import campaign_rows
+from tools.bench_sil import campaign_wall, sil_rows, worker_vs_rig
 from tools.codec_bench import codec_bench
 
 PROG = "python -m tools.bench"
@@ -215,20 +222,38 @@ def main(argv: list[str] | None = None) -> int:
         "--force", action="store_true", help="overwrite an existing --json or --markdown file"
     )
     p.add_argument("--skip-rig", action="store_true", help="only the model rows")
+    p.add_argument(
+        "--fault-matrix",
+        action="store_true",
+        help="also run the whole fault-matrix campaign on 2 workers (minutes)",
+    )
     a = p.parse_args(argv)
     check_output(a.json, a.force, "--json")
     check_output(a.markdown, a.force, "--markdown")
-    res = measure(a.quick, a.skip_rig)
+    res = measure(a.quick, a.skip_rig, a.fault_matrix)
     if a.json:
         a.json.write_text(json.dumps(res, indent=2) + "\n")
     if a.markdown:
         options = " --quick" * a.quick + " --skip-rig" * a.skip_rig
+        options += " --fault-matrix" * a.fault_matrix
         page = bench_page.markdown_page(res, bench_page.this_machine(), bench_page.today(), options)
         a.markdown.write_text(page, encoding="utf-8")
     return 0
 
 
-def measure(quick: bool, skip_rig: bool) -> dict[str, object]:
+def campaign_walls(fault_matrix: bool) -> dict[str, float]:
+    """Whole campaigns on 2 workers, each in a fresh process (Dask's start included)."""
+    res: dict[str, float] = {}
+    for name in ("sensor-faults", "fault-matrix")[: 1 + fault_matrix]:
+        wall, pass_rate = campaign_wall(name)
+        res[f"rig_campaign_{name.replace('-', '_')}_wall_s"] = wall
+        res[f"rig_campaign_{name.replace('-', '_')}_pass_rate"] = pass_rate
+        label = f"rig.campaign {name}, 2 workers, Dask start incl."
+        print(f"{label:<44} {wall:>12.1f}  s wall, pass rate {100 * pass_rate:.1f} %")
+    return res
+
+
+def measure(quick: bool, skip_rig: bool, fault_matrix: bool = False) -> dict[str, object]:
     """Every row, printed as it is measured; the numbers (the ``--json`` document)."""
     res: dict[str, object] = {}
 
@@ -272,6 +297,8 @@ def measure(quick: bool, skip_rig: bool) -> dict[str, object]:
     # the same on Dask, 1 and 2 workers (numpy and C backends); the engine's rows
     res.update(campaign_rows(quick, bare if isinstance(bare, float) else None))
     print(f"{'  set-up (init 10,000 instances)':<44} {setup:>12.3f}  s")
+    if c_batch.unavailable() is None:  # the SIL batch builds with the C backend's compiler
+        res.update(sil_rows(quick))
 
     if not skip_rig:
         c = codec_bench()
@@ -281,6 +308,9 @@ def measure(quick: bool, skip_rig: bool) -> dict[str, object]:
             print(
                 f"{f'codec, {frame} frame, ours / cantools':<44} {ours:>6.2f} / {theirs:5.2f}  us"
             )
+        res.update(worker_vs_rig(quick))
+        if c_batch.unavailable() is None:
+            res.update(campaign_walls(fault_matrix))
         ls = rig_row(["--mode", "lockstep", "--duration", "15"])
         res["rig_lockstep"] = {k: ls[k] for k in ("wall_s", "realtime_factor")}
         print(f"{'rig lock-step 15 s, virtual bus':<44} {ls['wall_s']:>12.3f}  s wall")

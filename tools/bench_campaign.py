@@ -10,7 +10,9 @@
   chunks of 500 instances x 15,000 ticks; ``--quick``: 1,500 ticks) and for K small
   ones (200 x 500 ticks, tens of ms), in ms and as % of a task's time;
 * lock-step rig runs (``rig.run --mode lockstep``, in-process) per second per
-  worker on 2 workers.
+  worker on 2 workers;
+* SIL batch fault runs per second on 1 and 2 workers, and their scaling
+  (`tools.bench_sil.sil_dask_rate`), where the C builds.
 
 Numbers only: nothing here passes or fails on a time.
 """
@@ -26,6 +28,7 @@ from rig.campaign.spec import parse_spec, spec_path
 from rig.campaign.tasks import run_chunk
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
+from tools.bench_sil import sil_dask_rate
 
 OVERHEAD_TASKS = 10
 OVERHEAD_CHUNK = (200, 500)  # instances, ticks: a small task, a few tens of ms
@@ -86,7 +89,8 @@ def _task_overhead(client: Any, quick: bool) -> dict[str, float]:
 
 def _lockstep_rate(client: Any, runs: int, seconds: float) -> float:
     spec = parse_spec(
-        f'count = {runs}\n[set]\n"run.duration" = {seconds}\n"faults.spec" = "drop=0.01"\n',
+        f'count = {runs}\n[run]\nlockstep = "rig"\n'
+        f'[set]\n"run.duration" = {seconds}\n"faults.spec" = "drop=0.01"\n',
         "bench",
     )
     client.submit(run_chunk, spec, 0, 1, pure=False).result()  # warm: imports, DBC
@@ -124,6 +128,10 @@ def campaign_rows(quick: bool, bare_c: float | None = None) -> dict[str, float]:
             print(f"{label:<44} {rate / 1e6:>12.2f}  M instance-ticks/s")
             if with_c:
                 _c_rows(client, res, workers, bare_c)
+                sil = sil_dask_rate(client, quick)
+                res[f"sil_runs_per_s_{workers}w"] = sil
+                label = f"SIL fault runs, Dask {workers} worker{'s' * (workers > 1)}"
+                print(f"{label:<44} {sil:>12.1f}  runs/s ({sil / workers:.1f} a worker)")
             if workers == 1:
                 res.update(_task_overhead(client, quick))
             else:
@@ -138,6 +146,9 @@ def campaign_rows(quick: bool, bare_c: float | None = None) -> dict[str, float]:
         )
         res["scaling_efficiency_c_2w_percent"] = 100.0 * c_eff
         print(f"{'  scaling efficiency, C backend, 2 workers':<44} {100 * c_eff:>12.1f}  %")
+        sil_eff = res["sil_runs_per_s_2w"] / (2 * res["sil_runs_per_s_1w"])
+        res["scaling_efficiency_sil_2w_percent"] = 100.0 * sil_eff
+        print(f"{'  scaling efficiency, SIL batch, 2 workers':<44} {100 * sil_eff:>12.1f}  %")
     n, t = OVERHEAD_CHUNK
     print(f"{'  scaling efficiency, 2 workers':<44} {100 * eff:>12.1f}  %")
     ms, pct = res["task_overhead_ms"], res["task_overhead_percent"]

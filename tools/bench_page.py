@@ -185,6 +185,27 @@ ROWS: tuple[Row, ...] = (
         "≤ 1.3x",
     ),
     (
+        "SIL batch (`--lockstep sil`): fault runs per second per core, this process",
+        lambda r: (
+            f"{r['sil_runs_per_s_core']:.1f} ({r['sil_run_s']:g} s runs; the C loop "
+            f"{_mits(r['sil_instance_ticks_per_s'])})"
+        ),
+        "≥ 100 (15 s runs)",
+    ),
+    (
+        "SIL batch: its time over the C batch backend's (the node, the frames, the faults)",
+        lambda r: f"{r['sil_time_over_c_batch']:.2f}x",
+        "",
+    ),
+    (
+        "Dask, SIL batch: fault runs per second, 1 / 2 workers",
+        lambda r: (
+            f"{r['sil_runs_per_s_1w']:.1f} / {r['sil_runs_per_s_2w']:.1f} (scaling efficiency "
+            f"{r['scaling_efficiency_sil_2w_percent']:.1f} %)"
+        ),
+        "≥ 85 %",
+    ),
+    (
         "codec per frame, ours / cantools",
         lambda r: (
             f"sensor {_get(r, 'codec.sensor.ours_us'):.2f} / "
@@ -200,6 +221,28 @@ ROWS: tuple[Row, ...] = (
             f"{_get(r, 'rig_lockstep.realtime_factor'):.1f}x real time"
         ),
         "≥ 10x",
+    ),
+    (
+        "rig lock-step fault run on a Dask worker / `rig.run` (fresh process) / in-process",
+        lambda r: (
+            f"{r['rig_worker_s']:.3f} / {r['rig_worker_rig_run_s']:.3f} / "
+            f"{r['rig_worker_in_process_s']:.3f} s ({r['rig_worker_run_s']:g} s runs; the "
+            f"worker {r['rig_worker_over_rig_run']:.2f}x rig.run)"
+        ),
+        "worker ≤ 1.3x",
+    ),
+    (
+        "rig campaign `sensor-faults`, 2 workers, Dask's start included",
+        lambda r: f"{r['rig_campaign_sensor_faults_wall_s']:.1f} s",
+        "≤ 5 s",
+    ),
+    (
+        "rig campaign `fault-matrix`, 2 workers (`--fault-matrix`)",
+        lambda r: (
+            f"{r['rig_campaign_fault_matrix_wall_s'] / 60:.1f} min, pass rate "
+            f"{100 * r['rig_campaign_fault_matrix_pass_rate']:.1f} %"
+        ),
+        "≤ 10 min",
     ),
     (
         "rig real time (default, polling): lateness p50 / p99 / max, deadline misses",
@@ -275,6 +318,18 @@ EXPLAINED = """\
   L2 over the ticks) where the bare loop walks all 10,000 (2.4 MB) every tick. Both
   are gcc -O2 -std=c99 -ffp-contract=off. The per-core row divides a Dask run's rate
   by its workers.
+- **The SIL rows** run lock-step fault runs (`drop=0.01`, each its own seed) as a
+  campaign's task runs them on the SIL batch (`rig.offline.sil_batch`, the whole rig in
+  C: the firmware node, the plant node, the frames as bytes through the fault lanes):
+  each instance's `RunConfig`, the C loop, the rig's metrics and verdict. The C loop's
+  rate and its time over the C batch backend's (the same instances and ticks, no node,
+  no frames, no faults) are the loop alone.
+- **The lock-step worker row** times one fault run three ways, best of three each: a
+  campaign task on a one-worker LocalCluster (`--lockstep rig`, the whole instance as
+  the worker times it), `rig.run --mode lockstep --scenario paper` in a fresh process
+  on the same seed (its run as its metrics time it) and `run_plant_role` in this
+  process. The campaign rows run `python -m rig.campaign` in a fresh process, imports
+  and Dask's start included.
 - **The codec row** encodes and decodes one frame with the project's codec and with
   plain cantools.
 - **The rig rows** run `rig.run` on python-can's in-process virtual bus, 15 s:

@@ -115,6 +115,12 @@ FAKE = {
     "batch_c_2w_time_per_core_over_bare_c": 1.05,
     "codec": {"sensor": {"ours_us": 0.69, "cantools_us": 8.11},
               "torque": {"ours_us": 0.74, "cantools_us": 9.58}},
+    "sil_runs_per_s_core": 131.2, "sil_run_s": 15.0, "sil_instance_ticks_per_s": 2.1e6,
+    "sil_time_over_c_batch": 9.5, "sil_runs_per_s_1w": 120.0, "sil_runs_per_s_2w": 230.0,
+    "scaling_efficiency_sil_2w_percent": 95.8, "rig_worker_s": 1.15, "rig_worker_run_s": 15.0,
+    "rig_worker_rig_run_s": 1.1, "rig_worker_in_process_s": 1.12,
+    "rig_worker_over_rig_run": 1.045, "rig_campaign_sensor_faults_wall_s": 4.2,
+    "rig_campaign_fault_matrix_wall_s": 420.0, "rig_campaign_fault_matrix_pass_rate": 0.5,
     "rig_lockstep": {"wall_s": 0.532, "realtime_factor": 28.2},
     "rig_realtime_spin1000": _RT, "rig_realtime_spin0": {**_RT, "process_cpu_percent": 20.0},
     "bare_loop_spin1000": {"p50": 0.0, "p99": 0.0, "max": 3.0, "miss_percent": 0.0},
@@ -129,7 +135,7 @@ def faked(monkeypatch: pytest.MonkeyPatch) -> list[tuple[bool, bool]]:
     """tools.bench with its measurements, machine and day faked: what measure() was asked."""
     asked: list[tuple[bool, bool]] = []
 
-    def measure(quick: bool, skip_rig: bool) -> dict[str, object]:
+    def measure(quick: bool, skip_rig: bool, fault_matrix: bool) -> dict[str, object]:
         asked.append((quick, skip_rig))
         if skip_rig:
             return {k: v for k, v in FAKE.items() if not k.startswith(("rig_", "bare_", "codec",

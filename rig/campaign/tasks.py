@@ -14,8 +14,8 @@ Lock-step parts run on the spec's ``lockstep`` backend: the SIL batch (``sil``,
 and judged as the rig's by `rig.hil.sil_config`), or the rig itself (``rig``: one
 instance through `rig.hil.roles.run_plant_role`, the code of ``rig.run --mode
 lockstep``, both nodes on a private virtual bus, no files, judged as rig.run judges).
-Both give the same row. An instance the SIL batch refuses (`sil_refusal`) runs on the
-rig.
+Both give the same row. An instance the SIL batch refuses (`sil_refusal`,
+`rig.offline.sil_batch.refusal`: more outage windows than it holds) runs on the rig.
 """
 
 __all__ = ["error_rows", "instance_config", "instance_trace", "run_chunk"]
@@ -39,7 +39,7 @@ from rig.hil.settings import ConfigError
 from rig.hil.sil_config import sil_instance, sil_metrics, sil_refusal
 from rig.offline.batch import BatchResult, run_batch_q15
 from rig.offline.closed_loop import run_q15
-from rig.offline.sil_batch import run_sil_batch
+from rig.offline.sil_batch import SilInstance, refusal, run_sil_batch
 from rig.plant.physics import DT
 from rig.wire.dbc import DBC_PATH, load_dbc
 from rig.wire.frame_bits import bus_load
@@ -153,7 +153,7 @@ def _run_lockstep(spec: Spec, index: int) -> Row:
 def _run_sil(spec: Spec, a: int, b: int) -> list[Row]:
     """Lock-step instances [a, b) on the SIL batch, in one call; the rig's rows."""
     rows: dict[int, Row] = {}
-    todo: list[tuple[int, dict[str, Any], RunConfig]] = []
+    todo: list[tuple[int, dict[str, Any], SilInstance, RunConfig]] = []
     for i in range(a, b):
         inputs = instance_inputs(spec, i)
         try:
@@ -161,13 +161,14 @@ def _run_sil(spec: Spec, a: int, b: int) -> list[Row]:
         except (ConfigError, ValueError) as e:
             rows[i] = error_rows(spec, i, i + 1, f"cannot run: {e}")[0]
             continue
-        if sil_refusal(cfg) is None:
-            todo.append((i, inputs, cfg))
-        else:
+        inst = sil_instance(cfg) if sil_refusal(cfg) is None else None
+        if inst is not None and refusal(inst) is None:
+            todo.append((i, inputs, inst, cfg))
+        else:  # what the SIL batch does not take runs on the rig
             rows[i] = _run_lockstep(spec, i)
     if todo:
-        r = run_sil_batch(spec.base["run.duration"], [sil_instance(c) for _, _, c in todo])
-        for (i, inputs, cfg), res in zip(todo, r.instances, strict=True):
+        r = run_sil_batch(spec.base["run.duration"], [inst for _, _, inst, _ in todo])
+        for (i, inputs, _, cfg), res in zip(todo, r.instances, strict=True):
             m = sil_metrics(cfg, res, _dbc_load(cfg.bus.bitrate))
             rows[i] = _judge(_row(spec, i, inputs), _lockstep_metrics(m), m["verdict"])
     return [rows[i] for i in range(a, b)]

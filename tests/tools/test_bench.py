@@ -70,6 +70,13 @@ def test_model_rows_print_and_write_json(run_module, tmp_path):
         assert _positive_finite(backend) and _positive_finite(bare)
         assert res["c_backend_time_over_bare_c"] == pytest.approx(bare / backend)
         assert "bare C loop, N=10000, 3000 ticks" in r.stdout
+        # the SIL batch (tools.bench_sil): this process, and on Dask at 1 and 2 workers
+        for key in ("sil_runs_per_s_core", "sil_instance_ticks_per_s", "sil_time_over_c_batch",
+                    "sil_runs_per_s_1w", "sil_runs_per_s_2w"):  # fmt: skip
+            assert _positive_finite(res[key]), key
+        assert res["scaling_efficiency_sil_2w_percent"] == pytest.approx(
+            100 * res["sil_runs_per_s_2w"] / (2 * res["sil_runs_per_s_1w"])
+        )
     # Units agree: 15,000 Q15 steps (us each) fit inside the 15 s Q15 loop (s) they are part of.
     assert res["loop_q15_15s_s"] > 15_000 * res["q15_step_us"] * 1e-6
 

@@ -10,10 +10,11 @@ import pytest
 from rig.campaign import tasks
 from rig.campaign.command import main
 from rig.campaign.results import ResultsError, ResultStore, chunk_plan
-from rig.campaign.spec import Spec, load_spec
+from rig.campaign.spec import Spec, load_spec, parse_spec
 from rig.campaign.tasks import run_chunk
 from rig.cli import EXIT_USAGE, run_main
 from rig.offline import c_batch
+from rig.offline.c_fault_lane import FAULT_OUTAGES_MAX
 
 pytestmark = pytest.mark.skipif(c_batch.unavailable() is not None, reason="no C compiler")
 
@@ -74,6 +75,19 @@ def test_an_instance_the_sil_batch_refuses_runs_on_the_rig(monkeypatch) -> None:
     assert ran and len(ran) < 4  # some on the rig, the rest on the SIL batch
     monkeypatch.setattr(tasks, "sil_refusal", lambda cfg: "refused")
     assert rows == run_chunk(_on(spec, "sil"), 120, 124)  # all on the rig: the same rows
+
+
+def test_more_outage_windows_than_the_sil_batch_holds_run_on_the_rig(monkeypatch) -> None:
+    windows = ",".join(f"outage={0.1 + 0.05 * k:.2f}+0.01" for k in range(FAULT_OUTAGES_MAX + 1))
+    text = f'[set]\n"run.duration" = 0.6\n[grid]\n"faults.spec" = ["{windows}", "drop=0.1"]\n'
+    spec = parse_spec(text, "w.toml")
+    ran: list[int] = []
+    rig = tasks._run_lockstep
+    monkeypatch.setattr(tasks, "_run_lockstep", lambda s, i: ran.append(i) or rig(s, i))
+    rows = run_chunk(_on(spec, "sil"), 0, 2)
+    assert ran == [0]  # the windows on the rig, the drops on the SIL batch
+    assert rows == [rig(_on(spec, "rig"), i) for i in (0, 1)]
+    assert rows[0]["driver_off_ticks"] > 0
 
 
 def test_the_sil_batch_runs_chunks_the_rig_one_instance_a_task() -> None:

@@ -20,6 +20,8 @@ from rig.campaign.verdict_columns import METRICS
 
 DPI = 100
 COLS = 4
+OUTCOME_COLORS = {"fault": "#c0392b", "unsettled": "#e67e22", "fail": "#1f4e9c"}
+GROUP_STYLES: tuple[Any, ...] = ("-", "--", "-.", (0, (1, 1)))
 
 
 def _pyplot() -> Any:
@@ -88,12 +90,14 @@ def _boundaries(found: list[Boundary], path: Path) -> None:
     fig, axes = plt.subplots(rows, COLS, figsize=(4 * COLS, 3 * rows), squeeze=False)
     for ax, part in zip(axes.flat, parts, strict=False):
         mine = [b for b in found if b.part == part]
-        for b in mine:
-            (line,) = ax.plot(
-                b.values, b.shares, marker="o", ms=3, label=f"{b.outcome}: {b.label()}"
-            )
+        groups = list(dict.fromkeys(b.group for b in mine))
+        for b in mine:  # a colour an outcome, a line style a group
+            color = OUTCOME_COLORS[b.outcome]
+            style = GROUP_STYLES[groups.index(b.group) % len(GROUP_STYLES)]
+            label = f"{b.outcome}: {b.label()}"
+            ax.plot(b.values, b.shares, color=color, ls=style, marker="o", ms=3, label=label)
             if b.at is not None:
-                ax.axvline(b.at, color=line.get_color(), ls=":", lw=1)
+                ax.axvline(b.at, color=color, ls=":", lw=1)
         if min(mine[0].values) > 0 and max(mine[0].values) > 10 * min(mine[0].values):
             ax.set_xscale("log")
         ax.axhline(0.5, color="#888888", lw=0.5)

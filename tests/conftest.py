@@ -79,8 +79,17 @@ CI_EXAMPLES: dict[str, dict[str, int]] = {
         "test_format_then_parse_is_the_identity": 2_000,
     },
     "tests/rig/offline/test_sil_batch.py": {
-        # a random fault spec, seed and plant: the rig and the SIL batch for 0.4 s each
+        # a random fault spec, seed and plant, the rig and the SIL batch for 0.4 s each:
+        # 86 ms an example (the default profile draws 8; its ci_examples fixture)
         "test_any_faults_seed_and_plant_are_the_rig": 100,
+    },
+    "tests/rig/offline/test_c_fault_lane.py": {
+        # a random spec and up to 3,000 ticks of both lanes and the babbler, C against
+        # Python (UBSan build): 85 ms an example, 160 ms on a host at load 12 (the default
+        # profile draws 25, through its ci_examples fixture)
+        "test_the_c_lanes_and_babbler_deliver_and_inject_what_the_model_does": 250,
+        # a random seed and a run of draws through both generators: 2.7 ms an example
+        "test_the_c_generator_is_random_random_for_any_seed": 1_000,
     },
     "tests/rig/hil/test_plant_node.py": {
         # random torque frames into the plant: 1.4 ms an example

@@ -12,8 +12,9 @@
   backend through ``run_batch_q15`` (one process, set-up included) and the
   bare C loop it is measured against (``rig/offline/c/bench_bare.c``, the same
   C sources, timed inside C), with their ratio;
-* the fault campaigns (`tools.bench_sil`): the SIL batch's fault runs per second per
-  core and its time over the C batch's (this process), on Dask at 1 and 2 workers
+* the fault campaigns (`tools.bench_faults`, `tools.bench_sil`): the SIL batch's
+  fault runs per second per core and its time over the C batch's (this process), on
+  Dask at 1 and 2 workers
   with its scaling; a lock-step fault run on a Dask worker beside ``rig.run`` in a
   fresh process and in this process; ``rig.campaign sensor-faults`` on 2 workers,
   Dask's start included; with ``--fault-matrix``, the whole ``fault-matrix`` campaign
@@ -58,7 +59,7 @@ from rig.plant.simulator import PlantSim
 from rig.run import main as rig_main
 from tools import bench_page
 from tools.bench_campaign import campaign_rows
-from tools.bench_sil import campaign_wall, sil_rows, worker_vs_rig
+from tools.bench_faults import campaign_wall, sil_rows, worker_vs_rig
 from tools.codec_bench import codec_bench
 
 PROG = "python -m tools.bench"

@@ -12,7 +12,7 @@
 * lock-step rig runs (``rig.run --mode lockstep``, in-process) per second per
   worker on 2 workers;
 * SIL batch fault runs per second on 1 and 2 workers, and their scaling
-  (`tools.bench_sil.sil_dask_rate`), where the C builds.
+  (`tools.bench_faults.sil_dask_rate`), where the C builds.
 
 Numbers only: nothing here passes or fails on a time.
 """
@@ -28,7 +28,7 @@ from rig.campaign.spec import parse_spec, spec_path
 from rig.campaign.tasks import run_chunk
 from rig.offline import c_batch
 from rig.offline.batch import run_batch_q15, sample_instances
-from tools.bench_sil import sil_dask_rate
+from tools.bench_faults import sil_dask_rate
 
 OVERHEAD_TASKS = 10
 OVERHEAD_CHUNK = (200, 500)  # instances, ticks: a small task, a few tens of ms

@@ -187,14 +187,18 @@ ROWS: tuple[Row, ...] = (
     (
         "SIL batch (`--lockstep sil`): fault runs per second per core, this process",
         lambda r: (
-            f"{r['sil_runs_per_s_core']:.1f} ({r['sil_run_s']:g} s runs; the C loop "
+            f"{r['sil_runs_per_s_core']:.1f} ({r['sil_run_s']:g} s runs, a campaign task: "
             f"{_mits(r['sil_instance_ticks_per_s'])})"
         ),
         "≥ 100 (15 s runs)",
     ),
     (
-        "SIL batch: its time over the C batch backend's (the node, the frames, the faults)",
-        lambda r: f"{r['sil_time_over_c_batch']:.2f}x",
+        "SIL batch: its time over the C batch backend's (the node, the frames, the faults): "
+        "its C loop / with the rig's metrics",
+        lambda r: (
+            f"{_get(r, 'sil.sil_core_time_over_c_batch'):.2f}x / "
+            f"{_get(r, 'sil.sil_with_metrics_time_over_c_batch'):.2f}x"
+        ),
         "",
     ),
     (
@@ -321,9 +325,10 @@ EXPLAINED = """\
 - **The SIL rows** run lock-step fault runs (`drop=0.01`, each its own seed) as a
   campaign's task runs them on the SIL batch (`rig.offline.sil_batch`, the whole rig in
   C: the firmware node, the plant node, the frames as bytes through the fault lanes):
-  each instance's `RunConfig`, the C loop, the rig's metrics and verdict. The C loop's
-  rate and its time over the C batch backend's (the same instances and ticks, no node,
-  no frames, no faults) are the loop alone.
+  each instance's `RunConfig`, the C loop, the rig's metrics and verdict. The price
+  row is `tools.bench_sil`'s: a mix of fault specs, the SIL batch's C loop alone and
+  with the rig's metrics built, each over the C batch backend's time for the same
+  instances and ticks (no node, no frames, no faults).
 - **The lock-step worker row** times one fault run three ways, best of three each: a
   campaign task on a one-worker LocalCluster (`--lockstep rig`, the whole instance as
   the worker times it), `rig.run --mode lockstep --scenario paper` in a fresh process

@@ -1,183 +1,132 @@
-"""The fault campaigns' benchmark rows (``tools.bench``): the SIL batch against the rig.
+"""The SIL batch's speed beside the C batch backend: print numbers, never pass or fail.
 
-* one lock-step fault run (``drop=0.01``, 15 s; ``--quick``: 3 s) three ways, side by
-  side: as a task on a Dask worker of ``rig.campaign`` (``--lockstep rig``, timed on the
-  worker, the whole instance), ``rig.run --mode lockstep --scenario paper`` in a fresh
-  process (its run as its metrics time it; and the process, imports included), and
-  `rig.hil.roles.run_plant_role` in this process; best of three each, with the worker's
-  time over rig.run's, and the task thread's CPU time beside the worker's wall;
-* the SIL batch in this process: the same fault run, N instances a task as campaigns
-  run them (configuration, the C loop, the rig's metrics and verdict), in runs/s/core
-  and instance-ticks/s, and the price of the node, the frames and the faults: its time
-  over the C batch backend's (`rig.offline.c_batch`, no node, no frames) for the same
-  instances and ticks;
-* the SIL batch on Dask at 1 and 2 workers (`sil_dask_rate`, from `tools.bench_campaign`)
-  and its scaling;
-* ``python -m rig.campaign sensor-faults --workers 2`` in a fresh process, its wall
-  time with Dask's start; with ``--fault-matrix``, ``fault-matrix`` the same way
-  (minutes), its wall time and pass rate.
+``python -m tools.bench_sil`` runs, side by side in one process on one core, N
+fifteen-second instances (a mix of fault specs, one seed each) through
 
-Numbers only: nothing here passes or fails on a time.
+* the C batch backend (``rig.offline.batch.run_batch_q15(backend="c")``): the controller
+  against the plant, no node, no frames, no faults;
+* the SIL batch (``rig.offline.sil_batch.run_sil_batch``): the whole firmware node and the
+  plant node, the frames as bytes through the fault lanes; its C loop alone (the time
+  inside ``sil_run``), the whole call (set-up, the trace, the figures), and with
+  ``rig.hil.sil_config.sil_metrics`` (the rig's metrics document and verdict) on top;
+
+in instance-ticks/s and runs/s, and the ratios of their times. ``--json FILE`` also
+writes the numbers.
 """
 
-__all__ = ["campaign_wall", "sil_dask_rate", "sil_rows", "worker_vs_rig"]
-
+import argparse
 import json
-import math
-import subprocess
-import sys
-import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import pyarrow.parquet as pq
-
-from rig.campaign.engine import open_client
-from rig.campaign.spec import Spec, parse_spec
-from rig.campaign.tasks import _dbc_load, instance_config, run_chunk
-from rig.hil.roles import Stopper, run_plant_role
-from rig.hil.sil_config import sil_instance
+from rig.hil.config import RunConfig
+from rig.hil.scenario_file import scenario_config
+from rig.hil.sil_config import sil_instance, sil_metrics
 from rig.offline import c_batch, sil_batch
 from rig.offline.batch import run_batch_q15
 
-FAULT = "drop=0.01"
-REPEAT = 3
+FAULT_MIX = (
+    "drop=0.01",
+    "delay=0.002s",
+    "corrupt=0.02",
+    "drop=0.05,dup=0.01",
+    "outage=2.0s+0.1s",
+    "babble=0x100@5000",
+    "reorder=0.01,jitter=0.001s",
+    "drop=0.01,corrupt=0.01,delay=0.001s",
+)
+DBC_LOAD = 40.0  # carried through as given: not measured here
 
 
-def fault_spec(seconds: float, count: int, lockstep: str) -> Spec:
-    """``count`` lock-step runs of the paper scenario with FAULT, each its own seed."""
-    text = (
-        f'count = {count}\n[run]\nlockstep = "{lockstep}"\n'
-        f'[set]\n"run.duration" = {seconds}\n"faults.spec" = "{FAULT}"\n'
-    )
-    return parse_spec(text, "bench")
-
-
-def _timed_instance(spec: Spec, i: int) -> tuple[float, float]:
-    """Instance ``i`` as a campaign task runs it: (wall, the thread's CPU time), s."""
-    t0, c0 = time.perf_counter(), time.thread_time()
-    run_chunk(spec, i, i + 1)
-    return time.perf_counter() - t0, time.thread_time() - c0
-
-
-def _fresh_rig_run(spec: Spec, seconds: float) -> tuple[float, float]:
-    """``rig.run`` in a fresh process on instance 0's seed: (its run's wall, as its metrics
-    time it; the process's wall, imports included), s."""
-    seed = instance_config(spec, 0).run.seed
-    with tempfile.TemporaryDirectory() as d:
-        metrics = Path(d) / "m.json"
-        cmd = [sys.executable, "-m", "rig.run", "--scenario", "paper", "--mode", "lockstep"]
-        cmd += ["--duration", f"{seconds}", "--fault", FAULT, "--seed", str(seed)]
-        t0 = time.perf_counter()
-        subprocess.run([*cmd, "--quiet", "--metrics", str(metrics)], capture_output=True)
-        process = time.perf_counter() - t0
-        return float(json.loads(metrics.read_text())["wall_s"]), process
-
-
-def _in_process(spec: Spec) -> float:
-    cfg = instance_config(spec, 0)
-    t0 = time.perf_counter()
-    run_plant_role(cfg, Stopper(), _dbc_load(cfg.bus.bitrate))
-    return time.perf_counter() - t0
-
-
-def worker_vs_rig(quick: bool) -> dict[str, float]:
-    """One lock-step fault run on a worker, in a fresh rig.run and in this process."""
-    seconds = 3.0 if quick else 15.0
-    spec = fault_spec(seconds, 1, "rig")
-    with open_client(workers=1) as client:
-        client.submit(_timed_instance, spec, 0, pure=False).result()  # warm: imports, DBC
-        on_worker = client.gather(
-            [client.submit(_timed_instance, spec, 0, pure=False) for _ in range(REPEAT)]
+def configs(n: int, duration: float) -> list[RunConfig]:
+    """N lock-step configurations, the fault specs of FAULT_MIX in turn, seed = index."""
+    return [
+        scenario_config(
+            None,
+            {
+                "run.mode": "lockstep",
+                "run.duration": duration,
+                "faults.spec": FAULT_MIX[i % len(FAULT_MIX)],
+                "run.seed": i,
+            },
         )
-    wall, cpu = min(on_worker)
-    fresh = min(_fresh_rig_run(spec, seconds) for _ in range(REPEAT))
-    _in_process(spec)  # warm
-    here = min(_in_process(spec) for _ in range(REPEAT))
-    res = {
-        "rig_worker_run_s": seconds,
-        "rig_worker_s": wall,
-        "rig_worker_cpu_s": cpu,
-        "rig_worker_rig_run_s": fresh[0],
-        "rig_worker_rig_run_process_s": fresh[1],
-        "rig_worker_in_process_s": here,
-        "rig_worker_over_rig_run": wall / fresh[0],
-    }
-    print(f"lock-step {seconds:g} s run, {FAULT}, best of {REPEAT}")
-    print(f"{'  on a Dask worker (a campaign task)':<44} {wall:>12.3f}  s (CPU {cpu:.3f} s)")
-    print(
-        f"{'  rig.run, fresh process: run / process':<44} {fresh[0]:>12.3f}  s / {fresh[1]:.3f} s"
-    )
-    print(f"{'  run_plant_role, this process':<44} {here:>12.3f}  s")
-    print(f"{'  worker / rig.run (time)':<44} {wall / fresh[0]:>12.2f}  x")
-    return res
+        for i in range(n)
+    ]
 
 
-def _c_batch_s(spec: Spec, n: int) -> float:
-    """The C batch backend on the same instances and ticks: no node, no frames, no faults."""
-    cfgs = [instance_config(spec, i) for i in range(n)]
-    args = (
-        [c.controller.params for c in cfgs], [c.plant.params for c in cfgs],
-        [c.plant.x0 for c in cfgs],
-    )  # fmt: skip
+def _timed(fn: Callable[[], object]) -> float:
     t0 = time.perf_counter()
-    run_batch_q15(spec.base["run.duration"], *args, backend="c")
+    fn()
     return time.perf_counter() - t0
 
 
-def sil_rows(quick: bool) -> dict[str, float]:
-    """The SIL batch in this process, and its time over the C batch backend's."""
-    seconds, n = (3.0, 64) if quick else (15.0, 256)
-    spec = fault_spec(seconds, n, "sil")
-    sil_batch.library()
-    c_batch.library()
-    run_chunk(spec, 0, 1)  # warm
-    t0 = time.perf_counter()
-    run_chunk(spec, 0, n)
-    task = time.perf_counter() - t0
-    insts = [sil_instance(instance_config(spec, i)) for i in range(n)]
-    t0 = time.perf_counter()
-    sil_batch.run_sil_batch(seconds, insts)
-    loop = time.perf_counter() - t0
-    c_loop = _c_batch_s(spec, n)
-    ticks = round(seconds * 1000)
-    res = {
-        "sil_runs": n,
-        "sil_run_s": seconds,
-        "sil_runs_per_s_core": n / task,
-        "sil_instance_ticks_per_s": n * ticks / loop,
-        "sil_time_over_c_batch": loop / c_loop,
-    }
-    label = f"SIL batch, {n} x {seconds:g} s {FAULT}, this process"
-    print(f"{label:<44} {n / task:>12.1f}  runs/s (a campaign task's)")
-    print(f"{'  the C loop alone':<44} {n * ticks / loop / 1e6:>12.2f}  M instance-ticks/s")
-    print(f"{'  over the C batch (no node, frames, faults)':<44} {loop / c_loop:>12.2f}  x time")
-    return res
+def measure(n: int, duration: float) -> dict[str, Any]:
+    """Every row, printed as it is measured; the numbers."""
+    cfgs = configs(n, duration)
+    insts = [sil_instance(c) for c in cfgs]
+    ticks = round(duration * 1000)
+    c_batch.library()  # the first calls build: not part of the figures
+    lib = sil_batch.library()
+    sil_batch.run_sil_batch(0.01, insts[:2])
+    params = ([c.controller.params for c in cfgs], [c.plant.params for c in cfgs])
+    x0s = [c.plant.x0 for c in cfgs]
+    t_c = _timed(lambda: run_batch_q15(duration, *params, x0s, backend="c"))
+    core = [0.0]
+    run = lib.sil_run
 
-
-def sil_dask_rate(client: Any, quick: bool) -> float:
-    """SIL fault runs per second on this cluster, tasks of a campaign's chunk."""
-    seconds, n, chunk = (3.0, 256, 64) if quick else (15.0, 1024, 128)
-    spec = fault_spec(seconds, n, "sil")
-    nw = len(client.scheduler_info()["workers"])
-    client.gather([client.submit(run_chunk, spec, 0, 1, pure=False) for _ in range(nw)])  # warm
-    t0 = time.perf_counter()
-    futures = [
-        client.submit(run_chunk, spec, a, min(a + chunk, n), pure=False) for a in range(0, n, chunk)
-    ]
-    client.gather(futures)
-    return n / (time.perf_counter() - t0)
-
-
-def campaign_wall(name: str, workers: int = 2) -> tuple[float, float]:
-    """``python -m rig.campaign NAME --workers W`` in a fresh process: (wall s, pass rate)."""
-    with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "rig.campaign", name, "--workers", str(workers)]
-        cmd += ["--out", d, "--force", "--quiet"]
+    def timed_run(*args: object) -> None:
         t0 = time.perf_counter()
-        subprocess.run(cmd, capture_output=True)
-        wall = time.perf_counter() - t0
-        verdicts = pq.read_table(Path(d) / "results", columns=["verdict"]).column("verdict")
-        rows = verdicts.to_pylist()
-    return wall, (rows.count("pass") / len(rows) if rows else math.nan)
+        run(*args)
+        core[0] += time.perf_counter() - t0
+
+    lib.sil_run = timed_run
+    try:
+        t0 = time.perf_counter()
+        res = sil_batch.run_sil_batch(duration, insts)
+        t_sil = time.perf_counter() - t0
+    finally:
+        lib.sil_run = run
+    pairs = list(zip(cfgs, res.instances, strict=True))
+    t_m = _timed(lambda: [sil_metrics(c, r, DBC_LOAD) for c, r in pairs])
+    it = n * ticks
+    out = {
+        "instances": n,
+        "duration_s": duration,
+        "c_batch_instance_ticks_per_s": it / t_c,
+        "sil_core_instance_ticks_per_s": it / core[0],
+        "sil_batch_instance_ticks_per_s": it / t_sil,
+        "sil_with_metrics_runs_per_s": n / (t_sil + t_m),
+        "sil_core_time_over_c_batch": core[0] / t_c,
+        "sil_with_metrics_time_over_c_batch": (t_sil + t_m) / t_c,
+    }
+    rows = (
+        ("C batch backend (no node, frames, faults)", it / t_c, n / t_c),
+        ("SIL batch, its C loop (sil_run)", it / core[0], n / core[0]),
+        ("SIL batch, run_sil_batch", it / t_sil, n / t_sil),
+        ("SIL batch + sil_metrics (rig's metrics)", it / (t_sil + t_m), n / (t_sil + t_m)),
+    )
+    print(f"N = {n} runs of {duration:g} s, one process, one core")
+    print(f"{'row':<44} {'M inst-ticks/s':>14} {'runs/s':>9}")
+    for label, rate, runs in rows:
+        print(f"{label:<44} {rate / 1e6:>14.2f} {runs:>9.1f}")
+    print(f"{'  SIL C loop / C batch (time)':<44} {core[0] / t_c:>14.2f}  x")
+    print(f"{'  SIL + metrics / C batch (time)':<44} {(t_sil + t_m) / t_c:>14.2f}  x")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.bench_sil", description=__doc__)
+    p.add_argument("--n", type=int, default=64, help="instances (default 64)")
+    p.add_argument("--duration", type=float, default=15.0, help="s each (default 15)")
+    p.add_argument("--json", type=Path, help="also write the numbers here")
+    a = p.parse_args(argv)
+    out = measure(a.n, a.duration)
+    if a.json is not None:
+        a.json.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

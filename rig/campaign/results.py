@@ -97,7 +97,8 @@ class ResultStore:
             )
 
     def _check_lockstep(self, old: dict[str, Any]) -> None:
-        """The lock-step backend chunks the plan (the rows are the same): resume on its."""
+        """The lock-step backend chunks the plan (the rows are the same): a resume takes the
+        backend the results were made with."""
         if not any(p.path == "lockstep" for p in self.spec.parts):
             return
         was = old.get("lockstep", "rig")  # a manifest before the SIL batch: the rig's

@@ -114,3 +114,14 @@ def test_a_bad_lockstep_backend_is_one_line(tmp_path, capsys) -> None:
     assert not (tmp_path / "o").exists()
     assert run_main("p", main, ["smoke", "--count", "--lockstep", "rig"]) == EXIT_USAGE
     assert "--lockstep" in capsys.readouterr().err
+
+
+def test_no_compiler_is_one_line_naming_the_rig_and_writes_nothing(
+    monkeypatch, tmp_path, capsys
+) -> None:
+    monkeypatch.setattr(c_batch, "unavailable", lambda: "no C compiler (gcc, cc)")
+    out = tmp_path / "o"
+    assert run_main("p", main, ["sensor-faults", "--out", str(out)]) == EXIT_USAGE
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "SIL batch" in err[0] and "--lockstep rig" in err[0]
+    assert not out.exists()

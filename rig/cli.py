@@ -11,6 +11,7 @@ __all__ = [
     "CliError",
     "Parser",
     "RunFailed",
+    "add_calibrate_arg",
     "add_param_args",
     "add_scenario_arg",
     "add_setting",
@@ -154,6 +155,11 @@ def add_param_args(p: argparse.ArgumentParser) -> None:
         add_setting(g, name)
 
 
+def add_calibrate_arg(p: argparse.ArgumentParser) -> None:
+    """``--calibrate SETTING=VALUE@TIME``, repeatable: a gain change at a tick."""
+    add_setting(p, "calibrate.schedule", action="append", metavar="SETTING=VALUE@TIME")
+
+
 def smc_params_from_args(args: argparse.Namespace, base: SmcParams | None = None) -> SmcParams:
     """Build and validate the controller's parameters: the options given over ``base``
     (a scenario's, or the paper's); a bad set is a CliError naming the setting."""
@@ -190,8 +196,9 @@ def given_settings(args: argparse.Namespace) -> dict[str, Any]:
             out["bus.kwargs"] = parse_bus_kwargs(out["bus.kwargs"])
     except ConfigError as e:
         raise CliError(str(e)) from None
-    if "expect.checks" in out:
-        out["expect.checks"] = tuple(out["expect.checks"])
+    for name in ("expect.checks", "calibrate.schedule"):  # repeated options
+        if name in out:
+            out[name] = tuple(out[name])
     iface = getattr(args, "iface", None)
     if iface:
         interface, channel = out.get("bus.interface"), out.get("bus.channel")

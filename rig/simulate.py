@@ -24,6 +24,7 @@ from rig.cli import (
     CliError,
     Parser,
     RunFailed,
+    add_calibrate_arg,
     add_param_args,
     add_scenario_arg,
     add_setting,
@@ -89,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_setting(p, "outputs.force", action="store_true", default=None)
     add_setting(p, "outputs.quiet", action="store_true", default=None)
     add_param_args(p)
+    add_calibrate_arg(p)
     return p
 
 

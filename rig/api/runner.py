@@ -77,7 +77,8 @@ def run_offline(cfg: RunConfig, controller: str = "q15", judged: bool = True) ->
     if controller not in CONTROLLERS:
         raise SetupError(f"controller {controller!r}: use q15 or f64")
     loop = run_q15 if controller == "q15" else run_f64
-    trace = loop(cfg.run.duration, cfg.controller.params, cfg.plant.params, cfg.plant.x0)
+    c = cfg.controller.params
+    trace = loop(cfg.run.duration, c, cfg.plant.params, cfg.plant.x0, calibrations=cfg.calibrations)
     control = ControlSpec(zeta=cfg.controller.zeta, u_max=cfg.controller.u_max)
     m: dict[str, Any] = dict(trace_metrics(trace, control))
     if judged:

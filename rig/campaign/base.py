@@ -38,6 +38,7 @@ _DROPPED = {
     "run": ("mode", "role", "spin_us", "start_timeout"),
     "bus": ("interface", "channel", "kwargs", "dbc"),
     "expect": ("checks",),
+    "calibrate": None,  # a gain change in the run is the lock-step rig's (its XCP master)
 }
 _PAIR = re.compile(r"^(\w+\.\w+)\[([01])\]$")
 

@@ -21,14 +21,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_model.params import SmcParams
 from rig.analysis.verdict import RUN_METRICS, Expectation
 from rig.hil import settings
+from rig.hil.calibrate_spec import Calibration, parse_entry
 from rig.hil.fault_spec import FaultSpec, parse_fault_spec
 from rig.hil.live import LIVE_PORT
 from rig.hil.sections import (
     RIG_FRAMES_PER_S,
     Bus,
     BusValue,
+    Calibrate,
     Controller,
     Expect,
     Faults,
@@ -41,6 +44,7 @@ from rig.hil.sections import (
     frames_room,
 )
 from rig.hil.settings import ConfigError
+from rig.plant.physics import DT
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,7 @@ class RunConfig:
 
     plant: Plant = dataclasses.field(default_factory=Plant)
     controller: Controller = dataclasses.field(default_factory=Controller)
+    calibrate: Calibrate = dataclasses.field(default_factory=Calibrate)
     supervisor: Supervisor = dataclasses.field(default_factory=Supervisor)
     run: Run = dataclasses.field(default_factory=Run)
     bus: Bus = dataclasses.field(default_factory=Bus)
@@ -66,6 +71,7 @@ class RunConfig:
         self._check_role()
         self._check_live()
         self._check_babble_rate()
+        _ = self.calibrations  # each scheduled gain set is one the firmware takes
 
     @property
     def fault_spec(self) -> FaultSpec | None:
@@ -76,6 +82,47 @@ class RunConfig:
             return None
         spec = parse_fault_spec(text)
         return spec if "seed=" in text else dataclasses.replace(spec, seed=self.run.seed)
+
+    @property
+    def calibrations(self) -> tuple[tuple[int, SmcParams], ...]:
+        """The scheduled gain sets, by tick: ``(n, params)``, tick n's step and the ones
+        after it run on ``params`` (the run's controller with every change up to tick n).
+        Raises ConfigError for a tick past the run's end, a set the firmware refuses
+        (`smc_init_q15`, the controller's line) or a boundary layer switched on."""
+        by_tick: dict[int, list[Calibration]] = {}
+        for text in self.calibrate.schedule:
+            c = parse_entry(text)
+            by_tick.setdefault(c.tick, []).append(c)
+        out: list[tuple[int, SmcParams]] = []
+        controller = self.controller
+        last = round(self.run.duration / DT) - 1
+        for tick in sorted(by_tick):
+            controller = self._calibrated(controller, by_tick[tick], last)
+            out.append((tick, controller.params))
+        return tuple(out)
+
+    def _calibrated(
+        self, controller: Controller, changes: list[Calibration], last: int
+    ) -> Controller:
+        """``controller`` with one tick's changes; ConfigError names the entry."""
+        for c in changes:
+            at = f"calibrate.schedule: {c.name}={c.value!r}@{c.tick * DT:g}s"
+            if c.tick > last:
+                raise ConfigError(
+                    f"{at}: the run's last tick is at {last * DT:g}s (run.duration "
+                    f"{self.run.duration:g} s); give an earlier time or a longer run"
+                )
+            if c.name == "controller.phi" and self.controller.phi is None:
+                raise ConfigError(
+                    f"{at}: the run uses sgn(S) (controller.phi none); the boundary layer is "
+                    "on or off for a whole run: give controller.phi for the run"
+                )
+        try:
+            return dataclasses.replace(
+                controller, **{c.name.split(".", 1)[1]: c.value for c in changes}
+            )
+        except ConfigError as e:
+            raise ConfigError(f"calibrate.schedule at {changes[0].tick * DT:g}s: {e}") from None
 
     def expectations(self, known: tuple[str, ...] = RUN_METRICS) -> list[Expectation]:
         """The verdict's expectations (`Expect.expectations`)."""
@@ -165,6 +212,7 @@ class RunConfig:
             live=Live(),
             faults=Faults(),
             expect=Expect(),
+            calibrate=Calibrate(),  # the plant's master downloads the gains
         )
 
     def to_json(self) -> str:

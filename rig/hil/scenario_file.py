@@ -8,8 +8,10 @@ over it; `rig.hil.config.RunConfig.document` turns a configuration back into the
 document, which `rig.hil.toml_writer.dumps` prints (``--print-config``) and the
 metrics JSON records, so ``--scenario`` of a printed config is the same run.
 
-One key is the file's own: ``[[faults.outage]]`` windows (``start``, ``end``, s),
-read into ``faults.spec`` as the ``--fault`` grammar's ``outage=START+LENGTH``.
+Two forms are the file's own: ``[[faults.outage]]`` windows (``start``, ``end``, s),
+read into ``faults.spec`` as the ``--fault`` grammar's ``outage=START+LENGTH``, and
+``[[calibrate]]`` tables (``at``, s, and settings by their names: ``controller.zeta =
+0.2``), read into ``calibrate.schedule`` as the ``--calibrate`` grammar's entries.
 
 Shipped scenarios are package data in ``rig/scenarios`` (`rig.scenarios`).
 """
@@ -33,10 +35,13 @@ from typing import Any
 from rig import scenarios
 from rig.analysis.verdict import TIMING_CHECKS
 from rig.hil import settings
+from rig.hil.calibrate_spec import entry_text
 from rig.hil.config import RunConfig
 from rig.hil.settings import TypeProblem
 
 _OUTAGE = "outage"  # [[faults.outage]]: the file's own key
+_CALIBRATE = "calibrate"  # [[calibrate]]: the file's own tables
+_AT = "at"  # a [[calibrate]] table's time, s
 
 
 class ScenarioError(ValueError):
@@ -116,6 +121,41 @@ def _value(path: Path, known: dict[str, list[str]], section: str, key: str, valu
         raise ScenarioError(f"scenario {path}: [{section}] {key} = {value!r} {e}") from None
 
 
+def _calibration_entries(path: Path, tables: list[Any]) -> tuple[str, ...]:
+    """``[[calibrate]]`` tables as ``--calibrate`` entries: each setting of a table at
+    its ``at``."""
+    out: list[str] = []
+    for t in tables:
+        settings_of = {k: v for k, v in t.items() if k != _AT} if isinstance(t, dict) else {}
+        at = t.get(_AT) if isinstance(t, dict) else None
+        if isinstance(at, bool) or not isinstance(at, int | float) or not settings_of:
+            raise ScenarioError(
+                f"scenario {path}: [[calibrate]] {t!r}: give at (s) and settings, e.g. "
+                "at = 5.0 and controller.zeta = 0.2"
+            )
+        for section, body in settings_of.items():
+            if not isinstance(body, dict):
+                body, section = {section: body}, ""  # a bare key: its own error below
+            for key, value in body.items():
+                name = f"{section}.{key}" if section else key
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ScenarioError(
+                        f"scenario {path}: [[calibrate]] {name} = {value!r} must be a number"
+                    )
+                out.append(entry_text(name, float(value), at))
+    return tuple(out)
+
+
+def _file_tables(path: Path, doc: dict[str, Any]) -> dict[str, Any]:
+    """The file's ``[[calibrate]]`` tables read into ``calibrate.schedule`` (and taken out
+    of ``doc``)."""
+    tables = doc.get(_CALIBRATE)
+    if not isinstance(tables, list):
+        return {}
+    del doc[_CALIBRATE]
+    return {"calibrate.schedule": _calibration_entries(path, tables)}
+
+
 def load_scenario(path: Path) -> dict[str, Any]:
     """Read and type-check a scenario file into ``{SECTION.KEY: value}`` (the outage
     windows folded into ``faults.spec``).
@@ -127,7 +167,7 @@ def load_scenario(path: Path) -> dict[str, Any]:
     """
     doc = _read(path)
     known = sections()
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = _file_tables(path, doc)
     for section, body in doc.items():
         if section not in known or not isinstance(body, dict):
             raise ScenarioError(

@@ -18,6 +18,7 @@ __all__ = [
     "SPIN_US_DEFAULT",
     "Bus",
     "BusValue",
+    "Calibrate",
     "Controller",
     "Expect",
     "Faults",
@@ -48,6 +49,7 @@ from rig.analysis.verdict import (
     parse_expectation,
 )
 from rig.hil import settings
+from rig.hil.calibrate_spec import CalibrateSpecError, parse_entry
 from rig.hil.clocks import PERIOD_NS
 from rig.hil.fault_spec import BABBLE_DLC, FaultSpecError, parse_fault_spec
 from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
@@ -381,6 +383,30 @@ class Faults(Section):
         option=("--fault",),
         rule=Rule("a --fault spec (docs/faults)", _fault_problem),
     )
+
+
+def _schedule_problem(v: tuple[str, ...]) -> str | None:
+    try:
+        for text in v:
+            parse_entry(text)
+    except CalibrateSpecError as e:
+        return str(e)
+    return None
+
+
+@dataclass(frozen=True)
+class Calibrate(Section):
+    """``[calibrate]``: gain changes scheduled at ticks, which the rig's XCP master
+    downloads to the firmware in lock-step (``rig.simulate``: swapped in offline). A
+    scenario file gives them as ``[[calibrate]]`` tables (``at`` and the settings)."""
+
+    NAME = "calibrate"
+    schedule: tuple[str, ...] = setting(
+        (), help="at a run time, a controller setting's new value: SETTING=VALUE@TIME, e.g. "
+        "controller.zeta=0.2@5s (repeat it; the entries of one time are one gain set)",
+        option=("--calibrate",),
+        rule=Rule("SETTING=VALUE@TIME, a scalar controller setting on a tick", _schedule_problem),
+    )  # fmt: skip
 
 
 _ANY_PATH = "any path; the run checks it can write there when it starts (exists: --force)"

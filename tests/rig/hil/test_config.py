@@ -50,6 +50,7 @@ NON_DEFAULT = {
     "controller.k_sw": ["--k-sw", "0.02"],
     "controller.u_max": ["--u-max", "0.4"],
     "controller.phi": ["--phi", "0.05"],
+    "calibrate.schedule": ["--calibrate", "controller.zeta=0.2@1s"],
 }
 # Not a user's option, or an action that runs nothing.
 INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"}
@@ -94,8 +95,9 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     want = parent.for_child(tmp_path / "fw.json")
     child_args = build_parser().parse_args(["--child-config", want.to_json()])
     assert configure(child_args) == want
-    # What the child changes is only what makes it the firmware role.
-    changed = {"run.role", "run.fault_stream"} | {
+    # What the child changes is only what makes it the firmware role (the plant's XCP
+    # master downloads the calibrations).
+    changed = {"run.role", "run.fault_stream", "calibrate.schedule"} | {
         name for name in settings.names(RunConfig)
         if name.startswith(("outputs.", "live.", "faults.", "expect."))
     }  # fmt: skip

@@ -36,6 +36,7 @@ NON_DEFAULT: dict[str, dict[str, str]] = {
         "zeta": "0.2", "k_sw": "0.02", "u_max": "0.4", "phi": "0.05", "b_eq": "2.0",
         "k_stiff": "20.0", "j_eq": "[0.1, 0.093]",
     },
+    "calibrate": {"schedule": '["controller.zeta=0.2@1s"]'},
     "supervisor": {"watchdog": "7", "latch": "false"},
     "run": {
         "mode": '"lockstep"', "role": '"plant"', "duration": "2.5", "seed": "9",

@@ -39,6 +39,7 @@ INVALID: dict[str, tuple[Any, list[str] | None]] = {
     "controller.b_eq": (-1.0, None),
     "controller.k_stiff": (-1.0, None),
     "controller.j_eq": ([0.0, 0.092], None),
+    "calibrate.schedule": (["controller.zeta=0.2"], ["--calibrate", "controller.zeta=0.2"]),
     "supervisor.watchdog": (0, ["--watchdog", "0"]),
     "run.mode": ("fast", ["--mode", "fast"]),
     "run.role": ("boss", ["--role", "boss"]),
@@ -75,6 +76,13 @@ CAMPAIGN_BASES = ("paper", "sensor_loss")
 MORE = {
     "bus.bitrate": [(250_000, ["-b", "250000"]), (1_000_001, ["-b", "1000001"])],
     "run.duration": [(0.0001, ["--duration", "0.0001"]), (NAN, ["--duration", "nan"])],
+    "calibrate.schedule": [
+        (["controller.zeta=-1@5s"], ["--calibrate", "controller.zeta=-1@5s"]),
+        (["controller.zeta=0.2@15s"], ["--calibrate", "controller.zeta=0.2@15s"]),
+        (["controller.j_eq=0.1@5s"], ["--calibrate", "controller.j_eq=0.1@5s"]),
+        (["controller.zeta=0.2@1.0005s"], ["--calibrate", "controller.zeta=0.2@1.0005s"]),
+        (["controller.phi=0.1@1s"], ["--calibrate", "controller.phi=0.1@1s"]),
+    ],
 }
 ALL = settings.names(RunConfig)
 
@@ -203,7 +211,7 @@ def test_the_campaign_paths_are_the_settings_a_campaign_decides_not() -> None:
     assert no_path == {
         "run.mode", "run.role", "run.spin_us", "run.start_timeout", "bus.interface",
         "bus.kwargs", "bus.dbc", "outputs.log", "outputs.plot", "live.group", "live.port",
-        "live.plotjuggler", "expect.checks",
+        "live.plotjuggler", "expect.checks", "calibrate.schedule",
     }  # fmt: skip
 
 

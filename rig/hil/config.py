@@ -33,6 +33,7 @@ from rig.hil.sections import (
     BusValue,
     Calibrate,
     Controller,
+    Daq,
     Expect,
     Faults,
     Live,
@@ -44,6 +45,7 @@ from rig.hil.sections import (
     frames_room,
 )
 from rig.hil.settings import ConfigError
+from rig.hil.xcp_master import daq_layout
 from rig.plant.physics import DT
 
 
@@ -58,6 +60,7 @@ class RunConfig:
     plant: Plant = dataclasses.field(default_factory=Plant)
     controller: Controller = dataclasses.field(default_factory=Controller)
     calibrate: Calibrate = dataclasses.field(default_factory=Calibrate)
+    daq: Daq = dataclasses.field(default_factory=Daq)
     supervisor: Supervisor = dataclasses.field(default_factory=Supervisor)
     run: Run = dataclasses.field(default_factory=Run)
     bus: Bus = dataclasses.field(default_factory=Bus)
@@ -72,6 +75,8 @@ class RunConfig:
         self._check_live()
         self._check_babble_rate()
         _ = self.calibrations  # each scheduled gain set is one the firmware takes
+        self._check_xcp()
+        self._check_daq_load()
 
     @property
     def fault_spec(self) -> FaultSpec | None:
@@ -160,6 +165,43 @@ class RunConfig:
                 "view would echo into; give the view another port (--live-port 43114)"
             )
 
+    @property
+    def uses_xcp(self) -> bool:
+        """The run has the rig's XCP master talk to the firmware (a calibration or DAQ)."""
+        return bool(self.calibrate.schedule or self.daq.measure)
+
+    def _check_xcp(self) -> None:
+        if bool(self.outputs.daq) != bool(self.daq.measure):
+            raise ConfigError("--daq FILE.mf4 records the measurements --measure names: give both")
+        if not self.uses_xcp:
+            return
+        if self.run.role == "firmware":
+            raise ConfigError(
+                "--calibrate, --daq and --measure are the plant's XCP master's; give them "
+                "to the plant (a firmware-only run has none)"
+            )
+        if self.run.mode != "lockstep":
+            raise ConfigError(
+                "--calibrate, --daq and --measure run the rig's XCP master in lock-step: "
+                "add --mode lockstep (in real time, connect pyxcp: docs/xcp.md)"
+            )
+
+    def _check_daq_load(self) -> None:
+        dto_hz = daq_layout(self.daq.measure).dtos_per_tick * 1000 if self.daq.measure else 0
+        if not dto_hz:
+            return
+        spec = None if self.faults.spec is None else parse_fault_spec(self.faults.spec)
+        babble_hz = spec.babble_hz if spec is not None and spec.babble_id is not None else 0.0
+        room = frames_room(self.bus.bitrate) - babble_hz
+        if dto_hz > room:
+            raise ConfigError(
+                f"--measure: {len(self.daq.measure)} measurements take {dto_hz // 1000} DTOs a "
+                f"tick, {dto_hz} frames/s; a {self.bus.bitrate} bit/s bus carries at most "
+                f"{max(int(room), 0)} frames/s beside the rig's {RIG_FRAMES_PER_S}"
+                f"{' and the babbler' if babble_hz else ''} ({babble_bits()}-bit frames at "
+                "best); measure fewer, or give a higher --bitrate"
+            )
+
     def _check_babble_rate(self) -> None:
         spec = None if self.faults.spec is None else parse_fault_spec(self.faults.spec)
         room = frames_room(self.bus.bitrate)
@@ -212,7 +254,8 @@ class RunConfig:
             live=Live(),
             faults=Faults(),
             expect=Expect(),
-            calibrate=Calibrate(),  # the plant's master downloads the gains
+            calibrate=Calibrate(),  # the plant's XCP master downloads the gains
+            daq=Daq(),  # and records the DAQ list
         )
 
     def to_json(self) -> str:

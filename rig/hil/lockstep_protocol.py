@@ -9,8 +9,8 @@ firmware ticks once per new marker (`marker_seq`) whatever arrived before it, an
 plant waits until the firmware's TorqueCmd for that marker has come off the wire.
 RigControl STOP (`is_stop`) ends the run. The marker and the START answer are the
 rig's clock, not traffic under test: `is_rig_protocol` names the frames faults never
-touch. The loops (`rig.hil.loops`), the replay (`rig.replay`) and the tests read the
-protocol through this module.
+touch (XCP's too, `is_xcp`). The loops (`rig.hil.loops`), the replay (`rig.replay`)
+and the tests read the protocol through this module.
 """
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "is_start",
     "is_start_answer",
     "is_stop",
+    "is_xcp",
     "marker_frame",
     "marker_seq",
 ]
@@ -29,6 +30,7 @@ import can
 
 from firmware_model import codec
 from firmware_model.supervisor import FW_INIT, control_valid
+from firmware_model.xcp_map import XCP_CMD_ID, XCP_DAQ_IDS, XCP_RES_ID
 
 HANDSHAKE_RESEND_S = 0.1  # the plant repeats START this often until answered
 
@@ -73,15 +75,23 @@ def is_start_answer(msg: can.Message) -> bool:
     return state == FW_INIT and ticks == 0
 
 
+def is_xcp(msg: can.Message) -> bool:
+    """A frame on one of the XCP IDs (command, response, DTOs; `firmware_model.xcp_map`):
+    measurement and calibration, never the plant's input."""
+    i = msg.arbitration_id
+    return not msg.is_extended_id and (i in (XCP_CMD_ID, XCP_RES_ID) or i in XCP_DAQ_IDS)
+
+
 def is_rig_protocol(msg: can.Message) -> bool:
     """The rig's own frames, which faults never touch: RigControl (START, STOP, the
     end-of-tick marker), the lock-step answer to START (a late one may come after the
-    run began) and a target's FwProfile (instrumentation, which a firmware in this
-    process does not send)."""
+    run began), a target's FwProfile (instrumentation, which a firmware in this
+    process does not send) and XCP (measurement and calibration: switching DAQ on
+    does not change a fault run's damage)."""
     i = msg.arbitration_id
     if msg.is_extended_id:
         return False
-    return i == codec.CONTROL_ID or i == codec.PROFILE_ID or is_start_answer(msg)
+    return i == codec.CONTROL_ID or i == codec.PROFILE_ID or is_start_answer(msg) or is_xcp(msg)
 
 
 def is_stop(msg: can.Message) -> bool:

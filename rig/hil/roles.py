@@ -54,7 +54,7 @@ from rig.hil.fault_report import fault_report
 from rig.hil.fault_spec import FaultSpec
 from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.live import LiveError, LiveView, tee
-from rig.hil.lockstep_protocol import is_rig_protocol, is_start
+from rig.hil.lockstep_protocol import is_rig_protocol, is_start, is_xcp
 from rig.hil.loops import (
     lockstep_both,
     lockstep_firmware,
@@ -154,8 +154,9 @@ class _Buses:
             fb = FaultyBus(
                 b, self.spec, self.clock.now, stream, rx_stream, FIRMWARE_IDS,
                 simulated=isinstance(self.clock, TickClock),
-                # the rig's own frames are not traffic under test
-                exempt=is_rig_protocol if rx_stream is not None else None,
+                # the rig's own frames are not traffic under test (in one process the
+                # protocol's frames are not sent; XCP's are, from either side)
+                exempt=is_rig_protocol if rx_stream is not None else is_xcp,
             )  # fmt: skip
             self.faulty.append(fb)
             b = fb

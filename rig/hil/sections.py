@@ -20,6 +20,7 @@ __all__ = [
     "BusValue",
     "Calibrate",
     "Controller",
+    "Daq",
     "Expect",
     "Faults",
     "Live",
@@ -37,6 +38,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from firmware_model.xcp_map import MEASUREMENTS
 
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
@@ -445,6 +448,11 @@ class Outputs(Section):
         None, help="JUnit XML of the verdict, a case a check", option=("--junit",),
         any_value=_ANY_PATH,
     )  # fmt: skip
+    daq: Path | None = setting(
+        None, help="MF4 file of the DAQ list's values, every tick (asammdf: the mf4 extra); "
+        "needs --measure", option=("--daq",),
+        rule=Rule.where("an .mf4 file", lambda v: v.suffix.lower() == ".mf4"),
+    )  # fmt: skip
     report: Path | None = setting(
         None, help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
         option=("--report",), toml=False, any_value=_ANY_PATH,
@@ -456,6 +464,30 @@ class Outputs(Section):
     quiet: bool = setting(
         False, help="no status line and no summary", option=("--quiet",), toml=False,
         any_value="either way",
+    )  # fmt: skip
+
+
+def _measure_problem(v: tuple[str, ...]) -> str | None:
+    known = [m.name for m in MEASUREMENTS]
+    for name in v:
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=3)
+            hint = f"close: {', '.join(close)}; " if close else ""
+            return f"{name} is no measurement of the firmware ({hint}all: docs/xcp.md)"
+    if len(set(v)) != len(v):
+        return "names a measurement twice"
+    return None
+
+
+@dataclass(frozen=True)
+class Daq(Section):
+    """``[daq]``: the measurements the rig's XCP master records every tick with a DAQ
+    list on event 0 (the control tick), to ``outputs.daq``."""
+
+    NAME = "daq"
+    measure: tuple[str, ...] = setting(
+        (), help="measurements of the firmware (firmware_model.xcp_map), e.g. s1 u_eq1 u1",
+        option=("--measure",), rule=Rule("measurements of the firmware's map", _measure_problem),
     )  # fmt: skip
 
 

@@ -155,7 +155,7 @@ def add_param_args(p: argparse.ArgumentParser) -> None:
         add_setting(g, name)
 
 
-def add_calibrate_arg(p: argparse.ArgumentParser) -> None:
+def add_calibrate_arg(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     """``--calibrate SETTING=VALUE@TIME``, repeatable: a gain change at a tick."""
     add_setting(p, "calibrate.schedule", action="append", metavar="SETTING=VALUE@TIME")
 
@@ -196,7 +196,7 @@ def given_settings(args: argparse.Namespace) -> dict[str, Any]:
             out["bus.kwargs"] = parse_bus_kwargs(out["bus.kwargs"])
     except ConfigError as e:
         raise CliError(str(e)) from None
-    for name in ("expect.checks", "calibrate.schedule"):  # repeated options
+    for name in ("expect.checks", "calibrate.schedule", "daq.measure"):  # lists
         if name in out:
             out[name] = tuple(out[name])
     iface = getattr(args, "iface", None)

@@ -87,7 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--child-config", help=argparse.SUPPRESS)
     p.add_argument("--ready-fd", type=int, help=argparse.SUPPRESS)
     cli.add_param_args(p)
-    cli.add_calibrate_arg(p)
+    xcp = p.add_argument_group("XCP (the rig's master, lock-step: docs/xcp.md)")
+    cli.add_calibrate_arg(xcp)
+    cli.add_setting(xcp, "outputs.daq", metavar="FILE.mf4")
+    cli.add_setting(xcp, "daq.measure", nargs="+", metavar="NAME")
     return p
 
 

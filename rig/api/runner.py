@@ -51,7 +51,7 @@ from rig.wire.frame_bits import bus_load
 
 MODES = ("offline", "lockstep", "realtime")
 CONTROLLERS = ("q15", "f64")
-_RUN_OUTPUTS = ("log", "trace", "metrics", "plot", "junit")
+_RUN_OUTPUTS = ("log", "trace", "metrics", "plot", "junit", "daq")
 
 
 class RunFailedError(RuntimeError):
@@ -120,6 +120,16 @@ def check_run(cfg: RunConfig) -> None:
             require_support(log_format(cfg.outputs.log), "write")
         except LogFormatError as e:
             raise SetupError(f"--log {cfg.outputs.log}: {e}") from None
+    if cfg.uses_xcp and cfg.run.mode != "lockstep":
+        raise SetupError(
+            "--calibrate, --daq and --measure run the rig's XCP master in lock-step: add "
+            "--mode lockstep (in real time, connect pyxcp: docs/xcp.md)"
+        )
+    if cfg.outputs.daq is not None:
+        try:
+            require_support(log_format(cfg.outputs.daq), "write")
+        except LogFormatError as e:
+            raise SetupError(f"--daq {cfg.outputs.daq}: {e}") from None
     try:
         check_report(cfg.outputs.report, cfg.outputs.force)
         outputs = [(f"--{opt}", getattr(cfg.outputs, opt)) for opt in _RUN_OUTPUTS]

@@ -180,11 +180,6 @@ class RunConfig:
                 "--calibrate, --daq and --measure are the plant's XCP master's; give them "
                 "to the plant (a firmware-only run has none)"
             )
-        if self.run.mode != "lockstep":
-            raise ConfigError(
-                "--calibrate, --daq and --measure run the rig's XCP master in lock-step: "
-                "add --mode lockstep (in real time, connect pyxcp: docs/xcp.md)"
-            )
 
     def _check_daq_load(self) -> None:
         dto_hz = daq_layout(self.daq.measure).dtos_per_tick * 1000 if self.daq.measure else 0

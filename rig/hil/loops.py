@@ -48,16 +48,23 @@ from rig.hil.lockstep_protocol import (
     is_start,
     is_start_answer,
     is_stop,
+    is_xcp,
     marker_frame,
     marker_seq,
 )
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
+from rig.hil.xcp_master import PlantXcp, Transport
 from rig.plant.physics import DT
 
 
-def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
+def _feed_plant(
+    plant: PlantNode, msg: can.Message, rec: Recorder, xcp: PlantXcp | None = None
+) -> int:
+    if xcp is not None and is_xcp(msg):  # the master's: never the plant's input
+        xcp.take(msg)
+        return -1
     r = plant.on_frame(
         msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.data, msg.is_error_frame
     )
@@ -97,26 +104,75 @@ def lockstep_both(
     stop: threading.Event,
     rec: Recorder,
     progress: Callable[[int], None] | None = None,
+    xcp: PlantXcp | None = None,
 ) -> int:
     """Both nodes in this process, driven in turn: bit-identical to rig.simulate.
 
+    ``xcp``: the plant's XCP master, whose CTOs of tick n the firmware answers before
+    it ticks (each request lets it take its frames: ``pump``).
     Returns the number of ticks run (fewer than n_ticks if stopped).
     """
+    if xcp is not None:
+        xcp.open(_xcp_transport(plant, pport, rec, xcp, lambda: _serve_fw(fw, fport)))
     for n in range(n_ticks):
         if stop.is_set():
+            _close_xcp(xcp)
             return n
         sensed = _publish(plant, pport, rec)
-        while (msg := fport.recv(0)) is not None:
-            _feed_fw(fw, msg)
+        if xcp is not None:
+            xcp.before_marker(n)
+        _serve_fw(fw, fport)
         for can_id, data in fw.tick():
             fport.send(can_id, data)
         plant.expect_tick = n & 0xFFFF
         while (msg := pport.recv(0)) is not None:
-            _feed_plant(plant, msg, rec)
+            _feed_plant(plant, msg, rec, xcp)
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
+    _close_xcp(xcp)
     return n_ticks
+
+
+XCP_CLOSE_WAIT_S = 1.0  # at the end: how long the last tick's DTOs may take to arrive
+
+
+def _close_xcp(xcp: PlantXcp | None) -> None:
+    if xcp is not None:
+        xcp.close(XCP_CLOSE_WAIT_S)
+
+
+def _serve_fw(fw: FirmwareNode, fport: Port) -> None:
+    """The in-process firmware takes what reached it (its XCP slave answers at once)."""
+    while (msg := fport.recv(0)) is not None:
+        _feed_fw(fw, msg)
+        _reply(fw, fport)
+
+
+def _reply(fw: FirmwareNode, port: Port) -> None:
+    """The XCP slave's response to the frame just fed, if it has one: sent at once, in
+    any state (between ticks too)."""
+    for can_id, data in fw.reply():
+        port.send(can_id, data)
+
+
+def _xcp_transport(
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    xcp: PlantXcp,
+    pump: Callable[[], None],
+    answers: "_Answers | None" = None,
+) -> Transport:
+    """The master's way to the slave over the plant's port: what is not its answer goes
+    where the loop would have sent it (the plant, the DTO recorder)."""
+
+    def other(msg: can.Message) -> None:
+        if answers is not None:
+            answers.delivered(msg)
+        _feed_plant(plant, msg, rec, xcp)
+
+    return Transport(port.send, port.recv, other, pump)
 
 
 def start_handshake(
@@ -219,6 +275,7 @@ def _await_answer(
     stop: threading.Event,
     timeout: float,
     answers: _Answers,
+    xcp: PlantXcp | None = None,
 ) -> bool:
     """Feed the plant until the current tick is answered (True), then every frame the bus
     already holds; False after ``timeout`` s."""
@@ -230,10 +287,10 @@ def _await_answer(
         msg = port.recv(min(left, 0.05))
         if msg is not None:
             answers.delivered(msg)
-            _feed_plant(plant, msg, rec)
+            _feed_plant(plant, msg, rec, xcp)
     while (msg := port.recv(0)) is not None:
         answers.delivered(msg)
-        _feed_plant(plant, msg, rec)
+        _feed_plant(plant, msg, rec, xcp)
     return True
 
 
@@ -245,26 +302,34 @@ def lockstep_plant(
     rec: Recorder,
     answer_timeout: float,
     progress: Callable[[int], None] | None = None,
+    xcp: PlantXcp | None = None,
 ) -> tuple[int, int]:
     """The plant alone, against a firmware elsewhere: publish, mark, wait for the answer,
-    step (`rig.hil.lockstep_protocol`).
+    step (`rig.hil.lockstep_protocol`). ``xcp``: the plant's XCP master, connected
+    before tick 0, its CTOs of tick n answered before tick n's marker.
 
     Returns (ticks run, ticks whose answer did not come within answer_timeout s).
     """
     missing = 0
     answers = _Answers(port)
+    if xcp is not None:
+        xcp.open(_xcp_transport(plant, port, rec, xcp, lambda: None, answers))
     for n in range(n_ticks):
         if stop.is_set():
+            _close_xcp(xcp)
             return n, missing
         sensed = _publish(plant, port, rec)
         plant.expect_tick = n & 0xFFFF
         answers.want = n
+        if xcp is not None:
+            xcp.before_marker(n)  # every CTO of tick n answered before its marker
         port.send(codec.CONTROL_ID, marker_frame(n))
-        if not _await_answer(plant, port, rec, stop, answer_timeout, answers):
+        if not _await_answer(plant, port, rec, stop, answer_timeout, answers, xcp):
             missing += 1
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
+    _close_xcp(xcp)
     return n_ticks, missing
 
 
@@ -298,6 +363,7 @@ def lockstep_firmware(
             ticked = seq
             continue
         _feed_fw(fw, msg)
+        _reply(fw, port)
         if is_start(msg):
             port.send(*fw.status_frame())
     return "interrupted"
@@ -331,6 +397,7 @@ def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
         if is_stop(msg):
             return -1
         _feed_fw(fw, msg)
+        _reply(fw, port)
         n += _from_plant(msg)
     for can_id, data in fw.tick():
         port.send(can_id, data)

@@ -49,13 +49,16 @@ from rig.hil.metrics import (
     Rejected,
     ScheduleStats,
     TraceFigures,
+    XcpReport,
     as_json,
 )
 from rig.hil.outputs import Outputs
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
+from rig.hil.xcp_master import PlantXcp
 from rig.plant.physics import DT
+from rig.wire.frame_bits import frame_bits
 
 
 class PlantSide(Protocol):
@@ -74,6 +77,25 @@ class PlantSide(Protocol):
     cpu_fw: Tally
     missing: int
     dbc_load: float
+    xcp: PlantXcp | None
+
+
+def xcp_report(xcp: PlantXcp | None, bitrate: int) -> XcpReport | None:
+    """The XCP master's record (None: the run used none)."""
+    if xcp is None:
+        return None
+    rec, master = xcp.recorder, xcp.master
+    per_tick = xcp.layout.dtos_per_tick if xcp.layout is not None else 0
+    return XcpReport(
+        ctos=master.ctos if master is not None else 0,
+        commits=master.commits if master is not None else 0,
+        daq_dtos_per_tick=per_tick,
+        daq_ticks=xcp.ticks if rec is not None else 0,
+        daq_samples=len(rec.samples) if rec is not None else 0,
+        daq_dtos=rec.dtos if rec is not None else 0,
+        daq_broken=rec.broken if rec is not None else 0,
+        daq_bus_load_percent=100.0 * per_tick * 1000 * frame_bits(8)[0] / bitrate,
+    )
 
 
 @dataclass(frozen=True)
@@ -328,6 +350,7 @@ def plant_metrics(src: PlantSide, wall: float, cpu_s: float, end: Ending) -> Pla
         stop_latency_ms=end.stop_latency_ms,
         error=end.error,
         fault_reaction_ticks=fault_reaction_ticks(reactions),
+        xcp=xcp_report(src.xcp, src.cfg.bus.bitrate),
         scenario=src.cfg.document(),
     )
     verdict = evaluate(src.cfg.expectations(), as_json(record))

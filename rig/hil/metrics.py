@@ -25,6 +25,7 @@ __all__ = [
     "Rejected",
     "ScheduleStats",
     "TraceFigures",
+    "XcpReport",
     "as_json",
     "print_summary",
     "print_verdict",
@@ -188,6 +189,22 @@ TRACE_KEYS = tuple(f.name for f in dataclasses.fields(TraceFigures))
 
 
 @dataclass(frozen=True, kw_only=True)
+class XcpReport:
+    """What the rig's XCP master did (``--calibrate``, ``--daq``)."""
+
+    ctos: int = field(metadata=_doc("commands sent, each answered"))
+    commits: int = field(metadata=_doc("gain sets downloaded and committed"))
+    daq_dtos_per_tick: int = field(metadata=_doc("DTOs the DAQ list sends a tick (0: no DAQ)"))
+    daq_ticks: int = field(metadata=_doc("ticks the DAQ list ran for: the samples expected"))
+    daq_samples: int = field(metadata=_doc("complete samples received (written to --daq)"))
+    daq_dtos: int = field(metadata=_doc("DTOs received"))
+    daq_broken: int = field(metadata=_doc("samples begun but missing a DTO"))
+    daq_bus_load_percent: float = field(
+        metadata=_doc("the DAQ list's worst-case load at --bitrate, %")
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
 class PlantSnapshot:
     """A plant-side run's metrics while it goes (rewritten every FLUSH_TICKS ticks):
     counters and trace figures, no percentiles (their histograms cost a deadline)."""
@@ -303,6 +320,10 @@ class PlantMetrics(PlantSnapshot):
     live: Mapping[str, Any] | None = field(
         default=None, metadata=_doc("--live, --plotjuggler: what they sent", optional=True)
     )
+    xcp: XcpReport | None = field(
+        default=None,
+        metadata=_doc("--calibrate, --daq: the rig's XCP master's work", optional=True),
+    )
     interrupted: bool = field(metadata=_doc("a signal ended the run"))
     stop_latency_ms: float | None = field(
         metadata=_doc("signal to loops ended, ms (None: no signal)")
@@ -370,7 +391,7 @@ class FirmwareRoleMetrics:
 # The records, in the order the docs list them.
 RECORDS = (
     PlantMetrics, TraceFigures, FirmwareMetrics, Rejected, PlantRx, ScheduleStats,
-    FaultsReport, FaultCount, OutageWindow, FirmwareRoleMetrics,
+    FaultsReport, FaultCount, OutageWindow, FirmwareRoleMetrics, XcpReport,
 )  # fmt: skip
 
 

@@ -50,6 +50,7 @@ from rig.hil.clocks import (
     no_gc_pauses,
 )
 from rig.hil.config import RunConfig
+from rig.hil.daq_file import write_daq
 from rig.hil.fault_report import fault_report
 from rig.hil.fault_spec import FaultSpec
 from rig.hil.histogram import Tally, UsHistogram
@@ -79,6 +80,7 @@ from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
 from rig.hil.status import StatusLine
+from rig.hil.xcp_master import PlantXcp, XcpError
 from rig.plant.physics import DT
 from rig.plant.simulator import PlantSim
 
@@ -344,6 +346,7 @@ class _PlantRun:
     t0: float = 0.0  # perf_counter() at the start
     dbc_load: float = 0.0  # the DBC's bus load at --bitrate, %
     view: LiveView | None = None  # --live, --plotjuggler
+    xcp: PlantXcp | None = None  # --calibrate, --daq: the plant's XCP master
 
     @property
     def n_ticks(self) -> int:
@@ -396,13 +399,25 @@ def _start_firmware(run: _PlantRun) -> None:
 
 
 def _lockstep(run: _PlantRun) -> None:
-    stop = run.stopper.event
+    stop, xcp = run.stopper.event, run.xcp
     if run.fw is not None and run.fport is not None:
-        lockstep_both(run.plant, run.fw, run.pport, run.fport, run.n_ticks, stop, run.rec)
+        lockstep_both(run.plant, run.fw, run.pport, run.fport, run.n_ticks, stop, run.rec, xcp=xcp)
     else:
         _, run.missing = lockstep_plant(
-            run.plant, run.pport, run.n_ticks, stop, run.rec, ANSWER_TIMEOUT_S
+            run.plant, run.pport, run.n_ticks, stop, run.rec, ANSWER_TIMEOUT_S, xcp=xcp
         )
+
+
+def _write_daq(run: _PlantRun) -> str | None:
+    """--daq: the DAQ list's samples to its MF4 file; an error's line, or None."""
+    path, xcp = run.cfg.outputs.daq, run.xcp
+    if path is None or xcp is None or xcp.recorder is None:
+        return None
+    try:
+        write_daq(path, xcp.recorder)
+    except OSError as e:
+        return f"--daq {path}: cannot write it ({e.strerror or e})"
+    return None
 
 
 def _realtime(run: _PlantRun) -> None:
@@ -535,6 +550,8 @@ def run_plant_role(
         block=0 if realtime else FLUSH_TICKS,
     )
     run = _PlantRun(cfg, stopper, plant, buses, pport, outs, rec, view=view)
+    if cfg.uses_xcp:
+        run.xcp = PlantXcp(cfg.calibrations, cfg.daq.measure)
     run.dbc_load = dbc_load_percent
     status = StatusLine(
         enabled=not cfg.outputs.quiet,
@@ -553,6 +570,10 @@ def run_plant_role(
         error = f"bus error during the run: {e}"
         with contextlib.suppress(OutputError):
             rec.drain()
+    except XcpError as e:
+        error = str(e)
+        with contextlib.suppress(OutputError):
+            rec.drain()
     except OutputError:
         pass  # in outs.errors: the run stops, the other outputs are finished
     finally:
@@ -562,7 +583,7 @@ def run_plant_role(
         ended, cpu_end = time.perf_counter(), time.process_time()  # before the view drains
         if view is not None:
             view.stop()  # also when the run raised (a child that did not start)
-    error = error or _run_failure(run)
+    error = error or _run_failure(run) or _write_daq(run)
     end = Ending(
         interrupted=bool(stopper.signum),
         stop_latency_ms=stop_ms,

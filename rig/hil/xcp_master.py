@@ -336,3 +336,58 @@ def _name(cto: bytes) -> str:
 
 def _err(code: int) -> str:
     return ERR_NAMES.get(code, f"error 0x{code:02X}")
+
+
+class PlantXcp:
+    """The plant side's XCP work in a lock-step run: the session at the start, each
+    scheduled gain set before its tick's end-of-tick marker, the DTOs into the recorder,
+    and at the end the last tick's DTOs, DAQ stopped and DISCONNECT.
+
+    ``calibrations``: ``(tick, params)`` (`rig.hil.config.RunConfig.calibrations`);
+    ``measure``: the DAQ list's measurements (none: no DAQ).
+    """
+
+    def __init__(
+        self, calibrations: Sequence[tuple[int, SmcParams]], measure: Sequence[str]
+    ) -> None:
+        self.calibrations = dict(calibrations)
+        self.layout = daq_layout(measure) if measure else None
+        self.master: XcpMaster | None = None
+        self.recorder: DaqRecorder | None = None
+        self.ticks = 0  # ticks the DAQ list ran for (the samples expected)
+
+    def open(self, transport: Transport) -> None:
+        """CONNECT, unlock, and start the DAQ list: before tick 0's marker."""
+        self.master = XcpMaster(transport)
+        self.master.connect()
+        if self.layout is not None:
+            self.recorder = self.master.setup_daq(self.layout)
+
+    def before_marker(self, n: int) -> None:
+        """Tick n's CTOs, each answered, before its marker: the gain set it runs on."""
+        params = self.calibrations.get(n)
+        if params is not None and self.master is not None:
+            self.master.calibrate(params)
+        self.ticks = n + 1
+
+    def take(self, msg: can.Message) -> None:
+        """A frame on an XCP ID outside a request: a DTO, or a stray response."""
+        if self.recorder is not None and msg.arbitration_id != XCP_RES_ID:
+            self.recorder.take(msg)
+
+    def close(self, wait_s: float) -> None:
+        """Wait up to ``wait_s`` for the DTOs of the ticks run, stop DAQ, DISCONNECT."""
+        if self.master is None:
+            return
+        rec, t = self.recorder, self.master.t
+        deadline = time.monotonic() + wait_s
+        while rec is not None and len(rec.samples) < self.ticks:
+            t.pump()
+            msg = t.recv(min(max(deadline - time.monotonic(), 0.0), 0.05))
+            if msg is not None:
+                t.other(msg)
+            elif time.monotonic() >= deadline:
+                break
+        if rec is not None:
+            self.master.stop_daq()
+        self.master.disconnect()

@@ -39,6 +39,7 @@ _DROPPED = {
     "bus": ("interface", "channel", "kwargs", "dbc"),
     "expect": ("checks",),
     "calibrate": None,  # a gain change in the run is the lock-step rig's (its XCP master)
+    "daq": None,  # as is a DAQ list (its file is an output)
 }
 _PAIR = re.compile(r"^(\w+\.\w+)\[([01])\]$")
 

@@ -122,10 +122,9 @@ class RunConfig:
                     f"{at}: the run uses sgn(S) (controller.phi none); the boundary layer is "
                     "on or off for a whole run: give controller.phi for the run"
                 )
+        values: dict[str, Any] = {c.name.split(".", 1)[1]: c.value for c in changes}
         try:
-            return dataclasses.replace(
-                controller, **{c.name.split(".", 1)[1]: c.value for c in changes}
-            )
+            return dataclasses.replace(controller, **values)
         except ConfigError as e:
             raise ConfigError(f"calibrate.schedule at {changes[0].tick * DT:g}s: {e}") from None
 
@@ -171,8 +170,10 @@ class RunConfig:
         return bool(self.calibrate.schedule or self.daq.measure)
 
     def _check_xcp(self) -> None:
-        if bool(self.outputs.daq) != bool(self.daq.measure):
-            raise ConfigError("--daq FILE.mf4 records the measurements --measure names: give both")
+        if self.outputs.daq and not self.daq.measure:
+            raise ConfigError(
+                "--daq FILE.mf4 records the measurements --measure names: give --measure NAME..."
+            )
         if not self.uses_xcp:
             return
         if self.run.role == "firmware":

@@ -39,10 +39,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware_model.xcp_map import MEASUREMENTS
-
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from firmware_model.xcp_map import MEASUREMENTS
 from rig.analysis.verdict import (
     RUN_METRICS,
     SIMULATE_METRICS,
@@ -482,7 +481,8 @@ def _measure_problem(v: tuple[str, ...]) -> str | None:
 @dataclass(frozen=True)
 class Daq(Section):
     """``[daq]``: the measurements the rig's XCP master records every tick with a DAQ
-    list on event 0 (the control tick), to ``outputs.daq``."""
+    list on event 0 (the control tick), to ``outputs.daq`` (none: counted in the
+    metrics only)."""
 
     NAME = "daq"
     measure: tuple[str, ...] = setting(

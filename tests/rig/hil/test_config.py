@@ -51,6 +51,8 @@ NON_DEFAULT = {
     "controller.u_max": ["--u-max", "0.4"],
     "controller.phi": ["--phi", "0.05"],
     "calibrate.schedule": ["--calibrate", "controller.zeta=0.2@1s"],
+    "outputs.daq": ["--daq", "d.mf4"],
+    "daq.measure": ["--measure", "u1", "s1"],
 }
 # Not a user's option, or an action that runs nothing.
 INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"}
@@ -59,6 +61,11 @@ INTERNAL = {"help", "child_config", "ready_fd", "print_config", "list_scenarios"
 PREREQUISITE = {
     "bus.channel": NON_DEFAULT["bus.interface"],
     "run.role": [*NON_DEFAULT["bus.interface"], *NON_DEFAULT["bus.channel"]],
+    # The XCP master runs in lock-step; a DAQ file records the measurements named.
+    # (On a bus to another process, where a child gets the configuration.)
+    "calibrate.schedule": [*NON_DEFAULT["bus.interface"], "--mode", "lockstep"],
+    "outputs.daq": [*NON_DEFAULT["bus.interface"], "--mode", "lockstep", "--measure", "u1"],
+    "daq.measure": [*NON_DEFAULT["bus.interface"], "--mode", "lockstep"],
     # A live view beside a udp_multicast bus needs a port of its own.
     "live.group": [
         *NON_DEFAULT["bus.interface"], *NON_DEFAULT["bus.channel"], *NON_DEFAULT["live.port"],
@@ -97,7 +104,7 @@ def test_child_receives_the_parents_config(dest: str, tmp_path: Path) -> None:
     assert configure(child_args) == want
     # What the child changes is only what makes it the firmware role (the plant's XCP
     # master downloads the calibrations).
-    changed = {"run.role", "run.fault_stream", "calibrate.schedule"} | {
+    changed = {"run.role", "run.fault_stream", "calibrate.schedule", "daq.measure"} | {
         name for name in settings.names(RunConfig)
         if name.startswith(("outputs.", "live.", "faults.", "expect."))
     }  # fmt: skip

@@ -37,6 +37,7 @@ NON_DEFAULT: dict[str, dict[str, str]] = {
         "k_stiff": "20.0", "j_eq": "[0.1, 0.093]",
     },
     "calibrate": {"schedule": '["controller.zeta=0.2@1s"]'},
+    "daq": {"measure": '["u1", "s1"]'},
     "supervisor": {"watchdog": "7", "latch": "false"},
     "run": {
         "mode": '"lockstep"', "role": '"plant"', "duration": "2.5", "seed": "9",
@@ -49,7 +50,7 @@ NON_DEFAULT: dict[str, dict[str, str]] = {
     "faults": {"spec": '"drop=0.05"', "outage": "[{start = 1.0, end = 1.2}]"},
     "outputs": {
         "trace": '"t.csv"', "log": '"l.asc"', "metrics": '"m.json"', "plot": '"p.png"',
-        "junit": '"j.xml"',
+        "junit": '"j.xml"', "daq": '"d.mf4"',
     },
     "expect": {
         "checks": '["theta1_final < 0.02"]', "no_fault": "true", "fault_within_ticks": "3",
@@ -65,6 +66,10 @@ PREREQUISITE: dict[tuple[str, str], str] = {
     ("run", "role"): '[bus]\ninterface = "udp_multicast"\nchannel = "239.74.163.9"\n',
     ("bus", "channel"): '[bus]\ninterface = "udp_multicast"\n',
     ("expect", "settle_time_s"): "[expect]\nsettle_band_rad = 0.02\n",
+    # The rig's XCP master runs in lock-step; a DAQ file and its measurements go together.
+    ("calibrate", "schedule"): '[run]\nmode = "lockstep"\n',
+    ("outputs", "daq"): '[run]\nmode = "lockstep"\n[daq]\nmeasure = ["u1"]\n',
+    ("daq", "measure"): '[run]\nmode = "lockstep"\n',
 }
 # A role of its own has no trace, plot or expectations: those keys are walked with role both.
 REPO = Path(__file__).resolve().parents[3]

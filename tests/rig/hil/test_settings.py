@@ -54,6 +54,8 @@ INVALID: dict[str, tuple[Any, list[str] | None]] = {
     "faults.spec": ("drop=2", ["--fault", "drop=2"]),
     "outputs.log": ("x.zip", ["--log", "x.zip"]),
     "outputs.plot": ("x.jpg", ["--plot", "x.jpg"]),
+    "outputs.daq": ("x.csv", ["--daq", "x.csv"]),
+    "daq.measure": (["nosuch"], ["--measure", "nosuch"]),
     "live.group": ("10.0.0.1", ["--live", "10.0.0.1"]),
     "live.port": (0, ["--live-port", "0"]),
     "live.plotjuggler": ("nohost", ["--plotjuggler", "nohost"]),
@@ -212,6 +214,7 @@ def test_the_campaign_paths_are_the_settings_a_campaign_decides_not() -> None:
         "run.mode", "run.role", "run.spin_us", "run.start_timeout", "bus.interface",
         "bus.kwargs", "bus.dbc", "outputs.log", "outputs.plot", "live.group", "live.port",
         "live.plotjuggler", "expect.checks", "calibrate.schedule",
+        "daq.measure", "outputs.daq",
     }  # fmt: skip
 
 

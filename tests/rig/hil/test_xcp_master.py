@@ -112,7 +112,7 @@ def test_a_calibration_lands_on_its_tick_as_in_rig_simulate(tmp_path: Path) -> N
     assert trace == _simulated(tmp_path, *CAL)
     assert trace != _simulated(tmp_path)  # the change took effect
     assert m["xcp"]["commits"] == 1
-    plain, plain_m = _lockstep(tmp_path, name="plain")
+    _, plain_m = _lockstep(tmp_path, name="plain")
     assert "xcp" not in plain_m
 
 
@@ -163,7 +163,6 @@ def test_daq_does_not_change_a_fault_runs_damage(tmp_path: Path) -> None:
     ("words", "needle"),
     [
         (["--daq", "d.mf4"], "--daq FILE.mf4 records the measurements --measure names"),
-        (["--measure", "u1"], "--daq FILE.mf4 records the measurements --measure names"),
         (["--daq", "d.csv", "--measure", "u1"], "outputs.daq = 'd.csv': must be an .mf4 file"),
         (["--daq", "d.mf4", "--measure", "u9"], "u9 is no measurement of the firmware"),
         (["-b", "500000", "--daq", "d.mf4", "--measure", "s1", "s2"],

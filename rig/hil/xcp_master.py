@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from firmware_model import xcp
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.xcp_key import RESOURCE_CAL_PAG, RESOURCE_DAQ, seed_n_key
@@ -51,41 +52,34 @@ from firmware_model.xcp_map import (
 )
 from rig.hil.lockstep_protocol import is_xcp
 
-MAX_CTO = 8  # bytes, classic CAN
+MAX_CTO = xcp.MAX_CTO  # bytes, classic CAN
 DOWNLOAD_MAX = MAX_CTO - 2  # a DOWNLOAD's data bytes: command, count, data
-PID_RES = 0xFF
-PID_ERR = 0xFE
+PID_RES = xcp.PID_RES
+PID_ERR = xcp.PID_ERR
 DAQ_LIST = 0  # the master's one dynamic DAQ list
-# XCP error codes by the standard's names (the slave's answers).
-ERR_NAMES = {
-    0x00: "ERR_CMD_SYNCH", 0x10: "ERR_CMD_BUSY", 0x11: "ERR_DAQ_ACTIVE",
-    0x12: "ERR_PGM_ACTIVE", 0x20: "ERR_CMD_UNKNOWN", 0x21: "ERR_CMD_SYNTAX",
-    0x22: "ERR_OUT_OF_RANGE", 0x23: "ERR_WRITE_PROTECTED", 0x24: "ERR_ACCESS_DENIED",
-    0x25: "ERR_ACCESS_LOCKED", 0x26: "ERR_PAGE_NOT_VALID", 0x27: "ERR_MODE_NOT_VALID",
-    0x28: "ERR_SEGMENT_NOT_VALID", 0x29: "ERR_SEQUENCE", 0x2A: "ERR_DAQ_CONFIG",
-    0x30: "ERR_MEMORY_OVERFLOW", 0x31: "ERR_GENERIC", 0x32: "ERR_VERIFY",
-}  # fmt: skip
+# XCP error codes by the standard's names, as the slave defines them.
+ERR_NAMES = {getattr(xcp, n): n for n in xcp.__all__ if n.startswith("ERR_")}
 
 
 class Cmd(enum.IntEnum):
-    """The commands the master sends, by the standard's codes."""
+    """The commands the master sends (the slave's codes, the standard's)."""
 
-    CONNECT = 0xFF
-    DISCONNECT = 0xFE
-    GET_SEED = 0xF8
-    UNLOCK = 0xF7
-    SET_MTA = 0xF6
-    SHORT_UPLOAD = 0xF4
-    DOWNLOAD = 0xF0
-    SET_DAQ_PTR = 0xE2
-    WRITE_DAQ = 0xE1
-    SET_DAQ_LIST_MODE = 0xE0
-    START_STOP_DAQ_LIST = 0xDE
-    START_STOP_SYNCH = 0xDD
-    FREE_DAQ = 0xD6
-    ALLOC_DAQ = 0xD5
-    ALLOC_ODT = 0xD4
-    ALLOC_ODT_ENTRY = 0xD3
+    CONNECT = xcp.CMD_CONNECT
+    DISCONNECT = xcp.CMD_DISCONNECT
+    GET_SEED = xcp.CMD_GET_SEED
+    UNLOCK = xcp.CMD_UNLOCK
+    SET_MTA = xcp.CMD_SET_MTA
+    SHORT_UPLOAD = xcp.CMD_SHORT_UPLOAD
+    DOWNLOAD = xcp.CMD_DOWNLOAD
+    SET_DAQ_PTR = xcp.CMD_SET_DAQ_PTR
+    WRITE_DAQ = xcp.CMD_WRITE_DAQ
+    SET_DAQ_LIST_MODE = xcp.CMD_SET_DAQ_LIST_MODE
+    START_STOP_DAQ_LIST = xcp.CMD_START_STOP_DAQ_LIST
+    START_STOP_SYNCH = xcp.CMD_START_STOP_SYNCH
+    FREE_DAQ = xcp.CMD_FREE_DAQ
+    ALLOC_DAQ = xcp.CMD_ALLOC_DAQ
+    ALLOC_ODT = xcp.CMD_ALLOC_ODT
+    ALLOC_ODT_ENTRY = xcp.CMD_ALLOC_ODT_ENTRY
 
 
 class XcpError(RuntimeError):

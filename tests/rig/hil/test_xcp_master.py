@@ -13,12 +13,22 @@ from pathlib import Path
 import can
 import pytest
 
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from firmware_model.xcp_map import CAL_FIELDS, CTYPES, XCP_DAQ_IDS, XCP_RES_ID
+from firmware_model.xcp import xcp_take
+from firmware_model.xcp_map import CAL_BASE, CAL_FIELDS, CTYPES, XCP_DAQ_IDS, XCP_RES_ID
 from rig import cli
 from rig.hil.plant_node import PlantNode, PlantRxReason
-from rig.hil.xcp_master import DOWNLOAD_MAX, DaqRecorder, daq_layout, gain_writes
+from rig.hil.xcp_master import (
+    DOWNLOAD_MAX,
+    DaqRecorder,
+    Transport,
+    XcpError,
+    XcpMaster,
+    daq_layout,
+    gain_writes,
+)
 from rig.plant.simulator import PlantSim
 from rig.run import PROG
 from rig.run import main as run_main
@@ -102,6 +112,41 @@ def test_the_plant_never_takes_an_xcp_frame() -> None:
         r = plant.on_frame(can_id, False, False, bytes(range(8)))
         assert r == PlantRxReason.NOT_FOR_PLANT
     assert (plant.u1, plant.u2, plant.cmd_counter) == before
+
+
+def _direct(fw: FirmwareNode, answer: bool = True) -> Transport:
+    """The master wired straight to a firmware node: each CTO fed, its reply queued."""
+    queue: list[can.Message] = []
+
+    def send(can_id: int, data: bytes) -> None:
+        fw.on_frame(can_id, False, False, False, data)
+        for rid, rdata in fw.reply() if answer else ():
+            queue.append(can.Message(arbitration_id=rid, data=rdata, is_extended_id=False))
+
+    return Transport(send, lambda _t: queue.pop(0) if queue else None, lambda _m: None,
+                     timeout_s=0.2)  # fmt: skip
+
+
+def test_the_master_names_the_slaves_refusal() -> None:
+    fw = FirmwareNode(smc_init_q15(SmcParams()))
+    m = XcpMaster(_direct(fw))
+    m.connect(resources=())  # connected, nothing unlocked
+    with pytest.raises(XcpError, match=r"^XCP DOWNLOAD: the slave answered ERR_ACCESS_LOCKED$"):
+        m.download(CAL_BASE, b"\0\0")
+    m.connect()
+    m.calibrate(SmcParams(zeta=0.2))
+    # CONNECT, SET_MTA + the refused DOWNLOAD; CONNECT, GET_SEED + UNLOCK twice; then
+    # SET_MTA + DOWNLOAD for each run of fields and for the commit byte.
+    assert (m.commits, m.ctos) == (1, 3 + 5 + 2 * (len(gain_writes(SmcParams())) + 1))
+    assert xcp_take(fw.fw.xcp, fw.fw.smc) == 1  # committed: the tick boundary takes it
+    new = smc_init_q15(SmcParams(zeta=0.2))
+    assert (fw.fw.smc.link1, fw.fw.smc.link2) == (new.link1, new.link2)
+
+
+def test_a_silent_slave_is_one_line_naming_the_command() -> None:
+    m = XcpMaster(_direct(FirmwareNode(smc_init_q15(SmcParams())), answer=False))
+    with pytest.raises(XcpError, match=r"^XCP CONNECT: no response within 0.2 s"):
+        m.connect()
 
 
 # -- lock-step runs ---------------------------------------------------------------------

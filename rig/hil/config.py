@@ -220,10 +220,12 @@ class RunConfig:
         """The configuration of settings ``given`` (the command line's, a change's:
         ``{"controller.zeta": 0.2}``) over a scenario's (`rig.hil.scenario_file`) over
         python-can's own configuration (``bus_defaults``: ``bus.interface``,
-        ``bus.channel``, ``bus.bitrate``). ``expect.checks`` add up."""
+        ``bus.channel``, ``bus.bitrate``). ``expect.checks`` and ``calibrate.schedule``
+        add up."""
         sc, top = dict(scenario or {}), dict(given or {})
         over = {**sc, **top}
-        over["expect.checks"] = (*sc.get("expect.checks", ()), *top.get("expect.checks", ()))
+        for adds in ("expect.checks", "calibrate.schedule"):  # the given add to the file's
+            over[adds] = (*sc.get(adds, ()), *top.get(adds, ()))
         over.update(_pick_bus([top, sc, dict(bus_defaults or {})]))
         return settings.build(cls, over, source=source)
 

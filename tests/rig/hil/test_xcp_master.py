@@ -165,6 +165,10 @@ def test_the_scenario_files_calibrate_tables_are_the_options(tmp_path: Path) -> 
     sc = tmp_path / "cal.toml"
     sc.write_text("[[calibrate]]\nat = 0.5\ncontroller.zeta = 0.2\ncontroller.k_sw = 0.02\n")
     assert _simulated(tmp_path, "--scenario", str(sc)) == _simulated(tmp_path, *CAL)
+    half = tmp_path / "half.toml"  # the command line's entries add to the file's
+    half.write_text("[[calibrate]]\nat = 0.5\ncontroller.zeta = 0.2\n")
+    got = _simulated(tmp_path, "--scenario", str(half), "--calibrate", CAL[3])
+    assert got == _simulated(tmp_path, *CAL)
 
 
 def _trace_columns(trace: bytes) -> dict[str, list[int]]:
@@ -227,6 +231,32 @@ def test_a_refused_xcp_set_up_is_one_line_and_writes_nothing(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_firmware_role_refuses_the_masters_options(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["--role", "firmware", "-i", "udp_multicast", "--mode", "lockstep", "--measure", "s1"]
+    assert cli.run_main(PROG, run_main, argv) == cli.EXIT_USAGE
+    assert capsys.readouterr().err == (
+        f"{PROG}: error: --calibrate, --daq and --measure are the plant's XCP master's; "
+        "give them to the plant (a firmware-only run has none)\n"
+    )
+
+
+def test_a_firmware_without_the_slave_fails_the_run_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(FirmwareNode, "reply", lambda self: [])  # a firmware that never answers
+    argv = [*NO_CHECKS, "--mode", "lockstep", "--duration", "0.1", "--measure", "s1",
+            "--metrics", str(tmp_path / "m.json"), "--quiet"]  # fmt: skip
+    assert cli.run_main(PROG, run_main, argv) == cli.EXIT_RUN_FAILED
+    err = capsys.readouterr().err
+    assert err == (
+        f"{PROG}: error: XCP CONNECT: no response within 2 s; is the firmware one with the "
+        "XCP slave (firmware_model.xcp)?\n"
+    )
+    assert json.loads((tmp_path / "m.json").read_text())["error"].startswith("XCP CONNECT")
 
 
 # -- across processes -------------------------------------------------------------------

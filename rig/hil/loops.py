@@ -77,14 +77,18 @@ def _feed_plant(
     return r
 
 
-def _feed_fw(fw: FirmwareNode, msg: can.Message) -> int:
-    return fw.on_frame(
+def _feed_fw(fw: FirmwareNode, msg: can.Message, port: Port) -> int:
+    """A frame to the firmware; an XCP command's response goes out at once (in any state)."""
+    r = fw.on_frame(
         msg.arbitration_id,
         msg.is_extended_id,
         msg.is_remote_frame,
         msg.is_error_frame,
         bytes(msg.data),
     )
+    for can_id, data in fw.reply():
+        port.send(can_id, data)
+    return r
 
 
 def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
@@ -145,15 +149,7 @@ def _close_xcp(xcp: PlantXcp | None) -> None:
 def _serve_fw(fw: FirmwareNode, fport: Port) -> None:
     """The in-process firmware takes what reached it (its XCP slave answers at once)."""
     while (msg := fport.recv(0)) is not None:
-        _feed_fw(fw, msg)
-        _reply(fw, fport)
-
-
-def _reply(fw: FirmwareNode, port: Port) -> None:
-    """The XCP slave's response to the frame just fed, if it has one: sent at once, in
-    any state (between ticks too)."""
-    for can_id, data in fw.reply():
-        port.send(can_id, data)
+        _feed_fw(fw, msg, fport)
 
 
 def _xcp_transport(
@@ -337,8 +333,9 @@ def lockstep_firmware(
     fw: FirmwareNode, port: Port, stop: threading.Event, idle_timeout: float
 ) -> str:
     """The firmware alone, event-driven, by the lock-step protocol: every frame but the
-    markers to the firmware's checks; a START answered with one FwStatus; one tick per
-    new end-of-tick marker, whatever arrived before it.
+    markers to the firmware (XCP frames to its XCP slave, whose responses go out at once,
+    the others to its checks); a START answered with one FwStatus; one tick per new
+    end-of-tick marker, whatever arrived before it.
 
     Runs until a RigControl STOP, ``stop``, or ``idle_timeout`` s without a frame.
     Returns why it ended: "stop", "interrupted" or "idle".
@@ -362,8 +359,7 @@ def lockstep_firmware(
                     port.send(can_id, data)
             ticked = seq
             continue
-        _feed_fw(fw, msg)
-        _reply(fw, port)
+        _feed_fw(fw, msg, port)
         if is_start(msg):
             port.send(*fw.status_frame())
     return "interrupted"
@@ -396,8 +392,7 @@ def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
     while (msg := port.recv(0)) is not None:
         if is_stop(msg):
             return -1
-        _feed_fw(fw, msg)
-        _reply(fw, port)
+        _feed_fw(fw, msg, port)
         n += _from_plant(msg)
     for can_id, data in fw.tick():
         port.send(can_id, data)

@@ -11,6 +11,7 @@ Runs only where vcan0 exists (the socketcan marker), e.g. in the guest::
     tools/vcan-vm -- python3 -m pytest -q -m socketcan tests/firmware_model/test_c_sil.py
 """
 
+import json
 import select
 import shutil
 import subprocess
@@ -86,6 +87,33 @@ def test_sil_lockstep_trace_is_byte_identical_to_simulate(
     assert f"ticks {TICKS}," in out, out
     assert check_lockstep_run(metrics, trace, DURATION_S)["ticks"] == TICKS
     print(f"SIL lock-step {TICKS} ticks in {wall:.1f} s wall; sil_node: {out.strip()}")
+
+
+def test_sil_calibration_lands_on_its_tick_as_in_simulate(sil_node, run_module, tmp_path):
+    """The rig's XCP master against the C slave sil_node carries (fw_node.c): a gain set
+    committed before tick 1500's marker runs from tick 1500 on, as rig.simulate's, and
+    the DAQ list delivers every tick."""
+    cal = ["--calibrate", "controller.zeta=0.2@1.5s", "--calibrate", "controller.k_sw=0.02@1.5s"]
+    trace, metrics, sim = tmp_path / "sil.csv", tmp_path / "sil.json", tmp_path / "sim.csv"
+    proc = _start(sil_node)
+    try:
+        plant = run_module("rig.run", "--iface", IFACE, "--role", "plant", "--mode", "lockstep",
+                           *NO_CHECKS, "--duration", DURATION_S, *cal, "--measure", "u1", "s1",
+                           "--trace", str(trace), "--metrics", str(metrics), "--quiet",
+                           timeout=1800)  # fmt: skip
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert plant.returncode == 0, plant.stdout + plant.stderr
+    assert proc.returncode == 0, out + err
+    r = run_module("rig.simulate", "--duration", DURATION_S, *cal, "--trace", str(sim),
+                   "--quiet", timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert trace.read_bytes() == sim.read_bytes()
+    x = json.loads(metrics.read_text())["xcp"]
+    assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (1, TICKS, 0)
 
 
 def test_sil_node_exits_after_idle(sil_node):

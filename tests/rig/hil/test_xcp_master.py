@@ -8,18 +8,24 @@ import json
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import can
 import pytest
 
+from firmware_model import codec
 from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from firmware_model.supervisor import FwConfig
 from firmware_model.xcp import xcp_take
 from firmware_model.xcp_map import CAL_BASE, CAL_FIELDS, CTYPES, XCP_DAQ_IDS, XCP_RES_ID
 from rig import cli
+from rig.hil.buses import open_bus
+from rig.hil.loops import lockstep_firmware
 from rig.hil.plant_node import PlantNode, PlantRxReason
+from rig.hil.port import Port
 from rig.hil.xcp_master import (
     DOWNLOAD_MAX,
     DaqRecorder,
@@ -29,6 +35,7 @@ from rig.hil.xcp_master import (
     daq_layout,
     gain_writes,
 )
+from rig.native import twin
 from rig.plant.simulator import PlantSim
 from rig.run import PROG
 from rig.run import main as run_main
@@ -287,3 +294,42 @@ def test_across_processes_a_calibration_lands_on_its_tick(tmp_path: Path, udp_po
     x = json.loads((tmp_path / "p.json").read_text())["xcp"]
     ticks = round(float(DURATION) * 1000)
     assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (1, ticks, 0)
+
+
+class _CFirmware(twin.CNode):
+    """The C firmware node (fw.c, fw_node.c and its XCP slave, xcp.c: what sil_node.c
+    runs behind its socket), answering START as the lock-step loop asks."""
+
+    def status_frame(self) -> tuple[int, bytes]:
+        return codec.STATUS_ID, codec.encode_status(*self.status())
+
+
+def test_the_c_slave_takes_the_calibration_on_its_tick(tmp_path: Path, udp_port: str) -> None:
+    pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
+    if twin.find_compiler() is not None:
+        pytest.skip(twin.find_compiler() or "")
+    lib = twin.load(twin.cached_library())
+    fw = _CFirmware(lib, smc_init_q15(SmcParams()), FwConfig())
+    group = "239.74.163.52"
+    port = Port(open_bus("udp_multicast", group, None, {"port": int(udp_port)}))
+    stop = threading.Event()
+    loop = threading.Thread(target=lockstep_firmware, args=(fw, port, stop, 60.0))
+    loop.start()
+    try:
+        plant = _rig("-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
+                     "--mode", "lockstep", "--quiet", "--role", "plant", *NO_CHECKS,
+                     "--duration", DURATION, *CAL, "--measure", *MEASURE, "--trace", "p.csv",
+                     "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
+        _out, err = plant.communicate(timeout=120)
+    finally:
+        stop.set()
+        loop.join(10)
+        port.bus.shutdown()
+    assert plant.returncode == 0, err
+    assert (tmp_path / "p.csv").read_bytes() == _simulated(tmp_path, *CAL)
+    x = json.loads((tmp_path / "p.json").read_text())["xcp"]
+    assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (
+        1,
+        round(float(DURATION) * 1000),
+        0,
+    )

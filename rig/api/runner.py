@@ -120,10 +120,10 @@ def check_run(cfg: RunConfig) -> None:
             require_support(log_format(cfg.outputs.log), "write")
         except LogFormatError as e:
             raise SetupError(f"--log {cfg.outputs.log}: {e}") from None
-    if cfg.uses_xcp and cfg.run.mode != "lockstep":
+    if cfg.calibrate.schedule and cfg.run.mode != "lockstep":
         raise SetupError(
-            "--calibrate, --daq and --measure run the rig's XCP master in lock-step: add "
-            "--mode lockstep (in real time, connect pyxcp: docs/xcp.md)"
+            "--calibrate lands a gain set on its tick in lock-step: add --mode lockstep "
+            "(in real time, calibrate with pyxcp: docs/xcp.md)"
         )
     if cfg.outputs.daq is not None:
         try:

@@ -30,6 +30,7 @@ __all__ = [
     "realtime_firmware",
     "realtime_plant",
     "start_handshake",
+    "xcp_connect",
 ]
 
 import threading
@@ -141,9 +142,14 @@ def lockstep_both(
 XCP_CLOSE_WAIT_S = 1.0  # at the end: how long the last tick's DTOs may take to arrive
 
 
-def _close_xcp(xcp: PlantXcp | None) -> None:
+def _close_xcp(xcp: PlantXcp | None, ticks: int | None = None) -> None:
+    """The master's session closed after the run; ``ticks``: the real-time ticks run
+    (lock-step counts its ticks itself)."""
     if xcp is not None:
-        xcp.close(XCP_CLOSE_WAIT_S)
+        if ticks is not None:
+            xcp.ticks = ticks
+        lockstep = ticks is None
+        xcp.close(XCP_CLOSE_WAIT_S if lockstep else 0.0, strict=lockstep)
 
 
 def _serve_fw(fw: FirmwareNode, fport: Port) -> None:
@@ -374,11 +380,16 @@ def _from_plant(msg: can.Message) -> bool:
 
 
 def _plant_deadline(
-    plant: PlantNode, port: Port, rec: Recorder, sensed: tuple[int, ...], publish: bool
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    sensed: tuple[int, ...],
+    publish: bool,
+    xcp: PlantXcp | None = None,
 ) -> tuple[int, ...]:
     """One plant deadline: drain the bus, integrate one tick, publish the new sensors."""
     while (msg := port.recv(0)) is not None:
-        _feed_plant(plant, msg, rec)
+        _feed_plant(plant, msg, rec, xcp)
     rec.row(plant, plant.step(), sensed)
     return _publish(plant, port, rec) if publish else sensed
 
@@ -407,19 +418,38 @@ def realtime_plant(
     rec: Recorder,
     sched: Schedule,
     cpu_ns: Tally,
+    xcp: PlantXcp | None = None,
 ) -> int:
     """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
-    tick with the latest valid torque and publishes the new state's sensors."""
+    tick with the latest valid torque and publishes the new state's sensors. ``xcp``:
+    the DAQ list's DTOs go to it (connected before the run, `xcp_connect`)."""
     sensed = _publish(plant, port, rec)
     for n in range(n_ticks):
         sched.wait(stop)
         if stop.is_set():
+            _close_xcp(xcp, n)
             return n
         c0 = time.thread_time_ns()
-        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
+        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks, xcp)
         cpu_ns.append(time.thread_time_ns() - c0)
         rec.slack()  # the outputs, once the sensors are out
+    _close_xcp(xcp, n_ticks)
     return n_ticks
+
+
+def xcp_connect(
+    xcp: PlantXcp,
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    fw: FirmwareNode | None = None,
+    fport: Port | None = None,
+) -> None:
+    """Real time: the plant's XCP session, opened before the START handshake (the slave
+    answers in any state; after it the firmware ticks and wants its samples at once).
+    ``fw``, ``fport``: a firmware in this process, which answers as each command goes."""
+    pump = (lambda: _serve_fw(fw, fport)) if fw is not None and fport is not None else None
+    xcp.open(_xcp_transport(plant, port, rec, xcp, pump or (lambda: None)))
 
 
 def realtime_firmware(
@@ -468,6 +498,7 @@ def realtime_both(
     fsched: Schedule,
     cpu_plant: Tally,
     cpu_fw: Tally,
+    xcp: PlantXcp | None = None,
 ) -> int:
     """Both nodes in this process, each on its own schedule, served by one thread.
 
@@ -481,6 +512,7 @@ def realtime_both(
         if n_f < n_ticks and fsched.due <= psched.due:
             fsched.wait(stop)
             if stop.is_set():
+                _close_xcp(xcp, n_p)
                 return n_p
             c0 = time.thread_time_ns()
             _firmware_deadline(fw, fport)
@@ -489,10 +521,12 @@ def realtime_both(
         else:
             psched.wait(stop)
             if stop.is_set():
+                _close_xcp(xcp, n_p)
                 return n_p
             c0 = time.thread_time_ns()
-            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
+            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks, xcp)
             cpu_plant.append(time.thread_time_ns() - c0)
             n_p += 1
             rec.slack()  # the outputs, in the half period before the firmware's tick
+    _close_xcp(xcp, n_ticks)
     return n_ticks

@@ -95,6 +95,7 @@ def xcp_report(xcp: PlantXcp | None, bitrate: int) -> XcpReport | None:
         daq_dtos=rec.dtos if rec is not None else 0,
         daq_broken=rec.broken if rec is not None else 0,
         daq_bus_load_percent=100.0 * per_tick * 1000 * frame_bits(8)[0] / bitrate,
+        close_error=xcp.close_error,
     )
 
 

@@ -202,6 +202,10 @@ class XcpReport:
     daq_bus_load_percent: float = field(
         metadata=_doc("the DAQ list's worst-case load at --bitrate, %")
     )
+    close_error: str | None = field(
+        default=None,
+        metadata=_doc("real time: the command at the end left unanswered", optional=True),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -65,6 +65,7 @@ from rig.hil.loops import (
     realtime_firmware,
     realtime_plant,
     start_handshake,
+    xcp_connect,
 )
 from rig.hil.measure import (
     Ending,
@@ -450,11 +451,13 @@ def _realtime(run: _PlantRun) -> None:
                 run.fsched,
                 run.cpu_plant,
                 run.cpu_fw,
+                xcp=run.xcp,
             )
         else:
             realtime_plant(
-                run.plant, run.pport, run.n_ticks, stop, run.rec, run.psched, run.cpu_plant
-            )
+                run.plant, run.pport, run.n_ticks, stop, run.rec, run.psched, run.cpu_plant,
+                xcp=run.xcp,
+            )  # fmt: skip
 
 
 def _loops(run: _PlantRun, status: StatusLine) -> None:
@@ -463,6 +466,9 @@ def _loops(run: _PlantRun, status: StatusLine) -> None:
     run.pport.logger = tee(run.outs.log, run.view.listener if run.view else None)
     run.outs.snapshot = lambda: _snapshot(run)
     status.start()
+    if run.xcp is not None and run.cfg.run.mode == "realtime":
+        # Before START: once started, a real-time firmware wants its samples at once.
+        xcp_connect(run.xcp, run.plant, run.pport, run.rec, run.fw, run.fport)
     if run.external_firmware:
         _handshake(run)
         if run.stopper.event.is_set():

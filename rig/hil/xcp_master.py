@@ -349,6 +349,7 @@ class PlantXcp:
         self.master: XcpMaster | None = None
         self.recorder: DaqRecorder | None = None
         self.ticks = 0  # ticks the DAQ list ran for (the samples expected)
+        self.close_error: str | None = None  # real time: the command left unanswered
 
     def open(self, transport: Transport) -> None:
         """CONNECT, unlock, and start the DAQ list: before tick 0's marker."""
@@ -369,10 +370,23 @@ class PlantXcp:
         if self.recorder is not None and msg.arbitration_id != XCP_RES_ID:
             self.recorder.take(msg)
 
-    def close(self, wait_s: float) -> None:
-        """Wait up to ``wait_s`` for the DTOs of the ticks run, stop DAQ, DISCONNECT."""
+    def close(self, wait_s: float, strict: bool = True) -> None:
+        """Wait up to ``wait_s`` for the DTOs of the ticks run, stop DAQ, DISCONNECT.
+
+        ``strict``: a command unanswered raises XcpError (lock-step: nothing is lost);
+        else (real time, where a busy host's bus may lose a frame) the run stands and
+        `close_error` says which command went unanswered."""
         if self.master is None:
             return
+        try:
+            self._close(wait_s)
+        except XcpError as e:
+            if strict:
+                raise
+            self.close_error = str(e)
+
+    def _close(self, wait_s: float) -> None:
+        assert self.master is not None
         rec, t = self.recorder, self.master.t
         deadline = time.monotonic() + wait_s
         while rec is not None and len(rec.samples) < self.ticks:

@@ -225,7 +225,7 @@ def test_daq_does_not_change_a_fault_runs_damage(tmp_path: Path) -> None:
          "--measure: 2 measurements take 2 DTOs a tick, 2000 frames/s; a 500000 bit/s bus "
          "carries at most 1494 frames/s"),
         (["--mode", "realtime", "--calibrate", "controller.zeta=0.2@1s"],
-         "run the rig's XCP master in lock-step: add --mode lockstep"),
+         "--calibrate lands a gain set on its tick in lock-step: add --mode lockstep"),
         (["--calibrate", "controller.zeta=0.2@20s"], "the run's last tick is at 14.999s"),
     ],
 )  # fmt: skip
@@ -238,6 +238,16 @@ def test_a_refused_xcp_set_up_is_one_line_and_writes_nothing(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_in_real_time_daq_delivers_every_tick_in_one_process(tmp_path: Path) -> None:
+    m = tmp_path / "rt.json"
+    argv = [*NO_CHECKS, "--duration", "0.5", "--spin-us", "0", "--measure", "ticks", "u1",
+            "--metrics", str(m), "--quiet"]  # fmt: skip
+    assert cli.run_main(PROG, run_main, argv) == 0
+    x = json.loads(m.read_text())["xcp"]
+    assert (x["daq_ticks"], x["daq_samples"], x["daq_broken"]) == (500, 500, 0)
+    assert "close_error" not in x
 
 
 def test_the_firmware_role_refuses_the_masters_options(

@@ -198,6 +198,28 @@ def test_pil_lockstep_trace_is_byte_identical_to_simulate(
     print(f"PIL lock-step {m['ticks']} ticks: {m['wall_s']:.1f} s wall, trace byte-identical")
 
 
+def test_pil_calibration_lands_on_its_tick_as_in_simulate(
+    image: Path, run_module: Run, tmp_path: Path
+) -> None:
+    """The rig's XCP master against the image's slave (fw_node.c, xcp.c on the M4): the
+    gain set committed before tick 1000's marker runs from tick 1000 on, as
+    rig.simulate's, and the DAQ list delivers every tick over the emulated UART."""
+    cal = ["--calibrate", "controller.zeta=0.2@1s", "--calibrate", "controller.k_sw=0.02@1s"]
+    trace, metrics, sim = tmp_path / "pil.csv", tmp_path / "pil.json", tmp_path / "sim.csv"
+    r = run_module("tools.pil", "--elf", str(image), "--role", "plant", "--mode", "lockstep",
+                   *NO_CHECKS, "--duration", DURATION_S, *cal, "--measure", "u1", "s1",
+                   "--trace", str(trace), "--metrics", str(metrics), "--quiet",
+                   timeout=RUN_TIMEOUT_S)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run_module("rig.simulate", "--duration", DURATION_S, *cal, "--trace", str(sim),
+                   "--quiet", timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert trace.read_bytes() == sim.read_bytes()
+    x = json.loads(metrics.read_text())["xcp"]
+    ticks = round(float(DURATION_S) * 1000)
+    assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (1, ticks, 0)
+
+
 def test_pil_rig_started_before_the_target_gives_the_same_trace(
     image: Path, check_lockstep_run: Callable[..., dict[str, Any]], tmp_path: Path
 ) -> None:

@@ -466,7 +466,7 @@ def _init(lib: ctypes.CDLL, addr: int, inst: SilInstance, buf: _Buffers) -> None
     if len(inst.x0) != 8:
         raise ValueError(f"x0 has {len(inst.x0)} values; the plant has 8 states")
     fw_cfg = FwConfig(watchdog_ticks=inst.watchdog_ticks, latch=inst.latch)
-    cfg = FwConfigC(fw_cfg.watchdog_ticks, fw_cfg.latch, fw_cfg.clear_ticks)
+    cfg = FwConfigC(fw_cfg.watchdog_ticks, fw_cfg.latch, fw_cfg.clear_ticks, fw_cfg.xcp_max_dto)
     smc = smc_c(smc_init_q15(inst.controller))
     spec = seeds = None
     if inst.faults is not None:

@@ -35,11 +35,14 @@ HDR := batch_q15.h $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h $(FW)/smc_q
 LANE_SRC := fault_lane.c mt19937.c
 LANE_HDR := fault_lane.h mt19937.h
 
-# The SIL batch: the plant node twin, the whole firmware node (codec, E2E, supervisor), the lanes.
+# The SIL batch: the plant node twin, the whole firmware node (codec, E2E, supervisor, the
+# XCP slave it carries), the lanes.
 SIL_SRC := sil_batch.c plant_node.c $(LANE_SRC) $(PLANT)/physics.c $(PLANT)/sensors.c $(FW)/q15.c \
-	$(FW)/smc_q15.c $(FW)/e2e_p2.c $(FW)/fw.c $(FW)/fw_node.c $(FW)/generated/tlfm.c
+	$(FW)/smc_q15.c $(FW)/e2e_p2.c $(FW)/fw.c $(FW)/fw_node.c $(FW)/xcp.c $(FW)/xcp_key.c \
+	$(FW)/generated/tlfm.c
 SIL_HDR := sil_batch.h plant_node.h $(LANE_HDR) $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h \
-	$(FW)/smc_q15.h $(FW)/e2e_p2.h $(FW)/fw.h $(FW)/fw_node.h $(FW)/generated/tlfm.h
+	$(FW)/smc_q15.h $(FW)/e2e_p2.h $(FW)/fw.h $(FW)/fw_node.h $(FW)/xcp.h $(FW)/xcp_key.h \
+	$(FW)/xcp_map.h $(FW)/generated/tlfm.h
 
 .PHONY: all clean
 

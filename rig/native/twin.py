@@ -38,7 +38,6 @@ __all__ = [
     "SmcLinkC",
     "StepOutC",
     "XcpC",
-    "XcpDtoC",
     "bind",
     "cache_dir",
     "cached_library",
@@ -171,10 +170,10 @@ class XcpC(Structure):
         ("mta", c_uint32),
         ("cal_commits", c_uint32),
         ("clock", c_uint32),
-        ("cal_work", c_uint8 * xcp_map.CAL_SIZE),
+        ("cal_work", POINTER(c_uint8)),
         ("cal_run", c_uint8 * xcp_map.CAL_SIZE),
         ("cal_ref", c_uint8 * xcp_map.CAL_SIZE),
-        ("meas", c_uint8 * xcp_map.MEAS_SIZE),
+        ("meas", POINTER(c_uint8)),
         ("daq_first_odt", c_uint8 * xcp_map.MAX_DAQ),
         ("daq_odt_count", c_uint8 * xcp_map.MAX_DAQ),
         ("daq_mode", c_uint8 * xcp_map.MAX_DAQ),
@@ -185,11 +184,9 @@ class XcpC(Structure):
         ("entry_size", c_uint8 * xcp_map.MAX_ODT_ENTRIES),
         ("entry_addr", c_uint32 * xcp_map.MAX_ODT_ENTRIES),
         ("res", c_uint8 * 8),
+        ("cal_work_ram", c_uint8 * xcp_map.CAL_SIZE),
+        ("meas_ram", c_uint8 * xcp_map.MEAS_SIZE),
     ]
-
-
-class XcpDtoC(Structure):
-    _fields_ = [("id", c_uint32), ("data", c_uint8 * 8)]
 
 
 class FwConfigC(Structure):
@@ -282,7 +279,6 @@ ABI_STRUCTS: dict[str, type[Structure]] = {
     "fw_status_t": FwStatusC,
     "fw_frame_t": FwFrameC,
     "xcp_t": XcpC,
-    "xcp_dto_t": XcpDtoC,
 }
 ABI_OFFSETS: dict[tuple[str, str], Any] = {
     ("smc_q15_t", "ticks"): SmcC.ticks,
@@ -330,12 +326,13 @@ SIGNATURES: dict[str, tuple[Any, list[Any]]] = {
     "fw_node_both_fresh": (c_bool, [POINTER(FwC)]),
     "xcp_key": (_U32, [_U8, _U32]),
     "xcp_init": (c_int32, [POINTER(XcpC), _U8, POINTER(SmcC)]),
+    "xcp_use_pages": (None, [POINTER(XcpC), POINTER(_U8), POINTER(_U8)]),
     "xcp_owns": (_U8, [_U32, c_bool, c_bool, c_bool]),
     "xcp_crc32": (_U32, [POINTER(XcpC), _U8, _U32, _U32]),
     "xcp_on_cto": (_U8, [POINTER(XcpC), POINTER(_U8), _U8]),
     "xcp_take": (_U8, [POINTER(XcpC), POINTER(SmcC)]),
     "xcp_meas_put": (None, [POINTER(XcpC), _U32, _U32, _U8]),
-    "xcp_event": (_U32, [POINTER(XcpC), POINTER(XcpDtoC)]),
+    "xcp_event": (_U32, [POINTER(XcpC), POINTER(FwFrameC)]),
     "fw_node_tick": (_U32, [POINTER(FwC), POINTER(FwOutC), POINTER(FwFrameC)]),
     "rig_link_is_control": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, _U8]),
     "rig_link_marker_seq": (c_bool, [_U32, c_bool, c_bool, POINTER(_U8), _U8, POINTER(_U16)]),

@@ -230,9 +230,10 @@ def test_daq_does_not_change_a_fault_runs_damage(tmp_path: Path) -> None:
     ],
 )  # fmt: skip
 def test_a_refused_xcp_set_up_is_one_line_and_writes_nothing(
-    tmp_path: Path, words: list[str], needle: str, capsys: pytest.CaptureFixture[str]
-) -> None:
-    os.chdir(tmp_path)
+    tmp_path: Path, words: list[str], needle: str, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    monkeypatch.chdir(tmp_path)
     argv = [*NO_CHECKS, "--mode", "lockstep", "--trace", "t.csv", *words]
     assert cli.run_main(PROG, run_main, argv) == cli.EXIT_USAGE
     err = capsys.readouterr().err

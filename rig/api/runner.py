@@ -51,7 +51,7 @@ from rig.wire.frame_bits import bus_load
 
 MODES = ("offline", "lockstep", "realtime")
 CONTROLLERS = ("q15", "f64")
-_RUN_OUTPUTS = ("log", "trace", "metrics", "plot", "junit")
+_RUN_OUTPUTS = ("log", "trace", "metrics", "plot", "junit", "daq")
 
 
 class RunFailedError(RuntimeError):
@@ -77,7 +77,8 @@ def run_offline(cfg: RunConfig, controller: str = "q15", judged: bool = True) ->
     if controller not in CONTROLLERS:
         raise SetupError(f"controller {controller!r}: use q15 or f64")
     loop = run_q15 if controller == "q15" else run_f64
-    trace = loop(cfg.run.duration, cfg.controller.params, cfg.plant.params, cfg.plant.x0)
+    c = cfg.controller.params
+    trace = loop(cfg.run.duration, c, cfg.plant.params, cfg.plant.x0, calibrations=cfg.calibrations)
     control = ControlSpec(zeta=cfg.controller.zeta, u_max=cfg.controller.u_max)
     m: dict[str, Any] = dict(trace_metrics(trace, control))
     if judged:
@@ -119,6 +120,16 @@ def check_run(cfg: RunConfig) -> None:
             require_support(log_format(cfg.outputs.log), "write")
         except LogFormatError as e:
             raise SetupError(f"--log {cfg.outputs.log}: {e}") from None
+    if cfg.calibrate.schedule and cfg.run.mode != "lockstep":
+        raise SetupError(
+            "--calibrate lands a gain set on its tick in lock-step: add --mode lockstep "
+            "(in real time, calibrate with pyxcp: docs/xcp.md)"
+        )
+    if cfg.outputs.daq is not None:
+        try:
+            require_support(log_format(cfg.outputs.daq), "write")
+        except LogFormatError as e:
+            raise SetupError(f"--daq {cfg.outputs.daq}: {e}") from None
     try:
         check_report(cfg.outputs.report, cfg.outputs.force)
         outputs = [(f"--{opt}", getattr(cfg.outputs, opt)) for opt in _RUN_OUTPUTS]

@@ -1,11 +1,12 @@
 """The A2L's identity for GET_ID: its name and CRC-32 (C: ``c/xcp_map.h`` XCP_A2L_*).
 
-Written by the A2L's generator (``python -m tools.export_a2l``) each time it writes
-the A2L, so the slave names the file that describes it; a test keeps the two in
-agreement. Until an A2L is generated the CRC is 0.
+Written by the A2L's generator (``python -m tools.export_a2l --id-out``) with the A2L, so
+the slave names the file that describes it: the CRC is zlib's CRC-32 of the A2L's bytes
+with its EPK string empty (the one part a file cannot hold of its own checksum);
+tests/tools/test_export_a2l.py keeps the two in agreement.
 """
 
 __all__ = ["A2L_CRC32", "A2L_NAME"]
 
 A2L_NAME = "tlfm_fw"  # the A2L's file name without path and extension
-A2L_CRC32 = 0x00000000  # CRC-32 (zlib's) of the A2L file's bytes
+A2L_CRC32 = 0xBA7FD9A5  # CRC-32 (zlib's) of the A2L's bytes, its EPK string empty

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m tools.export_a2l --out dbc/tlfm.a2l --force
+    python -m tools.export_a2l --out dbc/tlfm_fw.a2l --id-out firmware_model/xcp_a2l_id.py --force
     python -m tools.export_a2l | less
 
 Every object comes from the sources the firmware is built from, never by hand:
@@ -30,28 +30,40 @@ from the DBC, checked against the map; the identification (``GET_ID``) from
 Physical settings that are not linear in one raw value (zeta feeds a fraction and two
 shifts) are left raw here; the rig converts them through ``smc_init_q15``.
 
+The checksum: zlib's CRC-32 of the A2L's bytes with its EPK string empty (a file cannot
+hold its own checksum; the EPK line is the one part left out). The EPK is ``GET_ID``
+type 0's text, ``tlfm_fw.a2l crc32 <crc>``, at ``ADDR_EPK`` (the ID area's first string);
+``--id-out`` writes the module the slave takes name and CRC from
+(`firmware_model.xcp_a2l_id`), so a new A2L and what ``GET_ID`` reports change together.
+
 The output is a pure function of those sources (no date, no path), so a fresh generation
-is byte-identical to the committed file (``tests/tools/test_export_a2l.py``). Without
-``--out`` the A2L goes to stdout; an existing ``--out`` is replaced only with
-``--force``. A bad path prints one line on stderr and exits 2, and nothing is written.
+is byte-identical to the committed files (``tests/tools/test_export_a2l.py``). Without
+``--out`` the A2L goes to stdout; an existing file is replaced only with ``--force``. A
+bad path prints one line on stderr and exits 2, and nothing is written.
 """
 
 import argparse
 import math
+import re
 import sys
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import NamedTuple
 
-from firmware_model import xcp_map
+from firmware_model import xcp, xcp_map
 from firmware_model.xcp_key import RESOURCE_CAL_PAG, RESOURCE_DAQ
 from rig.cli import CliError, Parser, check_output, run_main
 from rig.wire.dbc import load_dbc
 
 PROG = "python -m tools.export_a2l"
-A2L_PATH = Path(__file__).resolve().parent.parent / "dbc" / "tlfm.a2l"
+A2L_NAME = "tlfm_fw"  # the file's name without path and extension: GET_ID type 1
+REPO = Path(__file__).resolve().parent.parent
+A2L_PATH = REPO / "dbc" / f"{A2L_NAME}.a2l"
+ID_PATH = REPO / "firmware_model" / "xcp_a2l_id.py"
+ADDR_EPK = xcp_map.ID_BASE + xcp.ID_OFFSETS[0]  # where the slave keeps GET_ID type 0's text
 PROJECT = "tlfm"
-MODULE = "tlfm_fw"
+MODULE = A2L_NAME
 XCP_VERSION = 0x0100  # protocol layer 1.0, as CONNECT reports it
 XCP_ON_CAN_VERSION = 0x0100
 MAX_CTO = 8  # classic CAN
@@ -69,34 +81,20 @@ A2L_TYPES = {
     "int32_t": "SLONG",
 }
 
-# Optional XCP commands (beyond CONNECT, DISCONNECT, GET_STATUS, SYNCH) the slave takes.
-OPTIONAL_CMDS = (
-    "GET_COMM_MODE_INFO",
-    "GET_ID",
-    "GET_SEED",
-    "UNLOCK",
-    "SET_MTA",
-    "UPLOAD",
-    "SHORT_UPLOAD",
-    "BUILD_CHECKSUM",
-    "TRANSPORT_LAYER_CMD",
-    "DOWNLOAD",
-    "SET_CAL_PAGE",
-    "GET_CAL_PAGE",
-    "SET_DAQ_PTR",
-    "WRITE_DAQ",
-    "SET_DAQ_LIST_MODE",
-    "START_STOP_DAQ_LIST",
-    "START_STOP_SYNCH",
-    "GET_DAQ_CLOCK",
-    "GET_DAQ_PROCESSOR_INFO",
-    "GET_DAQ_RESOLUTION_INFO",
-    "GET_DAQ_EVENT_INFO",
-    "FREE_DAQ",
-    "ALLOC_DAQ",
-    "ALLOC_ODT",
-    "ALLOC_ODT_ENTRY",
-)
+# The commands every slave has; the rest of the slave's CMD_* are its OPTIONAL_CMDs.
+MANDATORY_CMDS = ("CONNECT", "DISCONNECT", "GET_STATUS", "SYNCH")
+DAQ_PID_OFF = 0x20  # GET_DAQ_PROCESSOR_INFO's DAQ_PROPERTIES bit: PID_OFF supported
+DAQ_TIMESTAMP = 0x10  # ... timestamps supported
+TIMESTAMP_SIZES = {1: "SIZE_BYTE", 2: "SIZE_WORD", 4: "SIZE_DWORD"}
+TIMESTAMP_UNITS = {3: "UNIT_1US", 6: "UNIT_1MS"}  # GET_DAQ_RESOLUTION_INFO's unit codes
+CHECKSUM_TYPES = {0x09: "XCP_CRC_32"}  # BUILD_CHECKSUM's type codes
+
+
+def optional_cmds() -> list[str]:
+    """The slave's optional commands, in code order (highest first, as the standard lists)."""
+    cmds = {n[4:]: v for n, v in vars(xcp).items() if n.startswith("CMD_") and isinstance(v, int)}
+    return [n for n, _ in sorted(cmds.items(), key=lambda kv: -kv[1]) if n not in MANDATORY_CMDS]
+
 
 # Measurements whose raw values the DBC names: (DBC message, signal).
 VALUE_TABLES = {
@@ -116,6 +114,20 @@ SI_UNITS = {
     "s": ("U_s", "second", (0, 0, 1, 0, 0, 0, 0)),
 }
 TICK_S = 0.001  # one control tick
+
+ID_MODULE = '''"""The A2L's identity for GET_ID: its name and CRC-32 (C: ``c/xcp_map.h`` XCP_A2L_*).
+
+Written by the A2L's generator (``python -m tools.export_a2l --id-out``) with the A2L, so
+the slave names the file that describes it: the CRC is zlib's CRC-32 of the A2L's bytes
+with its EPK string empty (the one part a file cannot hold of its own checksum);
+tests/tools/test_export_a2l.py keeps the two in agreement.
+"""
+
+__all__ = ["A2L_CRC32", "A2L_NAME"]
+
+A2L_NAME = "{name}"  # the A2L's file name without path and extension
+A2L_CRC32 = 0x{crc:08X}  # CRC-32 (zlib's) of the A2L's bytes, its EPK string empty
+'''
 
 # The part of the ASAM XCP grammar (XCP_common and XCP_on_CAN) this A2L uses; a parser
 # reads IF_DATA XCP by it.
@@ -159,6 +171,14 @@ A2ML = """\
     uchar; /* COMPRESSION_METHOD */
     uchar; /* ENCRYPTION_METHOD */
     taggedstruct {
+      block "CHECKSUM" struct {
+        enum {
+          "XCP_ADD_11" = 1, "XCP_ADD_12" = 2, "XCP_ADD_14" = 3, "XCP_ADD_22" = 4,
+          "XCP_ADD_24" = 5, "XCP_ADD_44" = 6, "XCP_CRC_16" = 7, "XCP_CRC_16_CITT" = 8,
+          "XCP_CRC_32" = 9, "XCP_USER_DEFINED" = 255
+        };
+        taggedstruct { "MAX_BLOCK_SIZE" ulong; "EXTERNAL_FUNCTION" char[256]; };
+      };
       (block "PAGE" struct {
         uchar; /* PAGE_NUMBER */
         enum {
@@ -191,6 +211,16 @@ A2ML = """\
     enum { "NO_OVERLOAD_INDICATION" = 0 };
     taggedstruct {
       "PID_OFF_SUPPORTED";
+      block "TIMESTAMP_SUPPORTED" struct {
+        uint; /* TIMESTAMP_TICKS */
+        enum { "NO_TIME_STAMP" = 0, "SIZE_BYTE" = 1, "SIZE_WORD" = 2, "SIZE_DWORD" = 4 };
+        enum {
+          "UNIT_1NS" = 0, "UNIT_10NS" = 1, "UNIT_100NS" = 2, "UNIT_1US" = 3,
+          "UNIT_10US" = 4, "UNIT_100US" = 5, "UNIT_1MS" = 6, "UNIT_10MS" = 7,
+          "UNIT_100MS" = 8, "UNIT_1S" = 9
+        };
+        taggedstruct { "TIMESTAMP_FIXED"; };
+      };
       (block "EVENT" struct {
         char[101]; /* EVENT_CHANNEL_NAME */
         char[9]; /* EVENT_CHANNEL_SHORT_NAME */
@@ -348,7 +378,11 @@ def _cal_segment() -> list[str]:
     # the reference page (the gains the firmware was built with), read-only.
     segment = _block(
         "SEGMENT 0 2 0 0 0",
-        [*_page(0, "DONT_CARE", "DONT_CARE"), *_page(1, "NOT_ALLOWED", "NOT_ALLOWED")],
+        [
+            *_block(f"CHECKSUM {CHECKSUM_TYPES[xcp.CHECKSUM_CRC_32]}", []),
+            *_page(0, "DONT_CARE", "DONT_CARE"),
+            *_page(1, "NOT_ALLOWED", "NOT_ALLOWED"),
+        ],
     )
     return _block(
         f'MEMORY_SEGMENT xcp_cal "calibration page: two smc_link_q15_t and the commit byte" '
@@ -388,17 +422,28 @@ def _protocol_layer() -> list[str]:
             f"{MAX_CTO} /* MAX_CTO */ {MAX_DTO} /* MAX_DTO */",
             "BYTE_ORDER_MSB_LAST",
             "ADDRESS_GRANULARITY_BYTE",
-            *(f"OPTIONAL_CMD {c}" for c in OPTIONAL_CMDS),
+            *(f"OPTIONAL_CMD {c}" for c in optional_cmds()),
             f'SEED_AND_KEY_EXTERNAL_FUNCTION "{SEED_KEY_FUNCTION}" '
             f"/* resources 0x{RESOURCE_CAL_PAG:02X} CAL/PAG, 0x{RESOURCE_DAQ:02X} DAQ */",
         ],
     )
 
 
+def _daq_options() -> list[str]:
+    """The DAQ block's optional part: what GET_DAQ_PROCESSOR_INFO's properties announce."""
+    out = ["PID_OFF_SUPPORTED"] if xcp.DAQ_PROPERTIES & DAQ_PID_OFF else []
+    if xcp.DAQ_PROPERTIES & DAQ_TIMESTAMP:
+        size = TIMESTAMP_SIZES[xcp.TIMESTAMP_SIZE]
+        unit = TIMESTAMP_UNITS[xcp.TIMESTAMP_MODE >> 4]
+        out += _block(f"TIMESTAMP_SUPPORTED {xcp.TIMESTAMP_TICKS} {size} {unit}", [])
+    return out
+
+
 def _daq() -> list[str]:
+    # One event: the control tick, every EVENT_CYCLE x EVENT_UNIT (1 x 1 ms).
     event = _block(
-        f'EVENT "control tick 1 ms" "tick" {xcp_map.DAQ_EVENT_TICK} DAQ {xcp_map.MAX_DAQ} '
-        "1 6 0 /* cycle 1, unit 6 = 1 ms, priority 0 */",
+        f'EVENT "control tick" "{xcp.EVENT_NAME}" {xcp_map.DAQ_EVENT_TICK} DAQ '
+        f"{xcp_map.MAX_DAQ} {xcp.EVENT_CYCLE} {xcp.EVENT_UNIT} {xcp.EVENT_PRIORITY}",
         [],
     )
     return _block(
@@ -407,8 +452,10 @@ def _daq() -> list[str]:
             "OPTIMISATION_TYPE_DEFAULT ADDRESS_EXTENSION_FREE IDENTIFICATION_FIELD_TYPE_ABSOLUTE",
             f"GRANULARITY_ODT_ENTRY_SIZE_DAQ_BYTE {xcp_map.MAX_ODT_ENTRY_SIZE} "
             "/* MAX_ODT_ENTRY_SIZE_DAQ */ NO_OVERLOAD_INDICATION",
-            f"/* at most {xcp_map.MAX_DTO_PER_TICK} DTOs a tick (all lists together): an "
-            "allocation beyond it is refused with ERR_MEMORY_OVERFLOW */",
+            f"/* DTOs a tick, all lists together: at most the slave's max_dto "
+            f"({xcp.XCP_MAX_DTO_DEFAULT} unless configured, {xcp_map.MAX_DTO_PER_TICK} at most); "
+            "an ALLOC_ODT beyond it is refused with ERR_MEMORY_OVERFLOW */",
+            *_daq_options(),
             *event,
         ],
     )
@@ -591,24 +638,61 @@ def render_a2l(epk: str, addr_epk: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def epk_text(crc: int) -> str:
+    """The EPK: ``GET_ID`` type 0's text (`firmware_model.xcp.ID_TEXT`) for the A2L's CRC."""
+    return f"{A2L_NAME}.a2l crc32 {crc:08x}"
+
+
+def a2l_crc(text: str) -> int:
+    """The A2L's CRC-32 (zlib's) over its bytes with the EPK string empty (``EPK ""``):
+    a file cannot hold its own checksum, so the EPK line is the one part it leaves out."""
+    body = re.sub(r'^(\s*EPK )".*"$', r'\1""', text, count=1, flags=re.M)
+    return zlib.crc32(body.encode("ascii"))
+
+
+def generate() -> tuple[str, int]:
+    """The A2L and its CRC (what ``GET_ID`` reports once `id_module` is written)."""
+    crc = a2l_crc(render_a2l("", ADDR_EPK))
+    text = render_a2l(epk_text(crc), ADDR_EPK)
+    assert a2l_crc(text) == crc
+    return text, crc
+
+
+def id_module(crc: int) -> str:
+    """``firmware_model/xcp_a2l_id.py`` for the A2L's CRC."""
+    return ID_MODULE.format(name=A2L_NAME, crc=crc)
+
+
+def _write(path: Path, text: str, what: str) -> None:
+    try:
+        path.write_text(text, encoding="ascii", newline="\n")
+    except OSError as e:
+        raise CliError(f"{what} {path}: {e.strerror or e}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, help="A2L to write (default: stdout)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.add_argument(
+        "--id-out",
+        type=Path,
+        help="also write the slave's GET_ID module (firmware_model/xcp_a2l_id.py) for this A2L",
+    )
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out, --id-out")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_output(args.out, args.force, "--out")
-    text = render_a2l("EPK", xcp_map.ID_BASE)
+    check_output(args.id_out, args.force, "--id-out")
+    text, crc = generate()
     if args.out is None:
         sys.stdout.write(text)
-        return 0
-    try:
-        args.out.write_text(text, encoding="ascii", newline="\n")
-    except OSError as e:
-        raise CliError(f"--out {args.out}: {e.strerror or e}") from None
+    else:
+        _write(args.out, text, "--out")
+    if args.id_out is not None:
+        _write(args.id_out, id_module(crc), "--id-out")
     return 0
 
 

@@ -161,8 +161,9 @@ def test_memory_segments_and_epk(parsed) -> None:
         "xcp_id": (xcp_map.ID_BASE, xcp_map.ID_SIZE),
     }
     (segment,) = session.parse_ifdata(segs["xcp_cal"].if_data)[0]["XCP"]
-    number, pages = segment["SEGMENT"][0], segment["SEGMENT"][5]["PAGE"]
-    assert number == 0 and [p[0] for p in pages] == [0, 1]  # working page, reference page
+    number, options = segment["SEGMENT"][0], segment["SEGMENT"][5]
+    assert number == 0 and [p[0] for p in options["PAGE"]] == [0, 1]  # working, reference
+    assert options["CHECKSUM"] == ["XCP_CRC_32"]  # what BUILD_CHECKSUM computes
     mod_par = session.query(model.ModPar).one()
     assert mod_par.epk.identifier == xcp.ID_TEXT
     assert [a.address for a in mod_par.addr_epk] == [xcp_map.ID_BASE + xcp.ID_OFFSETS[0]]
@@ -178,7 +179,17 @@ def test_if_data_xcp_holds_the_dbcs_ids_and_the_daq_event(parsed) -> None:
     daq = common["DAQ"]
     assert daq[:4] == ["DYNAMIC", xcp_map.MAX_DAQ, 1, 0]
     (event,) = daq[10]["EVENT"]
-    assert event[2:] == [xcp_map.DAQ_EVENT_TICK, "DAQ", xcp_map.MAX_DAQ, 1, 6, 0]  # 1 x 1 ms
+    assert event[1:] == [
+        xcp.EVENT_NAME,
+        xcp_map.DAQ_EVENT_TICK,
+        "DAQ",
+        xcp_map.MAX_DAQ,
+        1,
+        6,
+        xcp.EVENT_PRIORITY,
+    ]  # every 1 x 1 ms
+    assert daq[10]["TIMESTAMP_SUPPORTED"] == [1, "SIZE_DWORD", "UNIT_1MS"]  # the tick count
+    assert ("PID_OFF_SUPPORTED" in daq[10]) == bool(xcp.DAQ_PROPERTIES & export_a2l.DAQ_PID_OFF)
     can = on_can["XCP_ON_CAN"][0][1]
     db = load_dbc()
     assert can["CAN_ID_MASTER"] == db.get_message_by_name("XcpCmd").frame_id

@@ -21,15 +21,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_model.params import SmcParams
 from rig.analysis.verdict import RUN_METRICS, Expectation
 from rig.hil import settings
+from rig.hil.calibrate_spec import Calibration, parse_entry
 from rig.hil.fault_spec import FaultSpec, parse_fault_spec
 from rig.hil.live import LIVE_PORT
 from rig.hil.sections import (
     RIG_FRAMES_PER_S,
     Bus,
     BusValue,
+    Calibrate,
     Controller,
+    Daq,
     Expect,
     Faults,
     Live,
@@ -41,6 +45,8 @@ from rig.hil.sections import (
     frames_room,
 )
 from rig.hil.settings import ConfigError
+from rig.hil.xcp_master import daq_layout
+from rig.plant.physics import DT
 
 
 @dataclass(frozen=True)
@@ -53,6 +59,8 @@ class RunConfig:
 
     plant: Plant = dataclasses.field(default_factory=Plant)
     controller: Controller = dataclasses.field(default_factory=Controller)
+    calibrate: Calibrate = dataclasses.field(default_factory=Calibrate)
+    daq: Daq = dataclasses.field(default_factory=Daq)
     supervisor: Supervisor = dataclasses.field(default_factory=Supervisor)
     run: Run = dataclasses.field(default_factory=Run)
     bus: Bus = dataclasses.field(default_factory=Bus)
@@ -66,6 +74,9 @@ class RunConfig:
         self._check_role()
         self._check_live()
         self._check_babble_rate()
+        _ = self.calibrations  # each scheduled gain set is one the firmware takes
+        self._check_xcp()
+        self._check_daq_load()
 
     @property
     def fault_spec(self) -> FaultSpec | None:
@@ -76,6 +87,47 @@ class RunConfig:
             return None
         spec = parse_fault_spec(text)
         return spec if "seed=" in text else dataclasses.replace(spec, seed=self.run.seed)
+
+    @property
+    def calibrations(self) -> tuple[tuple[int, SmcParams], ...]:
+        """The scheduled gain sets, by tick: ``(n, params)``, tick n's step and the ones
+        after it run on ``params`` (the run's controller with every change up to tick n).
+        Raises ConfigError for a tick past the run's end, a set the firmware refuses
+        (`smc_init_q15`, the controller's line) or a boundary layer switched on."""
+        by_tick: dict[int, list[Calibration]] = {}
+        for text in self.calibrate.schedule:
+            c = parse_entry(text)
+            by_tick.setdefault(c.tick, []).append(c)
+        out: list[tuple[int, SmcParams]] = []
+        controller = self.controller
+        last = round(self.run.duration / DT) - 1
+        for tick in sorted(by_tick):
+            controller = self._calibrated(controller, by_tick[tick], last)
+            out.append((tick, controller.params))
+        return tuple(out)
+
+    def _calibrated(
+        self, controller: Controller, changes: list[Calibration], last: int
+    ) -> Controller:
+        """``controller`` with one tick's changes; ConfigError names the entry."""
+        for c in changes:
+            at = f"calibrate.schedule: {c.name}={c.value!r}@{c.tick * DT:g}s"
+            if c.tick > last:
+                raise ConfigError(
+                    f"{at}: the run's last tick is at {last * DT:g}s (run.duration "
+                    f"{self.run.duration:g} s); give an earlier time or a longer run"
+                )
+            if c.name == "controller.phi" and self.controller.phi is None:
+                raise ConfigError(
+                    f"{at}: the run uses sgn(S) (controller.phi none); the boundary layer is "
+                    "on or off for a whole run: give controller.phi for the run"
+                )
+        try:
+            return dataclasses.replace(
+                controller, **{c.name.split(".", 1)[1]: c.value for c in changes}
+            )
+        except ConfigError as e:
+            raise ConfigError(f"calibrate.schedule at {changes[0].tick * DT:g}s: {e}") from None
 
     def expectations(self, known: tuple[str, ...] = RUN_METRICS) -> list[Expectation]:
         """The verdict's expectations (`Expect.expectations`)."""
@@ -111,6 +163,38 @@ class RunConfig:
             raise ConfigError(
                 f"--live: the rig's bus is udp_multicast on port {LIVE_PORT}, which the live "
                 "view would echo into; give the view another port (--live-port 43114)"
+            )
+
+    @property
+    def uses_xcp(self) -> bool:
+        """The run has the rig's XCP master talk to the firmware (a calibration or DAQ)."""
+        return bool(self.calibrate.schedule or self.daq.measure)
+
+    def _check_xcp(self) -> None:
+        if bool(self.outputs.daq) != bool(self.daq.measure):
+            raise ConfigError("--daq FILE.mf4 records the measurements --measure names: give both")
+        if not self.uses_xcp:
+            return
+        if self.run.role == "firmware":
+            raise ConfigError(
+                "--calibrate, --daq and --measure are the plant's XCP master's; give them "
+                "to the plant (a firmware-only run has none)"
+            )
+
+    def _check_daq_load(self) -> None:
+        dto_hz = daq_layout(self.daq.measure).dtos_per_tick * 1000 if self.daq.measure else 0
+        if not dto_hz:
+            return
+        spec = None if self.faults.spec is None else parse_fault_spec(self.faults.spec)
+        babble_hz = spec.babble_hz if spec is not None and spec.babble_id is not None else 0.0
+        room = frames_room(self.bus.bitrate) - babble_hz
+        if dto_hz > room:
+            raise ConfigError(
+                f"--measure: {len(self.daq.measure)} measurements take {dto_hz // 1000} DTOs a "
+                f"tick, {dto_hz} frames/s; a {self.bus.bitrate} bit/s bus carries at most "
+                f"{max(int(room), 0)} frames/s beside the rig's {RIG_FRAMES_PER_S}"
+                f"{' and the babbler' if babble_hz else ''} ({babble_bits()}-bit frames at "
+                "best); measure fewer, or give a higher --bitrate"
             )
 
     def _check_babble_rate(self) -> None:
@@ -165,6 +249,8 @@ class RunConfig:
             live=Live(),
             faults=Faults(),
             expect=Expect(),
+            calibrate=Calibrate(),  # the plant's XCP master downloads the gains
+            daq=Daq(),  # and records the DAQ list
         )
 
     def to_json(self) -> str:

@@ -18,7 +18,9 @@ __all__ = [
     "SPIN_US_DEFAULT",
     "Bus",
     "BusValue",
+    "Calibrate",
     "Controller",
+    "Daq",
     "Expect",
     "Faults",
     "Live",
@@ -37,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_model.xcp_map import MEASUREMENTS
+
 from firmware_model.params import SmcParamError, SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from rig.analysis.verdict import (
@@ -48,6 +52,7 @@ from rig.analysis.verdict import (
     parse_expectation,
 )
 from rig.hil import settings
+from rig.hil.calibrate_spec import CalibrateSpecError, parse_entry
 from rig.hil.clocks import PERIOD_NS
 from rig.hil.fault_spec import BABBLE_DLC, FaultSpecError, parse_fault_spec
 from rig.hil.live import LIVE_PORT, LiveError, check_group, parse_host_port
@@ -383,6 +388,30 @@ class Faults(Section):
     )
 
 
+def _schedule_problem(v: tuple[str, ...]) -> str | None:
+    try:
+        for text in v:
+            parse_entry(text)
+    except CalibrateSpecError as e:
+        return str(e)
+    return None
+
+
+@dataclass(frozen=True)
+class Calibrate(Section):
+    """``[calibrate]``: gain changes scheduled at ticks, which the rig's XCP master
+    downloads to the firmware in lock-step (``rig.simulate``: swapped in offline). A
+    scenario file gives them as ``[[calibrate]]`` tables (``at`` and the settings)."""
+
+    NAME = "calibrate"
+    schedule: tuple[str, ...] = setting(
+        (), help="at a run time, a controller setting's new value: SETTING=VALUE@TIME, e.g. "
+        "controller.zeta=0.2@5s (repeat it; the entries of one time are one gain set)",
+        option=("--calibrate",),
+        rule=Rule("SETTING=VALUE@TIME, a scalar controller setting on a tick", _schedule_problem),
+    )  # fmt: skip
+
+
 _ANY_PATH = "any path; the run checks it can write there when it starts (exists: --force)"
 
 
@@ -419,6 +448,11 @@ class Outputs(Section):
         None, help="JUnit XML of the verdict, a case a check", option=("--junit",),
         any_value=_ANY_PATH,
     )  # fmt: skip
+    daq: Path | None = setting(
+        None, help="MF4 file of the DAQ list's values, every tick (asammdf: the mf4 extra); "
+        "needs --measure", option=("--daq",),
+        rule=Rule.where("an .mf4 file", lambda v: v.suffix.lower() == ".mf4"),
+    )  # fmt: skip
     report: Path | None = setting(
         None, help="folder for the run's plots (signals, phase plane, timing) and metrics JSON",
         option=("--report",), toml=False, any_value=_ANY_PATH,
@@ -430,6 +464,30 @@ class Outputs(Section):
     quiet: bool = setting(
         False, help="no status line and no summary", option=("--quiet",), toml=False,
         any_value="either way",
+    )  # fmt: skip
+
+
+def _measure_problem(v: tuple[str, ...]) -> str | None:
+    known = [m.name for m in MEASUREMENTS]
+    for name in v:
+        if name not in known:
+            close = difflib.get_close_matches(name, known, n=3)
+            hint = f"close: {', '.join(close)}; " if close else ""
+            return f"{name} is no measurement of the firmware ({hint}all: docs/xcp.md)"
+    if len(set(v)) != len(v):
+        return "names a measurement twice"
+    return None
+
+
+@dataclass(frozen=True)
+class Daq(Section):
+    """``[daq]``: the measurements the rig's XCP master records every tick with a DAQ
+    list on event 0 (the control tick), to ``outputs.daq``."""
+
+    NAME = "daq"
+    measure: tuple[str, ...] = setting(
+        (), help="measurements of the firmware (firmware_model.xcp_map), e.g. s1 u_eq1 u1",
+        option=("--measure",), rule=Rule("measurements of the firmware's map", _measure_problem),
     )  # fmt: skip
 
 

@@ -225,15 +225,28 @@ def _wait_start(
     port: Port, fw: FirmwareNode, stop: threading.Event, timeout: float, lockstep: bool
 ) -> bool:
     """Firmware role: wait for RigControl START (in lock-step answered with a FwStatus,
-    by the lock-step protocol); other frames are ignored meanwhile."""
+    by the lock-step protocol). Meanwhile the XCP slave answers its commands (an XCP
+    master, pyxcp's ``xcp-info`` say, may connect before a plant starts the run); other
+    frames are ignored."""
     end = time.monotonic() + timeout
     while not stop.is_set() and time.monotonic() < end:
         msg = port.recv(0.05)
-        if msg is not None and is_start(msg):
+        if msg is None:
+            continue
+        if is_start(msg):
             if lockstep:
                 port.send(*fw.status_frame())
             return True
+        if is_xcp(msg):
+            _answer_xcp(port, fw, msg)
     return False
+
+
+def _answer_xcp(port: Port, fw: FirmwareNode, msg: can.Message) -> None:
+    data = bytes(msg.data)
+    fw.on_frame(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, False, data)
+    for can_id, res in fw.reply():
+        port.send(can_id, res)
 
 
 def _firmware_loops(

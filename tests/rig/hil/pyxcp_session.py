@@ -9,8 +9,8 @@ Usage::
 
 CONNECT, GET_COMM_MODE_INFO, unlock CAL/PAG and DAQ with the configuration's key
 function, time SHORT_UPLOADs of the tick counter (``--rtt``), read the gain page,
-download a new switching gain K for both links and write the commit byte (``--k-sw``),
-wait until the firmware took the set, then run four DAQ lists on event channel 0 (the
+download a new switching gain K for both links and write the commit byte (``--k-sw``; 0:
+none), wait until the firmware took the set, then run four DAQ lists on event channel 0 (the
 1 ms tick; each list one ODT: the tick counter, or its low half, and link 1's values)
 until ``--ticks`` ticks went by (0: no DAQ). Writes one JSON document to ``--out``: the
 gains read before and after, the commit, the round trips in microseconds, every DTO's
@@ -155,8 +155,9 @@ def main() -> int:
         x.cond_unlock()
         doc["rtt_us"] = round_trips(x, ap.args.rtt)
         doc["gains_before"] = read_gains(x)
-        doc["commit"] = commit_k_sw(x, ap.args.k_sw)
-        doc["gains_after"] = read_gains(x)
+        if ap.args.k_sw:
+            doc["commit"] = commit_k_sw(x, ap.args.k_sw)
+            doc["gains_after"] = read_gains(x)
         if ap.args.ticks:
             doc["daq"] = run_daq(policy, ap.args.ticks)
         x.disconnect()

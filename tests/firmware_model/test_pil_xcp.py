@@ -1,0 +1,93 @@
+"""pyxcp against the Cortex-M4 image under QEMU (mps2-an386) over python-can's slcan
+(``socket://`` to the emulated UART), as against a board on a USB-CAN adapter: pyxcp's own
+``xcp-info`` and ``xcp-id-scanner`` with the shipped configuration, a session's
+SHORT_UPLOAD round trips and gain page; and the image's ELF: the XCP areas linked at the
+map's addresses (pyelftools), so the A2L holds for the image as built.
+
+The target idles (no START): its slave answers before a run, and a committed set waits for
+the first tick. No assertion is on a wall-clock figure; the round trips are printed.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from firmware_model import xcp, xcp_map
+from firmware_model.params import SmcParams
+from firmware_model.smc_q15 import smc_init_q15
+from tests.firmware_model.test_pil import image  # noqa: F401  (the module's fixture)
+from tests.rig.hil.test_pyxcp import CONF, assert_clean, pyxcp_script
+from tools import pil
+
+pytestmark = pytest.mark.pil
+elftools = pytest.importorskip("elftools", reason="the xcp extra: pip install -e '.[xcp]'")
+pytest.importorskip("pyxcp", reason="the xcp extra: pip install -e '.[xcp]'")
+from elftools.elf.elffile import ELFFile  # noqa: E402  (after the skip)
+
+REPO = Path(__file__).resolve().parents[2]
+SESSION = REPO / "tests" / "rig" / "hil" / "pyxcp_session.py"
+TIMEOUT_S = 300  # against hangs only
+
+
+def _slcan(port: int) -> list[str]:
+    return ["--Can.interface=slcan", f"--Can.channel={pil.slcan_channel(port)}"]
+
+
+def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(cmd, cwd=REPO, env=pil.rig_env(), capture_output=True, text=True,
+                          timeout=TIMEOUT_S, check=False)  # fmt: skip
+
+
+def test_xcp_info_and_xcp_id_scanner_over_slcan(image: Path) -> None:  # noqa: F811
+    with pil.qemu_target(image) as q:
+        conf = ["-c", str(CONF), *_slcan(q.port)]
+        info = assert_clean(_run([pyxcp_script("xcp-info"), *conf]))
+        scan = assert_clean(_run([pyxcp_script("xcp-id-scanner"), *conf]))
+    for line in (f"ASCII_TEXT: {xcp.ID_TEXT}", f"FILENAME: {xcp.ID_FILE}"):
+        assert line in info and line in scan, (line, info, scan)
+    assert "calpag: True" in info and "Done." in info
+
+
+def test_short_upload_round_trip_and_the_gain_page_over_slcan(
+    image: Path,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "session.json"
+    with pil.qemu_target(image) as q:
+        r = _run([sys.executable, str(SESSION), "-c", str(CONF), *_slcan(q.port),
+                  "--ticks", "0", "--rtt", "200", "--k-sw", "0", "--out", str(out)])  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads(out.read_text())
+    s = smc_init_q15(SmcParams())  # the image's gains: smc_gains_paper.h
+    for c in xcp_map.CAL_FIELDS:
+        link = s.link1 if c.link == 1 else s.link2
+        assert doc["gains_before"][c.name] == getattr(link, c.spec.field), c.name
+    rtt = doc["rtt_us"]
+    print(
+        f"SHORT_UPLOAD over slcan to QEMU: median {rtt['median']:.0f} us, "
+        f"p99 {rtt['p99']:.0f} us, min {rtt['min']:.0f} us ({rtt['n']} round trips)"
+    )
+
+
+AREAS = (
+    (".xcp_id", "xcp_id_area", xcp_map.ID_BASE, xcp_map.ID_SIZE),
+    (".xcp_cal", "xcp_cal_work", xcp_map.CAL_BASE, xcp_map.CAL_SIZE),
+    (".xcp_meas", "xcp_meas_page", xcp_map.MEAS_BASE, xcp_map.MEAS_SIZE),
+)
+
+
+def test_the_image_links_the_xcp_areas_at_the_maps_addresses(image: Path) -> None:  # noqa: F811
+    with image.open("rb") as f:
+        elf = ELFFile(f)
+        symtab = elf.get_section_by_name(".symtab")
+        symbols = {sym.name: sym for sym in symtab.iter_symbols()}
+        for section, name, address, size in AREAS:
+            sec = elf.get_section_by_name(section)
+            assert sec is not None, f"{section}: no such section in the image"
+            assert (sec["sh_addr"], sec["sh_size"]) == (address, size), section
+            sym = symbols.get(name)
+            assert sym is not None, f"{name}: no such symbol"
+            assert (sym["st_value"], sym["st_size"]) == (address, size), name

@@ -81,8 +81,22 @@ A2L_TYPES = {
     "int32_t": "SLONG",
 }
 
-# The commands every slave has; the rest of the slave's CMD_* are its OPTIONAL_CMDs.
-MANDATORY_CMDS = ("CONNECT", "DISCONNECT", "GET_STATUS", "SYNCH")
+# The standard's optional commands by code (ASAM XCP 1.x, XCP_common's OPTIONAL_CMD enum);
+# CONNECT, DISCONNECT, GET_STATUS and SYNCH are every slave's.
+STANDARD_OPTIONAL_CMDS = {
+    0xFB: "GET_COMM_MODE_INFO", 0xFA: "GET_ID", 0xF9: "SET_REQUEST", 0xF8: "GET_SEED",
+    0xF7: "UNLOCK", 0xF6: "SET_MTA", 0xF5: "UPLOAD", 0xF4: "SHORT_UPLOAD",
+    0xF3: "BUILD_CHECKSUM", 0xF2: "TRANSPORT_LAYER_CMD", 0xF1: "USER_CMD", 0xF0: "DOWNLOAD",
+    0xEF: "DOWNLOAD_NEXT", 0xEE: "DOWNLOAD_MAX", 0xED: "SHORT_DOWNLOAD", 0xEC: "MODIFY_BITS",
+    0xEB: "SET_CAL_PAGE", 0xEA: "GET_CAL_PAGE", 0xE9: "GET_PAG_PROCESSOR_INFO",
+    0xE8: "GET_SEGMENT_INFO", 0xE7: "GET_PAGE_INFO", 0xE6: "SET_SEGMENT_MODE",
+    0xE5: "GET_SEGMENT_MODE", 0xE4: "COPY_CAL_PAGE", 0xE3: "CLEAR_DAQ_LIST",
+    0xE2: "SET_DAQ_PTR", 0xE1: "WRITE_DAQ", 0xE0: "SET_DAQ_LIST_MODE",
+    0xDF: "GET_DAQ_LIST_MODE", 0xDE: "START_STOP_DAQ_LIST", 0xDD: "START_STOP_SYNCH",
+    0xDC: "GET_DAQ_CLOCK", 0xDB: "READ_DAQ", 0xDA: "GET_DAQ_PROCESSOR_INFO",
+    0xD9: "GET_DAQ_RESOLUTION_INFO", 0xD8: "GET_DAQ_LIST_INFO", 0xD7: "GET_DAQ_EVENT_INFO",
+    0xD6: "FREE_DAQ", 0xD5: "ALLOC_DAQ", 0xD4: "ALLOC_ODT", 0xD3: "ALLOC_ODT_ENTRY",
+}  # fmt: skip
 DAQ_PID_OFF = 0x20  # GET_DAQ_PROCESSOR_INFO's DAQ_PROPERTIES bit: PID_OFF supported
 DAQ_TIMESTAMP = 0x10  # ... timestamps supported
 TIMESTAMP_SIZES = {1: "SIZE_BYTE", 2: "SIZE_WORD", 4: "SIZE_DWORD"}
@@ -91,9 +105,24 @@ CHECKSUM_TYPES = {0x09: "XCP_CRC_32"}  # BUILD_CHECKSUM's type codes
 
 
 def optional_cmds() -> list[str]:
-    """The slave's optional commands, in code order (highest first, as the standard lists)."""
-    cmds = {n[4:]: v for n, v in vars(xcp).items() if n.startswith("CMD_") and isinstance(v, int)}
-    return [n for n, _ in sorted(cmds.items(), key=lambda kv: -kv[1]) if n not in MANDATORY_CMDS]
+    """The slave's optional commands (its ``CMD_*`` codes) by the standard's names, in code
+    order (highest first, as the standard lists them)."""
+    codes = {v for n, v in vars(xcp).items() if n.startswith("CMD_") and isinstance(v, int)}
+    return [STANDARD_OPTIONAL_CMDS[c] for c in sorted(codes, reverse=True)
+            if c in STANDARD_OPTIONAL_CMDS]  # fmt: skip
+
+
+def a2ml() -> str:
+    """The A2ML block, its OPTIONAL_CMD enum from `STANDARD_OPTIONAL_CMDS`."""
+    pairs = [f'"{name}" = 0x{code:02X}' for code, name in STANDARD_OPTIONAL_CMDS.items()]
+    lines, line = [], "       "
+    for pair in pairs:
+        if len(line) + len(pair) + 2 > 88:
+            lines.append(line.rstrip())
+            line = "       "
+        line += f" {pair},"
+    lines.append(line.rstrip().rstrip(","))
+    return A2ML.replace("{optional_cmd_enum}", "\n".join(lines))
 
 
 # Measurements whose raw values the DBC names: (DBC message, signal).
@@ -146,20 +175,7 @@ A2ML = """\
     };
     taggedstruct {
       ("OPTIONAL_CMD" enum {
-        "GET_COMM_MODE_INFO" = 0xFB, "GET_ID" = 0xFA, "SET_REQUEST" = 0xF9,
-        "GET_SEED" = 0xF8, "UNLOCK" = 0xF7, "SET_MTA" = 0xF6, "UPLOAD" = 0xF5,
-        "SHORT_UPLOAD" = 0xF4, "BUILD_CHECKSUM" = 0xF3, "TRANSPORT_LAYER_CMD" = 0xF2,
-        "USER_CMD" = 0xF1, "DOWNLOAD" = 0xF0, "DOWNLOAD_NEXT" = 0xEF,
-        "DOWNLOAD_MAX" = 0xEE, "SHORT_DOWNLOAD" = 0xED, "MODIFY_BITS" = 0xEC,
-        "SET_CAL_PAGE" = 0xEB, "GET_CAL_PAGE" = 0xEA, "GET_PAG_PROCESSOR_INFO" = 0xE9,
-        "GET_SEGMENT_INFO" = 0xE8, "GET_PAGE_INFO" = 0xE7, "SET_SEGMENT_MODE" = 0xE6,
-        "GET_SEGMENT_MODE" = 0xE5, "COPY_CAL_PAGE" = 0xE4, "CLEAR_DAQ_LIST" = 0xE3,
-        "SET_DAQ_PTR" = 0xE2, "WRITE_DAQ" = 0xE1, "SET_DAQ_LIST_MODE" = 0xE0,
-        "GET_DAQ_LIST_MODE" = 0xDF, "START_STOP_DAQ_LIST" = 0xDE,
-        "START_STOP_SYNCH" = 0xDD, "GET_DAQ_CLOCK" = 0xDC, "READ_DAQ" = 0xDB,
-        "GET_DAQ_PROCESSOR_INFO" = 0xDA, "GET_DAQ_RESOLUTION_INFO" = 0xD9,
-        "GET_DAQ_LIST_INFO" = 0xD8, "GET_DAQ_EVENT_INFO" = 0xD7, "FREE_DAQ" = 0xD6,
-        "ALLOC_DAQ" = 0xD5, "ALLOC_ODT" = 0xD4, "ALLOC_ODT_ENTRY" = 0xD3
+{optional_cmd_enum}
       })*;
       "SEED_AND_KEY_EXTERNAL_FUNCTION" char[256];
     };
@@ -616,7 +632,7 @@ def render_a2l(epk: str, addr_epk: int) -> str:
     """The A2L text: the map, the DBC's facts, and the EPK ``GET_ID`` reports at ``addr_epk``."""
     can = dbc_facts()
     module = [
-        *A2ML.splitlines(),
+        *a2ml().splitlines(),
         *_mod_common(),
         *_mod_par(epk, addr_epk),
         *_if_data(can),

@@ -176,6 +176,11 @@ def test_if_data_xcp_holds_the_dbcs_ids_and_the_daq_event(parsed) -> None:
     layer = common["PROTOCOL_LAYER"]
     assert layer[8:12] == [8, 8, "BYTE_ORDER_MSB_LAST", "ADDRESS_GRANULARITY_BYTE"]
     assert layer[12]["SEED_AND_KEY_EXTERNAL_FUNCTION"] == "firmware_model.xcp_key.seed_n_key"
+    # Every command the slave takes but the four every slave has, by the standard's name.
+    codes = {v for k, v in vars(xcp).items() if k.startswith("CMD_")} - {0xFF, 0xFE, 0xFD, 0xFC}
+    assert sorted(layer[12]["OPTIONAL_CMD"]) == sorted(
+        export_a2l.STANDARD_OPTIONAL_CMDS[c] for c in codes
+    )
     daq = common["DAQ"]
     assert daq[:4] == ["DYNAMIC", xcp_map.MAX_DAQ, 1, 0]
     (event,) = daq[10]["EVENT"]
@@ -188,7 +193,8 @@ def test_if_data_xcp_holds_the_dbcs_ids_and_the_daq_event(parsed) -> None:
         6,
         xcp.EVENT_PRIORITY,
     ]  # every 1 x 1 ms
-    assert daq[10]["TIMESTAMP_SUPPORTED"] == [1, "SIZE_DWORD", "UNIT_1MS"]  # the tick count
+    has_timestamps = bool(xcp.DAQ_PROPERTIES & export_a2l.DAQ_TIMESTAMP)
+    assert ("TIMESTAMP_SUPPORTED" in daq[10]) == has_timestamps
     assert ("PID_OFF_SUPPORTED" in daq[10]) == bool(xcp.DAQ_PROPERTIES & export_a2l.DAQ_PID_OFF)
     can = on_can["XCP_ON_CAN"][0][1]
     db = load_dbc()

@@ -99,6 +99,11 @@ def test_xcp_info_and_xcp_id_scanner_run_clean(tmp_path: Path, udp_port: str) ->
     for fact in ("'supportsCalpag': True", "'supportsDaq': True", "'maxCto': 8",
                  "'byteOrder': EnumIntegerString.new(0, 'INTEL')", "daq   : True",
                  "calpag: True", "'name': 'tick'", f"'maxDaq': {xcp_map.MAX_DAQ}",
-                 "'timestampSupported': True", "Done."):  # fmt: skip
+                 "'pidOffSupported': True", "one CAN-ID per DAQ-list", "Done."):  # fmt: skip
         assert fact in info, (fact, info)
+    # GET_SLAVE_ID and GET_DAQ_ID (XCP on CAN's transport-layer commands): the DBC's IDs.
+    assert f"identifier = {xcp_map.XCP_CMD_ID}" in info, info
+    for n, daq_id in enumerate(xcp_map.XCP_DAQ_IDS):
+        assert f"DAQ-list #{n}: Container: \n    canIdFixed = (enum) FIXED 1\n" \
+               f"    identifier = {daq_id}\n" in info, info  # fmt: skip
     assert "Traceback" not in err, err

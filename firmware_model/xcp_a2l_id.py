@@ -9,4 +9,4 @@ tests/tools/test_export_a2l.py keeps the two in agreement.
 __all__ = ["A2L_CRC32", "A2L_NAME"]
 
 A2L_NAME = "tlfm_fw"  # the A2L's file name without path and extension
-A2L_CRC32 = 0x0D90DEB4  # CRC-32 (zlib's) of the A2L's bytes, its EPK string empty
+A2L_CRC32 = 0x11561C85  # CRC-32 (zlib's) of the A2L's bytes, its EPK string empty

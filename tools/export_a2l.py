@@ -31,8 +31,9 @@ Physical settings that are not linear in one raw value (zeta feeds a fraction an
 shifts) are left raw here; the rig converts them through ``smc_init_q15``.
 
 The checksum: zlib's CRC-32 of the A2L's bytes with its EPK string empty (a file cannot
-hold its own checksum; the EPK line is the one part left out). The EPK is ``GET_ID``
-type 0's text, ``tlfm_fw.a2l crc32 <crc>``, at ``ADDR_EPK`` (the ID area's first string);
+hold its own checksum; the EPK line is the one part left out). The EPK is that CRC in hex,
+what ``GET_ID`` type 5 (EPK) reports and what the slave holds at ``ADDR_EPK`` (its ID area;
+type 0's text, ``tlfm_fw.a2l crc32 <crc>``, names the file with it);
 ``--id-out`` writes the module the slave takes name and CRC from
 (`firmware_model.xcp_a2l_id`), so a new A2L and what ``GET_ID`` reports change together.
 
@@ -61,7 +62,8 @@ A2L_NAME = "tlfm_fw"  # the file's name without path and extension: GET_ID type 
 REPO = Path(__file__).resolve().parent.parent
 A2L_PATH = REPO / "dbc" / f"{A2L_NAME}.a2l"
 ID_PATH = REPO / "firmware_model" / "xcp_a2l_id.py"
-ADDR_EPK = xcp_map.ID_BASE + xcp.ID_OFFSETS[0]  # where the slave keeps GET_ID type 0's text
+GET_ID_EPK = 5  # GET_ID's identification type EPK: the A2L's EPK, read from ADDR_EPK
+ADDR_EPK = xcp_map.ID_BASE + xcp.ID_OFFSETS[xcp.ID_TYPES.index(GET_ID_EPK)]
 PROJECT = "tlfm"
 MODULE = A2L_NAME
 XCP_VERSION = 0x0100  # protocol layer 1.0, as CONNECT reports it
@@ -655,8 +657,8 @@ def render_a2l(epk: str, addr_epk: int) -> str:
 
 
 def epk_text(crc: int) -> str:
-    """The EPK: ``GET_ID`` type 0's text (`firmware_model.xcp.ID_TEXT`) for the A2L's CRC."""
-    return f"{A2L_NAME}.a2l crc32 {crc:08x}"
+    """The EPK: what ``GET_ID`` type 5 (EPK) reports (`firmware_model.xcp.ID_CRC`), the CRC."""
+    return f"{crc:08x}"
 
 
 def a2l_crc(text: str) -> int:

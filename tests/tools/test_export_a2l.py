@@ -46,12 +46,14 @@ def test_committed_a2l_and_id_module_are_a_fresh_generation(run, tmp_path: Path)
 
 def test_get_id_reports_the_a2ls_name_and_checksum() -> None:
     text = A2L.read_text()
-    body = text.replace(f'EPK "{xcp.ID_TEXT}"', 'EPK ""', 1)
-    assert body != text  # the A2L's EPK is GET_ID type 0's text
+    body = text.replace(f'EPK "{xcp.ID_CRC}"', 'EPK ""', 1)
+    assert body != text  # the A2L's EPK is GET_ID type 5's (EPK) text
     assert zlib.crc32(body.encode()) == xcp_a2l_id.A2L_CRC32 == export_a2l.a2l_crc(text)
     assert xcp_a2l_id.A2L_NAME == A2L.stem == xcp.ID_FILE
-    assert xcp.ID_TEXT == f"tlfm_fw.a2l crc32 {xcp_a2l_id.A2L_CRC32:08x}"
-    assert f"ADDR_EPK 0x{xcp_map.ID_BASE + xcp.ID_OFFSETS[0]:X}" in text
+    assert f"tlfm_fw.a2l crc32 {xcp_a2l_id.A2L_CRC32:08x}" == xcp.ID_TEXT
+    epk_at = xcp_map.ID_BASE + xcp.ID_OFFSETS[xcp.ID_TYPES.index(5)]
+    assert f"ADDR_EPK 0x{epk_at:X}" in text
+    assert xcp.ID_AREA[epk_at - xcp_map.ID_BASE :].startswith(xcp.ID_CRC.encode())
 
 
 def test_existing_out_is_refused_without_force(run, one_line_error, tmp_path: Path) -> None:
@@ -165,8 +167,8 @@ def test_memory_segments_and_epk(parsed) -> None:
     assert number == 0 and [p[0] for p in options["PAGE"]] == [0, 1]  # working, reference
     assert options["CHECKSUM"] == ["XCP_CRC_32"]  # what BUILD_CHECKSUM computes
     mod_par = session.query(model.ModPar).one()
-    assert mod_par.epk.identifier == xcp.ID_TEXT
-    assert [a.address for a in mod_par.addr_epk] == [xcp_map.ID_BASE + xcp.ID_OFFSETS[0]]
+    assert mod_par.epk.identifier == xcp.ID_CRC
+    assert [a.address for a in mod_par.addr_epk] == [export_a2l.ADDR_EPK]
 
 
 def test_if_data_xcp_holds_the_dbcs_ids_and_the_daq_event(parsed) -> None:

@@ -48,6 +48,7 @@ from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
 from rig.hil.roles import ANSWER_TIMEOUT_S
+from rig.hil.xcp_master import PlantXcp
 
 PROG = "python -m tools.pil"
 REPO = Path(__file__).resolve().parent.parent
@@ -202,10 +203,15 @@ def _control(command: codec.RigCommand) -> bytes:
 
 
 def run_lockstep(
-    port: int, plant: PlantNode, n_ticks: int, log: can.Listener | None = None
+    port: int,
+    plant: PlantNode,
+    n_ticks: int,
+    log: can.Listener | None = None,
+    xcp: PlantXcp | None = None,
 ) -> tuple[Recorder, int]:
     """In-process lock-step plant against the target on ``port``, as ``rig.run --role plant
-    --mode lockstep`` runs it: ``start_handshake``, ``lockstep_plant``, STOP.
+    --mode lockstep`` runs it: ``start_handshake``, ``lockstep_plant`` (with ``xcp``, the
+    plant's XCP master: its session and DAQ list, as ``--daq``), STOP.
 
     Returns the recorder (trace rows) and the ticks left unanswered.
     """
@@ -216,7 +222,7 @@ def run_lockstep(
     try:
         if not start_handshake(plant, pport, rec, stop, 30.0, lockstep=True):
             raise PilError(f"the target on port {port} did not answer START within 30 s")
-        _, missing = lockstep_plant(plant, pport, n_ticks, stop, rec, ANSWER_TIMEOUT_S)
+        _, missing = lockstep_plant(plant, pport, n_ticks, stop, rec, ANSWER_TIMEOUT_S, xcp=xcp)
         pport.send(codec.CONTROL_ID, _control(codec.RigCommand.STOP))
     finally:
         bus.shutdown()

@@ -18,9 +18,13 @@ import pytest
 from firmware_model import xcp, xcp_map
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
+from rig.hil.plant_node import PlantNode
+from rig.hil.xcp_master import PlantXcp
+from rig.plant.simulator import PlantSim
 from tests.firmware_model.test_pil import image  # noqa: F401  (the module's fixture)
 from tests.rig.hil.test_pyxcp import CONF, assert_clean, pyxcp_script
 from tools import pil
+from tools.port_report import INSN_PER_COUNT
 
 pytestmark = pytest.mark.pil
 elftools = pytest.importorskip("elftools", reason="the xcp extra: pip install -e '.[xcp]'")
@@ -91,3 +95,38 @@ def test_the_image_links_the_xcp_areas_at_the_maps_addresses(image: Path) -> Non
             sym = symbols.get(name)
             assert sym is not None, f"{name}: no such symbol"
             assert (sym["st_value"], sym["st_size"]) == (address, size), name
+
+
+# The rig's DAQ list for the profile: the tick's values of both links (the master packs
+# them into as few DTOs as fit: 44 bytes, 7 a DTO).
+PROFILE_MEASURE = ("ticks", "s1", "u_eq1", "u_sw1", "s2", "u_eq2", "u_sw2", "u1", "u2",
+                   "state", "sat1", "sat2")  # fmt: skip
+PROFILE_TICKS = 1050  # the reports after ticks 100..1000 arrive before the plant's last tick
+
+
+def _step_profile(image: Path, xcp: PlantXcp | None) -> dict[str, float]:  # noqa: F811
+    log = pil.FrameLog()
+    with pil.qemu_target(image, icount=True) as q:
+        rec, missing = pil.run_lockstep(q.port, PlantNode(PlantSim()), PROFILE_TICKS, log, xcp)
+    assert missing == 0 and len(rec.x) == PROFILE_TICKS
+    return pil.profile_summary(log.frames)["step"]
+
+
+def test_the_per_tick_xcp_work_in_instructions_under_icount(image: Path) -> None:  # noqa: F811
+    """fw_node_tick's FwProfile windows (SysTick counts, 40 instructions each under -icount
+    shift=0) without a master and with the rig's master connected and a DAQ list running:
+    the difference is the XCP work of a tick (the set taken, the measurement page, the DTOs)."""
+    plain = _step_profile(image, None)
+    xcp_run = PlantXcp((), PROFILE_MEASURE)
+    daq = _step_profile(image, xcp_run)
+    assert xcp_run.layout is not None
+    dtos = xcp_run.layout.dtos_per_tick
+    per_tick = {k: (daq[k] - plain[k]) * INSN_PER_COUNT for k in ("mean", "max")}
+    assert per_tick["mean"] > 0, (plain, daq)  # the page and the DTOs cost something
+    n = INSN_PER_COUNT
+    print(
+        f"fw_node_tick, instructions (mean / max): {plain['mean'] * n:.0f} / "
+        f"{plain['max'] * n:.0f} alone, {daq['mean'] * n:.0f} / {daq['max'] * n:.0f} with "
+        f"a DAQ list of {len(PROFILE_MEASURE)} measurements in {dtos} DTOs a tick: XCP "
+        f"{per_tick['mean']:.0f} mean, {per_tick['max']:.0f} max"
+    )

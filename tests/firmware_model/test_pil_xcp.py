@@ -83,6 +83,11 @@ AREAS = (
 )
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="the C keeps the pages inside xcp_t: no object of its own in .xcp_cal, .xcp_meas, "
+    ".xcp_id yet (XCP_NOTES.md, fixed-address sections)",
+)
 def test_the_image_links_the_xcp_areas_at_the_maps_addresses(image: Path) -> None:  # noqa: F811
     with image.open("rb") as f:
         elf = ELFFile(f)

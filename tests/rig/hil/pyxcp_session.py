@@ -14,7 +14,7 @@ none), wait until the firmware took the set, then run four DAQ lists on event ch
 1 ms tick; each list one ODT: the tick counter, or its low half, and link 1's values)
 until ``--ticks`` ticks went by (0: no DAQ). Writes one JSON document to ``--out``: the
 gains read before and after, the commit, the round trips in microseconds, every DTO's
-decoded values per list.
+decoded values per list with the names of the values (pyxcp's order, its headers).
 """
 
 import argparse
@@ -64,7 +64,7 @@ class Collect(DaqOnlinePolicy):  # type: ignore[misc]
     def on_daq_list(self, daq_list: int, ts0: int, ts1: int, payload: list[Any]) -> None:
         self.samples[daq_list].append([int(v) for v in payload])
         if daq_list == 0 and self.want and len(self.samples[0]) >= self.want:
-            self.enough.set()
+            self.enough.set()  # list 0 counts the ticks
 
 
 def daq_lists() -> list[Any]:
@@ -131,13 +131,15 @@ def commit_k_sw(x: Any, k_sw_nm: float) -> dict[str, int]:
 def run_daq(policy: Collect, ticks: int) -> dict[str, Any]:
     policy.want = ticks
     policy.setup()
+    # pyxcp orders a list's entries as it packs its ODT (larger first, neighbours merged):
+    # its headers name the payload's values in that order.
+    names = [[h[0] for h in dl.headers] for dl in policy.daq_lists]
     t0 = time.monotonic()
     policy.start()
     policy.enough.wait(DAQ_WAIT_S)
     policy.stop()
     time.sleep(0.2)  # the DTOs already on their way
-    return {"seconds": time.monotonic() - t0, "samples": policy.samples,
-            "lists": [[e[0] for e in entries] for _, entries in LISTS]}  # fmt: skip
+    return {"seconds": time.monotonic() - t0, "samples": policy.samples, "lists": names}
 
 
 def main() -> int:

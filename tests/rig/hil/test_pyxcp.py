@@ -168,9 +168,9 @@ def _check_samples(doc: dict, ticks: dict[int, dict[str, int]], sent: dict[int, 
     by16 = {k & 0xFFFF: v for k, v in ticks.items()}
     for n, (names, samples) in enumerate(zip(doc["lists"], doc["samples"], strict=True)):
         for values in samples:
-            key = values[0]
-            ref = ticks[key] if names[0] == "ticks" else by16[key]
-            assert dict(zip(names, values, strict=True)) == {k: ref[k] for k in names}, key
+            got = dict(zip(names, values, strict=True))
+            ref = ticks[got["ticks"]] if "ticks" in got else by16[got["ticks16"]]
+            assert got == {k: ref[k] for k in names}, got
         got = len(samples)
         print(f"DAQ list {n} {names}: {got} of {sent[n]} DTOs sent arrived ({sent[n] - got} lost)")
         assert got >= MIN_ARRIVED * sent[n], (n, got, sent[n])
@@ -179,8 +179,9 @@ def _check_samples(doc: dict, ticks: dict[int, dict[str, int]], sent: dict[int, 
 def test_a_pyxcp_session_calibrates_and_measures_at_1_khz(tmp_path: Path, udp_port: str) -> None:
     group = "239.74.163.52"
     bus = ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
-           "--mode", "realtime"]  # fmt: skip
-    fw = _firmware(group, udp_port, "--mode", "realtime", "--watchdog", str(WATCHDOG),
+           "--mode", "realtime", "--spin-us", "0"]  # fmt: skip
+    fw = _firmware(group, udp_port, "--mode", "realtime", "--spin-us", "0",
+                   "--watchdog", str(WATCHDOG),
                    "--no-latch", "--log", "fw.log", cwd=tmp_path)  # fmt: skip
     plant = subprocess.Popen(
         [sys.executable, "-m", "rig.run", *bus, "--role", "plant", *NO_CHECKS,

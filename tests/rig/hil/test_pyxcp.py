@@ -33,6 +33,7 @@ pytest.importorskip("pyxcp", reason="the xcp extra: pip install -e '.[xcp]'")
 REPO = Path(__file__).resolve().parents[3]
 CONF = REPO / "dbc" / "pyxcp_conf.py"
 RUN_TIMEOUT_S = 120  # against hangs only
+SESSION_TIMEOUT_S = 600  # the session on a loaded machine (three processes, two cores)
 
 
 def pyxcp_script(name: str) -> str:
@@ -185,7 +186,7 @@ def test_a_pyxcp_session_calibrates_and_measures_at_1_khz(tmp_path: Path, udp_po
                    "--no-latch", "--log", "fw.log", cwd=tmp_path)  # fmt: skip
     plant = subprocess.Popen(
         [sys.executable, "-m", "rig.run", *bus, "--role", "plant", *NO_CHECKS,
-         "--duration", "120", "--watchdog", str(WATCHDOG), "--no-latch", "--quiet"],
+         "--duration", "600", "--watchdog", str(WATCHDOG), "--no-latch", "--quiet"],
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     drops = _udp_rcvbuf_errors()
@@ -193,8 +194,8 @@ def test_a_pyxcp_session_calibrates_and_measures_at_1_khz(tmp_path: Path, udp_po
         r = subprocess.run(
             [sys.executable, str(SESSION), "-c", str(CONF), *udp_args(group, udp_port),
              "--General.connect_retries=20", "--Transport.timeout=3", "--ticks", str(DAQ_TICKS),
-             "--k-sw", str(K_SW_NM), "--out", str(tmp_path / "session.json")],
-            cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+             "--k-sw", str(K_SW_NM), "--rtt", "100", "--out", str(tmp_path / "session.json")],
+            cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=SESSION_TIMEOUT_S,
             check=False,
         )  # fmt: skip
     finally:

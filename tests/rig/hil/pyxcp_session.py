@@ -5,13 +5,14 @@ Usage::
 
     python tests/rig/hil/pyxcp_session.py -c dbc/pyxcp_conf.py \\
         --Can.interface=udp_multicast --Can.channel=239.74.163.52 --Udp_Multicast.port=N \\
-        --out session.json [--ticks 10000] [--rtt 200] [--k-sw 0.015]
+        --out session.json [--ticks 10000] [--lists 4] [--rtt 200] [--k-sw 0.015]
 
 CONNECT, GET_COMM_MODE_INFO, unlock CAL/PAG and DAQ with the configuration's key
 function, time SHORT_UPLOADs of the tick counter (``--rtt``), read the gain page,
 download a new switching gain K for both links and write the commit byte (``--k-sw``; 0:
-none), wait until the firmware took the set, then run four DAQ lists on event channel 0 (the
-1 ms tick; each list one ODT: the tick counter, or its low half, and link 1's values)
+none), wait until the firmware took the set, then run up to four DAQ lists (``--lists``) on event
+channel 0 (the 1 ms tick; each list one ODT: the tick counter, or its low half, and link
+1's values)
 until ``--ticks`` ticks went by (0: no DAQ). Writes one JSON document to ``--out``: the
 gains read before and after, the commit, the round trips in microseconds, every DTO's
 decoded values per list with the names of the values (pyxcp's order, its headers).
@@ -67,9 +68,10 @@ class Collect(DaqOnlinePolicy):  # type: ignore[misc]
             self.enough.set()  # list 0 counts the ticks
 
 
-def daq_lists() -> list[Any]:
+def daq_lists(n: int) -> list[Any]:
+    """The first ``n`` of `LISTS` as pyxcp's DAQ lists."""
     out = []
-    for name, entries in LISTS:
+    for name, entries in LISTS[:n]:
         meas = [(label, measurement(src).address, 0, kind) for label, src, kind in entries]
         out.append(
             DaqList(name=name, event_num=xcp_map.DAQ_EVENT_TICK, stim=False,
@@ -145,11 +147,12 @@ def run_daq(policy: Collect, ticks: int) -> dict[str, Any]:
 def main() -> int:
     mine = argparse.ArgumentParser(add_help=False)
     mine.add_argument("--ticks", type=int, default=10_000)
+    mine.add_argument("--lists", type=int, choices=range(1, len(LISTS) + 1), default=len(LISTS))
     mine.add_argument("--rtt", type=int, default=200)
     mine.add_argument("--k-sw", type=float, default=0.015)
     mine.add_argument("--out", required=True, help="the JSON document (pyxcp logs to stdout)")
     ap = ArgumentParser(mine)
-    policy = Collect(daq_lists())
+    policy = Collect(daq_lists(ap.args.lists))
     doc: dict[str, Any] = {}
     with ap.run(policy=policy) as x:
         x.connect()

@@ -33,7 +33,7 @@ pytest.importorskip("pyxcp", reason="the xcp extra: pip install -e '.[xcp]'")
 REPO = Path(__file__).resolve().parents[3]
 CONF = REPO / "dbc" / "pyxcp_conf.py"
 RUN_TIMEOUT_S = 120  # against hangs only
-SESSION_TIMEOUT_S = 600  # the session on a loaded machine (three processes, two cores)
+SESSION_TIMEOUT_S = 300  # the session on a loaded machine (three processes, two cores)
 
 
 def pyxcp_script(name: str) -> str:
@@ -121,6 +121,10 @@ def test_xcp_info_and_xcp_id_scanner_run_clean(tmp_path: Path, udp_port: str) ->
 
 SESSION = REPO / "tests" / "rig" / "hil" / "pyxcp_session.py"
 DAQ_TICKS = 10_000  # the 10 s at 1 kHz
+# Two lists, two DTOs a tick: pyxcp's process reads every frame of the multicast group in
+# Python, and a response it drops while DAQ runs is waited for forever (DTOs keep
+# resetting its timeout), so the test keeps the group's load near the control traffic's.
+DAQ_LISTS = 2
 MIN_ARRIVED = 0.999  # of the DTOs the firmware sent, per list
 K_SW_NM = 0.015  # the new switching gain K (the paper's is 0.01 N m)
 # A wide, non-latching watchdog: on two busy cores the plant's frames come late now and
@@ -186,7 +190,7 @@ def test_a_pyxcp_session_calibrates_and_measures_at_1_khz(tmp_path: Path, udp_po
                    "--no-latch", "--log", "fw.log", cwd=tmp_path)  # fmt: skip
     plant = subprocess.Popen(
         [sys.executable, "-m", "rig.run", *bus, "--role", "plant", *NO_CHECKS,
-         "--duration", "600", "--watchdog", str(WATCHDOG), "--no-latch", "--quiet"],
+         "--duration", "300", "--watchdog", str(WATCHDOG), "--no-latch", "--quiet"],
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     drops = _udp_rcvbuf_errors()
@@ -194,7 +198,8 @@ def test_a_pyxcp_session_calibrates_and_measures_at_1_khz(tmp_path: Path, udp_po
         r = subprocess.run(
             [sys.executable, str(SESSION), "-c", str(CONF), *udp_args(group, udp_port),
              "--General.connect_retries=20", "--Transport.timeout=3", "--ticks", str(DAQ_TICKS),
-             "--k-sw", str(K_SW_NM), "--rtt", "100", "--out", str(tmp_path / "session.json")],
+             "--lists", str(DAQ_LISTS), "--k-sw", str(K_SW_NM), "--rtt", "100",
+             "--out", str(tmp_path / "session.json")],
             cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=SESSION_TIMEOUT_S,
             check=False,
         )  # fmt: skip

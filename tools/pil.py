@@ -56,6 +56,10 @@ C_DIR = REPO / "firmware_model" / "c"
 QEMU = "qemu-system-arm"
 ELF_NAME = "tlfm_fw_cm4.elf"
 PORT_TIMEOUT_S = 10.0  # QEMU opens its listening socket well within this
+# The DAQ list of the XCP profile (tools/port_report.py --pil, tests/firmware_model/
+# test_pil_xcp.py): link 1's values of a tick, which the rig's master packs into 4 DTOs of
+# at most 7 bytes, the image's max_dto (XCP_MAX_DTO_DEFAULT).
+DAQ_PROFILE = ("ticks", "s1", "u_eq1", "u_sw1", "u1", "u2", "state", "sat1")
 STOP_TIMEOUT_S = 5.0  # SIGTERM, then SIGKILL
 _PR_SET_PDEATHSIG = 1
 

@@ -749,7 +749,33 @@ def pil_report(build: Path, ticks: int) -> dict:
         "profile_counts": prof,
         "instructions_per_tick": {"max": per_tick_max, "mean": per_tick_mean},
         "headroom": headroom,
+        "xcp": xcp_profile(elf, ticks, step),
     }  # fmt: skip
+
+
+def xcp_profile(elf: Path, ticks: int, step: dict) -> dict:
+    """The same run with the rig's XCP master connected and a DAQ list running
+    (`tools.pil.DAQ_PROFILE`): fw_node_tick with the XCP work of a tick (a committed set
+    taken, the measurement page, the DTOs), and the difference to ``step``, in instructions."""
+    from rig.hil.plant_node import PlantNode
+    from rig.hil.xcp_master import PlantXcp
+    from rig.plant.simulator import PlantSim
+    from tools import pil
+
+    master = PlantXcp((), pil.DAQ_PROFILE)
+    log = pil.FrameLog()
+    with pil.qemu_target(elf, icount=True) as q:
+        _, missing = pil.run_lockstep(q.port, PlantNode(PlantSim()), ticks, log, master)
+    if missing:
+        raise ReportError(f"{missing} of {ticks} lock-step ticks with DAQ went unanswered")
+    daq = pil.profile_summary(log.frames)["step"]
+    dtos = master.layout.dtos_per_tick if master.layout is not None else 0
+    return {
+        "measure": list(pil.DAQ_PROFILE),
+        "dtos_per_tick": dtos,
+        "step_with_daq": daq,
+        "per_tick": {k: (daq[k] - step[k]) * INSN_PER_COUNT for k in ("mean", "max")},
+    }
 
 
 def format_pil(r: dict) -> str:
@@ -781,6 +807,13 @@ def format_pil(r: dict) -> str:
             f"CPI <= {h['cpi']:g}: <= {h['cycles_per_tick']:.0f} of {h['budget_cycles']:.0f} "
             f"cycles ({h['load_percent']:.2f} %), headroom x{h['headroom_factor']:.0f}"
         )
+    x = r["xcp"]
+    lines.append(
+        f"XCP, a DAQ list of {len(x['measure'])} measurements in {x['dtos_per_tick']} DTOs a "
+        f"tick: fw_node_tick mean {x['step_with_daq']['mean'] * k:.0f}, max "
+        f"{x['step_with_daq']['max'] * k} instructions; the XCP work of a tick mean "
+        f"{x['per_tick']['mean']:.0f}, max {x['per_tick']['max']} instructions"
+    )
     return "\n".join(lines)
 
 

@@ -507,6 +507,10 @@ def test_port_report_prints_the_measured_instructions(tmp_path: Path, run_module
     for h in rep["headroom"]:
         assert h["cycles_per_tick"] == ipt["max"] * h["cpi"]
         assert h["headroom_factor"] == h["budget_cycles"] / h["cycles_per_tick"]
+    xcp = rep["xcp"]  # the same run with the rig's master and a DAQ list (tools.pil.DAQ_PROFILE)
+    assert xcp["dtos_per_tick"] == 4 and xcp["step_with_daq"]["windows"] == 2
+    assert 0 < xcp["per_tick"]["mean"] < xcp["step_with_daq"]["mean"] * rep["insn_per_count"]
+    assert "the XCP work of a tick" in r.stdout
     assert "cycle profile: QEMU mps2-an386 -icount shift=0" in r.stdout
     assert "headroom x" in r.stdout
 

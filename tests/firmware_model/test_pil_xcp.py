@@ -102,9 +102,7 @@ def test_the_image_links_the_xcp_areas_at_the_maps_addresses(image: Path) -> Non
             assert (sym["st_value"], sym["st_size"]) == (address, size), name
 
 
-# The rig's DAQ list for the profile: link 1's values of the tick, which the master packs
-# into 4 DTOs of at most 7 bytes: the image's max_dto, XCP_MAX_DTO_DEFAULT.
-PROFILE_MEASURE = ("ticks", "s1", "u_eq1", "u_sw1", "u1", "u2", "state", "sat1")
+PROFILE_MEASURE = pil.DAQ_PROFILE  # link 1's values in 4 DTOs a tick
 PROFILE_TICKS = 1050  # the reports after ticks 100..1000 arrive before the plant's last tick
 
 

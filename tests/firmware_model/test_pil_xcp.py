@@ -76,19 +76,13 @@ def test_short_upload_round_trip_and_the_gain_page_over_slcan(
     )
 
 
-AREAS = (
-    (".xcp_id", "xcp_id_area", xcp_map.ID_BASE, xcp_map.ID_SIZE),
+AREAS = (  # the image's objects at the map's addresses (target/main.c, target/an386.ld)
     (".xcp_cal", "xcp_cal_work", xcp_map.CAL_BASE, xcp_map.CAL_SIZE),
     (".xcp_meas", "xcp_meas_page", xcp_map.MEAS_BASE, xcp_map.MEAS_SIZE),
 )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the C keeps the pages inside xcp_t: no object of its own in .xcp_cal, .xcp_meas, "
-    ".xcp_id yet (XCP_NOTES.md, fixed-address sections)",
-)
-def test_the_image_links_the_xcp_areas_at_the_maps_addresses(image: Path) -> None:  # noqa: F811
+def test_the_image_links_the_xcp_pages_at_the_maps_addresses(image: Path) -> None:  # noqa: F811
     with image.open("rb") as f:
         elf = ELFFile(f)
         symtab = elf.get_section_by_name(".symtab")
@@ -100,6 +94,11 @@ def test_the_image_links_the_xcp_areas_at_the_maps_addresses(image: Path) -> Non
             sym = symbols.get(name)
             assert sym is not None, f"{name}: no such symbol"
             assert (sym["st_value"], sym["st_size"]) == (address, size), name
+        # The ID area (GET_ID's strings, the A2L's name and CRC) is the Python slave's, byte
+        # for byte, somewhere in the image's flash.
+        flash = b"".join(s.data() for s in elf.iter_sections() if s["sh_type"] == "SHT_PROGBITS"
+                         and s["sh_flags"] & 0x2 and s["sh_addr"] < xcp_map.CAL_BASE)  # fmt: skip
+        assert xcp.ID_AREA in flash
 
 
 PROFILE_MEASURE = pil.DAQ_PROFILE  # link 1's values in 4 DTOs a tick

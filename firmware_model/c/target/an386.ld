@@ -25,8 +25,10 @@ MEMORY
  * into xcp_map.h: XCP_ID_BASE, XCP_CAL_BASE, XCP_MEAS_BASE), whatever the toolchain puts
  * elsewhere, so the A2L (dbc/tlfm_fw.a2l) holds for every build and a debugger reading the
  * ELF's symbols sees what an XCP master sees. An object goes there by its input section
- * (.xcp_id: GET_ID's strings, const; .xcp_cal: the calibration working page; .xcp_meas:
- * the measurement page); the RAM two are NOLOAD: xcp_init fills them.
+ * (.bss.xcp_cal: the calibration working page, main.c's xcp_cal_work; .bss.xcp_meas: the
+ * measurement page, xcp_meas_page; .xcp_id: a const object for the ID area, which today's
+ * xcp.c keeps in .rodata). These rules come before .bss's, so they take the two pages;
+ * NOLOAD: xcp_use_pages fills them at start-up.
  */
 
 STACK_SIZE = 4K;
@@ -46,8 +48,8 @@ SECTIONS
     .ARM.exidx : { *(.ARM.exidx* .gnu.linkonce.armexidx.*) } > FLASH
 
     .xcp_id : { KEEP(*(.xcp_id .xcp_id.*)) } > XCP_ID
-    .xcp_cal (NOLOAD) : { KEEP(*(.xcp_cal .xcp_cal.*)) } > XCP_CAL
-    .xcp_meas (NOLOAD) : { KEEP(*(.xcp_meas .xcp_meas.*)) } > XCP_MEAS
+    .xcp_cal (NOLOAD) : { KEEP(*(.bss.xcp_cal .xcp_cal)) } > XCP_CAL
+    .xcp_meas (NOLOAD) : { KEEP(*(.bss.xcp_meas .xcp_meas)) } > XCP_MEAS
 
     .data : ALIGN(4)
     {

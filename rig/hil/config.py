@@ -122,10 +122,9 @@ class RunConfig:
                     f"{at}: the run uses sgn(S) (controller.phi none); the boundary layer is "
                     "on or off for a whole run: give controller.phi for the run"
                 )
+        values: dict[str, Any] = {c.name.split(".", 1)[1]: c.value for c in changes}
         try:
-            return dataclasses.replace(
-                controller, **{c.name.split(".", 1)[1]: c.value for c in changes}
-            )
+            return dataclasses.replace(controller, **values)
         except ConfigError as e:
             raise ConfigError(f"calibrate.schedule at {changes[0].tick * DT:g}s: {e}") from None
 
@@ -171,8 +170,10 @@ class RunConfig:
         return bool(self.calibrate.schedule or self.daq.measure)
 
     def _check_xcp(self) -> None:
-        if bool(self.outputs.daq) != bool(self.daq.measure):
-            raise ConfigError("--daq FILE.mf4 records the measurements --measure names: give both")
+        if self.outputs.daq and not self.daq.measure:
+            raise ConfigError(
+                "--daq FILE.mf4 records the measurements --measure names: give --measure NAME..."
+            )
         if not self.uses_xcp:
             return
         if self.run.role == "firmware":
@@ -219,10 +220,12 @@ class RunConfig:
         """The configuration of settings ``given`` (the command line's, a change's:
         ``{"controller.zeta": 0.2}``) over a scenario's (`rig.hil.scenario_file`) over
         python-can's own configuration (``bus_defaults``: ``bus.interface``,
-        ``bus.channel``, ``bus.bitrate``). ``expect.checks`` add up."""
+        ``bus.channel``, ``bus.bitrate``). ``expect.checks`` and ``calibrate.schedule``
+        add up."""
         sc, top = dict(scenario or {}), dict(given or {})
         over = {**sc, **top}
-        over["expect.checks"] = (*sc.get("expect.checks", ()), *top.get("expect.checks", ()))
+        for adds in ("expect.checks", "calibrate.schedule"):  # the given add to the file's
+            over[adds] = (*sc.get(adds, ()), *top.get(adds, ()))
         over.update(_pick_bus([top, sc, dict(bus_defaults or {})]))
         return settings.build(cls, over, source=source)
 

@@ -8,17 +8,34 @@ import json
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import can
 import pytest
 
+from firmware_model import codec
+from firmware_model.fw_node import FirmwareNode
 from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
-from firmware_model.xcp_map import CAL_FIELDS, CTYPES, XCP_DAQ_IDS, XCP_RES_ID
+from firmware_model.supervisor import FwConfig
+from firmware_model.xcp import xcp_take
+from firmware_model.xcp_map import CAL_BASE, CAL_FIELDS, CTYPES, XCP_DAQ_IDS, XCP_RES_ID
 from rig import cli
+from rig.hil.buses import open_bus
+from rig.hil.loops import lockstep_firmware
 from rig.hil.plant_node import PlantNode, PlantRxReason
-from rig.hil.xcp_master import DOWNLOAD_MAX, DaqRecorder, daq_layout, gain_writes
+from rig.hil.port import Port
+from rig.hil.xcp_master import (
+    DOWNLOAD_MAX,
+    DaqRecorder,
+    Transport,
+    XcpError,
+    XcpMaster,
+    daq_layout,
+    gain_writes,
+)
+from rig.native import twin
 from rig.plant.simulator import PlantSim
 from rig.run import PROG
 from rig.run import main as run_main
@@ -104,6 +121,41 @@ def test_the_plant_never_takes_an_xcp_frame() -> None:
     assert (plant.u1, plant.u2, plant.cmd_counter) == before
 
 
+def _direct(fw: FirmwareNode, answer: bool = True) -> Transport:
+    """The master wired straight to a firmware node: each CTO fed, its reply queued."""
+    queue: list[can.Message] = []
+
+    def send(can_id: int, data: bytes) -> None:
+        fw.on_frame(can_id, False, False, False, data)
+        for rid, rdata in fw.reply() if answer else ():
+            queue.append(can.Message(arbitration_id=rid, data=rdata, is_extended_id=False))
+
+    return Transport(send, lambda _t: queue.pop(0) if queue else None, lambda _m: None,
+                     timeout_s=0.2)  # fmt: skip
+
+
+def test_the_master_names_the_slaves_refusal() -> None:
+    fw = FirmwareNode(smc_init_q15(SmcParams()))
+    m = XcpMaster(_direct(fw))
+    m.connect(resources=())  # connected, nothing unlocked
+    with pytest.raises(XcpError, match=r"^XCP DOWNLOAD: the slave answered ERR_ACCESS_LOCKED$"):
+        m.download(CAL_BASE, b"\0\0")
+    m.connect()
+    m.calibrate(SmcParams(zeta=0.2))
+    # CONNECT, SET_MTA + the refused DOWNLOAD; CONNECT, GET_SEED + UNLOCK twice; then
+    # SET_MTA + DOWNLOAD for each run of fields and for the commit byte.
+    assert (m.commits, m.ctos) == (1, 3 + 5 + 2 * (len(gain_writes(SmcParams())) + 1))
+    assert xcp_take(fw.fw.xcp, fw.fw.smc) == 1  # committed: the tick boundary takes it
+    new = smc_init_q15(SmcParams(zeta=0.2))
+    assert (fw.fw.smc.link1, fw.fw.smc.link2) == (new.link1, new.link2)
+
+
+def test_a_silent_slave_is_one_line_naming_the_command() -> None:
+    m = XcpMaster(_direct(FirmwareNode(smc_init_q15(SmcParams())), answer=False))
+    with pytest.raises(XcpError, match=r"^XCP CONNECT: no response within 0.2 s"):
+        m.connect()
+
+
 # -- lock-step runs ---------------------------------------------------------------------
 
 
@@ -112,7 +164,7 @@ def test_a_calibration_lands_on_its_tick_as_in_rig_simulate(tmp_path: Path) -> N
     assert trace == _simulated(tmp_path, *CAL)
     assert trace != _simulated(tmp_path)  # the change took effect
     assert m["xcp"]["commits"] == 1
-    plain, plain_m = _lockstep(tmp_path, name="plain")
+    _, plain_m = _lockstep(tmp_path, name="plain")
     assert "xcp" not in plain_m
 
 
@@ -120,6 +172,10 @@ def test_the_scenario_files_calibrate_tables_are_the_options(tmp_path: Path) -> 
     sc = tmp_path / "cal.toml"
     sc.write_text("[[calibrate]]\nat = 0.5\ncontroller.zeta = 0.2\ncontroller.k_sw = 0.02\n")
     assert _simulated(tmp_path, "--scenario", str(sc)) == _simulated(tmp_path, *CAL)
+    half = tmp_path / "half.toml"  # the command line's entries add to the file's
+    half.write_text("[[calibrate]]\nat = 0.5\ncontroller.zeta = 0.2\n")
+    got = _simulated(tmp_path, "--scenario", str(half), "--calibrate", CAL[3])
+    assert got == _simulated(tmp_path, *CAL)
 
 
 def _trace_columns(trace: bytes) -> dict[str, list[int]]:
@@ -163,14 +219,13 @@ def test_daq_does_not_change_a_fault_runs_damage(tmp_path: Path) -> None:
     ("words", "needle"),
     [
         (["--daq", "d.mf4"], "--daq FILE.mf4 records the measurements --measure names"),
-        (["--measure", "u1"], "--daq FILE.mf4 records the measurements --measure names"),
         (["--daq", "d.csv", "--measure", "u1"], "outputs.daq = 'd.csv': must be an .mf4 file"),
         (["--daq", "d.mf4", "--measure", "u9"], "u9 is no measurement of the firmware"),
         (["-b", "500000", "--daq", "d.mf4", "--measure", "s1", "s2"],
          "--measure: 2 measurements take 2 DTOs a tick, 2000 frames/s; a 500000 bit/s bus "
          "carries at most 1494 frames/s"),
         (["--mode", "realtime", "--calibrate", "controller.zeta=0.2@1s"],
-         "run the rig's XCP master in lock-step: add --mode lockstep"),
+         "--calibrate lands a gain set on its tick in lock-step: add --mode lockstep"),
         (["--calibrate", "controller.zeta=0.2@20s"], "the run's last tick is at 14.999s"),
     ],
 )  # fmt: skip
@@ -183,6 +238,42 @@ def test_a_refused_xcp_set_up_is_one_line_and_writes_nothing(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_in_real_time_daq_delivers_every_tick_in_one_process(tmp_path: Path) -> None:
+    m = tmp_path / "rt.json"
+    argv = [*NO_CHECKS, "--duration", "0.5", "--spin-us", "0", "--measure", "ticks", "u1",
+            "--metrics", str(m), "--quiet"]  # fmt: skip
+    assert cli.run_main(PROG, run_main, argv) == 0
+    x = json.loads(m.read_text())["xcp"]
+    assert (x["daq_ticks"], x["daq_samples"], x["daq_broken"]) == (500, 500, 0)
+    assert "close_error" not in x
+
+
+def test_the_firmware_role_refuses_the_masters_options(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["--role", "firmware", "-i", "udp_multicast", "--mode", "lockstep", "--measure", "s1"]
+    assert cli.run_main(PROG, run_main, argv) == cli.EXIT_USAGE
+    assert capsys.readouterr().err == (
+        f"{PROG}: error: --calibrate, --daq and --measure are the plant's XCP master's; "
+        "give them to the plant (a firmware-only run has none)\n"
+    )
+
+
+def test_a_firmware_without_the_slave_fails_the_run_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(FirmwareNode, "reply", lambda self: [])  # a firmware that never answers
+    argv = [*NO_CHECKS, "--mode", "lockstep", "--duration", "0.1", "--measure", "s1",
+            "--metrics", str(tmp_path / "m.json"), "--quiet"]  # fmt: skip
+    assert cli.run_main(PROG, run_main, argv) == cli.EXIT_RUN_FAILED
+    err = capsys.readouterr().err
+    assert err == (
+        f"{PROG}: error: XCP CONNECT: no response within 2 s; is the firmware one with the "
+        "XCP slave (firmware_model.xcp)?\n"
+    )
+    assert json.loads((tmp_path / "m.json").read_text())["error"].startswith("XCP CONNECT")
 
 
 # -- across processes -------------------------------------------------------------------
@@ -213,3 +304,42 @@ def test_across_processes_a_calibration_lands_on_its_tick(tmp_path: Path, udp_po
     x = json.loads((tmp_path / "p.json").read_text())["xcp"]
     ticks = round(float(DURATION) * 1000)
     assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (1, ticks, 0)
+
+
+class _CFirmware(twin.CNode):
+    """The C firmware node (fw.c, fw_node.c and its XCP slave, xcp.c: what sil_node.c
+    runs behind its socket), answering START as the lock-step loop asks."""
+
+    def status_frame(self) -> tuple[int, bytes]:
+        return codec.STATUS_ID, codec.encode_status(*self.status())
+
+
+def test_the_c_slave_takes_the_calibration_on_its_tick(tmp_path: Path, udp_port: str) -> None:
+    pytest.importorskip("msgpack", reason="python-can's udp_multicast needs msgpack")
+    if twin.find_compiler() is not None:
+        pytest.skip(twin.find_compiler() or "")
+    lib = twin.load(twin.cached_library())
+    fw = _CFirmware(lib, smc_init_q15(SmcParams()), FwConfig())
+    group = "239.74.163.52"
+    port = Port(open_bus("udp_multicast", group, None, {"port": int(udp_port)}))
+    stop = threading.Event()
+    loop = threading.Thread(target=lockstep_firmware, args=(fw, port, stop, 60.0))
+    loop.start()
+    try:
+        plant = _rig("-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={udp_port}",
+                     "--mode", "lockstep", "--quiet", "--role", "plant", *NO_CHECKS,
+                     "--duration", DURATION, *CAL, "--measure", *MEASURE, "--trace", "p.csv",
+                     "--metrics", "p.json", cwd=tmp_path)  # fmt: skip
+        _out, err = plant.communicate(timeout=120)
+    finally:
+        stop.set()
+        loop.join(10)
+        port.bus.shutdown()
+    assert plant.returncode == 0, err
+    assert (tmp_path / "p.csv").read_bytes() == _simulated(tmp_path, *CAL)
+    x = json.loads((tmp_path / "p.json").read_text())["xcp"]
+    assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (
+        1,
+        round(float(DURATION) * 1000),
+        0,
+    )

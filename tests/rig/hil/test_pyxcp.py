@@ -34,6 +34,10 @@ REPO = Path(__file__).resolve().parents[3]
 CONF = REPO / "dbc" / "pyxcp_conf.py"
 RUN_TIMEOUT_S = 120  # against hangs only
 SESSION_TIMEOUT_S = 300  # the session on a loaded machine (three processes, two cores)
+# pyxcp's answer timeout in the session: on two loaded cores the real-time firmware answers
+# a command seconds late at worst, and a late answer pyxcp has given up on would be taken
+# for the next command's (its retries re-read from the first address): wait for it.
+PYXCP_TIMEOUT_S = 10
 
 
 def pyxcp_script(name: str) -> str:
@@ -197,8 +201,9 @@ def test_a_pyxcp_session_calibrates_and_measures_at_1_khz(tmp_path: Path, udp_po
     try:
         r = subprocess.run(
             [sys.executable, str(SESSION), "-c", str(CONF), *udp_args(group, udp_port),
-             "--General.connect_retries=20", "--Transport.timeout=3", "--ticks", str(DAQ_TICKS),
-             "--lists", str(DAQ_LISTS), "--k-sw", str(K_SW_NM), "--rtt", "100",
+             "--General.connect_retries=20", f"--Transport.timeout={PYXCP_TIMEOUT_S}",
+             "--ticks", str(DAQ_TICKS), "--lists", str(DAQ_LISTS), "--k-sw", str(K_SW_NM),
+             "--rtt", "100",
              "--out", str(tmp_path / "session.json")],
             cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=SESSION_TIMEOUT_S,
             check=False,

@@ -48,6 +48,7 @@ from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
 from rig.hil.roles import ANSWER_TIMEOUT_S
+from rig.hil.xcp_master import PlantXcp
 
 PROG = "python -m tools.pil"
 REPO = Path(__file__).resolve().parent.parent
@@ -55,6 +56,10 @@ C_DIR = REPO / "firmware_model" / "c"
 QEMU = "qemu-system-arm"
 ELF_NAME = "tlfm_fw_cm4.elf"
 PORT_TIMEOUT_S = 10.0  # QEMU opens its listening socket well within this
+# The DAQ list of the XCP profile (tools/port_report.py --pil, tests/firmware_model/
+# test_pil_xcp.py): link 1's values of a tick, which the rig's master packs into 4 DTOs of
+# at most 7 bytes, the image's max_dto (XCP_MAX_DTO_DEFAULT).
+DAQ_PROFILE = ("ticks", "s1", "u_eq1", "u_sw1", "u1", "u2", "state", "sat1")
 STOP_TIMEOUT_S = 5.0  # SIGTERM, then SIGKILL
 _PR_SET_PDEATHSIG = 1
 
@@ -202,10 +207,15 @@ def _control(command: codec.RigCommand) -> bytes:
 
 
 def run_lockstep(
-    port: int, plant: PlantNode, n_ticks: int, log: can.Listener | None = None
+    port: int,
+    plant: PlantNode,
+    n_ticks: int,
+    log: can.Listener | None = None,
+    xcp: PlantXcp | None = None,
 ) -> tuple[Recorder, int]:
     """In-process lock-step plant against the target on ``port``, as ``rig.run --role plant
-    --mode lockstep`` runs it: ``start_handshake``, ``lockstep_plant``, STOP.
+    --mode lockstep`` runs it: ``start_handshake``, ``lockstep_plant`` (with ``xcp``, the
+    plant's XCP master: its session and DAQ list, as ``--daq``), STOP.
 
     Returns the recorder (trace rows) and the ticks left unanswered.
     """
@@ -216,7 +226,7 @@ def run_lockstep(
     try:
         if not start_handshake(plant, pport, rec, stop, 30.0, lockstep=True):
             raise PilError(f"the target on port {port} did not answer START within 30 s")
-        _, missing = lockstep_plant(plant, pport, n_ticks, stop, rec, ANSWER_TIMEOUT_S)
+        _, missing = lockstep_plant(plant, pport, n_ticks, stop, rec, ANSWER_TIMEOUT_S, xcp=xcp)
         pport.send(codec.CONTROL_ID, _control(codec.RigCommand.STOP))
     finally:
         bus.shutdown()

@@ -186,14 +186,27 @@ def load_spec(name: str) -> Spec:
     return parse_spec(text, str(path))
 
 
+_XCP_SETTINGS = ("calibrate.schedule", "daq.measure")  # the lock-step rig's XCP master's
+
+
 def load_base(name: str, source: str) -> tuple[str, dict[str, Any], dict[str, Any]]:
     """The scenario a spec's ``base`` names (a shipped name or a file): its file, its
     targets and its fields (`rig.campaign.base`)."""
     try:
         path, targets = base_targets(name)
-        return path, targets, base_fields(path, targets)
+        fields = base_fields(path, targets)
     except (ScenarioError, ConfigError, ValueError) as e:
         raise SpecError(f"{source}: base = {name!r}: {e}") from None
+    xcp = [k for k in _XCP_SETTINGS if targets.get(k)]
+    if xcp:
+        # the batch backends have no XCP master: running the base without its gain
+        # changes or DAQ list would judge another run than the scenario's
+        raise SpecError(
+            f"{source}: base = {name!r} sets {', '.join(xcp)}, which a campaign cannot run "
+            "(no XCP master in its backends): use a base without [[calibrate]] and [daq], "
+            "or run it with rig.run --mode lockstep"
+        )
+    return path, targets, fields
 
 
 def parse_spec(text: str, source: str = "<spec>") -> Spec:

@@ -153,3 +153,24 @@ def test_base_is_a_scenario_shipped_or_a_file(tmp_path) -> None:
     s = parse_spec(f'base = "{f}"')
     assert s.base["controller.zeta"] == 0.2 and s.base["run.duration"] == 2.0
     assert instance_config(s, 0).controller.zeta == 0.2
+
+
+@pytest.mark.parametrize(
+    ("section", "setting"),
+    [
+        ("[[calibrate]]\nat = 1.0\n\"controller.zeta\" = 0.2\n", "calibrate.schedule"),
+        ("[daq]\nmeasure = [\"s1\"]\n", "daq.measure"),
+    ],
+)
+def test_a_base_with_an_xcp_schedule_is_refused_not_run_without_it(
+    tmp_path, section: str, setting: str
+) -> None:
+    """The batch backends have no XCP master: a base that calibrates or records a DAQ
+    list would otherwise run, and be judged, without them."""
+    f = tmp_path / "cal.toml"
+    f.write_text("[run]\nduration = 2.0\n" + section)
+    with pytest.raises(SpecError) as e:
+        parse_spec(f'base = "{f}"', "c.toml")
+    msg = str(e.value)
+    assert msg.startswith("c.toml: ") and setting in msg and "\n" not in msg, msg
+    assert "rig.run --mode lockstep" in msg

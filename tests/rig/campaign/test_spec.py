@@ -158,8 +158,8 @@ def test_base_is_a_scenario_shipped_or_a_file(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("section", "setting"),
     [
-        ("[[calibrate]]\nat = 1.0\n\"controller.zeta\" = 0.2\n", "calibrate.schedule"),
-        ("[daq]\nmeasure = [\"s1\"]\n", "daq.measure"),
+        ('[[calibrate]]\nat = 1.0\n"controller.zeta" = 0.2\n', "calibrate.schedule"),
+        ('[daq]\nmeasure = ["s1"]\n', "daq.measure"),
     ],
 )
 def test_a_base_with_an_xcp_schedule_is_refused_not_run_without_it(

@@ -93,6 +93,8 @@ SOURCES = (
     "q15.c",
     "smc_q15.c",
     "e2e_p2.c",
+    "xcp_key.c",
+    "xcp.c",
     "fw.c",
     "fw_node.c",
     "generated/tlfm.c",
@@ -102,6 +104,7 @@ GROUPS = (
     ("controller", ("smc_q15.o", "q15.o")),
     ("supervisor", ("fw.o", "e2e_p2.o")),
     ("node glue", ("fw_node.o",)),
+    ("XCP slave", ("xcp.o", "xcp_key.o")),
     ("codec (generated)", ("tlfm.o",)),
 )
 STEP_ROOT = "smc_step_q15"
@@ -109,11 +112,13 @@ STACK_ROOTS = ("smc_step_q15", "fw_tick", "fw_node_tick", "fw_rx", "fw_node_on_f
 FIRMWARE_ROOTS = ("fw_init", "fw_reset", "fw_node_on_frame", "fw_node_tick", "fw_node_both_fresh")
 STEP_FLASH_BUDGET = 1024  # bytes
 # Worst-case stack budgets of the entry points a port calls, on the M4 (bytes; the porting
-# guide, firmware_model/c/README.md, states them): the 1 kHz tick and the frame handler.
-STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 64}
+# guide, firmware_model/c/README.md, states them): the 1 kHz tick and the frame handler. The
+# frame handler's is 128 B since it carries the XCP slave (fw_node_on_frame -> xcp_on_cto:
+# the command handlers, 100 B on the M4), up from 64 B for fw_rx's 32 B.
+STACK_BUDGETS = {"fw_node_tick": 384, "fw_node_on_frame": 128}
 # Where another core needs more (the porting guide's table per core): the M0 calls libgcc's
 # __aeabi_lmul for the 64-bit products, and its Thumb-1 code keeps fewer values in registers.
-CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 96}}
+CORE_STACK_BUDGETS = {"cortex-m0": {"fw_node_tick": 384, "fw_node_on_frame": 160}}
 CORE_ROOTS = ("fw_node_tick", "fw_node_on_frame")  # what --cores tabulates: tick, frame
 # Instructions per call, on every golden vector (`make insn-cmX`, QEMU -icount shift=0), the
 # porting guide's budgets: the tick (fw_node_tick) and one frame (fw_node_on_frame).
@@ -166,7 +171,7 @@ volatile uint32_t port_sink;
 void port_entry(void);
 void port_entry(void)
 {
-    const fw_config_t cfg = {3u, true, 10u};
+    const fw_config_t cfg = {3u, true, 10u, XCP_MAX_DTO_DEFAULT};
     uint8_t data[8];
     fw_out_t out;
     fw_frame_t frames[FW_NODE_MAX_FRAMES];
@@ -744,7 +749,33 @@ def pil_report(build: Path, ticks: int) -> dict:
         "profile_counts": prof,
         "instructions_per_tick": {"max": per_tick_max, "mean": per_tick_mean},
         "headroom": headroom,
+        "xcp": xcp_profile(elf, ticks, step),
     }  # fmt: skip
+
+
+def xcp_profile(elf: Path, ticks: int, step: dict) -> dict:
+    """The same run with the rig's XCP master connected and a DAQ list running
+    (`tools.pil.DAQ_PROFILE`): fw_node_tick with the XCP work of a tick (a committed set
+    taken, the measurement page, the DTOs), and the difference to ``step``, in instructions."""
+    from rig.hil.plant_node import PlantNode
+    from rig.hil.xcp_master import PlantXcp
+    from rig.plant.simulator import PlantSim
+    from tools import pil
+
+    master = PlantXcp((), pil.DAQ_PROFILE)
+    log = pil.FrameLog()
+    with pil.qemu_target(elf, icount=True) as q:
+        _, missing = pil.run_lockstep(q.port, PlantNode(PlantSim()), ticks, log, master)
+    if missing:
+        raise ReportError(f"{missing} of {ticks} lock-step ticks with DAQ went unanswered")
+    daq = pil.profile_summary(log.frames)["step"]
+    dtos = master.layout.dtos_per_tick if master.layout is not None else 0
+    return {
+        "measure": list(pil.DAQ_PROFILE),
+        "dtos_per_tick": dtos,
+        "step_with_daq": daq,
+        "per_tick": {k: (daq[k] - step[k]) * INSN_PER_COUNT for k in ("mean", "max")},
+    }
 
 
 def format_pil(r: dict) -> str:
@@ -776,6 +807,13 @@ def format_pil(r: dict) -> str:
             f"CPI <= {h['cpi']:g}: <= {h['cycles_per_tick']:.0f} of {h['budget_cycles']:.0f} "
             f"cycles ({h['load_percent']:.2f} %), headroom x{h['headroom_factor']:.0f}"
         )
+    x = r["xcp"]
+    lines.append(
+        f"XCP, a DAQ list of {len(x['measure'])} measurements in {x['dtos_per_tick']} DTOs a "
+        f"tick: fw_node_tick mean {x['step_with_daq']['mean'] * k:.0f}, max "
+        f"{x['step_with_daq']['max'] * k} instructions; the XCP work of a tick mean "
+        f"{x['per_tick']['mean']:.0f}, max {x['per_tick']['max']} instructions"
+    )
     return "\n".join(lines)
 
 

@@ -30,6 +30,7 @@ __all__ = [
     "realtime_firmware",
     "realtime_plant",
     "start_handshake",
+    "xcp_connect",
 ]
 
 import threading
@@ -48,16 +49,23 @@ from rig.hil.lockstep_protocol import (
     is_start,
     is_start_answer,
     is_stop,
+    is_xcp,
     marker_frame,
     marker_seq,
 )
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
+from rig.hil.xcp_master import PlantXcp, Transport
 from rig.plant.physics import DT
 
 
-def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
+def _feed_plant(
+    plant: PlantNode, msg: can.Message, rec: Recorder, xcp: PlantXcp | None = None
+) -> int:
+    if xcp is not None and is_xcp(msg):  # the master's: never the plant's input
+        xcp.take(msg)
+        return -1
     r = plant.on_frame(
         msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.data, msg.is_error_frame
     )
@@ -70,14 +78,18 @@ def _feed_plant(plant: PlantNode, msg: can.Message, rec: Recorder) -> int:
     return r
 
 
-def _feed_fw(fw: FirmwareNode, msg: can.Message) -> int:
-    return fw.on_frame(
+def _feed_fw(fw: FirmwareNode, msg: can.Message, port: Port) -> int:
+    """A frame to the firmware; an XCP command's response goes out at once (in any state)."""
+    r = fw.on_frame(
         msg.arbitration_id,
         msg.is_extended_id,
         msg.is_remote_frame,
         msg.is_error_frame,
         bytes(msg.data),
     )
+    for can_id, data in fw.reply():
+        port.send(can_id, data)
+    return r
 
 
 def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
@@ -97,26 +109,72 @@ def lockstep_both(
     stop: threading.Event,
     rec: Recorder,
     progress: Callable[[int], None] | None = None,
+    xcp: PlantXcp | None = None,
 ) -> int:
     """Both nodes in this process, driven in turn: bit-identical to rig.simulate.
 
+    ``xcp``: the plant's XCP master, whose CTOs of tick n the firmware answers before
+    it ticks (each request lets it take its frames: ``pump``).
     Returns the number of ticks run (fewer than n_ticks if stopped).
     """
+    if xcp is not None:
+        xcp.open(_xcp_transport(plant, pport, rec, xcp, lambda: _serve_fw(fw, fport)))
     for n in range(n_ticks):
         if stop.is_set():
+            _close_xcp(xcp)
             return n
         sensed = _publish(plant, pport, rec)
-        while (msg := fport.recv(0)) is not None:
-            _feed_fw(fw, msg)
+        if xcp is not None:
+            xcp.before_marker(n)
+        _serve_fw(fw, fport)
         for can_id, data in fw.tick():
             fport.send(can_id, data)
         plant.expect_tick = n & 0xFFFF
         while (msg := pport.recv(0)) is not None:
-            _feed_plant(plant, msg, rec)
+            _feed_plant(plant, msg, rec, xcp)
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
+    _close_xcp(xcp)
     return n_ticks
+
+
+XCP_CLOSE_WAIT_S = 1.0  # at the end: how long the last tick's DTOs may take to arrive
+
+
+def _close_xcp(xcp: PlantXcp | None, ticks: int | None = None) -> None:
+    """The master's session closed after the run; ``ticks``: the real-time ticks run
+    (lock-step counts its ticks itself)."""
+    if xcp is not None:
+        if ticks is not None:
+            xcp.ticks = ticks
+        lockstep = ticks is None
+        xcp.close(XCP_CLOSE_WAIT_S if lockstep else 0.0, strict=lockstep)
+
+
+def _serve_fw(fw: FirmwareNode, fport: Port) -> None:
+    """The in-process firmware takes what reached it (its XCP slave answers at once)."""
+    while (msg := fport.recv(0)) is not None:
+        _feed_fw(fw, msg, fport)
+
+
+def _xcp_transport(
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    xcp: PlantXcp,
+    pump: Callable[[], None],
+    answers: "_Answers | None" = None,
+) -> Transport:
+    """The master's way to the slave over the plant's port: what is not its answer goes
+    where the loop would have sent it (the plant, the DTO recorder)."""
+
+    def other(msg: can.Message) -> None:
+        if answers is not None:
+            answers.delivered(msg)
+        _feed_plant(plant, msg, rec, xcp)
+
+    return Transport(port.send, port.recv, other, pump)
 
 
 def start_handshake(
@@ -219,6 +277,7 @@ def _await_answer(
     stop: threading.Event,
     timeout: float,
     answers: _Answers,
+    xcp: PlantXcp | None = None,
 ) -> bool:
     """Feed the plant until the current tick is answered (True), then every frame the bus
     already holds; False after ``timeout`` s."""
@@ -230,10 +289,10 @@ def _await_answer(
         msg = port.recv(min(left, 0.05))
         if msg is not None:
             answers.delivered(msg)
-            _feed_plant(plant, msg, rec)
+            _feed_plant(plant, msg, rec, xcp)
     while (msg := port.recv(0)) is not None:
         answers.delivered(msg)
-        _feed_plant(plant, msg, rec)
+        _feed_plant(plant, msg, rec, xcp)
     return True
 
 
@@ -245,26 +304,34 @@ def lockstep_plant(
     rec: Recorder,
     answer_timeout: float,
     progress: Callable[[int], None] | None = None,
+    xcp: PlantXcp | None = None,
 ) -> tuple[int, int]:
     """The plant alone, against a firmware elsewhere: publish, mark, wait for the answer,
-    step (`rig.hil.lockstep_protocol`).
+    step (`rig.hil.lockstep_protocol`). ``xcp``: the plant's XCP master, connected
+    before tick 0, its CTOs of tick n answered before tick n's marker.
 
     Returns (ticks run, ticks whose answer did not come within answer_timeout s).
     """
     missing = 0
     answers = _Answers(port)
+    if xcp is not None:
+        xcp.open(_xcp_transport(plant, port, rec, xcp, lambda: None, answers))
     for n in range(n_ticks):
         if stop.is_set():
+            _close_xcp(xcp)
             return n, missing
         sensed = _publish(plant, port, rec)
         plant.expect_tick = n & 0xFFFF
         answers.want = n
+        if xcp is not None:
+            xcp.before_marker(n)  # every CTO of tick n answered before its marker
         port.send(codec.CONTROL_ID, marker_frame(n))
-        if not _await_answer(plant, port, rec, stop, answer_timeout, answers):
+        if not _await_answer(plant, port, rec, stop, answer_timeout, answers, xcp):
             missing += 1
         rec.row(plant, plant.step(), sensed)
         if progress is not None and n % 100 == 0:
             progress(n)
+    _close_xcp(xcp)
     return n_ticks, missing
 
 
@@ -272,8 +339,9 @@ def lockstep_firmware(
     fw: FirmwareNode, port: Port, stop: threading.Event, idle_timeout: float
 ) -> str:
     """The firmware alone, event-driven, by the lock-step protocol: every frame but the
-    markers to the firmware's checks; a START answered with one FwStatus; one tick per
-    new end-of-tick marker, whatever arrived before it.
+    markers to the firmware (XCP frames to its XCP slave, whose responses go out at once,
+    the others to its checks); a START answered with one FwStatus; one tick per new
+    end-of-tick marker, whatever arrived before it.
 
     Runs until a RigControl STOP, ``stop``, or ``idle_timeout`` s without a frame.
     Returns why it ended: "stop", "interrupted" or "idle".
@@ -297,7 +365,7 @@ def lockstep_firmware(
                     port.send(can_id, data)
             ticked = seq
             continue
-        _feed_fw(fw, msg)
+        _feed_fw(fw, msg, port)
         if is_start(msg):
             port.send(*fw.status_frame())
     return "interrupted"
@@ -312,11 +380,16 @@ def _from_plant(msg: can.Message) -> bool:
 
 
 def _plant_deadline(
-    plant: PlantNode, port: Port, rec: Recorder, sensed: tuple[int, ...], publish: bool
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    sensed: tuple[int, ...],
+    publish: bool,
+    xcp: PlantXcp | None = None,
 ) -> tuple[int, ...]:
     """One plant deadline: drain the bus, integrate one tick, publish the new sensors."""
     while (msg := port.recv(0)) is not None:
-        _feed_plant(plant, msg, rec)
+        _feed_plant(plant, msg, rec, xcp)
     rec.row(plant, plant.step(), sensed)
     return _publish(plant, port, rec) if publish else sensed
 
@@ -330,7 +403,7 @@ def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
     while (msg := port.recv(0)) is not None:
         if is_stop(msg):
             return -1
-        _feed_fw(fw, msg)
+        _feed_fw(fw, msg, port)
         n += _from_plant(msg)
     for can_id, data in fw.tick():
         port.send(can_id, data)
@@ -345,19 +418,38 @@ def realtime_plant(
     rec: Recorder,
     sched: Schedule,
     cpu_ns: Tally,
+    xcp: PlantXcp | None = None,
 ) -> int:
     """The plant on its own 1 kHz schedule: each deadline drains the bus, integrates one
-    tick with the latest valid torque and publishes the new state's sensors."""
+    tick with the latest valid torque and publishes the new state's sensors. ``xcp``:
+    the DAQ list's DTOs go to it (connected before the run, `xcp_connect`)."""
     sensed = _publish(plant, port, rec)
     for n in range(n_ticks):
         sched.wait(stop)
         if stop.is_set():
+            _close_xcp(xcp, n)
             return n
         c0 = time.thread_time_ns()
-        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks)
+        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks, xcp)
         cpu_ns.append(time.thread_time_ns() - c0)
         rec.slack()  # the outputs, once the sensors are out
+    _close_xcp(xcp, n_ticks)
     return n_ticks
+
+
+def xcp_connect(
+    xcp: PlantXcp,
+    plant: PlantNode,
+    port: Port,
+    rec: Recorder,
+    fw: FirmwareNode | None = None,
+    fport: Port | None = None,
+) -> None:
+    """Real time: the plant's XCP session, opened before the START handshake (the slave
+    answers in any state; after it the firmware ticks and wants its samples at once).
+    ``fw``, ``fport``: a firmware in this process, which answers as each command goes."""
+    pump = (lambda: _serve_fw(fw, fport)) if fw is not None and fport is not None else None
+    xcp.open(_xcp_transport(plant, port, rec, xcp, pump or (lambda: None)))
 
 
 def realtime_firmware(
@@ -406,6 +498,7 @@ def realtime_both(
     fsched: Schedule,
     cpu_plant: Tally,
     cpu_fw: Tally,
+    xcp: PlantXcp | None = None,
 ) -> int:
     """Both nodes in this process, each on its own schedule, served by one thread.
 
@@ -419,6 +512,7 @@ def realtime_both(
         if n_f < n_ticks and fsched.due <= psched.due:
             fsched.wait(stop)
             if stop.is_set():
+                _close_xcp(xcp, n_p)
                 return n_p
             c0 = time.thread_time_ns()
             _firmware_deadline(fw, fport)
@@ -427,10 +521,12 @@ def realtime_both(
         else:
             psched.wait(stop)
             if stop.is_set():
+                _close_xcp(xcp, n_p)
                 return n_p
             c0 = time.thread_time_ns()
-            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks)
+            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks, xcp)
             cpu_plant.append(time.thread_time_ns() - c0)
             n_p += 1
             rec.slack()  # the outputs, in the half period before the firmware's tick
+    _close_xcp(xcp, n_ticks)
     return n_ticks

@@ -61,8 +61,15 @@
 
 static uart_cmsdk_t uart0;
 static fw_t fw;
+/* The XCP slave's working and measurement pages as objects of their own, in sections a
+ * linker script can put at the map's addresses (firmware_model/xcp_map.py CAL_BASE,
+ * MEAS_BASE), so the A2L's addresses are the image's whatever the toolchain. Named .bss.*,
+ * they are NOBITS (xcp_use_pages fills them at start-up) and a script without a rule of its
+ * own for them takes them with the rest of .bss. */
+static uint8_t xcp_cal_work[XCP_CAL_SIZE] __attribute__((section(".bss.xcp_cal")));
+static uint8_t xcp_meas_page[XCP_MEAS_SIZE] __attribute__((section(".bss.xcp_meas")));
 static const smc_q15_t gains = SMC_GAINS_PAPER;
-static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u}; /* FwConfig() */
+static const fw_config_t cfg = {TARGET_WATCHDOG_TICKS, true, 10u, XCP_MAX_DTO_DEFAULT}; /* FwConfig() */
 static slcan_t slcan;
 static slcan_line_t line;
 static profile_t prof_step;
@@ -119,7 +126,7 @@ static void tick_and_send(void)
     for (k = 0u; k < n; k++) {
         send_frame(&frames[k]);
     }
-    if (n == FW_NODE_MAX_FRAMES) { /* FwStatus went out: report the windows, start new ones */
+    if ((n >= 2u) && (frames[1].id == STATUS_ID)) { /* FwStatus went out: report the windows */
         profile_frame(&prof_step, PROFILE_STEP, &report);
         send_frame(&report);
         profile_frame(&prof_frame, PROFILE_FRAME, &report);
@@ -131,6 +138,7 @@ static void tick_and_send(void)
 
 static void feed(const slcan_frame_t *f)
 {
+    fw_frame_t reply;
     uint32_t t0;
     uint32_t t1;
     uint32_t primask;
@@ -141,6 +149,9 @@ static void feed(const slcan_frame_t *f)
     t1 = SYST_CVR;
     cm4_irq_restore(primask);
     profile_add(&prof_frame, profile_elapsed(t0, t1, SYSTICK_PERIOD));
+    if (fw_node_reply(&fw, &reply) != 0u) { /* an XCP command's response, at once */
+        send_frame(&reply);
+    }
 }
 
 /* rig_link.c on this image's frame type: RigControl with this command. */
@@ -167,6 +178,7 @@ static void answer_start(void)
 static void restart(void)
 {
     (void)fw_init(&fw, &cfg, &gains);
+    xcp_use_pages(&fw.xcp, xcp_cal_work, xcp_meas_page);
     profile_reset(&prof_step);
     profile_reset(&prof_frame);
     run_mode = RUN_IDLE;
@@ -178,7 +190,11 @@ static void on_bus_frame(const slcan_frame_t *f)
 {
     uint16_t seq;
 
-    if (run_mode == RUN_IDLE) { /* sil_node.c wait_start */
+    if (run_mode == RUN_IDLE) { /* sil_node.c wait_start; the XCP slave answers before START */
+        if (xcp_owns(f->id, f->is_extended, f->is_remote, false) != 0u) {
+            feed(f);
+            return;
+        }
         if (is_control(f, TLFM_RIG_CONTROL_RIG_CONTROL_COMMAND_START_CHOICE)) {
             run_mode = (f->data[1] == TLFM_RIG_CONTROL_RIG_CONTROL_MODE_REALTIME_CHOICE)
                            ? RUN_REALTIME

@@ -492,9 +492,11 @@ def _close(run: _PlantRun) -> None:
             _send_control(run.pport, codec.RigCommand.STOP, run.cfg.run.mode)
     if run.child is not None:
         run.child.finish(10)
-    # The firmware's last frames: sent, so they belong in the log. A child has ended by
-    # now; a firmware elsewhere may still be sending what followed its last torque.
-    quiet = 0.0 if run.child is not None or not run.external_firmware else DRAIN_QUIET_S
+    # The firmware's last frames: sent, so they belong in the log. A firmware elsewhere
+    # may still be sending what followed its last torque; even a child that has ended may
+    # have frames on their way, since the kernel hands a looped-back datagram (UDP
+    # multicast) to the receiving socket later, from its softirq, not in the sender's call.
+    quiet = DRAIN_QUIET_S if run.external_firmware else 0.0
     with contextlib.suppress(can.CanError, OutputError):
         run.pport.drain(quiet)
     run.buses.shutdown()

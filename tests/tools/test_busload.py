@@ -53,7 +53,10 @@ def test_bus_load_of_the_1khz_set():
         "SensorLink2",
         "FwStatus",
         "FwProfile",
+        *("XcpCmd", "XcpRes", "XcpDaq0", "XcpDaq1", "XcpDaq2", "XcpDaq3"),
     ]
+    # XCP is event-driven (no cycle time): the rig's own budget counts a DAQ list itself
+    assert all(load["messages"][m]["bit_s"] == 0 for m in ("XcpCmd", "XcpRes", "XcpDaq0"))
 
 
 def test_bus_load_scales_with_bitrate():

@@ -14,8 +14,10 @@ __all__ = [
     "outage_windows",
     "plant_metrics",
     "plant_snapshot",
+    "run_fields",
     "schedule_cost",
     "schedule_stats",
+    "trace_figures",
     "trace_of",
 ]
 
@@ -188,20 +190,19 @@ def trace_of(rec: Recorder) -> Trace:
     )
 
 
-def _trace_figures(src: PlantSide) -> TraceFigures | None:
-    tm: dict[str, Any] = src.outs.stats.values()
+def trace_figures(tm: Mapping[str, Any]) -> TraceFigures | None:
+    """The trace's figures from its statistics' values (None: no trace was kept)."""
     if not tm:
         return None
     return TraceFigures(**{f.name: tm[f.name] for f in dataclasses.fields(TraceFigures)})
 
 
-def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
-    """The snapshot's fields: the counters of both nodes, this process's schedules."""
-    cfg, plant, pport, fport, fw = src.cfg, src.plant, src.pport, src.fport, src.fw
-    ticks = src.rec.ticks
+def run_fields(cfg: RunConfig, ticks: int, wall: float) -> dict[str, Any]:
+    """The snapshot's first fields: what ran, on which bus, for how long.
+
+    Shared with `rig.hil.sil_config`, whose SIL-batch metrics carry the rig's fields.
+    """
     sim_s = ticks * DT
-    rej = fw.rejects() if fw is not None else {"bad_crc": 0, "stale_counter": 0}
-    scheds = [s for s in (src.psched, src.fsched) if s is not None]
     return {
         "mode": cfg.run.mode,
         "role": cfg.run.role,
@@ -213,6 +214,17 @@ def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
         "ticks": ticks,
         "wall_s": wall,
         "realtime_factor": sim_s / wall if wall > 0 else 0.0,
+    }
+
+
+def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
+    """The snapshot's fields: the counters of both nodes, this process's schedules."""
+    cfg, plant, pport, fport, fw = src.cfg, src.plant, src.pport, src.fport, src.fw
+    ticks = src.rec.ticks
+    sim_s = ticks * DT
+    rej = fw.rejects() if fw is not None else {"bad_crc": 0, "stale_counter": 0}
+    scheds = [s for s in (src.psched, src.fsched) if s is not None]
+    return run_fields(cfg, ticks, wall) | {
         "frames_tx": pport.frames_tx + (fport.frames_tx if fport else 0),
         "frames_rx": pport.frames_rx + (fport.frames_rx if fport else 0),
         "e2e_errors": plant.e2e_errors + rej["bad_crc"] + rej["stale_counter"],
@@ -240,7 +252,7 @@ def _counters(src: PlantSide, wall: float) -> dict[str, Any]:
         "bus_load_dbc_percent": src.dbc_load,
         "plant_rx": PlantRx(**dict(zip(_PLANT_RX_FIELDS, plant.rx, strict=True))),
         "firmware": firmware_metrics(fw) if fw is not None else None,
-        "trace": _trace_figures(src),
+        "trace": trace_figures(src.outs.stats.values()),
     }
 
 

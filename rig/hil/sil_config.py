@@ -22,14 +22,13 @@ from rig.hil.config import RunConfig
 from rig.hil.fault_model import stream_seed
 from rig.hil.fault_report import detected_from_counters
 from rig.hil.fault_spec import FAULT_KINDS, FaultSpec, format_fault_spec
-from rig.hil.measure import faults_record, outage_windows
+from rig.hil.measure import faults_record, outage_windows, run_fields, trace_figures
 from rig.hil.metrics import (
     FaultsReport,
     FirmwareMetrics,
     PlantMetrics,
     PlantRx,
     Rejected,
-    TraceFigures,
     as_json,
 )
 from rig.hil.plant_node import ACTUATOR_LIMIT_NM
@@ -132,18 +131,7 @@ def _counters(cfg: RunConfig, r: SilInstanceResult, dbc_load: float, wall: float
     plant_e2e = p["rx_bad_crc"] + p["rx_stale"] + p["rx_wrong_tick"]
     share = (r.ticks - p["no_fresh_torque_ticks"]) / r.ticks if r.ticks > 0 else 0.0
     logged = cfg.outputs.log is not None or cfg.live.group is not None or cfg.live.plotjuggler
-    tm = r.trace_metrics
-    return {
-        "mode": cfg.run.mode,
-        "role": cfg.run.role,
-        "interface": cfg.bus.interface,
-        "channel": cfg.bus.channel or "tlfm",
-        "bitrate": cfg.bus.bitrate,
-        "bus_kwargs": dict(cfg.bus.kwargs),
-        "duration_s": cfg.run.duration,
-        "ticks": r.ticks,
-        "wall_s": wall,
-        "realtime_factor": sim_s / wall if wall > 0 else 0.0,
+    return run_fields(cfg, r.ticks, wall) | {
         "frames_tx": ports["frames_tx"] + ports["fw_frames_tx"],
         "frames_rx": ports["frames_rx"] + ports["fw_frames_rx"],
         "e2e_errors": plant_e2e + fw.rejected.bad_crc + fw.rejected.stale_counter,
@@ -169,9 +157,7 @@ def _counters(cfg: RunConfig, r: SilInstanceResult, dbc_load: float, wall: float
             **{k.removeprefix("rx_"): v for k, v in p.items() if k.startswith("rx_")}
         ),
         "firmware": fw,
-        "trace": TraceFigures(**{f.name: tm[f.name] for f in dataclasses.fields(TraceFigures)})
-        if tm
-        else None,
+        "trace": trace_figures(r.trace_metrics),
         # lock-step in one process: no schedule; every measured latency is 0 ns
         "lateness_us_p50": 0.0,
         "lateness_us_p99": 0.0,

@@ -46,6 +46,7 @@ __all__ = [
     "library_path",
     "link_c",
     "load",
+    "load_sized",
     "smc_c",
     "source_digest",
     "u8_array",
@@ -57,6 +58,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Mapping
 from ctypes import (
     POINTER,
     Structure,
@@ -557,4 +559,37 @@ def load(path: Path) -> ctypes.CDLL:
         raise CTwinError(f"{path}: not the C twin's library ({e})") from None
     if bad:
         raise CTwinError(f"{path}: struct layout differs from rig.native.twin: {bad}")
+    return lib
+
+
+def load_sized(
+    path: Path,
+    what: str,
+    signatures: Mapping[str, tuple[Any, list[Any]]],
+    sizes: Mapping[str, type[Any]],
+    mirrors: str,
+) -> ctypes.CDLL:
+    """Load the library at ``path``, give its functions ``signatures`` and check each
+    ``uint32`` size it exports (named by the keys of ``sizes``) against its mirror.
+
+    The loader of the batch libraries (`rig.offline.c_batch`, `rig.offline.sil_batch`,
+    `rig.offline.c_fault_lane`); ``what`` names the library, ``mirrors`` the module
+    holding the struct mirrors, both for the messages.
+
+    Raises
+    ------
+    CTwinError
+        If it does not load, lacks a function or a size, or a size differs from its mirror.
+    """
+    try:
+        lib = ctypes.CDLL(str(path))
+        for name, (restype, argtypes) in signatures.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = restype, argtypes
+        got = {name: c_uint32.in_dll(lib, name).value for name in sizes}
+    except (OSError, AttributeError, ValueError) as e:
+        raise CTwinError(f"{path}: not {what} ({e})") from None
+    bad = {n: (v, ctypes.sizeof(sizes[n])) for n, v in got.items() if v != ctypes.sizeof(sizes[n])}
+    if bad:
+        raise CTwinError(f"{path}: struct sizes differ from {mirrors}'s: {bad}")
     return lib

@@ -43,7 +43,7 @@ import numpy as np
 from firmware_model.formats import PH_LSB_RAD, TH_LSB_RAD, THD_LSB_RAD_S, U_LSB_NM
 from firmware_model.smc_q15 import SmcLinkQ15
 from rig.native import twin as c_twin
-from rig.native.twin import CTwinError, SmcC
+from rig.native.twin import SmcC
 from rig.offline.backend_io import LoopInputs, LoopSums
 from rig.plant.physics import LinkCoeffs
 
@@ -128,20 +128,12 @@ def library() -> ctypes.CDLL:
         If it cannot be built or loaded, or its structs differ from the mirrors here.
     """
     path = c_twin.cached_library(C_DIR, cache_root(), LIBRARY, SOURCES)
-    try:
-        lib = ctypes.CDLL(str(path))
-        for name, (restype, argtypes) in _SIGNATURES.items():
-            fn = getattr(lib, name)
-            fn.restype, fn.argtypes = restype, argtypes
-        sizes = (
-            c_uint32.in_dll(lib, "batch_q15_sizeof_instance").value,
-            c_uint32.in_dll(lib, "batch_q15_sizeof_config").value,
-        )
-    except (OSError, AttributeError, ValueError) as e:
-        raise CTwinError(f"{path}: not the batch backend's library ({e})") from None
-    if sizes != (ctypes.sizeof(BatchInstanceC), ctypes.sizeof(BatchConfigC)):
-        raise CTwinError(f"{path}: struct sizes {sizes} differ from rig.offline.c_batch's")
-    return lib
+    return c_twin.load_sized(
+        path, "the batch backend's library", _SIGNATURES, _SIZES, "rig.offline.c_batch"
+    )
+
+
+_SIZES = {"batch_q15_sizeof_instance": BatchInstanceC, "batch_q15_sizeof_config": BatchConfigC}
 
 
 def _inverse_lsb(lsb: float) -> float:

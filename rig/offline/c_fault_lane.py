@@ -292,20 +292,9 @@ def library(name: str = LIBRARY) -> ctypes.CDLL:
         If it cannot be built or loaded, or its structs differ from the mirrors here.
     """
     path = c_twin.cached_library(C_DIR, _cache_root(), name)
-    try:
-        lib = ctypes.CDLL(str(path))
-        for name, (restype, argtypes) in _SIGNATURES.items():
-            fn = getattr(lib, name)
-            fn.restype, fn.argtypes = restype, argtypes
-        sizes = {name: c_uint32.in_dll(lib, name).value for name in _SIZES}
-    except (OSError, AttributeError, ValueError) as e:
-        raise CTwinError(f"{path}: not the fault lane's library ({e})") from None
-    bad = {
-        n: (v, ctypes.sizeof(_SIZES[n])) for n, v in sizes.items() if v != ctypes.sizeof(_SIZES[n])
-    }
-    if bad:
-        raise CTwinError(f"{path}: struct sizes differ from rig.offline.c_fault_lane's: {bad}")
-    return lib
+    return c_twin.load_sized(
+        path, "the fault lane's library", _SIGNATURES, _SIZES, "rig.offline.c_fault_lane"
+    )
 
 
 # -- running the C from Python (tests) -----------------------------------------------------

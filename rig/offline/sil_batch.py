@@ -64,7 +64,7 @@ from rig.analysis.control_metrics import LinkRunning
 from rig.analysis.trace import MEAN_COLUMNS, ControlSpec, pairwise_plan
 from rig.analysis.verdict import SettleWatch
 from rig.native import twin as c_twin
-from rig.native.twin import CTwinError, FwConfigC, SmcC, smc_c
+from rig.native.twin import FwConfigC, SmcC, smc_c
 from rig.offline import c_batch
 from rig.offline.c_batch import C_DIR, LinkCoeffsC, LinkStateC
 from rig.offline.c_fault_lane import (
@@ -405,20 +405,12 @@ def library() -> ctypes.CDLL:
         If it cannot be built or loaded, or its structs differ from the mirrors here.
     """
     path = c_twin.cached_library(C_DIR, c_batch.cache_root(), LIBRARY, c_batch.SOURCES)
-    try:
-        lib = ctypes.CDLL(str(path))
-        for name, (restype, argtypes) in _SIGNATURES.items():
-            fn = getattr(lib, name)
-            fn.restype, fn.argtypes = restype, argtypes
-        sizes = tuple(
-            c_uint32.in_dll(lib, f"sil_sizeof_{n}").value for n in ("out", "seeds", "sim")
-        )
-    except (OSError, AttributeError, ValueError) as e:
-        raise CTwinError(f"{path}: not the SIL batch's library ({e})") from None
-    want = (ctypes.sizeof(SilOutC), ctypes.sizeof(SilSeedsC), ctypes.sizeof(PlantSimC))
-    if sizes != want:
-        raise CTwinError(f"{path}: struct sizes {sizes} differ from rig.offline.sil_batch's")
-    return lib
+    return c_twin.load_sized(
+        path, "the SIL batch's library", _SIGNATURES, _SIZES, "rig.offline.sil_batch"
+    )
+
+
+_SIZES = {"sil_sizeof_out": SilOutC, "sil_sizeof_seeds": SilSeedsC, "sil_sizeof_sim": PlantSimC}
 
 
 def _inverse_lsb(lsb: float) -> float:

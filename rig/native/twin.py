@@ -565,7 +565,7 @@ def load(path: Path) -> ctypes.CDLL:
 def load_sized(
     path: Path,
     what: str,
-    signatures: Mapping[str, tuple[Any, list[Any]]],
+    signatures: Mapping[str, tuple[Any, Any]],
     sizes: Mapping[str, type[Any]],
     mirrors: str,
 ) -> ctypes.CDLL:

@@ -16,6 +16,7 @@ __all__ = [
     "csv_row",
     "metrics",
     "pairwise_plan",
+    "trace_values",
     "write_trace_csv",
     "write_trace_rows",
 ]
@@ -281,17 +282,28 @@ class RunningMetrics:
         TRACE_KEYS); {} before a row."""
         if not self.ticks:
             return {}
-        x = self.last_x
-        return {
-            "theta1_final": x[0],
-            "theta2_final": x[4],
-            "theta1_dot_final": x[1],
-            "theta2_dot_final": x[5],
-            "phi_abs_max": self.phi_abs_max,
-            **self.means(),
-            **self.links[0].values(self.dt),
-            **self.links[1].values(self.dt),
-        }
+        return trace_values(self.last_x, self.phi_abs_max, self.means(), self.links, self.dt)
+
+
+def trace_values(
+    x: Sequence[float] | np.ndarray,
+    phi_abs_max: float,
+    means: dict[str, float],
+    links: tuple[LinkRunning, LinkRunning],
+    dt: float,
+) -> dict[str, float | int | None]:
+    """`RunningMetrics.values` of a run's last state ``x``, its |phi| max, its column means
+    and its links' running metrics; shared with `rig.offline.sil_batch`, whose C keeps them."""
+    return {
+        "theta1_final": x[0],
+        "theta2_final": x[4],
+        "theta1_dot_final": x[1],
+        "theta2_dot_final": x[5],
+        "phi_abs_max": phi_abs_max,
+        **means,
+        **links[0].values(dt),
+        **links[1].values(dt),
+    }
 
 
 def _column_sums(rows: Sequence[tuple[float, ...] | np.ndarray]) -> list[float]:

@@ -39,15 +39,7 @@ from rig.plant.physics import DT
 def sil_faults(spec: FaultSpec) -> SilFaults:
     """A fault spec as the SIL batch takes it, with the seeds of both nodes' streams."""
     return SilFaults(
-        drop=float(spec.drop),
-        duplicate=float(spec.duplicate),
-        corrupt=float(spec.corrupt),
-        delay_s=float(spec.delay_s),
-        jitter_s=float(spec.jitter_s),
-        reorder=float(spec.reorder),
-        outages=tuple((float(a), float(b)) for a, b in spec.outages),
-        babble_id=spec.babble_id,
-        babble_hz=float(spec.babble_hz),
+        spec,
         send_seeds=(stream_seed(spec.seed, 0, "send"), stream_seed(spec.seed, 1, "send")),
         babble_seeds=(stream_seed(spec.seed, 0, "babble"), stream_seed(spec.seed, 1, "babble")),
     )

@@ -61,7 +61,7 @@ from firmware_model.params import SmcParams
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from rig.analysis.control_metrics import LinkRunning
-from rig.analysis.trace import MEAN_COLUMNS, ControlSpec, pairwise_plan
+from rig.analysis.trace import MEAN_COLUMNS, ControlSpec, pairwise_plan, trace_values
 from rig.analysis.verdict import SettleWatch
 from rig.native import twin as c_twin
 from rig.native.twin import FwConfigC, SmcC, smc_c
@@ -71,6 +71,7 @@ from rig.offline.c_fault_lane import (
     FAULT_OUTAGES_MAX,
     FaultHeldC,
     FaultSpecC,
+    FaultSpecFields,
     fault_spec_c,
     seed_words,
 )
@@ -81,35 +82,19 @@ SIL_CHUNK = 32  # instances per C call: their states and lanes stay in cache ove
 
 @dataclass(frozen=True)
 class SilFaults:
-    """A `rig.hil.fault_spec.FaultSpec` as plain data, with its streams' seeds.
+    """A fault spec with its streams' seeds.
 
     Attributes
     ----------
-    drop, duplicate, corrupt, reorder : float
-        Probabilities per frame sent, 0..1.
-    delay_s, jitter_s : float
-        Fixed extra latency and the bound of the uniform jitter, s.
-    outages : tuple of (start_s, length_s)
-        Windows in which every frame is lost, both directions.
-    babble_id : int or None
-        The babbling node's 11-bit ID (None: no babbler).
-    babble_hz : float
-        Its rate, frames/s.
+    spec : FaultSpecFields
+        The faults (a `rig.hil.fault_spec.FaultSpec`), as `fault_spec_c` reads them.
     send_seeds : (int, int)
         ``stream_seed(seed, stream, "send")`` of streams 0 (plant) and 1 (firmware).
     babble_seeds : (int, int)
         ``stream_seed(seed, stream, "babble")`` of the same streams.
     """
 
-    drop: float = 0.0
-    duplicate: float = 0.0
-    corrupt: float = 0.0
-    delay_s: float = 0.0
-    jitter_s: float = 0.0
-    reorder: float = 0.0
-    outages: tuple[tuple[float, float], ...] = ()
-    babble_id: int | None = None
-    babble_hz: float = 0.0
+    spec: FaultSpecFields
     send_seeds: tuple[int, int] = (0, 0)
     babble_seeds: tuple[int, int] = (0, 0)
 
@@ -257,9 +242,9 @@ def run_sil_batch(
 
 def refusal(inst: SilInstance) -> str | None:
     """Why the SIL batch cannot run this instance as the rig would (None: it can)."""
-    f = inst.faults
-    if f is None:
+    if inst.faults is None:
         return None
+    f = inst.faults.spec
     if len(f.outages) > FAULT_OUTAGES_MAX:
         return f"{len(f.outages)} outage windows: the SIL batch takes at most {FAULT_OUTAGES_MAX}"
     if f.babble_id is not None and f.babble_hz > MAX_BABBLE_HZ:
@@ -462,7 +447,7 @@ def _init(lib: ctypes.CDLL, addr: int, inst: SilInstance, buf: _Buffers) -> None
     smc = smc_c(smc_init_q15(inst.controller))
     spec = seeds = None
     if inst.faults is not None:
-        spec_c = fault_spec_c(inst.faults)
+        spec_c = fault_spec_c(inst.faults.spec)
         cap = lib.fault_lane_held_bound(ctypes.byref(spec_c), DT, 2)  # 2 frames a tick a lane
         if cap == 0xFFFFFFFF:
             raise ValueError("delay and jitter too long for the SIL batch's held frames")
@@ -526,17 +511,9 @@ def _trace_figures(o: SilOutC, control: ControlSpec) -> dict[str, Any]:
     if not o.ticks:
         return {}
     n = max(o.ticks, 1)
-    xf = o.x_final
-    return {
-        "theta1_final": xf[0],
-        "theta2_final": xf[4],
-        "theta1_dot_final": xf[1],
-        "theta2_dot_final": xf[5],
-        "phi_abs_max": o.phi_abs_max,
-        **{name: o.sums[k] / n for k, (name, _) in enumerate(MEAN_COLUMNS)},
-        **_link_running(1, o.links[0], control).values(DT),
-        **_link_running(2, o.links[1], control).values(DT),
-    }
+    means = {name: o.sums[k] / n for k, (name, _) in enumerate(MEAN_COLUMNS)}
+    links = (_link_running(1, o.links[0], control), _link_running(2, o.links[1], control))
+    return trace_values(o.x_final, o.phi_abs_max, means, links, DT)
 
 
 def _settle(o: SilOutC, band_rad: float) -> dict[str, Any]:
@@ -550,7 +527,7 @@ def _settle(o: SilOutC, band_rad: float) -> dict[str, Any]:
 def _result(o: SilOutC, inst: SilInstance, buf: _Buffers) -> SilInstanceResult:
     if o.error:
         raise RuntimeError(f"SIL batch: {_ERRORS.get(o.error, f'error {o.error}')}")
-    if o.n_transitions > TRANS_CAP and inst.faults is not None and inst.faults.outages:
+    if o.n_transitions > TRANS_CAP and inst.faults is not None and inst.faults.spec.outages:
         raise RuntimeError(
             f"SIL batch: {o.n_transitions} firmware state changes, more than the {TRANS_CAP} kept"
         )

@@ -72,7 +72,7 @@ def test_the_instance_takes_what_the_rig_takes():
     inst = sil_instance(cfg)
     assert sil_refusal(cfg) is None
     assert inst.watchdog_ticks == cfg.supervisor.watchdog and inst.latch == cfg.supervisor.latch
-    assert inst.faults is not None and inst.faults.outages == cfg.fault_spec.outages
+    assert inst.faults is not None and inst.faults.spec.outages == cfg.fault_spec.outages
     assert SilInstance(inst.controller, inst.plant, inst.x0).limit_nm == ACTUATOR_LIMIT_NM
 
 

@@ -56,6 +56,7 @@ from firmware_model import xcp, xcp_map
 from firmware_model.xcp_key import RESOURCE_CAL_PAG, RESOURCE_DAQ
 from rig.cli import CliError, Parser, check_output, run_main
 from rig.wire.dbc import load_dbc
+from tools.out_dir import write_file, write_or_print
 
 PROG = "python -m tools.export_a2l"
 A2L_NAME = "tlfm_fw"  # the file's name without path and extension: GET_ID type 1
@@ -681,13 +682,6 @@ def id_module(crc: int) -> str:
     return ID_MODULE.format(name=A2L_NAME, crc=crc)
 
 
-def _write(path: Path, text: str, what: str) -> None:
-    try:
-        path.write_text(text, encoding="ascii", newline="\n")
-    except OSError as e:
-        raise CliError(f"{what} {path}: {e.strerror or e}") from None
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, help="A2L to write (default: stdout)")
@@ -705,12 +699,9 @@ def main(argv: list[str] | None = None) -> int:
     check_output(args.out, args.force, "--out")
     check_output(args.id_out, args.force, "--id-out")
     text, crc = generate()
-    if args.out is None:
-        sys.stdout.write(text)
-    else:
-        _write(args.out, text, "--out")
+    write_or_print(args.out, text)
     if args.id_out is not None:
-        _write(args.id_out, id_module(crc), "--id-out")
+        write_file(args.id_out, id_module(crc), "--id-out")
     return 0
 
 

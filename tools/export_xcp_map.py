@@ -18,7 +18,8 @@ import sys
 from pathlib import Path
 
 from firmware_model import xcp, xcp_a2l_id, xcp_map
-from rig.cli import CliError, Parser, check_output, run_main
+from rig.cli import Parser, check_output, run_main
+from tools.out_dir import write_or_print
 
 PROG = "python -m tools.export_xcp_map"
 
@@ -127,13 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_output(args.out, args.force, "--out")
     text = render_header()
-    if args.out is None:
-        sys.stdout.write(text)
-        return 0
-    try:
-        args.out.write_text(text, encoding="ascii", newline="\n")
-    except OSError as e:
-        raise CliError(f"--out {args.out}: {e.strerror or e}") from None
+    write_or_print(args.out, text)
     return 0
 
 

@@ -6,8 +6,9 @@ guessed: root passes every permission check, yet cannot create files in
 ``/sys`` or on a read-only mount.
 """
 
-__all__ = ["check_out_dir", "write_texts"]
+__all__ = ["check_out_dir", "write_file", "write_or_print", "write_texts"]
 
+import sys
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -76,3 +77,20 @@ def write_texts(out: Path, texts: Mapping[str, str], encoding: str = "ascii") ->
             path.write_text(text, encoding=encoding, newline="\n")
         except OSError as e:
             raise CliError(f"--out {out}: cannot write {path} ({e.strerror or e})") from None
+
+
+def write_file(path: Path, text: str, what: str) -> None:
+    """Write ``text`` to ``path`` (the option ``what``), ASCII with LF line ends; an
+    OSError is one line."""
+    try:
+        path.write_text(text, encoding="ascii", newline="\n")
+    except OSError as e:
+        raise CliError(f"{what} {path}: {e.strerror or e}") from None
+
+
+def write_or_print(path: Path | None, text: str, what: str = "--out") -> None:
+    """`write_file` to ``path``, or onto stdout when it is None (no ``--out``)."""
+    if path is None:
+        sys.stdout.write(text)
+    else:
+        write_file(path, text, what)

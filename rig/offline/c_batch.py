@@ -120,13 +120,8 @@ def bare_loop_path() -> Path:
 
 @functools.cache
 def library() -> ctypes.CDLL:
-    """The backend's library, built on first use, bound and its struct sizes checked.
-
-    Raises
-    ------
-    CTwinError
-        If it cannot be built or loaded, or its structs differ from the mirrors here.
-    """
+    """The backend's library, built on first use and loaded by `rig.native.twin.load_sized`:
+    a `CTwinError` if it cannot be built or loaded, or its structs differ from the mirrors."""
     path = c_twin.cached_library(C_DIR, cache_root(), LIBRARY, SOURCES)
     return c_twin.load_sized(
         path, "the batch backend's library", _SIGNATURES, _SIZES, "rig.offline.c_batch"

@@ -382,13 +382,8 @@ def library_path() -> Path:
 
 @functools.cache
 def library() -> ctypes.CDLL:
-    """The SIL batch's library, built on first use, bound and its struct sizes checked.
-
-    Raises
-    ------
-    CTwinError
-        If it cannot be built or loaded, or its structs differ from the mirrors here.
-    """
+    """The SIL batch's library, built on first use and loaded by `rig.native.twin.load_sized`:
+    a `CTwinError` if it cannot be built or loaded, or its structs differ from the mirrors."""
     path = c_twin.cached_library(C_DIR, c_batch.cache_root(), LIBRARY, c_batch.SOURCES)
     return c_twin.load_sized(
         path, "the SIL batch's library", _SIGNATURES, _SIZES, "rig.offline.sil_batch"

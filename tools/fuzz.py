@@ -34,7 +34,6 @@ Prints counts and the rate; exits 1 if any crash or violation occurred. A
 benchmark as much as a check: it never fails on time.
 """
 
-import argparse
 import math
 import random
 import sys
@@ -55,7 +54,7 @@ from firmware_model.supervisor import (
     REJ_LEN,
     FwConfig,
 )
-from rig.cli import Parser
+from rig.cli import Parser, int_at_least
 from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.plant.simulator import PlantSim
 
@@ -89,16 +88,6 @@ TICK_P = 0.25  # chaos phase: a tick after a frame with this probability
 # Alive counters by phase (index: nominal): next in sequence, a random jump; else a repeat.
 P_IN_SEQUENCE = (0.85, 0.98)
 P_JUMP = (0.10, 0.01)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{n} must be >= 1")
-    return n
 
 
 def _value(rng: random.Random) -> int:
@@ -439,7 +428,7 @@ def report(res: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument(
-        "--frames", type=_positive_int, default=DEFAULT_FRAMES, help=f"({DEFAULT_FRAMES})"
+        "--frames", type=int_at_least(1), default=DEFAULT_FRAMES, help=f"({DEFAULT_FRAMES})"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
     args = p.parse_args(argv)

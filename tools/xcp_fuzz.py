@@ -29,7 +29,6 @@ count. Prints the counts and the rate; exits 1 if an invariant failed. The key i
 guessed with probability 2**-32 a try: a babbler unlock is reported as a violation.
 """
 
-import argparse
 import ctypes
 import random
 import sys
@@ -42,7 +41,7 @@ from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
 from firmware_model.supervisor import FwConfig
 from firmware_model.xcp_key import KEY_LEN, RESOURCE_CAL_PAG, RESOURCE_DAQ, seed_n_key
-from rig.cli import CliError, Parser, run_main
+from rig.cli import CliError, Parser, int_at_least, run_main
 from rig.native import twin
 
 PROG = "python -m tools.xcp_fuzz"
@@ -82,16 +81,6 @@ CODES = (
 # Addresses a fuzzer should hit: every area's edges and inside, and anywhere.
 BASES = (xcp_map.CAL_BASE, xcp_map.MEAS_BASE, xcp_map.ID_BASE)
 TICK_EVERY = 8  # one tick per this many frames, on average
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 2:
-        raise argparse.ArgumentTypeError(f"{n} must be >= 2 (two phases)")
-    return n
 
 
 def random_cto(rng: random.Random) -> bytes:
@@ -281,7 +270,9 @@ def fuzz(count: int, seed: int, python: bool) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     p = Parser(prog=PROG, description=__doc__.splitlines()[0])
-    p.add_argument("--count", type=_positive_int, default=100_000, help="CTOs (100000)")
+    p.add_argument(
+        "--count", type=int_at_least(2), default=100_000, help="CTOs, in two phases (100000)"
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (0)")
     p.add_argument("--python", action="store_true", help="run the Python model beside the C")
     args = p.parse_args(argv)

@@ -20,7 +20,8 @@ def test_a_sample_passes_with_the_python_model_compared(run_module):
 
 def test_bad_count_is_one_line(run_module):
     r = run_module("tools.xcp_fuzz", "--count", "1")
-    assert r.returncode == 2 and "must be >= 2" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "must be an integer >= 2" in r.stderr
+    assert "Traceback" not in r.stderr
 
 
 @pytest.fixture(scope="module")

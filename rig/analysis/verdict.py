@@ -28,6 +28,7 @@ __all__ = [
     "SettleWatch",
     "evaluate",
     "failures",
+    "finite_number",
     "junit_xml",
     "parse_expectation",
 ]
@@ -145,6 +146,18 @@ class Expectation:
         return f"{self.metric} {self.op} {number}"
 
 
+def finite_number(text: str) -> float:
+    """``text`` as a finite float; a ValueError says "is not a number" or "is not a finite
+    number" (the caller names what it is). Also `rig.hil.calibrate_spec`'s values."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError("is not a number") from None
+    if not math.isfinite(v):
+        raise ValueError("is not a finite number")
+    return v
+
+
 def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
     """Read ``NAME OP NUMBER``; NAME must be one of ``known`` (the entry's metrics).
 
@@ -159,11 +172,9 @@ def parse_expectation(text: str, known: Sequence[str]) -> Expectation:
         )
     name, op, number = m.groups()
     try:
-        wanted = float(number)
-    except ValueError:
-        raise ExpectationError(f"expectation {text!r}: {number!r} is not a number") from None
-    if not math.isfinite(wanted):
-        raise ExpectationError(f"expectation {text!r}: {number!r} is not a finite number")
+        wanted = finite_number(number)
+    except ValueError as e:
+        raise ExpectationError(f"expectation {text!r}: {number!r} {e}") from None
     if name not in known:
         close = difflib.get_close_matches(name, known, n=5, cutoff=0.5)
         hint = f"close names: {', '.join(close)}" if close else "see docs/api/metrics.rst"

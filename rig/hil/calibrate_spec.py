@@ -8,9 +8,9 @@ it once, and tick n's step runs on it (`rig.hil.xcp_master`); ``rig.simulate`` s
 same gains in before tick n's step (`rig.offline.closed_loop`). A scenario file gives
 the same entries as ``[[calibrate]]`` tables (`rig.hil.scenario_file`).
 
-The grammar is checked here; whether the gain set each entry leaves is one the firmware
-accepts (`smc_init_q15`), and whether the tick falls inside the run, spans sections
-and is `rig.hil.config.RunConfig`'s to check.
+Only the grammar is checked here. `rig.hil.config.RunConfig` checks what spans
+sections: that the firmware accepts the gain set each entry leaves (`smc_init_q15`)
+and that the tick falls inside the run.
 """
 
 __all__ = [
@@ -21,10 +21,11 @@ __all__ = [
     "parse_entry",
 ]
 
-import math
 import re
 from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
+
+from rig.analysis.verdict import finite_number
 
 # The controller's scalar settings, whose gains the firmware's calibration page holds
 # (`smc_init_q15` derives the page's raw fields from them). controller.j_eq is a pair
@@ -72,12 +73,9 @@ def _tick(text: str) -> int:
 
 def _value(name: str, text: str) -> float:
     try:
-        v = float(text)
-    except ValueError:
-        raise CalibrateSpecError(f"{name}={text!r}: the value must be a number") from None
-    if not math.isfinite(v):
-        raise CalibrateSpecError(f"{name}={text!r}: the value must be a finite number")
-    return v
+        return finite_number(text)
+    except ValueError as e:
+        raise CalibrateSpecError(f"{name}={text!r}: the value {e}") from None
 
 
 def parse_entry(text: str) -> Calibration:

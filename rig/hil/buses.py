@@ -32,6 +32,7 @@ firmware's (stream 1) draw different, reproducible streams.
 """
 
 __all__ = [
+    "UDP_RCVBUF",
     "VIRTUAL_CHANNEL",
     "FaultyBus",
     "NoEchoBus",
@@ -42,6 +43,7 @@ import contextlib
 import gc
 import logging
 import math
+import socket
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping
@@ -59,6 +61,7 @@ from rig.hil.bus_errors import (
     missing_driver,
     socketcan_precheck,
 )
+from rig.hil.can_internals import udp_socket
 from rig.hil.fault_model import CLOCK_EPS_S, Babbler, Delivered, FaultLane, Frame, Injection
 from rig.hil.fault_spec import FAULT_KINDS, FaultSpec
 
@@ -66,6 +69,7 @@ _wait_clock: Callable[[], float] = time.monotonic  # recv's timeout arithmetic (
 _E2E_IDS = frozenset((codec.TORQUE_ID, codec.SENSOR1_ID, codec.SENSOR2_ID))
 _E2E_KINDS = frozenset(("drop", "corrupt", "duplicate"))  # `injected_e2e`: what E2E can catch
 VIRTUAL_CHANNEL = "tlfm"
+UDP_RCVBUF = 4 << 20  # bytes: a udp_multicast socket's receive buffer, asked for
 
 
 def _bus_kwargs(
@@ -93,6 +97,18 @@ def _bus_kwargs(
     return kwargs
 
 
+def _widen_receive_buffer(bus: can.BusABC) -> None:
+    """Ask for `UDP_RCVBUF` bytes of receive buffer (the kernel caps it at
+    ``net.core.rmem_max``). Every node on a group reads every frame, its own too; the
+    default (~200 kB, a few hundred datagrams, some 60 ms of a 1 kHz run with DAQ) is
+    full after a short pause of a loaded process, and what comes then is dropped: an XCP
+    command so lost costs its master a timeout, and pyxcp, while DTOs flow, a hang. A
+    larger buffer turns such a pause into frames read late."""
+    sock = udp_socket(bus)
+    if sock is not None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+
+
 def _open(
     interface: str, channel: str | None, bitrate: int | None, extra: Mapping[str, Any]
 ) -> can.BusABC:
@@ -102,7 +118,10 @@ def _open(
     err: BusOpenError
     try:
         bus = can.Bus(interface=interface, channel=channel, **kwargs)
-        return NoEchoBus(bus) if interface == "udp_multicast" else bus
+        if interface == "udp_multicast":
+            _widen_receive_buffer(bus)
+            return NoEchoBus(bus)
+        return bus
     except OSError as e:
         err = from_os_error(e, interface, channel)
     except ImportError as e:  # neovi: python-ics

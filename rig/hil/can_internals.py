@@ -10,6 +10,8 @@ its public API costs a tick's budget or hides a fact:
   so a killed run's file holds every flushed frame; the MF4 writer is fed a batch per
   flush (`mf4_batches`, `mf4_document`, `mf4_start_time`, `set_mf4_start`,
   `MF4_DTYPES`) instead of one asammdf call a frame;
+- udp_multicast's socket (`udp_socket`): its receive buffer is widened (the bus has no
+  option for it);
 - the drivers: whether Kvaser's CANlib loaded (`kvaser_canlib_loaded`) and whether
   python-can's MF4 support found asammdf (`asammdf_loaded`), said before a bus or a
   log is opened.
@@ -34,6 +36,7 @@ __all__ = [
     "missing",
     "plain_virtual",
     "set_mf4_start",
+    "udp_socket",
     "virtual_bus",
     "virtual_send",
     "waiting_frames",
@@ -42,6 +45,7 @@ __all__ = [
 import importlib
 import importlib.util
 import io
+import socket
 import time
 from collections import deque
 from collections.abc import Callable
@@ -68,6 +72,10 @@ BLF_FLUSH = "_flush"  # BLFWriter: compress and write the open container
 MF4_ATTRS = ("_mdf", "_start_time")  # MF4Writer: asammdf's document, the times' origin
 MF4_DTYPE_NAMES = ("STD_DTYPE", "ERR_DTYPE", "RTR_DTYPE")  # can.io.mf4: the records' types
 MF4_ASAMMDF = "asammdf"  # can.io.mf4: asammdf as python-can imported it (None: absent)
+UDP_ATTRS = (
+    "_multicast",
+    "_socket",
+)  # UdpMulticastBus: its GeneralPurposeUdpMulticastBus, its socket
 KVASER_MODULE = "can.interfaces.kvaser.canlib"
 KVASER_CANLIB = "__canlib"  # that module's CANlib handle (None: the library did not load)
 
@@ -196,6 +204,16 @@ def asammdf_loaded() -> bool:
     if found is _ABSENT:
         return importlib.util.find_spec("asammdf") is not None
     return found is not None
+
+
+# -- udp_multicast -----------------------------------------------------------------------------
+
+
+def udp_socket(bus: can.BusABC) -> socket.socket | None:
+    """The socket of python-can's udp_multicast bus ``bus``, or None (another bus, or a
+    python-can that keeps it elsewhere: the kernel's default buffer then)."""
+    sock = getattr(getattr(bus, UDP_ATTRS[0], None), UDP_ATTRS[1], None)
+    return sock if isinstance(sock, socket.socket) else None
 
 
 # -- the drivers -----------------------------------------------------------------------------

@@ -30,9 +30,13 @@ from pyxcp.cmdline import ArgumentParser
 from pyxcp.daq_stim import DaqList, DaqOnlinePolicy
 
 from firmware_model import formats, xcp_map
+from firmware_model.supervisor import FW_RUN
+from firmware_model.xcp import MAX_CTO
 from firmware_model.xcp_map import measurement
 
 DAQ_WAIT_S = 60.0  # against a hang only: the DAQ normally ends after --ticks ticks
+START_WAIT_S = 60.0  # against a hang only: until a plant started the firmware
+COMMIT_WAIT_S = 10.0  # against a hang only: a committed set is taken at the next tick
 
 # (list name, measurements): each list one DTO a tick, <= 8 bytes (PID_OFF); the first
 # measurement keys a sample to its tick (the low 16 bits of the counter after list 0).
@@ -101,9 +105,18 @@ def round_trips(x: Any, n: int) -> dict[str, float]:
             "min": us[0], "max": us[-1]}  # fmt: skip
 
 
+def read_page(x: Any, base: int, size: int) -> bytes:
+    """``size`` bytes from ``base`` by SHORT_UPLOADs of at most 7: each names its address,
+    so pyxcp's repeat after a lost frame reads the same bytes. (``fetch``'s UPLOADs run
+    from the MTA, and pyxcp's recovery sets it back to the start of the fetch: the rest
+    of the page would arrive 7 bytes late, e.g. ph_fract's high byte and ph_rshift read
+    as k_sw.)"""
+    step = MAX_CTO - 1  # the response's PID, then the data
+    return b"".join(x.shortUpload(min(step, size - at), base + at) for at in range(0, size, step))
+
+
 def read_gains(x: Any) -> dict[str, int]:
-    x.setMta(xcp_map.CAL_BASE)
-    page = x.fetch(xcp_map.CAL_SIZE)
+    page = read_page(x, xcp_map.CAL_BASE, xcp_map.CAL_SIZE)
     out = {}
     for c in xcp_map.CAL_FIELDS:
         t = xcp_map.CTYPES[c.spec.ctype]
@@ -113,17 +126,28 @@ def read_gains(x: Any) -> dict[str, int]:
     return out
 
 
+def wait_running(x: Any) -> None:
+    """Until the firmware ticks (a plant's START: before it the slave answers but no tick
+    takes a commit, and the measurement page stands still)."""
+    end = time.monotonic() + START_WAIT_S
+    while read_u(x, "state") != FW_RUN or read_u(x, "ticks") == 0:
+        if time.monotonic() >= end:
+            raise SystemExit(f"the firmware did not start ticking within {START_WAIT_S:.0f} s")
+        time.sleep(0.05)
+
+
 def commit_k_sw(x: Any, k_sw_nm: float) -> dict[str, int]:
     """Both links' k_sw (one DOWNLOAD each: a whole field), then the commit byte, last;
     waits until the firmware took the set (cal_commits counts it)."""
     raw = round(k_sw_nm / formats.U_LSB_NM)
+    wait_running(x)
     before = read_u(x, "cal_commits")
     for link in (1, 2):
         x.setMta(xcp_map.cal_field(f"link{link}.k_sw").address)
         x.download(raw.to_bytes(2, "little", signed=True))
     x.setMta(xcp_map.CAL_COMMIT)
     x.download(bytes([xcp_map.COMMIT_REQUEST]))
-    end = time.monotonic() + 5.0
+    end = time.monotonic() + COMMIT_WAIT_S
     while read_u(x, "cal_commits") == before and time.monotonic() < end:
         time.sleep(0.005)
     return {"k_sw": raw, "commits_before": before, "commits_after": read_u(x, "cal_commits"),
@@ -144,6 +168,22 @@ def run_daq(policy: Collect, ticks: int) -> dict[str, Any]:
     return {"seconds": time.monotonic() - t0, "samples": policy.samples, "lists": names}
 
 
+class _NeverSet(threading.Event):
+    """An event that never fires."""
+
+    def set(self) -> None:
+        pass
+
+
+def no_timeout_reset_by_dtos(x: Any) -> None:
+    """pyxcp restarts a command's answer timeout at every DTO, so while DAQ runs a command
+    or answer lost on the way (a full UDP receive buffer on a loaded machine) is waited
+    for forever; e.g. a lost START_STOP_SYNCH stop leaves the DAQ running and the session
+    hung. Without the restart the command times out and pyxcp's SYNCH and repeat recover
+    it, as with no DAQ running."""
+    x.transport.timer_restart_event = _NeverSet()
+
+
 def main() -> int:
     mine = argparse.ArgumentParser(add_help=False)
     mine.add_argument("--ticks", type=int, default=10_000)
@@ -155,6 +195,7 @@ def main() -> int:
     policy = Collect(daq_lists(ap.args.lists))
     doc: dict[str, Any] = {}
     with ap.run(policy=policy) as x:
+        no_timeout_reset_by_dtos(x)
         x.connect()
         x.getCommModeInfo()
         x.cond_unlock()

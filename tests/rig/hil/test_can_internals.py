@@ -7,7 +7,9 @@ attribute itself would break python-can's own code that uses it.
 """
 
 import itertools
+import socket
 import threading
+from pathlib import Path
 
 import can
 import pytest
@@ -17,7 +19,7 @@ from firmware_model.params import PAPER_PARAMS
 from firmware_model.smc_q15 import smc_init_q15
 from rig.hil import can_internals
 from rig.hil.bus_errors import BusOpenError
-from rig.hil.buses import open_bus
+from rig.hil.buses import UDP_RCVBUF, open_bus
 from rig.hil.loops import lockstep_both
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
@@ -141,3 +143,20 @@ def test_without_the_asammdf_attribute_the_installed_package_decides(monkeypatch
     assert can_internals.asammdf_loaded() is installed
     monkeypatch.setattr(can_internals, "MF4_ASAMMDF", "asammdf_gone")
     assert can_internals.asammdf_loaded() is installed
+
+
+def test_a_udp_multicast_bus_gets_a_wide_receive_buffer(udp_port):
+    """A loaded process pausing a few tens of ms must not lose frames (an XCP command
+    lost hangs pyxcp while DTOs flow): the socket holds ~4 MB, not the kernel's ~200 kB."""
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    default = int(Path("/proc/sys/net/core/rmem_default").read_text())
+    if min(cap, UDP_RCVBUF) <= default:
+        pytest.skip(f"net.core.rmem_max {cap} allows no wider buffer than the default")
+    bus = open_bus("udp_multicast", "239.74.163.60", None, {"port": int(udp_port)})
+    try:
+        sock = can_internals.udp_socket(bus.inner)
+        assert sock is not None
+        # Linux doubles the size asked for (its bookkeeping) and reports the doubled one.
+        assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) >= min(cap, UDP_RCVBUF)
+    finally:
+        bus.shutdown()

@@ -8,9 +8,10 @@ Usage::
         --out session.json [--ticks 10000] [--lists 4] [--rtt 200] [--k-sw 0.015]
 
 CONNECT, GET_COMM_MODE_INFO, unlock CAL/PAG and DAQ with the configuration's key
-function, time SHORT_UPLOADs of the tick counter (``--rtt``), read the gain page,
-download a new switching gain K for both links and write the commit byte (``--k-sw``; 0:
-none), wait until the firmware took the set, then run up to four DAQ lists (``--lists``) on event
+function, time SHORT_UPLOADs of the tick counter (``--rtt``), read the gain page (by
+SHORT_UPLOADs), wait until the firmware ticks (a plant started it), download a new
+switching gain K for both links and write the commit byte (``--k-sw``; 0: none), wait
+until the firmware took the set, then run up to four DAQ lists (``--lists``) on event
 channel 0 (the 1 ms tick; each list one ODT: the tick counter, or its low half, and link
 1's values)
 until ``--ticks`` ticks went by (0: no DAQ). Writes one JSON document to ``--out``: the

@@ -148,7 +148,8 @@ class NoEchoBus(can.BusABC):
     ``receive_own_messages=False`` is not implemented), so a node would log each frame it
     sent twice and take its own sensor or torque frames for another node's. Each frame
     sent is remembered until it comes back (at most ``ECHO_WINDOW`` of them), and the
-    first received frame equal to a remembered one is dropped as its echo.
+    first received frame equal to a remembered one is dropped as its echo; the ones sent
+    before it whose echoes did not come are forgotten then (their echoes were lost).
     """
 
     ECHO_WINDOW = 4096
@@ -180,8 +181,13 @@ class NoEchoBus(can.BusABC):
             return None, False
         key = (msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
         if key in self._pending:
+            # Echoes come back in the order sent, so the frames remembered before this one
+            # lost theirs (a full receive buffer): forget them. Kept, every later echo would
+            # search past them (up to ECHO_WINDOW a frame: the CPU a loaded node lacks, so
+            # it drops more), and a peer's frame equal to one would be taken for its echo.
+            while (old := self._order.popleft()) != key:
+                self._forget(old)
             self._forget(key)
-            self._order.remove(key)  # the oldest equal one: echoes come back in order
             self.echoes += 1
             return None, False
         return msg, False

@@ -78,6 +78,7 @@ from rig.native.twin import (
 )
 from rig.offline.closed_loop import run_q15
 from rig.plant.simulator import PlantSim
+from tools import xcp_fuzz
 from tools.corners import param_sets
 
 REPO = Path(__file__).resolve().parents[2]
@@ -831,38 +832,8 @@ def test_ubsan_build_is_what_was_loaded(lib):
 
 # -- the XCP slave: random command sequences through both nodes ---------------------------
 
-XCP_CODES = st.sampled_from(
-    [
-        xcp.CMD_CONNECT,
-        xcp.CMD_DISCONNECT,
-        xcp.CMD_GET_STATUS,
-        xcp.CMD_SYNCH,
-        xcp.CMD_GET_COMM_MODE_INFO,
-        xcp.CMD_GET_ID,
-        xcp.CMD_GET_SEED,
-        xcp.CMD_UNLOCK,
-        xcp.CMD_SET_MTA,
-        xcp.CMD_UPLOAD,
-        xcp.CMD_SHORT_UPLOAD,
-        xcp.CMD_BUILD_CHECKSUM,
-        xcp.CMD_DOWNLOAD,
-        xcp.CMD_SET_CAL_PAGE,
-        xcp.CMD_GET_CAL_PAGE,
-        xcp.CMD_FREE_DAQ,
-        xcp.CMD_ALLOC_DAQ,
-        xcp.CMD_ALLOC_ODT,
-        xcp.CMD_ALLOC_ODT_ENTRY,
-        xcp.CMD_SET_DAQ_PTR,
-        xcp.CMD_WRITE_DAQ,
-        xcp.CMD_SET_DAQ_LIST_MODE,
-        xcp.CMD_START_STOP_DAQ_LIST,
-        xcp.CMD_START_STOP_SYNCH,
-        xcp.CMD_GET_DAQ_CLOCK,
-        xcp.CMD_GET_DAQ_PROCESSOR_INFO,
-        xcp.CMD_GET_DAQ_RESOLUTION_INFO,
-        xcp.CMD_GET_DAQ_EVENT_INFO,
-    ]
-)
+# The fuzzer's commands (tools.xcp_fuzz.CODES) but TRANSPORT_LAYER.
+XCP_CODES = st.sampled_from([c for c in xcp_fuzz.CODES if c != xcp.CMD_TRANSPORT_LAYER])
 # Addresses at and around the map's edges, little-endian, and small parameter bytes.
 XCP_ADDR = st.one_of(
     st.sampled_from(

@@ -227,6 +227,10 @@ class RunConfig:
         for adds in ("expect.checks", "calibrate.schedule"):  # the given add to the file's
             over[adds] = (*sc.get(adds, ()), *top.get(adds, ()))
         over.update(_pick_bus([top, sc, dict(bus_defaults or {})]))
+        if over["calibrate.schedule"] and "run.mode" not in over:
+            # a scheduled gain set lands on its tick only in lock-step (the XCP master
+            # commits it before that tick's marker): the mode no layer chose is lock-step
+            over["run.mode"] = "lockstep"
         return settings.build(cls, over, source=source)
 
     def changed(self, values: Mapping[str, Any]) -> "RunConfig":

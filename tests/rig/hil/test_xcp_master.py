@@ -168,6 +168,17 @@ def test_a_calibration_lands_on_its_tick_as_in_rig_simulate(tmp_path: Path) -> N
     assert "xcp" not in plain_m
 
 
+def test_calibrate_without_a_mode_runs_in_lock_step(tmp_path: Path) -> None:
+    """``rig.run --calibrate ...`` as typed: no layer chose a mode, so the run is the
+    lock-step one its gain set lands on (an explicit real-time mode is refused)."""
+    trace, metrics = tmp_path / "t.csv", tmp_path / "m.json"
+    argv = [*NO_CHECKS, "--duration", DURATION, "--quiet", "--force",
+            "--trace", str(trace), "--metrics", str(metrics), *CAL]  # fmt: skip
+    assert cli.run_main(PROG, run_main, argv) == 0
+    assert json.loads(metrics.read_text())["scenario"]["run"]["mode"] == "lockstep"
+    assert trace.read_bytes() == _simulated(tmp_path, *CAL)
+
+
 def test_the_scenario_files_calibrate_tables_are_the_options(tmp_path: Path) -> None:
     sc = tmp_path / "cal.toml"
     sc.write_text("[[calibrate]]\nat = 0.5\ncontroller.zeta = 0.2\ncontroller.k_sw = 0.02\n")

@@ -178,10 +178,15 @@ class Port:
         return msg
 
     def drain(self, quiet_s: float = 0.0) -> int:
-        """Receive (count and log) every frame already waiting, and any that follows within
-        ``quiet_s`` s of the last, feeding no node: at the end of a run the log then holds
-        the last frames the other side sent. Returns how many."""
+        """Receive (count and log) every frame already waiting and, for ``quiet_s`` s from
+        now, any that follows, feeding no node: at the end of a run the log then holds the
+        last frames the other side sent. Bounded by ``quiet_s`` (0: only what waits), not
+        by a quiet bus: a flooded one (a babbler, cangen) never falls quiet. Returns how
+        many."""
         n = 0
-        while self.recv(quiet_s) is not None:
+        end = time.monotonic() + quiet_s
+        while self.recv(max(0.0, end - time.monotonic())) is not None:
             n += 1
+            if quiet_s and time.monotonic() >= end:
+                break
         return n

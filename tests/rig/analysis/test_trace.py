@@ -48,7 +48,7 @@ def test_complete_run_metrics_are_bit_identical_to_numpy(n):
 
 
 # Real time sums its rows in Python (`_leaf_sum`), lock-step in numpy: both must give
-# numpy's bits, for any value a trace can hold (-0.0, subnormals, inf, nan, 1e308).
+# numpy's bits, for any value a trace can hold (-0.0, subnormals, inf, 1e308; a NaN is a NaN).
 _float = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True, width=64)
 _column = st.one_of(
     st.lists(_float, min_size=0, max_size=128),
@@ -61,12 +61,25 @@ def _bits(v: float) -> bytes:
     return struct.pack("<d", v)
 
 
+def _same(a: float, b: float) -> bool:
+    """Bit for bit, except a NaN's sign and payload: IEEE 754 leaves which operand's NaN
+    survives nan + -nan to the hardware and the compiler's operand order (CPython's
+    `s + x` and numpy's loop differ), and JSON writes every NaN as NaN."""
+    return (math.isnan(a) and math.isnan(b)) or _bits(a) == _bits(b)
+
+
 @settings(max_examples=2_000)  # 3 ms an example, generating 128 floats; every path of
 @given(_column)  # _leaf_sum is a length, each length boundary is tested below
 def test_python_leaf_sum_is_numpy_add_reduce_bit_for_bit(col):
     with np.errstate(invalid="ignore", over="ignore"):  # inf - inf, 1e308 + 1e308
         want = float(np.add.reduce(np.array(col, dtype=float)))
-    assert _bits(_leaf_sum(col)) == _bits(want)
+    assert _same(_leaf_sum(col), want), (_bits(_leaf_sum(col)), _bits(want))
+
+
+def test_a_nan_of_either_sign_is_the_same_sum():
+    # the case CI's hypothesis run found: numpy gave +nan, CPython -nan
+    assert math.isnan(_leaf_sum([math.nan, -math.nan]))
+    assert not _same(0.0, -0.0) and not _same(math.nan, 1.0)
 
 
 @pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 15, 16, 17, 63, 64, 127, 128])

@@ -50,7 +50,7 @@ __all__ = [
 import operator
 import struct
 from enum import IntEnum
-from typing import NoReturn, SupportsIndex, cast
+from typing import Any, NoReturn, SupportsIndex, cast
 
 from firmware_model.e2e_p2 import (
     DATA_ID_LISTS,
@@ -154,8 +154,18 @@ def _raise_counter(counter: int) -> NoReturn:
     raise ValueError(f"counter must be in 0..{_COUNTER_MAX}, got {counter}")
 
 
-def _raise_length(what: str, data: bytes | bytearray | memoryview) -> NoReturn:
-    raise ValueError(f"{what} frame must be {DLC} bytes, got {len(data)}")
+def _check_choice(name: str, value: int, top: int) -> None:
+    """Raise the one-line error if ``value`` is not in its value table ``0..top``."""
+    if not 0 <= value <= top:
+        raise ValueError(f"{name} must be in 0..{int(top)}, got {value}")
+
+
+def _unpack(layout: struct.Struct, what: str, data: bytes | bytearray | memoryview) -> Any:
+    """``layout.unpack(data)``; data of another length than `DLC` raises `ValueError`."""
+    try:
+        return layout.unpack(data)
+    except struct.error:
+        raise ValueError(f"{what} frame must be {DLC} bytes, got {len(data)}") from None
 
 
 def encode_sensor(link: int, counter: int, th: int, thd: int, ph: int, sat: bool = False) -> bytes:
@@ -211,10 +221,7 @@ def decode_sensor(data: bytes | bytearray | memoryview) -> tuple[int, int, int, 
     ValueError
         If ``data`` is not 8 bytes.
     """
-    try:
-        _, b1, th, thd, ph = _SENSOR.unpack(data)
-    except struct.error:
-        _raise_length("sensor", data)
+    _, b1, th, thd, ph = _unpack(_SENSOR, "sensor", data)
     return b1 & _COUNTER_MAX, th, thd, ph, (b1 >> 4) & 1
 
 
@@ -280,10 +287,7 @@ def decode_torque(
     ValueError
         If ``data`` is not 8 bytes.
     """
-    try:
-        _, b1, u1, u2, tick = _TORQUE.unpack(data)
-    except struct.error:
-        _raise_length("torque", data)
+    _, b1, u1, u2, tick = _unpack(_TORQUE, "torque", data)
     return b1 & _COUNTER_MAX, u1, u2, (b1 >> 4) & 1, (b1 >> 5) & 1, (b1 >> 6) & 1, tick
 
 
@@ -308,10 +312,8 @@ def encode_status(
     ValueError
         If a value is outside its range.
     """
-    if not 0 <= state <= FwState.FAULT:
-        raise ValueError(f"state must be in 0..{int(FwState.FAULT)}, got {state}")
-    if not 0 <= fault_code <= FaultCode.BAD_FRAME:
-        raise ValueError(f"fault_code must be in 0..{int(FaultCode.BAD_FRAME)}, got {fault_code}")
+    _check_choice("state", state, FwState.FAULT)
+    _check_choice("fault_code", fault_code, FaultCode.BAD_FRAME)
     try:
         return _STATUS.pack(fault_code << 4 | state, rx_ok, rx_rejected, ticks, sat_count)
     except struct.error as exc:
@@ -340,10 +342,7 @@ def decode_status(data: bytes | bytearray | memoryview) -> tuple[int, int, int, 
     ValueError
         If ``data`` is not 8 bytes.
     """
-    try:
-        b0, rx_ok, rx_rejected, ticks, sat_count = _STATUS.unpack(data)
-    except struct.error:
-        _raise_length("status", data)
+    b0, rx_ok, rx_rejected, ticks, sat_count = _unpack(_STATUS, "status", data)
     return b0 & 0x0F, b0 >> 4, rx_ok, rx_rejected, ticks, sat_count
 
 
@@ -366,8 +365,7 @@ def encode_profile(section: int, samples: int, minimum: int, mean_x16: int, maxi
     ValueError
         If a value is outside its range.
     """
-    if not 0 <= section <= ProfileSection.FRAME:
-        raise ValueError(f"section must be in 0..{int(ProfileSection.FRAME)}, got {section}")
+    _check_choice("section", section, ProfileSection.FRAME)
     try:
         return _PROFILE.pack(section, samples, minimum, mean_x16, maximum)
     except struct.error as exc:
@@ -396,10 +394,7 @@ def decode_profile(data: bytes | bytearray | memoryview) -> tuple[int, int, int,
     ValueError
         If ``data`` is not 8 bytes.
     """
-    try:
-        return _PROFILE.unpack(data)
-    except struct.error:
-        _raise_length("profile", data)
+    return _unpack(_PROFILE, "profile", data)
 
 
 def encode_control(command: int, mode: int, seq: int) -> bytes:
@@ -419,10 +414,8 @@ def encode_control(command: int, mode: int, seq: int) -> bytes:
     ValueError
         If a value is outside its range.
     """
-    if not 0 <= command <= RigCommand.RESET:
-        raise ValueError(f"command must be in 0..{int(RigCommand.RESET)}, got {command}")
-    if not 0 <= mode <= RigMode.LOCKSTEP:
-        raise ValueError(f"mode must be in 0..{int(RigMode.LOCKSTEP)}, got {mode}")
+    _check_choice("command", command, RigCommand.RESET)
+    _check_choice("mode", mode, RigMode.LOCKSTEP)
     try:
         return _CONTROL.pack(command, mode, seq)
     except struct.error as exc:
@@ -442,10 +435,7 @@ def decode_control(data: bytes | bytearray | memoryview) -> tuple[int, int, int]
     ValueError
         If ``data`` is not 8 bytes.
     """
-    try:
-        return _CONTROL.unpack(data)
-    except struct.error:
-        _raise_length("control", data)
+    return _unpack(_CONTROL, "control", data)
 
 
 def check_e2e(frame_id: int, data: bytes | bytearray | memoryview) -> bool:

@@ -81,12 +81,12 @@ __all__ = [
     "fw_tick",
 ]
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from firmware_model.e2e_p2 import SENSOR1_DATA_IDS, SENSOR2_DATA_IDS, e2e_p2_crc
 from firmware_model.params import SmcParamError
 from firmware_model.q15 import INT16_MAX, INT16_MIN
-from firmware_model.smc_q15 import SmcQ15, smc_reset_q15, smc_step_q15
+from firmware_model.smc_q15 import SmcOutQ15, SmcQ15, smc_reset_q15, smc_step_q15
 from firmware_model.xcp import XCP_MAX_DTO_DEFAULT, Xcp, xcp_init
 from firmware_model.xcp_map import MAX_DTO_PER_TICK
 
@@ -407,6 +407,34 @@ def _age(lk: FwLink) -> None:
         lk.age = lk.age + 1
 
 
+def _smc_idle() -> SmcOutQ15:
+    """The law's output when it does not run: all zero (C: the constant ``SMC_IDLE``)."""
+    r = SmcOutQ15()
+    for f in fields(SmcOutQ15):
+        setattr(r, f.name, 0)
+    return r
+
+
+_SMC_IDLE = _smc_idle()
+
+
+def _out_fill(out: FwOut, r: SmcOutQ15, fault: int) -> None:
+    """The tick's output: the law's (`_SMC_IDLE` when it does not run) and the safe-state flag."""
+    out.u1 = r.u1
+    out.u2 = r.u2
+    out.sat1 = r.sat1
+    out.sat2 = r.sat2
+    out.fault = fault
+    out.sgn1 = r.sgn1
+    out.sgn2 = r.sgn2
+    out.s1 = r.s1
+    out.s2 = r.s2
+    out.u_eq1 = r.u_eq1
+    out.u_eq2 = r.u_eq2
+    out.u_sw1 = r.u_sw1
+    out.u_sw2 = r.u_sw2
+
+
 def fw_tick(fw: Firmware) -> FwOut:
     """One 1 kHz tick: watchdog, state machine, controller step.
 
@@ -440,36 +468,12 @@ def fw_tick(fw: Firmware) -> FwOut:
             fw.fault_code = FAULT_NONE
             fw.good_ticks = 0
     if fw.state != FW_RUN:
-        out.u1 = 0
-        out.u2 = 0
-        out.sat1 = 0
-        out.sat2 = 0
-        out.fault = 1 if fw.state == FW_FAULT else 0
-        out.sgn1 = 0
-        out.sgn2 = 0
-        out.s1 = 0
-        out.s2 = 0
-        out.u_eq1 = 0
-        out.u_eq2 = 0
-        out.u_sw1 = 0
-        out.u_sw2 = 0
+        _out_fill(out, _SMC_IDLE, 1 if fw.state == FW_FAULT else 0)
         return out
     l1 = fw.link1
     l2 = fw.link2
     r = smc_step_q15(fw.smc, l1.th, l1.thd, l1.ph, l2.th, l2.thd, l2.ph)
-    out.u1 = r.u1
-    out.u2 = r.u2
-    out.sat1 = r.sat1
-    out.sat2 = r.sat2
-    out.fault = 0
-    out.sgn1 = r.sgn1
-    out.sgn2 = r.sgn2
-    out.s1 = r.s1
-    out.s2 = r.s2
-    out.u_eq1 = r.u_eq1
-    out.u_eq2 = r.u_eq2
-    out.u_sw1 = r.u_sw1
-    out.u_sw2 = r.u_sw2
+    _out_fill(out, r, 0)
     return out
 
 

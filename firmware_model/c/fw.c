@@ -221,6 +221,27 @@ static void age(fw_link_t *lk)
     }
 }
 
+/* The law's output when it does not run: no torque, no surface, every field 0. */
+static const smc_out_q15_t SMC_IDLE = {0, 0, 0u, 0u, 0, 0, 0, 0, 0, 0, 0, 0};
+
+/* The tick's output: the law's (SMC_IDLE when it does not run) and the safe-state flag. */
+static void out_fill(fw_out_t *out, const smc_out_q15_t *r, uint8_t fault)
+{
+    out->u1 = r->u1;
+    out->u2 = r->u2;
+    out->sat1 = r->sat1;
+    out->sat2 = r->sat2;
+    out->fault = fault;
+    out->sgn1 = r->sgn1;
+    out->sgn2 = r->sgn2;
+    out->s1 = r->s1;
+    out->s2 = r->s2;
+    out->u_eq1 = r->u_eq1;
+    out->u_eq2 = r->u_eq2;
+    out->u_sw1 = r->u_sw1;
+    out->u_sw2 = r->u_sw2;
+}
+
 void fw_tick(fw_t *fw, fw_out_t *out)
 {
     uint8_t both_fresh;
@@ -258,37 +279,13 @@ void fw_tick(fw_t *fw, fw_out_t *out)
         /* INIT, RUN with both links fed, or a latched FAULT: no transition */
     }
     if (fw->state != FW_RUN) {
-        out->u1 = 0;
-        out->u2 = 0;
-        out->sat1 = 0u;
-        out->sat2 = 0u;
-        out->fault = (fw->state == FW_FAULT) ? 1u : 0u;
-        out->sgn1 = 0;
-        out->sgn2 = 0;
-        out->s1 = 0;
-        out->s2 = 0;
-        out->u_eq1 = 0;
-        out->u_eq2 = 0;
-        out->u_sw1 = 0;
-        out->u_sw2 = 0;
+        out_fill(out, &SMC_IDLE, (fw->state == FW_FAULT) ? 1u : 0u);
         return;
     }
     l1 = &fw->link1;
     l2 = &fw->link2;
     smc_step_q15(&fw->smc, l1->th, l1->thd, l1->ph, l2->th, l2->thd, l2->ph, &r);
-    out->u1 = r.u1;
-    out->u2 = r.u2;
-    out->sat1 = r.sat1;
-    out->sat2 = r.sat2;
-    out->fault = 0u;
-    out->sgn1 = r.sgn1;
-    out->sgn2 = r.sgn2;
-    out->s1 = r.s1;
-    out->s2 = r.s2;
-    out->u_eq1 = r.u_eq1;
-    out->u_eq2 = r.u_eq2;
-    out->u_sw1 = r.u_sw1;
-    out->u_sw2 = r.u_sw2;
+    out_fill(out, &r, 0u);
 }
 
 void fw_status(const fw_t *fw, fw_status_t *st)

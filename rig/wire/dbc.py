@@ -37,6 +37,7 @@ from firmware_model.codec import (
     SENSOR2_ID,
     STATUS_ID,
     TORQUE_ID,
+    ProfileSection,
 )
 from firmware_model.e2e_p2 import CRC8H2F_INIT, CRC8H2F_POLY, CRC8H2F_XOR_OUT, DATA_ID_LISTS
 from firmware_model.formats import Q15_MAX, Q15_MIN, SIGNALS, SignalFormat
@@ -65,11 +66,11 @@ class SignalSpec(NamedTuple):
 
 
 class MessageSpec(NamedTuple):
-    """Expected frame: ID, DLC and signals."""
+    """Expected frame: ID, signals and DLC."""
 
     frame_id: int
-    length: int
     signals: tuple[SignalSpec, ...]
+    length: int = DLC  # every frame of the contract is classic CAN, 8 bytes
 
 
 def _q15(name: str, start: int, fmt: SignalFormat) -> SignalSpec:
@@ -110,6 +111,16 @@ def _sensor(prefix: str) -> tuple[SignalSpec, ...]:
     )
 
 
+def _profile_stats() -> tuple[SignalSpec, ...]:
+    """FwProfile's statistics: each once per Section (multiplexed), at the same bits."""
+    sections = [s.name.capitalize() for s in ProfileSection]  # Step, Frame
+    return (
+        *(_uint(f"FwProfile_{s}Min", 16, 16) for s in sections),
+        *(_mean_x16(f"FwProfile_{s}Mean", 32) for s in sections),
+        *(_uint(f"FwProfile_{s}Max", 48, 16) for s in sections),
+    )
+
+
 def _xcp(prefix: str) -> tuple[SignalSpec, ...]:
     return (
         SignalSpec(f"{prefix}_Pid", 0, 8, False, 1, 0, 255, "firmware_model.xcp_map"),
@@ -120,7 +131,6 @@ def _xcp(prefix: str) -> tuple[SignalSpec, ...]:
 EXPECTED_MESSAGES: dict[str, MessageSpec] = {
     "TorqueCmd": MessageSpec(
         TORQUE_ID,
-        DLC,
         (
             *_e2e_header("TorqueCmd"),
             _uint("TorqueCmd_Sat1", 12, 1),
@@ -131,11 +141,10 @@ EXPECTED_MESSAGES: dict[str, MessageSpec] = {
             _uint("TorqueCmd_Tick", 48, 16),
         ),
     ),
-    "SensorLink1": MessageSpec(SENSOR1_ID, DLC, _sensor("SensorLink1")),
-    "SensorLink2": MessageSpec(SENSOR2_ID, DLC, _sensor("SensorLink2")),
+    "SensorLink1": MessageSpec(SENSOR1_ID, _sensor("SensorLink1")),
+    "SensorLink2": MessageSpec(SENSOR2_ID, _sensor("SensorLink2")),
     "FwStatus": MessageSpec(
         STATUS_ID,
-        DLC,
         (
             _uint("FwStatus_State", 0, 4, maximum=2),
             _uint("FwStatus_FaultCode", 4, 4, maximum=5),
@@ -149,21 +158,14 @@ EXPECTED_MESSAGES: dict[str, MessageSpec] = {
     # listed in cantools' order (by start bit).
     "FwProfile": MessageSpec(
         PROFILE_ID,
-        DLC,
         (
             _uint("FwProfile_Section", 0, 8, maximum=1),
             _uint("FwProfile_Samples", 8, 8),
-            _uint("FwProfile_StepMin", 16, 16),
-            _uint("FwProfile_FrameMin", 16, 16),
-            _mean_x16("FwProfile_StepMean", 32),
-            _mean_x16("FwProfile_FrameMean", 32),
-            _uint("FwProfile_StepMax", 48, 16),
-            _uint("FwProfile_FrameMax", 48, 16),
+            *_profile_stats(),
         ),
     ),
     "RigControl": MessageSpec(
         CONTROL_ID,
-        DLC,
         (
             _uint("RigControl_Command", 0, 8, maximum=3),
             _uint("RigControl_Mode", 8, 8, maximum=1),
@@ -171,10 +173,10 @@ EXPECTED_MESSAGES: dict[str, MessageSpec] = {
         ),
     ),
     # XCP on CAN (firmware_model.xcp_map): a packet identifier and 7 bytes of parameters.
-    "XcpCmd": MessageSpec(XCP_CMD_ID, DLC, _xcp("XcpCmd")),
-    "XcpRes": MessageSpec(XCP_RES_ID, DLC, _xcp("XcpRes")),
+    "XcpCmd": MessageSpec(XCP_CMD_ID, _xcp("XcpCmd")),
+    "XcpRes": MessageSpec(XCP_RES_ID, _xcp("XcpRes")),
     **{
-        f"XcpDaq{i}": MessageSpec(daq_id, DLC, _xcp(f"XcpDaq{i}"))
+        f"XcpDaq{i}": MessageSpec(daq_id, _xcp(f"XcpDaq{i}"))
         for i, daq_id in enumerate(XCP_DAQ_IDS)
     },
 }

@@ -291,7 +291,9 @@ PY_ONLY = {
         "profile2_crc": "general profile 2 form for the tests and tools",
         "data_id": "general profile 2 form for the tests and tools",
     },
-    "supervisor": {},
+    "supervisor": {
+        "_smc_idle": "builds _SMC_IDLE, the constant SMC_IDLE of fw.c",
+    },
     "fw_node": {
         "__init__": "the C caller runs fw_init on its own fw_t",
         "rejects": "diagnostics for the rig's reports",

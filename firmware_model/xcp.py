@@ -410,13 +410,20 @@ def xcp_owns(can_id: int, is_extended: bool, is_remote: bool, is_error: bool) ->
     return 0
 
 
+def _in_area(addr: int, n: int, base: int, size: int) -> int:
+    """1 if ``[addr, addr + n)`` lies wholly in ``[base, base + size)`` (n >= 1)."""
+    if addr >= base and n <= size and addr - base <= size - n:
+        return 1  # n <= size first: the C's unsigned size - n must not wrap
+    return 0
+
+
 def _mem_area(addr: int, n: int) -> int:
     """The area ``[addr, addr + n)`` lies in wholly, AREA_NONE if none (n >= 1)."""
-    if addr >= CAL_BASE and n <= CAL_SIZE and addr - CAL_BASE <= CAL_SIZE - n:
-        return AREA_CAL  # n <= SIZE first: the C's unsigned SIZE - n must not wrap
-    if addr >= MEAS_BASE and n <= MEAS_SIZE and addr - MEAS_BASE <= MEAS_SIZE - n:
+    if _in_area(addr, n, CAL_BASE, CAL_SIZE):
+        return AREA_CAL
+    if _in_area(addr, n, MEAS_BASE, MEAS_SIZE):
         return AREA_MEAS
-    if addr >= ID_BASE and n <= ID_SIZE and addr - ID_BASE <= ID_SIZE - n:
+    if _in_area(addr, n, ID_BASE, ID_SIZE):
         return AREA_ID
     return AREA_NONE
 

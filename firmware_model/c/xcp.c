@@ -201,6 +201,8 @@ static void copy_page(uint8_t *dst, const uint8_t *src)
     }
 }
 
+static void daq_free(xcp_t *x);
+
 int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
 {
     if ((max_dto < 1u) || (max_dto > XCP_MAX_DTO_PER_TICK)) {
@@ -211,11 +213,6 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     x->locked = RESOURCES;
     x->seed_resource = 0u;
     x->xcp_page = 0u;
-    x->alloc = ALLOC_FREE;
-    x->n_daq = 0u;
-    x->n_odt = 0u;
-    x->n_entry = 0u;
-    x->ptr_valid = 0u;
     x->ptr_daq = 0u;
     x->ptr_odt = 0u;
     x->ptr_entry = 0u;
@@ -229,15 +226,7 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     x->meas = x->meas_ram;
     zero_u8(x->cal_ref, XCP_CAL_SIZE);
     zero_u8(x->meas, XCP_MEAS_SIZE);
-    zero_u8(x->daq_first_odt, XCP_MAX_DAQ);
-    zero_u8(x->daq_odt_count, XCP_MAX_DAQ);
-    zero_u8(x->daq_mode, XCP_MAX_DAQ);
-    zero_u8(x->daq_running, XCP_MAX_DAQ);
-    zero_u8(x->daq_selected, XCP_MAX_DAQ);
-    zero_u8(x->odt_first_entry, XCP_MAX_DTO_PER_TICK);
-    zero_u8(x->odt_entry_count, XCP_MAX_DTO_PER_TICK);
-    zero_u8(x->entry_size, XCP_MAX_ODT_ENTRIES);
-    zero_u32(x->entry_addr, XCP_MAX_ODT_ENTRIES);
+    daq_free(x); /* no DAQ lists, ODTs or entries allocated */
     zero_u8(x->res, XCP_MAX_CTO);
     cal_link_put(x->cal_ref, 0u, &smc->link1);
     cal_link_put(x->cal_ref, XCP_LINK_SIZE, &smc->link2);
@@ -272,18 +261,25 @@ uint8_t xcp_owns(uint32_t can_id, bool is_extended, bool is_remote, bool is_erro
     return 0u;
 }
 
-/* The area [addr, addr + n) lies in wholly, AREA_NONE if none; size first: nothing wraps. */
+/* 1 if [addr, addr + n) lies wholly in [base, base + size); size first: nothing wraps. */
+static uint8_t in_area(uint32_t addr, uint32_t n, uint32_t base, uint32_t size)
+{
+    if ((addr >= base) && (n <= size) && ((addr - base) <= (size - n))) {
+        return 1u;
+    }
+    return 0u;
+}
+
+/* The area [addr, addr + n) lies in wholly, AREA_NONE if none. */
 static uint8_t mem_area(uint32_t addr, uint32_t n)
 {
-    if ((addr >= XCP_CAL_BASE) && (n <= XCP_CAL_SIZE) &&
-        ((addr - XCP_CAL_BASE) <= (XCP_CAL_SIZE - n))) {
+    if (in_area(addr, n, XCP_CAL_BASE, XCP_CAL_SIZE) != 0u) {
         return AREA_CAL;
     }
-    if ((addr >= XCP_MEAS_BASE) && (n <= XCP_MEAS_SIZE) &&
-        ((addr - XCP_MEAS_BASE) <= (XCP_MEAS_SIZE - n))) {
+    if (in_area(addr, n, XCP_MEAS_BASE, XCP_MEAS_SIZE) != 0u) {
         return AREA_MEAS;
     }
-    if ((addr >= XCP_ID_BASE) && (n <= XCP_ID_SIZE) && ((addr - XCP_ID_BASE) <= (XCP_ID_SIZE - n))) {
+    if (in_area(addr, n, XCP_ID_BASE, XCP_ID_SIZE) != 0u) {
         return AREA_ID;
     }
     return AREA_NONE;

@@ -160,7 +160,9 @@ def _check_choice(name: str, value: int, top: int) -> None:
         raise ValueError(f"{name} must be in 0..{int(top)}, got {value}")
 
 
-def _unpack(layout: struct.Struct, what: str, data: bytes | bytearray | memoryview) -> Any:
+def _unpack(
+    layout: struct.Struct, what: str, data: bytes | bytearray | memoryview
+) -> tuple[Any, ...]:
     """``layout.unpack(data)``; data of another length than `DLC` raises `ValueError`."""
     try:
         return layout.unpack(data)

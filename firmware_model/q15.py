@@ -48,21 +48,6 @@ INT32_MAX = 2147483647
 INT32_MIN = -2147483648
 
 
-def ssat(x: int, bits: int) -> int:
-    """Saturate ``x`` to a signed ``bits``-bit integer (ARM ``__SSAT``).
-
-    Scaling and overflow: none; the result lies in
-    [-2**(bits-1), 2**(bits-1) - 1].
-    """
-    hi = (1 << (bits - 1)) - 1
-    lo = -hi - 1
-    if x > hi:
-        return hi
-    if x < lo:
-        return lo
-    return x
-
-
 def clip(x: int, lo: int, hi: int) -> int:
     """Clamp ``x`` to [lo, hi] (``arm_clip_q31`` for one sample); needs lo <= hi.
 
@@ -75,17 +60,24 @@ def clip(x: int, lo: int, hi: int) -> int:
     return x
 
 
+def ssat(x: int, bits: int) -> int:
+    """Saturate ``x`` to a signed ``bits``-bit integer (ARM ``__SSAT``).
+
+    Scaling and overflow: none; the result lies in
+    [-2**(bits-1), 2**(bits-1) - 1].
+    """
+    hi = (1 << (bits - 1)) - 1
+    lo = -hi - 1
+    return clip(x, lo, hi)
+
+
 def clip_q63(x: int, lo: int, hi: int) -> int:
     """``clip`` on q63 operands (C ``clip_q63``: its own function for the 64-bit type).
 
-    Python ints have no width, so the body is ``clip``'s; the name says which
-    C function the caller is.
+    Python ints have no width, so it is ``clip``; the name says which C function
+    the caller is.
     """
-    if x > hi:
-        return hi
-    if x < lo:
-        return lo
-    return x
+    return clip(x, lo, hi)
 
 
 def add_q15(a: int, b: int) -> int:

@@ -7,8 +7,8 @@
  */
 #include "q15.h"
 
-extern inline q31_t ssat(q31_t x, uint32_t bits);
 extern inline q31_t clip(q31_t x, q31_t lo, q31_t hi);
+extern inline q31_t ssat(q31_t x, uint32_t bits);
 extern inline q63_t clip_q63(q63_t x, q63_t lo, q63_t hi);
 extern inline q15_t add_q15(q15_t a, q15_t b);
 extern inline q15_t sub_q15(q15_t a, q15_t b);

@@ -96,28 +96,6 @@ Q15_STATIC_ASSERT((-7 >> 1) == -4, "right shift must floor, as Python's >> does"
 Q15_STATIC_ASSERT(INT_MAX >= 2147483647, "int must be 32 bits: int16_t products are 2.30");
 
 /**
- * @brief Saturate x to a signed bits-bit integer (ARM __SSAT).
- * @param[in] x     any int32_t
- * @param[in] bits  1..32
- * @return x clamped to [-2**(bits-1), 2**(bits-1) - 1]
- *
- * Scaling and Overflow Behavior: none; the limits are formed in int64_t, so
- * bits = 32 does not overflow.
- */
-inline q31_t ssat(q31_t x, uint32_t bits)
-{
-    const q63_t hi = ((q63_t)1 << (bits - 1u)) - 1; /* hi = 2**(bits-1) - 1 */
-    const q63_t lo = -hi - 1;                       /* lo = -2**(bits-1) */
-    if (x > hi) {
-        return (q31_t)hi;
-    }
-    if (x < lo) {
-        return (q31_t)lo;
-    }
-    return x;
-}
-
-/**
  * @brief Clamp x to [lo, hi] (arm_clip_q31 for one sample); needs lo <= hi.
  * @param[in] x   value, any int32_t (any Q format: x, lo and hi share it)
  * @param[in] lo  lower limit, int32_t in x's format
@@ -135,6 +113,22 @@ inline q31_t clip(q31_t x, q31_t lo, q31_t hi)
         return lo;
     }
     return x;
+}
+
+/**
+ * @brief Saturate x to a signed bits-bit integer (ARM __SSAT).
+ * @param[in] x     any int32_t
+ * @param[in] bits  1..32
+ * @return x clamped to [-2**(bits-1), 2**(bits-1) - 1]
+ *
+ * Scaling and Overflow Behavior: none; the limits are formed in int64_t, so
+ * bits = 32 does not overflow, and fit q31_t for clip.
+ */
+inline q31_t ssat(q31_t x, uint32_t bits)
+{
+    const q63_t hi = ((q63_t)1 << (bits - 1u)) - 1; /* hi = 2**(bits-1) - 1 */
+    const q63_t lo = -hi - 1;                       /* lo = -2**(bits-1) */
+    return clip(x, (q31_t)lo, (q31_t)hi);
 }
 
 /**

@@ -521,12 +521,17 @@ def _run(vf: VectorFile, first: int, n: int, values: tuple[int, ...] = (TH, THD,
     return first + n
 
 
+def _quiet(vf: VectorFile, n: int) -> None:
+    """n ticks with no frames: the links starve."""
+    for _ in range(n):
+        vf.tick()
+
+
 def _fw_start_up(vf: VectorFile) -> None:
     """Cases: start-up: no frames, both links, one link only."""
     vf.comment("case zero: no frames at all, stays INIT with zero torque, no fault")
     vf.firmware()
-    for _ in range(4):
-        vf.tick()
+    _quiet(vf, 4)
 
     vf.comment("case start: both links valid -> RUN at the first tick, torque from the step")
     vf.firmware()
@@ -555,8 +560,7 @@ def _fw_watchdog(vf: VectorFile) -> None:
     vf.comment("case both links starve together: link 1 is reported")
     vf.firmware()
     _run(vf, 0, 2)
-    for _ in range(4):
-        vf.tick()
+    _quiet(vf, 4)
 
 
 def _fw_e2e(vf: VectorFile) -> None:
@@ -665,8 +669,7 @@ def _fw_recovery(vf: VectorFile) -> None:
     vf.comment("case RESET: from FAULT and from RUN; acts at once in fw_rx; NOP/START/STOP no-ops")
     vf.firmware()
     c = _run(vf, 0, 2)
-    for _ in range(3):
-        vf.tick()
+    _quiet(vf, 3)
     vf.rx(codec.CONTROL_ID, _control(codec.RigCommand.NOP))
     vf.rx(codec.CONTROL_ID, _control(codec.RigCommand.START))
     vf.rx(codec.CONTROL_ID, _control(codec.RigCommand.STOP))
@@ -685,8 +688,7 @@ def _fw_recovery(vf: VectorFile) -> None:
     vf.comment("case un-latched: clear_ticks 4; a gap restarts the count; back to RUN, NONE")
     vf.firmware(watchdog_ticks=2, latch=False, clear_ticks=4)
     c = _run(vf, 0, 2)
-    for _ in range(3):
-        vf.tick()
+    _quiet(vf, 3)
     c = _run(vf, c, 3)
     vf.rx(codec.SENSOR1_ID, _sensor(1, c, TH, THD, PH))
     vf.tick()
@@ -699,8 +701,7 @@ def _fw_recovery(vf: VectorFile) -> None:
         )
         vf.firmware(watchdog_ticks=3, latch=False, clear_ticks=4)
         c = _run(vf, 0, 5)
-        for _ in range(gap):
-            vf.tick()
+        _quiet(vf, gap)
         _run(vf, c + gap, 6)
 
 

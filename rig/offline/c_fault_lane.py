@@ -98,14 +98,12 @@ class FaultInjectionC(Structure):
     ]
 
 
+# FaultSpec's probabilities and times, fault_spec_c_t's first fields: copied as floats
+_SPEC_FLOATS = ("drop", "duplicate", "corrupt", "delay_s", "jitter_s", "reorder")
+
+
 class FaultSpecC(Structure):
-    _fields_ = [
-        ("drop", c_double),
-        ("duplicate", c_double),
-        ("corrupt", c_double),
-        ("delay_s", c_double),
-        ("jitter_s", c_double),
-        ("reorder", c_double),
+    _fields_ = [(name, c_double) for name in _SPEC_FLOATS] + [
         ("outage_start", c_double * FAULT_OUTAGES_MAX),
         ("outage_end", c_double * FAULT_OUTAGES_MAX),
         ("n_outages", c_uint32),
@@ -243,12 +241,7 @@ def fault_spec_c(spec: FaultSpecFields) -> FaultSpecC:
             f"{FAULT_OUTAGES_MAX}: give fewer outage= items"
         )
     c = FaultSpecC(
-        drop=float(spec.drop),
-        duplicate=float(spec.duplicate),
-        corrupt=float(spec.corrupt),
-        delay_s=float(spec.delay_s),
-        jitter_s=float(spec.jitter_s),
-        reorder=float(spec.reorder),
+        *(float(getattr(spec, name)) for name in _SPEC_FLOATS),
         n_outages=len(windows),
         babble_id=-1 if spec.babble_id is None else spec.babble_id,
         babble_hz=float(spec.babble_hz),

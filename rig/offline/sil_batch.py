@@ -319,6 +319,17 @@ class LinkRunningC(Structure):
     ]
 
 
+class SilPortsC(Structure):
+    _fields_ = [
+        ("pport_tx", c_uint32),
+        ("pport_rx", c_uint32),
+        ("pport_bits", c_uint64),
+        ("fport_tx", c_uint32),
+        ("fport_rx", c_uint32),
+        ("latency_count", c_uint32),
+    ]
+
+
 class SilOutC(Structure):
     _fields_ = [
         ("error", c_uint32),
@@ -345,12 +356,7 @@ class SilOutC(Structure):
         ("fw_ticks", c_uint32),
         ("fw_sat_count", c_uint32),
         ("n_transitions", c_uint32),
-        ("pport_tx", c_uint32),
-        ("pport_rx", c_uint32),
-        ("pport_bits", c_uint64),
-        ("fport_tx", c_uint32),
-        ("fport_rx", c_uint32),
-        ("latency_count", c_uint32),
+        ("ports", SilPortsC),
         ("injected", c_uint32 * SIL_KINDS),
         ("injected_e2e", c_uint32 * SIL_KINDS),
         ("in_flight", c_uint32),
@@ -390,7 +396,12 @@ def library() -> ctypes.CDLL:
     )
 
 
-_SIZES = {"sil_sizeof_out": SilOutC, "sil_sizeof_seeds": SilSeedsC, "sil_sizeof_sim": PlantSimC}
+_SIZES = {
+    "sil_sizeof_out": SilOutC,
+    "sil_sizeof_ports": SilPortsC,
+    "sil_sizeof_seeds": SilSeedsC,
+    "sil_sizeof_sim": PlantSimC,
+}
 
 
 def _inverse_lsb(lsb: float) -> float:
@@ -547,13 +558,13 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers) -> SilInstanceResult:
         rejects=tuple(int(v) for v in o.fw_rejects),
         transitions=[(int(a), int(b)) for a, b in buf.trans[:n_tr].tolist()],
         ports={
-            "frames_tx": int(o.pport_tx),
-            "frames_rx": int(o.pport_rx),
-            "bits": int(o.pport_bits),
-            "fw_frames_tx": int(o.fport_tx),
-            "fw_frames_rx": int(o.fport_rx),
+            "frames_tx": int(o.ports.pport_tx),
+            "frames_rx": int(o.ports.pport_rx),
+            "bits": int(o.ports.pport_bits),
+            "fw_frames_tx": int(o.ports.fport_tx),
+            "fw_frames_rx": int(o.ports.fport_rx),
         },
-        latency_count=int(o.latency_count),
+        latency_count=int(o.ports.latency_count),
         injected={k: int(o.injected[i]) for i, k in enumerate(_KINDS)},
         injected_e2e={k: int(o.injected_e2e[i]) for i, k in enumerate(_KINDS)},
         in_flight=int(o.in_flight),

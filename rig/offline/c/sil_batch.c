@@ -39,12 +39,7 @@ struct sil_instance {
     fault_lane_t tx[2];       /* send lanes of the plant's (0) and the firmware's (1) wrapper */
     babbler_t babbler[2];     /* the babble on each wrapper's receive path */
     uint32_t rx_outage;       /* frames the receive lanes cut (kind outage) */
-    uint32_t pport_tx;
-    uint32_t pport_rx;
-    uint64_t pport_bits;
-    uint32_t fport_tx;
-    uint32_t fport_rx;
-    uint32_t latency_count;
+    sil_ports_t ports;
     int64_t latency_tick;     /* the tick whose sent time the latency took (Recorder.sent_s) */
     uint32_t n_transitions;
     uint32_t trans_cap;
@@ -71,6 +66,7 @@ struct sil_instance {
 
 const uint32_t sil_sizeof_instance = (uint32_t)sizeof(sil_instance_t);
 const uint32_t sil_sizeof_out = (uint32_t)sizeof(sil_out_t);
+const uint32_t sil_sizeof_ports = (uint32_t)sizeof(sil_ports_t);
 const uint32_t sil_sizeof_seeds = (uint32_t)sizeof(sil_seeds_t);
 const uint32_t sil_sizeof_sim = (uint32_t)sizeof(plant_sim_t);
 
@@ -328,28 +324,34 @@ int sil_init(sil_instance_t *s, const fw_config_t *fw_cfg, const smc_q15_t *smc,
 /* Port.send's counting on the plant's port (its bits: 55 + 10 per byte, a standard ID). */
 static void plant_sent(sil_instance_t *s, const fault_frame_t *f)
 {
-    s->pport_tx++;
-    s->pport_bits += 55u + 10u * f->dlc;
+    s->ports.pport_tx++;
+    s->ports.pport_bits += 55u + 10u * f->dlc;
+}
+
+/* Port.recv's counting on the plant's port (its bits: 80 for an extended ID, else 55). */
+static void plant_received(sil_instance_t *s, const fault_frame_t *f)
+{
+    s->ports.pport_rx++;
+    s->ports.pport_bits += (f->extended ? 80u : 55u) + 10u * f->dlc;
 }
 
 /* Port.recv then loops._feed_plant: counted, checked, and a valid answer's latency taken. */
 static void plant_takes(sil_instance_t *s, const fault_frame_t *f, uint32_t n)
 {
-    s->pport_rx++;
-    s->pport_bits += (f->extended ? 80u : 55u) + 10u * f->dlc;
+    plant_received(s, f);
     const uint32_t r = plant_node_on_frame(&s->plant, f->can_id, f->extended != 0u, false,
                                            f->data, f->dlc, false);
     /* An accepted torque answers tick n (expect_tick): sent_s[n] is popped once, 0 ns after. */
     if ((r == PRX_OK) && (s->latency_tick != (int64_t)n)) {
         s->latency_tick = (int64_t)n;
-        s->latency_count++;
+        s->ports.latency_count++;
     }
 }
 
 /* Port.recv then loops._feed_fw. */
 static void fw_takes(sil_instance_t *s, const fault_frame_t *f)
 {
-    s->fport_rx++;
+    s->ports.fport_rx++;
     (void)fw_node_on_frame(&s->fw, f->can_id, f->extended != 0u, false, false, f->data, f->dlc);
 }
 
@@ -382,7 +384,7 @@ static void firmware_tick(sil_instance_t *s, double t, queue_t *to_plant)
     for (uint32_t j = 0u; j < k; j++) {
         fault_frame_t f;
         as_lane_frame(frames[j].id, frames[j].len, frames[j].data, &f);
-        s->fport_tx++;
+        s->ports.fport_tx++;
         send(s, 1u, t, &f, to_plant);
     }
 }
@@ -480,8 +482,7 @@ static void drain(const sil_config_t *cfg, sil_instance_t *s, queues_t *q)
     }
     pump(s, 0u, t, &q->to_fw, &q->plant_rx);
     for (uint32_t k = 0u; k < q->plant_rx.out.n_frames; k++) {
-        s->pport_rx++;
-        s->pport_bits += (q->plant_rx.f[k].extended ? 80u : 55u) + 10u * q->plant_rx.f[k].dlc;
+        plant_received(s, &q->plant_rx.f[k]);
     }
 }
 
@@ -542,12 +543,7 @@ void sil_collect(const sil_instance_t *s, sil_out_t *o)
     o->fw_ticks = s->fw.ticks;
     o->fw_sat_count = s->fw.smc.sat_count;
     o->n_transitions = s->n_transitions;
-    o->pport_tx = s->pport_tx;
-    o->pport_rx = s->pport_rx;
-    o->pport_bits = s->pport_bits;
-    o->fport_tx = s->fport_tx;
-    o->fport_rx = s->fport_rx;
-    o->latency_count = s->latency_count;
+    o->ports = s->ports;
     for (uint32_t k = 0u; k < SIL_KINDS; k++) {
         o->injected[k] = (uint32_t)(s->tx[0].injected[k] + s->tx[1].injected[k]);
         /* FaultyBus counts injected_e2e for what E2E can catch: drop, corrupt, duplicate */

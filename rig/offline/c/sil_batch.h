@@ -91,6 +91,16 @@ typedef struct {
     uint32_t saturated;
 } sil_link_running_t;
 
+/** The two ports' counts (rig.hil.port.Port's) and the answers whose latency was taken. */
+typedef struct {
+    uint32_t pport_tx;      /**< the plant's port: frames sent */
+    uint32_t pport_rx;      /**< frames received */
+    uint64_t pport_bits;    /**< bits sent and received (rig.wire.frame_bits' lengths) */
+    uint32_t fport_tx;      /**< the firmware's port: frames sent */
+    uint32_t fport_rx;      /**< frames received */
+    uint32_t latency_count; /**< answers whose latency the rig measured */
+} sil_ports_t;
+
 /** What an instance counted (rig.offline.sil_batch.SilInstanceResult's sources). */
 typedef struct {
     uint32_t error;                 /**< SIL_OK or SIL_E_* */
@@ -119,13 +129,7 @@ typedef struct {
     uint32_t fw_ticks;
     uint32_t fw_sat_count;
     uint32_t n_transitions;         /**< all of them; the first trans_cap are stored */
-    /* the ports */
-    uint32_t pport_tx;
-    uint32_t pport_rx;
-    uint64_t pport_bits;
-    uint32_t fport_tx;
-    uint32_t fport_rx;
-    uint32_t latency_count;
+    sil_ports_t ports;
     /* the faults, both wrappers summed */
     uint32_t injected[SIL_KINDS];
     uint32_t injected_e2e[SIL_KINDS];
@@ -182,8 +186,10 @@ void sil_collect(const sil_instance_t *s, sil_out_t *out);
 
 /** sizeof(sil_instance_t). */
 extern const uint32_t sil_sizeof_instance;
-/** sizeof(sil_out_t), sizeof(sil_seeds_t), sizeof(plant_sim_t): the ctypes mirrors' check. */
+/** sizeof(sil_out_t), sizeof(sil_ports_t), sizeof(sil_seeds_t), sizeof(plant_sim_t): the
+ * ctypes mirrors' check. */
 extern const uint32_t sil_sizeof_out;
+extern const uint32_t sil_sizeof_ports;
 extern const uint32_t sil_sizeof_seeds;
 extern const uint32_t sil_sizeof_sim;
 

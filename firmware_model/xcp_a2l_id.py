@@ -1,9 +1,7 @@
 """The A2L's identity for GET_ID: its name and CRC-32 (C: ``c/xcp_map.h`` XCP_A2L_*).
 
-Written by the A2L's generator (``python -m tools.export_a2l --id-out``) with the A2L, so
-the slave names the file that describes it: the CRC is zlib's CRC-32 of the A2L's bytes
-with its EPK string empty (the one part a file cannot hold of its own checksum);
-tests/tools/test_export_a2l.py keeps the two in agreement.
+Written with the A2L by ``python -m tools.export_a2l --id-out``, whose docstring says what
+the CRC covers, so the slave names the file that describes it.
 """
 
 __all__ = ["A2L_CRC32", "A2L_NAME"]

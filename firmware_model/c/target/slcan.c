@@ -7,6 +7,7 @@
 #define CR 0x0Du
 #define LF 0x0Au
 #define BEL 0x07u
+#define FIXED_REPLY_LEN 5u
 
 static const uint8_t HEX[16] = {'0', '1', '2', '3', '4', '5', '6', '7',
                                 '8', '9', 'A', 'B', 'C', 'D', 'E', 'F'};
@@ -114,6 +115,17 @@ static int parse_frame(const slcan_line_t *l, slcan_frame_t *f)
     return 0;
 }
 
+/* A fixed answer (V's, N's) into reply. */
+static void fixed_reply(const uint8_t text[FIXED_REPLY_LEN], uint8_t *reply, uint32_t *reply_len)
+{
+    uint32_t i;
+
+    for (i = 0u; i < FIXED_REPLY_LEN; i++) {
+        reply[i] = text[i];
+    }
+    *reply_len = FIXED_REPLY_LEN;
+}
+
 uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, uint8_t *reply,
                      uint32_t *reply_len)
 {
@@ -136,20 +148,12 @@ uint8_t slcan_handle(slcan_t *s, const slcan_line_t *l, slcan_frame_t *frame, ui
         s->open = 0u;
         ok = true;
     } else if ((cmd == 'V') && (l->n == 1u)) {
-        reply[0] = 'V';
-        reply[1] = '0';
-        reply[2] = '1';
-        reply[3] = '0';
-        reply[4] = '1';
-        *reply_len = 5u;
+        static const uint8_t version[FIXED_REPLY_LEN] = {'V', '0', '1', '0', '1'}; /* hw 01, sw 01 */
+        fixed_reply(version, reply, reply_len);
         ok = true;
     } else if ((cmd == 'N') && (l->n == 1u)) {
-        reply[0] = 'N';
-        reply[1] = 'T';
-        reply[2] = 'L';
-        reply[3] = 'F';
-        reply[4] = 'M';
-        *reply_len = 5u;
+        static const uint8_t serial[FIXED_REPLY_LEN] = {'N', 'T', 'L', 'F', 'M'}; /* serial */
+        fixed_reply(serial, reply, reply_len);
         ok = true;
     } else if ((cmd == 'F') && (l->n == 1u) && (s->open != 0u)) {
         reply[0] = 'F';

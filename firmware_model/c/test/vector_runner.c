@@ -89,6 +89,21 @@ static void error(run_t *r, const char *what)
         } \
     } while (0)
 
+/* One output of the twin, named as a mismatch reports it. */
+typedef struct {
+    const char *what;
+    long long got;
+} output_t;
+
+/* A record's expected values, in order, against the twin's outputs in the same order. */
+static void check_outputs(run_t *r, const long long *expected, const output_t *out, int n)
+{
+    int i;
+    for (i = 0; i < n; i++) {
+        CHECK(r, out[i].what, expected[i], out[i].got);
+    }
+}
+
 /* Parse tokens[0..n) as decimal integers into v; false on any non-number. */
 static bool parse_ints(char **tok, int n, long long *v)
 {
@@ -169,13 +184,8 @@ static void rec_prim(run_t *r, char **tok, int n)
     CHECK(r, op, v[nargs], got);
 }
 
-static void rec_gains(run_t *r, char **tok, int n)
+static void rec_gains(run_t *r, const long long *v)
 {
-    long long v[25];
-    if (n != 25 || !parse_ints(tok, n, v)) {
-        error(r, "G boundary ticks sat_count link1[11] link2[11]");
-        return;
-    }
     r->smc.boundary = v[0] != 0;
     r->smc.ticks = (uint32_t)v[1];
     r->smc.sat_count = (uint16_t)v[2];
@@ -196,70 +206,91 @@ static void rec_header_gains(run_t *r)
     CHECK(r, "SMC_GAINS_PAPER.boundary", r->smc.boundary, paper.boundary);
 }
 
-static void rec_law(run_t *r, char **tok, int n)
+static void rec_law(run_t *r, const long long *v)
 {
-    long long v[13];
     smc_law_out_q15_t o;
-    if (n != 13 || !parse_ints(tok, n, v) || !r->have_smc || (v[0] != 1 && v[0] != 2)) {
-        error(r, "L link th thd ph u sgn_s s_zeta s_acc sw k_term t_thd t_ph acc (after G)");
+    if (v[0] != 1 && v[0] != 2) {
+        error(r, "L: link is 1 or 2");
         return;
     }
     smc_law_q15(v[0] == 1 ? &r->smc.link1 : &r->smc.link2, r->smc.boundary, (q15_t)v[1],
                 (q15_t)v[2], (q15_t)v[3], &o);
-    CHECK(r, "law u", v[4], o.u);
-    CHECK(r, "law sgn_s", v[5], o.sgn_s);
-    CHECK(r, "law s_zeta", v[6], o.s_zeta);
-    CHECK(r, "law s_acc", v[7], o.s_acc);
-    CHECK(r, "law sw", v[8], o.sw);
-    CHECK(r, "law k_term", v[9], o.k_term);
-    CHECK(r, "law t_thd", v[10], o.t_thd);
-    CHECK(r, "law t_ph", v[11], o.t_ph);
-    CHECK(r, "law acc", v[12], o.acc);
+    {
+        const output_t out[9] = {
+            {"law u", o.u},         {"law sgn_s", o.sgn_s}, {"law s_zeta", o.s_zeta},
+            {"law s_acc", o.s_acc}, {"law sw", o.sw},       {"law k_term", o.k_term},
+            {"law t_thd", o.t_thd}, {"law t_ph", o.t_ph},   {"law acc", o.acc},
+        };
+        check_outputs(r, v + 4, out, 9);
+    }
 }
 
-static void rec_step(run_t *r, char **tok, int n)
+static void rec_step(run_t *r, const long long *v)
 {
-    long long v[12];
     smc_out_q15_t o;
-    if (n != 12 || !parse_ints(tok, n, v) || !r->have_smc) {
-        error(r, "S th1 thd1 ph1 th2 thd2 ph2 u1 u2 sat1 sat2 sgn1 sgn2 (after G)");
-        return;
-    }
     smc_step_q15(&r->smc, (q15_t)v[0], (q15_t)v[1], (q15_t)v[2], (q15_t)v[3], (q15_t)v[4],
                  (q15_t)v[5], &o);
-    CHECK(r, "step u1", v[6], o.u1);
-    CHECK(r, "step u2", v[7], o.u2);
-    CHECK(r, "step sat1", v[8], o.sat1);
-    CHECK(r, "step sat2", v[9], o.sat2);
-    CHECK(r, "step sgn1", v[10], o.sgn1);
-    CHECK(r, "step sgn2", v[11], o.sgn2);
+    {
+        const output_t out[6] = {
+            {"step u1", o.u1},     {"step u2", o.u2},     {"step sat1", o.sat1},
+            {"step sat2", o.sat2}, {"step sgn1", o.sgn1}, {"step sgn2", o.sgn2},
+        };
+        check_outputs(r, v + 6, out, 6);
+    }
 }
 
-static void rec_state(run_t *r, char **tok, int n)
+static void rec_state(run_t *r, const long long *v)
 {
-    long long v[2];
-    if (n != 2 || !parse_ints(tok, n, v) || !r->have_smc) {
-        error(r, "E ticks sat_count (after G)");
-        return;
-    }
     CHECK(r, "smc ticks", v[0], r->smc.ticks);
     CHECK(r, "smc sat_count", v[1], r->smc.sat_count);
 }
 
-static void rec_firmware(run_t *r, char **tok, int n)
+static void rec_firmware(run_t *r, const long long *v)
 {
-    long long v[3];
     fw_config_t cfg;
-    if (n != 3 || !parse_ints(tok, n, v) || !r->have_smc) {
-        error(r, "W watchdog_ticks latch clear_ticks (after G)");
-        return;
-    }
     cfg.watchdog_ticks = (uint8_t)v[0];
     cfg.latch = v[1] != 0;
     cfg.clear_ticks = (uint16_t)v[2];
     cfg.xcp_max_dto = XCP_MAX_DTO_DEFAULT;
     CHECK(r, "fw_init", 0, fw_init(&r->fw, &cfg, &r->smc));
     r->have_fw = true;
+}
+
+/* The records of a fixed length: their integers, whether a G must come first, their usage. */
+typedef struct {
+    char tag;
+    int count;
+    bool after_g;
+    const char *usage;
+    void (*apply)(run_t *r, const long long *v);
+} fixed_record_t;
+
+static const fixed_record_t FIXED_RECORDS[] = {
+    {'G', 25, false, "G boundary ticks sat_count link1[11] link2[11]", rec_gains},
+    {'L', 13, true, "L link th thd ph u sgn_s s_zeta s_acc sw k_term t_thd t_ph acc (after G)",
+     rec_law},
+    {'S', 12, true, "S th1 thd1 ph1 th2 thd2 ph2 u1 u2 sat1 sat2 sgn1 sgn2 (after G)", rec_step},
+    {'E', 2, true, "E ticks sat_count (after G)", rec_state},
+    {'W', 3, true, "W watchdog_ticks latch clear_ticks (after G)", rec_firmware},
+};
+
+/* A record of a fixed length: its integers checked against its entry, then applied. */
+static void rec_fixed(run_t *r, char tag, char **tok, int n)
+{
+    long long v[MAX_TOKENS];
+    size_t i;
+    for (i = 0; i < sizeof FIXED_RECORDS / sizeof FIXED_RECORDS[0]; i++) {
+        const fixed_record_t *f = &FIXED_RECORDS[i];
+        if (f->tag != tag) {
+            continue;
+        }
+        if (n != f->count || !parse_ints(tok, n, v) || (f->after_g && !r->have_smc)) {
+            error(r, f->usage);
+        } else {
+            f->apply(r, v);
+        }
+        return;
+    }
 }
 
 static void rec_rx(run_t *r, char **tok, int n)
@@ -307,23 +338,28 @@ static void rec_tick(run_t *r, char **tok, int n)
 #endif
     nframes = fw_node_tick(&r->fw, &o, frames);
     fw_status(&r->fw, &st);
-    CHECK(r, "tick u1", v[0], o.u1);
-    CHECK(r, "tick u2", v[1], o.u2);
-    CHECK(r, "tick sat1", v[2], o.sat1);
-    CHECK(r, "tick sat2", v[3], o.sat2);
-    CHECK(r, "tick fault", v[4], o.fault);
-    CHECK(r, "status state", v[5], st.state);
-    CHECK(r, "status fault_code", v[6], st.fault_code);
-    CHECK(r, "status rx_ok", v[7], st.rx_ok);
-    CHECK(r, "status rx_rejected", v[8], st.rx_rejected);
-    CHECK(r, "status ticks", v[9], st.ticks);
-    CHECK(r, "status sat_count", v[10], st.sat_count);
-    CHECK(r, "fw seq", v[11], r->fw.seq);
-    CHECK(r, "fw lost_frames", v[12], r->fw.lost_frames);
-    CHECK(r, "fw trips", v[13], r->fw.trips);
-    CHECK(r, "fw trip_tick", v[14], r->fw.trip_tick);
-    CHECK(r, "fw tx_counter", v[15], r->fw.tx_counter);
-    CHECK(r, "frames", v[16], nframes);
+    {
+        const output_t out[17] = {
+            {"tick u1", o.u1},
+            {"tick u2", o.u2},
+            {"tick sat1", o.sat1},
+            {"tick sat2", o.sat2},
+            {"tick fault", o.fault},
+            {"status state", st.state},
+            {"status fault_code", st.fault_code},
+            {"status rx_ok", st.rx_ok},
+            {"status rx_rejected", st.rx_rejected},
+            {"status ticks", st.ticks},
+            {"status sat_count", st.sat_count},
+            {"fw seq", r->fw.seq},
+            {"fw lost_frames", r->fw.lost_frames},
+            {"fw trips", r->fw.trips},
+            {"fw trip_tick", r->fw.trip_tick},
+            {"fw tx_counter", r->fw.tx_counter},
+            {"frames", nframes},
+        };
+        check_outputs(r, v, out, 17);
+    }
     for (k = 0u; k < nframes && (long long)k < v[16]; k++) {
         const long long *f = v + 17 + 10 * k;
         CHECK(r, "frame id", f[0], frames[k].id);
@@ -387,14 +423,10 @@ static int run_file(const char *path, long *total_records, long *total_bad)
         r.by_tag[t]++;
         switch (tok[0][0]) {
         case 'P': rec_prim(&r, tok + 1, n - 1); break;
-        case 'G': rec_gains(&r, tok + 1, n - 1); break;
         case 'H': rec_header_gains(&r); break;
-        case 'L': rec_law(&r, tok + 1, n - 1); break;
-        case 'S': rec_step(&r, tok + 1, n - 1); break;
-        case 'E': rec_state(&r, tok + 1, n - 1); break;
-        case 'W': rec_firmware(&r, tok + 1, n - 1); break;
         case 'R': rec_rx(&r, tok + 1, n - 1); break;
-        default: rec_tick(&r, tok + 1, n - 1); break;
+        case 'T': rec_tick(&r, tok + 1, n - 1); break;
+        default: rec_fixed(&r, tok[0][0], tok + 1, n - 1); break;
         }
     }
     fclose(f);

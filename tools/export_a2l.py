@@ -149,8 +149,8 @@ TICK_S = 0.001  # one control tick
 
 ID_MODULE = '''"""The A2L's identity for GET_ID: its name and CRC-32 (C: ``c/xcp_map.h`` XCP_A2L_*).
 
-Written with the A2L by ``python -m tools.export_a2l --id-out``, whose docstring says what
-the CRC covers, so the slave names the file that describes it.
+Written with the A2L by ``python -m tools.export_a2l --id-out`` (its docstring says what
+the CRC covers), so the slave names the file that describes it.
 """
 
 __all__ = ["A2L_CRC32", "A2L_NAME"]

@@ -95,7 +95,7 @@ typedef struct {
 typedef struct {
     uint32_t pport_tx;      /**< the plant's port: frames sent */
     uint32_t pport_rx;      /**< frames received */
-    uint64_t pport_bits;    /**< bits sent and received (rig.wire.frame_bits' lengths) */
+    uint64_t pport_bits;    /**< worst-case stuffed bits sent and received (Port.bits) */
     uint32_t fport_tx;      /**< the firmware's port: frames sent */
     uint32_t fport_rx;      /**< frames received */
     uint32_t latency_count; /**< answers whose latency the rig measured */

@@ -23,6 +23,7 @@ for their answer and idle timeouts, and ``thread_time_ns`` for the CPU a tick to
 """
 
 __all__ = [
+    "BothNodes",
     "lockstep_both",
     "lockstep_firmware",
     "lockstep_plant",
@@ -36,6 +37,7 @@ __all__ = [
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import can
 
@@ -100,14 +102,22 @@ def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
     return plant.sensed
 
 
+@dataclass(frozen=True)
+class BothNodes:
+    """Both nodes in this process, each on its own port, and the recorder of the
+    plant's rows: what `lockstep_both` and `realtime_both` drive."""
+
+    plant: PlantNode
+    fw: FirmwareNode
+    pport: Port
+    fport: Port
+    rec: Recorder
+
+
 def lockstep_both(
-    plant: PlantNode,
-    fw: FirmwareNode,
-    pport: Port,
-    fport: Port,
+    nodes: BothNodes,
     n_ticks: int,
     stop: threading.Event,
-    rec: Recorder,
     progress: Callable[[int], None] | None = None,
     xcp: PlantXcp | None = None,
 ) -> int:
@@ -117,6 +127,7 @@ def lockstep_both(
     it ticks (each request lets it take its frames: ``pump``).
     Returns the number of ticks run (fewer than n_ticks if stopped).
     """
+    plant, fw, pport, fport, rec = nodes.plant, nodes.fw, nodes.pport, nodes.fport, nodes.rec
     if xcp is not None:
         xcp.open(_xcp_transport(plant, pport, rec, xcp, lambda: _serve_fw(fw, fport)))
     for n in range(n_ticks):
@@ -487,13 +498,9 @@ def realtime_firmware(
 
 
 def realtime_both(
-    plant: PlantNode,
-    fw: FirmwareNode,
-    pport: Port,
-    fport: Port,
+    nodes: BothNodes,
     n_ticks: int,
     stop: threading.Event,
-    rec: Recorder,
     psched: Schedule,
     fsched: Schedule,
     cpu_plant: Tally,
@@ -506,6 +513,7 @@ def realtime_both(
     node's tick: two threads would add GIL hand-overs and cold caches to every
     tick for nothing, since the in-process bus delivers synchronously anyway.
     """
+    plant, fw, pport, fport, rec = nodes.plant, nodes.fw, nodes.pport, nodes.fport, nodes.rec
     sensed = _publish(plant, pport, rec)
     n_p = n_f = 0
     while n_p < n_ticks:

@@ -24,6 +24,10 @@ from can.typechecking import Channel
 
 from rig.hil.can_internals import plain_virtual, virtual_bus, virtual_send, waiting_frames
 
+# Message's slots whose values a copy shares (numbers, flags, the channel's name): all but
+# the data, which a copy gets its own of.
+_SHARED_SLOTS = tuple(s for s in can.Message.__slots__ if s not in ("__weakref__", "data"))
+
 
 class TxMessage(can.Message):
     """A ``can.Message`` that copies itself in ~1 us instead of ~6.
@@ -55,18 +59,9 @@ class TxMessage(can.Message):
 
     def __deepcopy__(self, memo: dict[int, object] | None) -> "TxMessage":
         m = TxMessage.__new__(TxMessage)
-        m.timestamp = self.timestamp
-        m.arbitration_id = self.arbitration_id
-        m.is_extended_id = self.is_extended_id
-        m.is_remote_frame = self.is_remote_frame
-        m.is_error_frame = self.is_error_frame
-        m.channel = self.channel
-        m.dlc = self.dlc
+        for slot in _SHARED_SLOTS:
+            setattr(m, slot, getattr(self, slot))
         m.data = bytearray(self.data)
-        m.is_fd = self.is_fd
-        m.is_rx = self.is_rx
-        m.bitrate_switch = self.bitrate_switch
-        m.error_state_indicator = self.error_state_indicator
         return m
 
 

@@ -57,6 +57,7 @@ from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.live import LiveError, LiveView, tee
 from rig.hil.lockstep_protocol import is_rig_protocol, is_start, is_xcp
 from rig.hil.loops import (
+    BothNodes,
     lockstep_both,
     lockstep_firmware,
     lockstep_plant,
@@ -415,7 +416,8 @@ def _start_firmware(run: _PlantRun) -> None:
 def _lockstep(run: _PlantRun) -> None:
     stop, xcp = run.stopper.event, run.xcp
     if run.fw is not None and run.fport is not None:
-        lockstep_both(run.plant, run.fw, run.pport, run.fport, run.n_ticks, stop, run.rec, xcp=xcp)
+        nodes = BothNodes(run.plant, run.fw, run.pport, run.fport, run.rec)
+        lockstep_both(nodes, run.n_ticks, stop, xcp=xcp)
     else:
         _, run.missing = lockstep_plant(
             run.plant, run.pport, run.n_ticks, stop, run.rec, ANSWER_TIMEOUT_S, xcp=xcp
@@ -445,13 +447,9 @@ def _realtime(run: _PlantRun) -> None:
             # in deadline order, and each late plant tick still gets its torque.
             run.fsched = Schedule(start + FW_PHASE_NS, catch_up=True, spin_ns=spin)
             realtime_both(
-                run.plant,
-                run.fw,
-                run.pport,
-                run.fport,
+                BothNodes(run.plant, run.fw, run.pport, run.fport, run.rec),
                 run.n_ticks,
                 stop,
-                run.rec,
                 run.psched,
                 run.fsched,
                 run.cpu_plant,

@@ -35,6 +35,7 @@ __all__ = [
 import dataclasses
 import difflib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -111,6 +112,11 @@ def _one_of(choices: tuple[str, ...]) -> Rule:
 
 def _between(lo: int, hi: int, unit: str = "") -> Rule:
     return Rule.where(f"an integer in {lo}..{hi}{unit}", lambda v: lo <= v <= hi)
+
+
+def _each(parse: Callable[[Any], object]) -> Callable[[tuple[Any, ...]], object]:
+    """A parser of a tuple from its entries' (a repeated option)."""
+    return lambda v: [parse(x) for x in v]
 
 
 def _x0_table(x0: tuple[float, ...]) -> dict[str, float]:
@@ -365,14 +371,6 @@ class Bus(Section):
         return self.interface != "virtual"
 
 
-def _fault_problem(v: str) -> str | None:
-    try:
-        parse_fault_spec(v)
-    except FaultSpecError as e:
-        return str(e)
-    return None
-
-
 @dataclass(frozen=True)
 class Faults(Section):
     """``[faults]``: bus faults injected by the plant (``[[faults.outage]]`` windows
@@ -383,17 +381,8 @@ class Faults(Section):
         None,
         help="inject bus faults, e.g. drop=0.05,corrupt=0.01,delay=2ms,outage=5.0s+0.2s,seed=7",
         option=("--fault",),
-        rule=Rule("a --fault spec (docs/faults)", _fault_problem),
+        rule=Rule.parses("a --fault spec (docs/faults)", parse_fault_spec, FaultSpecError),
     )
-
-
-def _schedule_problem(v: tuple[str, ...]) -> str | None:
-    try:
-        for text in v:
-            parse_entry(text)
-    except CalibrateSpecError as e:
-        return str(e)
-    return None
 
 
 @dataclass(frozen=True)
@@ -407,19 +396,12 @@ class Calibrate(Section):
         (), help="at a run time, a controller setting's new value: SETTING=VALUE@TIME, e.g. "
         "controller.zeta=0.2@5s (repeat it; the entries of one time are one gain set)",
         option=("--calibrate",),
-        rule=Rule("SETTING=VALUE@TIME, a scalar controller setting on a tick", _schedule_problem),
+        rule=Rule.parses("SETTING=VALUE@TIME, a scalar controller setting on a tick",
+                         _each(parse_entry), CalibrateSpecError),
     )  # fmt: skip
 
 
 _ANY_PATH = "any path; the run checks it can write there when it starts (exists: --force)"
-
-
-def _log_problem(v: Path) -> str | None:
-    try:
-        log_format(v)
-    except LogFormatError as e:
-        return str(e)
-    return None
 
 
 @dataclass(frozen=True)
@@ -434,7 +416,8 @@ class Outputs(Section):
     )  # fmt: skip
     log: Path | None = setting(
         None, help="CAN log, by extension: .asc .blf .csv .log .trc .mf4 (asammdf); .asc.gz etc.",
-        option=("--log",), rule=Rule("a log format's extension", _log_problem),
+        option=("--log",),
+        rule=Rule.parses("a log format's extension", log_format, LogFormatError),
     )  # fmt: skip
     metrics: Path | None = setting(
         None, help="metrics JSON", option=("--metrics",), any_value=_ANY_PATH
@@ -491,22 +474,6 @@ class Daq(Section):
     )  # fmt: skip
 
 
-def _group_problem(v: str) -> str | None:
-    try:
-        check_group(v)
-    except LiveError as e:
-        return str(e)
-    return None
-
-
-def _host_port_problem(v: str) -> str | None:
-    try:
-        parse_host_port(v)
-    except ValueError as e:
-        return str(e)
-    return None
-
-
 @dataclass(frozen=True)
 class Live(Section):
     """The live view (the command line's and the API's only; no TOML section)."""
@@ -516,7 +483,8 @@ class Live(Section):
         None,
         help="publish every frame on python-can's udp_multicast group (--live alone: "
         "python-can's, which `python -m can.viewer -i udp_multicast` watches)",
-        option=("--live",), toml=False, rule=Rule("a multicast group", _group_problem),
+        option=("--live",), toml=False,
+        rule=Rule.parses("a multicast group", check_group, LiveError),
     )  # fmt: skip
     port: int = setting(
         LIVE_PORT, help="the live view's UDP port", option=("--live-port",), toml=False,
@@ -524,17 +492,9 @@ class Live(Section):
     )  # fmt: skip
     plotjuggler: str | None = setting(
         None, help="HOST:PORT that receives each trace row as JSON over UDP",
-        option=("--plotjuggler",), toml=False, rule=Rule("HOST:PORT", _host_port_problem),
+        option=("--plotjuggler",), toml=False,
+        rule=Rule.parses("HOST:PORT", parse_host_port, ValueError),
     )  # fmt: skip
-
-
-def _checks_problem(v: tuple[str, ...]) -> str | None:
-    try:
-        for text in v:
-            parse_expectation(text, KNOWN_METRICS)
-    except ExpectationError as e:
-        return str(e)
-    return None
 
 
 @dataclass(frozen=True)
@@ -547,7 +507,9 @@ class Expect(Checks, Section):
     checks: tuple[str, ...] = setting(
         (), help="expectations on the metrics, e.g. 'theta1_final < 0.02' (OP: < <= > >= "
         "== !=); --expect adds to them", option=("--expect",),
-        rule=Rule("NAME OP NUMBER on a known metric", _checks_problem),
+        rule=Rule.parses("NAME OP NUMBER on a known metric",
+                         _each(lambda text: parse_expectation(text, KNOWN_METRICS)),
+                         ExpectationError),
     )  # fmt: skip
 
     def __post_init__(self) -> None:

@@ -66,6 +66,20 @@ class Rule:
         """A rule whose problem is ``must be TEXT`` when ``ok`` fails."""
         return cls(text, lambda v: None if ok(v) else f"must be {text}")
 
+    @classmethod
+    def parses(cls, text: str, parse: Callable[[Any], object], error: type[Exception]) -> "Rule":
+        """A rule whose problem is the line of the ``error`` that ``parse`` raises (a
+        grammar's own parser is its check)."""
+
+        def problem(v: Any) -> str | None:
+            try:
+                parse(v)
+            except error as e:
+                return str(e)
+            return None
+
+        return cls(text, problem)
+
 
 @dataclass(frozen=True)
 class Setting:

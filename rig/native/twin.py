@@ -236,21 +236,9 @@ class FwC(Structure):
 
 
 class FwOutC(Structure):
-    _fields_ = [
-        ("u1", c_int16),
-        ("u2", c_int16),
-        ("sat1", c_uint8),
-        ("sat2", c_uint8),
-        ("fault", c_uint8),
-        ("sgn1", c_int8),
-        ("sgn2", c_int8),
-        ("s1", c_int32),
-        ("s2", c_int32),
-        ("u_eq1", c_int32),
-        ("u_eq2", c_int32),
-        ("u_sw1", c_int32),
-        ("u_sw2", c_int32),
-    ]
+    # fw_out_t (fw.h) is the step's smc_out_q15_t with the safe-state flag after the
+    # saturation flags.
+    _fields_ = [*StepOutC._fields_[:4], ("fault", c_uint8), *StepOutC._fields_[4:]]
 
 
 class FwStatusC(Structure):

@@ -12,7 +12,7 @@ from firmware_model.smc_q15 import smc_init_q15
 from rig.hil.buses import FaultyBus
 from rig.hil.clocks import TickClock
 from rig.hil.fault_spec import FaultSpec
-from rig.hil.loops import lockstep_both
+from rig.hil.loops import BothNodes, lockstep_both
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
@@ -31,7 +31,7 @@ def faulty_lockstep(
     fbus = FaultyBus(can.Bus(interface="virtual", channel=channel), spec, clock, 1)
     rec = Recorder()
     try:
-        lockstep_both(plant, fw, Port(pbus), Port(fbus), n_ticks, threading.Event(), rec)
+        lockstep_both(BothNodes(plant, fw, Port(pbus), Port(fbus), rec), n_ticks, threading.Event())
     finally:
         pbus.shutdown()
         fbus.shutdown()

@@ -20,7 +20,7 @@ from firmware_model.smc_q15 import smc_init_q15
 from rig.hil import can_internals
 from rig.hil.bus_errors import BusOpenError
 from rig.hil.buses import UDP_RCVBUF, open_bus
-from rig.hil.loops import lockstep_both
+from rig.hil.loops import BothNodes, lockstep_both
 from rig.hil.plant_node import PlantNode
 from rig.hil.port import Port
 from rig.hil.recorder import Recorder
@@ -72,7 +72,7 @@ def _lockstep(n_ticks: int) -> tuple[Recorder, _Log, _Log, bool]:
     ):
         pport, fport = Port(a, plog, channel), Port(b, flog, channel)
         rec = Recorder()
-        lockstep_both(plant, fw, pport, fport, n_ticks, threading.Event(), rec)
+        lockstep_both(BothNodes(plant, fw, pport, fport, rec), n_ticks, threading.Event())
         fast = pport._virtual is not None and fport._virtual is not None
     return rec, plog, flog, fast
 

@@ -25,7 +25,7 @@ from rig.hil.fault_spec import (
     format_fault_spec,
     parse_fault_spec,
 )
-from rig.hil.loops import lockstep_both
+from rig.hil.loops import BothNodes, lockstep_both
 from rig.hil.plant_node import PlantNode, PlantRxReason
 from rig.hil.port import NoFaults, Port
 from rig.hil.recorder import Recorder
@@ -626,7 +626,8 @@ def test_lockstep_without_faults_is_the_unwrapped_run():
         can.Bus(interface="virtual", channel="test-faults-ref") as a,
         can.Bus(interface="virtual", channel="test-faults-ref") as b,
     ):
-        lockstep_both(ref_plant, ref_fw, Port(a), Port(b), 1000, threading.Event(), ref)
+        nodes = BothNodes(ref_plant, ref_fw, Port(a), Port(b), ref)
+        lockstep_both(nodes, 1000, threading.Event())
     assert rec.x == ref.x and rec.raw == ref.raw
 
 

@@ -425,10 +425,8 @@ def test_realtime_both_stops_between_ticks(nodes):
     psched, fsched = StopDuringWait(), StopDuringWait()
     cpu_p: list[int] = []
     cpu_f: list[int] = []
-    n = loops.realtime_both(
-        plant, fw, pport, fport, 60_000, threading.Event(), Recorder(),
-        psched, fsched, cpu_p, cpu_f,
-    )  # fmt: skip
+    both = loops.BothNodes(plant, fw, pport, fport, Recorder())
+    n = loops.realtime_both(both, 60_000, threading.Event(), psched, fsched, cpu_p, cpu_f)
     # Whichever schedule saw the stop, nothing ran after it: one wait more than ticks run.
     assert psched.waits + fsched.waits == len(cpu_p) + len(cpu_f) + 1
     assert n == len(cpu_p) == plant.tick < STOP_AT
@@ -437,7 +435,7 @@ def test_realtime_both_stops_between_ticks(nodes):
 def test_lockstep_both_stops_between_ticks(nodes):
     plant, fw, pport, fport = nodes
     stop = StopAfterChecks()
-    n = loops.lockstep_both(plant, fw, pport, fport, 60_000, stop, Recorder())
+    n = loops.lockstep_both(loops.BothNodes(plant, fw, pport, fport, Recorder()), 60_000, stop)
     assert n == STOP_AT - 1 and plant.tick == STOP_AT - 1
 
 

@@ -208,38 +208,25 @@ def start_handshake(
     answered (or ``stop`` was set).
     """
     start = command_frame(codec.RigCommand.START, lockstep)
-    with port.faults.paused():
-        return _repeat_start(plant, port, rec, stop, timeout, lockstep, start, resend)
-
-
-def _repeat_start(
-    plant: PlantNode,
-    port: Port,
-    rec: Recorder,
-    stop: threading.Event,
-    timeout: float,
-    lockstep: bool,
-    start: bytes,
-    resend: float,
-) -> bool:
     end = time.monotonic() + timeout
     due = 0.0
-    while not stop.is_set():
-        now = time.monotonic()
-        if now >= end:
-            return False
-        if now >= due:
-            port.send(codec.CONTROL_ID, start)
-            if not lockstep:
-                rec.sent_s[0] = port.now()
-            due = now + resend
-        msg = port.recv(min(due, end) - now)
-        if msg is None:
-            continue
-        if lockstep and is_start_answer(msg):
-            return True
-        if not lockstep and _feed_plant(plant, msg, rec) == 0:
-            return True
+    with port.faults.paused():
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= end:
+                return False
+            if now >= due:
+                port.send(codec.CONTROL_ID, start)
+                if not lockstep:
+                    rec.sent_s[0] = port.now()
+                due = now + resend
+            msg = port.recv(min(due, end) - now)
+            if msg is None:
+                continue
+            if lockstep and is_start_answer(msg):
+                return True
+            if not lockstep and _feed_plant(plant, msg, rec) == 0:
+                return True
     return False
 
 
@@ -396,13 +383,19 @@ def _plant_deadline(
     rec: Recorder,
     sensed: tuple[int, ...],
     publish: bool,
+    cpu_ns: Tally,
     xcp: PlantXcp | None = None,
 ) -> tuple[int, ...]:
-    """One plant deadline: drain the bus, integrate one tick, publish the new sensors."""
+    """One plant deadline: drain the bus, integrate one tick, publish the new sensors;
+    the thread's CPU time it took goes to ``cpu_ns``."""
+    c0 = time.thread_time_ns()
     while (msg := port.recv(0)) is not None:
         _feed_plant(plant, msg, rec, xcp)
     rec.row(plant, plant.step(), sensed)
-    return _publish(plant, port, rec) if publish else sensed
+    if publish:
+        sensed = _publish(plant, port, rec)
+    cpu_ns.append(time.thread_time_ns() - c0)
+    return sensed
 
 
 def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
@@ -440,9 +433,7 @@ def realtime_plant(
         if stop.is_set():
             _close_xcp(xcp, n)
             return n
-        c0 = time.thread_time_ns()
-        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks, xcp)
-        cpu_ns.append(time.thread_time_ns() - c0)
+        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks, cpu_ns, xcp)
         rec.slack()  # the outputs, once the sensors are out
     _close_xcp(xcp, n_ticks)
     return n_ticks
@@ -531,9 +522,7 @@ def realtime_both(
             if stop.is_set():
                 _close_xcp(xcp, n_p)
                 return n_p
-            c0 = time.thread_time_ns()
-            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks, xcp)
-            cpu_plant.append(time.thread_time_ns() - c0)
+            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks, cpu_plant, xcp)
             n_p += 1
             rec.slack()  # the outputs, in the half period before the firmware's tick
     _close_xcp(xcp, n_ticks)

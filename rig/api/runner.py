@@ -37,10 +37,11 @@ from rig.api.firmware import FirmwareCommand, PythonFirmware, Target
 from rig.api.result import RunResult
 from rig.api.scenario import Scenario, SetupError
 from rig.hil.config import RunConfig
+from rig.hil.firmware_role import run_firmware_role
 from rig.hil.logformats import LogFormatError, log_format, require_support
 from rig.hil.output_paths import OutputPathError, check_paths
 from rig.hil.outputs import OutputError, write_json, write_trace
-from rig.hil.roles import RoleError, RunError, Stopper, run_firmware_role, run_plant_role
+from rig.hil.roles import RoleError, RunError, Stopper, run_plant_role
 from rig.hil.run_report import ReportData, check_report, report_outputs
 from rig.hil.run_report import write_report as write_report_folder
 from rig.hil.sections import KNOWN_METRICS

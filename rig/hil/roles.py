@@ -1,25 +1,28 @@
-"""The role runners of ``rig.run``: the plant (with the firmware in-process, in a child
-process, or outside), and the firmware alone.
+"""The plant role of ``rig.run`` (the firmware in-process, in a child process, or
+outside), and what every role runner shares: the signals that stop a run (`Stopper`),
+the errors that refuse or end one, the run's buses with their faults (`RunBuses`), its
+outputs and live view. The firmware alone is `rig.hil.firmware_role`.
 
-Each takes the validated `RunConfig` and a `Stopper`, opens what it needs,
+Each role takes the validated `RunConfig` and a `Stopper`, opens what it needs,
 runs the loops of `rig.hil.loops`, always closes what it opened, and returns
 what it measured. Nothing here parses a command line or prints a summary.
 """
 
 __all__ = [
     "ANSWER_TIMEOUT_S",
-    "IDLE_TIMEOUT_S",
     "PlantResult",
     "RoleError",
+    "RunBuses",
     "RunError",
     "Stopper",
-    "run_firmware_role",
+    "fw_config",
+    "open_outputs",
+    "open_view",
     "run_plant_role",
 ]
 
 import contextlib
 import json
-import os
 import signal
 import tempfile
 import threading
@@ -51,31 +54,26 @@ from rig.hil.clocks import (
 )
 from rig.hil.config import RunConfig
 from rig.hil.daq_file import write_daq
-from rig.hil.fault_report import fault_report
 from rig.hil.fault_spec import FaultSpec
 from rig.hil.histogram import Tally, UsHistogram
 from rig.hil.live import LiveError, LiveView, tee
-from rig.hil.lockstep_protocol import is_rig_protocol, is_start, is_xcp
+from rig.hil.lockstep_protocol import is_rig_protocol, is_xcp
 from rig.hil.loops import (
     BothNodes,
     lockstep_both,
-    lockstep_firmware,
     lockstep_plant,
     realtime_both,
-    realtime_firmware,
     realtime_plant,
     start_handshake,
     xcp_connect,
 )
 from rig.hil.measure import (
     Ending,
-    faults_record,
-    firmware_role_metrics,
     plant_metrics,
     plant_snapshot,
     trace_of,
 )
-from rig.hil.metrics import FirmwareRoleMetrics, as_json
+from rig.hil.metrics import as_json
 from rig.hil.output_paths import OutputPathError
 from rig.hil.outputs import FLUSH_TICKS, OutputError, Outputs
 from rig.hil.plant_node import PlantNode
@@ -90,7 +88,6 @@ FIRMWARE_IDS = frozenset((codec.TORQUE_ID, codec.STATUS_ID))  # what a firmware 
 DRAIN_QUIET_S = 0.2  # a firmware elsewhere: the run's log waits this long for its last frames
 ANSWER_TIMEOUT_S = 1.0  # lock-step: how long the plant waits for the torque of a tick
 SOCKET_RETRY_S = 0.2  # an slcan socket:// channel that refused: try again this often
-IDLE_TIMEOUT_S = 5.0  # a firmware-only run ends after this long without a frame
 # Real time: the trace rows the outputs take in one slack after a tick (a divisor of
 # FLUSH_TICKS: every flush comes at its tick). Ten cost half of ten one a tick, sleeping
 # (9-11 against 17-21 us a tick), and keep the slack's work near 50 us.
@@ -139,7 +136,7 @@ class Stopper:
         return 128 + self.signum if self.signum else 0
 
 
-class _Buses:
+class RunBuses:
     """Opens the run's buses, each wrapped in a FaultyBus when faults are on."""
 
     def __init__(self, cfg: RunConfig, clock: Clock) -> None:
@@ -196,7 +193,7 @@ class _Buses:
             b.shutdown()
 
 
-def _open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
+def open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
     """Create the output files once the run can start (its bus is up): a refused run
     creates or truncates nothing."""
     try:
@@ -206,7 +203,7 @@ def _open_outputs(outs: Outputs, first: dict[str, Any]) -> None:
     outs.begin(first)
 
 
-def _open_view(cfg: RunConfig) -> LiveView | None:
+def open_view(cfg: RunConfig) -> LiveView | None:
     """--live and --plotjuggler (rig.hil.live): None without either."""
     if cfg.live.group is None and cfg.live.plotjuggler is None:
         return None
@@ -216,108 +213,9 @@ def _open_view(cfg: RunConfig) -> LiveView | None:
         raise RoleError(str(e)) from None
 
 
-def _fw_config(cfg: RunConfig) -> FwConfig:
+def fw_config(cfg: RunConfig) -> FwConfig:
+    """The firmware node's supervisor settings of a run (either role's firmware)."""
     return FwConfig(watchdog_ticks=cfg.supervisor.watchdog, latch=cfg.supervisor.latch)
-
-
-# -- the firmware role -----------------------------------------------------------------------
-
-
-def _wait_start(
-    port: Port, fw: FirmwareNode, stop: threading.Event, timeout: float, lockstep: bool
-) -> bool:
-    """Firmware role: wait for RigControl START (in lock-step answered with a FwStatus,
-    by the lock-step protocol). Meanwhile the XCP slave answers its commands (an XCP
-    master, pyxcp's ``xcp-info`` say, may connect before a plant starts the run); other
-    frames are ignored."""
-    end = time.monotonic() + timeout
-    while not stop.is_set() and time.monotonic() < end:
-        msg = port.recv(0.05)
-        if msg is None:
-            continue
-        if is_start(msg):
-            if lockstep:
-                port.send(*fw.status_frame())
-            return True
-        if is_xcp(msg):
-            _answer_xcp(port, fw, msg)
-    return False
-
-
-def _answer_xcp(port: Port, fw: FirmwareNode, msg: can.Message) -> None:
-    data = bytes(msg.data)
-    fw.on_frame(msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, False, data)
-    for can_id, res in fw.reply():
-        port.send(can_id, res)
-
-
-def _firmware_loops(
-    cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, cpu: Tally
-) -> tuple[str, Schedule | None]:
-    lockstep = cfg.run.mode == "lockstep"
-    if not _wait_start(port, fw, stopper.event, IDLE_TIMEOUT_S * 6, lockstep):
-        return ("interrupted" if stopper.event.is_set() else "no plant"), None
-    if lockstep:
-        return lockstep_firmware(fw, port, stopper.event, IDLE_TIMEOUT_S), None
-    with no_gc_pauses():
-        sched = Schedule(
-            time.perf_counter_ns() + FW_PHASE_NS, catch_up=False, spin_ns=cfg.run.spin_us * 1000
-        )
-        idle = int(IDLE_TIMEOUT_S * 1000)
-        return realtime_firmware(fw, port, None, stopper.event, sched, cpu, idle), sched
-
-
-def _firmware_run(
-    cfg: RunConfig, port: Port, fw: FirmwareNode, stopper: Stopper, ready_fd: int | None
-) -> dict[str, Any]:
-    if ready_fd is not None:
-        os.write(ready_fd, b"ready\n")
-        os.close(ready_fd)
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
-    cpu = Tally()
-    ended, sched = _firmware_loops(cfg, port, fw, stopper, cpu)
-    wall = time.perf_counter() - t0
-    timing = (wall, time.process_time() - cpu0, cpu.mean())
-    return firmware_role_metrics(cfg, port, fw, ended, sched, timing)
-
-
-def run_firmware_role(
-    cfg: RunConfig, stopper: Stopper, ready_fd: int | None
-) -> tuple[dict[str, Any], OutputError | None]:
-    """The firmware model alone on the bus, against a plant elsewhere.
-
-    Returns its metrics (already written to --metrics) and the output that failed, if any.
-    """
-    fw = FirmwareNode(smc_init_q15(cfg.controller.params), _fw_config(cfg))
-    buses = _Buses(cfg, WallClock())
-    outs = Outputs(cfg.outputs.log, None, cfg.outputs.metrics)
-    fields: dict[str, Any] = {"role": "firmware", "ended": "error"}
-    view = _open_view(cfg)
-    try:
-        port = buses.port(cfg.run.fault_stream, None)
-        _open_outputs(outs, {"role": "firmware"})
-        port.logger = tee(outs.log, view.listener if view else None)
-        fields = _firmware_run(cfg, port, fw, stopper, ready_fd)
-    except OutputError:
-        pass  # in outs.errors; the metrics say so
-    finally:
-        buses.shutdown()
-        outs.close_log()
-        if view is not None:
-            view.stop()
-    faults = None
-    if buses.spec is not None:
-        faults = faults_record(fault_report(buses.spec, buses.faulty, {}))
-    record = FirmwareRoleMetrics(
-        **fields,
-        stop_latency_ms=stopper.stop_ms(),
-        interrupted=bool(stopper.signum),
-        faults=faults,
-        live=view.stats() if view is not None else None,
-    )
-    m = as_json(record)
-    return m, outs.finish(m)
 
 
 # -- the plant role (and both) ---------------------------------------------------------------
@@ -345,7 +243,7 @@ class _PlantRun:
     cfg: RunConfig
     stopper: Stopper
     plant: PlantNode
-    buses: _Buses
+    buses: RunBuses
     pport: Port
     outs: Outputs
     rec: Recorder
@@ -407,7 +305,7 @@ def _handshake(run: _PlantRun) -> None:
 def _start_firmware(run: _PlantRun) -> None:
     cfg = run.cfg
     if cfg.run.role == "both" and not cfg.bus.cross_process:
-        run.fw = FirmwareNode(smc_init_q15(cfg.controller.params), _fw_config(cfg))
+        run.fw = FirmwareNode(smc_init_q15(cfg.controller.params), fw_config(cfg))
         run.fport = run.buses.port(1, None)
     elif cfg.run.role == "both":
         _start_child(run)
@@ -465,7 +363,7 @@ def _realtime(run: _PlantRun) -> None:
 
 def _loops(run: _PlantRun, status: StatusLine) -> None:
     _start_firmware(run)
-    _open_outputs(run.outs, _snapshot(run))
+    open_outputs(run.outs, _snapshot(run))
     run.pport.logger = tee(run.outs.log, run.view.listener if run.view else None)
     run.outs.snapshot = lambda: _snapshot(run)
     status.start()
@@ -540,13 +438,13 @@ def run_plant_role(
     """
     plant = PlantNode(PlantSim(cfg.plant.params, cfg.plant.x0), cfg.supervisor.watchdog)
     clock: Clock = TickClock(plant) if cfg.run.mode == "lockstep" else WallClock()
-    buses = _Buses(cfg, clock)
+    buses = RunBuses(cfg, clock)
     # The firmware elsewhere (a child, another process, a board): the plant injects the
     # faults both ways, on simulated time in lock-step, so a campaign against an external
     # firmware is reproducible too.
     pbus = buses.open(0, rx_stream=1 if cfg.bus.cross_process else None)
     try:
-        view = _open_view(cfg)
+        view = open_view(cfg)
     except RoleError:
         buses.shutdown()
         raise

@@ -183,7 +183,7 @@ def test_a_plant_with_no_firmware_on_the_bus_is_exit_3(mode: str, udp_port: str)
 def test_a_firmware_with_no_plant_on_the_bus_is_exit_3(udp_port: str) -> None:
     # The firmware waits 6 idle timeouts for a plant; shorten them for the test.
     code = (
-        "import sys; from rig.hil import roles; roles.IDLE_TIMEOUT_S = 0.05; "
+        "import sys; from rig.hil import firmware_role; firmware_role.IDLE_TIMEOUT_S = 0.05; "
         "from rig import cli, run; sys.exit(cli.run_main(run.PROG, run.main, sys.argv[1:]))"
     )
     stderr = _exit_3_stderr("-c", code, "-i", "udp_multicast", "-c", "239.74.163.63",

@@ -265,7 +265,7 @@ def test_close_logs_the_frames_the_firmware_sent_last():
     real time) still logs that torque frame: the plant's port is drained at close."""
     cfg = RunConfig.layered({"run.mode": "lockstep", "bus.channel": "test-outputs-drain"})
     plant = PlantNode(PlantSim())
-    buses = roles._Buses(cfg, TickClock(plant))
+    buses = roles.RunBuses(cfg, TickClock(plant))
     logged: list[can.Message] = []
 
     class Log(can.Listener):

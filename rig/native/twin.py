@@ -456,19 +456,19 @@ def source_digest(c_dir: Path = C_DIR, also: tuple[Path, ...] = ()) -> str:
     ``also`` names further folders whose ``.c`` and ``.h`` the Makefile compiles
     (the batch backend's builds on the C twin's and the plant's).
     """
+    named = [(p.relative_to(c_dir).as_posix(), p) for p in _sources(c_dir, c_dir / "Makefile")]
+    named += [(f"{d.name}/{p.relative_to(d).as_posix()}", p) for d in also for p in _sources(d)]
     h = hashlib.sha256()
-    files = [c_dir / "Makefile", *sorted(c_dir.rglob("*.c")), *sorted(c_dir.rglob("*.h"))]
-    for path in files:
-        if "build" in path.relative_to(c_dir).parts:
-            continue
-        h.update(path.relative_to(c_dir).as_posix().encode() + b"\0")
+    for name, path in named:
+        h.update(name.encode() + b"\0")
         h.update(path.read_bytes() + b"\0")
-    for d in also:
-        for path in [*sorted(d.rglob("*.c")), *sorted(d.rglob("*.h"))]:
-            if "build" not in path.relative_to(d).parts:
-                h.update(f"{d.name}/{path.relative_to(d).as_posix()}".encode() + b"\0")
-                h.update(path.read_bytes() + b"\0")
     return h.hexdigest()[:16]
+
+
+def _sources(d: Path, *first: Path) -> list[Path]:
+    """``first``, then every ``.c`` and ``.h`` below ``d`` outside its build folders."""
+    paths = [*first, *sorted(d.rglob("*.c")), *sorted(d.rglob("*.h"))]
+    return [p for p in paths if "build" not in p.relative_to(d).parts]
 
 
 def cache_dir() -> Path:

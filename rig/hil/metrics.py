@@ -5,9 +5,9 @@ section of the JSON (``firmware``, ``plant_rx``, ``faults``, ...) is a record of
 own, each field a `_key`. `as_json` turns a record into the JSON document: a key whose
 default is None is optional, left out when it is None (a real-time figure in lock-step,
 a section a run does not have), and the trace's figures (`TraceFigures`) sit at the top
-level, as they always have. `rig.hil.measure` builds the records from a run's objects, once at the end (and
-as a snapshot while it goes); ``python -m tools.metrics_doc`` writes their table into
-``docs/api/metrics.rst``.
+level, as they always have. `rig.hil.measure` builds the records from a run's objects,
+once at the end (and as a snapshot while it goes); ``python -m tools.metrics_doc`` writes
+their table into ``docs/api/metrics.rst``.
 """
 
 __all__ = [

@@ -23,6 +23,7 @@ for their answer and idle timeouts, and ``thread_time_ns`` for the CPU a tick to
 """
 
 __all__ = [
+    "BothNodes",
     "lockstep_both",
     "lockstep_firmware",
     "lockstep_plant",
@@ -36,6 +37,7 @@ __all__ = [
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import can
 
@@ -100,14 +102,22 @@ def _publish(plant: PlantNode, port: Port, rec: Recorder) -> tuple[int, ...]:
     return plant.sensed
 
 
+@dataclass(frozen=True)
+class BothNodes:
+    """Both nodes in this process, each on its own port, and the recorder of the
+    plant's rows: what `lockstep_both` and `realtime_both` drive."""
+
+    plant: PlantNode
+    fw: FirmwareNode
+    pport: Port
+    fport: Port
+    rec: Recorder
+
+
 def lockstep_both(
-    plant: PlantNode,
-    fw: FirmwareNode,
-    pport: Port,
-    fport: Port,
+    nodes: BothNodes,
     n_ticks: int,
     stop: threading.Event,
-    rec: Recorder,
     progress: Callable[[int], None] | None = None,
     xcp: PlantXcp | None = None,
 ) -> int:
@@ -117,6 +127,7 @@ def lockstep_both(
     it ticks (each request lets it take its frames: ``pump``).
     Returns the number of ticks run (fewer than n_ticks if stopped).
     """
+    plant, fw, pport, fport, rec = nodes.plant, nodes.fw, nodes.pport, nodes.fport, nodes.rec
     if xcp is not None:
         xcp.open(_xcp_transport(plant, pport, rec, xcp, lambda: _serve_fw(fw, fport)))
     for n in range(n_ticks):
@@ -197,38 +208,25 @@ def start_handshake(
     answered (or ``stop`` was set).
     """
     start = command_frame(codec.RigCommand.START, lockstep)
-    with port.faults.paused():
-        return _repeat_start(plant, port, rec, stop, timeout, lockstep, start, resend)
-
-
-def _repeat_start(
-    plant: PlantNode,
-    port: Port,
-    rec: Recorder,
-    stop: threading.Event,
-    timeout: float,
-    lockstep: bool,
-    start: bytes,
-    resend: float,
-) -> bool:
     end = time.monotonic() + timeout
     due = 0.0
-    while not stop.is_set():
-        now = time.monotonic()
-        if now >= end:
-            return False
-        if now >= due:
-            port.send(codec.CONTROL_ID, start)
-            if not lockstep:
-                rec.sent_s[0] = port.now()
-            due = now + resend
-        msg = port.recv(min(due, end) - now)
-        if msg is None:
-            continue
-        if lockstep and is_start_answer(msg):
-            return True
-        if not lockstep and _feed_plant(plant, msg, rec) == 0:
-            return True
+    with port.faults.paused():
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= end:
+                return False
+            if now >= due:
+                port.send(codec.CONTROL_ID, start)
+                if not lockstep:
+                    rec.sent_s[0] = port.now()
+                due = now + resend
+            msg = port.recv(min(due, end) - now)
+            if msg is None:
+                continue
+            if lockstep and is_start_answer(msg):
+                return True
+            if not lockstep and _feed_plant(plant, msg, rec) == 0:
+                return True
     return False
 
 
@@ -385,13 +383,19 @@ def _plant_deadline(
     rec: Recorder,
     sensed: tuple[int, ...],
     publish: bool,
+    cpu_ns: Tally,
     xcp: PlantXcp | None = None,
 ) -> tuple[int, ...]:
-    """One plant deadline: drain the bus, integrate one tick, publish the new sensors."""
+    """One plant deadline: drain the bus, integrate one tick, publish the new sensors;
+    the thread's CPU time it took goes to ``cpu_ns``."""
+    c0 = time.thread_time_ns()
     while (msg := port.recv(0)) is not None:
         _feed_plant(plant, msg, rec, xcp)
     rec.row(plant, plant.step(), sensed)
-    return _publish(plant, port, rec) if publish else sensed
+    if publish:
+        sensed = _publish(plant, port, rec)
+    cpu_ns.append(time.thread_time_ns() - c0)
+    return sensed
 
 
 def _firmware_deadline(fw: FirmwareNode, port: Port) -> int:
@@ -429,9 +433,7 @@ def realtime_plant(
         if stop.is_set():
             _close_xcp(xcp, n)
             return n
-        c0 = time.thread_time_ns()
-        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks, xcp)
-        cpu_ns.append(time.thread_time_ns() - c0)
+        sensed = _plant_deadline(plant, port, rec, sensed, n + 1 < n_ticks, cpu_ns, xcp)
         rec.slack()  # the outputs, once the sensors are out
     _close_xcp(xcp, n_ticks)
     return n_ticks
@@ -487,13 +489,9 @@ def realtime_firmware(
 
 
 def realtime_both(
-    plant: PlantNode,
-    fw: FirmwareNode,
-    pport: Port,
-    fport: Port,
+    nodes: BothNodes,
     n_ticks: int,
     stop: threading.Event,
-    rec: Recorder,
     psched: Schedule,
     fsched: Schedule,
     cpu_plant: Tally,
@@ -506,6 +504,7 @@ def realtime_both(
     node's tick: two threads would add GIL hand-overs and cold caches to every
     tick for nothing, since the in-process bus delivers synchronously anyway.
     """
+    plant, fw, pport, fport, rec = nodes.plant, nodes.fw, nodes.pport, nodes.fport, nodes.rec
     sensed = _publish(plant, pport, rec)
     n_p = n_f = 0
     while n_p < n_ticks:
@@ -523,9 +522,7 @@ def realtime_both(
             if stop.is_set():
                 _close_xcp(xcp, n_p)
                 return n_p
-            c0 = time.thread_time_ns()
-            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks, xcp)
-            cpu_plant.append(time.thread_time_ns() - c0)
+            sensed = _plant_deadline(plant, pport, rec, sensed, n_p + 1 < n_ticks, cpu_plant, xcp)
             n_p += 1
             rec.slack()  # the outputs, in the half period before the firmware's tick
     _close_xcp(xcp, n_ticks)

@@ -465,6 +465,14 @@ def _discard_staged(x: Xcp) -> None:
         _copy_page(x.cal_work, x.cal_run)
 
 
+def _daq_ptr_clear(x: Xcp) -> None:
+    """No DAQ pointer: WRITE_DAQ wants a SET_DAQ_PTR first."""
+    x.ptr_valid = 0
+    x.ptr_daq = 0
+    x.ptr_odt = 0
+    x.ptr_entry = 0
+
+
 def _daq_free(x: Xcp) -> None:
     i = 0
     while i < MAX_DAQ:
@@ -487,7 +495,7 @@ def _daq_free(x: Xcp) -> None:
     x.n_daq = 0
     x.n_odt = 0
     x.n_entry = 0
-    x.ptr_valid = 0
+    _daq_ptr_clear(x)
     x.alloc = ALLOC_FREE
 
 

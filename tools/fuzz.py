@@ -235,12 +235,12 @@ class Fuzzer:
             return
         applied = plant.applied
         lim = plant.limit
-        clamped = (max(-lim, min(lim, plant.u1)), max(-lim, min(lim, plant.u2)))
+        clamped = (max(-lim, min(lim, plant.cmd.u1)), max(-lim, min(lim, plant.cmd.u2)))
         # The plant defends itself: the command clamped to the actuator limit, or zero
         # (watchdog, or the frame's fault flag).
-        if applied != (0, 0) and (applied != clamped or plant.cmd_fault):
+        if applied != (0, 0) and (applied != clamped or plant.cmd.fault):
             self.violation(
-                f"tick {self.ticks}: plant applied {applied}, command {plant.u1, plant.u2}"
+                f"tick {self.ticks}: plant applied {applied}, command {plant.cmd.u1, plant.cmd.u2}"
             )
         if not all(map(math.isfinite, x)):
             self.violation(f"tick {self.ticks}: plant state not finite: {x}")

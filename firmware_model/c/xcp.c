@@ -213,9 +213,6 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     x->locked = RESOURCES;
     x->seed_resource = 0u;
     x->xcp_page = 0u;
-    x->ptr_daq = 0u;
-    x->ptr_odt = 0u;
-    x->ptr_entry = 0u;
     x->res_len = 0u;
     x->seed_state = SEED_INIT;
     x->seed = 0u;
@@ -226,7 +223,7 @@ int xcp_init(xcp_t *x, uint8_t max_dto, const smc_q15_t *smc)
     x->meas = x->meas_ram;
     zero_u8(x->cal_ref, XCP_CAL_SIZE);
     zero_u8(x->meas, XCP_MEAS_SIZE);
-    daq_free(x); /* no DAQ lists, ODTs or entries allocated */
+    daq_free(x); /* no DAQ lists, ODTs or entries allocated, no DAQ pointer */
     zero_u8(x->res, XCP_MAX_CTO);
     cal_link_put(x->cal_ref, 0u, &smc->link1);
     cal_link_put(x->cal_ref, XCP_LINK_SIZE, &smc->link2);
@@ -332,6 +329,15 @@ static void discard_staged(xcp_t *x)
     }
 }
 
+/* No DAQ pointer: WRITE_DAQ wants a SET_DAQ_PTR first. */
+static void daq_ptr_clear(xcp_t *x)
+{
+    x->ptr_valid = 0u;
+    x->ptr_daq = 0u;
+    x->ptr_odt = 0u;
+    x->ptr_entry = 0u;
+}
+
 static void daq_free(xcp_t *x)
 {
     zero_u8(x->daq_first_odt, XCP_MAX_DAQ);
@@ -346,7 +352,7 @@ static void daq_free(xcp_t *x)
     x->n_daq = 0u;
     x->n_odt = 0u;
     x->n_entry = 0u;
-    x->ptr_valid = 0u;
+    daq_ptr_clear(x);
     x->alloc = ALLOC_FREE;
 }
 

@@ -72,7 +72,7 @@ def _feed_plant(
         msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.data, msg.is_error_frame
     )
     if r == 0:
-        sent = rec.sent_s.pop(plant.cmd_tick, None)
+        sent = rec.sent_s.pop(plant.cmd.tick, None)
         if sent is not None:
             # The bus's receive timestamp (the kernel's, on SocketCAN): when the answer
             # arrived, not when the plant's next deadline got round to reading it.

@@ -17,9 +17,10 @@ It touches no bus and no clock: the loops of ``rig.hil.loops`` move frames
 (``(can_id, data)`` pairs) between nodes and the bus, on ``rig.hil.clocks``'s time.
 """
 
-__all__ = ["ACTUATOR_LIMIT_NM", "PlantNode", "PlantRxReason"]
+__all__ = ["ACTUATOR_LIMIT_NM", "PlantNode", "PlantRxReason", "TorqueCmd"]
 
 from enum import IntEnum
+from typing import NamedTuple
 
 from firmware_model import codec
 from firmware_model.formats import U_LSB_NM
@@ -41,6 +42,16 @@ class PlantRxReason(IntEnum):
     ERROR_FRAME = 5  # a bus error frame: never data
     REMOTE_FRAME = 6
     WRONG_TICK = 7  # lock-step: a valid torque frame that does not answer the current tick
+
+
+class TorqueCmd(NamedTuple):
+    """The torque command the plant latches from a valid torque frame (the frame's counter
+    is the sequence window, ``PlantNode.cmd_counter``, which refused frames move too)."""
+
+    u1: int  # raw torque, link 1
+    u2: int  # raw torque, link 2
+    fault: int  # the frame's fault flag: drive zero torque
+    tick: int  # the frame's Tick field; -1: no torque frame yet
 
 
 class PlantNode:
@@ -68,10 +79,7 @@ class PlantNode:
         self.late_ticks = 0  # ticks whose torque answered an older tick than the last one
         self.late_run = 0  # ... in a row, now
         self.late_run_max = 0  # the longest such run
-        self.u1 = 0  # latest valid torque command, raw
-        self.u2 = 0
-        self.cmd_tick = -1  # Tick field of the latest valid torque frame
-        self.cmd_fault = 0
+        self.cmd = TorqueCmd(u1=0, u2=0, fault=0, tick=-1)  # the latest valid torque command
         self.cmd_counter = -1
         self.fresh = False
         self.age = 0  # ticks since the latest valid torque frame
@@ -147,7 +155,7 @@ class PlantNode:
             return PlantRxReason.WRONG_TICK
         self.lost_frames += delta - 1
         self.cmd_counter = counter
-        self.u1, self.u2, self.cmd_tick, self.cmd_fault = u1, u2, tick, fault
+        self.cmd = TorqueCmd(u1, u2, fault, tick)
         self.fresh = True
         self.rx[PlantRxReason.OK] += 1
         return PlantRxReason.OK
@@ -158,7 +166,7 @@ class PlantNode:
             # The torque integrated over tick n answers the sensors of tick n (in-process
             # and lock-step) or n - 1 (real time: it arrived after the sensors went out);
             # older is late.
-            if (self.sim.tick - self.cmd_tick) & 0xFFFF > 1:
+            if (self.sim.tick - self.cmd.tick) & 0xFFFF > 1:
                 self.no_fresh_torque_ticks += 1
                 self.late_ticks += 1
                 self.late_run += 1
@@ -174,11 +182,11 @@ class PlantNode:
         if self.age >= self.watchdog_ticks:
             self.driver_off_ticks += 1
             self.applied = (0, 0)
-        elif self.cmd_fault:
+        elif self.cmd.fault:
             self.fault_flag_ticks += 1
             self.applied = (0, 0)
         else:
-            u1, u2, lim = self.u1, self.u2, self.limit
+            u1, u2, lim = self.cmd.u1, self.cmd.u2, self.limit
             if -lim <= u1 <= lim and -lim <= u2 <= lim:
                 self.applied = (u1, u2)
             else:

@@ -78,7 +78,7 @@ void plant_node_init(plant_node_t *p, const plant_sim_t *sim, uint32_t watchdog_
     p->watchdog_ticks = watchdog_ticks;
     p->limit = limit;
     p->expect_tick = -1;
-    p->cmd_tick = -1;
+    p->cmd.tick = -1;
     p->cmd_counter = -1;
     p->fw_state = -1;
 }
@@ -153,10 +153,7 @@ uint32_t plant_node_on_frame(plant_node_t *p, uint32_t can_id, bool is_extended,
     }
     p->lost_frames += delta - 1u;
     p->cmd_counter = counter;
-    p->u1 = u1;
-    p->u2 = u2;
-    p->cmd_tick = tick;
-    p->cmd_fault = fault;
+    p->cmd = (plant_torque_cmd_t){.u1 = u1, .u2 = u2, .fault = fault, .tick = tick};
     p->fresh = true;
     p->rx[PRX_OK] += 1u;
     return PRX_OK;
@@ -166,7 +163,7 @@ void plant_node_step(plant_node_t *p)
 {
     if (p->fresh) {
         /* The torque integrated over tick n answers the sensors of tick n; older is late. */
-        if ((((uint32_t)p->sim.tick - (uint32_t)p->cmd_tick) & 0xFFFFu) > 1u) {
+        if ((((uint32_t)p->sim.tick - (uint32_t)p->cmd.tick) & 0xFFFFu) > 1u) {
             p->no_fresh_torque_ticks += 1u;
             p->late_ticks += 1u;
             p->late_run += 1u;
@@ -186,13 +183,13 @@ void plant_node_step(plant_node_t *p)
         p->driver_off_ticks += 1u;
         p->applied[0] = 0;
         p->applied[1] = 0;
-    } else if (p->cmd_fault != 0) {
+    } else if (p->cmd.fault != 0) {
         p->fault_flag_ticks += 1u;
         p->applied[0] = 0;
         p->applied[1] = 0;
     } else {
-        const int32_t u1 = p->u1;
-        const int32_t u2 = p->u2;
+        const int32_t u1 = p->cmd.u1;
+        const int32_t u2 = p->cmd.u2;
         const int32_t lim = p->limit;
         if ((-lim <= u1) && (u1 <= lim) && (-lim <= u2) && (u2 <= lim)) {
             p->applied[0] = u1;

@@ -53,6 +53,15 @@ typedef struct {
     uint32_t sat_count;  /**< sensor values clipped by the quantiser */
 } plant_sim_t;
 
+/** TorqueCmd: the torque command the plant latches from a valid torque frame (its counter
+ *  is the sequence window, plant_node_t.cmd_counter, which refused frames move too). */
+typedef struct {
+    int32_t u1;     /**< raw torque, link 1 */
+    int32_t u2;     /**< raw torque, link 2 */
+    int32_t fault;  /**< the frame's fault flag: drive zero torque */
+    int32_t tick;   /**< the frame's Tick field; -1: no torque frame yet */
+} plant_torque_cmd_t;
+
 /** PlantNode's state, its attributes in its order. */
 typedef struct {
     plant_sim_t sim;
@@ -64,11 +73,8 @@ typedef struct {
     uint32_t late_ticks;
     uint32_t late_run;
     uint32_t late_run_max;
-    int32_t u1;                     /**< latest valid torque command, raw */
-    int32_t u2;
-    int32_t cmd_tick;               /**< Tick field of the latest valid torque frame */
-    int32_t cmd_fault;
-    int32_t cmd_counter;
+    plant_torque_cmd_t cmd;         /**< the latest valid torque command */
+    int32_t cmd_counter;            /**< the sequence window; -1: no torque frame yet */
     bool fresh;
     uint32_t age;                   /**< ticks since the latest valid torque frame */
     uint32_t rx[PRX_REASONS];

@@ -121,10 +121,12 @@ def run(evts, cfg: FwConfig) -> dict[int, int]:
         assert codec.decode_torque(tdata)[1:3] == (u1, u2)
         plant.step()
         # The plant defends itself: never beyond the actuator limit, zero on a fault flag.
-        clamped = tuple(max(-plant.limit, min(plant.limit, u)) for u in (plant.u1, plant.u2))
+        clamped = tuple(
+            max(-plant.limit, min(plant.limit, u)) for u in (plant.cmd.u1, plant.cmd.u2)
+        )
         assert plant.applied in ((0, 0), clamped)
         assert all(abs(u) <= plant.limit for u in plant.applied)
-        if plant.cmd_fault:
+        if plant.cmd.fault:
             assert plant.applied == (0, 0)
     return states
 

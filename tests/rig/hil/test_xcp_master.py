@@ -114,11 +114,11 @@ def test_a_lost_dto_breaks_its_sample_and_no_other() -> None:
 
 def test_the_plant_never_takes_an_xcp_frame() -> None:
     plant = PlantNode(PlantSim())
-    before = (plant.u1, plant.u2, plant.cmd_counter)
+    before = (plant.cmd, plant.cmd_counter)
     for can_id in (XCP_RES_ID, *XCP_DAQ_IDS):
         r = plant.on_frame(can_id, False, False, bytes(range(8)))
         assert r == PlantRxReason.NOT_FOR_PLANT
-    assert (plant.u1, plant.u2, plant.cmd_counter) == before
+    assert (plant.cmd, plant.cmd_counter) == before
 
 
 def _direct(fw: FirmwareNode, answer: bool = True) -> Transport:

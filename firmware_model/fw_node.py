@@ -19,11 +19,14 @@ Method ``X`` is C ``fw_node_X`` (the instance is the C's ``fw_t *fw``), in the
 C's order. Python-side only: ``__init__`` (the C caller runs ``fw_init``),
 ``last`` and ``transitions`` (what the rig reports), ``rejects``
 (diagnostics). The C's static ``encode_torque``/``encode_status`` are
-``codec.encode_torque``/``codec.encode_status`` here; its static ``meas_fill`` is
-``_meas_fill``.
+``codec.encode_torque``/``codec.encode_status`` here; its static ``meas_fill``
+(generated from `firmware_model.xcp_map`'s table) is ``_meas_fill``, which walks it.
 """
 
 __all__ = ["STATUS_EVERY", "FirmwareNode"]
+
+from dataclasses import fields
+from operator import attrgetter
 
 from firmware_model import codec
 from firmware_model.smc_q15 import SmcQ15
@@ -40,9 +43,19 @@ from firmware_model.supervisor import (
     fw_tick,
 )
 from firmware_model.xcp import xcp_event, xcp_meas_put, xcp_on_cto, xcp_owns, xcp_take
-from firmware_model.xcp_map import MEAS, XCP_CMD_ID, XCP_RES_ID
+from firmware_model.xcp_map import CTYPES, MEASUREMENTS, XCP_CMD_ID, XCP_RES_ID, Measurement
 
 STATUS_EVERY = 100  # ticks: FwStatus goes out at 10 Hz (its GenMsgCycleTime)
+
+
+def _meas_put(m: Measurement) -> tuple[str, "attrgetter[int]", int, int]:
+    """A measurement as `_meas_fill` writes it: its source's root ("fw", "out", "xcp"), a
+    getter of the rest of the source, its address and size."""
+    root, path = m.source.split(".", 1)
+    return (root, attrgetter(path), m.address, CTYPES[m.ctype].size)
+
+
+_MEAS_PUTS = tuple(_meas_put(m) for m in MEASUREMENTS)  # in page order
 
 
 class FirmwareNode:
@@ -59,19 +72,8 @@ class FirmwareNode:
     def __init__(self, smc: SmcQ15, cfg: FwConfig | None = None) -> None:
         self.fw = fw_init(cfg or FwConfig(), smc)
         self.last = FwOut()  # fw_tick's last output: all zero before the first tick
-        self.last.u1 = 0
-        self.last.u2 = 0
-        self.last.sat1 = 0
-        self.last.sat2 = 0
-        self.last.fault = 0
-        self.last.sgn1 = 0
-        self.last.sgn2 = 0
-        self.last.s1 = 0
-        self.last.s2 = 0
-        self.last.u_eq1 = 0
-        self.last.u_eq2 = 0
-        self.last.u_sw1 = 0
-        self.last.u_sw2 = 0
+        for f in fields(FwOut):
+            setattr(self.last, f.name, 0)
         self.transitions: list[tuple[int, int]] = []  # (fw tick, new state), for reports
 
     def on_frame(
@@ -153,39 +155,10 @@ class FirmwareNode:
 
 
 def _meas_fill(fw: Firmware, out: FwOut) -> None:
-    """The tick's values onto the XCP measurement page (`firmware_model.xcp_map.MEASUREMENTS`)."""
+    """The tick's values onto the XCP measurement page: one ``xcp_meas_put`` a measurement
+    of `firmware_model.xcp_map.MEASUREMENTS`, in page order (C: ``meas_fill``, this walk
+    unrolled into ``c/generated/xcp_meas_fill.h`` by ``tools.export_xcp_map``)."""
     x = fw.xcp
-    xcp_meas_put(x, MEAS["ticks"], fw.ticks, 4)
-    xcp_meas_put(x, MEAS["rx_ok"], fw.rx_ok, 4)
-    xcp_meas_put(x, MEAS["rx_rejected"], fw.rx_rejected, 4)
-    xcp_meas_put(x, MEAS["lost_frames"], fw.lost_frames, 4)
-    xcp_meas_put(x, MEAS["trips"], fw.trips, 4)
-    xcp_meas_put(x, MEAS["trip_tick"], fw.trip_tick, 4)
-    xcp_meas_put(x, MEAS["smc_ticks"], fw.smc.ticks, 4)
-    xcp_meas_put(x, MEAS["cal_commits"], x.cal_commits, 4)
-    xcp_meas_put(x, MEAS["s1"], out.s1, 4)
-    xcp_meas_put(x, MEAS["u_eq1"], out.u_eq1, 4)
-    xcp_meas_put(x, MEAS["u_sw1"], out.u_sw1, 4)
-    xcp_meas_put(x, MEAS["s2"], out.s2, 4)
-    xcp_meas_put(x, MEAS["u_eq2"], out.u_eq2, 4)
-    xcp_meas_put(x, MEAS["u_sw2"], out.u_sw2, 4)
-    xcp_meas_put(x, MEAS["u1"], out.u1, 2)
-    xcp_meas_put(x, MEAS["u2"], out.u2, 2)
-    xcp_meas_put(x, MEAS["th1"], fw.link1.th, 2)
-    xcp_meas_put(x, MEAS["thd1"], fw.link1.thd, 2)
-    xcp_meas_put(x, MEAS["ph1"], fw.link1.ph, 2)
-    xcp_meas_put(x, MEAS["th2"], fw.link2.th, 2)
-    xcp_meas_put(x, MEAS["thd2"], fw.link2.thd, 2)
-    xcp_meas_put(x, MEAS["ph2"], fw.link2.ph, 2)
-    xcp_meas_put(x, MEAS["age1"], fw.link1.age, 2)
-    xcp_meas_put(x, MEAS["age2"], fw.link2.age, 2)
-    xcp_meas_put(x, MEAS["seq"], fw.seq, 2)
-    xcp_meas_put(x, MEAS["sat_count"], fw.smc.sat_count, 2)
-    xcp_meas_put(x, MEAS["good_ticks"], fw.good_ticks, 2)
-    xcp_meas_put(x, MEAS["state"], fw.state, 1)
-    xcp_meas_put(x, MEAS["fault_code"], fw.fault_code, 1)
-    xcp_meas_put(x, MEAS["fault"], out.fault, 1)
-    xcp_meas_put(x, MEAS["sat1"], out.sat1, 1)
-    xcp_meas_put(x, MEAS["sat2"], out.sat2, 1)
-    xcp_meas_put(x, MEAS["sgn1"], out.sgn1, 1)
-    xcp_meas_put(x, MEAS["sgn2"], out.sgn2, 1)
+    roots = {"fw": fw, "out": out, "xcp": x}
+    for root, value_of, address, size in _MEAS_PUTS:
+        xcp_meas_put(x, address, value_of(roots[root]), size)

@@ -41,7 +41,8 @@ ALL_CFLAGS = $(STD) $(WARN) $(CFLAGS)
 
 # The firmware proper (what is ported) and the DBC codec cantools generated.
 FW_SRC := q15.c smc_q15.c e2e_p2.c xcp_key.c xcp.c fw.c fw_node.c generated/tlfm.c
-FW_HDR := q15.h smc_q15.h e2e_p2.h xcp_key.h xcp_map.h xcp.h fw.h fw_node.h generated/tlfm.h smc_gains_paper.h
+FW_HDR := q15.h smc_q15.h e2e_p2.h xcp_key.h xcp_map.h xcp.h fw.h fw_node.h generated/tlfm.h \
+	generated/xcp_meas_fill.h smc_gains_paper.h
 # The test harnesses' side of the rig's lock-step protocol (sil_node, the image, the tests).
 RIG_SRC := rig_link.c
 RIG_HDR := rig_link.h

@@ -6,6 +6,7 @@
 
 #include "e2e_p2.h"
 #include "generated/tlfm.h"
+#include "generated/xcp_meas_fill.h" /* meas_fill: the tick's values onto the XCP page */
 
 /* The DBC is the wire contract: the IDs and the status period must be the generated ones. */
 Q15_STATIC_ASSERT(SENSOR1_ID == TLFM_SENSOR_LINK1_FRAME_ID, "SensorLink1 ID differs from the DBC");
@@ -20,8 +21,6 @@ Q15_STATIC_ASSERT(XCP_CMD_ID == TLFM_XCP_CMD_FRAME_ID, "XcpCmd ID differs from t
 Q15_STATIC_ASSERT(XCP_RES_ID == TLFM_XCP_RES_FRAME_ID, "XcpRes ID differs from the DBC");
 Q15_STATIC_ASSERT(XCP_DAQ_ID0 == TLFM_XCP_DAQ0_FRAME_ID, "XcpDaq0 ID differs from the DBC");
 Q15_STATIC_ASSERT((XCP_DAQ_ID0 + 3u) == TLFM_XCP_DAQ3_FRAME_ID, "XcpDaq3 ID differs from the DBC");
-
-static void meas_fill(fw_t *fw, const fw_out_t *out);
 
 uint8_t fw_node_on_frame(fw_t *fw, uint32_t can_id, bool is_extended, bool is_remote,
                          bool is_error, const uint8_t *data, uint8_t len)
@@ -122,45 +121,4 @@ uint32_t fw_node_status_frame(const fw_t *fw, fw_frame_t *frame)
     fw_status(fw, &st);
     encode_status(&st, frame);
     return 1u;
-}
-
-/* The tick's values onto the XCP measurement page (firmware_model/xcp_map.py MEASUREMENTS). */
-static void meas_fill(fw_t *fw, const fw_out_t *out)
-{
-    xcp_t *x = &fw->xcp;
-
-    xcp_meas_put(x, XCP_MEAS_TICKS, fw->ticks, 4u);
-    xcp_meas_put(x, XCP_MEAS_RX_OK, fw->rx_ok, 4u);
-    xcp_meas_put(x, XCP_MEAS_RX_REJECTED, fw->rx_rejected, 4u);
-    xcp_meas_put(x, XCP_MEAS_LOST_FRAMES, fw->lost_frames, 4u);
-    xcp_meas_put(x, XCP_MEAS_TRIPS, fw->trips, 4u);
-    xcp_meas_put(x, XCP_MEAS_TRIP_TICK, fw->trip_tick, 4u);
-    xcp_meas_put(x, XCP_MEAS_SMC_TICKS, fw->smc.ticks, 4u);
-    xcp_meas_put(x, XCP_MEAS_CAL_COMMITS, x->cal_commits, 4u);
-    xcp_meas_put(x, XCP_MEAS_S1, (uint32_t)out->s1, 4u);
-    xcp_meas_put(x, XCP_MEAS_U_EQ1, (uint32_t)out->u_eq1, 4u);
-    xcp_meas_put(x, XCP_MEAS_U_SW1, (uint32_t)out->u_sw1, 4u);
-    xcp_meas_put(x, XCP_MEAS_S2, (uint32_t)out->s2, 4u);
-    xcp_meas_put(x, XCP_MEAS_U_EQ2, (uint32_t)out->u_eq2, 4u);
-    xcp_meas_put(x, XCP_MEAS_U_SW2, (uint32_t)out->u_sw2, 4u);
-    xcp_meas_put(x, XCP_MEAS_U1, (uint32_t)(int32_t)out->u1, 2u);
-    xcp_meas_put(x, XCP_MEAS_U2, (uint32_t)(int32_t)out->u2, 2u);
-    xcp_meas_put(x, XCP_MEAS_TH1, (uint32_t)(int32_t)fw->link1.th, 2u);
-    xcp_meas_put(x, XCP_MEAS_THD1, (uint32_t)(int32_t)fw->link1.thd, 2u);
-    xcp_meas_put(x, XCP_MEAS_PH1, (uint32_t)(int32_t)fw->link1.ph, 2u);
-    xcp_meas_put(x, XCP_MEAS_TH2, (uint32_t)(int32_t)fw->link2.th, 2u);
-    xcp_meas_put(x, XCP_MEAS_THD2, (uint32_t)(int32_t)fw->link2.thd, 2u);
-    xcp_meas_put(x, XCP_MEAS_PH2, (uint32_t)(int32_t)fw->link2.ph, 2u);
-    xcp_meas_put(x, XCP_MEAS_AGE1, fw->link1.age, 2u);
-    xcp_meas_put(x, XCP_MEAS_AGE2, fw->link2.age, 2u);
-    xcp_meas_put(x, XCP_MEAS_SEQ, fw->seq, 2u);
-    xcp_meas_put(x, XCP_MEAS_SAT_COUNT, fw->smc.sat_count, 2u);
-    xcp_meas_put(x, XCP_MEAS_GOOD_TICKS, fw->good_ticks, 2u);
-    xcp_meas_put(x, XCP_MEAS_STATE, fw->state, 1u);
-    xcp_meas_put(x, XCP_MEAS_FAULT_CODE, fw->fault_code, 1u);
-    xcp_meas_put(x, XCP_MEAS_FAULT, out->fault, 1u);
-    xcp_meas_put(x, XCP_MEAS_SAT1, out->sat1, 1u);
-    xcp_meas_put(x, XCP_MEAS_SAT2, out->sat2, 1u);
-    xcp_meas_put(x, XCP_MEAS_SGN1, (uint32_t)(int32_t)out->sgn1, 1u);
-    xcp_meas_put(x, XCP_MEAS_SGN2, (uint32_t)(int32_t)out->sgn2, 1u);
 }

@@ -311,7 +311,6 @@ C_ONLY = {
     "fw_node": {
         "encode_torque": "codec.encode_torque on the Python side",
         "encode_status": "codec.encode_status on the Python side",
-        "meas_fill": "fw_node._meas_fill, a module function beside FirmwareNode",
     },
     "xcp": {
         "zero_u8": "zeroing through a volatile pointer (no memset call); Python assigns 0s",

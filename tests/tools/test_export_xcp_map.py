@@ -2,32 +2,55 @@
 firmware_model.xcp_map, and the map itself holds together."""
 
 import itertools
+import re
 from dataclasses import fields
 from pathlib import Path
+
+import pytest
 
 from firmware_model import xcp, xcp_map
 from firmware_model.smc_q15 import SmcLinkQ15
 
 REPO = Path(__file__).resolve().parents[2]
 COMMITTED = REPO / "firmware_model" / "c" / "xcp_map.h"
+COMMITTED_FILL = REPO / "firmware_model" / "c" / "generated" / "xcp_meas_fill.h"
 
 
-def test_committed_map_header_is_a_fresh_generation(run_module, tmp_path):
-    out = tmp_path / "xcp_map.h"
-    r = run_module("tools.export_xcp_map", "--out", str(out))
+REGENERATE = (
+    "python -m tools.export_xcp_map --out firmware_model/c/xcp_map.h "
+    "--meas-fill firmware_model/c/generated/xcp_meas_fill.h --force"
+)
+
+
+def test_committed_map_header_and_meas_fill_are_a_fresh_generation(run_module, tmp_path):
+    out, fill = tmp_path / "xcp_map.h", tmp_path / "xcp_meas_fill.h"
+    r = run_module("tools.export_xcp_map", "--out", str(out), "--meas-fill", str(fill))
     assert r.returncode == 0, r.stderr
-    assert out.read_bytes() == COMMITTED.read_bytes(), (
-        "firmware_model/c/xcp_map.h is stale: "
-        "python -m tools.export_xcp_map --out firmware_model/c/xcp_map.h --force"
+    assert out.read_bytes() == COMMITTED.read_bytes(), f"c/xcp_map.h is stale: {REGENERATE}"
+    assert fill.read_bytes() == COMMITTED_FILL.read_bytes(), (
+        f"c/generated/xcp_meas_fill.h is stale: {REGENERATE}"
     )
 
 
-def test_an_existing_output_needs_force(run_module, tmp_path):
-    out = tmp_path / "xcp_map.h"
-    out.write_text("old")
-    r = run_module("tools.export_xcp_map", "--out", str(out))
+@pytest.mark.parametrize("existing", ["--out", "--meas-fill"])
+def test_an_existing_output_needs_force_and_nothing_is_written(run_module, tmp_path, existing):
+    paths = {"--out": tmp_path / "xcp_map.h", "--meas-fill": tmp_path / "xcp_meas_fill.h"}
+    paths[existing].write_text("old")
+    r = run_module("tools.export_xcp_map", *(str(a) for kv in paths.items() for a in kv))
     assert r.returncode == 2 and "--force" in r.stderr and "Traceback" not in r.stderr
-    assert out.read_text() == "old"
+    assert paths[existing].read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == [paths[existing].name]
+
+
+def test_meas_fill_puts_every_measurement_from_its_source_in_page_order():
+    puts = re.findall(
+        r"xcp_meas_put\(x, XCP_MEAS_(\w+), (.*), (\d)u\);", COMMITTED_FILL.read_text()
+    )
+    assert [name.lower() for name, _, _ in puts] == [m.name for m in xcp_map.MEASUREMENTS]
+    for (_, value, size), m in zip(puts, xcp_map.MEASUREMENTS, strict=True):
+        root, path = m.source.split(".", 1)
+        assert value.endswith({"fw": "fw->", "out": "out->", "xcp": "x->"}[root] + path)
+        assert int(size) == xcp_map.CTYPES[m.ctype].size, m.name
 
 
 def test_calibration_fields_are_smc_link_q15_t_in_order_without_overlap():

@@ -42,7 +42,7 @@ SIL_SRC := sil_batch.c plant_node.c $(LANE_SRC) $(PLANT)/physics.c $(PLANT)/sens
 	$(FW)/generated/tlfm.c
 SIL_HDR := sil_batch.h plant_node.h $(LANE_HDR) $(PLANT)/physics.h $(PLANT)/sensors.h $(FW)/q15.h \
 	$(FW)/smc_q15.h $(FW)/e2e_p2.h $(FW)/fw.h $(FW)/fw_node.h $(FW)/xcp.h $(FW)/xcp_key.h \
-	$(FW)/xcp_map.h $(FW)/generated/tlfm.h
+	$(FW)/xcp_map.h $(FW)/generated/tlfm.h $(FW)/generated/xcp_meas_fill.h
 
 .PHONY: all clean
 

@@ -19,7 +19,8 @@
 #                                       (SLCAN on UART0, SysTick 1 kHz; target/)
 #   make -C firmware_model/c run-target PORT=5555   run it, SLCAN on tcp:127.0.0.1:PORT
 #                                       (TARGET_DEFS=-DTARGET_WATCHDOG_TICKS=50u: a wider watchdog)
-#   make -C firmware_model/c generated  regenerate generated/ from dbc/tlfm.dbc with cantools
+#   make -C firmware_model/c generated  regenerate generated/tlfm.{c,h} from dbc/tlfm.dbc with cantools
+#                                       (generated/xcp_meas_fill.h: python -m tools.export_xcp_map)
 #   make -C firmware_model/c clean
 #
 # Outputs go to build/ (git-ignored). BUILD=dir puts them elsewhere.

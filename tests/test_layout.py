@@ -4,7 +4,10 @@ thin entry modules, and the firmware imports no rig."""
 
 import ast
 import re
+import subprocess
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 TOP_LEVEL = ("firmware_model", "rig", "dbc", "docs", "tests", "tools")  # the card's folders
@@ -36,6 +39,21 @@ def test_the_code_map_names_every_package_and_top_level_folder() -> None:
     rows = _code_map()
     missing = [p for p in [*_packages(), *(t + "/" for t in TOP_LEVEL)] if p not in rows]
     assert not missing, f"ARCHITECTURE.md's code map lacks rows for {missing}"
+
+
+# The top level is the front door: the card's folders, the README, the map, the project
+# file; every other topic is a page under docs/ (a notes file at the top is a notebook).
+TOP_LEVEL_FILES = ("README.md", "ARCHITECTURE.md", "pyproject.toml", ".gitignore")
+
+
+def test_the_top_level_holds_the_folders_and_the_front_door_only() -> None:
+    tracked = subprocess.run(
+        ["git", "ls-tree", "--name-only", "HEAD"], cwd=REPO, capture_output=True, text=True
+    ).stdout.split()
+    if not tracked:
+        pytest.skip("not a git checkout (an sdist): no tracked top level to check")
+    extra = [n for n in tracked if n not in (*TOP_LEVEL, *TOP_LEVEL_FILES, ".ci")]
+    assert not extra, f"top-level {extra}: put the topic in a page under docs/"
 
 
 def test_every_path_in_the_code_map_exists() -> None:

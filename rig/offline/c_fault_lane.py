@@ -11,8 +11,9 @@ floor may not import ``rig.hil``):
   fields (a `FaultSpec` itself): the outage windows as ``_windows`` makes them;
 - `seed_words`: a stream seed (`rig.hil.fault_model.stream_seed`'s int) as the 32-bit
   words CPython seeds ``random.Random`` with;
-- the struct mirrors (`FaultFrameC`, `FaultSpecC`, `FaultLaneC`, ...), their sizes
-  checked against the library's at load.
+- the struct mirrors (`FaultFrameC`, `FaultSpecC`, `FaultLaneC`, `FaultCountsC` (the
+  counts by kind, which the SIL batch's result embeds too), ...), their sizes checked
+  against the library's at load; `by_kind` names a count array's entries.
 
 `CLane`, `CBabbler` and `CRandom` run one lane, one babbler or one generator from Python
 (the tests; the SIL batch runs the C itself). The library is built with the folder's
@@ -29,6 +30,7 @@ __all__ = [
     "CBabbler",
     "CLane",
     "CRandom",
+    "FaultCountsC",
     "FaultFrameC",
     "FaultHeldC",
     "FaultInjectionC",
@@ -40,6 +42,7 @@ __all__ = [
     "InjectionTuple",
     "Mt19937C",
     "bench_path",
+    "by_kind",
     "fault_spec_c",
     "frame_c",
     "library",
@@ -131,7 +134,11 @@ class Mt19937C(Structure):
     _fields_ = [("state", c_uint32 * MT19937_N), ("index", c_uint32)]
 
 
-_KINDS = len(FAULT_KINDS_C)
+class FaultCountsC(Structure):
+    _fields_ = [
+        ("injected", c_uint64 * len(FAULT_KINDS_C)),
+        ("injected_e2e", c_uint64 * len(FAULT_KINDS_C)),
+    ]
 
 
 class FaultLaneC(Structure):
@@ -144,8 +151,7 @@ class FaultLaneC(Structure):
         ("has_reordered", c_uint8),
         ("reordered", FaultFrameC),
         ("order", c_uint64),
-        ("injected", c_uint64 * _KINDS),
-        ("injected_e2e", c_uint64 * _KINDS),
+        ("counts", FaultCountsC),
     ]
 
 
@@ -197,6 +203,7 @@ _SIZES = {
     "fault_lane_sizeof_frame": FaultFrameC,
     "fault_lane_sizeof_injection": FaultInjectionC,
     "fault_lane_sizeof_held": FaultHeldC,
+    "fault_lane_sizeof_counts": FaultCountsC,
 }
 
 
@@ -250,6 +257,11 @@ def fault_spec_c(spec: FaultSpecFields) -> FaultSpecC:
         c.outage_start[k] = float(start)
         c.outage_end[k] = float(end)
     return c
+
+
+def by_kind(counts: Sequence[int]) -> dict[str, int]:
+    """A ``fault_counts_t`` array (``injected`` or ``injected_e2e``) by kind name."""
+    return {kind: int(n) for kind, n in zip(FAULT_KINDS_C, counts, strict=True)}
 
 
 def seed_words(seed: int) -> list[int]:
@@ -427,12 +439,12 @@ class CLane:
     @property
     def injected(self) -> dict[str, int]:
         """Injections so far, by kind."""
-        return dict(zip(FAULT_KINDS_C, self.lane.injected, strict=True))
+        return by_kind(self.lane.counts.injected)
 
     @property
     def injected_e2e(self) -> dict[str, int]:
         """Injections so far of frames with the e2e flag, by kind."""
-        return dict(zip(FAULT_KINDS_C, self.lane.injected_e2e, strict=True))
+        return by_kind(self.lane.counts.injected_e2e)
 
     def held_bound(self, dt: float, frames_per_tick: int) -> int:
         """``fault_lane_held_bound`` of this lane's spec."""

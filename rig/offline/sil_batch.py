@@ -69,9 +69,11 @@ from rig.offline import c_batch
 from rig.offline.c_batch import C_DIR, LinkCoeffsC, LinkStateC
 from rig.offline.c_fault_lane import (
     FAULT_OUTAGES_MAX,
+    FaultCountsC,
     FaultHeldC,
     FaultSpecC,
     FaultSpecFields,
+    by_kind,
     fault_spec_c,
     seed_words,
 )
@@ -257,11 +259,9 @@ def refusal(inst: SilInstance) -> str | None:
 LIBRARY = "libtlfm_sil.so"
 # Babble a tick, at most: a node's receive queue (SIL_QUEUE, 4096 frames) must hold a tick's.
 MAX_BABBLE_HZ = 1e6
-SIL_KINDS = 7  # FAULT_KINDS
 N_REASONS = 6  # fw.h
 PRX_REASONS = 8  # plant_node.h: PlantRxReason
 TRANS_CAP = 4096  # firmware state transitions kept per instance
-_KINDS = ("drop", "duplicate", "corrupt", "delay", "reorder", "outage", "babble")
 _PLANT_RX = (
     "ok", "not_for_plant", "wrong_length", "bad_crc", "stale", "error_frame", "remote_frame",
     "wrong_tick",
@@ -357,8 +357,7 @@ class SilOutC(Structure):
         ("fw_sat_count", c_uint32),
         ("n_transitions", c_uint32),
         ("ports", SilPortsC),
-        ("injected", c_uint32 * SIL_KINDS),
-        ("injected_e2e", c_uint32 * SIL_KINDS),
+        ("faults", FaultCountsC),
         ("in_flight", c_uint32),
         ("sums", c_double * len(MEAN_COLUMNS)),
         ("phi_abs_max", c_double),
@@ -565,8 +564,8 @@ def _result(o: SilOutC, inst: SilInstance, buf: _Buffers) -> SilInstanceResult:
             "fw_frames_rx": int(o.ports.fport_rx),
         },
         latency_count=int(o.ports.latency_count),
-        injected={k: int(o.injected[i]) for i, k in enumerate(_KINDS)},
-        injected_e2e={k: int(o.injected_e2e[i]) for i, k in enumerate(_KINDS)},
+        injected=by_kind(o.faults.injected),
+        injected_e2e=by_kind(o.faults.injected_e2e),
         in_flight=int(o.in_flight),
         trace_metrics=_trace_figures(o, inst.control),
         settle=_settle(o, inst.band_rad),

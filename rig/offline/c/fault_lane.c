@@ -20,6 +20,7 @@ const uint32_t fault_lane_sizeof_spec = (uint32_t)sizeof(fault_spec_c_t);
 const uint32_t fault_lane_sizeof_frame = (uint32_t)sizeof(fault_frame_t);
 const uint32_t fault_lane_sizeof_injection = (uint32_t)sizeof(fault_injection_t);
 const uint32_t fault_lane_sizeof_held = (uint32_t)sizeof(fault_held_t);
+const uint32_t fault_lane_sizeof_counts = (uint32_t)sizeof(fault_counts_t);
 
 /* -- out: Python's out.append / injected.append ----------------------------------------- */
 
@@ -64,8 +65,8 @@ static fault_status_t out_injection(fault_out_t *out, uint64_t *count, uint64_t 
 static fault_status_t lane_inject(fault_lane_t *lane, fault_out_t *out, fault_kind_t kind,
                                   const fault_frame_t *frame, const uint8_t *damaged)
 {
-    return out_injection(out, &lane->injected[kind], &lane->injected_e2e[kind], kind, frame,
-                         damaged);
+    return out_injection(out, &lane->counts.injected[kind], &lane->counts.injected_e2e[kind],
+                         kind, frame, damaged);
 }
 
 /* -- heapq on (due, order) ------------------------------------------------------------ */

@@ -41,7 +41,7 @@
  * Output: a step appends what it delivers to out->frames and, if out->injected is not
  * NULL, what it injected (in order, as Python's Delivered.injected) to out->injected;
  * the caller resets out->n_frames and out->n_injected. Every injection is also counted
- * in lane->injected[kind] (and lane->injected_e2e[kind] for frames with e2e set).
+ * in lane->counts.injected[kind] (and counts.injected_e2e[kind] for frames with e2e set).
  */
 #ifndef FAULT_LANE_H
 #define FAULT_LANE_H
@@ -64,16 +64,20 @@ extern "C" {
 /** The babbler's data length (rig.hil.fault_spec.BABBLE_DLC). */
 #define FAULT_BABBLE_DLC 8u
 
-/** The kinds of injection, in rig.hil.fault_spec.FAULT_KINDS's order. */
+/**
+ * The kinds of injection, numbered by their order: rig.hil.fault_spec.FAULT_KINDS's, which
+ * rig.offline.c_fault_lane.FAULT_KINDS_C indexes with a kind's number (both orders checked by
+ * tests/rig/offline/test_c_fault_lane.py). FAULT_KIND_COUNT, last, counts them.
+ */
 typedef enum {
     FAULT_DROP = 0,
-    FAULT_DUPLICATE = 1,
-    FAULT_CORRUPT = 2,
-    FAULT_DELAY = 3,
-    FAULT_REORDER = 4,
-    FAULT_OUTAGE = 5,
-    FAULT_BABBLE = 6,
-    FAULT_KIND_COUNT = 7
+    FAULT_DUPLICATE,
+    FAULT_CORRUPT,
+    FAULT_DELAY,
+    FAULT_REORDER,
+    FAULT_OUTAGE,
+    FAULT_BABBLE,
+    FAULT_KIND_COUNT
 } fault_kind_t;
 
 /** What a call returns. */
@@ -136,6 +140,12 @@ typedef struct {
     uint32_t n_injected;          /**< records in use */
 } fault_out_t;
 
+/** Injections by kind (FaultLane.injected and injected_e2e; the SIL batch's sums of them). */
+typedef struct {
+    uint64_t injected[FAULT_KIND_COUNT];     /**< injections so far, by kind */
+    uint64_t injected_e2e[FAULT_KIND_COUNT]; /**< the same, frames with e2e set only */
+} fault_counts_t;
+
 /** One direction of a bus with faults (rig.hil.fault_model.FaultLane). */
 typedef struct {
     fault_spec_c_t spec;          /**< the faults (a copy) */
@@ -147,8 +157,7 @@ typedef struct {
     uint8_t has_reordered;        /**< 1: reordered holds a frame waiting for the next one */
     fault_frame_t reordered;      /**< the frame held back for reorder (FaultLane._held) */
     uint64_t order;               /**< frames held for delay so far (FaultLane._order) */
-    uint64_t injected[FAULT_KIND_COUNT];     /**< injections so far, by kind */
-    uint64_t injected_e2e[FAULT_KIND_COUNT]; /**< the same, frames with e2e set only */
+    fault_counts_t counts;        /**< injections so far, by kind */
 } fault_lane_t;
 
 /** A babbling node (rig.hil.fault_model.Babbler). */
@@ -286,6 +295,7 @@ extern const uint32_t fault_lane_sizeof_spec;
 extern const uint32_t fault_lane_sizeof_frame;
 extern const uint32_t fault_lane_sizeof_injection;
 extern const uint32_t fault_lane_sizeof_held;
+extern const uint32_t fault_lane_sizeof_counts;
 
 #ifdef __cplusplus
 }

@@ -8,13 +8,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* FAULT_KINDS' order (rig/hil/fault_spec.py), fault_lane.h's */
-#define K_DROP FAULT_DROP
-#define K_DUPLICATE FAULT_DUPLICATE
-#define K_CORRUPT FAULT_CORRUPT
-#define K_OUTAGE FAULT_OUTAGE
-#define K_BABBLE FAULT_BABBLE
-
 /* Frames for one node within one tick: filled and emptied inside the tick. The lanes append
  * to it as to any fault_out_t. */
 typedef struct {
@@ -544,15 +537,16 @@ void sil_collect(const sil_instance_t *s, sil_out_t *o)
     o->fw_sat_count = s->fw.smc.sat_count;
     o->n_transitions = s->n_transitions;
     o->ports = s->ports;
-    for (uint32_t k = 0u; k < SIL_KINDS; k++) {
-        o->injected[k] = (uint32_t)(s->tx[0].injected[k] + s->tx[1].injected[k]);
+    for (uint32_t k = 0u; k < (uint32_t)FAULT_KIND_COUNT; k++) {
+        o->faults.injected[k] = s->tx[0].counts.injected[k] + s->tx[1].counts.injected[k];
         /* FaultyBus counts injected_e2e for what E2E can catch: drop, corrupt, duplicate */
-        if ((k == K_DROP) || (k == K_CORRUPT) || (k == K_DUPLICATE)) {
-            o->injected_e2e[k] = (uint32_t)(s->tx[0].injected_e2e[k] + s->tx[1].injected_e2e[k]);
+        if ((k == FAULT_DROP) || (k == FAULT_CORRUPT) || (k == FAULT_DUPLICATE)) {
+            o->faults.injected_e2e[k] =
+                s->tx[0].counts.injected_e2e[k] + s->tx[1].counts.injected_e2e[k];
         }
     }
-    o->injected[K_OUTAGE] += s->rx_outage;
-    o->injected[K_BABBLE] += (uint32_t)(s->babbler[0].injected + s->babbler[1].injected);
+    o->faults.injected[FAULT_OUTAGE] += s->rx_outage;
+    o->faults.injected[FAULT_BABBLE] += s->babbler[0].injected + s->babbler[1].injected;
     o->in_flight = fault_lane_pending(&s->tx[0]) + fault_lane_pending(&s->tx[1]);
     for (uint32_t c = 0u; c < SIL_MEANS; c++) {
         o->sums[c] = s->n_partial > 0u ? s->partial[0][c] : 0.0;

@@ -42,7 +42,6 @@
 extern "C" {
 #endif
 
-#define SIL_KINDS 7u        /**< FAULT_KINDS: drop duplicate corrupt delay reorder outage babble */
 #define SIL_QUEUE 4096u     /**< frames one node may receive in one tick */
 
 /* errors (sil_out_t.error) */
@@ -130,9 +129,7 @@ typedef struct {
     uint32_t fw_sat_count;
     uint32_t n_transitions;         /**< all of them; the first trans_cap are stored */
     sil_ports_t ports;
-    /* the faults, both wrappers summed */
-    uint32_t injected[SIL_KINDS];
-    uint32_t injected_e2e[SIL_KINDS];
+    fault_counts_t faults;          /**< the injections, both wrappers summed */
     uint32_t in_flight;
     /* the trace's running figures (rig.analysis.trace.RunningMetrics) */
     double sums[SIL_MEANS];         /**< numpy's np.add.reduce of each MEAN_COLUMNS column */

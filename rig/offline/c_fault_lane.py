@@ -367,7 +367,20 @@ class _Out:
         return frames, injected
 
 
-class CLane:
+class _CFaults:
+    """What `CLane` and `CBabbler` share: the library, the spec as C, the stream seed's key
+    words and the room for one call's frames and injections (`OUT_CAP` of each)."""
+
+    OUT_CAP = 256
+
+    def __init__(self, spec: FaultSpecFields, seed: int, lib: ctypes.CDLL | None) -> None:
+        self.lib = lib or library()
+        self.c_spec = fault_spec_c(spec)
+        self.key, self.key_len = _key(seed)
+        self._out = _Out(self.OUT_CAP)
+
+
+class CLane(_CFaults):
     """One C ``fault_lane_t`` with its held array (`rig.hil.fault_model.FaultLane`'s API).
 
     Parameters
@@ -378,28 +391,18 @@ class CLane:
         The stream seed (``stream_seed(spec.seed, stream, "send")``).
     held_cap : int
         Room for frames held for delay.
-    out_cap : int
-        Room for the frames and injections of one call.
     lib : ctypes.CDLL or None
         The library (`library`'s by default).
     """
 
     def __init__(
-        self,
-        spec: FaultSpecFields,
-        seed: int,
-        held_cap: int,
-        out_cap: int = 256,
-        lib: ctypes.CDLL | None = None,
+        self, spec: FaultSpecFields, seed: int, held_cap: int, lib: ctypes.CDLL | None = None
     ) -> None:
-        self.lib = lib or library()
-        self.c_spec = fault_spec_c(spec)
+        super().__init__(spec, seed, lib)
         self.held = (FaultHeldC * max(held_cap, 1))()
         self.lane = FaultLaneC()
-        key, n = _key(seed)
         lane, c_spec = ctypes.byref(self.lane), ctypes.byref(self.c_spec)
-        self.lib.fault_lane_init(lane, c_spec, key, n, self.held, held_cap)
-        self._out = _Out(out_cap)
+        self.lib.fault_lane_init(lane, c_spec, self.key, self.key_len, self.held, held_cap)
 
     def step(
         self, t: float, frames: Sequence[FrameTuple] = ()
@@ -451,23 +454,18 @@ class CLane:
         return int(self.lib.fault_lane_held_bound(ctypes.byref(self.c_spec), dt, frames_per_tick))
 
 
-class CBabbler:
-    """One C ``babbler_t`` (`rig.hil.fault_model.Babbler`'s API)."""
+class CBabbler(_CFaults):
+    """One C ``babbler_t`` (`rig.hil.fault_model.Babbler`'s API), started at ``t0`` s."""
+
+    OUT_CAP = 4096  # a babbler stepped late catches up every frame due
 
     def __init__(
-        self,
-        spec: FaultSpecFields,
-        seed: int,
-        t0: float,
-        out_cap: int = 4096,
-        lib: ctypes.CDLL | None = None,
+        self, spec: FaultSpecFields, seed: int, t0: float, lib: ctypes.CDLL | None = None
     ) -> None:
-        self.lib = lib or library()
-        self.c_spec = fault_spec_c(spec)
+        super().__init__(spec, seed, lib)
         self.babbler = BabblerC()
-        key, n = _key(seed)
-        self.lib.babbler_init(ctypes.byref(self.babbler), ctypes.byref(self.c_spec), key, n, t0)
-        self._out = _Out(out_cap)
+        babbler, c_spec = ctypes.byref(self.babbler), ctypes.byref(self.c_spec)
+        self.lib.babbler_init(babbler, c_spec, self.key, self.key_len, t0)
 
     @property
     def due(self) -> float:

@@ -102,6 +102,33 @@ def test_the_kinds_are_the_python_models_in_its_order() -> None:
     assert cfl.FAULT_KINDS_C == FAULT_KINDS
 
 
+# A spec that injects exactly one kind into the first frame sent at tick 0.
+ONE_KIND = {
+    "drop": FaultSpec(drop=1),
+    "duplicate": FaultSpec(duplicate=1),
+    "corrupt": FaultSpec(corrupt=1),
+    "delay": FaultSpec(delay_s=0.005),
+    "reorder": FaultSpec(reorder=1),
+    "outage": FaultSpec(outages=((0, 1),)),
+}
+
+
+@pytest.mark.parametrize("kind", ONE_KIND)
+def test_each_c_fault_kinds_number_is_its_place_in_fault_kinds(kind: str) -> None:
+    # fault_kind_t's enumerators are numbered by their order alone: a kind moved in the C
+    # (or in FAULT_KINDS) names another kind here.
+    lane = CLane(ONE_KIND[kind], 1, held_cap=4, lib=LIB())
+    _, injected = lane.step(0.0, [FrameTuple(0x110, False, b"\x01", e2e=True)])
+    assert [x.kind for x in injected] == [kind]
+    assert lane.injected == lane.injected_e2e == {k: int(k == kind) for k in FAULT_KINDS}
+
+
+def test_the_c_babblers_frames_are_of_the_last_kind() -> None:
+    babbler = CBabbler(FaultSpec(babble_id=0x100, babble_hz=1000), 1, 0.0, lib=LIB())
+    _, injected = babbler.step(0.0025)
+    assert [x.kind for x in injected] == [FAULT_KINDS[-1]] * 2 == ["babble"] * 2
+
+
 @pytest.mark.parametrize("seed", SEEDS)
 def test_seed_words_are_cpythons_split_and_seed_the_same_state(seed: int) -> None:
     words = seed_words(seed)

@@ -11,8 +11,9 @@ floor may not import ``rig.hil``):
   fields (a `FaultSpec` itself): the outage windows as ``_windows`` makes them;
 - `seed_words`: a stream seed (`rig.hil.fault_model.stream_seed`'s int) as the 32-bit
   words CPython seeds ``random.Random`` with;
-- the struct mirrors (`FaultFrameC`, `FaultSpecC`, `FaultLaneC`, ...), their sizes
-  checked against the library's at load.
+- the struct mirrors (`FaultFrameC`, `FaultSpecC`, `FaultLaneC`, `FaultCountsC` (the
+  counts by kind, which the SIL batch's result embeds too), ...), their sizes checked
+  against the library's at load; `by_kind` names a count array's entries.
 
 `CLane`, `CBabbler` and `CRandom` run one lane, one babbler or one generator from Python
 (the tests; the SIL batch runs the C itself). The library is built with the folder's
@@ -29,6 +30,7 @@ __all__ = [
     "CBabbler",
     "CLane",
     "CRandom",
+    "FaultCountsC",
     "FaultFrameC",
     "FaultHeldC",
     "FaultInjectionC",
@@ -40,6 +42,7 @@ __all__ = [
     "InjectionTuple",
     "Mt19937C",
     "bench_path",
+    "by_kind",
     "fault_spec_c",
     "frame_c",
     "library",
@@ -131,7 +134,11 @@ class Mt19937C(Structure):
     _fields_ = [("state", c_uint32 * MT19937_N), ("index", c_uint32)]
 
 
-_KINDS = len(FAULT_KINDS_C)
+class FaultCountsC(Structure):
+    _fields_ = [
+        ("injected", c_uint64 * len(FAULT_KINDS_C)),
+        ("injected_e2e", c_uint64 * len(FAULT_KINDS_C)),
+    ]
 
 
 class FaultLaneC(Structure):
@@ -144,8 +151,7 @@ class FaultLaneC(Structure):
         ("has_reordered", c_uint8),
         ("reordered", FaultFrameC),
         ("order", c_uint64),
-        ("injected", c_uint64 * _KINDS),
-        ("injected_e2e", c_uint64 * _KINDS),
+        ("counts", FaultCountsC),
     ]
 
 
@@ -197,6 +203,7 @@ _SIZES = {
     "fault_lane_sizeof_frame": FaultFrameC,
     "fault_lane_sizeof_injection": FaultInjectionC,
     "fault_lane_sizeof_held": FaultHeldC,
+    "fault_lane_sizeof_counts": FaultCountsC,
 }
 
 
@@ -250,6 +257,11 @@ def fault_spec_c(spec: FaultSpecFields) -> FaultSpecC:
         c.outage_start[k] = float(start)
         c.outage_end[k] = float(end)
     return c
+
+
+def by_kind(counts: Sequence[int]) -> dict[str, int]:
+    """A ``fault_counts_t`` array (``injected`` or ``injected_e2e``) by kind name."""
+    return {kind: int(n) for kind, n in zip(FAULT_KINDS_C, counts, strict=True)}
 
 
 def seed_words(seed: int) -> list[int]:
@@ -355,7 +367,20 @@ class _Out:
         return frames, injected
 
 
-class CLane:
+class _CFaults:
+    """What `CLane` and `CBabbler` share: the library, the spec as C, the stream seed's key
+    words and the room for one call's frames and injections (`OUT_CAP` of each)."""
+
+    OUT_CAP = 256
+
+    def __init__(self, spec: FaultSpecFields, seed: int, lib: ctypes.CDLL | None) -> None:
+        self.lib = lib or library()
+        self.c_spec = fault_spec_c(spec)
+        self.key, self.key_len = _key(seed)
+        self._out = _Out(self.OUT_CAP)
+
+
+class CLane(_CFaults):
     """One C ``fault_lane_t`` with its held array (`rig.hil.fault_model.FaultLane`'s API).
 
     Parameters
@@ -366,28 +391,18 @@ class CLane:
         The stream seed (``stream_seed(spec.seed, stream, "send")``).
     held_cap : int
         Room for frames held for delay.
-    out_cap : int
-        Room for the frames and injections of one call.
     lib : ctypes.CDLL or None
         The library (`library`'s by default).
     """
 
     def __init__(
-        self,
-        spec: FaultSpecFields,
-        seed: int,
-        held_cap: int,
-        out_cap: int = 256,
-        lib: ctypes.CDLL | None = None,
+        self, spec: FaultSpecFields, seed: int, held_cap: int, lib: ctypes.CDLL | None = None
     ) -> None:
-        self.lib = lib or library()
-        self.c_spec = fault_spec_c(spec)
+        super().__init__(spec, seed, lib)
         self.held = (FaultHeldC * max(held_cap, 1))()
         self.lane = FaultLaneC()
-        key, n = _key(seed)
         lane, c_spec = ctypes.byref(self.lane), ctypes.byref(self.c_spec)
-        self.lib.fault_lane_init(lane, c_spec, key, n, self.held, held_cap)
-        self._out = _Out(out_cap)
+        self.lib.fault_lane_init(lane, c_spec, self.key, self.key_len, self.held, held_cap)
 
     def step(
         self, t: float, frames: Sequence[FrameTuple] = ()
@@ -427,35 +442,30 @@ class CLane:
     @property
     def injected(self) -> dict[str, int]:
         """Injections so far, by kind."""
-        return dict(zip(FAULT_KINDS_C, self.lane.injected, strict=True))
+        return by_kind(self.lane.counts.injected)
 
     @property
     def injected_e2e(self) -> dict[str, int]:
         """Injections so far of frames with the e2e flag, by kind."""
-        return dict(zip(FAULT_KINDS_C, self.lane.injected_e2e, strict=True))
+        return by_kind(self.lane.counts.injected_e2e)
 
     def held_bound(self, dt: float, frames_per_tick: int) -> int:
         """``fault_lane_held_bound`` of this lane's spec."""
         return int(self.lib.fault_lane_held_bound(ctypes.byref(self.c_spec), dt, frames_per_tick))
 
 
-class CBabbler:
-    """One C ``babbler_t`` (`rig.hil.fault_model.Babbler`'s API)."""
+class CBabbler(_CFaults):
+    """One C ``babbler_t`` (`rig.hil.fault_model.Babbler`'s API), started at ``t0`` s."""
+
+    OUT_CAP = 4096  # a babbler stepped late catches up every frame due
 
     def __init__(
-        self,
-        spec: FaultSpecFields,
-        seed: int,
-        t0: float,
-        out_cap: int = 4096,
-        lib: ctypes.CDLL | None = None,
+        self, spec: FaultSpecFields, seed: int, t0: float, lib: ctypes.CDLL | None = None
     ) -> None:
-        self.lib = lib or library()
-        self.c_spec = fault_spec_c(spec)
+        super().__init__(spec, seed, lib)
         self.babbler = BabblerC()
-        key, n = _key(seed)
-        self.lib.babbler_init(ctypes.byref(self.babbler), ctypes.byref(self.c_spec), key, n, t0)
-        self._out = _Out(out_cap)
+        babbler, c_spec = ctypes.byref(self.babbler), ctypes.byref(self.c_spec)
+        self.lib.babbler_init(babbler, c_spec, self.key, self.key_len, t0)
 
     @property
     def due(self) -> float:

@@ -206,6 +206,27 @@ def no_python_can_config(tmp_path_factory: pytest.TempPathFactory) -> Iterator[P
             os.environ[k] = v
 
 
+SimulateTrace = Callable[..., bytes]
+
+
+@pytest.fixture(scope="session")
+def simulate_trace(tmp_path_factory: pytest.TempPathFactory) -> SimulateTrace:
+    """``simulate_trace("--controller", "q15", "--duration", "3")``: the trace file
+    ``python -m rig.simulate ARGS --trace FILE --quiet`` writes, as bytes: the command's
+    own ``main`` run in this process, the reference of the bit-identity tests. A process
+    of its own would import numpy, python-can and the rig anew: under emulation (the
+    guest's SocketCAN suite) that is most of two minutes a reference."""
+    from rig.simulate import main as simulate_main
+
+    def run(*args: str) -> bytes:
+        out = tmp_path_factory.mktemp("simulate") / "simulate.csv"
+        rc = simulate_main([*args, "--trace", str(out), "--quiet"])
+        assert rc == 0, f"rig.simulate {' '.join(args)}: exit {rc}"
+        return out.read_bytes()
+
+    return run
+
+
 RunModule = Callable[..., subprocess.CompletedProcess[str]]
 
 

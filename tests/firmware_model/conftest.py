@@ -29,7 +29,7 @@ def make_c() -> Callable[..., subprocess.CompletedProcess[str]]:
 
 
 @pytest.fixture(scope="session")
-def check_lockstep_run(run_module) -> Callable[..., dict[str, Any]]:
+def check_lockstep_run(simulate_trace) -> Callable[..., dict[str, Any]]:
     """``check_lockstep_run(metrics, trace, duration_s)``: the run's metrics count every
     tick answered, with no E2E error and the driver never off, and its trace is byte-identical
     to ``rig.simulate --controller q15`` over the same duration; returns the metrics."""
@@ -39,11 +39,8 @@ def check_lockstep_run(run_module) -> Callable[..., dict[str, Any]]:
         ticks = round(float(duration_s) * 1000)
         assert m["ticks"] == ticks and m["unanswered_ticks"] == 0, m
         assert m["e2e_errors"] == 0 and m["driver_off_ticks"] == 0, m
-        reference = trace.with_name("simulate.csv")
-        sim = run_module("rig.simulate", "--controller", "q15", "--duration", duration_s,
-                         "--trace", str(reference), "--quiet", timeout=600)  # fmt: skip
-        assert sim.returncode == 0, sim.stderr
-        assert trace.read_bytes() == reference.read_bytes()
+        reference = simulate_trace("--controller", "q15", "--duration", duration_s)
+        assert trace.read_bytes() == reference
         return m
 
     return check

@@ -83,12 +83,14 @@ def test_sil_lockstep_trace_is_byte_identical_to_simulate(
     print(f"SIL lock-step {TICKS} ticks in {wall:.1f} s wall; sil_node: {out.strip()}")
 
 
-def test_sil_calibration_lands_on_its_tick_as_in_simulate(sil_node, run_module, tmp_path):
+def test_sil_calibration_lands_on_its_tick_as_in_simulate(
+    sil_node, run_module, simulate_trace, tmp_path
+):
     """The rig's XCP master against the C slave sil_node carries (fw_node.c): a gain set
     committed before tick 1500's marker runs from tick 1500 on, as rig.simulate's, and
     the DAQ list delivers every tick."""
     cal = ["--calibrate", "controller.zeta=0.2@1.5s", "--calibrate", "controller.k_sw=0.02@1.5s"]
-    trace, metrics, sim = tmp_path / "sil.csv", tmp_path / "sil.json", tmp_path / "sim.csv"
+    trace, metrics = tmp_path / "sil.csv", tmp_path / "sil.json"
     proc = _start(sil_node)
     try:
         plant = run_module("rig.run", "--iface", IFACE, "--role", "plant", "--mode", "lockstep",
@@ -102,10 +104,7 @@ def test_sil_calibration_lands_on_its_tick_as_in_simulate(sil_node, run_module, 
             proc.communicate()
     assert plant.returncode == 0, plant.stdout + plant.stderr
     assert proc.returncode == 0, out + err
-    r = run_module("rig.simulate", "--duration", DURATION_S, *cal, "--trace", str(sim),
-                   "--quiet", timeout=600)  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    assert trace.read_bytes() == sim.read_bytes()
+    assert trace.read_bytes() == simulate_trace("--duration", DURATION_S, *cal)
     x = json.loads(metrics.read_text())["xcp"]
     assert (x["commits"], x["daq_samples"], x["daq_broken"]) == (1, TICKS, 0)
 

@@ -35,12 +35,8 @@ def run(*args: str, timeout: float = 900, **kw) -> subprocess.CompletedProcess[s
 
 
 @pytest.fixture(scope="module")
-def sim_trace(tmp_path_factory) -> bytes:
-    out = tmp_path_factory.mktemp("sim") / "sim.csv"
-    r = run("-m", "rig.simulate", "--controller", "q15", "--duration", DURATION_S,
-            "--trace", str(out), "--quiet")  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    return out.read_bytes()
+def sim_trace(simulate_trace) -> bytes:
+    return simulate_trace("--controller", "q15", "--duration", DURATION_S)
 
 
 def test_lockstep_over_vcan0_bit_identical(tmp_path, sim_trace):

@@ -6,6 +6,7 @@ results (bit for bit) and treat real-time runs as smoke tests.
 
 import json
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -25,6 +26,9 @@ pytestmark = pytest.mark.socketcan
 DURATION_S = "3"
 
 REPO = Path(__file__).resolve().parents[3]
+# <asm-generic/socket.h>'s SO_RCVBUFFORCE (Python's socket module does not name it): a
+# receive buffer above net.core.rmem_max, for root, which the guest's tests run as.
+SO_RCVBUFFORCE = 33
 DBC = REPO / "dbc" / "tlfm.dbc"
 
 
@@ -101,6 +105,9 @@ def test_rig_log_replays_onto_vcan0_intact(tmp_path):
     assert r.returncode == 0, r.stderr
     want = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(log))]
     with can.Bus(interface="socketcan", channel="vcan0") as rx:
+        # can.player floods vcan0 (--ignore-timestamps) faster than this process reads under
+        # emulation: the default buffer (rmem_max, some 270 frames) lost the log's last 11.
+        rx.socket.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, 16 << 20)
         p = subprocess.Popen([sys.executable, "-m", "can.player", "-i", "socketcan", "-c",
                               "vcan0", "--ignore-timestamps", str(log)], cwd=REPO)  # fmt: skip
         got = []
